@@ -1,0 +1,157 @@
+"""Typed, validated configuration loaded from TOML.
+
+Every configuration is a tree of frozen dataclasses. Each leaf field declares its unit,
+its allowed range and the source of its default through :func:`param`; :func:`from_dict`
+builds the tree from a mapping and refuses an unknown key, a wrong type, a wrong length
+or an out-of-range value with a :class:`ConfigError` that names the key, the allowed
+range and the value given.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+import types
+import typing
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, TypeVar
+
+T = TypeVar("T")
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+
+
+class ConfigError(ValueError):
+    """A configuration value was refused; the message names key, allowed range and value."""
+
+
+def param(
+    default: Any,
+    *,
+    unit: str = "1",
+    lo: float | None = None,
+    hi: float | None = None,
+    source: str = "",
+    length: int | None = None,
+) -> Any:
+    """Declare a configuration field.
+
+    Args:
+        default: default value (a tuple for per-DoF or per-muscle vectors).
+        unit: physical unit, e.g. ``"bar"`` or ``"N*m*s/rad"``; ``"1"`` if dimensionless.
+        lo, hi: inclusive bounds checked on every element; ``None`` for unbounded.
+        source: where the default comes from (paper section, datasheet, public model).
+        length: required length of a tuple-valued field.
+    """
+    meta = {"unit": unit, "lo": lo, "hi": hi, "source": source, "length": length}
+    if isinstance(default, (list, tuple)):
+        value = tuple(default)
+        return dataclasses.field(default_factory=lambda: value, metadata=meta)
+    return dataclasses.field(default=default, metadata=meta)
+
+
+def _range_text(lo: float | None, hi: float | None) -> str:
+    return f"[{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}]"
+
+
+def _check_scalar(key: str, value: Any, kind: type, meta: Mapping[str, Any]) -> Any:
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key}: expected a boolean, got {value!r}")
+        return value
+    if kind is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{key}: expected a string, got {value!r}")
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{key}: expected a number ({kind.__name__}), got {value!r}")
+    if kind is int and not float(value).is_integer():
+        raise ConfigError(f"{key}: expected an integer, got {value!r}")
+    lo, hi = meta.get("lo"), meta.get("hi")
+    if (lo is not None and value < lo) or (hi is not None and value > hi) or value != value:
+        unit = meta.get("unit", "1")
+        raise ConfigError(f"{key}: allowed range {_range_text(lo, hi)} {unit}, got {value!r}")
+    return kind(value)
+
+
+def _convert(key: str, value: Any, hint: Any, meta: Mapping[str, Any]) -> Any:
+    if dataclasses.is_dataclass(hint):
+        if not isinstance(value, Mapping):
+            raise ConfigError(f"{key}: expected a table, got {value!r}")
+        return from_dict(hint, value, prefix=key)
+    origin = typing.get_origin(hint)
+    if origin is tuple:
+        (elem, *_rest) = typing.get_args(hint)
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{key}: expected a list, got {value!r}")
+        length = meta.get("length")
+        if length is not None and len(value) != length:
+            raise ConfigError(f"{key}: expected a list of {length} values, got {len(value)}: {value!r}")
+        return tuple(_check_scalar(f"{key}[{i}]", v, elem, meta) for i, v in enumerate(value))
+    return _check_scalar(key, value, hint, meta)
+
+
+def from_dict(cls: type[T], data: Mapping[str, Any], prefix: str = "") -> T:
+    """Build the dataclass ``cls`` from ``data``, validating every key.
+
+    Missing keys take their defaults; nested tables build nested dataclasses.
+
+    Raises:
+        ConfigError: unknown key, wrong type, wrong length or out-of-range value.
+    """
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        where = prefix or cls.__name__
+        raise ConfigError(f"{where}: unknown key(s) {unknown}; allowed keys are {sorted(fields)}")
+    kwargs = {}
+    for name, value in data.items():
+        key = f"{prefix}.{name}" if prefix else name
+        kwargs[name] = _convert(key, value, hints[name], fields[name].metadata)
+    obj = cls(**kwargs)
+    validate(obj, prefix)
+    return obj
+
+
+def validate(obj: Any, prefix: str = "") -> None:
+    """Check every field of a dataclass tree (also those built in code) against its range."""
+    hints = typing.get_type_hints(type(obj))
+    for f in dataclasses.fields(obj):
+        key = f"{prefix}.{f.name}" if prefix else f.name
+        value = getattr(obj, f.name)
+        hint = hints[f.name]
+        if dataclasses.is_dataclass(hint):
+            validate(value, key)
+        elif not isinstance(hint, types.GenericAlias) or typing.get_origin(hint) is tuple:
+            _convert(key, value, hint, f.metadata)
+
+
+def to_dict(obj: Any) -> dict[str, Any]:
+    """The dataclass tree as plain TOML-compatible values (tuples become lists)."""
+
+    def plain(v: Any) -> Any:
+        if isinstance(v, tuple):
+            return [plain(x) for x in v]
+        if isinstance(v, dict):
+            return {k: plain(x) for k, x in v.items()}
+        return v
+
+    return plain(dataclasses.asdict(obj))
+
+
+def load(cls: type[T], path: str | Path) -> T:
+    """Load the TOML file ``path`` into ``cls``; errors name the file and the key."""
+    path = Path(path)
+    try:
+        with path.open("rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError as err:
+        raise ConfigError(f"configuration file not found: {path}") from err
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{path}: not valid TOML: {err}") from err
+    try:
+        return from_dict(cls, data)
+    except ConfigError as err:
+        raise ConfigError(f"{path}: {err}") from err

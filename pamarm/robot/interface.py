@@ -82,9 +82,13 @@ def check_pressures(p_des: np.ndarray, p_min: np.ndarray, p_max: np.ndarray) -> 
     """
     p = np.asarray(p_des, dtype=float)
     if p.shape != p_min.shape:
-        raise ValueError(f"p_des must have shape {p_min.shape} (one pressure per muscle, bar), got shape {p.shape}")
+        raise ValueError(
+            f"p_des must have shape {p_min.shape} (one pressure per muscle, bar), got shape {p.shape}"
+        )
     bad = ~np.isfinite(p)
     if bad.any():
-        raise ValueError(f"p_des must be finite; non-finite entries at muscles {np.flatnonzero(bad).tolist()}: {p[bad]}")
+        raise ValueError(
+            f"p_des must be finite; non-finite entries at muscles {np.flatnonzero(bad).tolist()}: {p[bad]}"
+        )
     clipped_p = np.clip(p, p_min, p_max)
     return clipped_p, clipped_p != p

@@ -28,7 +28,8 @@ SWITCHED_DOFS = (1, 2)  # DoF2 and DoF3 (0-based)
 
 @dataclass(frozen=True)
 class Ballistic:
-    """Physics-rate record: ``t`` (N,) s, ``q``/``dq``/``ddq`` (N, 4) rad, rad/s, rad/s²; tool x/v/a (N, 3)."""
+    """Physics-rate record: ``t`` (N,) s; ``q``, ``dq``, ``ddq`` (N, 4) in rad, rad/s, rad/s²;
+    tool position ``x`` (m), velocity ``v`` (m/s), acceleration ``a`` (m/s²), each (N, 3)."""
 
     t: np.ndarray
     q: np.ndarray

@@ -52,7 +52,8 @@ def step_response(arm: SimulatedArm, muscle: int = 4, target: float = 3.0) -> St
         raise ValueError(f"muscle must be in [0, {arm.p_min.size - 1}], got {muscle}")
     if not arm.p_min[muscle] < target <= arm.p_max[muscle]:
         raise ValueError(
-            f"target must be in ({arm.p_min[muscle]}, {arm.p_max[muscle]}] bar for muscle {muscle}, got {target}"
+            f"target must be in ({arm.p_min[muscle]}, {arm.p_max[muscle]}] bar for muscle {muscle}, "
+            f"got {target}"
         )
     arm.log_physics = True
     arm.reset()

@@ -16,7 +16,7 @@ N_DOF = 4
 N_MUSCLES = 2 * N_DOF
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Observation:
     """What the robot reports after each control period.
 

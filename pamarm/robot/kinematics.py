@@ -27,10 +27,10 @@ def forward(q: np.ndarray) -> np.ndarray:
 
 
 def tool_velocity(q: np.ndarray, dq: np.ndarray, h: float = 1e-6) -> np.ndarray:
-    """Tool-point velocity, m/s, ``J(q) dq`` with a central-difference Jacobian; shapes (..., 4) -> (..., 3)."""
+    """Tool-point velocity ``J(q) dq``, m/s, with a central-difference Jacobian; (..., 4) -> (..., 3)."""
     q = np.asarray(q, dtype=float)
     dq = np.asarray(dq, dtype=float)
-    v = np.zeros(q.shape[:-1] + (3,))
+    v = np.zeros((*q.shape[:-1], 3))
     for j in range(q.shape[-1]):
         e = np.zeros(q.shape[-1])
         e[j] = h

@@ -1,0 +1,72 @@
+"""Simulation speed: a 5 s episode at 100 Hz control with every non-ideality on, against bare
+``mj_step`` of the same model for the same number of physics steps, measured in the same run.
+
+Target (issue 2): ratio <= 2.0 and an episode in <= 50 ms on one core (100x real time).
+
+    python benchmarks/sim_speed.py [--json] [--repeats N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import mujoco
+import numpy as np
+
+from pamarm.robot.sim import SimulatedArm
+
+EPISODE_S = 5.0
+
+
+def time_episode(arm: SimulatedArm, commands: np.ndarray) -> float:
+    """Wall time (s) of one episode driven by ``commands`` (N, 8) bar."""
+    arm.reset()
+    start = time.perf_counter()
+    for p in commands:
+        arm.step(p)
+    return time.perf_counter() - start
+
+
+def time_bare(model: mujoco.MjModel, n_steps: int) -> float:
+    """Wall time (s) of ``n_steps`` bare ``mj_step`` calls on a fresh ``MjData``."""
+    data = mujoco.MjData(model)
+    start = time.perf_counter()
+    for _ in range(n_steps):
+        mujoco.mj_step(model, data)
+    return time.perf_counter() - start
+
+
+def measure(repeats: int = 7, seed: int = 0) -> dict[str, float]:
+    """Median episode and bare times over ``repeats`` interleaved runs, and their ratio."""
+    arm = SimulatedArm(seed=seed)
+    n_control = round(EPISODE_S / arm.dt)
+    rng = np.random.default_rng(seed)
+    commands = arm.p_min + rng.uniform(0, 1, (n_control, 8)) * (arm.p_max - arm.p_min)
+    time_episode(arm, commands[:10])  # compile and warm up
+    episode, bare = [], []
+    for _ in range(repeats):
+        episode.append(time_episode(arm, commands))
+        bare.append(time_bare(arm.model, n_control * arm.n_substeps))
+    e, b = float(np.median(episode)), float(np.median(bare))
+    return {"episode_s": e, "bare_episode_s": b, "ratio": e / b, "real_time_factor": EPISODE_S / e}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--repeats", type=int, default=7, help="interleaved repeats (median reported)")
+    args = parser.parse_args()
+    result = measure(args.repeats)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(
+            f"5 s episode: {result['episode_s'] * 1e3:.1f} ms ({result['real_time_factor']:.0f}x real time); "
+            f"bare mj_step: {result['bare_episode_s'] * 1e3:.1f} ms; ratio {result['ratio']:.2f} (target <= 2.0)"
+        )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,69 @@
+"""The paper's measured behaviour, on the default simulated arm with every non-ideality on."""
+
+import numpy as np
+import pytest
+
+from pamarm.experiments.ballistic import ballistic
+from pamarm.experiments.static import equal_pressure_angles, sweep
+from pamarm.experiments.step_response import step_response
+from pamarm.robot.sim import SimulatedArm
+
+HARD_LIMIT_DEG = 85.0
+
+
+def test_pressure_step_reaches_3_bar_within_a_quarter_second() -> None:
+    resp = step_response(SimulatedArm(), muscle=4, target=3.0)
+    assert 0.20 <= resp.rise_time_s <= 0.30  # paper fig:step: within ~0.25 s
+    assert resp.overshoot_frac <= 0.10
+
+
+@pytest.fixture(scope="module")
+def ballistic_summary() -> dict:
+    return ballistic(SimulatedArm()).summary()
+
+
+def test_ballistic_peaks_match_the_paper(ballistic_summary: dict) -> None:
+    s = ballistic_summary
+    assert 9.0 <= s["ee_speed_peak_mps"] <= 14.0  # paper ~12 m/s
+    assert 150.0 <= s["ee_accel_peak_mps2"] <= 250.0  # paper ~200 m/s^2
+    assert 1000.0 <= s["joint_speed_peak_degps"][2] <= 1600.0  # paper ~1400 deg/s
+    assert 20000.0 <= s["joint_accel_peak_degps2"][2] <= 36000.0  # paper ~28000 deg/s^2
+    assert s["joint_speed_peak_degps"][2] > s["joint_speed_peak_degps"][1]  # DoF3 faster than DoF2
+    assert not s["hit_joint_limit"]
+
+
+def test_no_pressure_pattern_reaches_the_hard_limits() -> None:
+    """Passive safety (paper ssec:pam): 100 seeded random step-pressure sequences.
+
+    Muscles switch between their limits at random times; the antagonists' pretension and
+    stretch, not MuJoCo's limit constraint, must stop every joint before +-85 deg.
+    """
+    arm = SimulatedArm()
+    worst = np.zeros(4)
+    for seed in range(100):
+        rng = np.random.default_rng(seed)
+        arm.reset(seed=seed)
+        p = np.where(rng.random(8) < 0.5, arm.p_min, arm.p_max)
+        for _ in range(300):
+            flip = rng.random(8) < 0.02
+            p = np.where(flip, np.where(p == arm.p_min, arm.p_max, arm.p_min), p)
+            arm.step(p)
+            worst = np.maximum(worst, np.degrees(np.abs(arm.q_true)))
+    print(f"largest |q| over 100 sequences: {worst.round(1).tolist()} deg")
+    assert worst.max() < HARD_LIMIT_DEG - 1.0
+
+
+def test_equal_pressures_hold_the_joint_near_neutral() -> None:
+    arm = SimulatedArm()
+    for dof in range(4):
+        settled = np.degrees(equal_pressure_angles(arm, dof))
+        assert np.abs(settled[1:]).max() < 6.0  # mid and high co-contraction, started at +-30 deg
+
+
+def test_static_angle_rises_with_the_pressure_difference_and_shows_hysteresis() -> None:
+    arm = SimulatedArm()
+    for dof in range(4):
+        s = sweep(arm, dof, branch_s=6.0)
+        assert s.monotonic
+        assert s.hysteresis_deg > 0.5
+        assert np.degrees(s.q.max() - s.q.min()) > 90.0

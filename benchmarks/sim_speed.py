@@ -1,9 +1,14 @@
-"""Simulation speed: a 5 s episode at 100 Hz control with every non-ideality on, against bare
-``mj_step`` of the same model for the same number of physics steps, measured in the same run.
+"""Simulation speed.
 
-Target (issue 2): ratio <= 2.0 and an episode in <= 50 ms on one core (100x real time).
+1. A 5 s episode at 100 Hz control with every non-ideality on, against bare ``mj_step`` of
+   the same model for the same number of physics steps, measured in the same run. Target
+   (issue 2): ratio <= 2.0 and an episode in <= 50 ms on one core (100x real time).
+2. Throughput of many independent closed-loop rollouts of the hitting trajectory (random
+   parameters inside the bounds, as random search or a CMA-ES population would propose)
+   through :class:`pamarm.control.batch.BatchRollout`, on one worker and on every core.
+   Target (issue 5): >= 1.8x from two cores.
 
-    python benchmarks/sim_speed.py [--json] [--repeats N]
+    python benchmarks/sim_speed.py [--json] [--repeats N] [--episodes K]
 """
 
 from __future__ import annotations
@@ -12,9 +17,14 @@ import argparse
 import json
 import time
 
+import functools
+import os
+
 import mujoco
 import numpy as np
 
+from pamarm.control.batch import BatchRollout
+from pamarm.control.params import load_control_config
 from pamarm.robot.sim import SimulatedArm
 
 EPISODE_S = 5.0
@@ -53,18 +63,46 @@ def measure(repeats: int = 7, seed: int = 0) -> dict[str, float]:
     return {"episode_s": e, "bare_episode_s": b, "ratio": e / b, "real_time_factor": EPISODE_S / e}
 
 
+def throughput(n_episodes: int = 32, seed: int = 0) -> dict[str, float]:
+    """Episodes per second of :class:`BatchRollout` on 1 worker and on every core."""
+    cfg = load_control_config()
+    lower, upper = cfg.bounds.arrays()
+    rng = np.random.default_rng(seed)
+    thetas = lower + rng.uniform(0, 1, (n_episodes, *lower.shape)) * (upper - lower)
+    seeds = list(range(n_episodes))
+    reference = cfg.hitting.reference()
+    rates = {}
+    cores = os.cpu_count() or 1
+    for workers in sorted({1, cores}):
+        with BatchRollout(functools.partial(SimulatedArm, None), reference, workers=workers) as batch:
+            batch.run(thetas[:workers], seeds[:workers])  # start and warm up every worker
+            start = time.perf_counter()
+            batch.run(thetas, seeds)
+            rates[workers] = n_episodes / (time.perf_counter() - start)
+    return {
+        "episodes_per_s_1_core": rates[1],
+        f"episodes_per_s_{cores}_cores": rates[cores],
+        "parallel_speedup": rates[cores] / rates[1],
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--repeats", type=int, default=7, help="interleaved repeats (median reported)")
+    parser.add_argument("--episodes", type=int, default=32, help="rollouts in the throughput test")
     args = parser.parse_args()
-    result = measure(args.repeats)
+    result = measure(args.repeats) | throughput(args.episodes)
     if args.json:
         print(json.dumps(result))
     else:
         print(
             f"5 s episode: {result['episode_s'] * 1e3:.1f} ms ({result['real_time_factor']:.0f}x real time); "
             f"bare mj_step: {result['bare_episode_s'] * 1e3:.1f} ms; ratio {result['ratio']:.2f} (target <= 2.0)"
+        )
+        print(
+            f"throughput: {result['episodes_per_s_1_core']:.1f} episodes/s on 1 core, "
+            f"speedup {result['parallel_speedup']:.2f}x on {os.cpu_count()} cores (target >= 1.8x)"
         )
 
 

@@ -23,7 +23,7 @@ CoContraction = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.nd
 
 def sat(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
     """The paper's saturation ``sat(x, lo, hi)`` (``fig:sat``), elementwise."""
-    return np.clip(x, lo, hi)
+    return np.minimum(np.maximum(x, lo), hi)
 
 
 def _check(u: np.ndarray, p0: np.ndarray, p_min: np.ndarray, p_max: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -39,14 +39,14 @@ def _check(u: np.ndarray, p0: np.ndarray, p_min: np.ndarray, p_max: np.ndarray) 
     ):
         if x.shape != (n,):
             raise ValueError(f"{name} must have shape ({n},), got {x.shape}")
-    bad_u = np.flatnonzero(~np.isfinite(u))
-    if bad_u.size:
+    if not np.isfinite(u).all():
+        bad_u = np.flatnonzero(~np.isfinite(u))
         raise ValueError(f"u must be finite; DoF(s) {bad_u.tolist()} got {u[bad_u].tolist()}")
-    bad_p0 = np.flatnonzero(~((p0 >= 0.0) & (p0 <= 1.0)))
-    if bad_p0.size:
+    if not ((p0 >= 0.0) & (p0 <= 1.0)).all():
+        bad_p0 = np.flatnonzero(~((p0 >= 0.0) & (p0 <= 1.0)))
         raise ValueError(f"p0 must lie in [0, 1]; DoF(s) {bad_p0.tolist()} got {p0[bad_p0].tolist()}")
-    bad_p = np.flatnonzero(~(np.isfinite(p_min) & np.isfinite(p_max) & (p_min <= p_max)))
-    if bad_p.size:
+    if not (p_min <= p_max).all():  # also False for NaN
+        bad_p = np.flatnonzero(~(p_min <= p_max))
         raise ValueError(f"need finite p_min <= p_max; muscle(s) {bad_p.tolist()} violate it")
     return u, p0, p_min, p_max
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pamarm.control.cocontraction import CoContraction, adapted
+from pamarm.control.cocontraction import CoContraction, adapted, sat
 from pamarm.control.controller import PIDFF
 from pamarm.control.trace import Status, Trace
 from pamarm.control.trajectories import Reference
@@ -84,16 +84,15 @@ class SafetyMonitor:
 
     def check(self, obs: Observation, q_des: np.ndarray) -> str:
         """Check one observation against reference angles ``q_des`` (4,), rad; "" if safe, else the reason."""
-        for name in ("q", "dq", "p"):
-            x = np.asarray(getattr(obs, name), dtype=float)
-            bad = np.flatnonzero(~np.isfinite(x))
-            if bad.size:
-                what = "muscle(s)" if name == "p" else "DoF(s)"
-                return f"t={obs.t:.3f} s: non-finite {name} at {what} {bad.tolist()}"
         q = np.asarray(obs.q, dtype=float)
-        out = np.flatnonzero((q > self._hi) | (q < self._lo))
-        if out.size:
-            i = int(out[0])
+        if not (np.isfinite(q).all() and np.isfinite(obs.dq).all() and np.isfinite(obs.p).all()):
+            for name in ("q", "dq", "p"):
+                bad = np.flatnonzero(~np.isfinite(np.asarray(getattr(obs, name), dtype=float)))
+                if bad.size:
+                    what = "muscle(s)" if name == "p" else "DoF(s)"
+                    return f"t={obs.t:.3f} s: non-finite {name} at {what} {bad.tolist()}"
+        if ((q > self._hi) | (q < self._lo)).any():
+            i = int(np.flatnonzero((q > self._hi) | (q < self._lo))[0])
             return (
                 f"t={obs.t:.3f} s: DoF {i} at {np.rad2deg(q[i]):.1f} deg, beyond the safety margin "
                 f"[{np.rad2deg(self._lo[i]):.1f}, {np.rad2deg(self._hi[i]):.1f}] deg"
@@ -172,7 +171,7 @@ def rollout(
             status, n = Status.ABORTED, k
             break
         u_raw = controller(obs.q, obs.dq, reference.q[k], reference.dq[k], reference.ddq[k])
-        u = np.clip(u_raw, -1.0, 1.0)
+        u = sat(u_raw, -1.0, 1.0)
         p_des = cocontraction(u, controller.p0, robot.p_min, robot.p_max)
         rows["q"][k], rows["dq"][k], rows["p"][k] = obs.q, obs.dq, obs.p
         rows["u_raw"][k], rows["u"][k], rows["p_des"][k] = u_raw, u, p_des

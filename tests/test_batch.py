@@ -1,0 +1,27 @@
+"""Batched rollouts: the same traces in-process and on two worker processes."""
+
+import functools
+
+import numpy as np
+
+from pamarm.control.batch import BatchRollout
+from pamarm.control.params import load_control_config
+from pamarm.control.trajectories import sine
+from pamarm.robot.sim import SimulatedArm
+
+
+def test_batched_rollouts_equal_in_process_rollouts() -> None:
+    cfg = load_control_config()
+    ref = sine(0.5, np.radians([10.0] * 4), np.zeros(4), duration=0.5)
+    theta = cfg.manual.array()
+    thetas = [theta, theta * np.array([1.5, 1, 1, 1, 1, 1, 1]), theta]
+    seeds = [0, 1, 2]
+    factory = functools.partial(SimulatedArm, None)
+    with BatchRollout(factory, ref, workers=1) as local:
+        expected = local.run(thetas, seeds)
+    with BatchRollout(factory, ref, workers=2) as pool:
+        got = pool.run(thetas, seeds)
+    for a, b in zip(expected, got, strict=True):
+        np.testing.assert_array_equal(a.q, b.q)
+        np.testing.assert_array_equal(a.p, b.p)
+    assert not np.array_equal(expected[0].p, expected[2].p)  # a different seed, different noise

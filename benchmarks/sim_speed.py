@@ -14,11 +14,10 @@
 from __future__ import annotations
 
 import argparse
-import json
-import time
-
 import functools
+import json
 import os
+import time
 
 import mujoco
 import numpy as np
@@ -98,7 +97,8 @@ def main() -> None:
     else:
         print(
             f"5 s episode: {result['episode_s'] * 1e3:.1f} ms ({result['real_time_factor']:.0f}x real time); "
-            f"bare mj_step: {result['bare_episode_s'] * 1e3:.1f} ms; ratio {result['ratio']:.2f} (target <= 2.0)"
+            f"bare mj_step: {result['bare_episode_s'] * 1e3:.1f} ms; "
+            f"ratio {result['ratio']:.2f} (target <= 2.0)"
         )
         print(
             f"throughput: {result['episodes_per_s_1_core']:.1f} episodes/s on 1 core, "

@@ -115,7 +115,9 @@ def test_every_nonideality_changes_the_behaviour(switch: str) -> None:
     seq = pressure_sequence(SimulatedArm(), n=40)
     ideal = run(SimulatedArm(with_nonideal()), seq)
     one = run(SimulatedArm(with_nonideal(**{switch: True})), seq)
-    assert not all(np.array_equal(x.q, y.q) and np.array_equal(x.p, y.p) for x, y in zip(ideal, one, strict=True))
+    assert not all(
+        np.array_equal(x.q, y.q) and np.array_equal(x.p, y.p) for x, y in zip(ideal, one, strict=True)
+    )
 
 
 def test_shared_supply_sags_when_muscles_fill() -> None:
@@ -148,15 +150,17 @@ def test_tool_velocity_matches_mujoco_jacobian() -> None:
 def test_config_refuses_unknown_keys_wrong_types_and_ranges(tmp_path) -> None:  # type: ignore[no-untyped-def]
     with pytest.raises(ConfigError, match=r"muscle: unknown key\(s\) \['radius'\]"):
         from_dict(ArmConfig, {"muscle": {"radius": 1.0}})
-    with pytest.raises(ConfigError, match="pneumatics.loop_kp: expected a number"):
+    with pytest.raises(ConfigError, match=r"pneumatics\.loop_kp: expected a number"):
         from_dict(ArmConfig, {"pneumatics": {"loop_kp": "fast"}})
     with pytest.raises(ConfigError, match=r"physics.timestep: allowed range \[1e-05, 0.002\] s, got 0.01"):
         from_dict(ArmConfig, {"physics": {"timestep": 0.01}})
-    with pytest.raises(ConfigError, match="pneumatics.p_min: expected a list of 8 values"):
+    with pytest.raises(ConfigError, match=r"pneumatics\.p_min: expected a list of 8 values"):
         from_dict(ArmConfig, {"pneumatics": {"p_min": [1.0, 2.0]}})
     bad = tmp_path / "arm.toml"
     bad.write_text("[sensors]\npressure_noise_std = -1.0\n")
-    with pytest.raises(ConfigError, match=r"arm.toml: sensors.pressure_noise_std: allowed range \[0.0, 1.0\]"):
+    with pytest.raises(
+        ConfigError, match=r"arm.toml: sensors.pressure_noise_std: allowed range \[0.0, 1.0\]"
+    ):
         load(ArmConfig, bad)
 
 

@@ -22,9 +22,10 @@ import ctypes
 import math
 from pathlib import Path
 
+import llvmlite.binding as llvm
 import mujoco
 import numpy as np
-from numba import njit
+from numba import njit, types
 
 from pamarm.config import ConfigError
 from pamarm.robot.arm_config import ArmConfig, load_arm_config
@@ -43,18 +44,20 @@ from pamarm.robot.sensors import EncoderChannel
 from pamarm.robot.transmission import tendon_tension
 
 
-def _mujoco_library() -> ctypes.CDLL:
-    """The MuJoCo shared library that the ``mujoco`` package loaded."""
+def _register_mujoco_steps() -> tuple[types.ExternalFunction, types.ExternalFunction]:
+    """``mj_step1`` and ``mj_step2`` of the MuJoCo library that the ``mujoco`` package loaded,
+    as external functions numba links by name (so the compiled loop can be cached on disk)."""
     (path,) = sorted(Path(mujoco.__file__).parent.glob("libmujoco.so*"))[-1:]
-    return ctypes.CDLL(str(path))
+    lib = ctypes.CDLL(str(path))
+    signature = types.void(types.voidptr, types.voidptr)
+    steps = []
+    for name in ("mj_step1", "mj_step2"):
+        llvm.add_symbol(name, ctypes.cast(getattr(lib, name), ctypes.c_void_p).value)
+        steps.append(types.ExternalFunction(name, signature))
+    return steps[0], steps[1]
 
 
-_LIB = _mujoco_library()
-_mj_step1 = _LIB.mj_step1
-_mj_step2 = _LIB.mj_step2
-for _fn in (_mj_step1, _mj_step2):
-    _fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
-    _fn.restype = None
+_mj_step1, _mj_step2 = _register_mujoco_steps()
 
 # Columns of the per-muscle parameter table passed to the kernel.
 _SIGN, _R, _L0, _EPS_N, _COMPLIANCE, _V0 = range(6)
@@ -137,7 +140,7 @@ def _muscle_step(
         state[32] += dt * sp[_N] * R_AIR * sp[_TEMP] * (m_reg - drawn) / sp[_VSUP]
 
 
-@njit
+@njit(cache=True)
 def _control_period(
     model_ptr: int,
     data_ptr: int,

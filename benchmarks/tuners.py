@@ -1,0 +1,218 @@
+"""Is the optimizer worth it? BO against random search, CMA-ES and Optuna's TPE at the same budget.
+
+The Algorithm 1 setting (``alg:bo``) per DoF: the fast hitting trajectory on the default
+simulated arm, the DoF's seven parameters searched inside ``θ_lim``, the other DoFs on
+``θ_man`` (each DoF is an independent problem here, so every tuner faces the same four
+problems), the tuned DoF's weighted loss as objective. A rollout the safety monitor aborts
+counts as failed: it never becomes a best-so-far value, and tuners that need a number for it
+(CMA-ES, TPE) are given the worst finite loss seen so far, the rule BO uses.
+
+Tuners (the real libraries): this project's BO (``pamarm.learning.bo``), random search
+(uniform in the box), CMA-ES (``cma``, in the unit cube, ``sigma0 = 0.3``, default population,
+populations rolled out in parallel through :class:`~pamarm.control.batch.BatchRollout`) and
+TPE (``optuna.samplers.TPESampler``). Output: best-so-far curves per DoF (median and
+interquartile range over seeds), and how many trials each tuner needs to reach the median loss
+that random search reaches after the full budget.
+
+Target (issue 5): BO reaches random search's full-budget loss within 50 trials on every DoF,
+and its median at the full budget beats CMA-ES's and TPE's.
+
+    python benchmarks/tuners.py [--budget 200] [--seeds 5] [--dofs 0 1 2 3] [--out DIR] [--json] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import math
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import cma
+import numpy as np
+import optuna
+from tqdm import tqdm
+
+from pamarm.control.batch import BatchRollout
+from pamarm.control.params import load_control_config
+from pamarm.learning.bo import BayesianOptimizer
+from pamarm.learning.losses import losses, tuning_loss
+from pamarm.plots import DOF_LABELS, new_figure, save
+from pamarm.robot.sim import SimulatedArm
+
+TUNERS = ("bo", "random", "cma", "tpe")
+
+Evaluate = Callable[[np.ndarray, list[int]], list[float | None]]
+"""Losses of a batch of θ_i, (K, 7), rolled out with the given noise seeds; None = failed."""
+
+
+class Problem:
+    """One DoF's tuning problem: θ_i inside ``bounds`` (7, 2), other DoFs at ``θ_man``."""
+
+    def __init__(self, dof: int, batch: BatchRollout, theta_manual: np.ndarray, bounds: np.ndarray, weights):  # type: ignore[no-untyped-def]
+        self.dof, self.batch, self.theta_manual, self.bounds, self.weights = (
+            dof,
+            batch,
+            theta_manual,
+            bounds,
+            weights,
+        )
+
+    def evaluate(self, thetas: np.ndarray, seeds: list[int]) -> list[float | None]:
+        full = np.repeat(self.theta_manual[None], len(thetas), axis=0)
+        full[:, self.dof] = thetas
+        out: list[float | None] = []
+        for trace in self.batch.run(full, seeds):
+            if trace.aborted or trace.t.size == 0:
+                out.append(None)
+                continue
+            value = tuning_loss(losses(trace), self.dof, *self.weights)
+            out.append(value if math.isfinite(value) else None)
+        return out
+
+
+def _impute(values: list[float | None], seen: list[float]) -> list[float]:
+    worst = max(seen) if seen else 1.0
+    return [worst if v is None else v for v in values]
+
+
+def run_bo(problem: Problem, budget: int, seed: int) -> list[float | None]:
+    opt = BayesianOptimizer(problem.bounds, seed=seed)
+    ys: list[float | None] = []
+    for k in range(budget):
+        x = opt.ask()
+        (y,) = problem.evaluate(x[None], [seed * 10_000 + k])
+        opt.tell(x, y, failed=y is None)
+        ys.append(y)
+    return ys
+
+
+def run_random(problem: Problem, budget: int, seed: int) -> list[float | None]:
+    lo, hi = problem.bounds.T
+    xs = lo + np.random.default_rng(seed).uniform(size=(budget, lo.size)) * (hi - lo)
+    return problem.evaluate(xs, [seed * 10_000 + k for k in range(budget)])
+
+
+def run_cma(problem: Problem, budget: int, seed: int) -> list[float | None]:
+    lo, hi = problem.bounds.T
+    es = cma.CMAEvolutionStrategy(
+        np.full(lo.size, 0.5), 0.3, {"bounds": [0.0, 1.0], "seed": seed + 1, "verbose": -9}
+    )
+    ys: list[float | None] = []
+    seen: list[float] = []
+    while len(ys) < budget:
+        unit = np.array(es.ask())[: budget - len(ys)]
+        batch = problem.evaluate(
+            lo + unit * (hi - lo), [seed * 10_000 + len(ys) + k for k in range(len(unit))]
+        )
+        ys += batch
+        seen += [y for y in batch if y is not None]
+        if len(unit) == es.popsize:
+            es.tell(list(unit), _impute(batch, seen))
+    return ys
+
+
+def run_tpe(problem: Problem, budget: int, seed: int) -> list[float | None]:
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = optuna.create_study(sampler=optuna.samplers.TPESampler(seed=seed))
+    lo, hi = problem.bounds.T
+    ys: list[float | None] = []
+    seen: list[float] = []
+    for k in range(budget):
+        trial = study.ask()
+        x = np.array([trial.suggest_float(f"x{i}", lo[i], hi[i]) for i in range(lo.size)])
+        (y,) = problem.evaluate(x[None], [seed * 10_000 + k])
+        ys.append(y)
+        if y is not None:
+            seen.append(y)
+        study.tell(trial, _impute([y], seen)[0])
+    return ys
+
+
+RUNNERS = {"bo": run_bo, "random": run_random, "cma": run_cma, "tpe": run_tpe}
+
+
+def best_so_far(ys: list[float | None]) -> np.ndarray:
+    """(budget,) running minimum of the successful losses (inf before the first success)."""
+    return np.minimum.accumulate([np.inf if y is None else y for y in ys])
+
+
+def trials_to_reach(curve: np.ndarray, target: float) -> int | None:
+    """1-based number of trials after which ``curve`` is at or below ``target``, None if never."""
+    hit = np.flatnonzero(curve <= target)
+    return int(hit[0]) + 1 if hit.size else None
+
+
+def plot(curves: dict[str, np.ndarray], dofs: list[int], out: Path) -> Path:
+    fig, axes = new_figure(1, len(dofs), width=4 * len(dofs), height=3.8, squeeze=False)
+    for ax, dof in zip(axes[0], dofs, strict=True):
+        for name in TUNERS:
+            c = curves[name][:, dof]  # (seeds, budget)
+            x = np.arange(1, c.shape[1] + 1)
+            q25, q50, q75 = np.percentile(c, [25, 50, 75], axis=0)
+            ax.plot(x, q50, label=name)
+            ax.fill_between(x, q25, q75, alpha=0.2)
+        ax.set(xlabel="trial", ylabel="best loss so far", yscale="log", title=DOF_LABELS[dof])
+        ax.legend()
+    return save(fig, out, "tuners")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--budget", type=int, default=200, help="trials per tuner, seed and DoF")
+    parser.add_argument("--seeds", type=int, default=5, help="seeds per tuner")
+    parser.add_argument("--dofs", type=int, nargs="+", default=[0, 1, 2, 3], help="DoFs (0-based)")
+    parser.add_argument("--workers", type=int, default=None, help="rollout processes (default: every core)")
+    parser.add_argument("--out", type=Path, default=Path("results/benchmarks"), help="figure folder")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--quick", action="store_true", help="tiny run: 1 DoF, 2 seeds, budget 6")
+    args = parser.parse_args()
+    if args.quick:
+        args.budget, args.seeds, args.dofs = 6, 2, [3]
+    cfg = load_control_config()
+    lower, upper = cfg.bounds.arrays()
+    weights = (cfg.weights.w_pos, cfg.weights.w_vel, cfg.weights.w_act)
+    reference = cfg.hitting.reference()
+    curves = {name: np.full((args.seeds, 4, args.budget), np.nan) for name in TUNERS}
+    times = dict.fromkeys(TUNERS, 0.0)
+    with BatchRollout(functools.partial(SimulatedArm, None), reference, workers=args.workers) as batch:
+        jobs = [(name, dof, s) for dof in args.dofs for name in TUNERS for s in range(args.seeds)]
+        for name, dof, s in tqdm(jobs, desc="tuners", file=sys.stderr):
+            problem = Problem(dof, batch, cfg.manual.array(), np.stack([lower[dof], upper[dof]], 1), weights)
+            start = time.perf_counter()
+            curves[name][s, dof] = best_so_far(RUNNERS[name](problem, args.budget, s))
+            times[name] += time.perf_counter() - start
+    curves = {k: v.transpose(0, 2, 1) for k, v in curves.items()}  # (seeds, budget, 4)
+    table, medians = {}, {}
+    for dof in args.dofs:
+        target = float(np.median(curves["random"][:, -1, dof]))
+        medians[dof] = {name: float(np.median(curves[name][:, -1, dof])) for name in TUNERS}
+        table[dof] = {
+            name: trials_to_reach(np.median(curves[name][:, :, dof], axis=0), target) for name in TUNERS
+        }
+    verdict = {
+        "bo_reaches_random_within_50": all((table[d]["bo"] or math.inf) <= 50 for d in args.dofs),
+        "bo_beats_cma_and_tpe": all(
+            medians[d]["bo"] < min(medians[d]["cma"], medians[d]["tpe"]) for d in args.dofs
+        ),
+    }
+    result = {
+        "budget": args.budget,
+        "seeds": args.seeds,
+        "trials_to_reach_random_final": {DOF_LABELS[d]: table[d] for d in args.dofs},
+        "median_final_loss": {DOF_LABELS[d]: medians[d] for d in args.dofs},
+        "time_s": times,
+        **verdict,
+        "figure": str(plot({k: v.transpose(0, 2, 1) for k, v in curves.items()}, args.dofs, args.out)),
+    }
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(json.dumps(result, indent=1))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,376 @@
+"""Trial store of a tuning run: one SQLite database ``trials.sqlite`` per run directory.
+
+The database holds the run's configuration (JSON: everything that determines the trials, e.g.
+the control and arm configuration, the iteration budget, the seed, the optimizer settings), the
+seed, the code version (package version, git commit) and every trial of Algorithm 1
+(``alg:bo``). Each trial is committed in its own transaction before the next trial starts
+(rollback journal, ``synchronous = FULL``), so a run killed at any moment (SIGKILL included)
+keeps every trial that :meth:`TrialStore.add` returned from. Floats round-trip bit-exactly
+(SQLite REAL is IEEE float64; JSON lists use Python's shortest round-trip ``repr``).
+
+Rollout traces are saved beside the database as ``<name>.npz`` (:meth:`Trace.save`).
+
+Opening refuses, with a :class:`StoreError` and without changing anything: a directory with no
+database, a file that is not SQLite, a database without the tables or with another schema
+version; :meth:`TrialStore.check_compatible` refuses a configuration that differs from the
+stored one and names the differing keys.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib.metadata
+import json
+import os
+import sqlite3
+import subprocess
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pamarm.control.trace import Status, Trace
+from pamarm.learning.losses import Losses
+
+DB_NAME = "trials.sqlite"
+SCHEMA_VERSION = 1
+
+_SCHEMA = """
+CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE trials (
+    dof INTEGER NOT NULL,          -- tuned DoF, 0-based
+    iteration INTEGER NOT NULL,    -- 0-based iteration of that DoF's optimization
+    theta TEXT NOT NULL,           -- JSON (7,): the tuned DoF's parameters, THETA_NAMES order
+    l_pos REAL,                    -- the tuned DoF's L_pos (rad^2), L_vel ((rad/s)^2), L_act (1)
+    l_vel REAL,
+    l_act REAL,
+    pos TEXT NOT NULL,             -- JSON (4,): L_pos, L_vel, L_act of every DoF
+    vel TEXT NOT NULL,
+    act TEXT NOT NULL,
+    loss REAL,                     -- the scalar told to the optimizer; NULL: failed trial
+    status TEXT NOT NULL CHECK (status IN ('ok', 'aborted')),
+    reason TEXT NOT NULL,
+    robot_seed INTEGER NOT NULL,   -- seed of the robot's noise for this trial
+    wall_s REAL NOT NULL,          -- rollout + losses, s
+    ask_s REAL NOT NULL,           -- optimizer time to propose theta, s
+    PRIMARY KEY (dof, iteration)
+);
+"""
+_COLUMNS = (
+    "dof",
+    "iteration",
+    "theta",
+    "l_pos",
+    "l_vel",
+    "l_act",
+    "pos",
+    "vel",
+    "act",
+    "loss",
+    "status",
+    "reason",
+    "robot_seed",
+    "wall_s",
+    "ask_s",
+)
+
+
+class StoreError(ValueError):
+    """A run directory or its database was refused; the message says which and why."""
+
+
+@dataclass(frozen=True, eq=False)  # holds arrays: compare fields explicitly
+class Trial:
+    """One iteration of Algorithm 1 (``alg:bo``): a rollout with the tuned DoF's parameters ``theta``.
+
+    Attributes:
+        dof: tuned DoF, 0-based.
+        iteration: 0-based iteration within that DoF's optimization.
+        theta: (7,) the tuned DoF's parameters (``THETA_NAMES`` order).
+        losses: per-DoF ``L_pos`` (rad²), ``L_vel`` ((rad/s)²), ``L_act`` (1), (4,) each; NaN if
+            the rollout produced no sample.
+        loss: the scalar loss told to the optimizer, or None for a failed trial.
+        status: how the rollout ended.
+        reason: why it failed ("" if it did not).
+        robot_seed: seed of the robot's noise for this trial.
+        wall_s: time of the rollout and the losses, s.
+        ask_s: time the optimizer took to propose ``theta``, s.
+    """
+
+    dof: int
+    iteration: int
+    theta: np.ndarray
+    losses: Losses
+    loss: float | None
+    status: Status
+    reason: str
+    robot_seed: int
+    wall_s: float
+    ask_s: float
+
+    @property
+    def failed(self) -> bool:
+        """True when the trial gave no loss (aborted rollout or non-finite loss)."""
+        return self.loss is None
+
+    def same_outcome(self, other: Trial) -> bool:
+        """Bit-identical θ, losses, loss, status, reason and seed (timings ignored)."""
+        arrays = (
+            (self.theta, other.theta),
+            *zip(_loss_arrays(self.losses), _loss_arrays(other.losses), strict=True),
+        )
+        return (self.dof, self.iteration, self.loss, self.status, self.reason, self.robot_seed) == (
+            other.dof,
+            other.iteration,
+            other.loss,
+            other.status,
+            other.reason,
+            other.robot_seed,
+        ) and all(np.array_equal(a, b, equal_nan=True) for a, b in arrays)
+
+
+def _loss_arrays(losses: Losses) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return losses.pos, losses.vel, losses.act
+
+
+def _floats(values: np.ndarray) -> str:
+    return json.dumps([float(v) for v in np.asarray(values, dtype=float)])
+
+
+def _real(value: float | None) -> float | None:
+    """A float for a REAL column; NaN becomes NULL (as SQLite would store it)."""
+    return None if value is None or not np.isfinite(value) else float(value)
+
+
+def _to_row(trial: Trial) -> tuple[Any, ...]:
+    i = trial.dof
+    return (
+        trial.dof,
+        trial.iteration,
+        _floats(trial.theta),
+        _real(trial.losses.pos[i]),
+        _real(trial.losses.vel[i]),
+        _real(trial.losses.act[i]),
+        _floats(trial.losses.pos),
+        _floats(trial.losses.vel),
+        _floats(trial.losses.act),
+        trial.loss,
+        str(trial.status),
+        trial.reason,
+        trial.robot_seed,
+        trial.wall_s,
+        trial.ask_s,
+    )
+
+
+def _from_row(row: sqlite3.Row) -> Trial:
+    arrays = {name: np.array(json.loads(row[name]), dtype=float) for name in ("theta", "pos", "vel", "act")}
+    return Trial(
+        dof=row["dof"],
+        iteration=row["iteration"],
+        theta=arrays["theta"],
+        losses=Losses(pos=arrays["pos"], vel=arrays["vel"], act=arrays["act"]),
+        loss=row["loss"],
+        status=Status(row["status"]),
+        reason=row["reason"],
+        robot_seed=row["robot_seed"],
+        wall_s=row["wall_s"],
+        ask_s=row["ask_s"],
+    )
+
+
+def code_version() -> dict[str, Any]:
+    """``{"pamarm": version, "git_commit": sha or None, "git_dirty": bool or None}`` of the running code."""
+    try:
+        version = importlib.metadata.version("pamarm")
+    except importlib.metadata.PackageNotFoundError:
+        version = None
+    root = Path(__file__).resolve().parents[2]
+
+    def git(*args: str) -> str | None:
+        try:
+            out = subprocess.run(
+                ["git", "--no-optional-locks", *args], cwd=root, capture_output=True, text=True, timeout=10
+            )
+        except (OSError, subprocess.TimeoutExpired):
+            return None
+        return out.stdout.strip() if out.returncode == 0 else None
+
+    commit = git("rev-parse", "HEAD")
+    status = git("status", "--porcelain", "--untracked-files=no") if commit else None
+    return {"pamarm": version, "git_commit": commit, "git_dirty": None if status is None else bool(status)}
+
+
+def flatten(config: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested mappings as one level of dotted keys, e.g. ``{"arm.physics.timestep": 0.001}``."""
+    flat: dict[str, Any] = {}
+    for key, value in config.items():
+        name = f"{prefix}.{key}" if prefix else str(key)
+        if isinstance(value, Mapping):
+            flat |= flatten(value, name)
+        else:
+            flat[name] = value
+    return flat
+
+
+def config_differences(stored: Mapping[str, Any], requested: Mapping[str, Any]) -> list[str]:
+    """Dotted keys whose values differ (or exist on one side only), with both values, sorted."""
+    a, b = flatten(_json_roundtrip(stored)), flatten(_json_roundtrip(requested))
+    missing = object()
+    return [
+        f"{key}: stored {a.get(key, '<absent>')!r}, requested {b.get(key, '<absent>')!r}"
+        for key in sorted(set(a) | set(b))
+        if a.get(key, missing) != b.get(key, missing)
+    ]
+
+
+def _json_roundtrip(config: Mapping[str, Any]) -> Any:
+    """``config`` as it reads back from JSON (tuples become lists), so stored and new compare alike."""
+    return json.loads(json.dumps(config))
+
+
+class TrialStore:
+    """The trials of one run, in ``run_dir/trials.sqlite``; use :meth:`create` or :meth:`open`.
+
+    Attributes:
+        run_dir: the run directory.
+        config: the run's configuration (JSON-compatible dict).
+        seed: the run's seed.
+        code_version: the code version that created the run (see :func:`code_version`).
+    """
+
+    def __init__(self, run_dir: Path, connection: sqlite3.Connection) -> None:
+        self.run_dir = run_dir
+        self._db = connection
+        self._db.row_factory = sqlite3.Row
+        meta = dict(self._db.execute("SELECT key, value FROM meta").fetchall())
+        self.config: dict[str, Any] = json.loads(meta["config"])
+        self.seed: int = json.loads(meta["seed"])
+        self.code_version: dict[str, Any] = json.loads(meta["code_version"])
+
+    @classmethod
+    def create(cls, run_dir: str | Path, config: Mapping[str, Any], seed: int) -> TrialStore:
+        """Start a new run in ``run_dir`` (created if needed); refuses a directory that already holds a run.
+
+        The database is written under a temporary name and renamed into place, so a crash
+        during creation never leaves a half-made ``trials.sqlite``.
+        """
+        run_dir = Path(run_dir)
+        path = run_dir / DB_NAME
+        if path.exists():
+            raise StoreError(
+                f"{run_dir} already holds a run ({DB_NAME}); resume it or choose another directory"
+            )
+        run_dir.mkdir(parents=True, exist_ok=True)
+        tmp = run_dir / f"{DB_NAME}.tmp"
+        tmp.unlink(missing_ok=True)
+        meta = {
+            "schema_version": SCHEMA_VERSION,
+            "config": dict(config),
+            "seed": int(seed),
+            "code_version": code_version(),
+        }
+        with contextlib.closing(sqlite3.connect(tmp)) as db:
+            db.executescript(_SCHEMA)
+            with db:
+                db.executemany(
+                    "INSERT INTO meta VALUES (?, ?)", [(k, json.dumps(v)) for k, v in meta.items()]
+                )
+        os.replace(tmp, path)
+        return cls.open(run_dir)
+
+    @classmethod
+    def open(cls, run_dir: str | Path, read_only: bool = False) -> TrialStore:
+        """Open the run in ``run_dir``; refuses a non-run, a corrupt database or another schema version."""
+        run_dir = Path(run_dir)
+        path = run_dir / DB_NAME
+        if not run_dir.is_dir():
+            raise StoreError(f"run directory {run_dir} does not exist or is not a directory")
+        if not path.is_file():
+            raise StoreError(f"{run_dir} is not a tuning run: it has no {DB_NAME}")
+        mode = "ro" if read_only else "rw"
+        db = sqlite3.connect(f"{path.resolve().as_uri()}?mode={mode}", uri=True)
+        try:
+            _check_schema(db, path)
+            return cls(run_dir, db)
+        except BaseException:
+            db.close()
+            raise
+
+    def close(self) -> None:
+        self._db.close()
+
+    def __enter__(self) -> TrialStore:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def check_compatible(self, config: Mapping[str, Any]) -> None:
+        """Refuse (``StoreError``) a ``config`` that differs from the stored one, naming the keys."""
+        diffs = config_differences(self.config, config)
+        if diffs:
+            shown = "; ".join(diffs[:10]) + (f"; ... ({len(diffs) - 10} more)" if len(diffs) > 10 else "")
+            raise StoreError(
+                f"{self.run_dir}: the requested configuration differs from the stored run in "
+                f"{len(diffs)} key(s): {shown}"
+            )
+
+    def add(self, trial: Trial) -> None:
+        """Append ``trial`` and commit it (durable when this returns)."""
+        with self._db:
+            self._db.execute(
+                f"INSERT INTO trials ({', '.join(_COLUMNS)}) VALUES ({', '.join('?' * len(_COLUMNS))})",
+                _to_row(trial),
+            )
+
+    def trials(self) -> list[Trial]:
+        """All stored trials, ordered by DoF then iteration."""
+        rows = self._db.execute(f"SELECT {', '.join(_COLUMNS)} FROM trials ORDER BY dof, iteration")
+        return [_from_row(row) for row in rows]
+
+    def __len__(self) -> int:
+        return int(self._db.execute("SELECT COUNT(*) FROM trials").fetchone()[0])
+
+    def trace_path(self, name: str) -> Path:
+        """Where the trace called ``name`` lives: ``run_dir/<name>.npz``."""
+        return self.run_dir / f"{name}.npz"
+
+    def save_trace(self, name: str, trace: Trace) -> Path:
+        """Save ``trace`` beside the database as ``<name>.npz`` and return the path."""
+        path = self.trace_path(name)
+        trace.save(path)
+        return path
+
+    def load_trace(self, name: str) -> Trace:
+        """The trace saved as ``name``."""
+        path = self.trace_path(name)
+        if not path.is_file():
+            raise StoreError(f"{self.run_dir} has no trace {path.name}")
+        return Trace.load(path)
+
+
+def _check_schema(db: sqlite3.Connection, path: Path) -> None:
+    """Raise ``StoreError`` unless ``db`` is a trial store of :data:`SCHEMA_VERSION`."""
+    try:
+        tables = {name for (name,) in db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+    except sqlite3.DatabaseError as err:
+        raise StoreError(f"{path} is not a readable SQLite database ({err})") from err
+    missing = sorted({"meta", "trials"} - tables)
+    if missing:
+        raise StoreError(f"{path} is not a trial store: missing table(s) {missing}")
+    try:
+        meta = dict(db.execute("SELECT key, value FROM meta").fetchall())
+        version = json.loads(meta["schema_version"])
+        for key in ("config", "seed", "code_version"):
+            json.loads(meta[key])
+    except (sqlite3.DatabaseError, KeyError, json.JSONDecodeError) as err:
+        raise StoreError(f"{path}: the meta table is incomplete or corrupt ({err!r})") from err
+    if version != SCHEMA_VERSION:
+        raise StoreError(f"{path}: schema version {version!r}, this code reads version {SCHEMA_VERSION}")
+    columns = {row[1] for row in db.execute("PRAGMA table_info(trials)")}
+    absent = [c for c in _COLUMNS if c not in columns]
+    if absent:
+        raise StoreError(f"{path}: the trials table lacks column(s) {absent}")

@@ -1,0 +1,365 @@
+"""Algorithm 1 (``alg:bo``): Bayesian-optimization tuning of ``θ_i`` one DoF at a time.
+
+For each DoF ``i = 0 .. 3`` in turn a fresh :class:`~pamarm.learning.bo.BayesianOptimizer`
+searches the DoF's seven parameters ``θ_i = [kp, kd, ki, kpos, kvel, kacc, p0]`` inside
+``θ_lim[i]``; DoFs not tuned yet run ``θ_man``, DoFs already tuned their ``θ_opt``. Every
+iteration rolls out the hitting trajectory on a robot, computes ``L_pos``, ``L_vel``, ``L_act``
+per DoF (``eq:lp``, ``eq:lv``, ``eq:la``) and the scalar ``L = Σ_k w_k L_k``, stores the trial,
+tells the optimizer and asks for the next ``θ_i``. ``θ_opt[i]`` is the best observed ``θ_i``
+(the paper's line ``θ_opt ← θ_i`` keeps the last one; the best is what one would deploy).
+
+Decisions:
+
+* **Which errors enter L.** Only the tuned DoF's own weighted losses, by default
+  (:func:`~pamarm.learning.losses.tuning_loss` with ``include=None``); the other DoFs run fixed
+  parameters and would add a near-constant offset. ``TuningProblem.include`` sums other DoFs
+  too. Every DoF's components are stored either way, so a run can be rescored later.
+* **Initial θ_i** (line ``θ_i ← uniformrand()``): the optimizer's first design point, point 0 of
+  a scrambled Sobol sequence seeded per DoF; its random digital shift makes it uniform on
+  ``θ_lim[i]``. The rest of the initial design follows the same sequence.
+* **Failed trials.** A trial fails when the safety monitor aborts its rollout or its loss is not
+  finite. It is stored (partial-run losses included, ``loss`` NULL) and told to the optimizer
+  as failed (the optimizer imputes the worst finite loss); it is never a best trial. A DoF
+  whose every trial failed keeps ``θ_man``.
+* **Seeds.** Every random stream is a pure function of the run seed: the optimizer of DoF
+  ``i`` gets ``derived_seed(seed, OPTIMIZER_STREAM, i)``, the robot of trial ``(i, k)`` is
+  built fresh by ``robot_factory(derived_seed(seed, TRIAL_STREAM, i, k))``, the final
+  evaluation rollouts use ``derived_seed(seed, EVALUATION_STREAM)``. Nothing reads global RNG
+  state, so a resumed run repeats an uninterrupted one bit for bit.
+* **Resume.** Given a store with trials, each DoF's optimizer is rebuilt by telling it its
+  stored trials in order (the optimizer's next ask is a pure function of seed and history),
+  completed DoFs give ``θ_opt`` from their best stored trial, and the loop continues at the
+  first missing trial. The stored trials must be a prefix of the run's order.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from tqdm import tqdm
+
+from pamarm.control.controller import N_THETA, PIDFF, THETA_NAMES, check_theta
+from pamarm.control.rollout import SafetyMonitor, rollout
+from pamarm.control.trace import Status, Trace
+from pamarm.control.trajectories import Reference
+from pamarm.learning.losses import Losses, losses, tuning_loss
+from pamarm.learning.store import StoreError, Trial, TrialStore
+from pamarm.robot.interface import N_DOF, Robot
+
+if TYPE_CHECKING:
+    from pamarm.learning.bo import BayesianOptimizer
+
+RobotFactory = Callable[[int], Robot]
+"""Returns the robot for one rollout given that rollout's noise seed: a simulator builds a fresh
+arm with that seed; a real-arm driver returns its one connection (and ignores the seed)."""
+
+OPTIMIZER_STREAM, TRIAL_STREAM, EVALUATION_STREAM = 0, 1, 2
+"""Stream tags of :func:`derived_seed`."""
+
+Weights = tuple[float, float, float]
+"""``(w_pos, w_vel, w_act)`` of the scalarised loss (``alg:bo``)."""
+
+
+def derived_seed(seed: int, *key: int) -> int:
+    """A 31-bit seed that is a pure function of the run ``seed`` and the integers ``key``."""
+    return int(np.random.SeedSequence([seed, *key]).generate_state(1)[0] >> 1)
+
+
+def check_weights(w_pos: float, w_vel: float, w_act: float) -> Weights:
+    """The weights as floats; each must be finite and >= 0, and not all zero (``ValueError`` otherwise)."""
+    values = {"w_pos": w_pos, "w_vel": w_vel, "w_act": w_act}
+    for name, value in values.items():
+        if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0.0):
+            raise ValueError(f"{name} must be a finite weight in [0, inf), got {value!r}")
+    if all(value == 0.0 for value in values.values()):
+        raise ValueError(f"the weights must not all be zero, got {values}")
+    return float(w_pos), float(w_vel), float(w_act)
+
+
+@dataclass(frozen=True, eq=False)  # holds arrays: compare fields explicitly
+class TuningProblem:
+    """The inputs of Algorithm 1 (``alg:bo``).
+
+    Attributes:
+        reference: the trajectory ``τ_des`` (the fast hitting motion), at the robot's ``dt``.
+        theta_manual: (4, 7) ``θ_man``, columns :data:`~pamarm.control.controller.THETA_NAMES`.
+        lower, upper: (4, 7) ``θ_lim``, lower < upper everywhere.
+        weights: ``(w_pos, w_vel, w_act)``.
+        iterations: ``N_it``, iterations per DoF, >= 1.
+        seed: run seed, >= 0; every random stream derives from it (module docstring).
+        include: DoFs whose weighted losses enter ``L``; None = the tuned DoF only.
+        monitor: the rollouts' safety monitor; None uses ``SafetyMonitor()``'s defaults.
+        optimizer_options: keyword arguments of :class:`BayesianOptimizer` beyond bounds and seed.
+    """
+
+    reference: Reference
+    theta_manual: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    weights: Weights
+    iterations: int
+    seed: int
+    include: tuple[int, ...] | None = None
+    monitor: SafetyMonitor | None = None
+    optimizer_options: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "theta_manual", check_theta(self.theta_manual))
+        for name in ("lower", "upper"):
+            value = np.array(getattr(self, name), dtype=float)
+            if value.shape != (N_DOF, N_THETA):
+                raise ValueError(f"{name} must have shape ({N_DOF}, {N_THETA}), got {value.shape}")
+            object.__setattr__(self, name, value)
+        bad = np.argwhere(~(self.lower < self.upper))
+        if bad.size:
+            i, j = bad[0]
+            raise ValueError(
+                f"θ_lim must have lower < upper; DoF {i} {THETA_NAMES[j]}: "
+                f"[{self.lower[i, j]}, {self.upper[i, j]}]"
+            )
+        object.__setattr__(self, "weights", check_weights(*self.weights))
+        if not (isinstance(self.iterations, int) and self.iterations >= 1):
+            raise ValueError(f"iterations must be an integer >= 1, got {self.iterations!r}")
+        if not (isinstance(self.seed, int) and self.seed >= 0):
+            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+        if self.include is not None and not (
+            self.include and all(isinstance(i, int) and 0 <= i < N_DOF for i in self.include)
+        ):
+            raise ValueError(f"include must list DoF indices in [0, {N_DOF - 1}], got {self.include!r}")
+
+    def bounds(self, dof: int) -> np.ndarray:
+        """``θ_lim[dof]`` as (7, 2) ``[lower, upper]`` rows."""
+        return np.stack([self.lower[dof], self.upper[dof]], axis=1)
+
+    def optimizer(self, dof: int) -> BayesianOptimizer:
+        """A fresh optimizer for DoF ``dof`` with its derived seed."""
+        from pamarm.learning.bo import BayesianOptimizer  # torch is imported only where BO runs
+
+        seed = derived_seed(self.seed, OPTIMIZER_STREAM, dof)
+        return BayesianOptimizer(self.bounds(dof), seed=seed, **self.optimizer_options)
+
+    def robot_seed(self, dof: int, iteration: int) -> int:
+        """Noise seed of the robot of trial ``(dof, iteration)``."""
+        return derived_seed(self.seed, TRIAL_STREAM, dof, iteration)
+
+    @property
+    def evaluation_seed(self) -> int:
+        """Noise seed of the final rollouts of ``θ_man`` and ``θ_opt``."""
+        return derived_seed(self.seed, EVALUATION_STREAM)
+
+
+@dataclass(frozen=True, eq=False)  # holds arrays: compare fields explicitly
+class TuningResult:
+    """What Algorithm 1 returns, plus what it saw.
+
+    Attributes:
+        theta_opt: (4, 7) ``θ_opt``: each DoF's best trial (``θ_man`` where none succeeded).
+        best_loss: (4,) the best trial's scalar loss per DoF, NaN where none succeeded.
+        best_iteration: (4,) 0-based iteration of the best trial per DoF, -1 where none.
+        best_losses: per DoF ``i``, entry ``i`` of the best trial's ``L_pos``, ``L_vel``, ``L_act``,
+            (4,) each (NaN where none).
+        min_trace: (4, N_it) the smallest loss observed up to each iteration (NaN before the first
+            successful trial), ``fig:mintrace``.
+        iterations: ``N_it``.
+        trials: every trial, by DoF then iteration.
+        resumed: how many of ``trials`` were loaded from the store rather than run now.
+    """
+
+    theta_opt: np.ndarray
+    best_loss: np.ndarray
+    best_iteration: np.ndarray
+    best_losses: Losses
+    min_trace: np.ndarray
+    iterations: int
+    trials: tuple[Trial, ...]
+    resumed: int = 0
+
+
+def scalar_loss(
+    per_dof: Losses, status: Status, dof: int, weights: Weights, include: Sequence[int] | None
+) -> float | None:
+    """``L`` of a trial tuning ``dof``, or None if it failed (aborted, or ``L`` not finite)."""
+    if status is Status.ABORTED:
+        return None
+    value = tuning_loss(per_dof, dof, *weights, include=include)
+    return value if math.isfinite(value) else None
+
+
+def reweighted(trials: Sequence[Trial], weights: Weights, include: Sequence[int] | None) -> list[Trial]:
+    """``trials`` with every loss recomputed from the stored components under ``weights``."""
+    w = check_weights(*weights)
+    return [dataclasses.replace(t, loss=scalar_loss(t.losses, t.status, t.dof, w, include)) for t in trials]
+
+
+def best_trial(trials: Sequence[Trial]) -> Trial | None:
+    """The trial with the smallest loss (the first on ties), None if every one failed."""
+    ok = [t for t in trials if not t.failed]
+    return min(ok, key=lambda t: t.loss) if ok else None  # type: ignore[arg-type, return-value]
+
+
+def min_trace(trials: Sequence[Trial], iterations: int) -> np.ndarray:
+    """(iterations,) running minimum of one DoF's ``trials``' loss; NaN before a success and where not run."""
+    values = np.full(iterations, np.inf)
+    ran = np.zeros(iterations, dtype=bool)
+    for t in trials:
+        values[t.iteration] = np.inf if t.failed else t.loss
+        ran[t.iteration] = True
+    running = np.minimum.accumulate(values)
+    running[np.isinf(running) | ~ran] = np.nan
+    return running
+
+
+def summarize(
+    trials: Sequence[Trial], theta_manual: np.ndarray, iterations: int, resumed: int = 0
+) -> TuningResult:
+    """The :class:`TuningResult` of ``trials`` (by their stored ``loss``)."""
+    theta_opt = check_theta(theta_manual).copy()
+    best_loss = np.full(N_DOF, np.nan)
+    best_iteration = np.full(N_DOF, -1)
+    parts = np.full((3, N_DOF), np.nan)
+    traces = np.full((N_DOF, iterations), np.nan)
+    for dof in range(N_DOF):
+        own = [t for t in trials if t.dof == dof]
+        traces[dof] = min_trace(own, iterations)
+        best = best_trial(own)
+        if best is None:
+            continue
+        theta_opt[dof] = best.theta
+        best_loss[dof], best_iteration[dof] = best.loss, best.iteration
+        parts[:, dof] = best.losses.pos[dof], best.losses.vel[dof], best.losses.act[dof]
+    return TuningResult(
+        theta_opt=theta_opt,
+        best_loss=best_loss,
+        best_iteration=best_iteration,
+        best_losses=Losses(*parts),
+        min_trace=traces,
+        iterations=iterations,
+        trials=tuple(trials),
+        resumed=resumed,
+    )
+
+
+def rollout_theta(robot_factory: RobotFactory, problem: TuningProblem, theta: np.ndarray, seed: int) -> Trace:
+    """Track ``problem.reference`` with parameters ``theta`` (4, 7) on ``robot_factory(seed)``."""
+    robot = robot_factory(seed)
+    controller = PIDFF(theta, problem.reference.dt)
+    return rollout(robot, controller, problem.reference, monitor=problem.monitor)
+
+
+def _trace_losses(trace: Trace) -> Losses:
+    """Per-DoF losses of ``trace``; NaN when the rollout was aborted before its first sample."""
+    if trace.t.shape[0] == 0:
+        return Losses(*(np.full(N_DOF, np.nan),) * 3)
+    return losses(trace)
+
+
+def run_trial(
+    robot_factory: RobotFactory,
+    problem: TuningProblem,
+    theta: np.ndarray,
+    dof: int,
+    iteration: int,
+    ask_s: float = 0.0,
+) -> Trial:
+    """One iteration of ``alg:bo``: roll out ``theta`` (4, 7), score it for ``dof``, return the trial."""
+    start = time.perf_counter()
+    seed = problem.robot_seed(dof, iteration)
+    trace = rollout_theta(robot_factory, problem, theta, seed)
+    per_dof = _trace_losses(trace)
+    loss = scalar_loss(per_dof, trace.status, dof, problem.weights, problem.include)
+    reason = trace.reason or ("" if loss is not None else "non-finite loss")
+    return Trial(
+        dof=dof,
+        iteration=iteration,
+        theta=np.array(theta[dof], dtype=float),
+        losses=per_dof,
+        loss=loss,
+        status=trace.status,
+        reason=reason,
+        robot_seed=seed,
+        wall_s=time.perf_counter() - start,
+        ask_s=ask_s,
+    )
+
+
+def _tell(optimizer: BayesianOptimizer, trial: Trial) -> None:
+    if trial.failed:
+        optimizer.tell(trial.theta, None, failed=True)
+    else:
+        optimizer.tell(trial.theta, trial.loss)
+
+
+def _check_prefix(trials: Sequence[Trial], problem: TuningProblem) -> None:
+    """Refuse stored ``trials`` that are not the first ``len(trials)`` of this problem's order."""
+    n = problem.iterations
+    for k, t in enumerate(trials):
+        expected = (k // n, k % n)
+        if k >= N_DOF * n or (t.dof, t.iteration) != expected:
+            raise StoreError(
+                f"stored trial #{k} is (DoF {t.dof}, iteration {t.iteration}), expected "
+                f"(DoF {expected[0]}, iteration {expected[1]}): the trials are not a prefix of this run"
+            )
+        if t.robot_seed != problem.robot_seed(t.dof, t.iteration):
+            raise StoreError(
+                f"stored trial (DoF {t.dof}, iteration {t.iteration}) used robot seed {t.robot_seed}, "
+                f"this code derives {problem.robot_seed(t.dof, t.iteration)}: the seeding scheme differs"
+            )
+
+
+def tune(
+    robot_factory: RobotFactory,
+    problem: TuningProblem,
+    store: TrialStore | None = None,
+    progress: bool = False,
+) -> TuningResult:
+    """Run (or resume) Algorithm 1 (``alg:bo``) on ``problem``.
+
+    Args:
+        robot_factory: the robot of each rollout, given the rollout's noise seed.
+        problem: Algorithm 1's inputs.
+        store: where every trial is committed before the next starts; its stored trials are
+            resumed (module docstring). None keeps the trials in memory only.
+        progress: show a tqdm bar on stderr (DoF, iteration, best loss so far).
+    """
+    done = store.trials() if store is not None else []
+    _check_prefix(done, problem)
+    trials = list(done)
+    theta = problem.theta_manual.copy()
+    n = problem.iterations
+    bar = tqdm(
+        total=N_DOF * n, initial=len(done), desc="alg:bo", unit="trial", file=sys.stderr, disable=not progress
+    )
+    with bar:
+        for dof in range(N_DOF):
+            optimizer = problem.optimizer(dof)
+            own = [t for t in trials if t.dof == dof]
+            for t in own:
+                _tell(optimizer, t)
+            for iteration in range(len(own), n):
+                start = time.perf_counter()
+                x = optimizer.ask()
+                ask_s = time.perf_counter() - start
+                candidate = theta.copy()
+                candidate[dof] = x
+                trial = run_trial(robot_factory, problem, candidate, dof, iteration, ask_s)
+                if store is not None:
+                    store.add(trial)
+                _tell(optimizer, trial)
+                trials.append(trial)
+                own.append(trial)
+                best = best_trial(own)
+                bar.set_postfix_str(
+                    f"DoF{dof + 1} it {iteration + 1}/{n} best {'-' if best is None else f'{best.loss:.4g}'}"
+                )
+                bar.update()
+            best = best_trial(own)
+            if best is not None:
+                theta[dof] = best.theta
+    return summarize(trials, problem.theta_manual, n, resumed=len(done))

@@ -1,0 +1,363 @@
+"""Algorithm 1 (alg:bo): order, parameters, seeds, failed trials, resume (also after SIGKILL), reweight."""
+
+import dataclasses
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from toy_robot import ScriptedArm, ToyArm
+
+import pamarm.learning.tuning as tuning
+from pamarm.control.params import load_control_config
+from pamarm.control.trace import Status
+from pamarm.control.trajectories import sine
+from pamarm.experiments.reweight import reweight
+from pamarm.experiments.tuning import make_problem, run_config, run_tuning, sim_factory, tenfold_iteration
+from pamarm.learning.bo import BayesianOptimizer
+from pamarm.learning.losses import Losses, rmse_deg
+from pamarm.learning.store import DB_NAME, StoreError, Trial, TrialStore
+from pamarm.learning.tuning import (
+    TuningProblem,
+    check_weights,
+    derived_seed,
+    min_trace,
+    reweighted,
+    rollout_theta,
+    summarize,
+    tune,
+)
+from pamarm.robot.arm_config import load_arm_config
+
+REPO = Path(__file__).resolve().parents[1]
+CONTROL = load_control_config()
+SHORT = sine(1.0, np.deg2rad([20.0, 30.0, 40.0, 30.0]), np.zeros(4), 1.0, 0.01)
+"""A 1 s reference, so that the toy-robot tests run in seconds (the SIGKILL test uses the real one)."""
+CHEAP_BO = {"raw_samples": 32, "local_samples": 16, "num_restarts": 1, "acq_maxiter": 10}
+
+
+def toy_problem(iterations: int = 2, seed: int = 3, **kwargs) -> TuningProblem:
+    lower, upper = CONTROL.bounds.arrays()
+    w = CONTROL.weights
+    return TuningProblem(
+        reference=SHORT,
+        theta_manual=CONTROL.manual.array(),
+        lower=lower,
+        upper=upper,
+        weights=(w.w_pos, w.w_vel, w.w_act),
+        iterations=iterations,
+        seed=seed,
+        **kwargs,
+    )
+
+
+def toy_factory(seed: int) -> ToyArm:
+    return ToyArm()
+
+
+def outcomes_equal(a: list[Trial] | tuple[Trial, ...], b: list[Trial] | tuple[Trial, ...]) -> bool:
+    return len(a) == len(b) and all(x.same_outcome(y) for x, y in zip(a, b, strict=True))
+
+
+def test_algorithm_1_runs_the_dofs_in_turn_with_manual_then_optimized_parameters(monkeypatch) -> None:
+    used: list[np.ndarray] = []
+    real_rollout = tuning.rollout
+
+    def spy(robot, controller, reference, **kwargs):
+        used.append(controller.theta.copy())
+        return real_rollout(robot, controller, reference, **kwargs)
+
+    monkeypatch.setattr(tuning, "rollout", spy)
+    problem = toy_problem(iterations=3)
+    result = tune(toy_factory, problem)
+
+    assert [(t.dof, t.iteration) for t in result.trials] == [(d, k) for d in range(4) for k in range(3)]
+    for trial, theta in zip(result.trials, used, strict=True):
+        d = trial.dof
+        np.testing.assert_array_equal(theta[d], trial.theta)
+        np.testing.assert_array_equal(theta[:d], result.theta_opt[:d])  # already tuned: θ_opt
+        np.testing.assert_array_equal(theta[d + 1 :], problem.theta_manual[d + 1 :])  # not yet: θ_man
+        assert np.all(trial.theta >= problem.lower[d]) and np.all(trial.theta <= problem.upper[d])
+        assert trial.robot_seed == derived_seed(3, tuning.TRIAL_STREAM, d, trial.iteration)
+        assert trial.loss == pytest.approx(
+            trial.losses.pos[d] + 0.01 * trial.losses.vel[d] + 0.01 * trial.losses.act[d]
+        )
+    for d in range(4):
+        own = [t for t in result.trials if t.dof == d]
+        best = min(own, key=lambda t: t.loss)
+        np.testing.assert_array_equal(result.theta_opt[d], best.theta)
+        assert result.best_loss[d] == best.loss and result.best_iteration[d] == best.iteration
+        assert result.best_losses.pos[d] == best.losses.pos[d]
+        np.testing.assert_array_equal(result.min_trace[d], np.minimum.accumulate([t.loss for t in own]))
+    # The first θ_i of each DoF is the optimizer's first (uniform random) design point.
+    for d in range(4):
+        np.testing.assert_array_equal(result.trials[3 * d].theta, problem.optimizer(d).ask())
+
+
+def test_same_seed_gives_identical_trials_and_another_seed_does_not() -> None:
+    a, b = tune(toy_factory, toy_problem(seed=5)), tune(toy_factory, toy_problem(seed=5))
+    assert outcomes_equal(a.trials, b.trials)
+    c = tune(toy_factory, toy_problem(seed=6))
+    assert not np.array_equal(a.trials[0].theta, c.trials[0].theta)
+
+
+class CrashError(RuntimeError):
+    pass
+
+
+def crashing_factory(after: int):
+    calls = {"n": 0}
+
+    def build(seed: int) -> ToyArm:
+        if calls["n"] == after:
+            raise CrashError(f"crash before trial {after}")
+        calls["n"] += 1
+        return ToyArm()
+
+    return build
+
+
+def test_an_interrupted_run_resumes_to_the_uninterrupted_result(tmp_path: Path) -> None:
+    """With n_initial < iterations the GP is fitted, so the rebuilt optimizers are exercised too."""
+    problem = toy_problem(iterations=3, seed=9, optimizer_options={"n_initial": 2, **CHEAP_BO})
+    with TrialStore.create(tmp_path / "whole", {}, seed=9) as store:
+        reference = tune(toy_factory, problem, store)
+    # k = 5: DoF2 in its design, its next ask a GP ask on a rebuilt optimizer; k = 12: everything done.
+    with TrialStore.create(tmp_path / "crashed", {}, seed=9) as store, pytest.raises(CrashError):
+        tune(crashing_factory(5), problem, store)
+    for run, k in (("crashed", 5), ("whole", 12)):
+        with TrialStore.open(tmp_path / run) as store:
+            kept = store.trials()
+            assert len(kept) == k
+            resumed = tune(toy_factory, problem, store)
+        assert resumed.resumed == k
+        assert outcomes_equal(resumed.trials, reference.trials)
+        kept_times = [t.wall_s for t in kept]
+        assert kept_times == [t.wall_s for t in resumed.trials[:k]]  # kept, not rerun
+        np.testing.assert_array_equal(resumed.theta_opt, reference.theta_opt)
+        np.testing.assert_array_equal(resumed.min_trace, reference.min_trace)
+
+
+def test_resume_refuses_stored_trials_that_are_not_a_prefix(tmp_path: Path) -> None:
+    problem = toy_problem(iterations=2)
+    trial = tuning.run_trial(toy_factory, problem, problem.theta_manual, dof=1, iteration=0)
+    with TrialStore.create(tmp_path, {}, seed=3) as store:
+        store.add(trial)
+        with pytest.raises(StoreError, match=r"stored trial #0 is \(DoF 1, iteration 0\), expected \(DoF 0"):
+            tune(toy_factory, problem, store)
+
+
+def test_aborted_trials_are_stored_and_told_as_failed(tmp_path: Path, monkeypatch) -> None:
+    told: list[tuple[float | None, bool]] = []
+    real_tell = BayesianOptimizer.tell
+
+    def spy(self, x, y, failed=False):
+        told.append((y, failed))
+        real_tell(self, x, y, failed=failed)
+
+    monkeypatch.setattr(BayesianOptimizer, "tell", spy)
+    beyond = ScriptedArm(lambda t: (np.full(4, np.deg2rad(84.0)), np.zeros(4)))  # past the safety margin
+    calls = {"n": 0}
+
+    def every_other(seed: int):
+        calls["n"] += 1
+        return beyond if calls["n"] % 2 else ToyArm()
+
+    problem = toy_problem(iterations=2)
+    with TrialStore.create(tmp_path, {}, seed=3) as store:
+        result = tune(every_other, problem, store)
+        stored = store.trials()
+    assert [t.failed for t in stored] == [True, False] * 4
+    assert [f for _, f in told] == [True, False] * 4 and all(y is None for y, f in told if f)
+    failed = stored[0]
+    assert failed.status is Status.ABORTED and "beyond the safety margin" in failed.reason
+    assert np.isnan(failed.losses.pos).all()  # aborted at its first observation: no sample
+    for d in range(4):
+        np.testing.assert_array_equal(result.theta_opt[d], stored[2 * d + 1].theta)
+    assert np.isnan(result.min_trace[:, 0]).all() and np.isfinite(result.min_trace[:, 1]).all()
+
+    everything_fails = tune(lambda seed: beyond, problem)
+    np.testing.assert_array_equal(everything_fails.theta_opt, problem.theta_manual)  # θ_man kept
+    assert np.isnan(everything_fails.best_loss).all() and (everything_fails.best_iteration == -1).all()
+
+
+@pytest.mark.parametrize(
+    ("weights", "message"),
+    [
+        ((-1.0, 0.0, 0.0), r"w_pos must be a finite weight in \[0, inf\), got -1.0"),
+        ((1.0, float("nan"), 0.0), "w_vel must be a finite weight"),
+        ((1.0, 0.0, float("inf")), "w_act must be a finite weight"),
+        ((0.0, 0.0, 0.0), "must not all be zero"),
+    ],
+)
+def test_weights_are_validated(weights, message) -> None:
+    with pytest.raises(ValueError, match=message):
+        check_weights(*weights)
+
+
+def test_problem_is_validated() -> None:
+    with pytest.raises(ValueError, match="iterations must be an integer >= 1, got 0"):
+        toy_problem(iterations=0)
+    lower, upper = CONTROL.bounds.arrays()
+    upper[2, 5] = lower[2, 5]
+    with pytest.raises(ValueError, match=r"DoF 2 kacc: \[0.0, 0.0\]"):
+        dataclasses.replace(toy_problem(), upper=upper)
+    with pytest.raises(ValueError, match="include must list DoF indices"):
+        toy_problem(include=(4,))
+
+
+def hand_trial(dof: int, iteration: int, pos: float, vel: float, failed: bool = False) -> Trial:
+    per_dof = Losses(pos=np.full(4, pos), vel=np.full(4, vel), act=np.zeros(4))
+    return Trial(
+        dof=dof,
+        iteration=iteration,
+        theta=np.full(7, 0.1 * iteration),
+        losses=per_dof,
+        loss=None if failed else pos + 0.01 * vel,
+        status=Status.ABORTED if failed else Status.OK,
+        reason="aborted" if failed else "",
+        robot_seed=0,
+        wall_s=0.0,
+        ask_s=0.0,
+    )
+
+
+def test_reweighting_recomputes_losses_from_the_components() -> None:
+    # Stored weights (1, 0.01, 0.01): losses 2.0, 1.51 and a failed trial -> iteration 1 is best.
+    trials = [
+        hand_trial(0, 0, 1.0, 100.0),
+        hand_trial(0, 1, 1.5, 1.0),
+        hand_trial(0, 2, 0.1, 0.1, failed=True),
+    ]
+    manual = CONTROL.manual.array()
+    stored = summarize(trials, manual, 3)
+    assert stored.best_iteration[0] == 1 and stored.best_loss[0] == 1.51
+    same = summarize(reweighted(trials, (1.0, 0.01, 0.01), None), manual, 3)
+    assert [t.loss for t in same.trials] == [t.loss for t in trials]
+    by_position = summarize(reweighted(trials, (1.0, 0.0, 0.0), None), manual, 3)
+    assert by_position.best_iteration[0] == 0 and by_position.best_loss[0] == 1.0
+    assert by_position.trials[2].failed  # failed trials stay failed
+
+
+def test_min_trace_and_tenfold_iteration() -> None:
+    trials = [hand_trial(0, 0, 5.0, 0.0, failed=True), hand_trial(0, 1, 4.0, 0.0), hand_trial(0, 2, 8.0, 0.0)]
+    trials.append(hand_trial(0, 3, 0.3, 0.0))
+    trace = min_trace(trials, 5)
+    np.testing.assert_array_equal(trace[:4], [np.nan, 4.0, 4.0, 0.3])
+    assert np.isnan(trace[4])  # not run yet
+    assert tenfold_iteration(trace) == 3
+    assert tenfold_iteration(np.array([4.0, 3.0, 0.5])) is None
+    assert tenfold_iteration(np.full(3, np.nan)) is None
+
+
+def test_reweight_command_reports_the_best_trials_under_new_weights(tmp_path: Path) -> None:
+    from pamarm.config import to_dict
+
+    config = {"control": {"weights": to_dict(CONTROL.weights), "manual": to_dict(CONTROL.manual)}}
+    config |= {"iterations": 2, "include": None}
+    with TrialStore.create(tmp_path, config, seed=0) as store:
+        for d in range(4):
+            store.add(hand_trial(d, 0, 1.0, 100.0))
+            store.add(hand_trial(d, 1, 1.5, 1.0, failed=d == 3))
+    out = reweight(tmp_path)
+    assert out["best_iteration"] == [1, 1, 1, 0] and out["best_changed"] == [False] * 4
+    out = reweight(tmp_path, w_vel=0.0)
+    assert out["best_iteration"] == [0, 0, 0, 0]
+    assert out["best_changed"] == [True, True, True, False]
+    assert out["best_loss"] == [1.0] * 4 and out["weights"] == {"w_pos": 1.0, "w_vel": 0.0, "w_act": 0.01}
+    assert (
+        out["best_theta"][0] == [0.0] * 7 and out["n_trials"] == [2] * 4 and out["n_failed"] == [0, 0, 0, 1]
+    )
+    with pytest.raises(ValueError, match="w_act must be a finite weight"):
+        reweight(tmp_path, w_act=-0.5)
+    (tmp_path / "elsewhere").mkdir()
+    with pytest.raises(StoreError, match="not a tuning run"):
+        reweight(tmp_path / "elsewhere")
+
+
+def test_tune_command_refuses_to_overwrite_or_resume_what_it_should_not(tmp_path: Path) -> None:
+    TrialStore.create(tmp_path / "run", run_config(CONTROL, load_arm_config(), 3, 0), seed=0).close()
+    before = (tmp_path / "run" / DB_NAME).read_bytes()
+    with pytest.raises(StoreError, match="already holds a run"):
+        run_tuning(tmp_path / "run", iterations=3, progress=False)
+    with pytest.raises(StoreError, match="not a tuning run"):
+        run_tuning(resume=tmp_path, progress=False)
+    with pytest.raises(
+        StoreError, match=r"differs from the stored run in 1 key\(s\): iterations: stored 3, req"
+    ):
+        run_tuning(resume=tmp_path / "run", iterations=4, progress=False)
+    with pytest.raises(
+        StoreError, match=r"in 1 key\(s\): arm.physics.joint_limit_deg: stored 85.0, requested 80"
+    ):
+        arm = load_arm_config()
+        physics = dataclasses.replace(arm.physics, joint_limit_deg=80.0)
+        run_tuning(resume=tmp_path / "run", arm=dataclasses.replace(arm, physics=physics), progress=False)
+    assert (tmp_path / "run" / DB_NAME).read_bytes() == before
+    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == [DB_NAME]
+
+
+def count_trials(db: Path) -> int:
+    if not db.exists():
+        return 0
+    try:
+        with sqlite3.connect(f"{db.as_uri()}?mode=ro", uri=True) as con:
+            return int(con.execute("SELECT COUNT(*) FROM trials").fetchone()[0])
+    except sqlite3.OperationalError:  # locked while the run commits
+        return 0
+
+
+def kill_after(proc: subprocess.Popen, db: Path, k: int, report: dict) -> None:
+    """Poll ``db`` until it holds >= ``k`` trials, then SIGKILL ``proc``; say in ``report`` what happened."""
+    deadline = time.monotonic() + 120.0
+    while count_trials(db) < k:
+        if proc.poll() is not None or time.monotonic() > deadline:
+            report["error"] = "the run ended before it was killed" if proc.poll() is not None else "timeout"
+            return
+        time.sleep(0.005)
+    os.kill(proc.pid, signal.SIGKILL)
+
+
+def test_sigkilled_run_loses_no_committed_trial_and_resumes_to_the_uninterrupted_run(tmp_path: Path) -> None:
+    """`pamarm tune` on the simulated arm, SIGKILLed after >= 3 trials, resumed = an uninterrupted run."""
+    killed = tmp_path / "killed"
+    command = [sys.executable, "-m", "pamarm.cli", "tune", "--iterations", "3", "--seed", "11"]
+    proc = subprocess.Popen(
+        [*command, "--out", str(killed)], cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    report: dict[str, str] = {}
+    killer = threading.Thread(target=kill_after, args=(proc, killed / DB_NAME, 3, report))
+    killer.start()
+    try:  # meanwhile, the uninterrupted run (in memory) with the same seed
+        arm = load_arm_config()
+        problem = make_problem(CONTROL, arm, iterations=3, seed=11)
+        reference = tune(sim_factory(arm), problem)
+    finally:
+        killer.join()
+        proc.wait()
+    assert not report, report
+    assert proc.returncode == -signal.SIGKILL
+    with TrialStore.open(killed) as store:
+        kept = store.trials()
+    assert 3 <= len(kept) < 12
+
+    resumed = run_tuning(resume=killed, progress=False)
+    with TrialStore.open(killed) as store:
+        after = store.trials()
+    assert len(after) == 12 and resumed["resumed_trials"] == len(kept)
+    assert outcomes_equal(after[: len(kept)], kept)
+    assert all(
+        x.wall_s == y.wall_s for x, y in zip(kept, after, strict=False)
+    )  # kept as they were, not rerun
+    assert outcomes_equal(after, reference.trials)
+    assert resumed["theta_opt"] == reference.theta_opt.tolist()
+    assert resumed["best_loss"] == reference.best_loss.tolist()
+    optimized = rollout_theta(sim_factory(arm), problem, reference.theta_opt, problem.evaluation_seed)
+    assert resumed["rmse_optimized_deg"] == rmse_deg(optimized).tolist()
+    for name in ("mintrace.png", "botrack.png", "pareto.png", "perfcomp.md", "trace_optimized.npz"):
+        assert (killed / name).is_file()

@@ -63,7 +63,7 @@ def test_equal_pressures_hold_the_joint_near_neutral() -> None:
 def test_static_angle_rises_with_the_pressure_difference_and_shows_hysteresis() -> None:
     arm = SimulatedArm()
     for dof in range(4):
-        s = sweep(arm, dof, branch_s=6.0)
+        s = sweep(arm, dof, branch_s=15.0)
         assert s.monotonic
         assert s.hysteresis_deg > 0.5
         assert np.degrees(s.q.max() - s.q.min()) > 90.0

@@ -23,6 +23,7 @@ from pamarm.control.trace import Trace
 from pamarm.control.trajectories import Reference
 from pamarm.robot.interface import Robot
 
+
 class _Worker:
     """One robot and what every rollout on it shares."""
 

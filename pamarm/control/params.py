@@ -49,29 +49,74 @@ class _ThetaTable:
         return np.array([getattr(self, name) for name in THETA_NAMES], dtype=float).T
 
 
-_MAN = "initial hand-set values for a plant where u = ±1 spans the joint range; to be hand-tuned on the sim"
+_MAN = "hand-tuned on the default simulated arm by the procedure in ManualTheta's docstring"
+_SLOW_PID = "hand-tuned on the default simulated arm by the procedure in SlowTrackingTheta's docstring"
 
 
 @dataclass(frozen=True)
 class ManualTheta(_ThetaTable):
-    """θ_man (``alg:bo``): hand-tuned parameters for the hitting trajectory, per DoF."""
+    """θ_man (``alg:bo``): hand-tuned parameters for the hitting trajectory, per DoF.
 
-    kp: tuple[float, ...] = _theta("kp", 2.0, _MAN)
-    kd: tuple[float, ...] = _theta("kd", 0.05, _MAN)
-    ki: tuple[float, ...] = _theta("ki", 1.0, _MAN)
-    kpos: tuple[float, ...] = _theta("kpos", 0.6, _MAN + " (about 1/q_range)")
-    kvel: tuple[float, ...] = _theta("kvel", 0.05, _MAN + " (about kpos * pressure lag)")
-    kacc: tuple[float, ...] = _theta("kacc", 0.0, _MAN)
+    Tuned as an expert would in about two hours on the robot (some 200 runs of the 5 s hitting
+    trajectory on the default simulated arm, noise seed 0, no optimizer), reading each DoF's
+    RMSE and its ringing after the return (std of the error after 4.5 s); "per DoF" steps
+    change one DoF while the others keep their current values:
+
+    1. ``p0`` from a coarse look at 0.3 / 0.5 / 0.7 with the initial gains: 0.5 on every DoF
+       (RMSE 2.4, 8.0, 7.2, 2.9 deg against 3.6, 9.4, 14.4, 9.0 at 0.3, where DoF2-4 go slack,
+       and 3.9, 9.0, 12.5, 6.3 at 0.7; 0.5 is also the full authority ``c`` of ``eq:dpcorr``).
+    2. ``kpos`` = 1 / static gain: ``u = ±0.5`` held for 3 s from rest at ``p0 = 0.5`` moves the
+       joints by 1.31, 1.07, 1.25, 1.04 rad per unit ``u`` -> 0.77, 0.93, 0.80, 0.97.
+    3. ``kvel`` = kpos x lag: with ``kpos`` alone, ``q`` trails ``q_des`` by 0.20, 0.18, 0.16,
+       0.12 s (best time shift around the hit) -> 0.15, 0.17, 0.13, 0.12.
+    4. ``kp`` per DoF, raised from 0.5 until the arm rang after the hit (onset near 3, 1, 8,
+       10) and halved: 1.5, 0.5, 4, 5.
+    5. ``kd`` per DoF over 0-0.3: 0.05, 0.2, 0.05, 0.05 (more made DoF1, 3, 4 chatter; DoF2
+       needs the damping). With it DoF2 rings only from ``kp`` = 2: halved, ``kp_2`` = 1.
+    6. ``ki`` over 0-10 changes little in a 5 s trajectory: 2 everywhere, for the holds.
+    7. ``kacc`` over 0 / 0.002 / 0.005: 0.005 on DoF1-3, 0.001 on DoF4 (0.005 hurt DoF4).
+    8. Second ``kp`` pass with everything in: DoF3 best at 2 (at 4 it now rang at rest).
+    9. After the plant's dry friction was made hard (it no longer lets joints creep), a third
+       pass on DoF1 and DoF4 (some 20 runs): ``kp`` 3 and ``kvel`` 0.2 on DoF1 (RMSE 1.97 ->
+       1.43), ``kp`` 8 and ``kvel`` 0.18 on DoF4 (0.56 -> 0.24).
+
+    Result on the default arm: RMSE 1.43, 4.50, 4.28, 0.24 deg.
+    Every value lies inside θ_lim (``[bounds]``).
+    """
+
+    kp: tuple[float, ...] = _theta("kp", (3.0, 1.0, 2.0, 8.0), _MAN)
+    kd: tuple[float, ...] = _theta("kd", (0.05, 0.2, 0.05, 0.05), _MAN)
+    ki: tuple[float, ...] = _theta("ki", 2.0, _MAN)
+    kpos: tuple[float, ...] = _theta("kpos", (0.77, 0.93, 0.8, 0.97), _MAN + " (1 / static gain u -> q)")
+    kvel: tuple[float, ...] = _theta("kvel", (0.2, 0.17, 0.13, 0.18), _MAN + " (kpos x lag)")
+    kacc: tuple[float, ...] = _theta("kacc", (0.005, 0.005, 0.005, 0.001), _MAN)
     p0: tuple[float, ...] = _theta("p0", 0.5, _MAN + " (mid co-contraction, full authority)")
 
 
 @dataclass(frozen=True)
 class SlowTrackingTheta(_ThetaTable):
-    """PID of the slow-tracking experiment (``ssec:pidtracking``): feedback only, ``p0 = 0``, ``eq:dp``."""
+    """PID of the slow-tracking experiment (``ssec:pidtracking``): feedback only, ``p0 = 0``, ``eq:dp``.
 
-    kp: tuple[float, ...] = _theta("kp", 2.0, _MAN)
-    kd: tuple[float, ...] = _theta("kd", 0.05, _MAN)
-    ki: tuple[float, ...] = _theta("ki", 1.0, _MAN)
+    At ``p0 = 0`` every muscle of DoF2-4 is slack at its minimum pressure, so ``u`` must cross
+    a dead band (about 0.4-0.55) before a muscle pulls, and DoF2 and DoF3 switch the muscle that
+    holds them against gravity when they pass zero. Tuned by hand on the slow references (all
+    DoFs at once, each DoF read on its own; some 250 gain sets, mostly on 10 s versions of the
+    0.1 Hz sine and the ramp; default arm, seed 0):
+
+    1. P only, ``kp`` 2-20: DoF1 oscillates from 6, DoF4 is best near 6-8, DoF2 and DoF3 fall
+       into large bang-bang limit cycles from 3-4.
+    2. A coarse grid ``kp`` 0.5-6 x ``kd`` 0.02-0.3 x ``ki`` 0-10: ``kd`` tames DoF2, a large
+       ``ki`` carries ``u`` across the dead band; DoF1 (2, 0.05, 10), DoF4 (4, 0.05, 10).
+    3. DoF2 and DoF3 one at a time: ``kd_3`` above 0.05 shakes DoF2 (they are coupled), so DoF3
+       gets a small ``kd`` and a large ``ki``; holding DoF2 at +20 deg it rings from
+       ``kp`` = 1.8, but lower gains lag badly where gravity changes sides, so
+       DoF2 (1.8, 0.12, 6) and DoF3 (2, 0.04, 9), where neighbours give the same to 0.1 deg.
+    4. Checked with noise seeds 1 and 2 (same RMSE to 0.2 deg).
+    """
+
+    kp: tuple[float, ...] = _theta("kp", (2.0, 1.8, 2.0, 4.0), _SLOW_PID)
+    kd: tuple[float, ...] = _theta("kd", (0.05, 0.12, 0.04, 0.05), _SLOW_PID)
+    ki: tuple[float, ...] = _theta("ki", (10.0, 6.0, 9.0, 10.0), _SLOW_PID)
     kpos: tuple[float, ...] = _theta("kpos", 0.0, "ssec:pidtracking uses eq:compfb only")
     kvel: tuple[float, ...] = _theta("kvel", 0.0, "ssec:pidtracking uses eq:compfb only")
     kacc: tuple[float, ...] = _theta("kacc", 0.0, "ssec:pidtracking uses eq:compfb only")
@@ -212,7 +257,7 @@ class SlowTrackingConfig:
     )
     sine_duration: float = param(20.0, unit="s", lo=0.01, source="choice: one period of the 0.05 Hz sine")
     sine_amplitude_deg: tuple[float, ...] = param(
-        (30.0, 25.0, 30.0, 30.0), unit="deg", lo=0.0, hi=60.0, source=_SLOW, length=4
+        (30.0, 30.0, 30.0, 30.0), unit="deg", lo=0.0, hi=60.0, source=_SLOW, length=4
     )
     sine_offset_deg: tuple[float, ...] = param(
         (0.0, 0.0, 0.0, 0.0), unit="deg", lo=-30.0, hi=30.0, source=_SLOW, length=4
@@ -225,7 +270,7 @@ class SlowTrackingConfig:
     )
     ramp_periods: int = param(1, unit="1", lo=1, source="choice: one trapezoid period per run")
     ramp_amplitude_deg: tuple[float, ...] = param(
-        (30.0, 25.0, 30.0), unit="deg", lo=0.0, hi=60.0, source=_SLOW + " (plateaus of DoF1-3)", length=3
+        (30.0, 30.0, 30.0), unit="deg", lo=0.0, hi=60.0, source=_SLOW + " (plateaus of DoF1-3)", length=3
     )
     ramp_truncation: float = param(
         0.5, unit="1", lo=0.01, hi=1.0, source="choice: plateau at half the triangle peak"

@@ -112,7 +112,11 @@ def plot(sweeps: list[Sweep], out_dir):  # type: ignore[no-untyped-def]
         half = s.d.size // 2
         ax.plot(s.d[:half], np.degrees(s.q[:half]), label="rising")
         ax.plot(s.d[half:], np.degrees(s.q[half:]), label="falling")
-        ax.set(xlabel="pressure difference d", ylabel="angle [deg]", title=f"{DOF_LABELS[j]}: {s.hysteresis_deg:.1f}°")
+        ax.set(
+            xlabel="pressure difference d",
+            ylabel="angle [deg]",
+            title=f"{DOF_LABELS[j]}: {s.hysteresis_deg:.1f}°",
+        )
         ax.legend()
     return save(fig, out_dir, "static_hysteresis")
 

@@ -13,7 +13,11 @@
   <compiler angle="degree" autolimits="true"/>
   <option timestep="0.001" integrator="implicitfast" gravity="0 0 -9.81"/>
   <default>
-    <joint type="hinge" range="-85 85" limited="true"/>
+    <!-- Dry friction (frictionloss, set per step from the cable tensions) made nearly hard: a
+         stiff, almost fully impeding constraint so that a torque below the friction holds the
+         joint instead of letting it creep, as MuJoCo's default soft friction would. -->
+    <joint type="hinge" range="-85 85" limited="true" solreffriction="0.002 1"
+           solimpfriction="0.99 0.999 0.001"/>
     <geom contype="0" conaffinity="0" rgba="0.75 0.75 0.78 1"/>
   </default>
   <worldbody>

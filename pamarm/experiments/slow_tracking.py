@@ -1,0 +1,139 @@
+"""Tracking of slow references with the hand-tuned PID (paper ``ssec:pidtracking``, ``fig:tracking``).
+
+All four DoFs track together: sines (0.05 and 0.1 Hz, ``fig:tracking`` a, b) and truncated
+ramps with a DoF4 rectangle (20 s and 10 s, c, d), with the slow-tracking PID of
+``configs/control.toml`` (``[slow_tracking.pid]``: feedback ``eq:compfb`` only, no feedforward)
+and minimal co-contraction: the ``symmetric`` map (``eq:dp``) at ``p0 = 0``, the paper's
+"``p0 = 0``" (see :func:`pamarm.control.cocontraction.symmetric`).
+
+Result layout: ``cases`` maps each case name (``sine_0.05Hz``, ``sine_0.1Hz``, ``ramp_20s``,
+``ramp_10s``) to its ``rmse_deg`` (4), ``max_error_deg`` (4), ``duration_s`` and ``status``;
+the top-level ``rmse_deg`` and ``max_error_deg`` (4 each) are the worst over the cases run,
+per DoF (for a single case, that case's values), and ``worst_case`` names the case that set
+each DoF's RMSE.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+from pamarm.config import validate
+from pamarm.control.cocontraction import symmetric
+from pamarm.control.controller import PIDFF
+from pamarm.control.params import SlowTrackingConfig, load_control_config
+from pamarm.control.rollout import SafetyMonitor, rollout
+from pamarm.control.trace import Trace
+from pamarm.control.trajectories import Reference
+from pamarm.experiments.common import add_common, make_arm
+from pamarm.learning.losses import max_error_deg, rmse_deg
+from pamarm.plots import DOF_LABELS, new_figure, save
+from pamarm.robot.interface import Robot
+
+KINDS = ("sine", "ramp")
+
+
+def select_references(
+    cfg: SlowTrackingConfig,
+    kind: str | None = None,
+    frequency: float | None = None,
+    duration: float | None = None,
+) -> dict[str, Reference]:
+    """The cases to run, keyed as :meth:`SlowTrackingConfig.references`, rad.
+
+    ``kind`` None runs the paper's four cases; ``"sine"`` the configured sines, or only
+    ``frequency`` (Hz); ``"ramp"`` the configured ramps, or only one of ``duration`` s.
+    ``duration`` (s) sets a sine's length too. Raises ``ValueError`` for an option that does
+    not apply (``frequency`` with ramps, either without ``kind``) or is out of range.
+    """
+    if kind is None:
+        if frequency is not None or duration is not None:
+            raise ValueError("--frequency and --duration need --reference sine or ramp")
+        return cfg.references()
+    if kind not in KINDS:
+        raise ValueError(f"reference must be one of {KINDS}, got {kind!r}")
+    changes: dict[str, object] = {}
+    if kind == "ramp":
+        if frequency is not None:
+            raise ValueError("--frequency applies to --reference sine only")
+        if duration is not None:
+            changes["ramp_durations"] = (duration,)
+    else:
+        if frequency is not None:
+            changes["sine_frequencies"] = (frequency,)
+        if duration is not None:
+            changes["sine_duration"] = duration
+    chosen = dataclasses.replace(cfg, **changes)
+    validate(chosen, "slow_tracking")
+    return {name: ref for name, ref in chosen.references().items() if name.startswith(kind + "_")}
+
+
+def track(robot: Robot, reference: Reference, theta: np.ndarray, monitor: SafetyMonitor) -> Trace:
+    """One slow-tracking rollout: PID ``theta`` (4, 7) under ``eq:dp`` (``symmetric``) on ``robot``."""
+    return rollout(robot, PIDFF(theta, reference.dt), reference, symmetric, monitor)
+
+
+def summarise(traces: dict[str, Trace]) -> dict:
+    """Per-case and worst-case figures (deg) of the traces, in the layout of the module docstring."""
+    if not traces:
+        raise ValueError("no tracking case to summarise")
+    cases = {
+        name: {
+            "rmse_deg": rmse_deg(tr),
+            "max_error_deg": max_error_deg(tr),
+            "duration_s": float(tr.t[-1]),
+            "status": str(tr.status),
+            "reason": tr.reason,
+        }
+        for name, tr in traces.items()
+    }
+    names = list(cases)
+    rmse = np.array([cases[n]["rmse_deg"] for n in names])
+    max_err = np.array([cases[n]["max_error_deg"] for n in names])
+    return {
+        "cases": cases,
+        "rmse_deg": rmse.max(axis=0),
+        "max_error_deg": max_err.max(axis=0),
+        "worst_case": [names[i] for i in rmse.argmax(axis=0)],
+    }
+
+
+def plot(traces: dict[str, Trace], out_dir: str | Path) -> Path:
+    """``fig:tracking``: desired vs measured angle, one row per case, one panel per DoF."""
+    n = len(traces)
+    fig, axes = new_figure(n, 4, width=16, height=3.0 * n, squeeze=False)
+    for row, (name, tr) in zip(axes, traces.items(), strict=True):
+        rmse = rmse_deg(tr)
+        for i, ax in enumerate(row):
+            ax.plot(tr.t, np.rad2deg(tr.q_des[:, i]), "k--", lw=1.0, label=r"$q^{des}$")
+            ax.plot(tr.t, np.rad2deg(tr.q[:, i]), lw=1.0, label="$q$")
+            ax.set(title=f"{name}: {DOF_LABELS[i]} (RMSE {rmse[i]:.2f}°)", xlabel="t [s]", ylabel="deg")
+        row[0].legend(loc="upper right")
+    fig.suptitle("Slow tracking with the hand-tuned PID, p0 = 0 (paper fig:tracking)")
+    return save(fig, out_dir, "tracking")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_common(parser, "results/tracking")
+    parser.add_argument(
+        "--reference", choices=KINDS, default=None, help="sine or ramp only (default: all four paper cases)"
+    )
+    parser.add_argument("--frequency", type=float, default=None, help="one sine at this frequency, Hz")
+    parser.add_argument(
+        "--duration", type=float, default=None, help="length of the sine(s), or one ramp of this length, s"
+    )
+    parser.add_argument(
+        "--control-config", type=Path, default=None, help="control TOML (default configs/control.toml)"
+    )
+
+
+def run(args: argparse.Namespace) -> dict:
+    control = load_control_config(args.control_config)
+    cfg = control.slow_tracking
+    refs = select_references(cfg, args.reference, args.frequency, args.duration)
+    arm, theta = make_arm(args), cfg.pid.array()
+    traces = {name: track(arm, ref, theta, control.safety.monitor()) for name, ref in refs.items()}
+    return {**summarise(traces), "figure": plot(traces, args.out)}

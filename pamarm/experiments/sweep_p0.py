@@ -1,0 +1,131 @@
+"""Hitting-motion tracking error against the co-contraction ``p0`` (paper ``eq:dpcorr``, ``fig:pareto``).
+
+The fast hitting trajectory (``[hitting]`` of ``configs/control.toml``) is tracked with the
+manual parameters θ_man (``[manual]``) under the adapted map ``eq:dpcorr``, with ``p0`` of all
+four DoFs set together to each value of a grid in [0.05, 0.95] (default 19 points); every
+other parameter stays θ_man's. Per DoF, the grid point of least RMSE is reported, and whether
+it is interior (not at either end of the grid).
+
+What shapes the curve (DESIGN.md, "Transmission"): at low ``p0`` the minimum pressures leave
+DoF2-4's muscles slack, so a pressure change first takes up slack (up to ``p0`` = 0.15 those
+joints do not follow at all; without slack, ``nonideal.tendon_slack = false``, their RMSE
+at 0.2 falls from 17, 30, 18 to 10, 15, 5 deg). Towards high ``p0`` the pairs stiffen and the
+authority ``c`` of ``eq:dpcorr`` shrinks (it does towards both ends); the capstan friction,
+which grows with the tendon tension, adds little on this arm (without it,
+``nonideal.bowden_friction = false``, the RMSE at 0.8-0.95 drops by at most about 10 %).
+
+Result: ``p0`` (G,), ``rmse_deg`` (G lists of 4), ``status`` (G), ``argmin_p0`` (4),
+``interior`` (4 bools), ``n_interior``; aborted rollouts (none with θ_man) do not count for
+the argmin.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pamarm.control.cocontraction import adapted
+from pamarm.control.controller import P0, PIDFF
+from pamarm.control.params import load_control_config
+from pamarm.control.rollout import SafetyMonitor, rollout
+from pamarm.control.trace import Status
+from pamarm.control.trajectories import Reference
+from pamarm.experiments.common import add_common, make_arm
+from pamarm.learning.losses import rmse_deg
+from pamarm.plots import DOF_LABELS, new_figure, save
+from pamarm.robot.interface import Robot
+
+P0_RANGE = (0.05, 0.95)
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """RMSE per grid point: ``p0`` (G,), ``rmse_deg`` (G, 4) deg, ``status`` (G,) of each rollout."""
+
+    p0: np.ndarray
+    rmse_deg: np.ndarray
+    status: list[Status]
+
+    @property
+    def argmin(self) -> np.ndarray:
+        """(4,) grid index of least RMSE per DoF, over the rollouts that ran to the end."""
+        ok = np.array([s is Status.OK for s in self.status])
+        if not ok.any():
+            raise ValueError("every rollout of the sweep was aborted")
+        return np.where(ok[:, None], self.rmse_deg, np.inf).argmin(axis=0)
+
+    @property
+    def interior(self) -> np.ndarray:
+        """(4,) bool, True where the argmin is neither end of the grid."""
+        return (self.argmin > 0) & (self.argmin < self.p0.size - 1)
+
+    def summary(self) -> dict:
+        """The JSON figures of the sweep (module docstring)."""
+        return {
+            "p0": self.p0,
+            "rmse_deg": self.rmse_deg,
+            "status": [str(s) for s in self.status],
+            "argmin_p0": self.p0[self.argmin],
+            "interior": self.interior,
+            "n_interior": int(self.interior.sum()),
+        }
+
+
+def grid(points: int) -> np.ndarray:
+    """``points`` equally spaced ``p0`` values over :data:`P0_RANGE`, (points,)."""
+    if points < 3:
+        raise ValueError(f"the p0 grid needs at least 3 points to have an interior, got {points}")
+    return np.round(np.linspace(*P0_RANGE, points), 12)
+
+
+def sweep(
+    robot: Robot, theta: np.ndarray, reference: Reference, p0_grid: np.ndarray, monitor: SafetyMonitor
+) -> Sweep:
+    """Track ``reference`` with ``theta`` (4, 7) under ``eq:dpcorr``, all DoFs' ``p0`` at each grid value."""
+    rmse, status = [], []
+    for p0 in p0_grid:
+        th = np.array(theta, dtype=float)
+        th[:, P0] = p0
+        trace = rollout(robot, PIDFF(th, reference.dt), reference, adapted, monitor)
+        rmse.append(rmse_deg(trace))
+        status.append(trace.status)
+    return Sweep(p0=np.asarray(p0_grid, dtype=float), rmse_deg=np.array(rmse), status=status)
+
+
+def plot(s: Sweep, out_dir: str | Path) -> Path:
+    """RMSE against ``p0``, one line per DoF, its minimum marked."""
+    fig, ax = new_figure(width=7, height=4.5)
+    for i in range(s.rmse_deg.shape[1]):
+        (line,) = ax.plot(s.p0, s.rmse_deg[:, i], "o-", ms=3, label=DOF_LABELS[i])
+        k = s.argmin[i]
+        ax.plot(s.p0[k], s.rmse_deg[k, i], "*", ms=12, color=line.get_color())
+    ax.set(
+        xlabel="co-contraction $p_0$ (eq:dpcorr)",
+        ylabel="RMSE [deg]",
+        title="Hitting trajectory with θ_man: RMSE vs $p_0$ (★ minimum)",
+    )
+    ax.legend()
+    return save(fig, out_dir, "sweep_p0")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_common(parser, "results/sweep_p0")
+    parser.add_argument("--points", type=int, default=19, help="grid points over [0.05, 0.95] (default 19)")
+    parser.add_argument(
+        "--control-config", type=Path, default=None, help="control TOML (default configs/control.toml)"
+    )
+
+
+def run(args: argparse.Namespace) -> dict:
+    control = load_control_config(args.control_config)
+    s = sweep(
+        make_arm(args),
+        control.manual.array(),
+        control.hitting.reference(),
+        grid(args.points),
+        control.safety.monitor(),
+    )
+    return {**s.summary(), "figure": plot(s, args.out)}

@@ -129,7 +129,9 @@ def truncated_ramp(
     per_period = round(period / dt)
     if abs(per_period * dt - period) > 1e-9 * period:
         raise ValueError(f"the period duration / periods = {period} s must be a multiple of dt = {dt} s")
-    phase = (np.arange(t.size) % per_period) / per_period
+    k = np.arange(t.size)
+    # The last sample closes the last period (phase 1) rather than opening a new one.
+    phase = np.where(k == t.size - 1, 1.0, (k % per_period) / per_period)
     # Unit triangle: 0 -> 1 in the first quarter, 1 -> -1 in the middle half, -1 -> 0 in the last quarter.
     tri = np.where(phase < 0.25, 4.0 * phase, np.where(phase < 0.75, 2.0 - 4.0 * phase, 4.0 * phase - 4.0))
     slope = np.where((phase < 0.25) | (phase >= 0.75), 4.0, -4.0) / period

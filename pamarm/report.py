@@ -3,7 +3,8 @@
 Runs, in order, the step response, the ballistic experiment, the static behaviour, slow
 tracking, the co-contraction sweep and Algorithm 1 (with Pareto analysis), each into its own
 sub-folder, and writes ``report.md``: the figures, each measured number beside the paper's,
-the choices made where the paper is silent, and where the time went.
+the choices made where the paper is silent, and where the time went. Run again on the same
+folder, it resumes the tuning run it finds there (an interrupted reproduce loses no trial).
 """
 
 from __future__ import annotations
@@ -16,6 +17,8 @@ from pathlib import Path
 from typing import Any
 
 from pamarm import cli
+from pamarm.control.params import load_control_config
+from pamarm.control.trajectories import peak_rates_deg
 from pamarm.experiments.tuning import run_tuning
 
 PAPER = {
@@ -46,7 +49,7 @@ CHOICES = """\
 - **Sign convention.** The controller uses `e = q_des - q` so that positive gains stabilise
   (the paper's `q̃ = q - q_des` with negated gains).
 - **Hitting trajectory.** No amplitudes are published; ours is in `configs/control.toml`
-  (peak reference speeds printed below).
+  (its peak reference speeds are in the tuning section).
 - **Manual parameters** were tuned by hand by the procedure documented in `configs/control.toml`.
 """
 
@@ -58,9 +61,9 @@ def _run_command(command: str, out: Path, *extra: str) -> dict[str, Any]:
 
 
 def _fmt(x: Any, digits: int = 2) -> str:
-    if isinstance(x, bool) or x is None:
+    if isinstance(x, bool | int) or x is None:
         return str(x)
-    if isinstance(x, float | int):
+    if isinstance(x, float):
         return f"{x:.{digits}f}"
     if isinstance(x, list | tuple):
         return ", ".join(_fmt(v, digits) for v in x)
@@ -117,6 +120,7 @@ def write_report(out: Path, results: dict[str, dict[str, Any]], times: dict[str,
         for j in range(4)
     ]
     figures = tu["files"]
+    hit_speed, hit_accel = peak_rates_deg(load_control_config().hitting.reference())
     lines = [
         "# pamarm: the paper's experiments on the simulated arm",
         "",
@@ -167,6 +171,12 @@ def write_report(out: Path, results: dict[str, dict[str, Any]], times: dict[str,
         "## Bayesian optimization, Algorithm 1 (tab:perfcomp, fig:mintrace, fig:botrack, fig:pareto)",
         "",
         f"{tu['iterations']} iterations per DoF; run directory `{tu['run_dir']}`.",
+        "",
+        *_table(
+            ["hitting reference", *(f"DoF{j + 1}" for j in range(4))],
+            [["peak speed [deg/s]", *hit_speed], ["peak acceleration [deg/s²]", *hit_accel]],
+            0,
+        ),
         "",
         *_table(
             [
@@ -223,8 +233,12 @@ def run(args: argparse.Namespace) -> dict:
             ("sweep_p0", "sweep-p0"),
         )
     }
+    tune_dir = out / "tune"
+    resume = tune_dir if (tune_dir / "trials.sqlite").exists() else None  # an interrupted reproduce
     results["tune"] = _timed(
-        times, "tune", lambda: run_tuning(out / "tune", iterations=args.iterations, seed=args.seed)
+        times,
+        "tune",
+        lambda: run_tuning(tune_dir, iterations=args.iterations, seed=args.seed, resume=resume),
     )
     report = write_report(out, results, times)
     return {"report": report, "time_s": times, "total_s": sum(times.values())}

@@ -182,10 +182,11 @@ class LossWeights:
 
     w_pos: float = param(1.0, unit="1", lo=0.0, source="choice: position loss as the unit")
     w_vel: float = param(
-        0.01,
+        0.001,
         unit="s^2",
         lo=0.0,
-        source="choice: a 10 rad/s velocity error weighs like a 1 rad position error",
+        source="choice: balances L_pos and L_vel at the manual parameters on the hitting motion "
+        "(there L_vel / L_pos is 300-3000 s^-2)",
     )
     w_act: float = param(0.01, unit="rad^2", lo=0.0, source="choice: eq:la merely regularises (ssec:botrack)")
 

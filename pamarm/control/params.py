@@ -147,10 +147,10 @@ class UpperTheta(_ThetaTable):
 
     kp: tuple[float, ...] = _theta("kp", 10.0, _LIM)
     kd: tuple[float, ...] = _theta("kd", 0.5, _LIM)
-    ki: tuple[float, ...] = _theta("ki", 10.0, _LIM)
-    kpos: tuple[float, ...] = _theta("kpos", 1.0, _LIM)
-    kvel: tuple[float, ...] = _theta("kvel", 0.2, _LIM)
-    kacc: tuple[float, ...] = _theta("kacc", 0.01, _LIM)
+    ki: tuple[float, ...] = _theta("ki", 30.0, _LIM)
+    kpos: tuple[float, ...] = _theta("kpos", 1.5, _LIM)
+    kvel: tuple[float, ...] = _theta("kvel", 0.4, _LIM)
+    kacc: tuple[float, ...] = _theta("kacc", 0.02, _LIM)
     p0: tuple[float, ...] = _theta("p0", 1.0, "eq:dpcorr: p0 in [0, 1]")
 
 
@@ -188,7 +188,7 @@ class LossWeights:
         source="choice: balances L_pos and L_vel at the manual parameters on the hitting motion "
         "(there L_vel / L_pos is 300-3000 s^-2)",
     )
-    w_act: float = param(0.01, unit="rad^2", lo=0.0, source="choice: eq:la merely regularises (ssec:botrack)")
+    w_act: float = param(0.001, unit="rad^2", lo=0.0, source="choice: eq:la merely regularises (ssec:botrack)")
 
 
 _HIT = "choice: the paper gives phases (fig:botrack, fig:video) but no amplitudes"

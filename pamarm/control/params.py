@@ -188,7 +188,9 @@ class LossWeights:
         source="choice: balances L_pos and L_vel at the manual parameters on the hitting motion "
         "(there L_vel / L_pos is 300-3000 s^-2)",
     )
-    w_act: float = param(0.001, unit="rad^2", lo=0.0, source="choice: eq:la merely regularises (ssec:botrack)")
+    w_act: float = param(
+        0.001, unit="rad^2", lo=0.0, source="choice: eq:la merely regularises (ssec:botrack)"
+    )
 
 
 _HIT = "choice: the paper gives phases (fig:botrack, fig:video) but no amplitudes"

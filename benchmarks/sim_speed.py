@@ -8,7 +8,7 @@
    through :class:`pamarm.control.batch.BatchRollout`, on one worker and on every core.
    Target (issue 5): >= 1.8x from two cores.
 
-    python benchmarks/sim_speed.py [--json] [--repeats N] [--episodes K]
+    python benchmarks/sim_speed.py [--json] [--repeats N] [--episodes K] [--quick]
 """
 
 from __future__ import annotations
@@ -90,7 +90,10 @@ def main() -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--repeats", type=int, default=7, help="interleaved repeats (median reported)")
     parser.add_argument("--episodes", type=int, default=32, help="rollouts in the throughput test")
+    parser.add_argument("--quick", action="store_true", help="tiny run: 1 repeat, 4 rollouts")
     args = parser.parse_args()
+    if args.quick:
+        args.repeats, args.episodes = 1, 4
     result = measure(args.repeats) | throughput(args.episodes)
     if args.json:
         print(json.dumps(result))

@@ -9,10 +9,11 @@ counts as failed: it never becomes a best-so-far value, and tuners that need a n
 
 Tuners (the real libraries): this project's BO (``pamarm.learning.bo``), random search
 (uniform in the box), CMA-ES (``cma``, in the unit cube, ``sigma0 = 0.3``, default population,
-populations rolled out in parallel through :class:`~pamarm.control.batch.BatchRollout`) and
-TPE (``optuna.samplers.TPESampler``). Output: best-so-far curves per DoF (median and
-interquartile range over seeds), and how many trials each tuner needs to reach the median loss
-that random search reaches after the full budget.
+populations rolled out in parallel through :class:`~pamarm.control.batch.BatchRollout`, as is
+random search's whole budget) and TPE (``optuna.samplers.TPESampler``). BO and TPE propose one
+point at a time, so their (DoF, seed) jobs run in parallel instead. Output: best-so-far curves
+per DoF (median and interquartile range over seeds), and how many trials each tuner needs to
+reach the median loss that random search reaches after the full budget.
 
 Target (issue 5): BO reaches random search's full-budget loss within 50 trials on every DoF,
 and its median at the full budget beats CMA-ES's and TPE's.
@@ -26,9 +27,11 @@ import argparse
 import functools
 import json
 import math
+import multiprocessing as mp
 import sys
 import time
-from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
 from pathlib import Path
 
 import cma
@@ -45,21 +48,16 @@ from pamarm.robot.sim import SimulatedArm
 
 TUNERS = ("bo", "random", "cma", "tpe")
 
-Evaluate = Callable[[np.ndarray, list[int]], list[float | None]]
-"""Losses of a batch of θ_i, (K, 7), rolled out with the given noise seeds; None = failed."""
 
-
+@dataclass(frozen=True)
 class Problem:
-    """One DoF's tuning problem: θ_i inside ``bounds`` (7, 2), other DoFs at ``θ_man``."""
+    """One DoF's tuning problem: θ_i inside ``bounds`` (7, 2), the other DoFs at ``theta_manual`` (4, 7)."""
 
-    def __init__(self, dof: int, batch: BatchRollout, theta_manual: np.ndarray, bounds: np.ndarray, weights):  # type: ignore[no-untyped-def]
-        self.dof, self.batch, self.theta_manual, self.bounds, self.weights = (
-            dof,
-            batch,
-            theta_manual,
-            bounds,
-            weights,
-        )
+    dof: int
+    batch: BatchRollout
+    theta_manual: np.ndarray
+    bounds: np.ndarray
+    weights: tuple[float, float, float]
 
     def evaluate(self, thetas: np.ndarray, seeds: list[int]) -> list[float | None]:
         full = np.repeat(self.theta_manual[None], len(thetas), axis=0)
@@ -133,6 +131,18 @@ def run_tpe(problem: Problem, budget: int, seed: int) -> list[float | None]:
 
 
 RUNNERS = {"bo": run_bo, "random": run_random, "cma": run_cma, "tpe": run_tpe}
+SEQUENTIAL = ("bo", "tpe")  # tuners that propose one point at a time
+
+
+def run_job(job: tuple[str, int, int], setting: tuple, workers: int | None) -> tuple[np.ndarray, float]:  # type: ignore[type-arg]
+    """Best-so-far curve (budget,) and wall time (s) of one (tuner, DoF, seed) job."""
+    name, dof, seed = job
+    theta_manual, lower, upper, weights, reference, budget = setting
+    bounds = np.stack([lower[dof], upper[dof]], 1)
+    with BatchRollout(functools.partial(SimulatedArm, None), reference, workers=workers) as batch:
+        start = time.perf_counter()
+        curve = best_so_far(RUNNERS[name](Problem(dof, batch, theta_manual, bounds, weights), budget, seed))
+        return curve, time.perf_counter() - start
 
 
 def best_so_far(ys: list[float | None]) -> np.ndarray:
@@ -165,7 +175,7 @@ def main() -> None:
     parser.add_argument("--budget", type=int, default=200, help="trials per tuner, seed and DoF")
     parser.add_argument("--seeds", type=int, default=5, help="seeds per tuner")
     parser.add_argument("--dofs", type=int, nargs="+", default=[0, 1, 2, 3], help="DoFs (0-based)")
-    parser.add_argument("--workers", type=int, default=None, help="rollout processes (default: every core)")
+    parser.add_argument("--workers", type=int, default=None, help="processes (default: every core)")
     parser.add_argument("--out", type=Path, default=Path("results/benchmarks"), help="figure folder")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--quick", action="store_true", help="tiny run: 1 DoF, 2 seeds, budget 6")
@@ -178,13 +188,23 @@ def main() -> None:
     reference = cfg.hitting.reference()
     curves = {name: np.full((args.seeds, 4, args.budget), np.nan) for name in TUNERS}
     times = dict.fromkeys(TUNERS, 0.0)
-    with BatchRollout(functools.partial(SimulatedArm, None), reference, workers=args.workers) as batch:
-        jobs = [(name, dof, s) for dof in args.dofs for name in TUNERS for s in range(args.seeds)]
-        for name, dof, s in tqdm(jobs, desc="tuners", file=sys.stderr):
-            problem = Problem(dof, batch, cfg.manual.array(), np.stack([lower[dof], upper[dof]], 1), weights)
-            start = time.perf_counter()
-            curves[name][s, dof] = best_so_far(RUNNERS[name](problem, args.budget, s))
-            times[name] += time.perf_counter() - start
+    setting = (cfg.manual.array(), lower, upper, weights, reference, args.budget)
+    jobs = [(name, dof, s) for dof in args.dofs for name in TUNERS for s in range(args.seeds)]
+    sequential = [j for j in jobs if j[0] in SEQUENTIAL]
+    population = [j for j in jobs if j[0] not in SEQUENTIAL]
+    with tqdm(total=len(jobs), desc="tuners", file=sys.stderr) as bar:
+        # One-at-a-time tuners: one job per worker process, rollouts in the job's process.
+        with ProcessPoolExecutor(args.workers, mp_context=mp.get_context("fork")) as pool:
+            futures = {pool.submit(run_job, job, setting, 1): job for job in sequential}
+            for future in as_completed(futures):
+                (name, dof, s), (curve, seconds) = futures[future], future.result()
+                curves[name][s, dof], times[name] = curve, times[name] + seconds
+                bar.update()
+        # Population tuners: each population rolled out in parallel by BatchRollout.
+        for job in population:
+            curve, seconds = run_job(job, setting, args.workers)
+            curves[job[0]][job[2], job[1]], times[job[0]] = curve, times[job[0]] + seconds
+            bar.update()
     curves = {k: v.transpose(0, 2, 1) for k, v in curves.items()}  # (seeds, budget, 4)
     table, medians = {}, {}
     for dof in args.dofs:

@@ -1,0 +1,241 @@
+"""Overhead and regret of :class:`pamarm.learning.bo.BayesianOptimizer` against a stock BoTorch loop.
+
+Usage: ``python benchmarks/bo_overhead.py [--quick] [--json] [--warps] [--seeds N] [--workers W]``
+
+* **Timing.** For ``n`` = 50, 100, 200 observations of Hartmann-6 padded with an inactive 7th
+  input (D = 7, random inputs), both methods propose the next point on the same data, ``k`` times
+  in a row (each proposal is followed by one more random observation, so the window of
+  ``refit_every`` asks includes exactly one of our full refits). Printed: median and mean seconds
+  per proposal and the ratios ours / stock.
+* **Regret.** Hartmann-6 (Branin with ``--quick``), ``--seeds`` seeds, the same Sobol initial
+  design for both, then sequential BO; the simple regret ``min_i f(x_i) - f*`` after the budget.
+* **Warps** (``--warps``): our optimiser with each output warp on functions of very different
+  dynamic range, including ``unstable7`` (a robot-like loss with a quadratic bowl and a steep
+  instability barrier, range 1e-2 .. 1e4) and the same shifted to negative values.
+
+The stock loop uses the same GP specification as ours (:func:`pamarm.learning.gp.build_gp` with the
+same warp) but, on every proposal, fits it from scratch with ``fit_gpytorch_mll`` and maximises
+LogEI with ``optimize_acqf(num_restarts=10, raw_samples=512)`` (BoTorch's defaults otherwise), so
+the difference is our speed tricks only. Both run with one torch thread.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from botorch.acquisition import LogExpectedImprovement
+from botorch.fit import fit_gpytorch_mll
+from botorch.optim import optimize_acqf
+from botorch.test_functions import Branin, Hartmann, Rosenbrock
+from botorch.utils.sampling import manual_seed
+from gpytorch.mlls import ExactMarginalLogLikelihood
+
+from pamarm.learning.bo import BayesianOptimizer
+from pamarm.learning.gp import OutputWarp, build_gp, to_unit, warp_targets
+
+Objective = Callable[[np.ndarray], float]
+
+
+@dataclass(frozen=True)
+class Problem:
+    """A test function ``f`` on ``bounds`` (D, 2) with known minimum ``f_star``."""
+
+    name: str
+    f: Objective
+    bounds: np.ndarray
+    f_star: float
+    budget: int
+
+
+def _botorch_fn(fn: torch.nn.Module, pad: int = 0) -> Objective:
+    """Wrap a BoTorch test function as ``x (D,) -> float``, ignoring ``pad`` trailing inputs."""
+
+    def f(x: np.ndarray) -> float:
+        return float(fn(torch.as_tensor(x[: x.size - pad], dtype=torch.float64)))
+
+    return f
+
+
+UNSTABLE_WEIGHTS = 10.0 ** np.linspace(1.0, -1.0, 7)
+UNSTABLE_CENTRE = np.array([0.7, 0.7, 0.7, 0.5, 0.3, 0.6, 0.4])
+
+
+def unstable7(x: np.ndarray) -> float:
+    """Robot-like loss on [0, 1]^7: ``0.01 + sum_d w_d (x_d - c_d)^2 + 1e5 max(0, s(x))^2``.
+
+    ``s(x) = mean(x_0..x_2) + 0.3 x_3 - 0.9`` is a stability margin (aggressive "gains" make the
+    loss explode); the bowl's centre ``c`` lies just inside the stable region, so the minimum is
+    0.01 at ``c``. Range about 1e-2 .. 2e4.
+    """
+    s = x[:3].mean() + 0.3 * x[3] - 0.9
+    return float(0.01 + UNSTABLE_WEIGHTS @ (x - UNSTABLE_CENTRE) ** 2 + 1e5 * max(0.0, s) ** 2)
+
+
+def unstable7_shifted(x: np.ndarray) -> float:
+    """:func:`unstable7` minus 1: the same landscape with a negative minimum (-0.99)."""
+    return unstable7(x) - 1.0
+
+
+def problems(quick: bool) -> dict[str, Problem]:
+    """The benchmark problems; ``quick`` shortens the budgets."""
+    scale = 0.3 if quick else 1.0
+    unit7 = np.array([[0.0, 1.0]] * 7)
+    specs = [
+        ("hartmann6", _botorch_fn(Hartmann(dim=6)), np.array([[0.0, 1.0]] * 6), -3.32237, 60),
+        ("branin", _botorch_fn(Branin()), np.array([[-5.0, 10.0], [0.0, 15.0]]), 0.397887, 30),
+        ("rosenbrock4", _botorch_fn(Rosenbrock(dim=4)), np.array([[-5.0, 10.0]] * 4), 0.0, 50),
+        ("unstable7", unstable7, unit7, 0.01, 60),
+        ("unstable7_shifted", unstable7_shifted, unit7, -0.99, 60),
+    ]
+    return {name: Problem(name, f, b, f_star, int(budget * scale)) for name, f, b, f_star, budget in specs}
+
+
+def stock_ask(x: np.ndarray, y: np.ndarray, bounds: np.ndarray, warp: OutputWarp, seed: int) -> np.ndarray:
+    """Stock BoTorch proposal (D,) from data ``x`` (n, D), ``y`` (n,): fresh fit + ``optimize_acqf``."""
+    u = torch.from_numpy(to_unit(x, bounds))
+    z = torch.from_numpy(warp_targets(y, warp)).unsqueeze(-1)
+    model = build_gp(u, z)
+    unit = torch.tensor([[0.0] * x.shape[1], [1.0] * x.shape[1]], dtype=torch.float64)
+    with manual_seed(seed):
+        fit_gpytorch_mll(ExactMarginalLogLikelihood(model.likelihood, model))
+        acqf = LogExpectedImprovement(model, best_f=float(z.min()), maximize=False)
+        cand, _ = optimize_acqf(acqf, bounds=unit, q=1, num_restarts=10, raw_samples=512)
+    lo, hi = bounds[:, 0], bounds[:, 1]
+    return np.clip(lo + cand[0].numpy() * (hi - lo), lo, hi)
+
+
+def run(problem: Problem, method: str, seed: int, warp: OutputWarp = "auto") -> list[float]:
+    """Best-so-far values (budget,) of ``method`` ("ours" or "stock") on ``problem``."""
+    torch.set_num_threads(1)
+    opt = BayesianOptimizer(problem.bounds, seed=seed, output_warp=warp)
+    best: list[float] = []
+    for i in range(problem.budget):
+        if method == "ours" or i < opt.n_initial:
+            x = opt.ask()
+        else:
+            x = stock_ask(opt.X, opt.y, problem.bounds, warp, seed=1000 * seed + i)
+        opt.tell(x, problem.f(x))
+        best.append(float(opt.best_y))
+    return best
+
+
+def _run_job(args: tuple[str, str, int, OutputWarp, bool]) -> tuple[str, str, int, OutputWarp, list[float]]:
+    name, method, seed, warp, quick = args
+    return name, method, seed, warp, run(problems(quick)[name], method, seed, warp)
+
+
+def timing(ns: list[int], k: int, seed: int = 0) -> list[dict[str, float]]:
+    """Seconds per proposal of both methods on the same data, for each ``n`` in ``ns``."""
+    torch.set_num_threads(1)
+    f = _botorch_fn(Hartmann(dim=6), pad=1)
+    bounds = np.array([[0.0, 1.0]] * 7)
+    rng = np.random.default_rng(seed)
+    rows = []
+    for n in ns:
+        opt = BayesianOptimizer(bounds, seed=seed)
+        for x in rng.random((n, 7)):
+            opt.tell(x, f(x))
+        ours, stock = [], []
+        for j in range(k):
+            t0 = time.perf_counter()
+            opt.ask()
+            t1 = time.perf_counter()
+            stock_ask(opt.X, opt.y, bounds, "auto", seed=j)
+            t2 = time.perf_counter()
+            ours.append(t1 - t0)
+            stock.append(t2 - t1)
+            x = rng.random(7)
+            opt.tell(x, f(x))
+        row = {
+            "n": n,
+            "ours_median_s": statistics.median(ours),
+            "stock_median_s": statistics.median(stock),
+            "ours_mean_s": statistics.fmean(ours),
+            "stock_mean_s": statistics.fmean(stock),
+        }
+        row["ratio_median"] = row["ours_median_s"] / row["stock_median_s"]
+        row["ratio_mean"] = row["ours_mean_s"] / row["stock_mean_s"]
+        rows.append(row)
+    return rows
+
+
+def full_run_time(budget: int, seed: int = 0) -> float:
+    """Total seconds spent in ``ask`` over one ``budget``-trial run on the padded Hartmann-6 (D = 7)."""
+    torch.set_num_threads(1)
+    f = _botorch_fn(Hartmann(dim=6), pad=1)
+    opt = BayesianOptimizer(np.array([[0.0, 1.0]] * 7), seed=seed)
+    total = 0.0
+    for _ in range(budget):
+        t0 = time.perf_counter()
+        x = opt.ask()
+        total += time.perf_counter() - t0
+        opt.tell(x, f(x))
+    return total
+
+
+def _summary(values: list[float]) -> dict[str, float]:
+    q1, med, q3 = np.quantile(values, [0.25, 0.5, 0.75])
+    return {"median": float(med), "q1": float(q1), "q3": float(q3), "mean": float(np.mean(values))}
+
+
+def main(argv: list[str] | None = None) -> dict:
+    """Run the benchmark, print a report (or one JSON object with ``--json``) and return the results."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="tiny version (< 30 s)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--warps", action="store_true", help="also compare output warps (slow)")
+    p.add_argument("--seeds", type=int, default=10)
+    p.add_argument("--workers", type=int, default=2, help="processes for the regret runs")
+    a = p.parse_args(argv)
+    quick = a.quick
+    seeds = range(1 if quick else a.seeds)
+    results: dict = {"quick": quick}
+
+    results["timing_d7"] = timing([20] if quick else [50, 100, 200], k=2 if quick else 10)
+    if not quick:
+        results["full_run_200_asks_s"] = full_run_time(200)
+
+    regret_problem = "branin" if quick else "hartmann6"
+    jobs = [(regret_problem, m, s, "auto", quick) for m in ("ours", "stock") for s in seeds]
+    if a.warps:
+        names = ("branin", "hartmann6", "rosenbrock4", "unstable7", "unstable7_shifted")
+        warps: tuple[OutputWarp, ...] = ("none", "log", "copula")
+        jobs += [(name, "ours", s, w, quick) for name in names for w in warps for s in seeds]
+    with ProcessPoolExecutor(max_workers=a.workers) as pool:
+        runs = list(pool.map(_run_job, jobs))
+    probs = problems(quick)
+    regret: dict[str, dict] = {}
+    for name, method, _, warp, trace in runs:
+        regret.setdefault(f"{name}/{method}/{warp}", []).append(trace[-1] - probs[name].f_star)
+    results["regret"] = {
+        k: {"budget": probs[k.split("/")[0]].budget, "seeds": len(v), **_summary(v)}
+        for k, v in sorted(regret.items())
+    }
+    if a.json:
+        print(json.dumps(results))
+    else:
+        print("Time to propose the next point, D = 7, one torch thread (seconds)")
+        cols = ["ours_median_s", "stock_median_s", "ratio_median"]
+        cols += ["ours_mean_s", "stock_mean_s", "ratio_mean"]
+        print(f"{'n':>5} " + " ".join(f"{c:>14}" for c in cols))
+        for r in results["timing_d7"]:
+            print(f"{r['n']:>5} " + " ".join(f"{r[c]:>14.3f}" for c in cols))
+        if "full_run_200_asks_s" in results:
+            print(f"one 200-trial run in D = 7: {results['full_run_200_asks_s']:.1f} s in ask")
+        print("\nSimple regret after the budget (median [q1, q3], mean)")
+        for k, r in results["regret"].items():
+            print(f"{k:<32} n={r['budget']:<3} seeds={r['seeds']:<3} {r['median']:.3g} "
+                  f"[{r['q1']:.3g}, {r['q3']:.3g}]  mean {r['mean']:.3g}")  # fmt: skip
+    return results
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,88 @@
+"""Acquisition function and its optimisation on the unit cube (paper section ``ssec:bo``).
+
+* :func:`log_expected_improvement`: the paper's expected improvement, computed in log space.
+* :func:`initial_conditions`: deterministic, cheap start points for the acquisition optimiser.
+* :func:`optimize_acquisition`: multi-start L-BFGS-B from those start points.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import torch
+from botorch.acquisition import LogExpectedImprovement
+from botorch.exceptions.warnings import OptimizationWarning
+from botorch.generation.gen import gen_candidates_scipy
+from botorch.models.model import Model
+from torch.quasirandom import SobolEngine
+
+PERTURBATION_SCALES = (0.01, 0.05, 0.2)
+"""Standard deviations (unit-cube units) of the Gaussian perturbations of the best points."""
+
+
+def log_expected_improvement(model: Model, best_z: float) -> LogExpectedImprovement:
+    """``alpha(u) = log E[max(0, z* - f(u))]`` for minimisation, ``z* = best_z`` the incumbent.
+
+    With ``f(u) ~ N(mu, s^2)`` and ``t = (z* - mu) / s``, ``EI = s * (t Phi(t) + phi(t))``.
+    LogEI has the same maximiser as EI (log is monotone) but BoTorch evaluates it with an
+    asymptotically exact ``log h(t)`` (Ament et al., 2023): far from the incumbent (``t << 0``) EI
+    and its gradient underflow to exactly 0 in float64 (``phi(t) ~ exp(-t^2/2)``), leaving the
+    gradient-based optimiser flat plateaus, while LogEI stays finite with informative gradients.
+    """
+    return LogExpectedImprovement(model, best_f=best_z, maximize=False)
+
+
+def initial_conditions(
+    acqf: LogExpectedImprovement,
+    best_u: torch.Tensor,
+    *,
+    n_raw: int,
+    n_local: int,
+    n_restarts: int,
+    seed: int,
+) -> torch.Tensor:
+    """Start points (n_restarts, 1, D) for :func:`optimize_acquisition`, a pure function of ``seed``.
+
+    Two candidate pools are scored with ``acqf`` in one batch: ``n_raw`` scrambled-Sobol points of
+    the unit cube (global), and the best observed points ``best_u`` (k, D) plus ``n_local``
+    Gaussian perturbations of them, spread evenly over them and over :data:`PERTURBATION_SCALES`
+    and clipped to the cube (local). The ``ceil(n_restarts / 2)`` best global candidates and the
+    best local ones fill the starts, so that at least one start explores and one refines.
+    """
+    dim = best_u.shape[-1]
+    opts = {"dtype": best_u.dtype, "device": best_u.device}
+    global_pool = SobolEngine(dim, scramble=True, seed=seed).draw(n_raw, dtype=best_u.dtype).to(best_u.device)
+    gen = torch.Generator(device=best_u.device).manual_seed(seed)
+    centres = best_u.repeat_interleave(math.ceil(n_local / best_u.shape[0]), dim=0)[:n_local]
+    scales = torch.tensor(PERTURBATION_SCALES, **opts).repeat(math.ceil(n_local / len(PERTURBATION_SCALES)))
+    noise = torch.randn(n_local, dim, generator=gen, **opts) * scales[:n_local, None]
+    pool = torch.cat([global_pool, best_u, (centres + noise).clamp(0.0, 1.0)])
+    with torch.no_grad():
+        values = acqf(pool.unsqueeze(-2))
+    n_global = min(math.ceil(n_restarts / 2), n_raw)
+    n_local_starts = min(n_restarts - n_global, pool.shape[0] - n_raw)
+    picks = [
+        torch.topk(values[:n_raw], n_global).indices,
+        n_raw + torch.topk(values[n_raw:], n_local_starts).indices,
+    ]
+    return pool[torch.cat(picks)].unsqueeze(-2)
+
+
+def optimize_acquisition(
+    acqf: LogExpectedImprovement, starts: torch.Tensor, *, maxiter: int
+) -> tuple[torch.Tensor, float]:
+    """Maximise ``acqf`` over the unit cube from ``starts`` (b, 1, D) by L-BFGS-B (``maxiter`` each).
+
+    Each start is its own bounded L-BFGS-B problem (BoTorch's batched mode). Returns the best
+    point (D,) and its acquisition value. A start whose line search stops early (scipy's
+    "ABNORMAL" status, an ``OptimizationWarning``) still yields a valid, improved point, so that
+    warning is silenced; the best start is kept either way.
+    """
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", OptimizationWarning)
+        cands, values = gen_candidates_scipy(
+            starts, acqf, lower_bounds=0.0, upper_bounds=1.0, options={"maxiter": maxiter}
+        )
+    best = int(torch.argmax(values))
+    return cands[best, 0].detach().clamp(0.0, 1.0), float(values[best])

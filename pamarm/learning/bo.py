@@ -1,0 +1,309 @@
+"""Ask/tell Bayesian optimiser (paper section ``ssec:bo``, the ``BO(D, theta_lim)`` step of ``alg:bo``).
+
+>>> opt = BayesianOptimizer(np.array([[0.0, 1.0], [-5.0, 5.0]]), seed=0)
+>>> x = opt.ask()                  # (D,) float64 inside the bounds
+>>> opt.tell(x, 3.2)               # y is minimised
+>>> opt.tell(x, None, failed=True) # a trial aborted by a safety monitor
+
+How ``ask`` chooses the next point:
+
+1. **Initial design.** Trials ``0 .. n_initial-1`` are the caller's ``initial_points`` (if any)
+   followed by a scrambled Sobol sequence seeded by ``seed``: the ``i``-th told trial is
+   followed by design point ``i``. Default ``n_initial = max(5, 2 D)`` (as Ax). The design is
+   continued past ``n_initial`` while fewer than two trials have a finite value.
+2. **Model.** All trials enter a GP (:mod:`pamarm.learning.gp`) on unit-cube inputs (fixed
+   bounds) with targets warped by :func:`~pamarm.learning.gp.warp_targets` and standardised.
+   A **failed** trial's value is imputed as the worst (largest) finite value observed so far,
+   recomputed on every ask so it tracks the data; no penalty constant is involved, and while no
+   trial is finite failed trials stay out of the GP (the design continues).
+3. **Acquisition.** LogEI for minimisation (:mod:`pamarm.learning.acquisition`), maximised by
+   L-BFGS-B from a few starts picked among Sobol points and perturbations of the best points.
+
+Determinism and resuming: ``ask`` is a pure function of ``(seed, told trials)``; it does not
+touch or depend on global RNG state, runs in float64 with ``num_threads`` torch threads, and is
+idempotent (asking twice without telling returns the same point). A new optimiser constructed
+with the same arguments and told the same history (e.g. from :attr:`X`, :attr:`y`,
+:attr:`failed`) proposes a bit-identical next point.
+
+Speed: GP hyperparameters are fitted to convergence from the prior modes only at checkpoints
+``n = n_initial + k * refit_every`` (``n`` = number of told trials, ``k = 0, 1, ...``) and cached;
+at every other ask they are warm-started from the fit at the latest checkpoint and refined for at
+most ``warm_maxiter`` L-BFGS-B iterations (a full fit is used instead while the latest checkpoint
+had fewer than two finite values). Both the checkpoint fit and the warm fit are pure functions of the data
+prefix, so a rebuilt optimiser reproduces them (paying at most one extra full fit).
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator
+
+import numpy as np
+import torch
+from botorch.models import SingleTaskGP
+from torch.quasirandom import SobolEngine
+
+from pamarm.learning.acquisition import initial_conditions, log_expected_improvement, optimize_acquisition
+from pamarm.learning.gp import (
+    Hyperparameters,
+    OutputWarp,
+    build_gp,
+    fit_gp,
+    from_unit,
+    hyperparameters,
+    to_unit,
+    warp_targets,
+)
+
+N_BEST_CENTRES = 4
+"""How many of the best observed points seed local acquisition starts."""
+
+
+@contextlib.contextmanager
+def _torch_threads(n: int) -> Iterator[None]:
+    """Run the block with ``n`` intra-op torch threads, restoring the previous setting after."""
+    previous = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
+
+
+def _derived_seed(*key: int) -> int:
+    """A 31-bit seed that is a pure function of the integers ``key``."""
+    return int(np.random.SeedSequence(list(key)).generate_state(1)[0] >> 1)
+
+
+def _validate_bounds(bounds: np.ndarray) -> np.ndarray:
+    """Return ``bounds`` as a float64 (D, 2) array, or raise ``ValueError`` naming the bad row."""
+    b = np.array(bounds, dtype=np.float64)
+    if b.ndim != 2 or b.shape[1] != 2 or b.shape[0] < 1:
+        raise ValueError(f"bounds must have shape (D, 2) with D >= 1, got shape {b.shape}")
+    for d, (lo, hi) in enumerate(b):
+        if not (np.isfinite(lo) and np.isfinite(hi)):
+            raise ValueError(f"bounds row {d} is not finite: [{lo}, {hi}]")
+        if not lo < hi:
+            raise ValueError(f"bounds row {d} needs lower < upper, got [{lo}, {hi}]")
+    return b
+
+
+class BayesianOptimizer:
+    """Minimise a black-box function over the box ``bounds`` (D, 2) by GP-based Bayesian optimisation.
+
+    Args:
+        bounds: (D, 2) array, ``[lower, upper]`` per dimension, finite with lower < upper.
+        seed: seeds the Sobol design and all randomness of ``ask``.
+        n_initial: size of the initial design (default ``max(5, 2 D)``), including ``initial_points``.
+        initial_points: optional (k, D) caller-chosen first points, ``k <= n_initial``.
+        output_warp: target warp, see :func:`pamarm.learning.gp.warp_targets`.
+        refit_every: checkpoint stride of full hyperparameter fits.
+        warm_maxiter: L-BFGS-B iterations of a warm-started hyperparameter fit.
+        num_restarts: L-BFGS-B starts for the acquisition.
+        raw_samples: Sobol candidates scored to pick global starts.
+        local_samples: perturbations of the best points scored to pick local starts.
+        acq_maxiter: L-BFGS-B iterations per acquisition start.
+        num_threads: torch intra-op threads used inside ``ask``.
+    """
+
+    def __init__(
+        self,
+        bounds: np.ndarray,
+        seed: int = 0,
+        n_initial: int | None = None,
+        initial_points: np.ndarray | None = None,
+        *,
+        output_warp: OutputWarp = "auto",
+        refit_every: int = 10,
+        warm_maxiter: int = 10,
+        num_restarts: int = 6,
+        raw_samples: int = 256,
+        local_samples: int = 128,
+        acq_maxiter: int = 20,
+        num_threads: int = 1,
+    ) -> None:
+        self.bounds = _validate_bounds(bounds)
+        self.dim = self.bounds.shape[0]
+        if not isinstance(seed, int | np.integer) or seed < 0:
+            raise ValueError(f"seed must be a non-negative int, got {seed!r}")
+        self.seed = int(seed)
+        self.n_initial = max(5, 2 * self.dim) if n_initial is None else int(n_initial)
+        if self.n_initial < 1:
+            raise ValueError(f"n_initial must be >= 1, got {n_initial}")
+        if initial_points is None:
+            self._initial_points = np.empty((0, self.dim))
+        else:
+            pts = np.atleast_2d(np.asarray(initial_points, dtype=np.float64))
+            if pts.shape[1] != self.dim:
+                raise ValueError(f"initial_points must have shape (k, {self.dim}), got {pts.shape}")
+            if pts.shape[0] > self.n_initial:
+                raise ValueError(f"got {pts.shape[0]} initial_points but n_initial is {self.n_initial}")
+            for p in pts:
+                self._check_x(p, "initial_points row")
+            self._initial_points = pts
+        warp_targets(np.zeros(2), output_warp)  # raises on an unknown name
+        self.output_warp: OutputWarp = output_warp
+        for name, value in (
+            ("refit_every", refit_every),
+            ("warm_maxiter", warm_maxiter),
+            ("num_restarts", num_restarts),
+            ("raw_samples", raw_samples),
+            ("local_samples", local_samples),
+            ("acq_maxiter", acq_maxiter),
+            ("num_threads", num_threads),
+        ):
+            if value < 1:
+                raise ValueError(f"{name} must be >= 1, got {value}")
+        self.refit_every = refit_every
+        self.warm_maxiter = warm_maxiter
+        self.num_restarts = num_restarts
+        self.raw_samples = raw_samples
+        self.local_samples = local_samples
+        self.acq_maxiter = acq_maxiter
+        self.num_threads = num_threads
+        self._x: list[np.ndarray] = []
+        self._y: list[float] = []
+        self._failed: list[bool] = []
+        self._checkpoint_fits: dict[int, Hyperparameters] = {}
+
+    # ------------------------------------------------------------------ data
+
+    @property
+    def X(self) -> np.ndarray:  # noqa: N802  (the conventional name of a design matrix)
+        """Told points (n, D), in told order."""
+        return np.array(self._x).reshape(-1, self.dim)
+
+    @property
+    def y(self) -> np.ndarray:
+        """Told values (n,); NaN for failed trials."""
+        return np.array(self._y, dtype=np.float64)
+
+    @property
+    def failed(self) -> np.ndarray:
+        """(n,) bool mask of the trials told as failed."""
+        return np.array(self._failed, dtype=bool)
+
+    @property
+    def best_x(self) -> np.ndarray | None:
+        """The told point (D,) with the smallest finite value, or None before any finite trial."""
+        i = self._best_index()
+        return None if i is None else self._x[i].copy()
+
+    @property
+    def best_y(self) -> float | None:
+        """The smallest finite told value, or None before any finite trial."""
+        i = self._best_index()
+        return None if i is None else self._y[i]
+
+    def imputed_y(self) -> np.ndarray:
+        """Values (n,) the GP is given: failed trials replaced by the worst finite value (NaN if none)."""
+        y = self.y
+        failed = self.failed
+        worst = y[~failed].max() if (~failed).any() else np.nan
+        return np.where(failed, worst, y)
+
+    def _best_index(self) -> int | None:
+        y = self.y
+        if not (~self.failed).any():
+            return None
+        return int(np.nanargmin(y))
+
+    def _check_x(self, x: np.ndarray, what: str) -> np.ndarray:
+        x = np.asarray(x, dtype=np.float64)
+        if x.shape != (self.dim,):
+            raise ValueError(f"{what} must have shape ({self.dim},), got {x.shape}")
+        if not np.isfinite(x).all():
+            raise ValueError(f"{what} is not finite: {x}")
+        outside = np.flatnonzero((x < self.bounds[:, 0]) | (x > self.bounds[:, 1]))
+        if outside.size:
+            d = int(outside[0])
+            raise ValueError(
+                f"{what} is outside the bounds in dimension(s) {outside.tolist()}: "
+                f"x[{d}] = {x[d]} not in [{self.bounds[d, 0]}, {self.bounds[d, 1]}]"
+            )
+        return x
+
+    def tell(self, x: np.ndarray, y: float | None, failed: bool = False) -> None:
+        """Record the value ``y`` (minimised) of trial ``x`` (D,).
+
+        A trial aborted before giving a value (e.g. stopped by a safety monitor) is told with
+        ``failed=True`` and ``y`` None (or NaN); any other ``y`` must be a finite real.
+        """
+        x = self._check_x(x, "x").copy()
+        if failed:
+            if y is not None and not np.isnan(y):
+                raise ValueError(f"a failed trial has no value: pass y=None, got y={y!r}")
+            value = float("nan")
+        else:
+            if y is None:
+                raise ValueError("y is None; tell an aborted trial with failed=True")
+            value = float(y)
+            if not np.isfinite(value):
+                raise ValueError(f"y is {value}, not finite; tell an aborted trial with failed=True")
+        self._x.append(x)
+        self._y.append(value)
+        self._failed.append(bool(failed))
+
+    # ------------------------------------------------------------------- ask
+
+    def ask(self) -> np.ndarray:
+        """The next point to evaluate, (D,) float64 inside the bounds."""
+        n = len(self._y)
+        if n < self.n_initial or self._n_finite(n) < 2:
+            return self._design_point(n)
+        with _torch_threads(self.num_threads):
+            u = self._model_point(n)
+        return from_unit(u, self.bounds)
+
+    def _n_finite(self, n: int) -> int:
+        return n - sum(self._failed[:n])
+
+    def _design_point(self, i: int) -> np.ndarray:
+        """Design point ``i`` (D,): caller's initial point ``i``, else the next scrambled-Sobol point."""
+        k = self._initial_points.shape[0]
+        if i < k:
+            return self._initial_points[i].copy()
+        sobol = SobolEngine(self.dim, scramble=True, seed=self.seed)
+        u = sobol.draw(i - k + 1, dtype=torch.float64)[-1].numpy()
+        return from_unit(u, self.bounds)
+
+    def _training_data(self, n: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """GP training data of the first ``n`` trials: unit-cube inputs (n, D), warped targets (n, 1)."""
+        failed = np.array(self._failed[:n])
+        y = np.array(self._y[:n])
+        y = np.where(failed, y[~failed].max(), y)
+        u = to_unit(np.array(self._x[:n]), self.bounds)
+        z = warp_targets(y, self.output_warp)
+        return torch.from_numpy(u), torch.from_numpy(z).unsqueeze(-1)
+
+    def _fitted_gp(self, n: int, u: torch.Tensor, z: torch.Tensor) -> SingleTaskGP:
+        """GP on the first ``n`` trials ``(u, z)``; hyperparameters as in the module docstring."""
+        model = build_gp(u, z)
+        seed = _derived_seed(self.seed, n, 1)
+        checkpoint = n - (n - self.n_initial) % self.refit_every
+        if self._n_finite(checkpoint) < 2:  # no usable checkpoint yet
+            return fit_gp(model, seed=seed)
+        if checkpoint == n:
+            model = fit_gp(model, seed=seed)
+            self._checkpoint_fits.setdefault(n, hyperparameters(model))
+            return model
+        if checkpoint not in self._checkpoint_fits:  # e.g. rebuilt from a history
+            self._fitted_gp(checkpoint, *self._training_data(checkpoint))
+        return fit_gp(model, init=self._checkpoint_fits[checkpoint], maxiter=self.warm_maxiter, seed=seed)
+
+    def _model_point(self, n: int) -> np.ndarray:
+        """Maximiser (D,) in the unit cube of LogEI under the GP on the first ``n`` trials."""
+        u, z = self._training_data(n)
+        model = self._fitted_gp(n, u, z)
+        acqf = log_expected_improvement(model, float(z.min()))
+        best_u = u[torch.argsort(z[:, 0], stable=True)[:N_BEST_CENTRES]]
+        starts = initial_conditions(
+            acqf,
+            best_u,
+            n_raw=self.raw_samples,
+            n_local=self.local_samples,
+            n_restarts=self.num_restarts,
+            seed=_derived_seed(self.seed, n, 2),
+        )
+        u_next, _ = optimize_acquisition(acqf, starts, maxiter=self.acq_maxiter)
+        return u_next.numpy()

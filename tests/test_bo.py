@@ -1,0 +1,251 @@
+"""Tests of the ask/tell Bayesian optimiser (pamarm.learning.bo) and its pieces."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from pamarm.learning.bo import BayesianOptimizer
+from pamarm.learning.gp import warp_targets
+
+REPO = Path(__file__).resolve().parents[1]
+BOX3 = np.array([[-1.0, 2.0], [0.0, 10.0], [5.0, 6.0]])
+
+
+def branin(x: np.ndarray) -> float:
+    """Branin on [-5, 10] x [0, 15]; minimum 0.397887."""
+    a, b, c, r, s, t = 1.0, 5.1 / (4 * np.pi**2), 5 / np.pi, 6.0, 10.0, 1 / (8 * np.pi)
+    return float(a * (x[1] - b * x[0] ** 2 + c * x[0] - r) ** 2 + s * (1 - t) * np.cos(x[0]) + s)
+
+
+HARTMANN_A = np.array(
+    [
+        [10, 3, 17, 3.5, 1.7, 8],
+        [0.05, 10, 17, 0.1, 8, 14],
+        [3, 3.5, 1.7, 10, 17, 8],
+        [17, 8, 0.05, 10, 0.1, 14],
+    ]
+)
+HARTMANN_P = 1e-4 * np.array(
+    [
+        [1312, 1696, 5569, 124, 8283, 5886],
+        [2329, 4135, 8307, 3736, 1004, 9991],
+        [2348, 1451, 3522, 2883, 3047, 6650],
+        [4047, 8828, 8732, 5743, 1091, 381],
+    ]
+)
+HARTMANN_ALPHA = np.array([1.0, 1.2, 3.0, 3.2])
+
+
+def hartmann6(x: np.ndarray) -> float:
+    """Hartmann-6 on [0, 1]^6; minimum -3.32237."""
+    return float(-HARTMANN_ALPHA @ np.exp(-(HARTMANN_A * (x - HARTMANN_P) ** 2).sum(axis=1)))
+
+
+def quadratic(x: np.ndarray) -> float:
+    """A smooth bowl on BOX3."""
+    return float(((x - BOX3.mean(axis=1)) ** 2).sum())
+
+
+def _fill(opt: BayesianOptimizer, f, n: int) -> None:
+    for _ in range(n):
+        x = opt.ask()
+        opt.tell(x, f(x))
+
+
+def _inside(x: np.ndarray, bounds: np.ndarray) -> bool:
+    return bool(np.all(x >= bounds[:, 0]) and np.all(x <= bounds[:, 1]))
+
+
+# ------------------------------------------------------------------ shapes and input validation
+
+
+def test_ask_shape_dtype_and_bounds_in_design_and_model_phase() -> None:
+    opt = BayesianOptimizer(BOX3, seed=3, n_initial=4)
+    for _ in range(7):
+        x = opt.ask()
+        assert x.shape == (3,) and x.dtype == np.float64 and _inside(x, BOX3)
+        opt.tell(x, quadratic(x))
+    assert opt.X.shape == (7, 3) and opt.y.shape == (7,) and not opt.failed.any()
+    assert opt.best_y == opt.y.min() and np.array_equal(opt.best_x, opt.X[np.argmin(opt.y)])
+
+
+def test_initial_points_come_first() -> None:
+    x0 = np.array([0.5, 5.0, 5.5])
+    opt = BayesianOptimizer(BOX3, seed=0, initial_points=x0)
+    assert np.array_equal(opt.ask(), x0)
+    opt.tell(x0, 1.0)
+    assert not np.array_equal(opt.ask(), x0)
+
+
+@pytest.mark.parametrize(
+    ("bounds", "message"),
+    [
+        (np.array([0.0, 1.0]), r"shape \(D, 2\)"),
+        (np.zeros((2, 3)), r"shape \(D, 2\)"),
+        (np.array([[0.0, 1.0], [2.0, 2.0]]), "row 1 needs lower < upper"),
+        (np.array([[0.0, 1.0], [3.0, 2.0], [0, 1]]), "row 1 needs lower < upper"),
+        (np.array([[0.0, np.inf]]), "row 0 is not finite"),
+        (np.array([[0.0, 1.0], [np.nan, 1.0]]), "row 1 is not finite"),
+    ],
+)
+def test_bad_bounds_are_refused(bounds: np.ndarray, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        BayesianOptimizer(bounds)
+
+
+def test_bad_tell_is_refused_with_a_message() -> None:
+    opt = BayesianOptimizer(BOX3, seed=0)
+    x = opt.ask()
+    with pytest.raises(ValueError, match=r"shape \(3,\)"):
+        opt.tell(x[:2], 1.0)
+    with pytest.raises(ValueError, match=r"outside the bounds in dimension\(s\) \[1\]"):
+        opt.tell(np.array([0.0, 11.0, 5.5]), 1.0)
+    with pytest.raises(ValueError, match="not finite"):
+        opt.tell(np.array([0.0, np.nan, 5.5]), 1.0)
+    for bad in (np.nan, np.inf, -np.inf):
+        with pytest.raises(ValueError, match="not finite; tell an aborted trial with failed=True"):
+            opt.tell(x, bad)
+    with pytest.raises(ValueError, match="y is None"):
+        opt.tell(x, None)
+    with pytest.raises(ValueError, match="failed trial has no value"):
+        opt.tell(x, 1.0, failed=True)
+    assert opt.X.shape == (0, 3)  # nothing refused was recorded
+    with pytest.raises(ValueError, match="unknown output warp"):
+        BayesianOptimizer(BOX3, output_warp="sqrt")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="initial_points row is outside"):
+        BayesianOptimizer(BOX3, initial_points=np.array([0.0, 0.0, 0.0]))
+
+
+# ------------------------------------------------------------------------------ determinism
+
+
+def test_same_seed_same_data_same_point_and_no_global_rng_dependence() -> None:
+    a = BayesianOptimizer(BOX3, seed=7, n_initial=4)
+    _fill(a, quadratic, 7)
+    b = BayesianOptimizer(BOX3, seed=7, n_initial=4)
+    for x, y in zip(a.X, a.y, strict=True):
+        b.tell(x, y)
+    torch.manual_seed(123)
+    np.random.seed(123)
+    xa = a.ask()
+    torch.rand(10)
+    state = torch.get_rng_state()
+    xb = b.ask()
+    assert torch.equal(state, torch.get_rng_state())  # ask neither reads nor advances the global RNG
+    assert np.array_equal(xa, xb) and np.array_equal(a.ask(), xa)  # identical, and ask is idempotent
+    assert not np.array_equal(BayesianOptimizer(BOX3, seed=8, n_initial=4).ask(), a.X[0])
+
+
+def test_rebuilt_from_history_asks_the_same_point() -> None:
+    """A run resumed by re-telling its trials (incl. failures) continues bit-identically."""
+    lived = BayesianOptimizer(BOX3, seed=1, n_initial=4, refit_every=5)
+    for i in range(11):  # passes checkpoints 4 and 9, whose fits the rebuilt optimiser recomputes
+        x = lived.ask()
+        if i == 6:
+            lived.tell(x, None, failed=True)
+        else:
+            lived.tell(x, quadratic(x))
+    rebuilt = BayesianOptimizer(BOX3, seed=1, n_initial=4, refit_every=5)
+    for x, y, failed in zip(lived.X, lived.y, lived.failed, strict=True):
+        rebuilt.tell(x, None if failed else y, failed=failed)
+    assert np.array_equal(rebuilt.ask(), lived.ask())
+
+
+# --------------------------------------------------------------------------------- failures
+
+
+def test_failed_trials_are_imputed_with_the_worst_finite_value() -> None:
+    opt = BayesianOptimizer(BOX3, seed=2, n_initial=4)
+    opt.tell(opt.ask(), None, failed=True)  # the very first trial fails: kept out, design goes on
+    assert np.isnan(opt.imputed_y()).all() and opt.best_x is None and opt.best_y is None
+    opt.tell(opt.ask(), None, failed=True)
+    for _ in range(4):  # past n_initial, but the design continues until two finite values exist
+        x = opt.ask()
+        assert _inside(x, BOX3)
+        opt.tell(x, None, failed=True)
+    values = [3.0, 1.0]
+    for v in values:
+        opt.tell(opt.ask(), v)
+    np.testing.assert_array_equal(opt.imputed_y(), [3.0] * 6 + values)
+    for _ in range(2):  # model phase: failures mixed with huge and negative values
+        x = opt.ask()
+        assert np.isfinite(x).all() and _inside(x, BOX3)
+        opt.tell(x, None, failed=True)
+        opt.tell(opt.ask(), 1e7)
+        opt.tell(opt.ask(), -2.0)
+    imputed = opt.imputed_y()
+    assert np.isfinite(imputed).all()
+    assert np.all(imputed[opt.failed] == 1e7)  # recomputed: tracks the new worst value
+    assert opt.best_y == -2.0
+    assert _inside(opt.ask(), BOX3)
+
+
+def test_extreme_dynamic_range_and_any_sign() -> None:
+    for shift in (0.0, -1e6):
+        opt = BayesianOptimizer(BOX3, seed=4, n_initial=4)
+        for _ in range(7):
+            x = opt.ask()
+            assert np.isfinite(x).all() and _inside(x, BOX3)
+            opt.tell(x, 10.0 ** (8 * quadratic(x) / 30.0) - 1.0 + shift)  # spans ~8 decades
+
+
+@pytest.mark.parametrize("method", ["none", "log", "copula", "auto"])
+def test_warps_are_monotone_finite_and_shift_scale_invariant(method: str) -> None:
+    y = np.array([3.0, -1.0, 1e9, 0.0, 0.0, 2.5, 7.0])
+    z = warp_targets(y, method)
+    assert np.isfinite(z).all() and np.all(np.diff(z[np.argsort(y)]) >= 0) and np.argmin(z) == np.argmin(y)
+    standardise = lambda v: (v - v.mean()) / v.std()  # noqa: E731
+    np.testing.assert_allclose(standardise(warp_targets(5.0 * y - 3.0, method)), standardise(z), atol=1e-9)
+    assert np.isfinite(warp_targets(np.full(4, 2.0), method)).all()
+
+
+# ------------------------------------------------------------------------- optimisation quality
+
+
+def _bo_regret(f, bounds: np.ndarray, budget: int, seed: int, f_star: float) -> float:
+    opt = BayesianOptimizer(bounds, seed=seed)
+    _fill(opt, f, budget)
+    return opt.best_y - f_star
+
+
+def _random_regret(f, bounds: np.ndarray, budget: int, seed: int, f_star: float) -> float:
+    x = np.random.default_rng(seed).uniform(bounds[:, 0], bounds[:, 1], size=(budget, bounds.shape[0]))
+    return min(f(xi) for xi in x) - f_star
+
+
+@pytest.mark.parametrize(
+    ("f", "bounds", "budget", "f_star", "factor"),
+    [
+        (branin, np.array([[-5.0, 10.0], [0.0, 15.0]]), 20, 0.397887, 0.1),
+        (hartmann6, np.array([[0.0, 1.0]] * 6), 30, -3.32237, 1.0),
+    ],
+    ids=["branin", "hartmann6"],
+)
+def test_beats_random_search(f, bounds: np.ndarray, budget: int, f_star: float, factor: float) -> None:
+    """Median regret over 3 seeds below ``factor`` x random search's median (200 seeds), same budget."""
+    bo = [_bo_regret(f, bounds, budget, s, f_star) for s in range(3)]
+    rs = [_random_regret(f, bounds, budget, s, f_star) for s in range(200)]
+    assert np.median(bo) < factor * np.median(rs)
+
+
+# ----------------------------------------------------------------------------------- benchmark
+
+
+def test_quick_benchmark_runs() -> None:
+    out = subprocess.run(
+        [sys.executable, str(REPO / "benchmarks" / "bo_overhead.py"), "--quick", "--json"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    )
+    result = json.loads(out.stdout)
+    assert result["quick"] and all(r["ours_median_s"] > 0 for r in result["timing_d7"])
+    assert set(result["regret"]) >= {"branin/ours/auto", "branin/stock/auto"}

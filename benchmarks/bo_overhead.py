@@ -3,15 +3,18 @@
 Usage: ``python benchmarks/bo_overhead.py [--quick] [--json] [--warps] [--seeds N] [--workers W]``
 
 * **Timing.** For ``n`` = 50, 100, 200 observations of Hartmann-6 padded with an inactive 7th
-  input (D = 7, random inputs), both methods propose the next point on the same data, ``k`` times
+  input (D = 7, random inputs), both methods propose the next point on the same data, 10 times
   in a row (each proposal is followed by one more random observation, so the window of
-  ``refit_every`` asks includes exactly one of our full refits). Printed: median and mean seconds
-  per proposal and the ratios ours / stock.
+  ``refit_every`` = 10 asks includes exactly one of our full refits; an untimed ask first fills
+  our checkpoint cache as in a running loop). Printed: median and mean seconds per proposal and
+  the ratios ours / stock; the mean is the amortised cost. Also the total time spent in ``ask``
+  during one 200-trial run in D = 7.
 * **Regret.** Hartmann-6 (Branin with ``--quick``), ``--seeds`` seeds, the same Sobol initial
   design for both, then sequential BO; the simple regret ``min_i f(x_i) - f*`` after the budget.
 * **Warps** (``--warps``): our optimiser with each output warp on functions of very different
   dynamic range, including ``unstable7`` (a robot-like loss with a quadratic bowl and a steep
-  instability barrier, range 1e-2 .. 1e4) and the same shifted to negative values.
+  instability barrier, range 1e-2 .. 2e4). All warps are shift-invariant, so a shifted copy
+  (e.g. with negative values) would give identical results.
 
 The stock loop uses the same GP specification as ours (:func:`pamarm.learning.gp.build_gp` with the
 same warp) but, on every proposal, fits it from scratch with ``fit_gpytorch_mll`` and maximises
@@ -79,11 +82,6 @@ def unstable7(x: np.ndarray) -> float:
     return float(0.01 + UNSTABLE_WEIGHTS @ (x - UNSTABLE_CENTRE) ** 2 + 1e5 * max(0.0, s) ** 2)
 
 
-def unstable7_shifted(x: np.ndarray) -> float:
-    """:func:`unstable7` minus 1: the same landscape with a negative minimum (-0.99)."""
-    return unstable7(x) - 1.0
-
-
 def problems(quick: bool) -> dict[str, Problem]:
     """The benchmark problems; ``quick`` shortens the budgets."""
     scale = 0.3 if quick else 1.0
@@ -93,7 +91,6 @@ def problems(quick: bool) -> dict[str, Problem]:
         ("branin", _botorch_fn(Branin()), np.array([[-5.0, 10.0], [0.0, 15.0]]), 0.397887, 30),
         ("rosenbrock4", _botorch_fn(Rosenbrock(dim=4)), np.array([[-5.0, 10.0]] * 4), 0.0, 50),
         ("unstable7", unstable7, unit7, 0.01, 60),
-        ("unstable7_shifted", unstable7_shifted, unit7, -0.99, 60),
     ]
     return {name: Problem(name, f, b, f_star, int(budget * scale)) for name, f, b, f_star, budget in specs}
 
@@ -143,6 +140,7 @@ def timing(ns: list[int], k: int, seed: int = 0) -> list[dict[str, float]]:
         opt = BayesianOptimizer(bounds, seed=seed)
         for x in rng.random((n, 7)):
             opt.tell(x, f(x))
+        opt.ask()  # untimed: fills the cache of the latest checkpoint fit, as in a running loop
         ours, stock = [], []
         for j in range(k):
             t0 = time.perf_counter()
@@ -206,7 +204,7 @@ def main(argv: list[str] | None = None) -> dict:
     regret_problem = "branin" if quick else "hartmann6"
     jobs = [(regret_problem, m, s, "auto", quick) for m in ("ours", "stock") for s in seeds]
     if a.warps:
-        names = ("branin", "hartmann6", "rosenbrock4", "unstable7", "unstable7_shifted")
+        names = ("branin", "hartmann6", "rosenbrock4", "unstable7")
         warps: tuple[OutputWarp, ...] = ("none", "log", "copula")
         jobs += [(name, "ours", s, w, quick) for name in names for w in warps for s in seeds]
     with ProcessPoolExecutor(max_workers=a.workers) as pool:

@@ -8,9 +8,10 @@
 How ``ask`` chooses the next point:
 
 1. **Initial design.** Trials ``0 .. n_initial-1`` are the caller's ``initial_points`` (if any)
-   followed by a scrambled Sobol sequence seeded by ``seed``: the ``i``-th told trial is
-   followed by design point ``i``. Default ``n_initial = max(5, 2 D)`` (as Ax). The design is
-   continued past ``n_initial`` while fewer than two trials have a finite value.
+   followed by a scrambled Sobol sequence seeded by ``seed`` (so the first point is uniformly
+   random, as ``uniformrand()`` in ``alg:bo``, and the design fills the box evenly): after ``i``
+   told trials, design point ``i`` is proposed. Default ``n_initial = max(5, 2 D)`` (as Ax).
+   The design is continued past ``n_initial`` while fewer than two trials have a finite value.
 2. **Model.** All trials enter a GP (:mod:`pamarm.learning.gp`) on unit-cube inputs (fixed
    bounds) with targets warped by :func:`~pamarm.learning.gp.warp_targets` and standardised.
    A **failed** trial's value is imputed as the worst (largest) finite value observed so far,
@@ -29,8 +30,11 @@ Speed: GP hyperparameters are fitted to convergence from the prior modes only at
 ``n = n_initial + k * refit_every`` (``n`` = number of told trials, ``k = 0, 1, ...``) and cached;
 at every other ask they are warm-started from the fit at the latest checkpoint and refined for at
 most ``warm_maxiter`` L-BFGS-B iterations (a full fit is used instead while the latest checkpoint
-had fewer than two finite values). Both the checkpoint fit and the warm fit are pure functions of the data
-prefix, so a rebuilt optimiser reproduces them (paying at most one extra full fit).
+had fewer than two finite values). Both fits are pure functions of the data prefix, so a rebuilt
+optimiser reproduces them (paying at most one extra full fit). The acquisition is maximised from
+``num_restarts`` starts chosen among ``raw_samples`` Sobol points and ``local_samples``
+perturbations of the best points, for at most ``acq_maxiter`` iterations, all starts in one
+batched L-BFGS-B (its cost is per call, nearly independent of the batch size).
 """
 
 from __future__ import annotations

@@ -28,6 +28,7 @@ import argparse
 import json
 import statistics
 import time
+import warnings
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -193,6 +194,9 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--seeds", type=int, default=10)
     p.add_argument("--workers", type=int, default=2, help="processes for the regret runs")
     a = p.parse_args(argv)
+    # The stock loop's optimize_acqf warns and retries when a line search ends early; that is its
+    # normal behaviour, not a problem of this benchmark.
+    warnings.filterwarnings("ignore", message="Optimization failed", category=RuntimeWarning)
     quick = a.quick
     seeds = range(1 if quick else a.seeds)
     results: dict = {"quick": quick}

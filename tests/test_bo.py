@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +16,7 @@ from pamarm.learning.bo import BayesianOptimizer
 from pamarm.learning.gp import warp_targets
 
 REPO = Path(__file__).resolve().parents[1]
+Objective = Callable[[np.ndarray], float]
 BOX3 = np.array([[-1.0, 2.0], [0.0, 10.0], [5.0, 6.0]])
 
 
@@ -53,7 +55,7 @@ def quadratic(x: np.ndarray) -> float:
     return float(((x - BOX3.mean(axis=1)) ** 2).sum())
 
 
-def _fill(opt: BayesianOptimizer, f, n: int) -> None:
+def _fill(opt: BayesianOptimizer, f: Objective, n: int) -> None:
     for _ in range(n):
         x = opt.ask()
         opt.tell(x, f(x))
@@ -201,21 +203,21 @@ def test_warps_are_monotone_finite_and_shift_scale_invariant(method: str) -> Non
     y = np.array([3.0, -1.0, 1e9, 0.0, 0.0, 2.5, 7.0])
     z = warp_targets(y, method)
     assert np.isfinite(z).all() and np.all(np.diff(z[np.argsort(y)]) >= 0) and np.argmin(z) == np.argmin(y)
-    standardise = lambda v: (v - v.mean()) / v.std()  # noqa: E731
-    np.testing.assert_allclose(standardise(warp_targets(5.0 * y - 3.0, method)), standardise(z), atol=1e-9)
+    zs = warp_targets(5.0 * y - 3.0, method)  # after standardisation, the same as z
+    np.testing.assert_allclose((zs - zs.mean()) / zs.std(), (z - z.mean()) / z.std(), atol=1e-9)
     assert np.isfinite(warp_targets(np.full(4, 2.0), method)).all()
 
 
 # ------------------------------------------------------------------------- optimisation quality
 
 
-def _bo_regret(f, bounds: np.ndarray, budget: int, seed: int, f_star: float) -> float:
+def _bo_regret(f: Objective, bounds: np.ndarray, budget: int, seed: int, f_star: float) -> float:
     opt = BayesianOptimizer(bounds, seed=seed)
     _fill(opt, f, budget)
     return opt.best_y - f_star
 
 
-def _random_regret(f, bounds: np.ndarray, budget: int, seed: int, f_star: float) -> float:
+def _random_regret(f: Objective, bounds: np.ndarray, budget: int, seed: int, f_star: float) -> float:
     x = np.random.default_rng(seed).uniform(bounds[:, 0], bounds[:, 1], size=(budget, bounds.shape[0]))
     return min(f(xi) for xi in x) - f_star
 
@@ -228,7 +230,9 @@ def _random_regret(f, bounds: np.ndarray, budget: int, seed: int, f_star: float)
     ],
     ids=["branin", "hartmann6"],
 )
-def test_beats_random_search(f, bounds: np.ndarray, budget: int, f_star: float, factor: float) -> None:
+def test_beats_random_search(
+    f: Objective, bounds: np.ndarray, budget: int, f_star: float, factor: float
+) -> None:
     """Median regret over 3 seeds below ``factor`` x random search's median (200 seeds), same budget."""
     bo = [_bo_regret(f, bounds, budget, s, f_star) for s in range(3)]
     rs = [_random_regret(f, bounds, budget, s, f_star) for s in range(200)]

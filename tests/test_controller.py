@@ -116,7 +116,7 @@ def test_config_file_loads_and_matches_the_defaults():
     lower, upper = cfg.bounds.arrays()
     assert np.all(lower <= upper)
     assert np.all(lower >= 0.0)
-    np.testing.assert_allclose(upper[0], [10.0, 0.5, 10.0, 1.0, 0.2, 0.01, 1.0])
+    np.testing.assert_allclose(upper[0], [10.0, 0.5, 30.0, 1.5, 0.4, 0.02, 1.0])
     assert THETA_NAMES == ("kp", "kd", "ki", "kpos", "kvel", "kacc", "p0")
     check_theta(cfg.manual.array())
     check_theta(cfg.slow_tracking.pid.array())

@@ -85,8 +85,9 @@ def test_algorithm_1_runs_the_dofs_in_turn_with_manual_then_optimized_parameters
         np.testing.assert_array_equal(theta[d + 1 :], problem.theta_manual[d + 1 :])  # not yet: θ_man
         assert np.all(trial.theta >= problem.lower[d]) and np.all(trial.theta <= problem.upper[d])
         assert trial.robot_seed == derived_seed(3, tuning.TRIAL_STREAM, d, trial.iteration)
+        w_pos, w_vel, w_act = problem.weights
         assert trial.loss == pytest.approx(
-            trial.losses.pos[d] + 0.01 * trial.losses.vel[d] + 0.01 * trial.losses.act[d]
+            w_pos * trial.losses.pos[d] + w_vel * trial.losses.vel[d] + w_act * trial.losses.act[d]
         )
     for d in range(4):
         own = [t for t in result.trials if t.dof == d]
@@ -259,7 +260,8 @@ def test_min_trace_and_tenfold_iteration() -> None:
 def test_reweight_command_reports_the_best_trials_under_new_weights(tmp_path: Path) -> None:
     from pamarm.config import to_dict
 
-    config = {"control": {"weights": to_dict(CONTROL.weights), "manual": to_dict(CONTROL.manual)}}
+    weights = {"w_pos": 1.0, "w_vel": 0.01, "w_act": 0.01}  # the stored weights hand_trial scores with
+    config = {"control": {"weights": weights, "manual": to_dict(CONTROL.manual)}}
     config |= {"iterations": 2, "include": None}
     with TrialStore.create(tmp_path, config, seed=0) as store:
         for d in range(4):

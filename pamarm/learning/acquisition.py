@@ -79,10 +79,12 @@ def optimize_acquisition(
     "ABNORMAL" status, an ``OptimizationWarning``) still yields a valid, improved point, so that
     warning is silenced; the best start is kept either way.
     """
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", OptimizationWarning)
+    with warnings.catch_warnings(record=True) as caught:  # BoTorch forces "always" on its warnings
         cands, values = gen_candidates_scipy(
             starts, acqf, lower_bounds=0.0, upper_bounds=1.0, options={"maxiter": maxiter}
         )
+    for w in caught:
+        if not issubclass(w.category, OptimizationWarning):
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     best = int(torch.argmax(values))
     return cands[best, 0].detach().clamp(0.0, 1.0), float(values[best])

@@ -13,12 +13,14 @@ populations rolled out in parallel through :class:`~pamarm.control.batch.BatchRo
 random search's whole budget) and TPE (``optuna.samplers.TPESampler``). BO and TPE propose one
 point at a time, so their (DoF, seed) jobs run in parallel instead. Output: best-so-far curves
 per DoF (median and interquartile range over seeds), and how many trials each tuner needs to
-reach the median loss that random search reaches after the full budget.
+reach the median loss that random search reaches after the full budget; per seed, the trial at
+which the best-so-far loss has fallen tenfold from its first value (the ``fig:mintrace`` claim).
+``--tuners`` runs a subset (random search is always needed: it sets the table's target).
 
 Target (issue 5): BO reaches random search's full-budget loss within 50 trials on every DoF,
 and its median at the full budget beats CMA-ES's and TPE's.
 
-    python benchmarks/tuners.py [--budget 200] [--seeds 5] [--dofs 0 1 2 3] [--out DIR] [--json] [--quick]
+    python benchmarks/tuners.py [--budget 200] [--seeds 5] [--dofs 0 1 2 3] [--tuners ...] [--json]
 """
 
 from __future__ import annotations
@@ -156,11 +158,16 @@ def trials_to_reach(curve: np.ndarray, target: float) -> int | None:
     return int(hit[0]) + 1 if hit.size else None
 
 
+def tenfold_drop(curve: np.ndarray) -> int | None:
+    """1-based trial where ``curve`` first falls to a tenth of its first finite value (``fig:mintrace``)."""
+    finite = np.flatnonzero(np.isfinite(curve))
+    return trials_to_reach(curve, curve[finite[0]] / 10.0) if finite.size else None
+
+
 def plot(curves: dict[str, np.ndarray], dofs: list[int], out: Path) -> Path:
     fig, axes = new_figure(1, len(dofs), width=4 * len(dofs), height=3.8, squeeze=False)
     for ax, dof in zip(axes[0], dofs, strict=True):
-        for name in TUNERS:
-            c = curves[name][:, dof]  # (seeds, budget)
+        for name, c in ((name, c[:, dof]) for name, c in curves.items()):  # c: (seeds, budget)
             x = np.arange(1, c.shape[1] + 1)
             q25, q50, q75 = np.percentile(c, [25, 50, 75], axis=0)
             ax.plot(x, q50, label=name)
@@ -178,18 +185,24 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=None, help="processes (default: every core)")
     parser.add_argument("--out", type=Path, default=Path("results/benchmarks"), help="figure folder")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument(
+        "--tuners", nargs="+", choices=TUNERS, default=list(TUNERS), help="tuners to run (random is needed)"
+    )
     parser.add_argument("--quick", action="store_true", help="tiny run: 1 DoF, 2 seeds, budget 6")
     args = parser.parse_args()
     if args.quick:
         args.budget, args.seeds, args.dofs = 6, 2, [3]
+    if "random" not in args.tuners:
+        parser.error("--tuners must include random: its final loss is the target of the table")
+    tuners = [name for name in TUNERS if name in args.tuners]
     cfg = load_control_config()
     lower, upper = cfg.bounds.arrays()
     weights = (cfg.weights.w_pos, cfg.weights.w_vel, cfg.weights.w_act)
     reference = cfg.hitting.reference()
-    curves = {name: np.full((args.seeds, 4, args.budget), np.nan) for name in TUNERS}
-    times = dict.fromkeys(TUNERS, 0.0)
+    curves = {name: np.full((args.seeds, 4, args.budget), np.nan) for name in tuners}
+    times = dict.fromkeys(tuners, 0.0)
     setting = (cfg.manual.array(), lower, upper, weights, reference, args.budget)
-    jobs = [(name, dof, s) for dof in args.dofs for name in TUNERS for s in range(args.seeds)]
+    jobs = [(name, dof, s) for dof in args.dofs for name in tuners for s in range(args.seeds)]
     sequential = [j for j in jobs if j[0] in SEQUENTIAL]
     population = [j for j in jobs if j[0] not in SEQUENTIAL]
     with tqdm(total=len(jobs), desc="tuners", file=sys.stderr) as bar:
@@ -209,21 +222,27 @@ def main() -> None:
     table, medians = {}, {}
     for dof in args.dofs:
         target = float(np.median(curves["random"][:, -1, dof]))
-        medians[dof] = {name: float(np.median(curves[name][:, -1, dof])) for name in TUNERS}
+        medians[dof] = {name: float(np.median(curves[name][:, -1, dof])) for name in tuners}
         table[dof] = {
-            name: trials_to_reach(np.median(curves[name][:, :, dof], axis=0), target) for name in TUNERS
+            name: trials_to_reach(np.median(curves[name][:, :, dof], axis=0), target) for name in tuners
         }
-    verdict = {
-        "bo_reaches_random_within_50": all((table[d]["bo"] or math.inf) <= 50 for d in args.dofs),
-        "bo_beats_cma_and_tpe": all(
+    verdict: dict[str, bool] = {}
+    if "bo" in tuners:
+        verdict["bo_reaches_random_within_50"] = all((table[d]["bo"] or math.inf) <= 50 for d in args.dofs)
+    if {"bo", "cma", "tpe"} <= set(tuners):
+        verdict["bo_beats_cma_and_tpe"] = all(
             medians[d]["bo"] < min(medians[d]["cma"], medians[d]["tpe"]) for d in args.dofs
-        ),
+        )
+    tenfold = {  # per DoF, tuner and seed
+        DOF_LABELS[d]: {name: [tenfold_drop(c[:, d]) for c in curves[name]] for name in tuners}
+        for d in args.dofs
     }
     result = {
         "budget": args.budget,
         "seeds": args.seeds,
         "trials_to_reach_random_final": {DOF_LABELS[d]: table[d] for d in args.dofs},
         "median_final_loss": {DOF_LABELS[d]: medians[d] for d in args.dofs},
+        "tenfold_drop_trial": tenfold,
         "time_s": times,
         **verdict,
         "figure": str(plot({k: v.transpose(0, 2, 1) for k, v in curves.items()}, args.dofs, args.out)),

@@ -106,7 +106,9 @@ class BayesianOptimizer:
         num_restarts: L-BFGS-B starts for the acquisition.
         raw_samples: Sobol candidates scored to pick global starts.
         local_samples: perturbations of the best points scored to pick local starts.
-        acq_maxiter: L-BFGS-B iterations per acquisition start.
+        acq_maxiter: L-BFGS-B iterations per acquisition start (50: on Hartmann-6 over 10 seeds,
+            20 left the median regret 2.6x above the stock loop's, 50 brings it below, for
+            +25 % time per ask; ``benchmarks/bo_overhead.py``).
         num_threads: torch intra-op threads used inside ``ask``.
     """
 
@@ -123,7 +125,7 @@ class BayesianOptimizer:
         num_restarts: int = 6,
         raw_samples: int = 256,
         local_samples: int = 128,
-        acq_maxiter: int = 20,
+        acq_maxiter: int = 50,
         num_threads: int = 1,
     ) -> None:
         self.bounds = _validate_bounds(bounds)

@@ -80,11 +80,12 @@ def warp_targets(y: np.ndarray, method: OutputWarp = "auto") -> np.ndarray:
       their mean rank); robust to any range but it discards magnitudes.
     * ``"auto"`` (default) = ``"log"``.
 
-    Chosen by ``benchmarks/bo_overhead.py --warps`` (median simple regret over 10 seeds): on the
-    robot-like ``unstable7`` (range 1e-2 .. 2e4) ``log`` beats ``copula`` about tenfold and
-    ``none`` by two orders of magnitude; on the smooth Branin and Hartmann-6 it matches or beats
-    ``none`` while ``copula`` is tens of times worse; without the cap it was ~100x worse on
-    ``unstable7``. All warps are non-decreasing, so the incumbent (the minimum) is unchanged.
+    Chosen by ``benchmarks/bo_overhead.py --warps`` (median simple regret over 10 seeds, with
+    ``acq_maxiter = 20``): on the robot-like ``unstable7`` (range 1e-2 .. 2e4) ``log`` beats
+    ``copula`` about twofold and ``none`` by two orders of magnitude, on Branin and Rosenbrock-4
+    it beats ``none`` 80-fold and 160-fold; on Hartmann-6 ``none`` was ahead (2e-4 against 1e-3);
+    without the cap ``log`` was ~100x worse on ``unstable7``. All warps are non-decreasing, so
+    the incumbent (the minimum) is unchanged.
     """
     y = np.asarray(y, dtype=np.float64)
     if method == "none":

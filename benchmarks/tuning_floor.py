@@ -6,9 +6,9 @@ parameters per DoF) can reach at all on the simulated arm, independently of BO's
 ``θ_lim``: per DoF, CMA-ES (the ``cma`` package) minimises the position loss ``L_pos`` plus the
 configured ``w_act L_act`` (``w_vel = 0``: RMSE is the target) over a box ``--widen`` times
 ``θ_lim``'s upper gains (``p0`` stays in [0, 1]), starting at a tuning run's ``θ_opt``, for
-``--budget`` rollouts. The other DoFs run that run's ``θ_opt`` and every rollout uses the run's
-evaluation noise seed, so the objective is deterministic and the RMSEs are those of the run's
-``tab:perfcomp`` (``RMSE optimized`` = BO's ``θ_opt``, all DoFs tuned).
+``--budget`` rollouts. The other DoFs run that run's ``θ_opt`` on the run's arm configuration
+and every rollout uses the run's evaluation noise seed, so the objective is deterministic and the
+RMSEs are those of the run's ``tab:perfcomp`` (``RMSE optimized`` = BO's ``θ_opt``, all DoFs tuned).
 
 Printed per DoF: RMSE with ``θ_man``, with BO's ``θ_opt``, at the best point CMA-ES found (by
 its objective) and that RMSE's ratio to the manual one; a figure of the best point's RMSE
@@ -31,6 +31,7 @@ from typing import Any
 import cma
 import numpy as np
 
+from pamarm.config import from_dict
 from pamarm.control.batch import BatchRollout
 from pamarm.control.controller import P0, THETA_NAMES
 from pamarm.control.params import ControlConfig
@@ -39,7 +40,7 @@ from pamarm.learning.losses import losses, rmse_deg, tuning_loss
 from pamarm.learning.store import TrialStore
 from pamarm.learning.tuning import summarize
 from pamarm.plots import DOF_LABELS, new_figure, save
-from pamarm.robot.arm_config import load_arm_config
+from pamarm.robot.arm_config import ArmConfig
 from pamarm.robot.interface import N_DOF
 from pamarm.robot.sim import SimulatedArm
 
@@ -48,15 +49,21 @@ TARGET_RATIO = 0.6
 
 
 def search(
-    dof: int, control: ControlConfig, theta_opt: np.ndarray, seed: int, budget: int, widen: float
+    dof: int,
+    control: ControlConfig,
+    arm: ArmConfig,
+    theta_opt: np.ndarray,
+    seed: int,
+    budget: int,
+    widen: float,
 ) -> dict[str, Any]:
     """CMA-ES on DoF ``dof``'s parameters; RMSEs (deg) of ``θ_man``, ``θ_opt`` and the best found."""
-    problem = make_problem(control, load_arm_config(), 1, 0)
+    problem = make_problem(control, arm, 1, 0)
     lower, upper = problem.lower[dof], problem.upper[dof].copy()
     upper[:P0] *= widen
     w_act = problem.weights[2]
-    arm = functools.partial(SimulatedArm, None)
-    with BatchRollout(arm, problem.reference, monitor_factory=control.safety.monitor) as batch:
+    robot = functools.partial(SimulatedArm, arm)
+    with BatchRollout(robot, problem.reference, monitor_factory=control.safety.monitor) as batch:
 
         def rmse_and_loss(theta_dof: np.ndarray, base: np.ndarray) -> tuple[float, float]:
             theta = base.copy()
@@ -126,12 +133,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if a.budget < 1 or a.widen < 1.0:
         p.error(f"--budget must be >= 1 and --widen >= 1, got {a.budget} and {a.widen}")
     with TrialStore.open(a.run, read_only=True) as store:
-        control = stored_control(store.config)
+        control, arm = stored_control(store.config), from_dict(ArmConfig, store.config["arm"])
         iterations = store.config["iterations"]
         theta_opt = summarize(store.trials(), control.manual.array(), iterations).theta_opt
-        seed = make_problem(control, load_arm_config(), iterations, store.seed).evaluation_seed
+        seed = make_problem(control, arm, iterations, store.seed).evaluation_seed
     with ProcessPoolExecutor(a.workers) as pool:
-        futures = {d: pool.submit(search, d, control, theta_opt, seed, a.budget, a.widen) for d in a.dofs}
+        args = (control, arm, theta_opt, seed, a.budget, a.widen)
+        futures = {d: pool.submit(search, d, *args) for d in a.dofs}
         results = {d: f.result() for d, f in futures.items()}
     summary = {
         "run": str(a.run),

@@ -10,7 +10,8 @@ optimizer proposes a point once its initial design is done:
 * ``stock``: the same class, same Sobol design, same GP specification and output warp, but every
   model-based proposal made by the stock loop of ``bo_overhead.py`` (``fit_gpytorch_mll`` from
   scratch, ``optimize_acqf`` with 10 restarts and 512 raw samples) — the optimizer "before" the
-  speed work of issue 5. It is plugged in by replacing ``TuningProblem.optimizer`` in that process.
+  speed work of issue 5. It is plugged in, in that process only, as ``pamarm.learning.bo.BayesianOptimizer``,
+  the name Algorithm 1 builds its optimizers from.
 
 Printed per run: total wall time, and the tuning's split into simulation (rollouts and losses),
 optimizer (time in ``ask``) and figures; the other experiments' time is reported as one figure.
@@ -34,7 +35,7 @@ import torch
 from bo_overhead import stock_ask
 
 from pamarm import report
-from pamarm.learning import tuning
+from pamarm.learning import bo
 from pamarm.learning.bo import BayesianOptimizer
 from pamarm.learning.gp import to_unit
 
@@ -50,16 +51,11 @@ class StockLoopOptimizer(BayesianOptimizer):
         return to_unit(x, self.bounds)
 
 
-def _stock_optimizer(problem: tuning.TuningProblem, dof: int) -> BayesianOptimizer:
-    seed = tuning.derived_seed(problem.seed, tuning.OPTIMIZER_STREAM, dof)
-    return StockLoopOptimizer(problem.bounds(dof), seed=seed, **problem.optimizer_options)
-
-
 def run_one(optimizer: str, out: Path, iterations: int) -> dict[str, Any]:
     """Run ``pamarm reproduce`` into ``out`` (wiped first) with ``optimizer``; its times in seconds."""
     torch.set_num_threads(1)
     if optimizer == "stock":
-        tuning.TuningProblem.optimizer = _stock_optimizer  # type: ignore[method-assign]
+        bo.BayesianOptimizer = StockLoopOptimizer  # type: ignore[misc]  # Algorithm 1 builds from this name
     shutil.rmtree(out, ignore_errors=True)
     result = report.run(argparse.Namespace(out=out, iterations=iterations, seed=0))
     times = result["time_s"]

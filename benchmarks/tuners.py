@@ -43,6 +43,7 @@ from tqdm import tqdm
 
 from pamarm.control.batch import BatchRollout
 from pamarm.control.params import load_control_config
+from pamarm.experiments.tuning import tenfold_iteration
 from pamarm.learning.bo import BayesianOptimizer
 from pamarm.learning.losses import losses, tuning_loss
 from pamarm.plots import DOF_LABELS, new_figure, save
@@ -158,10 +159,10 @@ def trials_to_reach(curve: np.ndarray, target: float) -> int | None:
     return int(hit[0]) + 1 if hit.size else None
 
 
-def tenfold_drop(curve: np.ndarray) -> int | None:
-    """1-based trial where ``curve`` first falls to a tenth of its first finite value (``fig:mintrace``)."""
-    finite = np.flatnonzero(np.isfinite(curve))
-    return trials_to_reach(curve, curve[finite[0]] / 10.0) if finite.size else None
+def _tenfold_trial(curve: np.ndarray) -> int | None:
+    """1-based trial at which ``curve`` has fallen tenfold from its first finite value (``fig:mintrace``)."""
+    iteration = tenfold_iteration(curve)
+    return None if iteration is None else iteration + 1
 
 
 def plot(curves: dict[str, np.ndarray], dofs: list[int], out: Path) -> Path:
@@ -234,7 +235,7 @@ def main() -> None:
             medians[d]["bo"] < min(medians[d]["cma"], medians[d]["tpe"]) for d in args.dofs
         )
     tenfold = {  # per DoF, tuner and seed
-        DOF_LABELS[d]: {name: [tenfold_drop(c[:, d]) for c in curves[name]] for name in tuners}
+        DOF_LABELS[d]: {name: [_tenfold_trial(c[:, d]) for c in curves[name]] for name in tuners}
         for d in args.dofs
     }
     result = {

@@ -10,6 +10,7 @@ range and the value given.
 from __future__ import annotations
 
 import dataclasses
+import importlib.resources
 import tomllib
 import types
 import typing
@@ -19,7 +20,8 @@ from typing import Any, TypeVar
 
 T = TypeVar("T")
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+DEFAULTS = importlib.resources.files("pamarm") / "configs"
+"""The default configuration files shipped inside the package (``pamarm/configs/*.toml``)."""
 
 
 class ConfigError(ValueError):
@@ -141,17 +143,20 @@ def to_dict(obj: Any) -> dict[str, Any]:
     return plain(dataclasses.asdict(obj))
 
 
-def load(cls: type[T], path: str | Path) -> T:
-    """Load the TOML file ``path`` into ``cls``; errors name the file and the key."""
-    path = Path(path)
+def load(cls: type[T], path: str | Path | None, default: str) -> T:
+    """Load the TOML file ``path`` (``None``: the packaged default ``default``) into ``cls``.
+
+    Errors name the file and the key.
+    """
+    resource = DEFAULTS / default if path is None else Path(path)
     try:
-        with path.open("rb") as fh:
+        with resource.open("rb") as fh:
             data = tomllib.load(fh)
     except FileNotFoundError as err:
-        raise ConfigError(f"configuration file not found: {path}") from err
+        raise ConfigError(f"configuration file not found: {resource}") from err
     except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{path}: not valid TOML: {err}") from err
+        raise ConfigError(f"{resource}: not valid TOML: {err}") from err
     try:
         return from_dict(cls, data)
     except ConfigError as err:
-        raise ConfigError(f"{path}: {err}") from err
+        raise ConfigError(f"{resource}: {err}") from err

@@ -38,7 +38,7 @@ CHOICES = """\
   valves under a 1 kHz proportional pressure loop, one shared supply, compliant tendons that go
   slack, tension-dependent capstan friction in the Bowden cables, joint friction, quantised and
   delayed encoders and noisy pressure sensors (`pamarm/robot`, constants with sources in
-  `configs/arm.toml`).
+  `pamarm/configs/arm.toml`).
 - **Ballistic protocol.** The paper does not give the switching times: both pairs switch at once,
   holding each extreme for 1.5 s; peaks are read from the true state at the physics rate (1 kHz).
 - **`eq:dpcorr` with `p0 = 0`** has no control authority (`c = 0`); the slow-tracking experiment's
@@ -48,9 +48,9 @@ CHOICES = """\
 - **Algorithm 1's loss** uses only the tuned DoF's errors.
 - **Sign convention.** The controller uses `e = q_des - q` so that positive gains stabilise
   (the paper's `q̃ = q - q_des` with negated gains).
-- **Hitting trajectory.** No amplitudes are published; ours is in `configs/control.toml`
+- **Hitting trajectory.** No amplitudes are published; ours is in `pamarm/configs/control.toml`
   (its peak reference speeds are in the tuning section).
-- **Manual parameters** were tuned by hand by the procedure documented in `configs/control.toml`.
+- **Manual parameters** were tuned by hand by the procedure documented in `pamarm/configs/control.toml`.
 """
 
 

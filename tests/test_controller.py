@@ -106,7 +106,7 @@ def test_p0_comes_from_theta():
     np.testing.assert_array_equal(PIDFF(THETA, DT).p0, THETA[:, 6])
 
 
-# --- configuration (pamarm/control/params.py, configs/control.toml) ---
+# --- configuration (pamarm/control/params.py, pamarm/configs/control.toml) ---
 
 
 def test_config_file_loads_and_matches_the_defaults():

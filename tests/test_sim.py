@@ -161,7 +161,7 @@ def test_config_refuses_unknown_keys_wrong_types_and_ranges(tmp_path) -> None:  
     with pytest.raises(
         ConfigError, match=r"arm.toml: sensors.pressure_noise_std: allowed range \[0.0, 1.0\]"
     ):
-        load(ArmConfig, bad)
+        load(ArmConfig, bad, "arm.toml")
 
 
 def test_arm_refuses_inconsistent_pressure_limits() -> None:

@@ -1,5 +1,5 @@
 """Configuration of the control layer: controller parameters, their bounds, loss weights,
-references and the safety monitor (``configs/control.toml``).
+references and the safety monitor (``pamarm/configs/control.toml``).
 
 Controller parameters are tables with one 4-tuple (DoF1..DoF4) per parameter of
 ``θ_i = [kp, kd, ki, kpos, kvel, kacc, p0]`` (``eq:BOpara``), in the units of
@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from pamarm.config import CONFIG_DIR, ConfigError, load, param
+from pamarm.config import ConfigError, load, param
 from pamarm.control.controller import THETA_NAMES
 from pamarm.control.rollout import SafetyMonitor
 from pamarm.control.trajectories import DT, Reference, hitting, sine, truncated_ramp
@@ -331,7 +331,7 @@ class SafetyConfig:
 
 @dataclass(frozen=True)
 class ControlConfig:
-    """Everything the control layer and the tuning loop read from ``configs/control.toml``."""
+    """Everything the control layer and the tuning loop read from ``pamarm/configs/control.toml``."""
 
     manual: ManualTheta = dataclasses.field(default_factory=ManualTheta)
     bounds: ThetaBounds = dataclasses.field(default_factory=ThetaBounds)
@@ -342,5 +342,5 @@ class ControlConfig:
 
 
 def load_control_config(path: str | Path | None = None) -> ControlConfig:
-    """Load ``path`` (default ``configs/control.toml``) as a :class:`ControlConfig`."""
-    return load(ControlConfig, CONFIG_DIR / "control.toml" if path is None else path)
+    """Load ``path`` (default ``pamarm/configs/control.toml``) as a :class:`ControlConfig`."""
+    return load(ControlConfig, path, "control.toml")

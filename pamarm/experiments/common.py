@@ -13,7 +13,10 @@ def add_common(parser: argparse.ArgumentParser, out: str) -> None:
     parser.add_argument("--out", type=Path, default=Path(out), help=f"folder for figures (default {out})")
     parser.add_argument("--seed", type=int, default=0, help="seed of the sensor noise (default 0)")
     parser.add_argument(
-        "--arm-config", type=Path, default=None, help="arm configuration TOML (default configs/arm.toml)"
+        "--arm-config",
+        type=Path,
+        default=None,
+        help="arm configuration TOML (default: the packaged pamarm/configs/arm.toml)",
     )
 
 

@@ -2,7 +2,7 @@
 
 All four DoFs track together: sines (0.05 and 0.1 Hz, ``fig:tracking`` a, b) and truncated
 ramps with a DoF4 rectangle (20 s and 10 s, c, d), with the slow-tracking PID of
-``configs/control.toml`` (``[slow_tracking.pid]``: feedback ``eq:compfb`` only, no feedforward)
+``pamarm/configs/control.toml`` (``[slow_tracking.pid]``: feedback ``eq:compfb`` only, no feedforward)
 and minimal co-contraction: the ``symmetric`` map (``eq:dp``) at ``p0 = 0``, the paper's
 "``p0 = 0``" (see :func:`pamarm.control.cocontraction.symmetric`).
 
@@ -126,7 +126,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--duration", type=float, default=None, help="length of the sine(s), or one ramp of this length, s"
     )
     parser.add_argument(
-        "--control-config", type=Path, default=None, help="control TOML (default configs/control.toml)"
+        "--control-config", type=Path, default=None, help="control TOML (default pamarm/configs/control.toml)"
     )
 
 

@@ -1,6 +1,6 @@
 """Hitting-motion tracking error against the co-contraction ``p0`` (paper ``eq:dpcorr``, ``fig:pareto``).
 
-The fast hitting trajectory (``[hitting]`` of ``configs/control.toml``) is tracked with the
+The fast hitting trajectory (``[hitting]`` of ``pamarm/configs/control.toml``) is tracked with the
 manual parameters θ_man (``[manual]``) under the adapted map ``eq:dpcorr``, with ``p0`` of all
 four DoFs set together to each value of a grid in [0.05, 0.95] (default 19 points); every
 other parameter stays θ_man's. Per DoF, the grid point of least RMSE is reported, and whether
@@ -115,7 +115,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_common(parser, "results/sweep_p0")
     parser.add_argument("--points", type=int, default=19, help="grid points over [0.05, 0.95] (default 19)")
     parser.add_argument(
-        "--control-config", type=Path, default=None, help="control TOML (default configs/control.toml)"
+        "--control-config", type=Path, default=None, help="control TOML (default pamarm/configs/control.toml)"
     )
 
 

@@ -1,8 +1,8 @@
 """``pamarm tune``: Algorithm 1 (``alg:bo``) on the simulated arm (``ssec:botrack``).
 
 Runs (or, with ``--resume``, continues) the per-DoF Bayesian optimization of :mod:`pamarm.learning.tuning`
-on the default :class:`~pamarm.robot.sim.SimulatedArm` with ``configs/control.toml`` and
-``configs/arm.toml``, storing every trial in ``RUN_DIR/trials.sqlite``. Afterwards it rolls out
+on the default :class:`~pamarm.robot.sim.SimulatedArm` with ``pamarm/configs/control.toml`` and
+``pamarm/configs/arm.toml``, storing every trial in ``RUN_DIR/trials.sqlite``. Afterwards it rolls out
 ``θ_man`` and ``θ_opt`` on the hitting trajectory (same noise seed for both), saves both traces
 (``trace_manual.npz``, ``trace_optimized.npz``) and writes into the run directory:
 
@@ -141,7 +141,7 @@ def run_tuning(
         seed: run seed (default 0; on resume the stored value).
         resume: an existing run directory to continue; its stored configuration must equal the
             requested one (configs, ``iterations``, ``seed``, optimizer settings).
-        control, arm: configurations (default: ``configs/control.toml``, ``configs/arm.toml``).
+        control, arm: configurations (default: ``pamarm/configs/control.toml``, ``pamarm/configs/arm.toml``).
         progress: tqdm progress bar on stderr.
 
     Returns:

@@ -1,6 +1,6 @@
 """Configuration of the simulated arm: every constant with its unit and source.
 
-Defaults are the calibrated arm (``configs/arm.toml`` holds the same values and is what
+Defaults are the calibrated arm (``pamarm/configs/arm.toml`` holds the same values and is what
 :func:`load_arm_config` reads). Per-DoF vectors have 4 entries (DoF1..DoF4), per-muscle
 vectors 8 (agonist ``2i``, antagonist ``2i+1``).
 """
@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from pamarm.config import CONFIG_DIR, load, param
+from pamarm.config import load, param
 
 FESTO_FIT = "DESIGN.md fit of the measured Festo 20 mm map"
 PROTOTYPE = "DESIGN.md calibration notes (prototype), recalibrated here"
@@ -138,9 +138,6 @@ class ArmConfig:
     nonideal: NonIdealities = field(default_factory=NonIdealities)
 
 
-DEFAULT_ARM_TOML = CONFIG_DIR / "arm.toml"
-
-
 def load_arm_config(path: str | Path | None = None) -> ArmConfig:
-    """Load an arm configuration (``configs/arm.toml`` by default)."""
-    return load(ArmConfig, DEFAULT_ARM_TOML if path is None else path)
+    """Load an arm configuration (``pamarm/configs/arm.toml`` by default)."""
+    return load(ArmConfig, path, "arm.toml")

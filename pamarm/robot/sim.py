@@ -179,7 +179,7 @@ class SimulatedArm:
 
     Args:
         config: an :class:`ArmConfig`, a path to a TOML file, or ``None`` for
-            ``configs/arm.toml``.
+            ``pamarm/configs/arm.toml``.
         seed: seed of the sensor noise; the same seed and inputs give bit-identical
             observations.
         log_physics: keep the true joint state at every physics step in

@@ -69,7 +69,7 @@ def throughput(n_episodes: int = 32, seed: int = 0) -> dict[str, float]:
     rng = np.random.default_rng(seed)
     thetas = lower + rng.uniform(0, 1, (n_episodes, *lower.shape)) * (upper - lower)
     seeds = list(range(n_episodes))
-    reference = cfg.hitting.reference()
+    reference = cfg.hitting.reference(SimulatedArm().dt)
     rates = {}
     cores = os.cpu_count() or 1
     for workers in sorted({1, cores}):

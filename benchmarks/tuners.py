@@ -17,7 +17,7 @@ reach the median loss that random search reaches after the full budget; per seed
 which the best-so-far loss has fallen tenfold from its first value (the ``fig:mintrace`` claim).
 ``--tuners`` runs a subset (random search is always needed: it sets the table's target).
 
-Target (issue 5): BO reaches random search's full-budget loss within 50 trials on every DoF,
+Target: BO reaches random search's full-budget loss within 50 trials on every DoF,
 and its median at the full budget beats CMA-ES's and TPE's.
 
     python benchmarks/tuners.py [--budget 200] [--seeds 5] [--dofs 0 1 2 3] [--tuners ...] [--json]
@@ -199,7 +199,7 @@ def main() -> None:
     cfg = load_control_config()
     lower, upper = cfg.bounds.arrays()
     weights = (cfg.weights.w_pos, cfg.weights.w_vel, cfg.weights.w_act)
-    reference = cfg.hitting.reference()
+    reference = cfg.hitting.reference(SimulatedArm().dt)
     curves = {name: np.full((args.seeds, 4, args.budget), np.nan) for name in tuners}
     times = dict.fromkeys(tuners, 0.0)
     setting = (cfg.manual.array(), lower, upper, weights, reference, args.budget)

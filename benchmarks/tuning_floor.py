@@ -1,6 +1,6 @@
 """How low can the hitting-motion RMSE go with this controller? A long CMA-ES search in a wider box.
 
-Issue 4 asks for an optimized RMSE of at most 0.6x the manual one. This benchmark measures what
+The target is an optimized RMSE of at most 0.6x the manual one. This benchmark measures what
 the controller family of the paper (``eq:compfb`` + ``eq:compff`` + ``eq:dpcorr``, seven
 parameters per DoF) can reach at all on the simulated arm, independently of BO's budget and of
 ``θ_lim``: per DoF, CMA-ES (the ``cma`` package) minimises the position loss ``L_pos`` plus the
@@ -45,7 +45,7 @@ from pamarm.robot.interface import N_DOF
 from pamarm.robot.sim import SimulatedArm
 
 TARGET_RATIO = 0.6
-"""Issue 4's target: optimized RMSE at most this times the manual RMSE."""
+"""The target: optimized RMSE at most this times the manual RMSE."""
 
 
 def search(

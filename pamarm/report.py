@@ -20,6 +20,7 @@ from pamarm import cli
 from pamarm.control.params import load_control_config
 from pamarm.control.trajectories import peak_rates_deg
 from pamarm.experiments.tuning import run_tuning
+from pamarm.robot.arm_config import load_arm_config
 
 PAPER = {
     "rise_time_s": "≤ 0.25 (fig:step)",
@@ -120,7 +121,9 @@ def write_report(out: Path, results: dict[str, dict[str, Any]], times: dict[str,
         for j in range(4)
     ]
     figures = tu["files"]
-    hit_speed, hit_accel = peak_rates_deg(load_control_config().hitting.reference())
+    hit_speed, hit_accel = peak_rates_deg(
+        load_control_config().hitting.reference(load_arm_config().physics.control_period)
+    )
     lines = [
         "# pamarm: the paper's experiments on the simulated arm",
         "",

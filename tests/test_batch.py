@@ -12,7 +12,7 @@ from pamarm.robot.sim import SimulatedArm
 
 def test_batched_rollouts_equal_in_process_rollouts() -> None:
     cfg = load_control_config()
-    ref = sine(0.5, np.radians([10.0] * 4), np.zeros(4), duration=0.5)
+    ref = sine(0.5, np.radians([10.0] * 4), np.zeros(4), duration=0.5, dt=SimulatedArm().dt)
     theta = cfg.manual.array()
     thetas = [theta, theta * np.array([1.5, 1, 1, 1, 1, 1, 1]), theta]
     seeds = [0, 1, 2]

@@ -109,7 +109,7 @@ def test_p0_zero_under_adapted_has_no_authority_but_symmetric_has():
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
 def test_non_finite_u_is_refused_naming_the_dof(cmap, bad):
     u = np.array([0.0, 0.0, bad, 0.0])
-    with pytest.raises(ValueError, match=r"DoF\(s\) \[2\]"):
+    with pytest.raises(ValueError, match=r"u must be finite; DoF3 got"):
         cmap(u, np.full(4, 0.5), P_MIN, P_MAX)
 
 
@@ -117,7 +117,7 @@ def test_non_finite_u_is_refused_naming_the_dof(cmap, bad):
 @pytest.mark.parametrize("bad", [-0.1, 1.1, np.nan])
 def test_p0_outside_unit_interval_is_refused_naming_the_dof(cmap, bad):
     p0 = np.array([0.5, bad, 0.5, 0.5])
-    with pytest.raises(ValueError, match=r"p0 .* DoF\(s\) \[1\]"):
+    with pytest.raises(ValueError, match=r"p0 .* DoF2 got"):
         cmap(np.zeros(4), p0, P_MIN, P_MAX)
 
 

@@ -92,11 +92,11 @@ def test_theta_is_validated():
         PIDFF(np.zeros((4, 6)), DT)
     bad = THETA.copy()
     bad[2, 1] = np.nan
-    with pytest.raises(ValueError, match="DoF 2 kd"):
+    with pytest.raises(ValueError, match="DoF3 kd"):
         check_theta(bad)
     bad = THETA.copy()
     bad[3, 6] = 1.5
-    with pytest.raises(ValueError, match=r"p0 .* DoF\(s\) \[3\]"):
+    with pytest.raises(ValueError, match=r"p0 .* DoF4 got"):
         check_theta(bad)
     with pytest.raises(ValueError, match="dt"):
         PIDFF(THETA, 0.0)
@@ -120,7 +120,7 @@ def test_config_file_loads_and_matches_the_defaults():
     assert THETA_NAMES == ("kp", "kd", "ki", "kpos", "kvel", "kacc", "p0")
     check_theta(cfg.manual.array())
     check_theta(cfg.slow_tracking.pid.array())
-    assert set(cfg.slow_tracking.references()) == {"sine_0.05Hz", "sine_0.1Hz", "ramp_20s", "ramp_10s"}
+    assert set(cfg.slow_tracking.references(DT)) == {"sine_0.05Hz", "sine_0.1Hz", "ramp_20s", "ramp_10s"}
 
 
 def test_out_of_range_value_in_toml_is_refused(tmp_path):

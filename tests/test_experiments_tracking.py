@@ -15,26 +15,27 @@ from pamarm.robot.sim import SimulatedArm
 
 CONTROL = load_control_config()
 SLOW = CONTROL.slow_tracking
+DT = SimulatedArm().dt
 
 
 def test_select_references_gives_the_paper_cases_and_refuses_options_that_do_not_apply():
-    assert list(select_references(SLOW)) == ["sine_0.05Hz", "sine_0.1Hz", "ramp_20s", "ramp_10s"]
-    assert list(select_references(SLOW, "sine")) == ["sine_0.05Hz", "sine_0.1Hz"]
-    assert list(select_references(SLOW, "ramp")) == ["ramp_20s", "ramp_10s"]
-    (one,) = select_references(SLOW, "ramp", duration=6.0).values()
+    assert list(select_references(SLOW, dt=DT)) == ["sine_0.05Hz", "sine_0.1Hz", "ramp_20s", "ramp_10s"]
+    assert list(select_references(SLOW, "sine", dt=DT)) == ["sine_0.05Hz", "sine_0.1Hz"]
+    assert list(select_references(SLOW, "ramp", dt=DT)) == ["ramp_20s", "ramp_10s"]
+    (one,) = select_references(SLOW, "ramp", duration=6.0, dt=DT).values()
     assert one.duration == pytest.approx(6.0)
     for kwargs in ({"frequency": 0.1}, {"duration": 5.0}):
         with pytest.raises(ValueError, match="need --reference"):
-            select_references(SLOW, **kwargs)
+            select_references(SLOW, **kwargs, dt=DT)
     with pytest.raises(ValueError, match="sine only"):
-        select_references(SLOW, "ramp", frequency=0.1)
+        select_references(SLOW, "ramp", frequency=0.1, dt=DT)
     with pytest.raises(ValueError, match="sine_frequencies"):
-        select_references(SLOW, "sine", frequency=-1.0)
+        select_references(SLOW, "sine", frequency=-1.0, dt=DT)
 
 
 def test_track_follows_a_short_sine_and_ramp_and_reports_the_worst_case():
-    refs = select_references(SLOW, "sine", frequency=0.1, duration=4.0)
-    refs |= select_references(SLOW, "ramp", duration=4.0)
+    refs = select_references(SLOW, "sine", frequency=0.1, duration=4.0, dt=DT)
+    refs |= select_references(SLOW, "ramp", duration=4.0, dt=DT)
     arm = SimulatedArm()
     traces = {name: track(arm, ref, SLOW.pid.array(), CONTROL.safety.monitor()) for name, ref in refs.items()}
     result = summarise(traces)
@@ -50,7 +51,7 @@ def test_track_follows_a_short_sine_and_ramp_and_reports_the_worst_case():
 def test_sweep_on_a_three_point_grid_returns_one_rmse_per_dof_and_point():
     p0 = grid(3)
     np.testing.assert_allclose(p0, [0.05, 0.5, 0.95])
-    hit, monitor = CONTROL.hitting.reference(), CONTROL.safety.monitor()
+    hit, monitor = CONTROL.hitting.reference(DT), CONTROL.safety.monitor()
     s = sweep(SimulatedArm(), CONTROL.manual.array(), hit, p0, monitor)
     assert s.rmse_deg.shape == (3, 4) and np.all(np.isfinite(s.rmse_deg))
     assert s.status == [Status.OK] * 3
@@ -91,7 +92,7 @@ def test_unstable_gains_on_the_hit_abort_vent_and_leave_the_joints_inside_their_
     # ssec:pid, see the next test); a 30 deg margin makes the monitor stop them.
     arm = VentSpy()
     theta = unstable(CONTROL.manual.array())
-    hit = CONTROL.hitting.reference()
+    hit = CONTROL.hitting.reference(DT)
     trace = rollout(arm, PIDFF(theta, hit.dt), hit, adapted, SafetyMonitor(margin=np.deg2rad(30.0)))
     assert trace.status is Status.ABORTED and "safety margin" in trace.reason
     assert trace.t.size < hit.t.size
@@ -113,7 +114,7 @@ def test_unstable_gains_on_the_hit_abort_vent_and_leave_the_joints_inside_their_
 def test_flipped_sign_with_the_default_monitor_is_a_bounded_instability():
     arm = SimulatedArm(log_physics=True)
     theta = flipped_sign(CONTROL.manual.array())
-    trace = rollout(arm, PIDFF(theta, 0.01), CONTROL.hitting.reference(), adapted, CONTROL.safety.monitor())
+    trace = rollout(arm, PIDFF(theta, 0.01), CONTROL.hitting.reference(DT), adapted, CONTROL.safety.monitor())
     assert trace.status is Status.OK
     q = np.concatenate(arm.physics_log)[:, 1:5]
     assert np.abs(q).max() > np.deg2rad(55.0)  # driven far out ...

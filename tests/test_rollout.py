@@ -17,7 +17,7 @@ DT = 0.01
 
 
 def still(duration: float, angle_deg: float = 0.0) -> Reference:
-    return sine(0.1, np.zeros(4), np.full(4, np.deg2rad(angle_deg)), duration)
+    return sine(0.1, np.zeros(4), np.full(4, np.deg2rad(angle_deg)), duration, DT)
 
 
 def oscillation(amplitude, frequency: float):
@@ -37,7 +37,7 @@ def test_toy_robots_implement_the_protocol():
 
 
 def test_rollout_tracks_a_slow_sine_and_records_every_tick():
-    ref = sine(0.1, np.deg2rad([30.0, 25.0, 30.0, 30.0]), np.zeros(4), 10.0)
+    ref = sine(0.1, np.deg2rad([30.0, 25.0, 30.0, 30.0]), np.zeros(4), 10.0, DT)
     robot = ToyArm()
     theta = ControlConfig().manual.array()
     trace = rollout(robot, PIDFF(theta, DT), ref)
@@ -66,7 +66,7 @@ def test_symmetric_map_is_selectable():
     cfg = ControlConfig()
     robot = ToyArm()
     theta = cfg.slow_tracking.pid.array()
-    ref = cfg.slow_tracking.references()["ramp_10s"]
+    ref = cfg.slow_tracking.references(DT)["ramp_10s"]
     trace = rollout(robot, PIDFF(theta, DT), ref, cocontraction=symmetric)
     assert trace.status is Status.OK
     for k in (0, 400, 900):
@@ -130,7 +130,7 @@ def test_runaway_past_the_margin_is_aborted():
     robot = ScriptedArm(lambda t: (np.array([0.0, np.deg2rad(-41.0 * t), 0.0, 0.0]), np.zeros(4)))
     trace = rollout(robot, PIDFF(np.zeros((4, 7)), DT), still(5.0))
     assert trace.status is Status.ABORTED and robot.vented == 1
-    assert "DoF 1" in trace.reason and "safety margin" in trace.reason
+    assert "DoF2 at" in trace.reason and "safety margin" in trace.reason
     # -41 deg/s crosses -80 deg at t = 1.951 s, seen at 1.96 s; the trace ends on the tick before.
     assert "t=1.960 s" in trace.reason
     assert trace.t[-1] == pytest.approx(1.95)
@@ -139,7 +139,7 @@ def test_runaway_past_the_margin_is_aborted():
 def test_non_finite_observation_is_aborted():
     robot = ScriptedArm(lambda t: (np.array([0.0, 0.0, np.nan if t >= 1.0 else 0.0, 0.0]), np.zeros(4)))
     trace = rollout(robot, PIDFF(np.zeros((4, 7)), DT), still(3.0))
-    assert trace.status is Status.ABORTED and "non-finite q" in trace.reason and "[2]" in trace.reason
+    assert trace.status is Status.ABORTED and "non-finite q at DoF3" in trace.reason
     assert robot.vented == 1
     assert trace.t.size == 100 and np.isfinite(trace.q).all()
 
@@ -155,7 +155,7 @@ def test_margin_is_configurable():
 def test_hitting_trajectory_is_not_aborted_on_the_toy_arm():
     cfg = ControlConfig()
     trace = rollout(
-        ToyArm(), PIDFF(cfg.manual.array(), DT), cfg.hitting.reference(), monitor=cfg.safety.monitor()
+        ToyArm(), PIDFF(cfg.manual.array(), DT), cfg.hitting.reference(DT), monitor=cfg.safety.monitor()
     )
     assert trace.status is Status.OK, trace.reason
 

@@ -5,7 +5,6 @@ import pytest
 
 from pamarm.control.params import ControlConfig
 from pamarm.control.trajectories import (
-    DT,
     Reference,
     hitting,
     min_jerk,
@@ -16,21 +15,24 @@ from pamarm.control.trajectories import (
     via_points,
 )
 
+DT = 0.01
+"""The paper's 100 Hz control period, s."""
+
 
 def central_difference(x: np.ndarray, dt: float) -> np.ndarray:
     return (x[2:] - x[:-2]) / (2.0 * dt)
 
 
 def test_time_grid_includes_both_ends():
-    t = time_grid(5.0)
+    t = time_grid(5.0, DT)
     assert t.size == 501 and t[0] == 0.0 and t[-1] == pytest.approx(5.0)
     with pytest.raises(ValueError, match="multiple"):
-        time_grid(5.005)
+        time_grid(5.005, DT)
 
 
 def test_sine_values_and_derivatives():
     amp, off = np.array([0.5, 0.4, 0.3, 0.2]), np.array([0.0, 0.1, -0.1, 0.0])
-    ref = sine(0.1, amp, off, 20.0)
+    ref = sine(0.1, amp, off, 20.0, DT)
     assert ref.t.size == 2001 and ref.dt == pytest.approx(DT)
     np.testing.assert_allclose(ref.q[0], off)
     np.testing.assert_allclose(ref.q[-1], off, atol=1e-12)
@@ -43,7 +45,7 @@ def test_sine_values_and_derivatives():
 def test_truncated_ramp_shape():
     amp = np.deg2rad([30.0, 25.0, 30.0])
     rect = np.deg2rad(20.0)
-    ref = truncated_ramp(20.0, amp, 0.5, rect)
+    ref = truncated_ramp(20.0, amp, 0.5, rect, DT)
     t = ref.t
     np.testing.assert_allclose(ref.q[0], [0.0, 0.0, 0.0, rect])
     np.testing.assert_allclose(ref.q[-1, :3], 0.0, atol=1e-9)
@@ -62,7 +64,7 @@ def test_truncated_ramp_shape():
 
 
 def test_truncated_ramp_derivative_matches_finite_differences_away_from_corners():
-    ref = truncated_ramp(20.0, np.deg2rad([30.0, 25.0, 30.0]), 0.5, np.deg2rad(20.0))
+    ref = truncated_ramp(20.0, np.deg2rad([30.0, 25.0, 30.0]), 0.5, np.deg2rad(20.0), DT)
     fd = central_difference(ref.q[:, :3], DT)
     corners = np.array([2.5, 7.5, 12.5, 17.5])
     smooth = np.min(np.abs(ref.t[1:-1, None] - corners), axis=1) > 1.5 * DT
@@ -71,16 +73,16 @@ def test_truncated_ramp_derivative_matches_finite_differences_away_from_corners(
 
 def test_fast_ramp_is_the_slow_one_twice_as_fast():
     amp, rect = np.deg2rad([30.0, 25.0, 30.0]), np.deg2rad(20.0)
-    slow, fast = truncated_ramp(20.0, amp, 0.5, rect), truncated_ramp(10.0, amp, 0.5, rect)
+    slow, fast = truncated_ramp(20.0, amp, 0.5, rect, DT), truncated_ramp(10.0, amp, 0.5, rect, DT)
     np.testing.assert_allclose(fast.q, slow.q[::2], atol=1e-12)
     np.testing.assert_allclose(fast.dq, 2.0 * slow.dq[::2], atol=1e-12)
 
 
 def test_truncated_ramp_is_validated():
     with pytest.raises(ValueError, match="truncation"):
-        truncated_ramp(10.0, np.zeros(3), 0.0, 0.1)
+        truncated_ramp(10.0, np.zeros(3), 0.0, 0.1, DT)
     with pytest.raises(ValueError, match="DoF1-3"):
-        truncated_ramp(10.0, np.zeros(4), 0.5, 0.1)
+        truncated_ramp(10.0, np.zeros(4), 0.5, 0.1, DT)
 
 
 def test_min_jerk_endpoints_and_peaks():
@@ -97,7 +99,7 @@ def test_via_points_pass_through_and_have_exact_derivatives():
     poses = np.array(
         [[0.0, 0.1, 0.0, 0.0], [0.3, 0.1, -0.2, 0.5], [0.3, -0.4, 0.2, 0.5], [0.0, 0.0, 0.0, 0.0]]
     )
-    ref = via_points(times, poses)
+    ref = via_points(times, poses, DT)
     for tk, pose in zip(times, poses, strict=True):
         k = round(tk / DT)
         np.testing.assert_allclose(ref.q[k], pose, atol=1e-12)
@@ -114,11 +116,11 @@ def test_via_points_pass_through_and_have_exact_derivatives():
         assert fine_err < coarse_err / ratio
         assert coarse_err < 0.05 * np.abs(dx).max()
     with pytest.raises(ValueError, match="strictly increasing"):
-        via_points(np.array([0.0, 1.0, 1.0]), np.zeros((3, 4)))
+        via_points(np.array([0.0, 1.0, 1.0]), np.zeros((3, 4)), DT)
 
 
 def test_hitting_trajectory_from_config():
-    ref = ControlConfig().hitting.reference()
+    ref = ControlConfig().hitting.reference(DT)
     t = ref.t
     assert ref.t.size == 501 and ref.duration == pytest.approx(5.0)
     np.testing.assert_array_equal(ref.q[t <= 1.0], 0.0)
@@ -141,7 +143,7 @@ def test_hitting_trajectory_from_config():
 
 
 def test_hitting_without_holds():
-    ref = hitting(np.full(4, -0.2), np.full(4, 0.3), 1.0, 2.0, 2.0, 0.5, 2.5, 1.0, 3.5)
+    ref = hitting(np.full(4, -0.2), np.full(4, 0.3), 1.0, 2.0, 2.0, 0.5, 2.5, 1.0, 3.5, DT)
     np.testing.assert_allclose(ref.q[200], -0.2)
     np.testing.assert_allclose(ref.q[250], 0.3)
     np.testing.assert_allclose(ref.q[-1], 0.0, atol=1e-12)
@@ -153,3 +155,16 @@ def test_reference_is_validated():
         Reference(t=t, q=np.zeros((3, 4)), dq=np.zeros((3, 3)), ddq=np.zeros((3, 4)))
     with pytest.raises(ValueError, match="finite"):
         Reference(t=t, q=np.full((3, 4), np.nan), dq=np.zeros((3, 4)), ddq=np.zeros((3, 4)))
+
+
+@pytest.mark.parametrize("dt", [0.0, -0.01, float("nan"), float("inf")])
+def test_a_bad_period_is_refused_naming_it(dt):
+    with pytest.raises(ValueError, match="dt must be a finite sample period > 0 s"):
+        sine(0.1, np.zeros(4), np.zeros(4), 1.0, dt)
+
+
+def test_references_follow_the_given_period():
+    cfg = ControlConfig()
+    for dt in (0.005, 0.01, 0.02):
+        assert cfg.hitting.reference(dt).dt == pytest.approx(dt)
+        assert all(ref.dt == pytest.approx(dt) for ref in cfg.slow_tracking.references(dt).values())

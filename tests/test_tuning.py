@@ -22,11 +22,11 @@ from pamarm.experiments.reweight import reweight
 from pamarm.experiments.tuning import make_problem, run_config, run_tuning, sim_factory, tenfold_iteration
 from pamarm.learning.bo import BayesianOptimizer
 from pamarm.learning.losses import Losses, rmse_deg
+from pamarm.learning.seeding import derived_seed
 from pamarm.learning.store import DB_NAME, StoreError, Trial, TrialStore
 from pamarm.learning.tuning import (
     TuningProblem,
     check_weights,
-    derived_seed,
     min_trace,
     reweighted,
     rollout_theta,
@@ -37,7 +37,7 @@ from pamarm.robot.arm_config import load_arm_config
 
 REPO = Path(__file__).resolve().parents[1]
 CONTROL = load_control_config()
-SHORT = sine(1.0, np.deg2rad([20.0, 30.0, 40.0, 30.0]), np.zeros(4), 1.0, 0.01)
+SHORT = sine(1.0, np.deg2rad([20.0, 30.0, 40.0, 30.0]), np.zeros(4), 1.0, ToyArm().dt)
 """A 1 s reference, so that the toy-robot tests run in seconds (the SIGKILL test uses the real one)."""
 CHEAP_BO = {"raw_samples": 32, "local_samples": 16, "num_restarts": 1, "acq_maxiter": 10}
 
@@ -57,7 +57,7 @@ def toy_problem(iterations: int = 2, seed: int = 3, **kwargs) -> TuningProblem:
     )
 
 
-def toy_factory(seed: int) -> ToyArm:
+def toy_factory() -> ToyArm:
     return ToyArm()
 
 
@@ -112,16 +112,23 @@ class CrashError(RuntimeError):
     pass
 
 
+class CrashingArm(ToyArm):
+    """A toy arm whose reset raises before rollout number ``after`` (0-based) starts."""
+
+    def __init__(self, after: int) -> None:
+        self.after, self.rollouts = after, 0
+        super().__init__()
+
+    def reset(self, seed=None, q0=None):
+        if seed is not None:  # a rollout's reset (construction resets without a seed)
+            if self.rollouts == self.after:
+                raise CrashError(f"crash before trial {self.after}")
+            self.rollouts += 1
+        return super().reset(seed=seed, q0=q0)
+
+
 def crashing_factory(after: int):
-    calls = {"n": 0}
-
-    def build(seed: int) -> ToyArm:
-        if calls["n"] == after:
-            raise CrashError(f"crash before trial {after}")
-        calls["n"] += 1
-        return ToyArm()
-
-    return build
+    return lambda: CrashingArm(after)
 
 
 def test_an_interrupted_run_resumes_to_the_uninterrupted_result(tmp_path: Path) -> None:
@@ -147,10 +154,10 @@ def test_an_interrupted_run_resumes_to_the_uninterrupted_result(tmp_path: Path) 
 
 def test_resume_refuses_stored_trials_that_are_not_a_prefix(tmp_path: Path) -> None:
     problem = toy_problem(iterations=2)
-    trial = tuning.run_trial(toy_factory, problem, problem.theta_manual, dof=1, iteration=0)
+    trial = tuning.run_trial(ToyArm(), problem, problem.theta_manual, dof=1, iteration=0)
     with TrialStore.create(tmp_path, {}, seed=3) as store:
         store.add(trial)
-        with pytest.raises(StoreError, match=r"stored trial #0 is \(DoF 1, iteration 0\), expected \(DoF 0"):
+        with pytest.raises(StoreError, match=r"stored trial #0 is \(DoF2, iteration 0\), expected \(DoF1"):
             tune(toy_factory, problem, store)
 
 
@@ -163,16 +170,28 @@ def test_aborted_trials_are_stored_and_told_as_failed(tmp_path: Path, monkeypatc
         real_tell(self, x, y, failed=failed)
 
     monkeypatch.setattr(BayesianOptimizer, "tell", spy)
-    beyond = ScriptedArm(lambda t: (np.full(4, np.deg2rad(84.0)), np.zeros(4)))  # past the safety margin
-    calls = {"n": 0}
 
-    def every_other(seed: int):
-        calls["n"] += 1
-        return beyond if calls["n"] % 2 else ToyArm()
+    class EveryOtherBeyond(ToyArm):
+        """Every other rollout (the first included) reads 84 deg: past the safety margin."""
 
+        def __init__(self) -> None:
+            self.rollouts = 0
+            super().__init__()
+
+        def reset(self, seed=None, q0=None):
+            self.rollouts += seed is not None
+            return super().reset(seed=seed, q0=q0)
+
+        def _observe(self, p_des, clipped=None):
+            obs = super()._observe(p_des, clipped)
+            if self.rollouts % 2:
+                return dataclasses.replace(obs, q=np.full(4, np.deg2rad(84.0)))
+            return obs
+
+    beyond = ScriptedArm(lambda t: (np.full(4, np.deg2rad(84.0)), np.zeros(4)))
     problem = toy_problem(iterations=2)
     with TrialStore.create(tmp_path, {}, seed=3) as store:
-        result = tune(every_other, problem, store)
+        result = tune(EveryOtherBeyond, problem, store)
         stored = store.trials()
     assert [t.failed for t in stored] == [True, False] * 4
     assert [f for _, f in told] == [True, False] * 4 and all(y is None for y, f in told if f)
@@ -183,7 +202,7 @@ def test_aborted_trials_are_stored_and_told_as_failed(tmp_path: Path, monkeypatc
         np.testing.assert_array_equal(result.theta_opt[d], stored[2 * d + 1].theta)
     assert np.isnan(result.min_trace[:, 0]).all() and np.isfinite(result.min_trace[:, 1]).all()
 
-    everything_fails = tune(lambda seed: beyond, problem)
+    everything_fails = tune(lambda: beyond, problem)
     np.testing.assert_array_equal(everything_fails.theta_opt, problem.theta_manual)  # θ_man kept
     assert np.isnan(everything_fails.best_loss).all() and (everything_fails.best_iteration == -1).all()
 
@@ -207,7 +226,7 @@ def test_problem_is_validated() -> None:
         toy_problem(iterations=0)
     lower, upper = CONTROL.bounds.arrays()
     upper[2, 5] = lower[2, 5]
-    with pytest.raises(ValueError, match=r"DoF 2 kacc: \[0.0, 0.0\]"):
+    with pytest.raises(ValueError, match=r"DoF3 kacc: \[0.0, 0.0\]"):
         dataclasses.replace(toy_problem(), upper=upper)
     with pytest.raises(ValueError, match="include must list DoF indices"):
         toy_problem(include=(4,))
@@ -359,7 +378,7 @@ def test_sigkilled_run_loses_no_committed_trial_and_resumes_to_the_uninterrupted
     assert outcomes_equal(after, reference.trials)
     assert resumed["theta_opt"] == reference.theta_opt.tolist()
     assert resumed["best_loss"] == reference.best_loss.tolist()
-    optimized = rollout_theta(sim_factory(arm), problem, reference.theta_opt, problem.evaluation_seed)
+    optimized = rollout_theta(sim_factory(arm)(), problem, reference.theta_opt, problem.evaluation_seed)
     assert resumed["rmse_optimized_deg"] == rmse_deg(optimized).tolist()
     for name in ("mintrace.png", "botrack.png", "pareto.png", "perfcomp.md", "trace_optimized.npz"):
         assert (killed / name).is_file()

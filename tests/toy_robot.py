@@ -28,9 +28,12 @@ class ToyArm:
         self.q_min, self.q_max = np.full(N_DOF, -Q_LIM), np.full(N_DOF, Q_LIM)
         self.omega, self.zeta, self.gain, self.delay = omega, zeta, gain, delay
         self.vented = 0
+        self.seeds: list[int | None] = []
         self.reset()
 
-    def reset(self, q0: np.ndarray | None = None) -> Observation:
+    def reset(self, seed: int | None = None, q0: np.ndarray | None = None) -> Observation:
+        """Noise-free, so ``seed`` changes nothing; it is recorded in :attr:`seeds`."""
+        self.seeds.append(seed)
         self.t = 0.0
         self.q = np.zeros(N_DOF) if q0 is None else np.array(q0, dtype=float)
         self.dq = np.zeros(N_DOF)
@@ -76,8 +79,11 @@ class ScriptedArm:
         self.vented = 0
         self.steps = 0
         self.t = 0.0
+        self.seeds: list[int | None] = []
 
-    def reset(self, q0: np.ndarray | None = None) -> Observation:
+    def reset(self, seed: int | None = None, q0: np.ndarray | None = None) -> Observation:
+        """Scripted: ``seed`` and ``q0`` change nothing; ``seed`` is recorded in :attr:`seeds`."""
+        self.seeds.append(seed)
         self.t, self.steps = 0.0, 0
         return self._observe(self.p_min)
 

@@ -41,10 +41,12 @@ def _check(u: np.ndarray, p0: np.ndarray, p_min: np.ndarray, p_max: np.ndarray) 
             raise ValueError(f"{name} must have shape ({n},), got {x.shape}")
     if not np.isfinite(u).all():
         bad_u = np.flatnonzero(~np.isfinite(u))
-        raise ValueError(f"u must be finite; DoF(s) {bad_u.tolist()} got {u[bad_u].tolist()}")
+        dofs = ", ".join(f"DoF{i + 1}" for i in bad_u)
+        raise ValueError(f"u must be finite; {dofs} got {u[bad_u].tolist()}")
     if not ((p0 >= 0.0) & (p0 <= 1.0)).all():
         bad_p0 = np.flatnonzero(~((p0 >= 0.0) & (p0 <= 1.0)))
-        raise ValueError(f"p0 must lie in [0, 1]; DoF(s) {bad_p0.tolist()} got {p0[bad_p0].tolist()}")
+        dofs = ", ".join(f"DoF{i + 1}" for i in bad_p0)
+        raise ValueError(f"p0 must lie in [0, 1]; {dofs} got {p0[bad_p0].tolist()}")
     if not (p_min <= p_max).all():  # also False for NaN
         bad_p = np.flatnonzero(~(p_min <= p_max))
         raise ValueError(f"need finite p_min <= p_max; muscle(s) {bad_p.tolist()} violate it")

@@ -44,10 +44,11 @@ def check_theta(theta: np.ndarray) -> np.ndarray:
     bad = np.argwhere(~np.isfinite(theta))
     if bad.size:
         i, j = bad[0]
-        raise ValueError(f"theta must be finite; DoF {i} {THETA_NAMES[j]} = {theta[i, j]}")
+        raise ValueError(f"theta must be finite; DoF{i + 1} {THETA_NAMES[j]} = {theta[i, j]}")
     bad_p0 = np.flatnonzero(~((theta[:, P0] >= 0.0) & (theta[:, P0] <= 1.0)))
     if bad_p0.size:
-        raise ValueError(f"p0 must lie in [0, 1]; DoF(s) {bad_p0.tolist()} got {theta[bad_p0, P0].tolist()}")
+        dofs = ", ".join(f"DoF{i + 1}" for i in bad_p0)
+        raise ValueError(f"p0 must lie in [0, 1]; {dofs} got {theta[bad_p0, P0].tolist()}")
     return theta
 
 

@@ -20,8 +20,8 @@ import numpy as np
 
 from pamarm.config import ConfigError, load, param
 from pamarm.control.controller import THETA_NAMES
-from pamarm.control.rollout import SafetyMonitor
-from pamarm.control.trajectories import DT, Reference, hitting, sine, truncated_ramp
+from pamarm.control.safety import SafetyConfig
+from pamarm.control.trajectories import Reference, hitting, sine, truncated_ramp
 
 _THETA_UNITS: dict[str, tuple[str, float]] = {
     "kp": ("1/rad", 100.0),
@@ -49,39 +49,16 @@ class _ThetaTable:
         return np.array([getattr(self, name) for name in THETA_NAMES], dtype=float).T
 
 
-_MAN = "hand-tuned on the default simulated arm by the procedure in ManualTheta's docstring"
-_SLOW_PID = "hand-tuned on the default simulated arm by the procedure in SlowTrackingTheta's docstring"
+_MAN = "hand-tuned on the default simulated arm (docs/manual-tuning.md, theta_man)"
+_SLOW_PID = "hand-tuned on the default simulated arm (docs/manual-tuning.md, slow-tracking PID)"
 
 
 @dataclass(frozen=True)
 class ManualTheta(_ThetaTable):
     """θ_man (``alg:bo``): hand-tuned parameters for the hitting trajectory, per DoF.
 
-    Tuned as an expert would in about two hours on the robot (some 200 runs of the 5 s hitting
-    trajectory on the default simulated arm, noise seed 0, no optimizer), reading each DoF's
-    RMSE and its ringing after the return (std of the error after 4.5 s); "per DoF" steps
-    change one DoF while the others keep their current values:
-
-    1. ``p0`` from a coarse look at 0.3 / 0.5 / 0.7 with the initial gains: 0.5 on every DoF
-       (RMSE 2.4, 8.0, 7.2, 2.9 deg against 3.6, 9.4, 14.4, 9.0 at 0.3, where DoF2-4 go slack,
-       and 3.9, 9.0, 12.5, 6.3 at 0.7; 0.5 is also the full authority ``c`` of ``eq:dpcorr``).
-    2. ``kpos`` = 1 / static gain: ``u = ±0.5`` held for 3 s from rest at ``p0 = 0.5`` moves the
-       joints by 1.31, 1.07, 1.25, 1.04 rad per unit ``u`` -> 0.77, 0.93, 0.80, 0.97.
-    3. ``kvel`` = kpos x lag: with ``kpos`` alone, ``q`` trails ``q_des`` by 0.20, 0.18, 0.16,
-       0.12 s (best time shift around the hit) -> 0.15, 0.17, 0.13, 0.12.
-    4. ``kp`` per DoF, raised from 0.5 until the arm rang after the hit (onset near 3, 1, 8,
-       10) and halved: 1.5, 0.5, 4, 5.
-    5. ``kd`` per DoF over 0-0.3: 0.05, 0.2, 0.05, 0.05 (more made DoF1, 3, 4 chatter; DoF2
-       needs the damping). With it DoF2 rings only from ``kp`` = 2: halved, ``kp_2`` = 1.
-    6. ``ki`` over 0-10 changes little in a 5 s trajectory: 2 everywhere, for the holds.
-    7. ``kacc`` over 0 / 0.002 / 0.005: 0.005 on DoF1-3, 0.001 on DoF4 (0.005 hurt DoF4).
-    8. Second ``kp`` pass with everything in: DoF3 best at 2 (at 4 it now rang at rest).
-    9. After the plant's dry friction was made hard (it no longer lets joints creep), a third
-       pass on DoF1 and DoF4 (some 20 runs): ``kp`` 3 and ``kvel`` 0.2 on DoF1 (RMSE 1.97 ->
-       1.43), ``kp`` 8 and ``kvel`` 0.18 on DoF4 (0.56 -> 0.24).
-
-    Result on the default arm: RMSE 1.43, 4.50, 4.28, 0.24 deg.
-    Every value lies inside θ_lim (``[bounds]``).
+    Result on the default arm, noise seed 0: RMSE 1.43, 4.50, 4.28, 0.24 deg; every value lies
+    inside θ_lim (``[bounds]``). The procedure is in ``docs/manual-tuning.md``.
     """
 
     kp: tuple[float, ...] = _theta("kp", (3.0, 1.0, 2.0, 8.0), _MAN)
@@ -97,21 +74,8 @@ class ManualTheta(_ThetaTable):
 class SlowTrackingTheta(_ThetaTable):
     """PID of the slow-tracking experiment (``ssec:pidtracking``): feedback only, ``p0 = 0``, ``eq:dp``.
 
-    At ``p0 = 0`` every muscle of DoF2-4 is slack at its minimum pressure, so ``u`` must cross
-    a dead band (about 0.4-0.55) before a muscle pulls, and DoF2 and DoF3 switch the muscle that
-    holds them against gravity when they pass zero. Tuned by hand on the slow references (all
-    DoFs at once, each DoF read on its own; some 250 gain sets, mostly on 10 s versions of the
-    0.1 Hz sine and the ramp; default arm, seed 0):
-
-    1. P only, ``kp`` 2-20: DoF1 oscillates from 6, DoF4 is best near 6-8, DoF2 and DoF3 fall
-       into large bang-bang limit cycles from 3-4.
-    2. A coarse grid ``kp`` 0.5-6 x ``kd`` 0.02-0.3 x ``ki`` 0-10: ``kd`` tames DoF2, a large
-       ``ki`` carries ``u`` across the dead band; DoF1 (2, 0.05, 10), DoF4 (4, 0.05, 10).
-    3. DoF2 and DoF3 one at a time: ``kd_3`` above 0.05 shakes DoF2 (they are coupled), so DoF3
-       gets a small ``kd`` and a large ``ki``; holding DoF2 at +20 deg it rings from
-       ``kp`` = 1.8, but lower gains lag badly where gravity changes sides, so
-       DoF2 (1.8, 0.12, 6) and DoF3 (2, 0.04, 9), where neighbours give the same to 0.1 deg.
-    4. Checked with noise seeds 1 and 2 (same RMSE to 0.2 deg).
+    Hand-tuned on the slow references (default arm, noise seed 0); the procedure is in
+    ``docs/manual-tuning.md``.
     """
 
     kp: tuple[float, ...] = _theta("kp", (2.0, 1.8, 2.0, 4.0), _SLOW_PID)
@@ -232,8 +196,8 @@ class HittingConfig:
             if x > y + 1e-12:
                 raise ConfigError(f"hitting: need {a} <= {b}, got {x} > {y}")
 
-    def reference(self, dt: float = DT) -> Reference:
-        """The trajectory sampled every ``dt`` s, rad."""
+    def reference(self, dt: float) -> Reference:
+        """The trajectory sampled every ``dt`` s (the robot's ``dt``), rad."""
         return hitting(
             start=np.deg2rad(self.start_deg),
             end=np.deg2rad(self.end_deg),
@@ -281,8 +245,9 @@ class SlowTrackingConfig:
     rect_amplitude_deg: float = param(20.0, unit="deg", lo=0.0, hi=60.0, source=_SLOW + " (DoF4 rectangle)")
     pid: SlowTrackingTheta = dataclasses.field(default_factory=SlowTrackingTheta)
 
-    def references(self, dt: float = DT) -> dict[str, Reference]:
-        """The sines and truncated ramps, keyed ``"sine_<f>Hz"`` and ``"ramp_<T>s"``, rad."""
+    def references(self, dt: float) -> dict[str, Reference]:
+        """The sines and truncated ramps sampled every ``dt`` s (the robot's ``dt``), keyed
+        ``"sine_<f>Hz"`` and ``"ramp_<T>s"``, rad."""
         refs = {
             f"sine_{f:g}Hz": sine(
                 f,
@@ -299,34 +264,19 @@ class SlowTrackingConfig:
                 np.deg2rad(self.ramp_amplitude_deg),
                 self.ramp_truncation,
                 float(np.deg2rad(self.rect_amplitude_deg)),
+                dt,
                 periods=self.ramp_periods,
-                dt=dt,
             )
         return refs
 
 
-_SAFE = "choice: stop unbounded instabilities only (ssec:pid)"
-
-
 @dataclass(frozen=True)
-class SafetyConfig:
-    """Settings of :class:`~pamarm.control.rollout.SafetyMonitor`."""
+class TuningConfig:
+    """Budget of Algorithm 1 (``alg:bo``)."""
 
-    margin_deg: float = param(5.0, unit="deg", lo=0.0, hi=45.0, source=_SAFE + "; joint limits are ±85°")
-    window_s: float = param(0.5, unit="s", lo=0.02, hi=10.0, source=_SAFE)
-    growth: float = param(1.5, unit="1", lo=1.01, hi=100.0, source=_SAFE)
-    n_growing: int = param(3, unit="1", lo=1, hi=100, source=_SAFE)
-    floor_deg: float = param(3.0, unit="deg", lo=0.0, hi=90.0, source=_SAFE)
-
-    def monitor(self) -> SafetyMonitor:
-        """A monitor with these settings (angles converted to rad)."""
-        return SafetyMonitor(
-            margin=float(np.deg2rad(self.margin_deg)),
-            window=self.window_s,
-            growth=self.growth,
-            n_growing=self.n_growing,
-            floor=float(np.deg2rad(self.floor_deg)),
-        )
+    iterations: int = param(
+        200, unit="1", lo=1, hi=100_000, source="fig:mintrace: 200 iterations per DoF (N_it)"
+    )
 
 
 @dataclass(frozen=True)
@@ -339,6 +289,7 @@ class ControlConfig:
     hitting: HittingConfig = dataclasses.field(default_factory=HittingConfig)
     slow_tracking: SlowTrackingConfig = dataclasses.field(default_factory=SlowTrackingConfig)
     safety: SafetyConfig = dataclasses.field(default_factory=SafetyConfig)
+    tuning: TuningConfig = dataclasses.field(default_factory=TuningConfig)
 
 
 def load_control_config(path: str | Path | None = None) -> ControlConfig:

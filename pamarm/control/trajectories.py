@@ -1,4 +1,7 @@
-"""Reference trajectories for all four DoFs at the control rate (default 100 Hz).
+"""Reference trajectories for all four DoFs at the robot's control rate.
+
+Every generator takes the sample period ``dt`` (s) as a required argument: callers pass the
+robot's ``dt``, so a reference always matches the robot it is tracked on.
 
 Every generator returns a :class:`Reference` whose velocity and acceleration are the
 analytic derivatives of its position, sampled on the same grid ``t_k = k * dt``,
@@ -12,14 +15,12 @@ acceleration (no impulses). Feedforward on such references sees steps in ``dq``,
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from pamarm.robot.interface import N_DOF
-
-DT = 0.01
-"""Control period of the paper's 100 Hz controller, s."""
 
 
 @dataclass(frozen=True)
@@ -60,8 +61,10 @@ class Reference:
         return float(self.t[-1])
 
 
-def time_grid(duration: float, dt: float = DT) -> np.ndarray:
+def time_grid(duration: float, dt: float) -> np.ndarray:
     """(N,) grid ``k * dt`` from 0 to ``duration`` inclusive, s; ``duration`` must be a multiple of ``dt``."""
+    if not (isinstance(dt, int | float | np.floating) and math.isfinite(dt) and dt > 0.0):
+        raise ValueError(f"dt must be a finite sample period > 0 s, got {dt!r}")
     n = round(duration / dt)
     if n < 1 or abs(n * dt - duration) > 1e-9 * max(1.0, duration):
         raise ValueError(f"duration {duration} s must be a positive multiple of dt = {dt} s")
@@ -80,7 +83,7 @@ def sine(
     amplitude: np.ndarray | tuple[float, ...],
     offset: np.ndarray | tuple[float, ...],
     duration: float,
-    dt: float = DT,
+    dt: float,
 ) -> Reference:
     """``q = offset + amplitude * sin(2π f t)`` on every DoF (``fig:tracking`` a, b).
 
@@ -88,6 +91,7 @@ def sine(
         frequency: f, Hz.
         amplitude, offset: (4,) rad.
         duration: s, a multiple of ``dt``.
+        dt: sample period, s (the robot's ``dt``).
     """
     t = time_grid(duration, dt)
     a, off = _vec(amplitude, "amplitude"), _vec(offset, "offset")
@@ -101,8 +105,8 @@ def truncated_ramp(
     amplitude: np.ndarray | tuple[float, ...],
     truncation: float,
     rect_amplitude: float,
+    dt: float,
     periods: int = 1,
-    dt: float = DT,
 ) -> Reference:
     """Truncated triangular signal on DoF1-3 and a rectangular one on DoF4 (``fig:tracking`` c, d).
 
@@ -117,6 +121,7 @@ def truncated_ramp(
         amplitude: (3,) plateau angles of DoF1-3, rad.
         truncation: plateau level as a fraction of the triangle's peak, (0, 1]; 1 = pure triangle.
         rect_amplitude: DoF4's level, rad.
+        dt: sample period, s (the robot's ``dt``).
         periods: number of periods in ``duration``.
     """
     if not 0.0 < truncation <= 1.0:
@@ -156,7 +161,7 @@ def min_jerk(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return s, ds, dds
 
 
-def via_points(times: np.ndarray | tuple[float, ...], poses: np.ndarray, dt: float = DT) -> Reference:
+def via_points(times: np.ndarray | tuple[float, ...], poses: np.ndarray, dt: float) -> Reference:
     """Minimum-jerk segments through via points, at rest (zero velocity, acceleration) at each.
 
     Between ``times[j]`` and ``times[j+1]`` every DoF moves from ``poses[j]`` to
@@ -167,6 +172,7 @@ def via_points(times: np.ndarray | tuple[float, ...], poses: np.ndarray, dt: flo
     Args:
         times: (K,) strictly increasing via-point times, s, ``times[0] = 0``.
         poses: (K, 4) joint angles at the via points, rad.
+        dt: sample period, s (the robot's ``dt``).
     """
     times = np.asarray(times, dtype=float)
     poses = np.asarray(poses, dtype=float)
@@ -197,7 +203,7 @@ def hitting(
     t_return: float,
     return_duration: float,
     duration: float,
-    dt: float = DT,
+    dt: float,
 ) -> Reference:
     """The fast hitting trajectory of ``fig:botrack`` / ``fig:video``, built by :func:`via_points`.
 
@@ -209,6 +215,7 @@ def hitting(
     Args:
         start, end: (4,) poses before and after the hit, rad.
         t_rest, t_start, t_hit, hit_duration, t_return, return_duration, duration: s.
+        dt: sample period, s (the robot's ``dt``).
     """
     start, end = _vec(start, "start"), _vec(end, "end")
     hit_end, return_end = t_hit + hit_duration, t_return + return_duration

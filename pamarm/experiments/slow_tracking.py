@@ -41,8 +41,10 @@ def select_references(
     kind: str | None = None,
     frequency: float | None = None,
     duration: float | None = None,
+    *,
+    dt: float,
 ) -> dict[str, Reference]:
-    """The cases to run, keyed as :meth:`SlowTrackingConfig.references`, rad.
+    """The cases to run at the robot's period ``dt`` (s), keyed as :meth:`SlowTrackingConfig.references`, rad.
 
     ``kind`` None runs the paper's four cases; ``"sine"`` the configured sines, or only
     ``frequency`` (Hz); ``"ramp"`` the configured ramps, or only one of ``duration`` s.
@@ -52,7 +54,7 @@ def select_references(
     if kind is None:
         if frequency is not None or duration is not None:
             raise ValueError("--frequency and --duration need --reference sine or ramp")
-        return cfg.references()
+        return cfg.references(dt)
     if kind not in KINDS:
         raise ValueError(f"reference must be one of {KINDS}, got {kind!r}")
     changes: dict[str, object] = {}
@@ -68,7 +70,7 @@ def select_references(
             changes["sine_duration"] = duration
     chosen = dataclasses.replace(cfg, **changes)
     validate(chosen, "slow_tracking")
-    return {name: ref for name, ref in chosen.references().items() if name.startswith(kind + "_")}
+    return {name: ref for name, ref in chosen.references(dt).items() if name.startswith(kind + "_")}
 
 
 def track(robot: Robot, reference: Reference, theta: np.ndarray, monitor: SafetyMonitor) -> Trace:
@@ -133,7 +135,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> dict:
     control = load_control_config(args.control_config)
     cfg = control.slow_tracking
-    refs = select_references(cfg, args.reference, args.frequency, args.duration)
     arm, theta = make_arm(args), cfg.pid.array()
+    refs = select_references(cfg, args.reference, args.frequency, args.duration, dt=arm.dt)
     traces = {name: track(arm, ref, theta, control.safety.monitor()) for name, ref in refs.items()}
     return {**summarise(traces), "figure": plot(traces, args.out)}

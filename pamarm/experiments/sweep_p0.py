@@ -121,10 +121,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> dict:
     control = load_control_config(args.control_config)
+    arm = make_arm(args)
     s = sweep(
-        make_arm(args),
+        arm,
         control.manual.array(),
-        control.hitting.reference(),
+        control.hitting.reference(arm.dt),
         grid(args.points),
         control.safety.monitor(),
     )

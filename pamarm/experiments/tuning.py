@@ -19,6 +19,7 @@ Iteration numbers in results are 0-based (iteration ``k`` is the ``k+1``-th tria
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import logging
 import time
@@ -42,8 +43,6 @@ from pamarm.robot.interface import N_DOF
 
 log = logging.getLogger(__name__)
 
-DEFAULT_ITERATIONS = 200
-"""``N_it`` of ``fig:mintrace``: 200 iterations per DoF."""
 DEFAULT_SEED = 0
 
 PAPER_RMSE_MANUAL = (12.08, 11.06, 7.22, 3.47)
@@ -114,13 +113,10 @@ def make_problem(control: ControlConfig, arm: ArmConfig, iterations: int, seed: 
 
 
 def sim_factory(arm: ArmConfig) -> RobotFactory:
-    """A fresh :class:`SimulatedArm` (configuration ``arm``) per rollout, seeded with the rollout's seed."""
+    """Builds a :class:`SimulatedArm` with configuration ``arm`` (rollouts seed it through reset)."""
     from pamarm.robot.sim import SimulatedArm
 
-    def build(seed: int) -> SimulatedArm:
-        return SimulatedArm(arm, seed=seed)
-
-    return build
+    return functools.partial(SimulatedArm, arm)
 
 
 def run_tuning(
@@ -137,7 +133,7 @@ def run_tuning(
 
     Args:
         out_dir: new run directory (default ``runs/<timestamp>``); must not hold a run already.
-        iterations: ``N_it`` per DoF (default 200; on resume the stored value).
+        iterations: ``N_it`` per DoF (default ``control.tuning.iterations``; on resume the stored value).
         seed: run seed (default 0; on resume the stored value).
         resume: an existing run directory to continue; its stored configuration must equal the
             requested one (configs, ``iterations``, ``seed``, optimizer settings).
@@ -163,7 +159,7 @@ def run_tuning(
             raise
         log.info("resuming %s: %d trial(s) stored", store.run_dir, len(store))
     else:
-        iterations = DEFAULT_ITERATIONS if iterations is None else iterations
+        iterations = control.tuning.iterations if iterations is None else iterations
         seed = DEFAULT_SEED if seed is None else seed
         out = Path("runs") / time.strftime("%Y%m%d-%H%M%S") if out_dir is None else Path(out_dir)
         config = run_config(control, arm, iterations, seed)  # validates before anything is written
@@ -172,10 +168,11 @@ def run_tuning(
         problem = make_problem(control, arm, iterations, seed)
         factory = sim_factory(arm)
         result = tune(factory, problem, store, progress=progress)
+        robot = factory()
 
         start = time.perf_counter()
-        manual = rollout_theta(factory, problem, problem.theta_manual, problem.evaluation_seed)
-        optimized = rollout_theta(factory, problem, result.theta_opt, problem.evaluation_seed)
+        manual = rollout_theta(robot, problem, problem.theta_manual, problem.evaluation_seed)
+        optimized = rollout_theta(robot, problem, result.theta_opt, problem.evaluation_seed)
         store.save_trace(TRACE_MANUAL, manual)
         store.save_trace(TRACE_OPTIMIZED, optimized)
         evaluation_s = time.perf_counter() - start
@@ -379,7 +376,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--iterations",
         type=int,
         default=None,
-        help=f"iterations per DoF, N_it (default {DEFAULT_ITERATIONS}; on --resume the stored value)",
+        help=f"iterations per DoF, N_it (default [tuning] iterations = {ControlConfig().tuning.iterations})",
     )
     parser.add_argument(
         "--seed",

@@ -14,9 +14,9 @@ How ``ask`` chooses the next point:
    The design is continued past ``n_initial`` while fewer than two trials have a finite value.
 2. **Model.** All trials enter a GP (:mod:`pamarm.learning.gp`) on unit-cube inputs (fixed
    bounds) with targets warped by :func:`~pamarm.learning.gp.warp_targets` and standardised.
-   A **failed** trial's value is imputed as the worst (largest) finite value observed so far,
-   recomputed on every ask so it tracks the data; no penalty constant is involved, and while no
-   trial is finite failed trials stay out of the GP (the design continues).
+   A **failed** trial's value is imputed by :func:`~pamarm.learning.imputation.impute_failed`
+   (the worst finite value observed so far), recomputed on every ask so it tracks the data; while
+   no trial is finite failed trials stay out of the GP (the design continues).
 3. **Acquisition.** LogEI for minimisation (:mod:`pamarm.learning.acquisition`), maximised by
    L-BFGS-B from a few starts picked among Sobol points and perturbations of the best points.
 
@@ -25,6 +25,9 @@ touch or depend on global RNG state, runs in float64 with ``num_threads`` torch 
 idempotent (asking twice without telling returns the same point). A new optimiser constructed
 with the same arguments and told the same history (e.g. from :attr:`X`, :attr:`y`,
 :attr:`failed`) proposes a bit-identical next point.
+
+A GP fit that fails (every attempt of BoTorch's fit raised) keeps the starting
+hyperparameters; it is logged as a warning and counted in :attr:`BayesianOptimizer.fit_failures`.
 
 Speed: GP hyperparameters are fitted to convergence from the prior modes only at checkpoints
 ``n = n_initial + k * refit_every`` (``n`` = number of told trials, ``k = 0, 1, ...``) and cached;
@@ -40,7 +43,9 @@ batched L-BFGS-B (its cost is per call, nearly independent of the batch size).
 from __future__ import annotations
 
 import contextlib
+import logging
 from collections.abc import Iterator
+from typing import Protocol
 
 import numpy as np
 import torch
@@ -58,6 +63,10 @@ from pamarm.learning.gp import (
     to_unit,
     warp_targets,
 )
+from pamarm.learning.imputation import impute_failed
+from pamarm.learning.seeding import derived_seed
+
+log = logging.getLogger(__name__)
 
 N_BEST_CENTRES = 4
 """How many of the best observed points seed local acquisition starts."""
@@ -74,9 +83,16 @@ def _torch_threads(n: int) -> Iterator[None]:
         torch.set_num_threads(previous)
 
 
-def _derived_seed(*key: int) -> int:
-    """A 31-bit seed that is a pure function of the integers ``key``."""
-    return int(np.random.SeedSequence(list(key)).generate_state(1)[0] >> 1)
+class Optimizer(Protocol):
+    """What Algorithm 1 (``alg:bo``) needs of an optimizer: propose a point, learn its value."""
+
+    def ask(self) -> np.ndarray:
+        """The next point (D,) to evaluate, inside the bounds."""
+        ...
+
+    def tell(self, x: np.ndarray, y: float | None, failed: bool = False) -> None:
+        """Record the value ``y`` of ``x`` (D,); a failed trial has ``failed=True`` and ``y`` None."""
+        ...
 
 
 def _validate_bounds(bounds: np.ndarray) -> np.ndarray:
@@ -110,6 +126,9 @@ class BayesianOptimizer:
             20 left the median regret 2.6x above the stock loop's, 50 brings it below, for
             +25 % time per ask; ``benchmarks/bo_overhead.py``).
         num_threads: torch intra-op threads used inside ``ask``.
+
+    Attributes:
+        fit_failures: how many GP fits failed (and kept their starting hyperparameters).
     """
 
     def __init__(
@@ -171,6 +190,7 @@ class BayesianOptimizer:
         self._y: list[float] = []
         self._failed: list[bool] = []
         self._checkpoint_fits: dict[int, Hyperparameters] = {}
+        self.fit_failures = 0
 
     # ------------------------------------------------------------------ data
 
@@ -203,10 +223,7 @@ class BayesianOptimizer:
 
     def imputed_y(self) -> np.ndarray:
         """Values (n,) the GP is given: failed trials replaced by the worst finite value (NaN if none)."""
-        y = self.y
-        failed = self.failed
-        worst = y[~failed].max() if (~failed).any() else np.nan
-        return np.where(failed, worst, y)
+        return impute_failed(self.y)
 
     def _best_index(self) -> int | None:
         y = self.y
@@ -275,9 +292,7 @@ class BayesianOptimizer:
 
     def _training_data(self, n: int) -> tuple[torch.Tensor, torch.Tensor]:
         """GP training data of the first ``n`` trials: unit-cube inputs (n, D), warped targets (n, 1)."""
-        failed = np.array(self._failed[:n])
-        y = np.array(self._y[:n])
-        y = np.where(failed, y[~failed].max(), y)
+        y = impute_failed(np.array(self._y[:n]))
         u = to_unit(np.array(self._x[:n]), self.bounds)
         z = warp_targets(y, self.output_warp)
         return torch.from_numpy(u), torch.from_numpy(z).unsqueeze(-1)
@@ -285,17 +300,38 @@ class BayesianOptimizer:
     def _fitted_gp(self, n: int, u: torch.Tensor, z: torch.Tensor) -> SingleTaskGP:
         """GP on the first ``n`` trials ``(u, z)``; hyperparameters as in the module docstring."""
         model = build_gp(u, z)
-        seed = _derived_seed(self.seed, n, 1)
+        seed = derived_seed(self.seed, n, 1)
         checkpoint = n - (n - self.n_initial) % self.refit_every
         if self._n_finite(checkpoint) < 2:  # no usable checkpoint yet
-            return fit_gp(model, seed=seed)
+            return self._fit(model, n, seed=seed)
         if checkpoint == n:
-            model = fit_gp(model, seed=seed)
+            model = self._fit(model, n, seed=seed)
             self._checkpoint_fits.setdefault(n, hyperparameters(model))
             return model
         if checkpoint not in self._checkpoint_fits:  # e.g. rebuilt from a history
             self._fitted_gp(checkpoint, *self._training_data(checkpoint))
-        return fit_gp(model, init=self._checkpoint_fits[checkpoint], maxiter=self.warm_maxiter, seed=seed)
+        init = self._checkpoint_fits[checkpoint]
+        return self._fit(model, n, init=init, maxiter=self.warm_maxiter, seed=seed)
+
+    def _fit(
+        self,
+        model: SingleTaskGP,
+        n: int,
+        *,
+        seed: int,
+        init: Hyperparameters | None = None,
+        maxiter: int | None = None,
+    ) -> SingleTaskGP:
+        """:func:`fit_gp` of ``model`` on the first ``n`` trials; a failed fit is logged and counted."""
+        model, ok = fit_gp(model, init=init, maxiter=maxiter, seed=seed)
+        if not ok:
+            self.fit_failures += 1
+            log.warning(
+                "GP fit on %d trial(s) failed (seed %d); the model keeps its starting hyperparameters",
+                n,
+                self.seed,
+            )
+        return model
 
     def _model_point(self, n: int) -> np.ndarray:
         """Maximiser (D,) in the unit cube of LogEI under the GP on the first ``n`` trials."""
@@ -309,7 +345,7 @@ class BayesianOptimizer:
             n_raw=self.raw_samples,
             n_local=self.local_samples,
             n_restarts=self.num_restarts,
-            seed=_derived_seed(self.seed, n, 2),
+            seed=derived_seed(self.seed, n, 2),
         )
         u_next, _ = optimize_acquisition(acqf, starts, maxiter=self.acq_maxiter)
         return u_next.numpy()

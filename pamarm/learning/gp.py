@@ -21,7 +21,6 @@ on unit-cube inputs ``u`` and standardised warped targets ``z``.
 
 from __future__ import annotations
 
-import contextlib
 import math
 from typing import Literal
 
@@ -142,14 +141,14 @@ def hyperparameters(model: SingleTaskGP) -> Hyperparameters:
 
 def fit_gp(
     model: SingleTaskGP, *, init: Hyperparameters | None = None, maxiter: int | None = None, seed: int = 0
-) -> SingleTaskGP:
-    """Fit ``model`` in place by MAP (marginal likelihood plus log-priors) and return it, in eval mode.
+) -> tuple[SingleTaskGP, bool]:
+    """Fit ``model`` in place by MAP (marginal likelihood plus log-priors); ``(model in eval mode, ok)``.
 
     ``init`` warm-starts the raw hyperparameters (else they stay at the prior modes); ``maxiter``
     caps the L-BFGS-B iterations (``None``: run to convergence). Deterministic: BoTorch's retry
     after a failed attempt resamples hyperparameters from the priors, which here draws from a torch
-    RNG seeded with ``seed`` and restored afterwards. If every attempt fails, the model keeps the
-    starting hyperparameters rather than raising.
+    RNG seeded with ``seed`` and restored afterwards. If every attempt fails (``ok`` False), the
+    model keeps the starting hyperparameters rather than raising; the caller reports it.
     """
     if init is not None:
         with torch.no_grad():
@@ -157,6 +156,10 @@ def fit_gp(
                 p.copy_(init[name])
     mll = ExactMarginalLogLikelihood(model.likelihood, model)
     options = {} if maxiter is None else {"options": {"maxiter": maxiter}}
-    with manual_seed(seed), contextlib.suppress(ModelFittingError):
-        fit_gpytorch_mll(mll, optimizer_kwargs=options)
-    return model.eval()
+    ok = True
+    with manual_seed(seed):
+        try:
+            fit_gpytorch_mll(mll, optimizer_kwargs=options)
+        except ModelFittingError:
+            ok = False
+    return model.eval(), ok

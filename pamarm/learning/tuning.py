@@ -19,13 +19,20 @@ Decisions:
   ``θ_lim[i]``. The rest of the initial design follows the same sequence.
 * **Failed trials.** A trial fails when the safety monitor aborts its rollout or its loss is not
   finite. It is stored (partial-run losses included, ``loss`` NULL) and told to the optimizer
-  as failed (the optimizer imputes the worst finite loss); it is never a best trial. A DoF
-  whose every trial failed keeps ``θ_man``.
-* **Seeds.** Every random stream is a pure function of the run seed: the optimizer of DoF
-  ``i`` gets ``derived_seed(seed, OPTIMIZER_STREAM, i)``, the robot of trial ``(i, k)`` is
-  built fresh by ``robot_factory(derived_seed(seed, TRIAL_STREAM, i, k))``, the final
-  evaluation rollouts use ``derived_seed(seed, EVALUATION_STREAM)``. Nothing reads global RNG
-  state, so a resumed run repeats an uninterrupted one bit for bit.
+  as failed (the optimizer imputes the worst finite loss,
+  :func:`~pamarm.learning.imputation.impute_failed`); it is never a best trial. A DoF whose
+  every trial failed keeps ``θ_man``.
+* **Seeds.** Every random stream is a pure function of the run seed
+  (:func:`~pamarm.learning.seeding.derived_seed`): the optimizer of DoF ``i`` gets
+  ``derived_seed(seed, OPTIMIZER_STREAM, i)``; :func:`tune` builds ONE robot
+  (``robot_factory()``) and every trial ``(i, k)`` resets it with
+  ``seed=derived_seed(seed, TRIAL_STREAM, i, k)`` through :func:`~pamarm.control.rollout.rollout`
+  (a reset with a seed leaves a robot as if freshly built); the final evaluation rollouts use
+  ``derived_seed(seed, EVALUATION_STREAM)``. Nothing reads global RNG state, so a resumed run
+  repeats an uninterrupted one bit for bit.
+* **Optimizer.** ``TuningProblem.optimizer_factory(bounds (7, 2), seed)`` builds each DoF's
+  optimizer (any :class:`~pamarm.learning.bo.Optimizer`); None builds a
+  :class:`~pamarm.learning.bo.BayesianOptimizer` with ``optimizer_options``.
 * **Resume.** Given a store with trials, each DoF's optimizer is rebuilt by telling it its
   stored trials in order (the optimizer's next ask is a pure function of seed and history),
   completed DoFs give ``θ_opt`` from their best stored trial, and the loop continues at the
@@ -40,36 +47,34 @@ import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from tqdm import tqdm
 
 from pamarm.control.controller import N_THETA, PIDFF, THETA_NAMES, check_theta
-from pamarm.control.rollout import SafetyMonitor, rollout
+from pamarm.control.rollout import rollout
+from pamarm.control.safety import SafetyMonitor
 from pamarm.control.trace import Status, Trace
 from pamarm.control.trajectories import Reference
+from pamarm.learning.bo import BayesianOptimizer, Optimizer
 from pamarm.learning.losses import Losses, losses, tuning_loss
+from pamarm.learning.seeding import derived_seed
 from pamarm.learning.store import StoreError, Trial, TrialStore
 from pamarm.robot.interface import N_DOF, Robot
 
-if TYPE_CHECKING:
-    from pamarm.learning.bo import BayesianOptimizer
+RobotFactory = Callable[[], Robot]
+"""Builds the robot a tuning run uses for every rollout (zero arguments, picklable, e.g.
+``functools.partial(SimulatedArm, config)``); each rollout seeds it through ``reset(seed=...)``."""
 
-RobotFactory = Callable[[int], Robot]
-"""Returns the robot for one rollout given that rollout's noise seed: a simulator builds a fresh
-arm with that seed; a real-arm driver returns its one connection (and ignores the seed)."""
+OptimizerFactory = Callable[[np.ndarray, int], Optimizer]
+"""``optimizer_factory(bounds (7, 2), seed)``: a fresh optimizer for one DoF."""
 
 OPTIMIZER_STREAM, TRIAL_STREAM, EVALUATION_STREAM = 0, 1, 2
-"""Stream tags of :func:`derived_seed`."""
+"""Stream tags of :func:`~pamarm.learning.seeding.derived_seed`."""
 
 Weights = tuple[float, float, float]
 """``(w_pos, w_vel, w_act)`` of the scalarised loss (``alg:bo``)."""
-
-
-def derived_seed(seed: int, *key: int) -> int:
-    """A 31-bit seed that is a pure function of the run ``seed`` and the integers ``key``."""
-    return int(np.random.SeedSequence([seed, *key]).generate_state(1)[0] >> 1)
 
 
 def check_weights(w_pos: float, w_vel: float, w_act: float) -> Weights:
@@ -96,7 +101,10 @@ class TuningProblem:
         seed: run seed, >= 0; every random stream derives from it (module docstring).
         include: DoFs whose weighted losses enter ``L``; None = the tuned DoF only.
         monitor: the rollouts' safety monitor; None uses ``SafetyMonitor()``'s defaults.
-        optimizer_options: keyword arguments of :class:`BayesianOptimizer` beyond bounds and seed.
+        optimizer_options: keyword arguments of :class:`BayesianOptimizer` beyond bounds and seed
+            (used when ``optimizer_factory`` is None).
+        optimizer_factory: ``(bounds (7, 2), seed) -> Optimizer``; None builds
+            ``BayesianOptimizer(bounds, seed=seed, **optimizer_options)``.
     """
 
     reference: Reference
@@ -109,6 +117,7 @@ class TuningProblem:
     include: tuple[int, ...] | None = None
     monitor: SafetyMonitor | None = None
     optimizer_options: Mapping[str, Any] = field(default_factory=dict)
+    optimizer_factory: OptimizerFactory | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "theta_manual", check_theta(self.theta_manual))
@@ -121,7 +130,7 @@ class TuningProblem:
         if bad.size:
             i, j = bad[0]
             raise ValueError(
-                f"θ_lim must have lower < upper; DoF {i} {THETA_NAMES[j]}: "
+                f"θ_lim must have lower < upper; DoF{i + 1} {THETA_NAMES[j]}: "
                 f"[{self.lower[i, j]}, {self.upper[i, j]}]"
             )
         object.__setattr__(self, "weights", check_weights(*self.weights))
@@ -138,11 +147,11 @@ class TuningProblem:
         """``θ_lim[dof]`` as (7, 2) ``[lower, upper]`` rows."""
         return np.stack([self.lower[dof], self.upper[dof]], axis=1)
 
-    def optimizer(self, dof: int) -> BayesianOptimizer:
-        """A fresh optimizer for DoF ``dof`` with its derived seed."""
-        from pamarm.learning.bo import BayesianOptimizer  # torch is imported only where BO runs
-
+    def optimizer(self, dof: int) -> Optimizer:
+        """A fresh optimizer for DoF ``dof`` with its derived seed (from ``optimizer_factory``)."""
         seed = derived_seed(self.seed, OPTIMIZER_STREAM, dof)
+        if self.optimizer_factory is not None:
+            return self.optimizer_factory(self.bounds(dof), seed)
         return BayesianOptimizer(self.bounds(dof), seed=seed, **self.optimizer_options)
 
     def robot_seed(self, dof: int, iteration: int) -> int:
@@ -193,9 +202,23 @@ def scalar_loss(
 
 
 def reweighted(trials: Sequence[Trial], weights: Weights, include: Sequence[int] | None) -> list[Trial]:
-    """``trials`` with every loss recomputed from the stored components under ``weights``."""
+    """``trials`` with every loss recomputed from the stored components under ``weights``.
+
+    Raises ``ValueError`` when the weights make the loss of a trial that succeeded overflow
+    (its components are finite but the weighted sum is not), naming the weights and the trial.
+    """
     w = check_weights(*weights)
-    return [dataclasses.replace(t, loss=scalar_loss(t.losses, t.status, t.dof, w, include)) for t in trials]
+    out = []
+    for t in trials:
+        loss = scalar_loss(t.losses, t.status, t.dof, w, include)
+        if loss is None and not t.failed:
+            names = dict(zip(("w_pos", "w_vel", "w_act"), w, strict=True))
+            raise ValueError(
+                f"the weights {names} make the loss of trial (DoF{t.dof + 1}, iteration {t.iteration}) "
+                "overflow to a non-finite value; choose smaller weights"
+            )
+        out.append(dataclasses.replace(t, loss=loss))
+    return out
 
 
 def best_trial(trials: Sequence[Trial]) -> Trial | None:
@@ -246,11 +269,10 @@ def summarize(
     )
 
 
-def rollout_theta(robot_factory: RobotFactory, problem: TuningProblem, theta: np.ndarray, seed: int) -> Trace:
-    """Track ``problem.reference`` with parameters ``theta`` (4, 7) on ``robot_factory(seed)``."""
-    robot = robot_factory(seed)
+def rollout_theta(robot: Robot, problem: TuningProblem, theta: np.ndarray, seed: int) -> Trace:
+    """Track ``problem.reference`` with parameters ``theta`` (4, 7) on ``robot`` reset with noise ``seed``."""
     controller = PIDFF(theta, problem.reference.dt)
-    return rollout(robot, controller, problem.reference, monitor=problem.monitor)
+    return rollout(robot, controller, problem.reference, monitor=problem.monitor, seed=seed)
 
 
 def _trace_losses(trace: Trace) -> Losses:
@@ -261,7 +283,7 @@ def _trace_losses(trace: Trace) -> Losses:
 
 
 def run_trial(
-    robot_factory: RobotFactory,
+    robot: Robot,
     problem: TuningProblem,
     theta: np.ndarray,
     dof: int,
@@ -271,7 +293,7 @@ def run_trial(
     """One iteration of ``alg:bo``: roll out ``theta`` (4, 7), score it for ``dof``, return the trial."""
     start = time.perf_counter()
     seed = problem.robot_seed(dof, iteration)
-    trace = rollout_theta(robot_factory, problem, theta, seed)
+    trace = rollout_theta(robot, problem, theta, seed)
     per_dof = _trace_losses(trace)
     loss = scalar_loss(per_dof, trace.status, dof, problem.weights, problem.include)
     reason = trace.reason or ("" if loss is not None else "non-finite loss")
@@ -289,7 +311,7 @@ def run_trial(
     )
 
 
-def _tell(optimizer: BayesianOptimizer, trial: Trial) -> None:
+def _tell(optimizer: Optimizer, trial: Trial) -> None:
     if trial.failed:
         optimizer.tell(trial.theta, None, failed=True)
     else:
@@ -303,12 +325,12 @@ def _check_prefix(trials: Sequence[Trial], problem: TuningProblem) -> None:
         expected = (k // n, k % n)
         if k >= N_DOF * n or (t.dof, t.iteration) != expected:
             raise StoreError(
-                f"stored trial #{k} is (DoF {t.dof}, iteration {t.iteration}), expected "
-                f"(DoF {expected[0]}, iteration {expected[1]}): the trials are not a prefix of this run"
+                f"stored trial #{k} is (DoF{t.dof + 1}, iteration {t.iteration}), expected "
+                f"(DoF{expected[0] + 1}, iteration {expected[1]}): the trials are not a prefix of this run"
             )
         if t.robot_seed != problem.robot_seed(t.dof, t.iteration):
             raise StoreError(
-                f"stored trial (DoF {t.dof}, iteration {t.iteration}) used robot seed {t.robot_seed}, "
+                f"stored trial (DoF{t.dof + 1}, iteration {t.iteration}) used robot seed {t.robot_seed}, "
                 f"this code derives {problem.robot_seed(t.dof, t.iteration)}: the seeding scheme differs"
             )
 
@@ -322,7 +344,7 @@ def tune(
     """Run (or resume) Algorithm 1 (``alg:bo``) on ``problem``.
 
     Args:
-        robot_factory: the robot of each rollout, given the rollout's noise seed.
+        robot_factory: builds the one robot every rollout runs on (seeded per trial by reset).
         problem: Algorithm 1's inputs.
         store: where every trial is committed before the next starts; its stored trials are
             resumed (module docstring). None keeps the trials in memory only.
@@ -330,6 +352,7 @@ def tune(
     """
     done = store.trials() if store is not None else []
     _check_prefix(done, problem)
+    robot = robot_factory()
     trials = list(done)
     theta = problem.theta_manual.copy()
     n = problem.iterations
@@ -348,7 +371,7 @@ def tune(
                 ask_s = time.perf_counter() - start
                 candidate = theta.copy()
                 candidate[dof] = x
-                trial = run_trial(robot_factory, problem, candidate, dof, iteration, ask_s)
+                trial = run_trial(robot, problem, candidate, dof, iteration, ask_s)
                 if store is not None:
                     store.add(trial)
                 _tell(optimizer, trial)

@@ -1,7 +1,11 @@
 """The SQLite trial store of a tuning run: round trips, commits, and refusals that change nothing."""
 
 import json
+import os
+import signal
 import sqlite3
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +15,7 @@ from pamarm.control.trace import Status, Trace
 from pamarm.learning.losses import Losses
 from pamarm.learning.store import (
     DB_NAME,
+    LOCK_NAME,
     SCHEMA_VERSION,
     StoreError,
     Trial,
@@ -34,7 +39,7 @@ def make_trial(dof: int = 1, iteration: int = 0, failed: bool = False) -> Trial:
         losses=Losses(pos=pos, vel=vel, act=act),
         loss=None if failed else float(rng.random() / 7.0),
         status=Status.ABORTED if failed else Status.OK,
-        reason="t=1.230 s: DoF 1 at 81.0 deg, beyond the safety margin [-80.0, 80.0] deg" if failed else "",
+        reason="t=1.230 s: DoF2 at 81.0 deg, beyond the safety margin [-80.0, 80.0] deg" if failed else "",
         robot_seed=int(rng.integers(2**31)),
         wall_s=0.0625,
         ask_s=0.001,
@@ -183,3 +188,108 @@ def test_code_version_reports_the_package_version() -> None:
     version = code_version()
     assert version["pamarm"] == "0.1.0"
     assert version["git_commit"] is None or len(version["git_commit"]) == 40
+
+
+def test_every_connection_commits_with_synchronous_full(tmp_path: Path) -> None:
+    with TrialStore.create(tmp_path, CONFIG, seed=7) as store:
+        assert store._db.execute("PRAGMA synchronous").fetchone()[0] == 2  # FULL
+    with TrialStore.open(tmp_path) as store:
+        assert store._db.execute("PRAGMA synchronous").fetchone()[0] == 2
+
+
+def test_a_second_writer_is_refused_naming_the_holder_and_readers_need_no_lock(tmp_path: Path) -> None:
+    with TrialStore.create(tmp_path, CONFIG, seed=7) as store:
+        store.add(make_trial(0, 0))
+        with pytest.raises(StoreError, match=rf"in use by another writer \(PID {os.getpid()}"):
+            TrialStore.open(tmp_path)
+        with pytest.raises(StoreError, match=rf"in use by another writer \(PID {os.getpid()}"):
+            TrialStore.create(tmp_path / "sub" / "..", CONFIG, seed=7)
+        with TrialStore.open(tmp_path, read_only=True) as reader:
+            assert len(reader) == 1 and reader.read_only
+        assert (tmp_path / LOCK_NAME).read_text() == f"{os.getpid()}\n"
+    with TrialStore.open(tmp_path) as again:  # released on close
+        assert len(again) == 1 and not again.read_only
+
+
+def test_the_lock_dies_with_its_process(tmp_path: Path) -> None:
+    TrialStore.create(tmp_path, CONFIG, seed=7).close()
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys, time; from pamarm.learning.store import TrialStore\n"
+            f"s = TrialStore.open({str(tmp_path)!r}); print('locked', flush=True); time.sleep(60)",
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "locked"
+        with pytest.raises(StoreError, match=rf"PID {holder.pid}\b"):
+            TrialStore.open(tmp_path)
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait(timeout=30)
+    TrialStore.open(tmp_path).close()  # no stale lock
+
+
+@pytest.mark.parametrize(
+    ("column", "value", "message"),
+    [
+        ("pos", "[]", r"field pos: expected a JSON array of 4 numbers, got '\[\]'"),
+        ("theta", "not json", "field theta: expected a JSON array of 7 finite numbers, got 'not json'"),
+        ("theta", "[1, 2, 3, 4, 5, 6, NaN]", "field theta: expected a JSON array of 7 finite numbers"),
+        ("vel", '[1, 2, "x", 4]', "field vel: expected a JSON array of 4 numbers"),
+        ("dof", 9, r"field dof: expected an integer in \[0, 3\]"),
+        ("wall_s", -1.0, "field wall_s: expected a finite number of seconds >= 0, got -1.0"),
+        ("loss", "low", "field loss: expected a finite number or NULL, got 'low'"),
+    ],
+)
+def test_open_refuses_a_malformed_row_naming_file_row_and_field(
+    tmp_path: Path, column: str, value: object, message: str
+) -> None:
+    with TrialStore.create(tmp_path, CONFIG, seed=7) as store:
+        store.add(make_trial(0, 0))
+        store.add(make_trial(0, 1))
+    with sqlite3.connect(tmp_path / DB_NAME) as db:
+        db.execute(f"UPDATE trials SET {column} = ? WHERE iteration = 1", (value,))
+    before = snapshot(tmp_path)
+    for read_only in (False, True):
+        with pytest.raises(StoreError, match=message) as err:
+            TrialStore.open(tmp_path, read_only=read_only)
+        assert str(tmp_path / DB_NAME) in str(err.value) and "trial row 2 " in str(err.value)
+    assert snapshot(tmp_path) == before
+
+
+def test_garbage_in_the_middle_of_the_file_is_a_store_error(tmp_path: Path) -> None:
+    with TrialStore.create(tmp_path, CONFIG, seed=7) as store:
+        for k in range(300):
+            store.add(make_trial(k % 4, k // 4))
+    path = tmp_path / DB_NAME
+    data = bytearray(path.read_bytes())
+    assert len(data) > 40_000
+    middle = len(data) // 2
+    data[middle : middle + 3000] = np.random.default_rng(0).integers(0, 256, 3000, dtype=np.uint8).tobytes()
+    path.write_bytes(bytes(data))
+    before = snapshot(tmp_path)
+    for read_only in (False, True):
+        with pytest.raises(StoreError, match=str(path)):
+            TrialStore.open(tmp_path, read_only=read_only)
+    assert snapshot(tmp_path) == before
+
+
+def test_a_read_only_database_is_refused_for_writing_before_anything_is_written(tmp_path: Path) -> None:
+    """Mode bits, not only ``os.access``: this holds when the tests run as root too."""
+    with TrialStore.create(tmp_path / "run", CONFIG, seed=7) as store:
+        store.add(make_trial(0, 0))
+    path = tmp_path / "run" / DB_NAME
+    path.chmod(0o444)
+    try:
+        before = snapshot(tmp_path / "run")
+        with pytest.raises(StoreError, match=r"trials.sqlite is read-only \(mode -r--r--r--\)"):
+            TrialStore.open(tmp_path / "run")
+        assert snapshot(tmp_path / "run") == before
+        with TrialStore.open(tmp_path / "run", read_only=True) as reader:
+            assert len(reader) == 1
+    finally:
+        path.chmod(0o644)

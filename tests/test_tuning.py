@@ -23,7 +23,7 @@ from pamarm.experiments.tuning import make_problem, run_config, run_tuning, sim_
 from pamarm.learning.bo import BayesianOptimizer
 from pamarm.learning.losses import Losses, rmse_deg
 from pamarm.learning.seeding import derived_seed
-from pamarm.learning.store import DB_NAME, StoreError, Trial, TrialStore
+from pamarm.learning.store import DB_NAME, LOCK_NAME, StoreError, Trial, TrialStore
 from pamarm.learning.tuning import (
     TuningProblem,
     check_weights,
@@ -320,7 +320,7 @@ def test_tune_command_refuses_to_overwrite_or_resume_what_it_should_not(tmp_path
         physics = dataclasses.replace(arm.physics, joint_limit_deg=80.0)
         run_tuning(resume=tmp_path / "run", arm=dataclasses.replace(arm, physics=physics), progress=False)
     assert (tmp_path / "run" / DB_NAME).read_bytes() == before
-    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == [DB_NAME]
+    assert {p.name for p in (tmp_path / "run").iterdir()} == {DB_NAME, LOCK_NAME}
 
 
 def count_trials(db: Path) -> int:
@@ -382,3 +382,73 @@ def test_sigkilled_run_loses_no_committed_trial_and_resumes_to_the_uninterrupted
     assert resumed["rmse_optimized_deg"] == rmse_deg(optimized).tolist()
     for name in ("mintrace.png", "botrack.png", "pareto.png", "perfcomp.md", "trace_optimized.npz"):
         assert (killed / name).is_file()
+
+
+WRITER = """
+import sys, time
+from pathlib import Path
+sys.path.insert(0, {tests!r})
+from test_tuning import toy_problem
+from toy_robot import ToyArm
+from pamarm.learning.store import StoreError, TrialStore
+from pamarm.learning.tuning import tune
+run, go = Path(sys.argv[1]), Path(sys.argv[2])
+try:
+    store = TrialStore.open(run)
+except StoreError as err:
+    print("refused:", err, flush=True)
+    sys.exit(3)
+print("locked", flush=True)
+deadline = time.monotonic() + 60.0
+while not go.exists() and time.monotonic() < deadline:
+    time.sleep(0.01)
+with store:
+    tune(ToyArm, toy_problem(iterations=2, seed=4), store)
+print("done", flush=True)
+"""
+
+
+def test_two_writers_on_one_run_one_is_refused_and_the_store_equals_a_single_writer_run(
+    tmp_path: Path,
+) -> None:
+    run, go = tmp_path / "run", tmp_path / "go"
+    TrialStore.create(run, {}, seed=4).close()
+    command = [sys.executable, "-c", WRITER.format(tests=str(REPO / "tests")), str(run), str(go)]
+    first = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
+    try:
+        assert first.stdout is not None and first.stdout.readline().strip() == "locked"
+        second = subprocess.run(command, capture_output=True, text=True, timeout=120)
+        assert second.returncode == 3, second.stderr
+        assert f"in use by another writer (PID {first.pid}" in second.stdout
+        go.touch()
+        out, _ = first.communicate(timeout=120)
+    finally:
+        if first.poll() is None:
+            first.kill()
+            first.wait(timeout=30)
+    assert first.returncode == 0 and out.strip() == "done"
+    with TrialStore.open(run, read_only=True) as store:
+        stored = store.trials()
+    assert outcomes_equal(stored, tune(toy_factory, toy_problem(iterations=2, seed=4)).trials)
+
+
+def test_a_read_only_store_fails_on_resume_before_any_trial_is_simulated(tmp_path: Path, monkeypatch) -> None:
+    TrialStore.create(tmp_path / "run", run_config(CONTROL, load_arm_config(), 3, 0), seed=0).close()
+    db = tmp_path / "run" / DB_NAME
+    db.chmod(0o444)
+    simulated: list[int] = []
+    monkeypatch.setattr(tuning, "rollout", lambda *args, **kwargs: simulated.append(1))
+    try:
+        with pytest.raises(StoreError, match="is read-only"):
+            run_tuning(resume=tmp_path / "run", progress=False)
+    finally:
+        db.chmod(0o644)
+    assert simulated == []
+    assert {p.name for p in (tmp_path / "run").iterdir()} == {DB_NAME, LOCK_NAME}
+
+
+def test_weights_that_overflow_every_loss_are_refused_cleanly() -> None:
+    trials = [hand_trial(0, 0, 1.0, 100.0), hand_trial(0, 1, 1.5, 1.0)]
+    with pytest.raises(ValueError, match=r"make the loss of trial \(DoF1, iteration 0\) overflow"):
+        reweighted(trials, (1e308, 1e308, 0.0), None)
+    assert [t.loss for t in reweighted(trials, (1e300, 0.0, 0.0), None)] == [1e300, 1.5e300]

@@ -10,19 +10,32 @@ keeps every trial that :meth:`TrialStore.add` returned from. Floats round-trip b
 
 Rollout traces are saved beside the database as ``<name>.npz`` (:meth:`Trace.save`).
 
-Opening refuses, with a :class:`StoreError` and without changing anything: a directory with no
-database, a file that is not SQLite, a database without the tables or with another schema
-version; :meth:`TrialStore.check_compatible` refuses a configuration that differs from the
+**One writer per run directory.** A store opened for writing (:meth:`TrialStore.create`,
+:meth:`TrialStore.open` without ``read_only``) holds an exclusive ``flock`` on
+``run_dir/trials.lock``, which holds the writer's PID; the OS releases it when the process ends,
+however it ends (SIGKILL included), so no stale lock survives a crash. A second writer is
+refused with a :class:`StoreError` naming the holder's PID. Readers (``read_only=True``) take no
+lock.
+
+Opening refuses, with a :class:`StoreError` and before anything is written to the database: a
+directory with no database, a file that is not SQLite or is damaged (``PRAGMA integrity_check``),
+a database without the tables or with another schema version, a trial row whose fields do not
+parse (every row is checked: JSON arrays of the right length, finite numbers where required;
+the message names the file, the row and the field), and, for writing, a database file that is
+read-only. :meth:`TrialStore.check_compatible` refuses a configuration that differs from the
 stored one and names the differing keys.
 """
 
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import importlib.metadata
 import json
+import math
 import os
 import sqlite3
+import stat
 import subprocess
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -31,10 +44,14 @@ from typing import Any
 
 import numpy as np
 
+from pamarm.control.controller import N_THETA
 from pamarm.control.trace import Status, Trace
 from pamarm.learning.losses import Losses
+from pamarm.robot.interface import N_DOF
 
 DB_NAME = "trials.sqlite"
+LOCK_NAME = "trials.lock"
+"""The writer's lock file in a run directory (holds the writer's PID)."""
 SCHEMA_VERSION = 1
 
 _SCHEMA = """
@@ -231,6 +248,35 @@ def _json_roundtrip(config: Mapping[str, Any]) -> Any:
     return json.loads(json.dumps(config))
 
 
+class _WriterLock:
+    """An exclusive ``flock`` on ``run_dir/trials.lock`` holding this process's PID."""
+
+    def __init__(self, run_dir: Path) -> None:
+        path = run_dir / LOCK_NAME
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as err:
+            raise StoreError(f"cannot open the writer lock {path} ({err.strerror})") from err
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+            os.close(fd)
+            raise StoreError(
+                f"{run_dir} is in use by another writer (PID {holder}, lock {path}); "
+                "wait for it to end or open the run read-only"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        self._fd: int | None = fd
+
+    def release(self) -> None:
+        """Unlock (closing the descriptor drops the ``flock``)."""
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+
 class TrialStore:
     """The trials of one run, in ``run_dir/trials.sqlite``; use :meth:`create` or :meth:`open`.
 
@@ -239,11 +285,14 @@ class TrialStore:
         config: the run's configuration (JSON-compatible dict).
         seed: the run's seed.
         code_version: the code version that created the run (see :func:`code_version`).
+        read_only: True for a reader (no lock, no writes).
     """
 
-    def __init__(self, run_dir: Path, connection: sqlite3.Connection) -> None:
+    def __init__(self, run_dir: Path, connection: sqlite3.Connection, lock: _WriterLock | None) -> None:
         self.run_dir = run_dir
+        self.read_only = lock is None
         self._db = connection
+        self._lock = lock
         self._db.row_factory = sqlite3.Row
         meta = dict(self._db.execute("SELECT key, value FROM meta").fetchall())
         self.config: dict[str, Any] = json.loads(meta["config"])
@@ -254,53 +303,88 @@ class TrialStore:
     def create(cls, run_dir: str | Path, config: Mapping[str, Any], seed: int) -> TrialStore:
         """Start a new run in ``run_dir`` (created if needed); refuses a directory that already holds a run.
 
-        The database is written under a temporary name and renamed into place, so a crash
-        during creation never leaves a half-made ``trials.sqlite``.
+        The writer lock is taken first; the database is written under a temporary name and
+        renamed into place, so a crash during creation never leaves a half-made ``trials.sqlite``.
         """
         run_dir = Path(run_dir)
         path = run_dir / DB_NAME
+        taken = StoreError(
+            f"{run_dir} already holds a run ({DB_NAME}); resume it or choose another directory"
+        )
         if path.exists():
-            raise StoreError(
-                f"{run_dir} already holds a run ({DB_NAME}); resume it or choose another directory"
-            )
+            raise taken
         run_dir.mkdir(parents=True, exist_ok=True)
-        tmp = run_dir / f"{DB_NAME}.tmp"
-        tmp.unlink(missing_ok=True)
-        meta = {
-            "schema_version": SCHEMA_VERSION,
-            "config": dict(config),
-            "seed": int(seed),
-            "code_version": code_version(),
-        }
-        with contextlib.closing(sqlite3.connect(tmp)) as db:
-            db.executescript(_SCHEMA)
-            with db:
-                db.executemany(
-                    "INSERT INTO meta VALUES (?, ?)", [(k, json.dumps(v)) for k, v in meta.items()]
-                )
-        os.replace(tmp, path)
-        return cls.open(run_dir)
+        lock = _WriterLock(run_dir)
+        try:
+            if path.exists():  # created by a writer that held the lock before us
+                raise taken
+            tmp = run_dir / f"{DB_NAME}.tmp"
+            tmp.unlink(missing_ok=True)
+            meta = {
+                "schema_version": SCHEMA_VERSION,
+                "config": dict(config),
+                "seed": int(seed),
+                "code_version": code_version(),
+            }
+            with contextlib.closing(sqlite3.connect(tmp)) as db:
+                db.execute("PRAGMA synchronous = FULL")
+                db.executescript(_SCHEMA)
+                with db:
+                    db.executemany(
+                        "INSERT INTO meta VALUES (?, ?)", [(k, json.dumps(v)) for k, v in meta.items()]
+                    )
+            os.replace(tmp, path)
+            return cls._connect(run_dir, lock)
+        except BaseException:
+            lock.release()
+            raise
 
     @classmethod
     def open(cls, run_dir: str | Path, read_only: bool = False) -> TrialStore:
-        """Open the run in ``run_dir``; refuses a non-run, a corrupt database or another schema version."""
+        """Open the run in ``run_dir`` (module docstring: what is refused); a writer takes the lock."""
         run_dir = Path(run_dir)
         path = run_dir / DB_NAME
         if not run_dir.is_dir():
             raise StoreError(f"run directory {run_dir} does not exist or is not a directory")
         if not path.is_file():
             raise StoreError(f"{run_dir} is not a tuning run: it has no {DB_NAME}")
-        mode = "ro" if read_only else "rw"
-        db = sqlite3.connect(f"{path.resolve().as_uri()}?mode={mode}", uri=True)
+        if read_only:
+            return cls._connect(run_dir, None)
+        _check_writable(path)
+        cls._connect(run_dir, None).close()  # every check passes before anything (the lock too) is written
+        lock = _WriterLock(run_dir)
         try:
-            _check_schema(db, path)
-            return cls(run_dir, db)
+            return cls._connect(run_dir, lock)
+        except BaseException:
+            lock.release()
+            raise
+
+    @classmethod
+    def _connect(cls, run_dir: Path, lock: _WriterLock | None) -> TrialStore:
+        """Connect to ``run_dir``'s database and check all of it (read-only unless ``lock`` is held)."""
+        path = run_dir / DB_NAME
+        mode = "ro" if lock is None else "rw"
+        try:
+            db = sqlite3.connect(f"{path.resolve().as_uri()}?mode={mode}", uri=True)
+        except sqlite3.Error as err:
+            raise StoreError(f"{path}: cannot open the database ({err})") from err
+        try:
+            _check_database(db, path)
+            if lock is not None:
+                db.execute("PRAGMA synchronous = FULL")
+            return cls(run_dir, db, lock)
+        except sqlite3.DatabaseError as err:
+            db.close()
+            raise StoreError(f"{path} is damaged: {err}") from err
         except BaseException:
             db.close()
             raise
 
     def close(self) -> None:
+        """Close the database and release the writer lock."""
         self._db.close()
+        if self._lock is not None:
+            self._lock.release()
 
     def __enter__(self) -> TrialStore:
         return self
@@ -328,7 +412,12 @@ class TrialStore:
 
     def trials(self) -> list[Trial]:
         """All stored trials, ordered by DoF then iteration."""
-        rows = self._db.execute(f"SELECT {', '.join(_COLUMNS)} FROM trials ORDER BY dof, iteration")
+        try:
+            rows = self._db.execute(
+                f"SELECT {', '.join(_COLUMNS)} FROM trials ORDER BY dof, iteration"
+            ).fetchall()
+        except sqlite3.DatabaseError as err:
+            raise StoreError(f"{self.run_dir / DB_NAME} is damaged: {err}") from err
         return [_from_row(row) for row in rows]
 
     def __len__(self) -> int:
@@ -352,25 +441,100 @@ class TrialStore:
         return Trace.load(path)
 
 
-def _check_schema(db: sqlite3.Connection, path: Path) -> None:
-    """Raise ``StoreError`` unless ``db`` is a trial store of :data:`SCHEMA_VERSION`."""
+def _check_writable(path: Path) -> None:
+    """Refuse a database file that a writer could not write (mode bits, so that root is refused too)."""
+    mode = path.stat().st_mode
+    if not mode & (stat.S_IWUSR | stat.S_IWGRP | stat.S_IWOTH) or not os.access(path, os.W_OK):
+        raise StoreError(
+            f"{path} is read-only (mode {stat.filemode(mode)}); make it writable to resume the run, "
+            "or open it read-only"
+        )
+    if not os.access(path.parent, os.W_OK):
+        raise StoreError(f"{path.parent} is not writable: the run's journal and traces cannot be written")
+
+
+def _check_database(db: sqlite3.Connection, path: Path) -> None:
+    """Raise ``StoreError`` unless ``db`` is an intact trial store of :data:`SCHEMA_VERSION`."""
     try:
         tables = {name for (name,) in db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
     except sqlite3.DatabaseError as err:
         raise StoreError(f"{path} is not a readable SQLite database ({err})") from err
+    problems = [row[0] for row in db.execute("PRAGMA integrity_check(10)")]
+    if problems != ["ok"]:
+        raise StoreError(f"{path} is damaged (PRAGMA integrity_check): {'; '.join(problems)}")
     missing = sorted({"meta", "trials"} - tables)
     if missing:
         raise StoreError(f"{path} is not a trial store: missing table(s) {missing}")
     try:
         meta = dict(db.execute("SELECT key, value FROM meta").fetchall())
         version = json.loads(meta["schema_version"])
-        for key in ("config", "seed", "code_version"):
-            json.loads(meta[key])
-    except (sqlite3.DatabaseError, KeyError, json.JSONDecodeError) as err:
+        values = {key: json.loads(meta[key]) for key in ("config", "seed", "code_version")}
+    except (KeyError, TypeError, json.JSONDecodeError) as err:
         raise StoreError(f"{path}: the meta table is incomplete or corrupt ({err!r})") from err
     if version != SCHEMA_VERSION:
         raise StoreError(f"{path}: schema version {version!r}, this code reads version {SCHEMA_VERSION}")
+    if not isinstance(values["config"], dict) or not isinstance(values["code_version"], dict):
+        raise StoreError(f"{path}: the meta table's config and code_version must be JSON objects")
+    if not (isinstance(values["seed"], int) and values["seed"] >= 0):
+        raise StoreError(f"{path}: the meta table's seed must be an integer >= 0, got {values['seed']!r}")
     columns = {row[1] for row in db.execute("PRAGMA table_info(trials)")}
     absent = [c for c in _COLUMNS if c not in columns]
     if absent:
         raise StoreError(f"{path}: the trials table lacks column(s) {absent}")
+    for row in db.execute(f"SELECT rowid, {', '.join(_COLUMNS)} FROM trials ORDER BY rowid"):
+        _check_row(row, path)
+
+
+_ARRAY_LENGTHS = {"theta": N_THETA, "pos": N_DOF, "vel": N_DOF, "act": N_DOF}
+"""JSON array columns of a trial row and their lengths (theta: THETA_NAMES, the others: DoFs)."""
+
+
+def _check_row(row: tuple[Any, ...], path: Path) -> None:
+    """Refuse (``StoreError`` naming file, row and field) a trial row that :func:`_from_row` could misread."""
+    rowid, *values = row
+    fields = dict(zip(_COLUMNS, values, strict=True))
+
+    def refuse(field: str, expected: str) -> StoreError:
+        return StoreError(
+            f"{path}: trial row {rowid} (dof {fields['dof']!r}, iteration {fields['iteration']!r}), "
+            f"field {field}: expected {expected}, got {fields[field]!r}"
+        )
+
+    def is_int(value: Any) -> bool:
+        return isinstance(value, int) and not isinstance(value, bool)
+
+    def is_real(value: Any) -> bool:
+        return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+    if not (is_int(fields["dof"]) and 0 <= fields["dof"] < N_DOF):
+        raise refuse("dof", f"an integer in [0, {N_DOF - 1}] (0-based DoF)")
+    if not (is_int(fields["iteration"]) and fields["iteration"] >= 0):
+        raise refuse("iteration", "an integer >= 0")
+    for name, length in _ARRAY_LENGTHS.items():
+        try:
+            array = json.loads(fields[name]) if isinstance(fields[name], str) else None
+        except json.JSONDecodeError:
+            array = None
+        finite = name == "theta"  # a loss is NaN where its rollout produced no sample
+        if not (
+            isinstance(array, list)
+            and len(array) == length
+            and all(isinstance(v, int | float) and not isinstance(v, bool) for v in array)
+            and (not finite or all(math.isfinite(v) for v in array))
+        ):
+            kind = "finite numbers" if finite else "numbers"
+            raise refuse(name, f"a JSON array of {length} {kind}")
+    for name in ("l_pos", "l_vel", "l_act", "loss"):
+        if fields[name] is not None and not is_real(fields[name]):
+            raise refuse(name, "a finite number or NULL")
+    if fields["status"] not in {str(s) for s in Status}:
+        raise refuse("status", f"one of {sorted(str(s) for s in Status)}")
+    if fields["status"] == str(Status.ABORTED) and fields["loss"] is not None:
+        raise refuse("loss", "NULL for an aborted trial")
+    if not isinstance(fields["reason"], str):
+        raise refuse("reason", "a string")
+    if not (is_int(fields["robot_seed"]) and fields["robot_seed"] >= 0):
+        raise refuse("robot_seed", "an integer >= 0")
+    for name in ("wall_s", "ask_s"):
+        if not (is_real(fields[name]) and fields[name] >= 0.0):
+            raise refuse(name, "a finite number of seconds >= 0")

@@ -197,7 +197,8 @@ def scalar_loss(
     """``L`` of a trial tuning ``dof``, or None if it failed (aborted, or ``L`` not finite)."""
     if status is Status.ABORTED:
         return None
-    value = tuning_loss(per_dof, dof, *weights, include=include)
+    with np.errstate(over="ignore", invalid="ignore"):  # a non-finite L is a failed trial
+        value = tuning_loss(per_dof, dof, *weights, include=include)
     return value if math.isfinite(value) else None
 
 

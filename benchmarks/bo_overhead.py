@@ -44,6 +44,7 @@ from gpytorch.mlls import ExactMarginalLogLikelihood
 
 from pamarm.learning.bo import BayesianOptimizer
 from pamarm.learning.gp import OutputWarp, build_gp, to_unit, warp_targets
+from pamarm.learning.seeding import derived_seed
 
 Objective = Callable[[np.ndarray], float]
 
@@ -119,7 +120,7 @@ def run(problem: Problem, method: str, seed: int, warp: OutputWarp = "auto") -> 
         if method == "ours" or i < opt.n_initial:
             x = opt.ask()
         else:
-            x = stock_ask(opt.X, opt.y, problem.bounds, warp, seed=1000 * seed + i)
+            x = stock_ask(opt.X, opt.y, problem.bounds, warp, seed=derived_seed(seed, i))
         opt.tell(x, problem.f(x))
         best.append(float(opt.best_y))
     return best
@@ -147,7 +148,7 @@ def timing(ns: list[int], k: int, seed: int = 0) -> list[dict[str, float]]:
             t0 = time.perf_counter()
             opt.ask()
             t1 = time.perf_counter()
-            stock_ask(opt.X, opt.y, bounds, "auto", seed=j)
+            stock_ask(opt.X, opt.y, bounds, "auto", seed=derived_seed(seed, j))
             t2 = time.perf_counter()
             ours.append(t1 - t0)
             stock.append(t2 - t1)

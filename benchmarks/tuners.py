@@ -5,7 +5,9 @@ simulated arm, the DoF's seven parameters searched inside ``θ_lim``, the other 
 ``θ_man`` (each DoF is an independent problem here, so every tuner faces the same four
 problems), the tuned DoF's weighted loss as objective. A rollout the safety monitor aborts
 counts as failed: it never becomes a best-so-far value, and tuners that need a number for it
-(CMA-ES, TPE) are given the worst finite loss seen so far, the rule BO uses.
+(CMA-ES, TPE) are given the worst finite loss seen so far
+(:func:`~pamarm.learning.imputation.impute_failed`, the rule BO uses). Trial ``k`` of a run with
+seed ``s`` rolls out with robot noise ``derived_seed(s, k)`` for every tuner.
 
 Tuners (the real libraries): this project's BO (``pamarm.learning.bo``), random search
 (uniform in the box), CMA-ES (``cma``, in the unit cube, ``sigma0 = 0.3``, default population,
@@ -20,7 +22,7 @@ which the best-so-far loss has fallen tenfold from its first value (the ``fig:mi
 Target: BO reaches random search's full-budget loss within 50 trials on every DoF,
 and its median at the full budget beats CMA-ES's and TPE's.
 
-    python benchmarks/tuners.py [--budget 200] [--seeds 5] [--dofs 0 1 2 3] [--tuners ...] [--json]
+    python benchmarks/tuners.py [--budget 200] [--seeds 5] [--dofs 1 2 3 4] [--tuners ...] [--json]
 """
 
 from __future__ import annotations
@@ -45,7 +47,9 @@ from pamarm.control.batch import BatchRollout
 from pamarm.control.params import load_control_config
 from pamarm.experiments.tuning import tenfold_iteration
 from pamarm.learning.bo import BayesianOptimizer
+from pamarm.learning.imputation import impute_failed
 from pamarm.learning.losses import losses, tuning_loss
+from pamarm.learning.seeding import derived_seed
 from pamarm.plots import DOF_LABELS, new_figure, save
 from pamarm.robot.sim import SimulatedArm
 
@@ -75,9 +79,14 @@ class Problem:
         return out
 
 
-def _impute(values: list[float | None], seen: list[float]) -> list[float]:
-    worst = max(seen) if seen else 1.0
-    return [worst if v is None else v for v in values]
+def _imputed(ys: list[float | None]) -> np.ndarray:
+    """Every loss so far (budget,), failed ones imputed (:func:`impute_failed`; 1.0 while none succeeded)."""
+    return impute_failed(np.array([np.nan if y is None else y for y in ys]), fallback=1.0)
+
+
+def _seeds(seed: int, first: int, n: int) -> list[int]:
+    """Robot noise seeds of trials ``first .. first + n - 1`` of a tuner run with ``seed``."""
+    return [derived_seed(seed, k) for k in range(first, first + n)]
 
 
 def run_bo(problem: Problem, budget: int, seed: int) -> list[float | None]:
@@ -85,7 +94,7 @@ def run_bo(problem: Problem, budget: int, seed: int) -> list[float | None]:
     ys: list[float | None] = []
     for k in range(budget):
         x = opt.ask()
-        (y,) = problem.evaluate(x[None], [seed * 10_000 + k])
+        (y,) = problem.evaluate(x[None], _seeds(seed, k, 1))
         opt.tell(x, y, failed=y is None)
         ys.append(y)
     return ys
@@ -94,7 +103,7 @@ def run_bo(problem: Problem, budget: int, seed: int) -> list[float | None]:
 def run_random(problem: Problem, budget: int, seed: int) -> list[float | None]:
     lo, hi = problem.bounds.T
     xs = lo + np.random.default_rng(seed).uniform(size=(budget, lo.size)) * (hi - lo)
-    return problem.evaluate(xs, [seed * 10_000 + k for k in range(budget)])
+    return problem.evaluate(xs, _seeds(seed, 0, budget))
 
 
 def run_cma(problem: Problem, budget: int, seed: int) -> list[float | None]:
@@ -103,16 +112,11 @@ def run_cma(problem: Problem, budget: int, seed: int) -> list[float | None]:
         np.full(lo.size, 0.5), 0.3, {"bounds": [0.0, 1.0], "seed": seed + 1, "verbose": -9}
     )
     ys: list[float | None] = []
-    seen: list[float] = []
     while len(ys) < budget:
         unit = np.array(es.ask())[: budget - len(ys)]
-        batch = problem.evaluate(
-            lo + unit * (hi - lo), [seed * 10_000 + len(ys) + k for k in range(len(unit))]
-        )
-        ys += batch
-        seen += [y for y in batch if y is not None]
+        ys += problem.evaluate(lo + unit * (hi - lo), _seeds(seed, len(ys), len(unit)))
         if len(unit) == es.popsize:
-            es.tell(list(unit), _impute(batch, seen))
+            es.tell(list(unit), list(_imputed(ys)[-len(unit) :]))
     return ys
 
 
@@ -121,15 +125,11 @@ def run_tpe(problem: Problem, budget: int, seed: int) -> list[float | None]:
     study = optuna.create_study(sampler=optuna.samplers.TPESampler(seed=seed))
     lo, hi = problem.bounds.T
     ys: list[float | None] = []
-    seen: list[float] = []
     for k in range(budget):
         trial = study.ask()
         x = np.array([trial.suggest_float(f"x{i}", lo[i], hi[i]) for i in range(lo.size)])
-        (y,) = problem.evaluate(x[None], [seed * 10_000 + k])
-        ys.append(y)
-        if y is not None:
-            seen.append(y)
-        study.tell(trial, _impute([y], seen)[0])
+        ys += problem.evaluate(x[None], _seeds(seed, k, 1))
+        study.tell(trial, float(_imputed(ys)[-1]))
     return ys
 
 
@@ -182,7 +182,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--budget", type=int, default=200, help="trials per tuner, seed and DoF")
     parser.add_argument("--seeds", type=int, default=5, help="seeds per tuner")
-    parser.add_argument("--dofs", type=int, nargs="+", default=[0, 1, 2, 3], help="DoFs (0-based)")
+    parser.add_argument(
+        "--dofs",
+        type=int,
+        nargs="+",
+        choices=range(1, 5),
+        default=[1, 2, 3, 4],
+        help="DoFs, 1-based (DoF1-DoF4)",
+    )
     parser.add_argument("--workers", type=int, default=None, help="processes (default: every core)")
     parser.add_argument("--out", type=Path, default=Path("results/benchmarks"), help="figure folder")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -192,10 +199,11 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="tiny run: 1 DoF, 2 seeds, budget 6")
     args = parser.parse_args()
     if args.quick:
-        args.budget, args.seeds, args.dofs = 6, 2, [3]
+        args.budget, args.seeds, args.dofs = 6, 2, [4]
     if "random" not in args.tuners:
         parser.error("--tuners must include random: its final loss is the target of the table")
     tuners = [name for name in TUNERS if name in args.tuners]
+    args.dofs = [d - 1 for d in args.dofs]  # 0-based from here on
     cfg = load_control_config()
     lower, upper = cfg.bounds.arrays()
     weights = (cfg.weights.w_pos, cfg.weights.w_vel, cfg.weights.w_act)

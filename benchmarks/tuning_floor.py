@@ -36,6 +36,7 @@ from pamarm.control.batch import BatchRollout
 from pamarm.control.controller import P0, THETA_NAMES
 from pamarm.control.params import ControlConfig
 from pamarm.experiments.tuning import make_problem, stored_control
+from pamarm.learning.imputation import impute_failed
 from pamarm.learning.losses import losses, rmse_deg, tuning_loss
 from pamarm.learning.store import TrialStore
 from pamarm.learning.tuning import summarize
@@ -81,18 +82,18 @@ def search(
         )
         best = (rmse_bo, loss_bo, theta_opt[dof])  # the search starts at BO's θ_opt
         curve: list[float] = []
+        history: list[float] = []  # every loss so far, NaN for a failed rollout
         while len(curve) < budget:
             unit = np.array(es.ask())
-            values = []
-            for u in unit[: budget - len(curve)]:
+            evaluated = unit[: budget - len(curve)]
+            for u in evaluated:
                 rmse, loss = rmse_and_loss(lower + u * scale, theta_opt)
-                values.append(loss)
+                history.append(loss if math.isfinite(loss) else math.nan)
                 if loss < best[1]:
                     best = (rmse, loss, lower + u * scale)
                 curve.append(best[0])
-            if len(values) == len(unit):
-                worst = max((v for v in values if math.isfinite(v)), default=1.0)
-                es.tell(list(unit), [v if math.isfinite(v) else worst for v in values])
+            if len(evaluated) == len(unit):  # a whole population: tell CMA-ES
+                es.tell(list(unit), list(impute_failed(np.array(history), fallback=1.0)[-len(unit) :]))
     return {
         "rmse_manual_deg": rmse_manual,
         "rmse_bo_deg": rmse_bo,
@@ -122,14 +123,21 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--run", type=Path, default=Path("results/reproduce/tune"), help="a tuning run directory")
     p.add_argument("--budget", type=int, default=600, help="CMA-ES rollouts per DoF")
     p.add_argument("--widen", type=float, default=3.0, help="factor on θ_lim's upper gains")
-    p.add_argument("--dofs", type=int, nargs="+", default=list(range(N_DOF)), help="DoFs (0-based)")
+    p.add_argument(
+        "--dofs",
+        type=int,
+        nargs="+",
+        choices=range(1, N_DOF + 1),
+        default=list(range(1, N_DOF + 1)),
+        help="DoFs, 1-based",
+    )
     p.add_argument("--workers", type=int, default=2, help="processes (one DoF each)")
     p.add_argument("--out", type=Path, default=Path("results/benchmarks"), help="figure folder")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quick", action="store_true", help="DoF4 only, 8 rollouts")
     a = p.parse_args(argv)
     if a.quick:
-        a.budget, a.dofs = 8, [3]
+        a.budget, a.dofs = 8, [4]
     if a.budget < 1 or a.widen < 1.0:
         p.error(f"--budget must be >= 1 and --widen >= 1, got {a.budget} and {a.widen}")
     with TrialStore.open(a.run, read_only=True) as store:
@@ -139,7 +147,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         seed = make_problem(control, arm, iterations, store.seed).evaluation_seed
     with ProcessPoolExecutor(a.workers) as pool:
         args = (control, arm, theta_opt, seed, a.budget, a.widen)
-        futures = {d: pool.submit(search, d, *args) for d in a.dofs}
+        futures = {d - 1: pool.submit(search, d - 1, *args) for d in a.dofs}
         results = {d: f.result() for d, f in futures.items()}
     summary = {
         "run": str(a.run),

@@ -1,6 +1,7 @@
 """The benchmarks' quick modes run and print their figures (full runs are not tests)."""
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -26,12 +27,11 @@ def _quick(script: str, *args: str) -> dict:
     ("script", "keys"),
     [
         ("sim_speed.py", {"episode_s", "bare_episode_s", "ratio", "parallel_speedup"}),
-        ("tuners.py", {"trials_to_reach_random_final", "median_final_loss", "bo_reaches_random_within_50"}),
         ("end_to_end.py", {"ours", "stock", "ratio_total", "ratio_optimizer"}),
     ],
 )
 def test_quick_benchmark_prints_its_figures(script: str, keys: set[str], tmp_path: Path) -> None:
-    out_args = ["--out", str(tmp_path)] if script in ("tuners.py", "end_to_end.py") else []
+    out_args = ["--out", str(tmp_path)] if script == "end_to_end.py" else []
     assert keys <= set(_quick(script, *out_args))
 
 
@@ -45,6 +45,56 @@ def test_tuning_floor_starts_at_bo_and_never_ends_above_it(tmp_path: Path) -> No
         cwd=ROOT,
     )
     result = _quick("tuning_floor.py", "--run", str(run), "--out", str(tmp_path))
-    (dof,) = result["dofs"].values()
-    assert dof["rmse_floor_deg"] <= dof["rmse_bo_deg"]
+    assert list(result["dofs"]) == ["DoF4"] and result["budget"] == 8
+    dof = result["dofs"]["DoF4"]
+    assert 0.0 < dof["rmse_floor_deg"] <= dof["rmse_bo_deg"]
     assert 0.0 < dof["rmse_manual_deg"] < 90.0
+    assert dof["floor_over_manual"] == pytest.approx(dof["rmse_floor_deg"] / dof["rmse_manual_deg"])
+    assert dof["bo_over_manual"] == pytest.approx(dof["rmse_bo_deg"] / dof["rmse_manual_deg"])
+    assert 0.0 <= dof["theta_floor"]["p0"] <= 1.0 and min(dof["theta_floor"].values()) >= 0.0
+    assert Path(result["figure"]).is_file()
+
+
+def _positive(x: float) -> bool:
+    return math.isfinite(x) and x > 0.0
+
+
+def test_bo_overhead_quick_figures_are_in_range() -> None:
+    result = _quick("bo_overhead.py")
+    assert result["quick"] is True
+    (row,) = result["timing_d7"]
+    assert row["n"] == 20
+    for key in (
+        "ours_median_s",
+        "stock_median_s",
+        "ours_mean_s",
+        "stock_mean_s",
+        "ratio_median",
+        "ratio_mean",
+    ):
+        assert _positive(row[key]), (key, row[key])
+    assert _positive(row["ratio_mean"])
+    assert row["ratio_median"] == pytest.approx(row["ours_median_s"] / row["stock_median_s"])
+    assert set(result["regret"]) == {"branin/ours/auto", "branin/stock/auto"}
+    for r in result["regret"].values():
+        assert r["budget"] == 9 and r["seeds"] == 1
+        assert 0.0 <= r["q1"] <= r["median"] <= r["q3"] and r["mean"] >= 0.0  # regret is never negative
+        assert r["median"] < 10.0  # Branin ranges over [0.4, 308]: 9 trials of BO land far below
+
+
+def test_tuners_quick_figures_are_in_range(tmp_path: Path) -> None:
+    result = _quick("tuners.py", "--out", str(tmp_path))
+    assert result["budget"] == 6 and result["seeds"] == 2
+    tuners = {"bo", "random", "cma", "tpe"}
+    reach = result["trials_to_reach_random_final"]["DoF4"]
+    assert set(reach) == tuners
+    assert 1 <= reach["random"] <= 6  # random's median curve reaches its own final median
+    assert all(v is None or 1 <= v <= 6 for v in reach.values())
+    finals = result["median_final_loss"]["DoF4"]
+    assert set(finals) == tuners and all(_positive(v) for v in finals.values())
+    for per_seed in result["tenfold_drop_trial"]["DoF4"].values():
+        assert len(per_seed) == 2 and all(v is None or 1 <= v <= 6 for v in per_seed)
+    assert set(result["time_s"]) == tuners and all(_positive(v) for v in result["time_s"].values())
+    assert result["bo_reaches_random_within_50"] == (reach["bo"] is not None)
+    assert result["bo_beats_cma_and_tpe"] == (finals["bo"] < min(finals["cma"], finals["tpe"]))
+    assert Path(result["figure"]).is_file()

@@ -2,20 +2,19 @@
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
+import logging
 from collections.abc import Callable
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from botorch.exceptions.errors import ModelFittingError
 
+import pamarm.learning.bo as bo_module
+import pamarm.learning.gp as gp_module
 from pamarm.learning.bo import BayesianOptimizer
-from pamarm.learning.gp import warp_targets
+from pamarm.learning.gp import from_unit, to_unit, warp_targets
 
-REPO = Path(__file__).resolve().parents[1]
 Objective = Callable[[np.ndarray], float]
 BOX3 = np.array([[-1.0, 2.0], [0.0, 10.0], [5.0, 6.0]])
 
@@ -76,6 +75,47 @@ def test_ask_shape_dtype_and_bounds_in_design_and_model_phase() -> None:
         opt.tell(x, quadratic(x))
     assert opt.X.shape == (7, 3) and opt.y.shape == (7,) and not opt.failed.any()
     assert opt.best_y == opt.y.min() and np.array_equal(opt.best_x, opt.X[np.argmin(opt.y)])
+
+
+def test_unit_cube_map_round_trips_and_maps_the_corners_onto_the_bounds() -> None:
+    u = np.random.default_rng(0).random((50, 3))
+    np.testing.assert_allclose(to_unit(from_unit(u, BOX3), BOX3), u, atol=1e-14)
+    np.testing.assert_array_equal(from_unit(np.zeros(3), BOX3), BOX3[:, 0])
+    np.testing.assert_array_equal(from_unit(np.ones(3), BOX3), BOX3[:, 1])
+
+
+def test_proposals_lie_in_the_unit_cube_before_any_clipping(monkeypatch) -> None:
+    """The design and the acquisition optimum are inside the cube on their own: ``ask`` with an
+    unclipped map from the unit cube still stays inside the bounds (a clip cannot hide a bug)."""
+    monkeypatch.setattr(bo_module, "from_unit", lambda u, b: b[:, 0] + u * (b[:, 1] - b[:, 0]))
+    opt = BayesianOptimizer(BOX3, seed=5, n_initial=4, num_restarts=2, raw_samples=64, local_samples=32)
+    points = []
+    for _ in range(9):
+        x = opt.ask()
+        points.append(x)
+        opt.tell(x, quadratic(x))
+    inside = [(x >= BOX3[:, 0]).all() and (x <= BOX3[:, 1]).all() for x in points]
+    assert inside == [True] * len(points)
+    # The model phase proposes points other than the design's (the acquisition was optimised).
+    assert len({tuple(x) for x in points}) == len(points)
+
+
+def test_a_failed_gp_fit_is_logged_and_counted(monkeypatch, caplog) -> None:
+    opt = BayesianOptimizer(BOX3, seed=6, n_initial=4)
+    _fill(opt, quadratic, 4)
+
+    def failing_fit(*args, **kwargs):
+        raise ModelFittingError("all attempts failed")
+
+    monkeypatch.setattr(gp_module, "fit_gpytorch_mll", failing_fit)
+    with caplog.at_level(logging.WARNING, logger="pamarm.learning.bo"):
+        x = opt.ask()
+    assert _inside(x, BOX3) and opt.fit_failures == 1
+    assert "GP fit on 4 trial(s) failed" in caplog.text
+    monkeypatch.undo()
+    opt.tell(x, quadratic(x))
+    opt.ask()
+    assert opt.fit_failures == 1  # a fit that works is not counted
 
 
 def test_initial_points_come_first() -> None:
@@ -237,19 +277,3 @@ def test_beats_random_search(
     bo = [_bo_regret(f, bounds, budget, s, f_star) for s in range(3)]
     rs = [_random_regret(f, bounds, budget, s, f_star) for s in range(200)]
     assert np.median(bo) < factor * np.median(rs)
-
-
-# ----------------------------------------------------------------------------------- benchmark
-
-
-def test_quick_benchmark_runs() -> None:
-    out = subprocess.run(
-        [sys.executable, str(REPO / "benchmarks" / "bo_overhead.py"), "--quick", "--json"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=True,
-    )
-    result = json.loads(out.stdout)
-    assert result["quick"] and all(r["ours_median_s"] > 0 for r in result["timing_d7"])
-    assert set(result["regret"]) >= {"branin/ours/auto", "branin/stock/auto"}

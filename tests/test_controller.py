@@ -1,11 +1,12 @@
 """PID + feedforward controller (eq:compfb, eq:compff) and the control configuration."""
 
 import dataclasses
+import tomllib
 
 import numpy as np
 import pytest
 
-from pamarm.config import ConfigError, from_dict
+from pamarm.config import DEFAULTS, ConfigError, from_dict, to_dict
 from pamarm.control.controller import PIDFF, THETA_NAMES, check_theta, control_law
 from pamarm.control.params import ControlConfig, load_control_config
 
@@ -156,3 +157,11 @@ def test_safety_config_builds_a_monitor_in_rad():
     monitor = cfg.monitor()
     assert monitor.margin == pytest.approx(np.deg2rad(10.0))
     assert monitor.floor == pytest.approx(np.deg2rad(3.0))
+
+
+def test_packaged_control_toml_holds_exactly_the_dataclass_defaults():
+    """Every key of ControlConfig is in the packaged file with its default value, and nothing else:
+    the file and the dataclasses cannot drift apart."""
+    with (DEFAULTS / "control.toml").open("rb") as fh:
+        packaged = tomllib.load(fh)
+    assert packaged == to_dict(ControlConfig())

@@ -7,7 +7,8 @@ from toy_robot import ScriptedArm, ToyArm
 from pamarm.control.cocontraction import adapted, symmetric
 from pamarm.control.controller import PIDFF
 from pamarm.control.params import ControlConfig
-from pamarm.control.rollout import SafetyMonitor, rollout
+from pamarm.control.rollout import rollout
+from pamarm.control.safety import SafetyConfig, SafetyMonitor
 from pamarm.control.trace import Status
 from pamarm.control.trajectories import Reference, sine
 from pamarm.learning.losses import rmse_deg
@@ -108,7 +109,7 @@ def test_closed_loop_bounded_instability_is_not_aborted():
     theta = np.tile([10.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5], (4, 1))
     trace = rollout(ToyArm(delay=3, zeta=0.2, gain=0.4), PIDFF(theta, DT), still(10.0, 5.0))
     assert trace.status is Status.OK, trace.reason
-    assert np.rad2deg(np.abs(trace.q[-300:] - trace.q_des[-300:]).max()) > 20.0
+    assert np.rad2deg(np.abs(trace.q_des[-300:] - trace.q[-300:]).max()) > 20.0
 
 
 def test_exponentially_growing_oscillation_is_aborted_before_the_margin():
@@ -163,3 +164,19 @@ def test_hitting_trajectory_is_not_aborted_on_the_toy_arm():
 def test_monitor_settings_are_validated():
     with pytest.raises(ValueError, match="growth > 1"):
         SafetyMonitor(growth=1.0)
+
+
+def test_rollout_passes_its_seed_to_the_robots_reset():
+    robot = ToyArm()
+    for seed in (7, None, 0):
+        rollout(robot, PIDFF(np.zeros((4, 7)), DT), still(0.1), seed=seed)
+    assert robot.seeds == [None, 7, None, 0]  # construction, then one reset per rollout
+
+
+def test_monitor_defaults_are_the_configured_ones():
+    cfg, monitor = SafetyConfig(), SafetyMonitor()
+    assert monitor.margin == pytest.approx(np.deg2rad(cfg.margin_deg))
+    assert monitor.floor == pytest.approx(np.deg2rad(cfg.floor_deg))
+    assert (monitor.window, monitor.growth, monitor.n_growing) == (cfg.window_s, cfg.growth, cfg.n_growing)
+    settings = ("margin", "window", "growth", "n_growing", "floor")
+    assert [getattr(cfg.monitor(), k) for k in settings] == [getattr(monitor, k) for k in settings]

@@ -452,3 +452,53 @@ def test_weights_that_overflow_every_loss_are_refused_cleanly() -> None:
     with pytest.raises(ValueError, match=r"make the loss of trial \(DoF1, iteration 0\) overflow"):
         reweighted(trials, (1e308, 1e308, 0.0), None)
     assert [t.loss for t in reweighted(trials, (1e300, 0.0, 0.0), None)] == [1e300, 1.5e300]
+
+
+def test_tune_builds_one_robot_and_seeds_every_trial_through_its_reset() -> None:
+    built: list[ToyArm] = []
+
+    def factory() -> ToyArm:
+        built.append(ToyArm())
+        return built[-1]
+
+    problem = toy_problem(iterations=2, seed=8)
+    result = tune(factory, problem)
+    (arm,) = built
+    expected = [problem.robot_seed(d, k) for d in range(4) for k in range(2)]
+    assert arm.seeds == [None, *expected]  # construction, then one seeded reset per trial
+    assert [t.robot_seed for t in result.trials] == expected
+    assert expected == [derived_seed(8, tuning.TRIAL_STREAM, d, k) for d in range(4) for k in range(2)]
+    assert len(set(expected)) == len(expected)
+
+
+class GridOptimizer:
+    """A minimal :class:`~pamarm.learning.bo.Optimizer`: the box's lower corner, then its centre, ..."""
+
+    def __init__(self, bounds: np.ndarray, seed: int) -> None:
+        self.bounds, self.seed, self.told = bounds, seed, []
+
+    def ask(self) -> np.ndarray:
+        fraction = (len(self.told) % 3) / 2.0
+        return self.bounds[:, 0] + fraction * (self.bounds[:, 1] - self.bounds[:, 0])
+
+    def tell(self, x: np.ndarray, y: float | None, failed: bool = False) -> None:
+        self.told.append((x, y, failed))
+
+
+def test_the_optimizer_is_an_explicit_argument() -> None:
+    made: list[GridOptimizer] = []
+
+    def factory(bounds: np.ndarray, seed: int) -> GridOptimizer:
+        made.append(GridOptimizer(bounds, seed))
+        return made[-1]
+
+    problem = toy_problem(iterations=3, seed=2, optimizer_factory=factory)
+    result = tune(toy_factory, problem)
+    assert [o.seed for o in made] == [derived_seed(2, tuning.OPTIMIZER_STREAM, d) for d in range(4)]
+    for d, opt in enumerate(made):
+        np.testing.assert_array_equal(opt.bounds, problem.bounds(d))
+        assert len(opt.told) == 3
+        own = [t for t in result.trials if t.dof == d]
+        np.testing.assert_array_equal(own[0].theta, problem.lower[d])
+        np.testing.assert_array_equal(own[2].theta, problem.upper[d])
+        assert [y for _, y, _ in opt.told] == [t.loss for t in own]

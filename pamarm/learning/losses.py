@@ -4,8 +4,8 @@ Normalisation: the paper writes ``eq:lp`` and ``eq:lv`` as sums over the traject
 every loss is the MEAN over the trace's N samples, so a loss does not depend on the
 trajectory's duration or sampling rate and an aborted trace (fewer rows) is comparable:
 
-    L_pos_i = mean_t (q_i - q_des_i)^2               rad^2          (eq:lp)
-    L_vel_i = mean_t (dq_i - dq_des_i)^2             (rad/s)^2      (eq:lv)
+    L_pos_i = mean_t e_i^2,   e = q_des - q          rad^2          (eq:lp)
+    L_vel_i = mean_t ė_i^2,   ė = dq_des - dq        (rad/s)^2      (eq:lv)
     L_act_i = mean_t max(|u_raw_i| - 1, 0)           1              (eq:la)
 
 ``eq:la`` penalises the UNCLIPPED controller output ``u_raw``. For an aborted trace the
@@ -39,15 +39,15 @@ def _rows(trace: Trace) -> int:
 
 
 def position_loss(trace: Trace) -> np.ndarray:
-    """``eq:lp`` per DoF, mean over time of ``(q - q_des)^2``, (4,), rad²."""
+    """``eq:lp`` per DoF, mean over time of ``e^2`` with ``e = q_des - q``, (4,), rad²."""
     _rows(trace)
-    return np.mean((trace.q - trace.q_des) ** 2, axis=0)
+    return np.mean((trace.q_des - trace.q) ** 2, axis=0)
 
 
 def velocity_loss(trace: Trace) -> np.ndarray:
-    """``eq:lv`` per DoF, mean over time of ``(dq - dq_des)^2``, (4,), (rad/s)²."""
+    """``eq:lv`` per DoF, mean over time of ``ė^2`` with ``ė = dq_des - dq``, (4,), (rad/s)²."""
     _rows(trace)
-    return np.mean((trace.dq - trace.dq_des) ** 2, axis=0)
+    return np.mean((trace.dq_des - trace.dq) ** 2, axis=0)
 
 
 def action_loss(trace: Trace) -> np.ndarray:
@@ -91,4 +91,4 @@ def rmse_deg(trace: Trace) -> np.ndarray:
 def max_error_deg(trace: Trace) -> np.ndarray:
     """Largest absolute tracking error per DoF, (4,), deg."""
     _rows(trace)
-    return np.rad2deg(np.abs(trace.q - trace.q_des).max(axis=0))
+    return np.rad2deg(np.abs(trace.q_des - trace.q).max(axis=0))

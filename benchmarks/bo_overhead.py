@@ -8,7 +8,7 @@ Usage: ``python benchmarks/bo_overhead.py [--quick] [--json] [--warps] [--seeds 
   ``refit_every`` = 10 asks includes exactly one of our full refits; an untimed ask first fills
   our checkpoint cache as in a running loop). Printed: median and mean seconds per proposal and
   the ratios ours / stock; the mean is the amortised cost. Also the total time spent in ``ask``
-  during one 200-trial run in D = 7.
+  during one run of ``N_it`` trials (``[tuning] iterations`` of the control configuration) in D = 7.
 * **Regret.** Hartmann-6 (Branin with ``--quick``), ``--seeds`` seeds, the same Sobol initial
   design for both, then sequential BO; the simple regret ``min_i f(x_i) - f*`` after the budget.
 * **Warps** (``--warps``): our optimiser with each output warp on functions of very different
@@ -42,6 +42,7 @@ from botorch.test_functions import Branin, Hartmann, Rosenbrock
 from botorch.utils.sampling import manual_seed
 from gpytorch.mlls import ExactMarginalLogLikelihood
 
+from pamarm.control.params import load_control_config
 from pamarm.learning.bo import BayesianOptimizer
 from pamarm.learning.gp import OutputWarp, build_gp, to_unit, warp_targets
 from pamarm.learning.seeding import derived_seed
@@ -204,7 +205,8 @@ def main(argv: list[str] | None = None) -> dict:
 
     results["timing_d7"] = timing([20] if quick else [50, 100, 200], k=2 if quick else 10)
     if not quick:
-        results["full_run_200_asks_s"] = full_run_time(200)
+        n_it = load_control_config().tuning.iterations
+        results["full_run"] = {"asks": n_it, "ask_s": full_run_time(n_it)}
 
     regret_problem = "branin" if quick else "hartmann6"
     jobs = [(regret_problem, m, s, "auto", quick) for m in ("ours", "stock") for s in seeds]
@@ -231,8 +233,9 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"{'n':>5} " + " ".join(f"{c:>14}" for c in cols))
         for r in results["timing_d7"]:
             print(f"{r['n']:>5} " + " ".join(f"{r[c]:>14.3f}" for c in cols))
-        if "full_run_200_asks_s" in results:
-            print(f"one 200-trial run in D = 7: {results['full_run_200_asks_s']:.1f} s in ask")
+        if "full_run" in results:
+            run = results["full_run"]
+            print(f"one {run['asks']}-trial run in D = 7: {run['ask_s']:.1f} s in ask")
         print("\nSimple regret after the budget (median [q1, q3], mean)")
         for k, r in results["regret"].items():
             print(f"{k:<32} n={r['budget']:<3} seeds={r['seeds']:<3} {r['median']:.3g} "

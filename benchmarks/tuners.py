@@ -22,7 +22,7 @@ which the best-so-far loss has fallen tenfold from its first value (the ``fig:mi
 Target: BO reaches random search's full-budget loss within 50 trials on every DoF,
 and its median at the full budget beats CMA-ES's and TPE's.
 
-    python benchmarks/tuners.py [--budget 200] [--seeds 5] [--dofs 1 2 3 4] [--tuners ...] [--json]
+    python benchmarks/tuners.py [--budget N_IT] [--seeds 5] [--dofs 1 2 3 4] [--tuners ...] [--json]
 """
 
 from __future__ import annotations
@@ -180,7 +180,10 @@ def plot(curves: dict[str, np.ndarray], dofs: list[int], out: Path) -> Path:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--budget", type=int, default=200, help="trials per tuner, seed and DoF")
+    n_it = load_control_config().tuning.iterations
+    parser.add_argument(
+        "--budget", type=int, default=n_it, help=f"trials per tuner, seed and DoF (default N_it = {n_it})"
+    )
     parser.add_argument("--seeds", type=int, default=5, help="seeds per tuner")
     parser.add_argument(
         "--dofs",

@@ -495,8 +495,10 @@ def _check_row(row: tuple[Any, ...], path: Path) -> None:
     fields = dict(zip(_COLUMNS, values, strict=True))
 
     def refuse(field: str, expected: str) -> StoreError:
+        dof = fields["dof"]
+        trial = f"DoF{dof + 1}" if isinstance(dof, int) and 0 <= dof < N_DOF else f"dof {dof!r}"
         return StoreError(
-            f"{path}: trial row {rowid} (dof {fields['dof']!r}, iteration {fields['iteration']!r}), "
+            f"{path}: trial row {rowid} ({trial}, iteration {fields['iteration']!r}), "
             f"field {field}: expected {expected}, got {fields[field]!r}"
         )
 

@@ -1,11 +1,12 @@
 """Algorithm 1 (``alg:bo``): Bayesian-optimization tuning of ``θ_i`` one DoF at a time.
 
-For each DoF ``i = 0 .. 3`` in turn a fresh :class:`~pamarm.learning.bo.BayesianOptimizer`
-searches the DoF's seven parameters ``θ_i = [kp, kd, ki, kpos, kvel, kacc, p0]`` inside
-``θ_lim[i]``; DoFs not tuned yet run ``θ_man``, DoFs already tuned their ``θ_opt``. Every
-iteration rolls out the hitting trajectory on a robot, computes ``L_pos``, ``L_vel``, ``L_act``
-per DoF (``eq:lp``, ``eq:lv``, ``eq:la``) and the scalar ``L = Σ_k w_k L_k``, stores the trial,
-tells the optimizer and asks for the next ``θ_i``. ``θ_opt[i]`` is the best observed ``θ_i``
+For each DoF in turn (DoF1 .. DoF4) a fresh optimizer (by default a
+:class:`~pamarm.learning.bo.BayesianOptimizer`) searches the DoF's seven parameters
+``θ_i = [kp, kd, ki, kpos, kvel, kacc, p0]`` inside ``θ_lim[i]``; DoFs not tuned yet run
+``θ_man``, DoFs already tuned their ``θ_opt``. Every iteration rolls out the hitting trajectory
+on a robot, computes ``L_pos``, ``L_vel``, ``L_act`` per DoF (``eq:lp``, ``eq:lv``, ``eq:la``)
+and the scalar ``L = Σ_k w_k L_k``, stores the trial, tells the optimizer and asks for the next
+``θ_i``. ``θ_opt[i]`` is the best observed ``θ_i``
 (the paper's line ``θ_opt ← θ_i`` keeps the last one; the best is what one would deploy).
 
 Decisions:

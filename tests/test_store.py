@@ -202,8 +202,6 @@ def test_a_second_writer_is_refused_naming_the_holder_and_readers_need_no_lock(t
         store.add(make_trial(0, 0))
         with pytest.raises(StoreError, match=rf"in use by another writer \(PID {os.getpid()}"):
             TrialStore.open(tmp_path)
-        with pytest.raises(StoreError, match=rf"in use by another writer \(PID {os.getpid()}"):
-            TrialStore.create(tmp_path / "sub" / "..", CONFIG, seed=7)
         with TrialStore.open(tmp_path, read_only=True) as reader:
             assert len(reader) == 1 and reader.read_only
         assert (tmp_path / LOCK_NAME).read_text() == f"{os.getpid()}\n"
@@ -293,3 +291,13 @@ def test_a_read_only_database_is_refused_for_writing_before_anything_is_written(
             assert len(reader) == 1
     finally:
         path.chmod(0o644)
+
+
+def test_a_second_creator_is_refused_before_it_writes_a_temporary_database(tmp_path: Path) -> None:
+    """Two ``tune --out SAME`` at once: the one that does not hold the lock stops before its ``.tmp``."""
+    with TrialStore.create(tmp_path / "first", CONFIG, seed=7):
+        # The directory of a run being created: locked, no database yet.
+        (tmp_path / "first" / DB_NAME).rename(tmp_path / "aside.sqlite")
+        with pytest.raises(StoreError, match=rf"in use by another writer \(PID {os.getpid()}\b"):
+            TrialStore.create(tmp_path / "first", CONFIG, seed=7)
+        assert sorted(p.name for p in (tmp_path / "first").iterdir()) == [LOCK_NAME]

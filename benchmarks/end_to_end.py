@@ -9,9 +9,8 @@ optimizer proposes a point once its initial design is done:
   between checkpoint refits, a few acquisition starts seeded by the best points);
 * ``stock``: the same class, same Sobol design, same GP specification and output warp, but every
   model-based proposal made by the stock loop of ``bo_overhead.py`` (``fit_gpytorch_mll`` from
-  scratch, ``optimize_acqf`` with 10 restarts and 512 raw samples) — the optimizer "before" the
-  speed work of issue 5. It is plugged in, in that process only, as ``pamarm.learning.bo.BayesianOptimizer``,
-  the name Algorithm 1 builds its optimizers from.
+  scratch, ``optimize_acqf`` with 10 restarts and 512 raw samples) — the optimizer before its
+  speed work. It is passed to :func:`pamarm.report.reproduce` as Algorithm 1's ``optimizer_factory``.
 
 Printed per run: total wall time, and the tuning's split into simulation (rollouts and losses),
 optimizer (time in ``ask``) and figures; the other experiments' time is reported as one figure.
@@ -34,10 +33,9 @@ import numpy as np
 import torch
 from bo_overhead import stock_ask
 
-from pamarm import report
-from pamarm.learning import bo
 from pamarm.learning.bo import BayesianOptimizer
 from pamarm.learning.gp import to_unit
+from pamarm.report import reproduce
 
 OPTIMIZERS = ("ours", "stock")
 
@@ -54,10 +52,9 @@ class StockLoopOptimizer(BayesianOptimizer):
 def run_one(optimizer: str, out: Path, iterations: int) -> dict[str, Any]:
     """Run ``pamarm reproduce`` into ``out`` (wiped first) with ``optimizer``; its times in seconds."""
     torch.set_num_threads(1)
-    if optimizer == "stock":
-        bo.BayesianOptimizer = StockLoopOptimizer  # type: ignore[misc]  # Algorithm 1 builds from this name
     shutil.rmtree(out, ignore_errors=True)
-    result = report.run(argparse.Namespace(out=out, iterations=iterations, seed=0))
+    factory = StockLoopOptimizer if optimizer == "stock" else None
+    result = reproduce(out, iterations=iterations, seed=0, optimizer_factory=factory)
     times = result["time_s"]
     tune_s = json.loads((out / "tune" / "result.json").read_text())["time_s"]
     return {

@@ -43,7 +43,7 @@ from tqdm import tqdm
 
 from pamarm.control.batch import BatchRollout
 from pamarm.control.params import load_control_config
-from pamarm.experiments.tuning import tenfold_iteration
+from pamarm.learning.analysis import tenfold_iteration
 from pamarm.learning.bo import BayesianOptimizer
 from pamarm.learning.losses import losses, tuning_loss
 from pamarm.plots import DOF_LABELS, new_figure, save

@@ -2,43 +2,48 @@
 
 Runs, in order, the step response, the ballistic experiment, the static behaviour, slow
 tracking, the co-contraction sweep and Algorithm 1 (with Pareto analysis), each into its own
-sub-folder, and writes ``report.md``: the figures, each measured number beside the paper's,
-the choices made where the paper is silent, and where the time went. Run again on the same
-folder, it resumes the tuning run it finds there (an interrupted reproduce loses no trial).
+sub-folder, and writes ``report.md``: the figures, each measured number beside the paper's
+(:mod:`pamarm.experiments.paper`), the choices made where the paper is silent, and where the
+time went. Run again on the same folder, it resumes the tuning run it finds there (an
+interrupted reproduce loses no trial).
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-from pamarm import cli
-from pamarm.control.params import load_control_config
-from pamarm.control.trajectories import peak_rates_deg
-from pamarm.experiments.tuning import run_tuning
+import numpy as np
 
-PAPER = {
-    "rise_time_s": "≤ 0.25 (fig:step)",
-    "ee_speed_peak_mps": "≈ 12",
-    "ee_accel_peak_mps2": "≈ 200",
-    "dof3_speed_degps": "≈ 1400",
-    "dof3_accel_degps2": "≈ 28000",
-    "rmse_manual_deg": [12.08, 11.06, 7.22, 3.47],
-    "rmse_optimized_deg": [3.29, 2.00, 3.74, 2.11],
-    "p0_band": [(0.9, 1.0), (0.5, 0.7), (0.2, 0.5), (0.6, 0.9)],
-}
+from pamarm.control.params import ControlConfig, load_control_config
+from pamarm.control.trajectories import Reference, peak_rates_deg
+from pamarm.experiments import paper
+from pamarm.experiments.ballistic import run_ballistic
+from pamarm.experiments.slow_tracking import run_track
+from pamarm.experiments.static import run_static
+from pamarm.experiments.step_response import run_step_response
+from pamarm.experiments.sweep_p0 import run_sweep_p0
+from pamarm.experiments.tuning import DEFAULT_ITERATIONS, DEFAULT_SEED, OptimizerFactory, run_tuning
+from pamarm.plots import DOF_LABELS
+from pamarm.robot.arm_config import ArmConfig, load_arm_config
+from pamarm.robot.sim import SimulatedArm
+
+Result = dict[str, Any]
+"""One experiment's result dict (what its command prints)."""
 
 CHOICES = """\
 - **Plant.** A MuJoCo model of the Igus arm (geometry and masses after the public pamy1 model) driven
   by Tondu-Lopez muscles fitted to a measured Festo map, braid-geometry chamber volume, ISO 6358
   valves under a 1 kHz proportional pressure loop, one shared supply, compliant tendons that go
   slack, tension-dependent capstan friction in the Bowden cables, joint friction, quantised and
-  delayed encoders and noisy pressure sensors (`pamarm/robot`, constants with sources in
-  `pamarm/configs/arm.toml`).
+  delayed encoders and noisy pressure sensors (`pamarm/robot`, constants in
+  `pamarm/configs/arm.toml`, their sources in `docs/calibration.md`).
+- **Pressure step.** The paper's "reached within approximately 250 ms" gives no band; it is read
+  as the ±5 % settling time (the time after which the pressure stays within 5 % of the target).
+  The 10-90 % rise time is reported beside it.
 - **Ballistic protocol.** The paper does not give the switching times: both pairs switch at once,
   holding each extreme for 1.5 s; peaks are read from the true state at the physics rate (1 kHz).
 - **`eq:dpcorr` with `p0 = 0`** has no control authority (`c = 0`); the slow-tracking experiment's
@@ -50,17 +55,17 @@ CHOICES = """\
   (the paper's `q̃ = q - q_des` with negated gains).
 - **Hitting trajectory.** No amplitudes are published; ours is in `pamarm/configs/control.toml`
   (its peak reference speeds are in the tuning section).
-- **Manual parameters** were tuned by hand by the procedure documented in `pamarm/configs/control.toml`.
+- **Manual parameters** were tuned by hand by the procedure in `docs/manual-tuning.md`; the result
+  is in `pamarm/configs/control.toml`.
 """
 
 
-def _run_command(command: str, out: Path, *extra: str) -> dict[str, Any]:
-    """Run one CLI experiment with its default options into ``out``; its result dict."""
-    args = cli.build_parser(command).parse_args([command, "--out", str(out), *extra])
-    return importlib.import_module(args.module).run(args)
+# --------------------------------------------------------------------------- formatting
 
 
 def _fmt(x: Any, digits: int = 2) -> str:
+    if isinstance(x, np.ndarray | np.generic):
+        x = x.tolist()
     if isinstance(x, bool | int) or x is None:
         return str(x)
     if isinstance(x, float):
@@ -75,105 +80,128 @@ def _table(header: list[str], rows: list[list[Any]], digits: int = 2) -> list[st
     return lines + ["| " + " | ".join(_fmt(c, digits) for c in row) + " |" for row in rows]
 
 
-def _timed(times: dict[str, float], name: str, fn: Callable[[], dict[str, Any]]) -> dict[str, Any]:
-    start = time.perf_counter()
-    result = fn()
-    times[name] = time.perf_counter() - start
-    return result
-
-
 def _image(out: Path, path: Any, caption: str) -> str:
     return f"![{caption}]({Path(path).resolve().relative_to(out.resolve())})"
 
 
-def write_report(out: Path, results: dict[str, dict[str, Any]], times: dict[str, float]) -> Path:
-    """Write ``out/report.md`` from the experiments' results (the dicts their commands print)."""
-    st, ba, sta, tr, sw, tu = (
-        results[k] for k in ("step_response", "ballistic", "static", "track", "sweep_p0", "tune")
-    )
-    speed, accel = ba["joint_speed_peak_degps"], ba["joint_accel_peak_degps2"]
-    ballistic_rows = [
-        ["tool peak speed [m/s]", ba["ee_speed_peak_mps"], PAPER["ee_speed_peak_mps"]],
-        ["tool peak acceleration [m/s²]", ba["ee_accel_peak_mps2"], PAPER["ee_accel_peak_mps2"]],
-        ["DoF2 peak speed [deg/s]", speed[1], "slower than DoF3"],
-        ["DoF3 peak speed [deg/s]", speed[2], PAPER["dof3_speed_degps"]],
-        ["DoF3 peak acceleration [deg/s²]", accel[2], PAPER["dof3_accel_degps2"]],
-        ["largest joint angle [deg]", max(ba["max_abs_q_deg"]), "inside ±85"],
-    ]
-    static_rows = [
-        [j + 1, sta["hysteresis_width_deg"][j], sta["monotonic"][j], sta["static_range_deg"][j]]
-        for j in range(4)
-    ]
-    track_rows = [[name, *c["rmse_deg"], *c["max_error_deg"]] for name, c in tr["cases"].items()]
-    sweep_rows = [[p, *r] for p, r in zip(sw["p0"], sw["rmse_deg"], strict=True)]
-    tune_rows = [
-        [
-            j + 1,
-            tu["rmse_manual_deg"][j],
-            tu["rmse_optimized_deg"][j],
-            tu["rmse_optimized_deg"][j] / tu["rmse_manual_deg"][j],
-            f"{PAPER['rmse_manual_deg'][j]} → {PAPER['rmse_optimized_deg'][j]}",
-            tu["tenfold_iteration"][j],
-            tu["p0_band"][j],
-            PAPER["p0_band"][j],
-        ]
-        for j in range(4)
-    ]
-    figures = tu["files"]
-    hit_speed, hit_accel = peak_rates_deg(load_control_config().hitting.reference())
-    lines = [
-        "# pamarm: the paper's experiments on the simulated arm",
-        "",
-        "Every number below was measured by `pamarm reproduce` in this run.",
-        "",
+# --------------------------------------------------------------------------- sections
+
+
+def step_section(out: Path, st: Result) -> list[str]:
+    """``fig:step``: the 10-90 % rise time and the ±5 % settling time, the latter against the paper."""
+    settling, published = st["settling_time_5pct_s"], paper.STEP_TIME_S
+    return [
         "## Pressure step (fig:step)",
         "",
         *_table(
             ["quantity", "measured", "paper"],
             [
-                ["rise time to within 5 % of 3 bar [s]", st["rise_time_s"], PAPER["rise_time_s"]],
+                ["10-90 % rise time [s]", st["rise_time_10_90_s"], "—"],
+                [f"±5 % settling time at {st['target_bar']:g} bar [s]", settling, str(published)],
                 ["overshoot [fraction of the step]", st["overshoot_frac"], "—"],
             ],
             3,
         ),
         "",
+        f"The paper's figure is the time in which the desired pressure is reached, read here as the "
+        f"±5 % settling time: measured {settling:.3f} s, {settling / published.value:.2f} times the "
+        f"paper's {published.value:g} s. The 10-90 % rise time has no published counterpart.",
+        "",
         _image(out, st["figure"], "step response"),
         "",
+    ]
+
+
+def ballistic_section(out: Path, ba: Result) -> list[str]:
+    """``ssec:maxvelacc``: peak tool and joint rates against ``fig:highvelacc``."""
+    speed, accel = ba["joint_speed_peak_degps"], ba["joint_accel_peak_degps2"]
+    rows = [
+        ["tool peak speed [m/s]", ba["ee_speed_peak_mps"], str(paper.TOOL_SPEED_PEAK)],
+        ["tool peak acceleration [m/s²]", ba["ee_accel_peak_mps2"], str(paper.TOOL_ACCEL_PEAK)],
+        [f"{DOF_LABELS[1]} peak speed [deg/s]", speed[1], f"slower than {DOF_LABELS[2]}"],
+        [f"{DOF_LABELS[2]} peak speed [deg/s]", speed[2], str(paper.DOF3_SPEED_PEAK)],
+        [f"{DOF_LABELS[2]} peak acceleration [deg/s²]", accel[2], str(paper.DOF3_ACCEL_PEAK)],
+        ["largest joint angle [deg]", max(ba["max_abs_q_deg"]), "inside ±85"],
+    ]
+    return [
         "## Ballistic movements (ssec:maxvelacc, fig:highvelacc)",
         "",
-        *_table(["quantity", "measured", "paper"], ballistic_rows, 1),
+        *_table(["quantity", "measured", "paper"], rows, 1),
         "",
         _image(out, ba["figure"], "ballistic"),
         "",
+    ]
+
+
+def static_section(out: Path, sta: Result) -> list[str]:
+    """Hysteresis width, monotonicity and static range per DoF."""
+    rows = [
+        [label, sta["hysteresis_width_deg"][j], sta["monotonic"][j], sta["static_range_deg"][j]]
+        for j, label in enumerate(DOF_LABELS)
+    ]
+    return [
         "## Static behaviour",
         "",
-        *_table(["DoF", "hysteresis width [deg]", "monotonic", "static range [deg]"], static_rows, 1),
+        *_table(["DoF", "hysteresis width [deg]", "monotonic", "static range [deg]"], rows, 1),
         "",
         _image(out, sta["figure"], "static"),
         "",
+    ]
+
+
+def tracking_section(out: Path, tr: Result) -> list[str]:
+    """``fig:tracking``: RMSE and largest error per case and DoF."""
+    rows = [[name, *c["rmse_deg"], *c["max_error_deg"]] for name, c in tr["cases"].items()]
+    header = ["case", *(f"RMSE {d} [deg]" for d in DOF_LABELS), *(f"max {d}" for d in DOF_LABELS)]
+    return [
         "## Slow tracking with the manual PID (ssec:pidtracking, fig:tracking)",
         "",
-        *_table(
-            ["case", *(f"RMSE DoF{j + 1} [deg]" for j in range(4)), *(f"max DoF{j + 1}" for j in range(4))],
-            track_rows,
-        ),
+        *_table(header, rows),
         "",
         _image(out, tr["figure"], "slow tracking"),
         "",
+    ]
+
+
+def sweep_section(out: Path, sw: Result) -> list[str]:
+    """``eq:dpcorr``: hitting-motion RMSE per ``p0`` grid point and DoF."""
+    rows = [[p, *r] for p, r in zip(sw["p0"], sw["rmse_deg"], strict=True)]
+    return [
         "## Co-contraction sweep on the hitting motion (eq:dpcorr)",
         "",
         f"Interior minimum on {sw['n_interior']} of 4 DoFs, at p0 = {_fmt(sw['argmin_p0'])}.",
         "",
-        *_table(["p0", *(f"RMSE DoF{j + 1} [deg]" for j in range(4))], sweep_rows),
+        *_table(["p0", *(f"RMSE {d} [deg]" for d in DOF_LABELS)], rows),
         "",
         _image(out, sw["figure"], "p0 sweep"),
         "",
+    ]
+
+
+def tuning_section(out: Path, tu: Result, hitting: Reference) -> list[str]:
+    """Algorithm 1: the hitting reference's peak rates, ``tab:perfcomp`` and the ``p0`` bands, figures."""
+    hit_speed, hit_accel = peak_rates_deg(hitting)
+    rows = [
+        [
+            label,
+            tu["rmse_manual_deg"][j],
+            tu["rmse_optimized_deg"][j],
+            tu["rmse_optimized_deg"][j] / tu["rmse_manual_deg"][j],
+            f"{paper.RMSE_MANUAL_DEG[j]:.2f} → {paper.RMSE_OPTIMIZED_DEG[j]:.2f}",
+            tu["tenfold_iteration"][j],
+            tu["p0_band"][j],
+            paper.P0_BAND[j],
+        ]
+        for j, label in enumerate(DOF_LABELS)
+    ]
+    figures = tu["files"]
+    return [
         "## Bayesian optimization, Algorithm 1 (tab:perfcomp, fig:mintrace, fig:botrack, fig:pareto)",
         "",
         f"{tu['iterations']} iterations per DoF; run directory `{tu['run_dir']}`.",
         "",
         *_table(
-            ["hitting reference", *(f"DoF{j + 1}" for j in range(4))],
+            ["hitting reference", *DOF_LABELS],
             [["peak speed [deg/s]", *hit_speed], ["peak acceleration [deg/s²]", *hit_accel]],
             0,
         ),
@@ -184,31 +212,125 @@ def write_report(out: Path, results: dict[str, dict[str, Any]], times: dict[str,
                 "RMSE manual [deg]",
                 "RMSE optimized [deg]",
                 "ratio",
-                "paper",
+                "paper (tab:perfcomp)",
                 "10x drop at iteration",
                 "p0 band near the front",
-                "paper band",
+                "paper band (fig:pareto)",
             ],
-            tune_rows,
+            rows,
         ),
         "",
         *(_image(out, figures[k], k) for k in ("mintrace", "botrack", "pareto") if k in figures),
         "",
-        "## Choices where the paper is silent",
+    ]
+
+
+def choices_section() -> list[str]:
+    """The choices made where the paper is silent."""
+    return ["## Choices where the paper is silent", "", CHOICES]
+
+
+def times_section(times: Mapping[str, float], tune_times: Mapping[str, float]) -> list[str]:
+    """Wall time per experiment, and the tuning's own split."""
+    rows = [[name, t] for name, t in times.items()] + [[f"tune: {k}", v] for k, v in tune_times.items()]
+    return ["## Where the time went", "", *_table(["part", "wall time [s]"], rows, 1), ""]
+
+
+def write_report(
+    out: Path, results: Mapping[str, Result], times: Mapping[str, float], hitting: Reference
+) -> Path:
+    """Write ``out/report.md`` from the experiments' results.
+
+    ``results`` maps ``step_response``, ``ballistic``, ``static``, ``track``, ``sweep_p0`` and
+    ``tune`` to each one's result dict (what :func:`reproduce` collects).
+
+    ``times`` is the wall time per experiment (s); ``hitting`` the hitting reference Algorithm 1
+    tracked (its peak rates are tabulated).
+    """
+    lines = [
+        "# pamarm: the paper's experiments on the simulated arm",
         "",
-        CHOICES,
-        "## Where the time went",
+        "Every number below was measured by `pamarm reproduce` in this run.",
         "",
-        *_table(
-            ["part", "wall time [s]"],
-            [[name, t] for name, t in times.items()] + [[f"tune: {k}", v] for k, v in tu["time_s"].items()],
-            1,
-        ),
-        "",
+        *step_section(out, results["step_response"]),
+        *ballistic_section(out, results["ballistic"]),
+        *static_section(out, results["static"]),
+        *tracking_section(out, results["track"]),
+        *sweep_section(out, results["sweep_p0"]),
+        *tuning_section(out, results["tune"], hitting),
+        *choices_section(),
+        *times_section(times, results["tune"]["time_s"]),
     ]
     path = out / "report.md"
     path.write_text("\n".join(lines))
     return path
+
+
+# --------------------------------------------------------------------------- the pipeline
+
+
+def reproduce(
+    out: str | Path,
+    *,
+    iterations: int = DEFAULT_ITERATIONS,
+    seed: int = DEFAULT_SEED,
+    arm: ArmConfig | None = None,
+    control: ControlConfig | None = None,
+    optimizer_factory: OptimizerFactory | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Run every experiment into ``out`` (one sub-folder each) and write ``out/report.md``.
+
+    Args:
+        out: report folder (created); a tuning run already in ``out/tune`` is resumed.
+        iterations: Algorithm 1's ``N_it`` per DoF, >= 1.
+        seed: seed of every experiment's noise and of the tuning run.
+        arm, control: configurations (default: the packaged ``arm.toml`` and ``control.toml``).
+        optimizer_factory: Algorithm 1's optimizer per DoF (:func:`~pamarm.experiments.tuning.run_tuning`).
+        progress: the tuning's progress bar on stderr.
+
+    Returns:
+        ``report`` (path), ``time_s`` (wall time per experiment, s) and ``total_s``.
+    """
+    if not (isinstance(iterations, int) and iterations >= 1):
+        raise ValueError(f"iterations must be an integer >= 1, got {iterations!r}")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    arm = load_arm_config() if arm is None else arm
+    control = load_control_config() if control is None else control
+    tune_dir = out / "tune"
+    resume = tune_dir if (tune_dir / "trials.sqlite").exists() else None  # an interrupted reproduce
+    robot_experiments: dict[str, tuple[Callable[..., Result], dict[str, Any]]] = {
+        "step_response": (run_step_response, {}),
+        "ballistic": (run_ballistic, {}),
+        "static": (run_static, {}),
+        "track": (run_track, {"control": control}),
+        "sweep_p0": (run_sweep_p0, {"control": control}),
+    }
+    times: dict[str, float] = {}
+    results: dict[str, Result] = {}
+    for name, (experiment, options) in robot_experiments.items():
+        start = time.perf_counter()
+        results[name] = experiment(SimulatedArm(arm), out_dir=out / name, seed=seed, **options)
+        times[name] = time.perf_counter() - start
+    start = time.perf_counter()
+    results["tune"] = run_tuning(
+        tune_dir,
+        iterations=iterations,
+        seed=seed,
+        resume=resume,
+        control=control,
+        arm=arm,
+        progress=progress,
+        optimizer_factory=optimizer_factory,
+    )
+    times["tune"] = time.perf_counter() - start
+    hitting = control.hitting.reference(arm.physics.control_period)
+    report = write_report(out, results, times, hitting)
+    return {"report": report, "time_s": times, "total_s": sum(times.values())}
+
+
+# --------------------------------------------------------------------------- command line
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -217,28 +339,5 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of the tuning run (default 0)")
 
 
-def run(args: argparse.Namespace) -> dict:
-    if args.iterations < 1:
-        raise ValueError(f"--iterations must be >= 1, got {args.iterations}")
-    out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
-    times: dict[str, float] = {}
-    results = {
-        name: _timed(times, name, lambda c=command, n=name: _run_command(c, out / n))
-        for name, command in (
-            ("step_response", "step-response"),
-            ("ballistic", "ballistic"),
-            ("static", "static"),
-            ("track", "track"),
-            ("sweep_p0", "sweep-p0"),
-        )
-    }
-    tune_dir = out / "tune"
-    resume = tune_dir if (tune_dir / "trials.sqlite").exists() else None  # an interrupted reproduce
-    results["tune"] = _timed(
-        times,
-        "tune",
-        lambda: run_tuning(tune_dir, iterations=args.iterations, seed=args.seed, resume=resume),
-    )
-    report = write_report(out, results, times)
-    return {"report": report, "time_s": times, "total_s": sum(times.values())}
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    return reproduce(args.out, iterations=args.iterations, seed=args.seed)

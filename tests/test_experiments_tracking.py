@@ -1,5 +1,8 @@
 """Slow tracking (``pamarm track``), the p0 sweep (``pamarm sweep-p0``) and aborts, on the default arm."""
 
+import dataclasses
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -8,36 +11,39 @@ from pamarm.control.controller import KD, KI, KP, PIDFF
 from pamarm.control.params import load_control_config
 from pamarm.control.rollout import SafetyMonitor, rollout
 from pamarm.control.trace import Status
-from pamarm.experiments.slow_tracking import select_references, summarise, track
-from pamarm.experiments.sweep_p0 import grid, sweep
+from pamarm.experiments.slow_tracking import run_track, select_references, summarize, track
+from pamarm.experiments.sweep_p0 import grid, run_sweep_p0, sweep
+from pamarm.robot.arm_config import load_arm_config
 from pamarm.robot.interface import Observation
 from pamarm.robot.sim import SimulatedArm
 
 CONTROL = load_control_config()
 SLOW = CONTROL.slow_tracking
+DT = 0.01  # s, the default arm's control period
 
 
 def test_select_references_gives_the_paper_cases_and_refuses_options_that_do_not_apply():
-    assert list(select_references(SLOW)) == ["sine_0.05Hz", "sine_0.1Hz", "ramp_20s", "ramp_10s"]
-    assert list(select_references(SLOW, "sine")) == ["sine_0.05Hz", "sine_0.1Hz"]
-    assert list(select_references(SLOW, "ramp")) == ["ramp_20s", "ramp_10s"]
-    (one,) = select_references(SLOW, "ramp", duration=6.0).values()
+    assert list(select_references(SLOW, DT)) == ["sine_0.05Hz", "sine_0.1Hz", "ramp_20s", "ramp_10s"]
+    assert list(select_references(SLOW, DT, "sine")) == ["sine_0.05Hz", "sine_0.1Hz"]
+    assert list(select_references(SLOW, DT, "ramp")) == ["ramp_20s", "ramp_10s"]
+    (one,) = select_references(SLOW, DT, "ramp", duration=6.0).values()
     assert one.duration == pytest.approx(6.0)
     for kwargs in ({"frequency": 0.1}, {"duration": 5.0}):
         with pytest.raises(ValueError, match="need --reference"):
-            select_references(SLOW, **kwargs)
+            select_references(SLOW, DT, **kwargs)
     with pytest.raises(ValueError, match="sine only"):
-        select_references(SLOW, "ramp", frequency=0.1)
+        select_references(SLOW, DT, "ramp", frequency=0.1)
     with pytest.raises(ValueError, match="sine_frequencies"):
-        select_references(SLOW, "sine", frequency=-1.0)
+        select_references(SLOW, DT, "sine", frequency=-1.0)
+    assert [ref.dt for ref in select_references(SLOW, 0.005).values()] == pytest.approx([0.005] * 4)
 
 
 def test_track_follows_a_short_sine_and_ramp_and_reports_the_worst_case():
-    refs = select_references(SLOW, "sine", frequency=0.1, duration=4.0)
-    refs |= select_references(SLOW, "ramp", duration=4.0)
     arm = SimulatedArm()
+    refs = select_references(SLOW, arm.dt, "sine", frequency=0.1, duration=4.0)
+    refs |= select_references(SLOW, arm.dt, "ramp", duration=4.0)
     traces = {name: track(arm, ref, SLOW.pid.array(), CONTROL.safety.monitor()) for name, ref in refs.items()}
-    result = summarise(traces)
+    result = summarize(traces)
     assert set(result["cases"]) == {"sine_0.1Hz", "ramp_4s"}
     for case in result["cases"].values():
         assert case["status"] == "ok"
@@ -50,8 +56,9 @@ def test_track_follows_a_short_sine_and_ramp_and_reports_the_worst_case():
 def test_sweep_on_a_three_point_grid_returns_one_rmse_per_dof_and_point():
     p0 = grid(3)
     np.testing.assert_allclose(p0, [0.05, 0.5, 0.95])
-    hit, monitor = CONTROL.hitting.reference(), CONTROL.safety.monitor()
-    s = sweep(SimulatedArm(), CONTROL.manual.array(), hit, p0, monitor)
+    arm = SimulatedArm()
+    hit, monitor = CONTROL.hitting.reference(arm.dt), CONTROL.safety.monitor()
+    s = sweep(arm, CONTROL.manual.array(), hit, p0, monitor)
     assert s.rmse_deg.shape == (3, 4) and np.all(np.isfinite(s.rmse_deg))
     assert s.status == [Status.OK] * 3
     summary = s.summary()
@@ -91,7 +98,7 @@ def test_unstable_gains_on_the_hit_abort_vent_and_leave_the_joints_inside_their_
     # ssec:pid, see the next test); a 30 deg margin makes the monitor stop them.
     arm = VentSpy()
     theta = unstable(CONTROL.manual.array())
-    hit = CONTROL.hitting.reference()
+    hit = CONTROL.hitting.reference(arm.dt)
     trace = rollout(arm, PIDFF(theta, hit.dt), hit, adapted, SafetyMonitor(margin=np.deg2rad(30.0)))
     assert trace.status is Status.ABORTED and "safety margin" in trace.reason
     assert trace.t.size < hit.t.size
@@ -113,8 +120,23 @@ def test_unstable_gains_on_the_hit_abort_vent_and_leave_the_joints_inside_their_
 def test_flipped_sign_with_the_default_monitor_is_a_bounded_instability():
     arm = SimulatedArm(log_physics=True)
     theta = flipped_sign(CONTROL.manual.array())
-    trace = rollout(arm, PIDFF(theta, 0.01), CONTROL.hitting.reference(), adapted, CONTROL.safety.monitor())
+    hit = CONTROL.hitting.reference(arm.dt)
+    trace = rollout(arm, PIDFF(theta, arm.dt), hit, adapted, CONTROL.safety.monitor())
     assert trace.status is Status.OK
     q = np.concatenate(arm.physics_log)[:, 1:5]
     assert np.abs(q).max() > np.deg2rad(55.0)  # driven far out ...
     assert np.all(np.abs(q) < arm.q_max - np.deg2rad(5.0))  # ... but decelerated before the limit
+
+
+def test_track_and_sweep_take_the_control_period_from_the_robot(tmp_path: Path) -> None:
+    config = load_arm_config()
+    physics = dataclasses.replace(config.physics, control_period=0.005)
+    arm = SimulatedArm(dataclasses.replace(config, physics=physics))
+    assert arm.dt == 0.005
+    tracked = run_track(arm, out_dir=tmp_path, kind="sine", frequency=0.1, duration=2.0, seed=0)
+    (case,) = tracked["cases"].values()
+    assert case["status"] == "ok" and case["duration_s"] == pytest.approx(2.0)
+    assert np.all(np.asarray(tracked["rmse_deg"]) < 10.0)
+    swept = run_sweep_p0(arm, out_dir=tmp_path, points=3, seed=0)
+    assert swept["status"] == ["ok"] * 3 and np.asarray(swept["rmse_deg"]).shape == (3, 4)
+    assert Path(tracked["figure"]).is_file() and Path(swept["figure"]).is_file()

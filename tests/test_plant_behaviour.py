@@ -13,7 +13,7 @@ HARD_LIMIT_DEG = 85.0
 
 def test_pressure_step_reaches_3_bar_within_a_quarter_second() -> None:
     resp = step_response(SimulatedArm(), muscle=4, target=3.0)
-    assert 0.20 <= resp.rise_time_s <= 0.30  # paper fig:step: within ~0.25 s
+    assert 0.20 <= resp.settling_time_5pct_s <= 0.30  # paper fig:step: within ~0.25 s
     assert resp.overshoot_frac <= 0.10
 
 

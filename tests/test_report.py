@@ -1,16 +1,38 @@
 """`pamarm reproduce` end to end with a tiny tuning budget: every section lands in report.md."""
 
 from pathlib import Path
+from typing import ClassVar
 
-from pamarm.cli import main
+import numpy as np
+
+from pamarm.experiments import paper
+from pamarm.learning.bo import BayesianOptimizer
+from pamarm.report import reproduce
 
 
-def test_reproduce_writes_a_report_with_every_experiment(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
-    assert main(["reproduce", "--out", str(tmp_path), "--iterations", "2", "--json"]) == 0
+class CountingOptimizer(BayesianOptimizer):
+    """The stock optimizer, counting how often Algorithm 1 builds one."""
+
+    built: ClassVar[list[int]] = []
+
+    def __init__(self, bounds: np.ndarray, seed: int) -> None:
+        CountingOptimizer.built.append(seed)
+        super().__init__(bounds, seed=seed)
+
+
+def test_reproduce_writes_a_report_with_every_experiment(tmp_path: Path) -> None:
+    result = reproduce(tmp_path, iterations=2, progress=False, optimizer_factory=CountingOptimizer)
+    assert result["report"] == tmp_path / "report.md"
+    assert set(result["time_s"]) == {"step_response", "ballistic", "static", "track", "sweep_p0", "tune"}
     report = (tmp_path / "report.md").read_text()
     for section in ("Pressure step", "Ballistic", "Static", "Slow tracking", "Co-contraction", "Algorithm 1"):
         assert section in report
     for line in report.splitlines():
         if line.startswith("!["):
             assert (tmp_path / line.split("(")[1].rstrip(")")).is_file(), line
-    assert '"report"' in capsys.readouterr().out
+    assert "10-90 % rise time [s]" in report and "±5 % settling time at 3 bar [s]" in report
+    for published in (paper.STEP_TIME_S, paper.TOOL_SPEED_PEAK, paper.DOF3_ACCEL_PEAK):
+        assert str(published) in report
+    assert "12.08 → 3.29" in report and "| DoF4 |" in report
+    # One optimizer per DoF for the trials, and one for the run's recorded settings.
+    assert len(CountingOptimizer.built) == 5 and len(set(CountingOptimizer.built[1:])) == 4

@@ -19,7 +19,8 @@ from pamarm.control.params import load_control_config
 from pamarm.control.trace import Status
 from pamarm.control.trajectories import sine
 from pamarm.experiments.reweight import reweight
-from pamarm.experiments.tuning import make_problem, run_config, run_tuning, sim_factory, tenfold_iteration
+from pamarm.experiments.tuning import make_problem, run_config, run_tuning, sim_factory
+from pamarm.learning.analysis import tenfold_iteration
 from pamarm.learning.bo import BayesianOptimizer
 from pamarm.learning.losses import Losses, rmse_deg
 from pamarm.learning.store import DB_NAME, StoreError, Trial, TrialStore

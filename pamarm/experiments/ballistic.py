@@ -5,21 +5,25 @@ arm first rests with both joints at their negative extreme (antagonists at ``p_m
 agonists at ``p_min``), then both pairs switch at once to the positive extreme, then back.
 DoF1 and DoF4 stay at their minimum pressures. Peaks are taken from the true simulated
 state at the physics rate (the real robot read its encoders at 100 kHz), skipping the
-first second (the move from the reset pose to the first extreme). The tool-point velocity
-is ``J(q) dq``; its acceleration is differentiated at the physics rate.
+first second (the move from the reset pose to the first extreme), so the robot must be a
+:class:`~pamarm.robot.sim.SimulatedArm`. The tool-point velocity is ``J(q) dq``; its
+acceleration is differentiated at the physics rate.
 """
 
 from __future__ import annotations
 
 import argparse
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from pamarm.experiments.common import add_common, make_arm
-from pamarm.plots import new_figure, save
+from pamarm.experiments.simulation import physics_logging
+from pamarm.plots import DOF_LABELS, new_figure, save
+from pamarm.robot.interface import Robot
 from pamarm.robot.kinematics import forward, tool_velocity
-from pamarm.robot.sim import SimulatedArm
 
 HOLD_S = 1.5  # s at each extreme
 SKIP_S = 1.0  # s skipped at the start (reset pose to the first extreme)
@@ -40,8 +44,8 @@ class Ballistic:
     a: np.ndarray
     joint_limit: float
 
-    def summary(self) -> dict:
-        """The JSON figures of the experiment (degrees, m/s, m/s²)."""
+    def summary(self) -> dict[str, Any]:
+        """The JSON figures of the experiment (degrees, m/s, m/s²); per-joint lists are DoF1..DoF4."""
         return {
             "ee_speed_peak_mps": float(np.linalg.norm(self.v, axis=1).max()),
             "ee_accel_peak_mps2": float(np.linalg.norm(self.a, axis=1).max()),
@@ -52,7 +56,7 @@ class Ballistic:
         }
 
 
-def switch_pattern(arm: SimulatedArm, sign: int) -> np.ndarray:
+def switch_pattern(arm: Robot, sign: int) -> np.ndarray:
     """(8,) pressures with DoF2 and DoF3 at their ``sign`` extreme, all else at ``p_min``."""
     p = arm.p_min.copy()
     for j in SWITCHED_DOFS:
@@ -61,10 +65,14 @@ def switch_pattern(arm: SimulatedArm, sign: int) -> np.ndarray:
     return p
 
 
-def ballistic(arm: SimulatedArm, switches: int = 2) -> Ballistic:
-    """Hold the negative extreme, then switch ``switches`` times, ``HOLD_S`` per phase."""
-    arm.log_physics = True
-    arm.reset()
+def ballistic(robot: Robot, switches: int = 2, seed: int | None = None) -> Ballistic:
+    """Hold the negative extreme, then switch ``switches`` times, ``HOLD_S`` per phase.
+
+    ``seed`` restarts the arm's noise streams (None: they continue). Raises ``TypeError`` for a
+    robot without a physics-rate log.
+    """
+    arm = physics_logging(robot, "the ballistic experiment")
+    arm.reset(seed=seed)
     sign = -1
     for _ in range(switches + 1):
         p = switch_pattern(arm, sign)
@@ -80,7 +88,8 @@ def ballistic(arm: SimulatedArm, switches: int = 2) -> Ballistic:
     )
 
 
-def plot(b: Ballistic, out_dir):  # type: ignore[no-untyped-def]
+def plot(b: Ballistic, out_dir: str | Path) -> Path:
+    """``fig:highvelacc``: tool path, speed and acceleration; DoF2's and DoF3's speed, acceleration, angle."""
     fig, ax = new_figure(2, 3, width=14, height=7)
     ax = ax.ravel()
     ax[0].plot(b.x[:, 0], b.x[:, 2])
@@ -90,9 +99,9 @@ def plot(b: Ballistic, out_dir):  # type: ignore[no-untyped-def]
     ax[2].plot(b.t, np.linalg.norm(b.a, axis=1))
     ax[2].set(xlabel="t [s]", ylabel="acceleration [m/s²]", title="(c) tool acceleration")
     for j in SWITCHED_DOFS:
-        ax[3].plot(b.t, np.degrees(b.dq[:, j]), label=f"DoF{j + 1}")
-        ax[4].plot(b.t, np.degrees(b.ddq[:, j]), label=f"DoF{j + 1}")
-        ax[5].plot(b.t, np.degrees(b.q[:, j]), label=f"DoF{j + 1}")
+        ax[3].plot(b.t, np.degrees(b.dq[:, j]), label=DOF_LABELS[j])
+        ax[4].plot(b.t, np.degrees(b.ddq[:, j]), label=DOF_LABELS[j])
+        ax[5].plot(b.t, np.degrees(b.q[:, j]), label=DOF_LABELS[j])
     ax[3].set(xlabel="t [s]", ylabel="deg/s", title="(d) joint speed")
     ax[4].set(xlabel="t [s]", ylabel="deg/s²", title="(e) joint acceleration")
     ax[5].axhline(np.degrees(b.joint_limit), color="k", ls="--", lw=0.8, label="hard limit")
@@ -107,6 +116,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_common(parser, "results/ballistic")
 
 
-def run(args: argparse.Namespace) -> dict:
-    b = ballistic(make_arm(args))
-    return {**b.summary(), "figure": plot(b, args.out)}
+def run_ballistic(
+    robot: Robot, *, out_dir: str | Path, switches: int = 2, seed: int | None = None
+) -> dict[str, Any]:
+    """The ballistic experiment on ``robot`` (a simulated arm), its figure in ``out_dir``.
+
+    Returns:
+        :meth:`Ballistic.summary` and ``figure`` (path).
+    """
+    b = ballistic(robot, switches, seed)
+    return {**b.summary(), "figure": plot(b, out_dir)}
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    return run_ballistic(make_arm(args), out_dir=args.out)

@@ -10,7 +10,8 @@ Result layout: ``cases`` maps each case name (``sine_0.05Hz``, ``sine_0.1Hz``, `
 ``ramp_10s``) to its ``rmse_deg`` (4), ``max_error_deg`` (4), ``duration_s`` and ``status``;
 the top-level ``rmse_deg`` and ``max_error_deg`` (4 each) are the worst over the cases run,
 per DoF (for a single case, that case's values), and ``worst_case`` names the case that set
-each DoF's RMSE.
+each DoF's RMSE. Every reference is sampled at the robot's control period; only the
+:class:`~pamarm.robot.interface.Robot` protocol is used.
 """
 
 from __future__ import annotations
@@ -18,13 +19,14 @@ from __future__ import annotations
 import argparse
 import dataclasses
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from pamarm.config import validate
 from pamarm.control.cocontraction import symmetric
 from pamarm.control.controller import PIDFF
-from pamarm.control.params import SlowTrackingConfig, load_control_config
+from pamarm.control.params import ControlConfig, SlowTrackingConfig, load_control_config
 from pamarm.control.rollout import SafetyMonitor, rollout
 from pamarm.control.trace import Trace
 from pamarm.control.trajectories import Reference
@@ -38,11 +40,12 @@ KINDS = ("sine", "ramp")
 
 def select_references(
     cfg: SlowTrackingConfig,
+    dt: float,
     kind: str | None = None,
     frequency: float | None = None,
     duration: float | None = None,
 ) -> dict[str, Reference]:
-    """The cases to run, keyed as :meth:`SlowTrackingConfig.references`, rad.
+    """The cases to run, keyed as :meth:`SlowTrackingConfig.references`, rad, sampled every ``dt`` s.
 
     ``kind`` None runs the paper's four cases; ``"sine"`` the configured sines, or only
     ``frequency`` (Hz); ``"ramp"`` the configured ramps, or only one of ``duration`` s.
@@ -52,7 +55,7 @@ def select_references(
     if kind is None:
         if frequency is not None or duration is not None:
             raise ValueError("--frequency and --duration need --reference sine or ramp")
-        return cfg.references()
+        return cfg.references(dt)
     if kind not in KINDS:
         raise ValueError(f"reference must be one of {KINDS}, got {kind!r}")
     changes: dict[str, object] = {}
@@ -68,7 +71,7 @@ def select_references(
             changes["sine_duration"] = duration
     chosen = dataclasses.replace(cfg, **changes)
     validate(chosen, "slow_tracking")
-    return {name: ref for name, ref in chosen.references().items() if name.startswith(kind + "_")}
+    return {name: ref for name, ref in chosen.references(dt).items() if name.startswith(kind + "_")}
 
 
 def track(robot: Robot, reference: Reference, theta: np.ndarray, monitor: SafetyMonitor) -> Trace:
@@ -76,10 +79,10 @@ def track(robot: Robot, reference: Reference, theta: np.ndarray, monitor: Safety
     return rollout(robot, PIDFF(theta, reference.dt), reference, symmetric, monitor)
 
 
-def summarise(traces: dict[str, Trace]) -> dict:
+def summarize(traces: dict[str, Trace]) -> dict[str, Any]:
     """Per-case and worst-case figures (deg) of the traces, in the layout of the module docstring."""
     if not traces:
-        raise ValueError("no tracking case to summarise")
+        raise ValueError("no tracking case to summarize")
     cases = {
         name: {
             "rmse_deg": rmse_deg(tr),
@@ -130,10 +133,43 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def run(args: argparse.Namespace) -> dict:
-    control = load_control_config(args.control_config)
+def run_track(
+    robot: Robot,
+    *,
+    out_dir: str | Path,
+    control: ControlConfig | None = None,
+    kind: str | None = None,
+    frequency: float | None = None,
+    duration: float | None = None,
+    seed: int | None = None,
+) -> dict[str, Any]:
+    """Slow tracking on ``robot``: the cases of :func:`select_references`, figure in ``out_dir``.
+
+    Args:
+        robot: any robot; the references are sampled at its ``dt``.
+        out_dir: folder of ``tracking.png``.
+        control: control configuration (default: the packaged ``pamarm/configs/control.toml``).
+        kind, frequency, duration: which cases (:func:`select_references`).
+        seed: restarts the robot's noise streams once at the start (None: they continue).
+
+    Returns:
+        The layout of the module docstring, and ``figure`` (path).
+    """
+    control = load_control_config() if control is None else control
     cfg = control.slow_tracking
-    refs = select_references(cfg, args.reference, args.frequency, args.duration)
-    arm, theta = make_arm(args), cfg.pid.array()
-    traces = {name: track(arm, ref, theta, control.safety.monitor()) for name, ref in refs.items()}
-    return {**summarise(traces), "figure": plot(traces, args.out)}
+    refs = select_references(cfg, robot.dt, kind, frequency, duration)
+    theta = cfg.pid.array()
+    robot.reset(seed=seed)
+    traces = {name: track(robot, ref, theta, control.safety.monitor()) for name, ref in refs.items()}
+    return {**summarize(traces), "figure": plot(traces, out_dir)}
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    return run_track(
+        make_arm(args),
+        out_dir=args.out,
+        control=load_control_config(args.control_config),
+        kind=args.reference,
+        frequency=args.frequency,
+        duration=args.duration,
+    )

@@ -8,19 +8,23 @@ For one DoF at a time (the others held at equal mid-range pressures):
   gives a static angle that rises monotonically with the difference, and a hysteresis loop
   from the pressure-dependent Bowden and joint friction; its width is the largest angle gap
   between the rising and falling branch at the same difference.
+
+Only the :class:`~pamarm.robot.interface.Robot` protocol is used: angles are the observed
+(encoder) angles at the control rate, as on the real arm.
 """
 
 from __future__ import annotations
 
 import argparse
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from pamarm.experiments.common import add_common, make_arm
 from pamarm.plots import DOF_LABELS, new_figure, save
-from pamarm.robot.interface import N_DOF
-from pamarm.robot.sim import SimulatedArm
+from pamarm.robot.interface import N_DOF, Robot
 
 SWEEP_S = 20.0  # s per branch of the sweep
 SETTLE_S = 2.0  # s to settle at each equal-pressure level
@@ -30,7 +34,7 @@ START_DEG = 30.0  # deg, start offset for the equal-pressure test
 
 @dataclass(frozen=True)
 class Sweep:
-    """One DoF's sweep: difference ``d`` (N,) in [-1, 1] and true angle ``q`` (N,) rad."""
+    """One DoF's sweep: difference ``d`` (N,) in [-1, 1] and observed angle ``q`` (N,) rad."""
 
     d: np.ndarray
     q: np.ndarray
@@ -45,6 +49,7 @@ class Sweep:
 
     @property
     def hysteresis_deg(self) -> float:
+        """Largest angle gap between the rising and falling branch at the same difference, deg."""
         _, up, down = self.branches()
         return float(np.degrees(np.abs(up - down).max()))
 
@@ -56,7 +61,7 @@ class Sweep:
         return bool(np.all(np.diff(up) > -tol) and np.all(np.diff(down) > -tol))
 
 
-def _pair(arm: SimulatedArm, dof: int, d: float, base: np.ndarray) -> np.ndarray:
+def _pair(arm: Robot, dof: int, d: float, base: np.ndarray) -> np.ndarray:
     p = base.copy()
     a, b = 2 * dof, 2 * dof + 1
     mid = 0.5 * (arm.p_min + arm.p_max)
@@ -66,12 +71,12 @@ def _pair(arm: SimulatedArm, dof: int, d: float, base: np.ndarray) -> np.ndarray
     return p
 
 
-def _held(arm: SimulatedArm) -> np.ndarray:
+def _held(arm: Robot) -> np.ndarray:
     return 0.5 * (arm.p_min + arm.p_max)
 
 
-def equal_pressure_angles(arm: SimulatedArm, dof: int) -> np.ndarray:
-    """Settled angles (rad) of ``dof`` under equal pair pressures, (len(EQUAL_LEVELS), 2).
+def equal_pressure_angles(arm: Robot, dof: int) -> np.ndarray:
+    """Settled observed angles (rad) of ``dof`` (0-based) under equal pair pressures, (len(EQUAL_LEVELS), 2).
 
     Column 0 starts the joint at ``+START_DEG``, column 1 at ``-START_DEG``: the two
     settled angles bracket the neutral angle by the friction band.
@@ -81,18 +86,18 @@ def equal_pressure_angles(arm: SimulatedArm, dof: int) -> np.ndarray:
         for k, sign in enumerate((1.0, -1.0)):
             q0 = np.zeros(N_DOF)
             q0[dof] = sign * np.radians(START_DEG)
-            arm.reset(q0)
+            obs = arm.reset(q0=q0)
             p = _held(arm)
             for m in (2 * dof, 2 * dof + 1):
                 p[m] = arm.p_min[m] + level * (arm.p_max[m] - arm.p_min[m])
             for _ in range(round(SETTLE_S / arm.dt)):
-                arm.step(p)
-            angles[i, k] = arm.q_true[dof]
+                obs = arm.step(p)
+            angles[i, k] = obs.q[dof]
     return angles
 
 
-def sweep(arm: SimulatedArm, dof: int, branch_s: float = SWEEP_S) -> Sweep:
-    """Sweep ``dof``'s pressure difference from -1 to 1 and back in ``branch_s`` s per branch."""
+def sweep(arm: Robot, dof: int, branch_s: float = SWEEP_S) -> Sweep:
+    """Sweep ``dof``'s (0-based) pressure difference from -1 to 1 and back in ``branch_s`` s per branch."""
     arm.reset()
     n = round(branch_s / arm.dt)
     d = np.concatenate([np.linspace(-1, 1, n), np.linspace(1, -1, n)])
@@ -101,12 +106,12 @@ def sweep(arm: SimulatedArm, dof: int, branch_s: float = SWEEP_S) -> Sweep:
         arm.step(_pair(arm, dof, d[0], base))
     q = np.empty(d.size)
     for k, dk in enumerate(d):
-        arm.step(_pair(arm, dof, dk, base))
-        q[k] = arm.q_true[dof]
+        q[k] = arm.step(_pair(arm, dof, dk, base)).q[dof]
     return Sweep(d=d, q=q)
 
 
-def plot(sweeps: list[Sweep], out_dir):  # type: ignore[no-untyped-def]
+def plot(sweeps: list[Sweep], out_dir: str | Path) -> Path:
+    """Static angle against the pressure difference, rising and falling branch, one panel per DoF."""
     fig, axes = new_figure(1, N_DOF, width=14, height=3.8)
     for j, (ax, s) in enumerate(zip(axes, sweeps, strict=True)):
         half = s.d.size // 2
@@ -126,17 +131,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--branch-s", type=float, default=SWEEP_S, help=f"s per sweep branch ({SWEEP_S})")
 
 
-def run(args: argparse.Namespace) -> dict:
-    if not args.branch_s > 0:
-        raise ValueError(f"--branch-s must be > 0 s, got {args.branch_s}")
-    arm = make_arm(args)
-    sweeps = [sweep(arm, j, args.branch_s) for j in range(N_DOF)]
-    equal = [np.degrees(equal_pressure_angles(arm, j)).tolist() for j in range(N_DOF)]
+def run_static(
+    robot: Robot, *, out_dir: str | Path, branch_s: float = SWEEP_S, seed: int | None = None
+) -> dict[str, Any]:
+    """The static experiment on ``robot`` for every DoF, its figure in ``out_dir``.
+
+    ``seed`` restarts the robot's noise streams once at the start (None: they continue).
+
+    Returns:
+        ``equal_pressure_levels``, ``equal_pressure_angle_deg`` (per DoF, per level, the settled
+        angles from +30 and -30 deg), ``hysteresis_width_deg``, ``monotonic``, ``static_range_deg``
+        (per DoF ``[min, max]``), lists DoF1..DoF4, and ``figure`` (path).
+    """
+    if not branch_s > 0:
+        raise ValueError(f"branch_s must be > 0 s, got {branch_s}")
+    robot.reset(seed=seed)
+    sweeps = [sweep(robot, j, branch_s) for j in range(N_DOF)]
+    equal = [np.degrees(equal_pressure_angles(robot, j)).tolist() for j in range(N_DOF)]
     return {
         "equal_pressure_levels": list(EQUAL_LEVELS),
         "equal_pressure_angle_deg": equal,
         "hysteresis_width_deg": [s.hysteresis_deg for s in sweeps],
         "monotonic": [s.monotonic for s in sweeps],
         "static_range_deg": [[float(np.degrees(s.q.min())), float(np.degrees(s.q.max()))] for s in sweeps],
-        "figure": plot(sweeps, args.out),
+        "figure": plot(sweeps, out_dir),
     }
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    return run_static(make_arm(args), out_dir=args.out, branch_s=args.branch_s)

@@ -1,31 +1,74 @@
 """Pressure step response of one muscle (paper ``fig:step``, appendix ``ssec:software``).
 
 One muscle's desired pressure steps from its minimum to ``target`` bar while its antagonist
-stays at its minimum and the joint moves freely, as on the robot. The true chamber
-pressure is read at the physics rate. The rise time is the time after the step from which
-the pressure stays within 5 % of the target; the overshoot is the largest excess over the
-target as a fraction of the step height.
+stays at its minimum and the joint moves freely, as on the robot. The true chamber pressure is
+read at the physics rate (so the robot must be a :class:`~pamarm.robot.sim.SimulatedArm`).
+Three figures describe the response, each defined precisely in its function:
+
+- the 10-90 % rise time (:func:`rise_time`): from 10 % to 90 % of the step height;
+- the ±5 % settling time (:func:`settling_time`): from the step until the pressure stays
+  within 5 % of the target. This is the paper's measure: ``fig:step`` says the desired
+  pressure "can be reached within approximately 250 ms", i.e. the time to arrive at the
+  target and stay there;
+- the overshoot: the largest excess over the target as a fraction of the step height.
 """
 
 from __future__ import annotations
 
 import argparse
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from pamarm.experiments import paper
 from pamarm.experiments.common import add_common, make_arm
-from pamarm.plots import new_figure, save
-from pamarm.robot.sim import SimulatedArm
+from pamarm.experiments.simulation import physics_logging
+from pamarm.plots import DOF_LABELS, new_figure, save
+from pamarm.robot.interface import Robot
 
 SETTLE_S = 0.5  # s at minimum pressure before the step
 RECORD_S = 1.0  # s recorded after the step
 BAND = 0.05  # settling band, fraction of the target
+RISE_LEVELS = (0.1, 0.9)  # rise-time levels, fractions of the step height
+DEFAULT_MUSCLE = 4  # DoF3's agonist (0-based muscle index, interface convention)
+
+
+def rise_time(
+    t: np.ndarray, p: np.ndarray, p_start: float, target: float, levels: tuple[float, float] = RISE_LEVELS
+) -> float:
+    """Rise time, s: from the first sample at or above ``p_start + lo h`` to the first at or above
+    ``p_start + hi h``, with ``h = target - p_start`` and ``(lo, hi) = levels`` (10-90 % by default).
+
+    ``t`` (N,) s and ``p`` (N,) bar are the samples after the step. ``inf`` if either level is
+    never reached.
+    """
+    height = target - p_start
+    first = [np.flatnonzero(p >= p_start + level * height) for level in levels]
+    if any(f.size == 0 for f in first):
+        return float("inf")
+    return float(t[first[1][0]] - t[first[0][0]])
+
+
+def settling_time(t: np.ndarray, p: np.ndarray, target: float, band: float = BAND) -> float:
+    """Settling time, s: the time ``t`` of the first sample from which every later sample lies within
+    ``±band * target`` of ``target`` (±5 % by default).
+
+    ``t`` (N,) s after the step and ``p`` (N,) bar. 0 if every sample is inside the band, ``inf`` if
+    the last one is outside (the response has not settled within the record).
+    """
+    outside = np.flatnonzero(np.abs(p - target) > band * target)
+    if outside.size == 0:
+        return 0.0
+    if outside[-1] == t.size - 1:
+        return float("inf")
+    return float(t[outside[-1] + 1])
 
 
 @dataclass(frozen=True)
 class StepResponse:
-    """Pressure of the stepped muscle after the step: ``t`` (N,) s, ``p`` (N,) bar."""
+    """Pressure of the stepped muscle after the step: ``t`` (N,) s, ``p`` (N,) bar; start and target, bar."""
 
     t: np.ndarray
     p: np.ndarray
@@ -33,21 +76,30 @@ class StepResponse:
     target: float
 
     @property
-    def rise_time_s(self) -> float:
-        outside = np.flatnonzero(np.abs(self.p - self.target) > BAND * self.target)
-        if outside.size == 0:
-            return 0.0
-        if outside[-1] == self.t.size - 1:
-            return float("inf")
-        return float(self.t[outside[-1] + 1])
+    def rise_time_10_90_s(self) -> float:
+        """10-90 % rise time, s (:func:`rise_time`)."""
+        return rise_time(self.t, self.p, self.p_start, self.target)
+
+    @property
+    def settling_time_5pct_s(self) -> float:
+        """±5 % settling time, s (:func:`settling_time`), the measure of ``fig:step``."""
+        return settling_time(self.t, self.p, self.target)
 
     @property
     def overshoot_frac(self) -> float:
+        """Largest excess over the target as a fraction of the step height (0 without overshoot)."""
         return float(max(self.p.max() - self.target, 0.0) / (self.target - self.p_start))
 
 
-def step_response(arm: SimulatedArm, muscle: int = 4, target: float = 3.0) -> StepResponse:
-    """Step ``muscle``'s desired pressure from ``p_min`` to ``target`` bar on ``arm``."""
+def step_response(
+    robot: Robot, muscle: int = DEFAULT_MUSCLE, target: float = paper.STEP_TARGET_BAR, seed: int | None = None
+) -> StepResponse:
+    """Step ``muscle``'s (0-based) desired pressure from ``p_min`` to ``target`` bar on a simulated arm.
+
+    ``seed`` restarts the arm's noise streams (None: they continue). Raises ``TypeError`` for a
+    robot without a physics-rate log, ``ValueError`` for a muscle or target out of range.
+    """
+    arm = physics_logging(robot, "the pressure step response")
     if not 0 <= muscle < arm.p_min.size:
         raise ValueError(f"muscle must be in [0, {arm.p_min.size - 1}], got {muscle}")
     if not arm.p_min[muscle] < target <= arm.p_max[muscle]:
@@ -55,10 +107,9 @@ def step_response(arm: SimulatedArm, muscle: int = 4, target: float = 3.0) -> St
             f"target must be in ({arm.p_min[muscle]}, {arm.p_max[muscle]}] bar for muscle {muscle}, "
             f"got {target}"
         )
-    arm.log_physics = True
-    arm.reset()
+    stepped_at = arm.reset(seed=seed).t  # s, time of the step
     for _ in range(round(SETTLE_S / arm.dt)):
-        arm.vent()
+        stepped_at = arm.vent().t
     arm.physics_log = []
     p_des = arm.p_min.copy()
     p_des[muscle] = target
@@ -66,21 +117,54 @@ def step_response(arm: SimulatedArm, muscle: int = 4, target: float = 3.0) -> St
     for _ in range(round(RECORD_S / arm.dt)):
         arm.step(p_des)
     log = np.concatenate(arm.physics_log)
-    t = log[:, 0] - log[0, 0] + arm.model.opt.timestep
-    return StepResponse(t=t, p=log[:, 13 + muscle], p_start=p_start, target=target)
+    return StepResponse(t=log[:, 0] - stepped_at, p=log[:, 13 + muscle], p_start=p_start, target=target)
 
 
-def plot(resp: StepResponse, out_dir, muscle: int):  # type: ignore[no-untyped-def]
+def plot(resp: StepResponse, out_dir: str | Path, muscle: int) -> Path:
+    """``fig:step``: the stepped muscle's pressure after the step, the ±5 % band, the settling time
+    marked and both times in the legend."""
     fig, ax = new_figure(width=6, height=4)
-    ax.plot(resp.t, resp.p, label=f"muscle {muscle} pressure")
+    role = "agonist" if muscle % 2 == 0 else "antagonist"
+    ax.plot(resp.t, resp.p, label=f"muscle {muscle} ({DOF_LABELS[muscle // 2]} {role}) pressure")
     ax.axhline(resp.target, color="k", lw=0.8, ls="--", label="desired")
     ax.axhspan(resp.target * (1 - BAND), resp.target * (1 + BAND), color="0.9", label="±5 %")
-    ax.axvline(resp.rise_time_s, color="C3", lw=0.8, label=f"rise time {resp.rise_time_s:.3f} s")
+    ax.axvline(
+        resp.settling_time_5pct_s,
+        color="C3",
+        lw=0.8,
+        label=f"±5 % settling time {resp.settling_time_5pct_s:.3f} s",
+    )
+    ax.plot([], [], " ", label=f"10-90 % rise time {resp.rise_time_10_90_s:.3f} s")
     ax.set(
         xlabel="time after step [s]", ylabel="pressure [bar]", title="Pressure step response (paper fig:step)"
     )
     ax.legend(loc="lower right")
     return save(fig, out_dir, "step_response")
+
+
+def run_step_response(
+    robot: Robot,
+    *,
+    out_dir: str | Path,
+    muscle: int = DEFAULT_MUSCLE,
+    target: float = paper.STEP_TARGET_BAR,
+    seed: int | None = None,
+) -> dict[str, Any]:
+    """The pressure step on ``robot`` (a :class:`~pamarm.robot.sim.SimulatedArm`), its figure in ``out_dir``.
+
+    Returns:
+        ``rise_time_10_90_s``, ``settling_time_5pct_s`` (s), ``overshoot_frac``, ``p_start_bar``,
+        ``target_bar`` and ``figure`` (path).
+    """
+    resp = step_response(robot, muscle, target, seed)
+    return {
+        "rise_time_10_90_s": resp.rise_time_10_90_s,
+        "settling_time_5pct_s": resp.settling_time_5pct_s,
+        "overshoot_frac": resp.overshoot_frac,
+        "p_start_bar": resp.p_start,
+        "target_bar": resp.target,
+        "figure": plot(resp, out_dir, muscle),
+    }
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -89,12 +173,5 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--target", type=float, default=3.0, help="step target, bar (default 3.0)")
 
 
-def run(args: argparse.Namespace) -> dict:
-    resp = step_response(make_arm(args), args.muscle, args.target)
-    figure = plot(resp, args.out, args.muscle)
-    return {
-        "rise_time_s": resp.rise_time_s,
-        "overshoot_frac": resp.overshoot_frac,
-        "p_start_bar": resp.p_start,
-        "figure": figure,
-    }
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    return run_step_response(make_arm(args), out_dir=args.out, muscle=args.muscle, target=args.target)

@@ -6,7 +6,7 @@ four DoFs set together to each value of a grid in [0.05, 0.95] (default 19 point
 other parameter stays θ_man's. Per DoF, the grid point of least RMSE is reported, and whether
 it is interior (not at either end of the grid).
 
-What shapes the curve (DESIGN.md, "Transmission"): at low ``p0`` the minimum pressures leave
+What shapes the curve (the transmission, ``docs/calibration.md``): at low ``p0`` the minimum pressures leave
 DoF2-4's muscles slack, so a pressure change first takes up slack (up to ``p0`` = 0.15 those
 joints do not follow at all; without slack, ``nonideal.tendon_slack = false``, their RMSE
 at 0.2 falls from 17, 30, 18 to 10, 15, 5 deg). Towards high ``p0`` the pairs stiffen and the
@@ -16,7 +16,8 @@ which grows with the tendon tension, adds little on this arm (without it,
 
 Result: ``p0`` (G,), ``rmse_deg`` (G lists of 4), ``status`` (G), ``argmin_p0`` (4),
 ``interior`` (4 bools), ``n_interior``; aborted rollouts (none with θ_man) do not count for
-the argmin.
+the argmin. The reference is sampled at the robot's control period; only the
+:class:`~pamarm.robot.interface.Robot` protocol is used.
 """
 
 from __future__ import annotations
@@ -24,12 +25,13 @@ from __future__ import annotations
 import argparse
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from pamarm.control.cocontraction import adapted
 from pamarm.control.controller import P0, PIDFF
-from pamarm.control.params import load_control_config
+from pamarm.control.params import ControlConfig, load_control_config
 from pamarm.control.rollout import SafetyMonitor, rollout
 from pamarm.control.trace import Status
 from pamarm.control.trajectories import Reference
@@ -62,7 +64,7 @@ class Sweep:
         """(4,) bool, True where the argmin is neither end of the grid."""
         return (self.argmin > 0) & (self.argmin < self.p0.size - 1)
 
-    def summary(self) -> dict:
+    def summary(self) -> dict[str, Any]:
         """The JSON figures of the sweep (module docstring)."""
         return {
             "p0": self.p0,
@@ -119,13 +121,36 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def run(args: argparse.Namespace) -> dict:
-    control = load_control_config(args.control_config)
+def run_sweep_p0(
+    robot: Robot,
+    *,
+    out_dir: str | Path,
+    control: ControlConfig | None = None,
+    points: int = 19,
+    seed: int | None = None,
+) -> dict[str, Any]:
+    """The co-contraction sweep on ``robot`` over a ``points``-point grid, figure in ``out_dir``.
+
+    Args:
+        robot: any robot; the hitting reference is sampled at its ``dt``.
+        out_dir: folder of ``sweep_p0.png``.
+        control: control configuration (default: the packaged ``pamarm/configs/control.toml``).
+        points: grid points over :data:`P0_RANGE`, >= 3.
+        seed: restarts the robot's noise streams once at the start (None: they continue).
+
+    Returns:
+        :meth:`Sweep.summary` (module docstring) and ``figure`` (path).
+    """
+    control = load_control_config() if control is None else control
+    p0_grid = grid(points)
+    robot.reset(seed=seed)
     s = sweep(
-        make_arm(args),
-        control.manual.array(),
-        control.hitting.reference(),
-        grid(args.points),
-        control.safety.monitor(),
+        robot, control.manual.array(), control.hitting.reference(robot.dt), p0_grid, control.safety.monitor()
     )
-    return {**s.summary(), "figure": plot(s, args.out)}
+    return {**s.summary(), "figure": plot(s, out_dir)}
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    return run_sweep_p0(
+        make_arm(args), out_dir=args.out, control=load_control_config(args.control_config), points=args.points
+    )

@@ -97,6 +97,8 @@ class TuningProblem:
         include: DoFs whose weighted losses enter ``L``; None = the tuned DoF only.
         monitor: the rollouts' safety monitor; None uses ``SafetyMonitor()``'s defaults.
         optimizer_options: keyword arguments of :class:`BayesianOptimizer` beyond bounds and seed.
+        optimizer_factory: ``optimizer_factory(bounds (7, 2), seed)`` builds each DoF's optimizer;
+            None = ``BayesianOptimizer(bounds, seed=seed, **optimizer_options)``.
     """
 
     reference: Reference
@@ -109,6 +111,7 @@ class TuningProblem:
     include: tuple[int, ...] | None = None
     monitor: SafetyMonitor | None = None
     optimizer_options: Mapping[str, Any] = field(default_factory=dict)
+    optimizer_factory: Callable[[np.ndarray, int], BayesianOptimizer] | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "theta_manual", check_theta(self.theta_manual))
@@ -143,6 +146,8 @@ class TuningProblem:
         from pamarm.learning.bo import BayesianOptimizer  # torch is imported only where BO runs
 
         seed = derived_seed(self.seed, OPTIMIZER_STREAM, dof)
+        if self.optimizer_factory is not None:
+            return self.optimizer_factory(self.bounds(dof), seed)
         return BayesianOptimizer(self.bounds(dof), seed=seed, **self.optimizer_options)
 
     def robot_seed(self, dof: int, iteration: int) -> int:

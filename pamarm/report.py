@@ -1,6 +1,6 @@
 """``pamarm reproduce``: every experiment of the paper into one report directory.
 
-Runs, in order, the step response, the ballistic experiment, the static behaviour, slow
+Runs, in order, the step response, the ballistic experiment, the static behavior, slow
 tracking, the co-contraction sweep and Algorithm 1 (with Pareto analysis), each into its own
 sub-folder, and writes ``report.md``: the figures, each measured number beside the paper's
 (:mod:`pamarm.experiments.paper`), the choices made where the paper is silent, and where the
@@ -38,7 +38,7 @@ CHOICES = """\
 - **Plant.** A MuJoCo model of the Igus arm (geometry and masses after the public pamy1 model) driven
   by Tondu-Lopez muscles fitted to a measured Festo map, braid-geometry chamber volume, ISO 6358
   valves under a 1 kHz proportional pressure loop, one shared supply, compliant tendons that go
-  slack, tension-dependent capstan friction in the Bowden cables, joint friction, quantised and
+  slack, tension-dependent capstan friction in the Bowden cables, joint friction, quantized and
   delayed encoders and noisy pressure sensors (`pamarm/robot`, constants in
   `pamarm/configs/arm.toml`, their sources in `docs/calibration.md`).
 - **Pressure step.** The paper's "reached within approximately 250 ms" gives no band; it is read
@@ -48,10 +48,10 @@ CHOICES = """\
   holding each extreme for 1.5 s; peaks are read from the true state at the physics rate (1 kHz).
 - **`eq:dpcorr` with `p0 = 0`** has no control authority (`c = 0`); the slow-tracking experiment's
   "p0 = 0" is read as `eq:dp` with zero offset (minimal co-contraction).
-- **`u`** is clipped to [-1, 1] before the co-contraction map; `L_act` (`eq:la`) penalises the
+- **`u`** is clipped to [-1, 1] before the co-contraction map; `L_act` (`eq:la`) penalizes the
   unclipped `u`. Losses are means over time.
 - **Algorithm 1's loss** uses only the tuned DoF's errors.
-- **Sign convention.** The controller uses `e = q_des - q` so that positive gains stabilise
+- **Sign convention.** The controller uses `e = q_des - q` so that positive gains stabilize
   (the paper's `q̃ = q - q_des` with negated gains).
 - **Hitting trajectory.** No amplitudes are published; ours is in `pamarm/configs/control.toml`
   (its peak reference speeds are in the tuning section).
@@ -140,7 +140,7 @@ def static_section(out: Path, sta: Result) -> list[str]:
         for j, label in enumerate(DOF_LABELS)
     ]
     return [
-        "## Static behaviour",
+        "## Static behavior",
         "",
         *_table(["DoF", "hysteresis width [deg]", "monotonic", "static range [deg]"], rows, 1),
         "",

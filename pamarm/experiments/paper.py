@@ -39,4 +39,4 @@ RMSE_MANUAL_DEG = (12.08, 11.06, 7.22, 3.47)
 RMSE_OPTIMIZED_DEG = (3.29, 2.00, 3.74, 2.11)
 """``tab:perfcomp``, RMSE with ``θ_opt`` per DoF, degrees."""
 P0_BAND = ((0.9, 1.0), (0.5, 0.7), (0.2, 0.5), (0.6, 0.9))
-"""``fig:pareto``: the dominant ``p0`` range (normalised, [0, 1]) close to the Pareto front, per DoF."""
+"""``fig:pareto``: the dominant ``p0`` range (normalized, [0, 1]) close to the Pareto front, per DoF."""

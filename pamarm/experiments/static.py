@@ -1,4 +1,4 @@
-"""Static behaviour of each antagonistic pair (paper ``ssec:pam``, ``ssec:pidtracking``).
+"""Static behavior of each antagonistic pair (paper ``ssec:pam``, ``ssec:pidtracking``).
 
 For one DoF at a time (the others held at equal mid-range pressures):
 

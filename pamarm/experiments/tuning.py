@@ -9,7 +9,7 @@ on the default :class:`~pamarm.robot.sim.SimulatedArm` with ``pamarm/configs/con
 * ``mintrace.png`` (``fig:mintrace``): smallest loss so far per DoF vs iteration, log scale;
 * ``botrack.png`` (``fig:botrack``): desired, manual and optimized joint angles per DoF;
 * ``pareto.png`` (``fig:pareto``): per DoF each successful trial at ``(L_pos, L_vel)``,
-  coloured by ``p0``, zoomed to the estimated Pareto front (``eq:pareto``), front drawn;
+  colored by ``p0``, zoomed to the estimated Pareto front (``eq:pareto``), front drawn;
 * ``perfcomp.md`` (``tab:perfcomp``): RMSE manual vs optimized per DoF beside the paper's;
 * ``result.json``: the result dict (:func:`pamarm.experiments.tuning_summary.result_dict`).
 

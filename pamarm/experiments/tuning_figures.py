@@ -50,7 +50,7 @@ def plot_botrack(manual: Trace, optimized: Trace, out_dir: str | Path, name: str
 
 
 def plot_pareto(trials: Sequence[Trial], out_dir: str | Path, name: str = "pareto") -> Path:
-    """``fig:pareto``: per DoF each successful trial at ``(L_pos, L_vel)``, coloured by ``p0``, zoomed.
+    """``fig:pareto``: per DoF each successful trial at ``(L_pos, L_vel)``, colored by ``p0``, zoomed.
 
     The view is the bounding box of the trials within :data:`PARETO_ZOOM_REL_TOL` of the front
     (so trials far from it lie outside, as in the paper); the front is drawn as a staircase.

@@ -7,9 +7,9 @@ Three figures describe the response, each defined precisely in its function:
 
 - the 10-90 % rise time (:func:`rise_time`): from 10 % to 90 % of the step height;
 - the ±5 % settling time (:func:`settling_time`): from the step until the pressure stays
-  within 5 % of the target. This is the paper's measure: ``fig:step`` says the desired
-  pressure "can be reached within approximately 250 ms", i.e. the time to arrive at the
-  target and stay there;
+  within 5 % of the target. This is the measure compared with the paper: ``fig:step`` says
+  the desired pressure "can be reached within approximately 250 ms" and gives no band, read
+  as the time to arrive at the target and stay there;
 - the overshoot: the largest excess over the target as a fraction of the step height.
 """
 

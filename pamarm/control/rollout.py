@@ -127,17 +127,103 @@ class SafetyMonitor:
         )
 
 
+class ClosedLoop:
+    """One closed-loop rollout advanced a control tick at a time: the body of :func:`rollout`.
+
+    After :meth:`reset`, tick ``k`` (``0 <= k < n``, ``n`` the reference's samples) is
+    :meth:`check` (the safety monitor on the latest observation), then :meth:`control` (the
+    controller's ``u_raw``, ``u`` and ``p_des`` for the reference sample ``k``), then
+    :meth:`apply` of the pressures to send, which steps the robot and moves to tick ``k + 1``.
+    A caller may send other pressures than :meth:`control` proposed (a learned residual), or
+    skip :meth:`control` and send its own (then ``controller`` may be ``None``).
+
+    Args:
+        robot: any :class:`~pamarm.robot.interface.Robot`; its ``dt`` must equal the reference's.
+        controller: the PID + feedforward controller (``eq:compfb``, ``eq:compff``), or None.
+        reference: desired trajectory (N samples).
+        cocontraction: ``adapted`` (``eq:dpcorr``) or ``symmetric`` (``eq:dp``).
+        monitor: safety monitor; ``None`` uses ``SafetyMonitor()`` with its defaults.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        controller: PIDFF | None,
+        reference: Reference,
+        cocontraction: CoContraction = adapted,
+        monitor: SafetyMonitor | None = None,
+    ) -> None:
+        if abs(robot.dt - reference.dt) > 1e-9:
+            raise ValueError(f"robot.dt = {robot.dt} s differs from the reference's dt = {reference.dt} s")
+        if controller is not None and abs(controller.dt - reference.dt) > 1e-9:
+            raise ValueError(
+                f"controller.dt = {controller.dt} s differs from the reference's dt = {reference.dt} s"
+            )
+        self.robot = robot
+        self.controller = controller
+        self.reference = reference
+        self.cocontraction = cocontraction
+        self.monitor = SafetyMonitor() if monitor is None else monitor
+        self.n = reference.t.size
+        self.k = 0
+        self.obs: Observation | None = None
+
+    def reset(self, seed: int | None = None) -> Observation:
+        """Reset the robot to ``reference.q[0]`` (noise ``seed``), the controller's integral, the monitor."""
+        self.obs = self.robot.reset(seed=seed, q0=self.reference.q[0])  # type: ignore[call-arg]
+        if self.controller is not None:
+            self.controller.reset()
+        self.monitor.start(self.robot.q_min, self.robot.q_max, self.robot.dt)
+        self.k = 0
+        return self.obs
+
+    def _current(self) -> Observation:
+        if self.obs is None:
+            raise RuntimeError("ClosedLoop.reset() must be called before the first tick")
+        if self.k >= self.n:
+            raise RuntimeError(f"the reference's {self.n} ticks are done; reset() to start again")
+        return self.obs
+
+    def check(self) -> str:
+        """The monitor's verdict on the latest observation at tick ``k``: "" if safe, else the
+        reason, after venting the robot (``robot.vent()``)."""
+        reason = self.monitor.check(self._current(), self.reference.q[self.k])
+        if reason:
+            self.robot.vent()
+        return reason
+
+    def control(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(u_raw (4,), u (4,), p_des (8,) bar)`` of tick ``k``; advances the controller's integral."""
+        obs = self._current()
+        if self.controller is None:
+            raise RuntimeError("this ClosedLoop has no controller")
+        ref, k = self.reference, self.k
+        u_raw = self.controller(obs.q, obs.dq, ref.q[k], ref.dq[k], ref.ddq[k])
+        u = sat(u_raw, -1.0, 1.0)
+        return u_raw, u, self.cocontraction(u, self.controller.p0, self.robot.p_min, self.robot.p_max)
+
+    def apply(self, p_des: np.ndarray) -> Observation:
+        """Send (8,) desired pressures (bar) for one period; the new observation belongs to tick ``k + 1``."""
+        self._current()
+        self.obs = self.robot.step(p_des)
+        self.k += 1
+        return self.obs
+
+
 def rollout(
     robot: Robot,
     controller: PIDFF,
     reference: Reference,
     cocontraction: CoContraction = adapted,
     monitor: SafetyMonitor | None = None,
+    seed: int | None = None,
 ) -> Trace:
     """Track ``reference`` with ``controller`` on ``robot``; one tick per reference sample.
 
-    The robot is reset to ``reference.q[0]``, the controller's integral and the monitor are
-    reset. ``p0`` comes from the controller's ``theta``.
+    The robot is reset to ``reference.q[0]`` with noise seed ``seed`` (``robot.reset(seed=seed,
+    q0=...)``; None continues the robot's noise streams), the controller's integral and the
+    monitor are reset. ``p0`` comes from the controller's ``theta``. The ticks are those of
+    :class:`ClosedLoop`.
 
     Args:
         robot: any :class:`~pamarm.robot.interface.Robot`; its ``dt`` must equal the reference's.
@@ -145,37 +231,27 @@ def rollout(
         reference: desired trajectory (N samples).
         cocontraction: ``adapted`` (``eq:dpcorr``, default) or ``symmetric`` (``eq:dp``).
         monitor: safety monitor; ``None`` uses ``SafetyMonitor()`` with its defaults.
+        seed: noise seed passed to the robot's reset.
 
     Returns:
         A :class:`Trace` of N rows, or fewer with status ``ABORTED`` if the monitor fired.
     """
-    if abs(robot.dt - reference.dt) > 1e-9:
-        raise ValueError(f"robot.dt = {robot.dt} s differs from the reference's dt = {reference.dt} s")
-    if abs(controller.dt - reference.dt) > 1e-9:
-        raise ValueError(
-            f"controller.dt = {controller.dt} s differs from the reference's dt = {reference.dt} s"
-        )
-    monitor = SafetyMonitor() if monitor is None else monitor
-    n = reference.t.size
+    loop = ClosedLoop(robot, controller, reference, cocontraction, monitor)
+    n = loop.n
     rows = {name: np.full((n, N_DOF), np.nan) for name in ("q", "dq", "u_raw", "u")}
     rows |= {name: np.full((n, N_MUSCLES), np.nan) for name in ("p_des", "p")}
     status, reason = Status.OK, ""
 
-    obs = robot.reset(q0=reference.q[0])
-    controller.reset()
-    monitor.start(robot.q_min, robot.q_max, robot.dt)
+    obs = loop.reset(seed=seed)
     for k in range(n):
-        reason = monitor.check(obs, reference.q[k])
+        reason = loop.check()
         if reason:
-            robot.vent()
             status, n = Status.ABORTED, k
             break
-        u_raw = controller(obs.q, obs.dq, reference.q[k], reference.dq[k], reference.ddq[k])
-        u = sat(u_raw, -1.0, 1.0)
-        p_des = cocontraction(u, controller.p0, robot.p_min, robot.p_max)
+        u_raw, u, p_des = loop.control()
         rows["q"][k], rows["dq"][k], rows["p"][k] = obs.q, obs.dq, obs.p
         rows["u_raw"][k], rows["u"][k], rows["p_des"][k] = u_raw, u, p_des
-        obs = robot.step(p_des)
+        obs = loop.apply(p_des)
 
     return Trace(
         t=reference.t[:n].copy(),

@@ -1,0 +1,35 @@
+"""Gymnasium environments of the hitting motion (``fig:botrack``) on the simulated arm.
+
+Importing this package registers ``pamarm/HitTracking-v0`` (the action is the 8 desired
+pressures) and ``pamarm/HitTrackingResidual-v0`` (the action corrects the pressures of the PID +
+feedforward controller under ``θ_man``)::
+
+    import gymnasium as gym
+    import pamarm.envs  # noqa: F401
+
+    env = gym.make("pamarm/HitTracking-v0")
+
+or, without the import, ``gym.make("pamarm.envs:pamarm/HitTracking-v0")``. Needs the ``gym``
+extra (``pip install 'pamarm[gym]'``).
+"""
+
+from __future__ import annotations
+
+try:
+    import gymnasium
+except ImportError as err:  # pragma: no cover - depends on the installation
+    raise ImportError("pamarm.envs needs Gymnasium: pip install 'pamarm[gym]'") from err
+
+ENV_IDS = ("pamarm/HitTracking-v0", "pamarm/HitTrackingResidual-v0")
+"""The registered environment ids."""
+_ENTRY_POINTS = ("pamarm.envs.hit_tracking:HitTrackingEnv", "pamarm.envs.hit_tracking:HitTrackingResidualEnv")
+
+
+def register_envs() -> None:
+    """Register :data:`ENV_IDS` with Gymnasium's registry (again is a no-op)."""
+    for env_id, entry_point in zip(ENV_IDS, _ENTRY_POINTS, strict=True):
+        if env_id not in gymnasium.registry:
+            gymnasium.register(id=env_id, entry_point=entry_point)
+
+
+register_envs()

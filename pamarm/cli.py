@@ -30,6 +30,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "tune": ("pamarm.experiments.tuning", "Bayesian-optimization tuning, Algorithm 1 (alg:bo)"),
     "reweight": ("pamarm.experiments.reweight", "recompute a run's best parameters under new loss weights"),
     "reproduce": ("pamarm.report", "every experiment of the paper into one report directory"),
+    "render": ("pamarm.experiments.render", "video and fig:video stills of the hitting motion"),
+    "view": ("pamarm.experiments.view", "MuJoCo's interactive viewer running the hitting motion"),
 }
 
 

@@ -1,0 +1,268 @@
+"""``pamarm render``: the hitting motion as a video and as the paper's four stills (``fig:video``).
+
+Rolls out ``θ_man`` or a tuning run's ``θ_opt`` on the hitting trajectory (the run's stored arm
+and control configuration and its evaluation noise seed, so the motion is that of the run's
+``trace_<params>.npz``), draws the arm's true pose at every control tick with
+:class:`~pamarm.robot.render.ArmRenderer` (desired pose as a green ghost, time in the corner)
+and writes
+
+* ``FILE.mp4``: real-time speed, ``--fps`` frames per second of simulated time (H.264 through
+  imageio-ffmpeg);
+* ``FILE.png`` beside it: ``fig:video``'s layout, (a) zero position at ``t_rest``, (b) the start
+  position at ``t_start``, (c) the end of the hit at ``t_hit + hit_duration``, (d) back to zero
+  at the end of the motion.
+
+Headless machines: MuJoCo's EGL back end (``MUJOCO_GL=egl``; Mesa provides a software EGL),
+falling back to OSMesa (``docs/envs.md``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pamarm.config import from_dict
+from pamarm.control.controller import PIDFF
+from pamarm.control.params import ControlConfig, HittingConfig, load_control_config
+from pamarm.control.rollout import ClosedLoop
+from pamarm.control.trace import Status
+from pamarm.robot.arm_config import ArmConfig, load_arm_config
+from pamarm.robot.interface import N_DOF
+from pamarm.robot.sim import SimulatedArm
+
+log = logging.getLogger(__name__)
+
+PARAMS = ("manual", "optimized")
+DEFAULT_FPS = 50
+PHASES = ("zero position", "start position", "hitting motion", "back to zero")
+"""The panels of ``fig:video`` (a)-(d)."""
+
+
+@dataclass(frozen=True)
+class Motion:
+    """A rollout's true arm state at the control rate, N ticks.
+
+    Attributes:
+        t: (N,) time, s.
+        q: (N, 4) true joint angles, rad (what the pictures show, not the encoder readings).
+        q_des: (N, 4) reference angles, rad.
+        status, reason: how the rollout ended (:class:`~pamarm.control.trace.Status`).
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    q_des: np.ndarray
+    status: Status
+    reason: str
+
+
+@dataclass(frozen=True)
+class Setup:
+    """What to roll out: configurations, parameters ``theta`` (4, 7) and the noise seed."""
+
+    arm: ArmConfig
+    control: ControlConfig
+    theta: np.ndarray
+    seed: int
+    label: str
+
+
+def _gym_import(name: str) -> Any:
+    import importlib
+
+    try:
+        return importlib.import_module(name)
+    except ImportError as err:
+        raise ImportError(f"pamarm render needs {name.split('.')[0]}: pip install 'pamarm[gym]'") from err
+
+
+def load_setup(run_dir: str | Path | None, params: str = "manual", seed: int | None = None) -> Setup:
+    """The run's configurations and ``θ_man`` or ``θ_opt`` (``result.json``); the default
+    configurations and ``θ_man`` without a run. ``seed`` None: the run's evaluation seed (0 without a run)."""
+    if params not in PARAMS:
+        raise ValueError(f"params must be one of {PARAMS}, got {params!r}")
+    if run_dir is None:
+        if params == "optimized":
+            raise ValueError("--params optimized needs a RUN_DIR of pamarm tune")
+        control = load_control_config()
+        return Setup(
+            load_arm_config(), control, control.manual.array(), 0 if seed is None else seed, "manual"
+        )
+    from pamarm.experiments.tuning import stored_control
+    from pamarm.learning.store import TrialStore
+    from pamarm.learning.tuning import EVALUATION_STREAM, derived_seed
+
+    run = Path(run_dir)
+    if not run.is_dir():
+        raise FileNotFoundError(f"RUN_DIR {run} is not a directory")
+    with TrialStore.open(run, read_only=True) as store:
+        config = store.config
+    control = stored_control(config)
+    arm = from_dict(ArmConfig, config["arm"])
+    if params == "manual":
+        theta = control.manual.array()
+    else:
+        result = run / "result.json"
+        if not result.is_file():
+            raise FileNotFoundError(f"{result} is missing: the tuning run has not finished")
+        theta = np.array(json.loads(result.read_text())["theta_opt"], dtype=float)
+    run_seed = derived_seed(int(config["seed"]), EVALUATION_STREAM) if seed is None else seed
+    return Setup(arm, control, theta, run_seed, params)
+
+
+def hit_motion(setup: Setup) -> Motion:
+    """Roll out ``setup.theta`` along the hitting motion, keeping the true joint angles per tick."""
+    arm = SimulatedArm(setup.arm)
+    reference = setup.control.hitting.reference(arm.dt)
+    loop = ClosedLoop(arm, PIDFF(setup.theta, arm.dt), reference, monitor=setup.control.safety.monitor())
+    loop.reset(seed=setup.seed)
+    q = np.full((loop.n, N_DOF), np.nan)
+    status, reason, n = Status.OK, "", loop.n
+    for k in range(loop.n):
+        q[k] = arm.q_true
+        reason = loop.check()
+        if reason:
+            status, n = Status.ABORTED, k + 1
+            break
+        _, _, p_des = loop.control()
+        loop.apply(p_des)
+    return Motion(
+        t=reference.t[:n].copy(), q=q[:n], q_des=reference.q[:n].copy(), status=status, reason=reason
+    )
+
+
+def phase_times(hitting: HittingConfig) -> tuple[float, ...]:
+    """Times (s) of the four ``fig:video`` panels: rest, start pose, end of the hit, end."""
+    return (hitting.t_rest, hitting.t_start, hitting.t_hit + hitting.hit_duration, hitting.duration)
+
+
+def frame_at(motion: Motion, t: float) -> int:
+    """Index of the tick nearest ``t`` s (clamped to the motion)."""
+    return int(np.clip(np.argmin(np.abs(motion.t - t)), 0, motion.t.size - 1))
+
+
+def write_video(motion: Motion, renderer: Any, path: Path, fps: int = DEFAULT_FPS) -> int:
+    """Encode the motion at real-time speed, one frame every ``1 / fps`` s of simulated time; frame count."""
+    imageio = _gym_import("imageio.v2")
+    _gym_import("imageio_ffmpeg")
+    dt = float(motion.t[1] - motion.t[0])
+    stride = max(1, round(1.0 / (fps * dt)))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    count = 0
+    with imageio.get_writer(path, fps=1.0 / (stride * dt), codec="libx264", macro_block_size=8) as writer:
+        for k in range(0, motion.t.size, stride):
+            writer.append_data(renderer.render(motion.q[k], motion.q_des[k], float(motion.t[k])))
+            count += 1
+    return count
+
+
+def write_still(motion: Motion, renderer: Any, hitting: HittingConfig, path: Path, title: str) -> Path:
+    """``fig:video``: the four phases side by side, each captioned with its phase and time."""
+    from pamarm.plots import new_figure, save
+
+    fig, axes = new_figure(1, len(PHASES), width=16.0, height=3.9)
+    for ax, letter, phase, t in zip(axes, "abcd", PHASES, phase_times(hitting), strict=True):
+        k = frame_at(motion, t)
+        ax.imshow(renderer.render(motion.q[k], motion.q_des[k]))
+        ax.set_title(f"({letter}) {phase}, t = {motion.t[k]:.2f} s")
+        ax.axis("off")
+    fig.suptitle(title)
+    return save(fig, path.parent, path.stem)
+
+
+def render_run(
+    run_dir: str | Path | None,
+    out_dir: str | Path,
+    params: str = "optimized",
+    fps: int = DEFAULT_FPS,
+    size: tuple[int, int] = (640, 480),
+) -> dict[str, Path]:
+    """Video and still of ``run_dir``'s ``params`` into ``out_dir``: ``{"video": .mp4, "still": .png}``."""
+    result = render(run_dir, params, Path(out_dir) / f"hit_{params}.mp4", fps, size)
+    return {"video": result["video"], "still": result["still"]}
+
+
+def render(
+    run_dir: str | Path | None,
+    params: str,
+    out: Path,
+    fps: int = DEFAULT_FPS,
+    size: tuple[int, int] = (640, 480),
+    seed: int | None = None,
+) -> dict[str, Any]:
+    """Roll out, write ``out`` (.mp4) and its still (.png); the result dict of ``pamarm render``."""
+    from pamarm.robot.render import ArmRenderer
+
+    if out.suffix != ".mp4":
+        raise ValueError(f"--out must name an .mp4 file, got {out}")
+    if not (isinstance(fps, int) and 1 <= fps <= 100):
+        raise ValueError(f"--fps must be an integer in [1, 100] frames per second, got {fps}")
+    setup = load_setup(run_dir, params, seed)
+    motion = hit_motion(setup)
+    if motion.status is Status.ABORTED:
+        log.warning("the rollout was aborted: %s", motion.reason)
+    with ArmRenderer(*size) as renderer:
+        frames = write_video(motion, renderer, out, fps)
+        still = write_still(
+            motion,
+            renderer,
+            setup.control.hitting,
+            out.with_suffix(".png"),
+            f"Hitting motion, θ_{setup.label[:3]}",
+        )
+    return {
+        "video": out,
+        "still": still,
+        "frames": frames,
+        "fps": fps,
+        "duration_s": float(motion.t[-1]),
+        "params": setup.label,
+        "seed": setup.seed,
+        "status": str(motion.status),
+        "reason": motion.reason,
+    }
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "run_dir",
+        nargs="?",
+        type=Path,
+        default=None,
+        help="a pamarm tune run (default: θ_man, default configuration)",
+    )
+    parser.add_argument(
+        "--params",
+        choices=PARAMS,
+        default=None,
+        help="θ_man or the run's θ_opt (default: optimized with RUN_DIR, else manual)",
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="video file (default RUN_DIR/hit_<params>.mp4 or ./hit_manual.mp4); the still beside it as .png",
+    )
+    parser.add_argument(
+        "--fps",
+        type=int,
+        default=DEFAULT_FPS,
+        help=f"video frames per simulated second (default {DEFAULT_FPS})",
+    )
+    parser.add_argument("--width", type=int, default=640, help="frame width, pixels (default 640)")
+    parser.add_argument("--height", type=int, default=480, help="frame height, pixels (default 480)")
+    parser.add_argument(
+        "--seed", type=int, default=None, help="noise seed (default: the run's evaluation seed, else 0)"
+    )
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    params = args.params or ("optimized" if args.run_dir is not None else "manual")
+    out = args.out or (args.run_dir or Path(".")) / f"hit_{params}.mp4"
+    return render(args.run_dir, params, out, args.fps, (args.width, args.height), args.seed)

@@ -1,0 +1,70 @@
+"""``pamarm view``: MuJoCo's interactive viewer running the hitting motion (a display is needed).
+
+The motion is that of ``pamarm render`` (:func:`pamarm.experiments.render.hit_motion`): ``θ_man``
+on the default configuration, or a tuning run's ``θ_man``/``θ_opt`` on its stored configuration,
+shown at real-time speed with the desired pose as a green ghost, repeated until the window is
+closed (or ``--repeat`` times). Without a display it prints why and exits with status 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from pamarm.experiments.render import PARAMS, hit_motion, load_setup
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "run_dir",
+        nargs="?",
+        type=Path,
+        default=None,
+        help="a pamarm tune run (default: θ_man, default configuration)",
+    )
+    parser.add_argument(
+        "--params",
+        choices=PARAMS,
+        default=None,
+        help="θ_man or the run's θ_opt (default: optimized with RUN_DIR, else manual)",
+    )
+    parser.add_argument(
+        "--repeat", type=int, default=0, help="play the motion this often, 0 = until closed (default)"
+    )
+    parser.add_argument(
+        "--seed", type=int, default=None, help="noise seed (default: the run's evaluation seed, else 0)"
+    )
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    from pamarm.robot.render import ArmViewer, has_display
+
+    if not has_display():
+        print(
+            "pamarm view: no display (DISPLAY and WAYLAND_DISPLAY are unset); MuJoCo's viewer needs one. "
+            "Headless, write a video instead: pamarm render [RUN_DIR] --out hit.mp4",
+            file=sys.stderr,
+        )
+        raise SystemExit(1)
+    if args.repeat < 0:
+        raise ValueError(f"--repeat must be >= 0 (0 = until the window is closed), got {args.repeat}")
+    params = args.params or ("optimized" if args.run_dir is not None else "manual")
+    setup = load_setup(args.run_dir, params, args.seed)
+    motion = hit_motion(setup)
+    viewer = ArmViewer()
+    played = 0
+    try:
+        while viewer.running and (args.repeat == 0 or played < args.repeat):
+            start = time.perf_counter()
+            for k in range(motion.t.size):
+                if not viewer.running:
+                    break
+                viewer.show(motion.q[k], motion.q_des[k])
+                time.sleep(max(0.0, start + motion.t[k] - time.perf_counter()))
+            played += 1
+    finally:
+        viewer.close()
+    return {"params": setup.label, "played": played, "status": str(motion.status), "reason": motion.reason}

@@ -137,6 +137,7 @@ class ArmRenderer:
         self._ghost = mujoco.MjData(self.model)
         self._scene = mujoco.MjvScene(self.model, maxgeom=2 * self.model.ngeom + 10)
         self._option = mujoco.MjvOption()
+        self._option.sitegroup[:] = 0  # the tool site is a point, not part of the arm
         self._camera = mujoco.MjvCamera()
         self._camera.type = mujoco.mjtCamera.mjCAMERA_FREE
         self._camera.lookat[:] = self.view.lookat

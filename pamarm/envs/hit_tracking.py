@@ -35,7 +35,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from pamarm.control.cocontraction import adapted
+from pamarm.control.cocontraction import adapted, sat
 from pamarm.control.controller import PIDFF
 from pamarm.control.params import ControlConfig, load_control_config
 from pamarm.control.rollout import ClosedLoop
@@ -48,6 +48,11 @@ from pamarm.robot.sim import SimulatedArm
 def make_arm(config: ArmConfig | str | Path | None) -> SimulatedArm:
     """The simulated arm an environment drives (its noise is seeded through ``reset(seed=...)``)."""
     return SimulatedArm(config)
+
+
+def _excess(x: np.ndarray) -> float:
+    """``Σ max(|x| - 1, 0)``: how far a command lies beyond [-1, 1] (``eq:la``)."""
+    return float(np.maximum(np.abs(x) - 1.0, 0.0).sum()) if np.abs(x).max() > 1.0 else 0.0
 
 
 def _control(config: ControlConfig | str | Path | None) -> ControlConfig:
@@ -107,7 +112,11 @@ class HitTrackingEnv(gymnasium.Env):
         self._renderer: Any = None
         self._viewer: Any = None
         self._last_frame_time = 0.0
-        self._offsets = np.arange(preview + 1) * preview_stride
+        n = self.reference.t.size
+        ahead = np.minimum(np.arange(n)[:, None] + np.arange(preview + 1) * preview_stride, n - 1)
+        self._preview = np.concatenate(
+            [self.reference.q[ahead].reshape(n, -1), self.reference.dq[ahead].reshape(n, -1)], axis=1
+        )
         self._p_span = self.robot.p_max - self.robot.p_min
         self._done = True
         n_obs = 4 * N_DOF + 2 * N_DOF * (preview + 1)
@@ -198,8 +207,8 @@ class HitTrackingEnv(gymnasium.Env):
             raise ValueError(
                 f"action must have shape ({N_MUSCLES},) (one entry per muscle), got shape {a.shape}"
             )
-        bad = np.flatnonzero(~np.isfinite(a))
-        if bad.size:
+        if not np.isfinite(a).all():
+            bad = np.flatnonzero(~np.isfinite(a))
             raise ValueError(
                 f"action must be finite in [-1, 1]; non-finite at muscle(s) {bad.tolist()}: {a[bad]}"
             )
@@ -207,14 +216,12 @@ class HitTrackingEnv(gymnasium.Env):
 
     def _command(self, a: np.ndarray) -> tuple[np.ndarray, float, dict[str, Any]]:
         """``(p_des (8,) bar, command excess over its bounds, info)`` for action ``a``."""
-        excess = float(np.maximum(np.abs(a) - 1.0, 0.0).sum())
-        p_des = self.robot.p_min + 0.5 * (np.clip(a, -1.0, 1.0) + 1.0) * self._p_span
+        excess = _excess(a)
+        p_des = self.robot.p_min + 0.5 * (sat(a, -1.0, 1.0) + 1.0) * self._p_span
         return p_des, excess, {}
 
     def _observation(self, obs: Any) -> np.ndarray:
-        idx = np.minimum(self.loop.k + self._offsets, self.loop.n - 1)
-        ref = self.reference
-        return np.concatenate([obs.q, obs.dq, obs.p, ref.q[idx].ravel(), ref.dq[idx].ravel()])
+        return np.concatenate([obs.q, obs.dq, obs.p, self._preview[self.loop.k]])
 
 
 class HitTrackingResidualEnv(HitTrackingEnv):
@@ -247,7 +254,7 @@ class HitTrackingResidualEnv(HitTrackingEnv):
 
     def _command(self, a: np.ndarray) -> tuple[np.ndarray, float, dict[str, Any]]:
         u_raw, _, p_pid = self.loop.control()
-        excess = float(np.maximum(np.abs(a) - 1.0, 0.0).sum() + np.maximum(np.abs(u_raw) - 1.0, 0.0).sum())
-        correction = self.residual_scale * self._p_span * np.clip(a, -1.0, 1.0)
-        p_des = np.clip(p_pid + correction, self.robot.p_min, self.robot.p_max)
+        excess = _excess(a) + _excess(u_raw)
+        correction = self.residual_scale * self._p_span * sat(a, -1.0, 1.0)
+        p_des = np.minimum(np.maximum(p_pid + correction, self.robot.p_min), self.robot.p_max)
         return p_des, excess, {"u_raw": u_raw, "p_pid": p_pid}

@@ -1,11 +1,11 @@
 """Reinforcement learning on the arm: environment speed, and a short PPO run on the residual env.
 
-Speed (same process, one after the other, after a warm-up episode): the plain rollout loop
+Speed (same process, after a warm-up episode each): the plain rollout loop
 (``rollout()`` of ``θ_man`` on one arm), one ``pamarm/HitTrackingResidual-v0`` made with
 ``gymnasium.make`` stepped with zero actions (the same controller work plus the environment's),
 and an ``AsyncVectorEnv`` of ``--workers`` of them (default: every core). Figures are control
-ticks (environment steps) per second of the fastest of ``--episodes`` episodes; the target is one
-env >= 0.7x the rollout loop.
+ticks (environment steps) per second of the fastest of ``--episodes`` episodes, rollout and env
+episodes interleaved; the target is one env >= 0.7x the rollout loop.
 
 Learning: Stable-Baselines3's PPO (``docs/envs.md`` says why PPO) on the residual env for a fixed
 budget of ``--steps`` environment steps (``--envs`` environments in one process, observations
@@ -50,14 +50,15 @@ TARGET_RATIO = 0.7
 """One environment should step at >= 0.7x the rollout loop's ticks per second."""
 
 
-def _best_rate(run_episode: Any, episodes: int) -> float:
-    """Ticks/s of the fastest of ``episodes`` calls of ``run_episode() -> ticks``, after a warm-up."""
-    run_episode()
-    best = 0.0
-    for _ in range(episodes):
-        start = time.perf_counter()
-        ticks = run_episode()
-        best = max(best, ticks / (time.perf_counter() - start))
+def _best_rates(runs: dict[str, Any], episodes: int) -> dict[str, float]:
+    """Ticks/s of the fastest of ``episodes`` calls of each ``run() -> ticks``, the runs interleaved
+    (so that load from other processes hits them alike), after one warm-up call each."""
+    best = dict.fromkeys(runs, 0.0)
+    for _ in range(episodes + 1):
+        for name, run in runs.items():
+            start = time.perf_counter()
+            ticks = run()
+            best[name] = max(best[name], ticks / (time.perf_counter() - start))
     return best
 
 
@@ -67,10 +68,6 @@ def tick_rates(arm: ArmConfig, control: ControlConfig, episodes: int, workers: i
     reference = control.hitting.reference(robot.dt)
     controller = PIDFF(control.manual.array(), robot.dt)
     monitor = control.safety.monitor()
-    rollout_rate = _best_rate(
-        lambda: rollout(robot, controller, reference, monitor=monitor, seed=0).t.size, episodes
-    )
-
     env = gym.make(RESIDUAL, arm_config=arm, control_config=control)
     zero = np.zeros(N_MUSCLES, dtype=np.float32)
 
@@ -82,7 +79,13 @@ def tick_rates(arm: ArmConfig, control: ControlConfig, episodes: int, workers: i
             steps, done = steps + 1, terminated or truncated
         return steps
 
-    env_rate = _best_rate(episode, episodes)
+    rates = _best_rates(
+        {
+            "rollout": lambda: rollout(robot, controller, reference, monitor=monitor, seed=0).t.size,
+            "env": episode,
+        },
+        episodes,
+    )
     env.close()
 
     vector = gym.vector.AsyncVectorEnv(
@@ -98,14 +101,14 @@ def tick_rates(arm: ArmConfig, control: ControlConfig, episodes: int, workers: i
         return workers * n
 
     try:
-        vector_rate = _best_rate(vector_episode, episodes)
+        vector_rate = _best_rates({"vector": vector_episode}, episodes)["vector"]
     finally:
         vector.close()
     return {
-        "rollout_steps_per_s": rollout_rate,
-        "env_steps_per_s": env_rate,
+        "rollout_steps_per_s": rates["rollout"],
+        "env_steps_per_s": rates["env"],
         "vector_env_steps_per_s": vector_rate,
-        "env_over_rollout": env_rate / rollout_rate,
+        "env_over_rollout": rates["env"] / rates["rollout"],
     }
 
 
@@ -226,10 +229,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--seed", type=int, default=0, help="seed of PPO and its environments")
     p.add_argument("--out", type=Path, default=Path("results/benchmarks"), help="figure folder")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--quick", action="store_true", help="1 speed episode, 2000 PPO steps, 2 tune iterations")
+    p.add_argument("--quick", action="store_true", help="2 speed episodes, 2000 PPO steps, 2 tune iterations")
     a = p.parse_args(argv)
     if a.quick:
-        a.episodes, a.steps, a.eval_every, a.tune_iterations, a.envs = 1, 2000, 1000, 2, 2
+        a.episodes, a.steps, a.eval_every, a.tune_iterations, a.envs = 2, 2000, 1000, 2, 2
     if min(a.steps, a.envs, a.eval_every, a.episodes, a.workers, a.tune_iterations) < 1:
         p.error("--steps, --envs, --eval-every, --episodes, --workers and --tune-iterations must be >= 1")
     a.out.mkdir(parents=True, exist_ok=True)

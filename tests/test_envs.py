@@ -124,7 +124,7 @@ def test_bad_actions_are_refused(action, message: str) -> None:
 
 
 def test_episode_ends_with_the_reference_and_step_after_it_is_refused() -> None:
-    ref = sine(0.5, np.zeros(4), np.zeros(4), 0.2)
+    ref = sine(0.5, np.zeros(4), np.zeros(4), 0.2, dt=0.01)
     env = gym.make(RESIDUAL, reference=ref, preview=2, preview_stride=3)
     obs, _ = env.reset(seed=0)
     assert obs.shape == env.observation_space.shape == (16 + 2 * 4 * 3,)

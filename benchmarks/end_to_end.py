@@ -35,6 +35,7 @@ import torch
 from bo_overhead import stock_ask
 
 from pamarm import report
+from pamarm.cli import build_parser
 from pamarm.learning import bo
 from pamarm.learning.bo import BayesianOptimizer
 from pamarm.learning.gp import to_unit
@@ -57,7 +58,9 @@ def run_one(optimizer: str, out: Path, iterations: int) -> dict[str, Any]:
     if optimizer == "stock":
         bo.BayesianOptimizer = StockLoopOptimizer  # type: ignore[misc]  # Algorithm 1 builds from this name
     shutil.rmtree(out, ignore_errors=True)
-    result = report.run(argparse.Namespace(out=out, iterations=iterations, seed=0))
+    result = report.run(
+        build_parser("reproduce").parse_args(["reproduce", f"--out={out}", f"--iterations={iterations}"])
+    )
     times = result["time_s"]
     tune_s = json.loads((out / "tune" / "result.json").read_text())["time_s"]
     return {

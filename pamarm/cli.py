@@ -3,20 +3,25 @@
 Each experiment module provides ``add_arguments(parser)`` and ``run(args) -> dict``; the
 dict is the experiment's result. With ``--json`` it is printed as one JSON object on
 stdout; otherwise a short summary is printed. Progress and logs go to stderr, figures to
-``--out``.
+``--out``. Exit status: 0 on success, 2 for a usage error, 1 for an error while running,
+130 when interrupted (Ctrl-C); expected errors are one line on stderr, without a traceback.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.metadata
 import json
 import logging
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
+
+from pamarm.errors import RUNTIME_ERRORS, UsageError
 
 COMMANDS: dict[str, tuple[str, str]] = {
     "step-response": ("pamarm.experiments.step_response", "pressure step of one muscle (paper fig:step)"),
@@ -31,6 +36,15 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "reweight": ("pamarm.experiments.reweight", "recompute a run's best parameters under new loss weights"),
     "reproduce": ("pamarm.report", "every experiment of the paper into one report directory"),
 }
+
+EXIT_RUNTIME, EXIT_USAGE, EXIT_INTERRUPTED = 1, 2, 130
+
+
+class Parser(argparse.ArgumentParser):
+    """An argparse parser whose errors are one line: ``PROG: error: MESSAGE (see PROG --help)``."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def _jsonable(value: Any) -> Any:
@@ -47,39 +61,99 @@ def _jsonable(value: Any) -> Any:
     return value
 
 
+def _add_global_options(parser: argparse.ArgumentParser, default: Any) -> None:
+    parser.add_argument(
+        "--json", action="store_true", default=default, help="print the result as one JSON object on stdout"
+    )
+    parser.add_argument(
+        "-v", "--verbose", action="store_true", default=default, help="log debug messages to stderr"
+    )
+
+
+GLOBAL_OPTIONS = ("--json", "-v", "--verbose", "--version", "-h", "--help")
+"""The options the main parser takes before the subcommand (none takes a value)."""
+
+
+def command_of(argv: Sequence[str]) -> str | None:
+    """The subcommand named in ``argv`` (its first word that is one), or None."""
+    return next((word for word in argv if word in COMMANDS), None)
+
+
+def misplaced_option(argv: Sequence[str], command: str | None) -> str | None:
+    """The first option before ``command`` in ``argv`` that only the subcommand takes, or None."""
+    before = argv[: argv.index(command)] if command is not None else []
+    return next((w for w in before if w.startswith("-") and w.split("=")[0] not in GLOBAL_OPTIONS), None)
+
+
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
-    """The parser; only ``command``'s module is imported to add its own options."""
-    parser = argparse.ArgumentParser(prog="pamarm", description=__doc__.splitlines()[0])
+    """The parser; only ``command``'s module is imported to add its own options.
+
+    ``--json`` and ``--verbose`` are accepted before and after the subcommand.
+    """
+    parser = Parser(prog="pamarm", description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--version", action="version", version=f"pamarm {importlib.metadata.version('pamarm')}"
+    )
+    _add_global_options(parser, default=False)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, (module, help_text) in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
-        p.add_argument("--json", action="store_true", help="print the result as one JSON object on stdout")
-        p.add_argument("-v", "--verbose", action="store_true", help="log debug messages to stderr")
+        _add_global_options(p, default=argparse.SUPPRESS)  # given after the command; else the main value
         p.set_defaults(module=module)
         if name == command:
             importlib.import_module(module).add_arguments(p)
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    args = build_parser(argv[0] if argv else None).parse_args(argv)
-    logging.basicConfig(
-        level=logging.DEBUG if args.verbose else logging.INFO,
-        format="%(levelname)s %(name)s: %(message)s",
-        stream=sys.stderr,
-    )
-    try:
-        result = importlib.import_module(args.module).run(args)
-    except (ValueError, FileNotFoundError) as err:
-        print(f"pamarm {args.command}: error: {err}", file=sys.stderr)
-        return 2
+def _print_result(result: dict[str, Any], as_json: bool) -> None:
     result = _jsonable(result)
-    if args.json:
+    if as_json:
         print(json.dumps(result))
     else:
         for key, value in result.items():
             print(f"{key}: {value}")
+
+
+def _report(prog: str, err: BaseException) -> None:
+    message = " ".join(str(err).split()) or type(err).__name__
+    print(f"{prog}: error: {message}", file=sys.stderr)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line ``argv`` (default ``sys.argv[1:]``); the exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    prog = "pamarm"
+    command = command_of(argv)
+    option = misplaced_option(argv, command)
+    if option is not None:
+        print(
+            f"{prog}: error: {option} is an option of `pamarm {command}`: give it after the command "
+            f"(see pamarm {command} --help)",
+            file=sys.stderr,
+        )
+        return EXIT_USAGE
+    try:
+        try:
+            args = build_parser(command).parse_args(argv)
+        except SystemExit as stop:  # --help, --version and usage errors
+            return stop.code if isinstance(stop.code, int) else EXIT_USAGE
+        prog = f"pamarm {args.command}"
+        logging.basicConfig(
+            level=logging.DEBUG if args.verbose else logging.INFO,
+            format="%(levelname)s %(name)s: %(message)s",
+            stream=sys.stderr,
+        )
+        result = importlib.import_module(args.module).run(args)
+        _print_result(result, args.json)
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except UsageError as err:
+        _report(prog, err)
+        return EXIT_USAGE
+    except RUNTIME_ERRORS as err:
+        _report(prog, err)
+        return EXIT_RUNTIME
     return 0
 
 

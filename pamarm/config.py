@@ -130,6 +130,12 @@ def validate(obj: Any, prefix: str = "") -> None:
             _convert(key, value, hint, f.metadata)
 
 
+def field_range(cls: type, name: str) -> tuple[float | None, float | None]:
+    """The inclusive bounds ``(lo, hi)`` declared by :func:`param` for field ``name`` of ``cls``."""
+    meta = {f.name: f.metadata for f in dataclasses.fields(cls)}[name]
+    return meta.get("lo"), meta.get("hi")
+
+
 def to_dict(obj: Any) -> dict[str, Any]:
     """The dataclass tree as plain TOML-compatible values (tuples become lists)."""
 
@@ -154,6 +160,12 @@ def load(cls: type[T], path: str | Path | None, default: str) -> T:
             data = tomllib.load(fh)
     except FileNotFoundError as err:
         raise ConfigError(f"configuration file not found: {resource}") from err
+    except IsADirectoryError as err:
+        raise ConfigError(f"{resource}: a folder, not a configuration file") from err
+    except OSError as err:
+        raise ConfigError(f"{resource}: cannot read the configuration file: {err.strerror or err}") from err
+    except UnicodeDecodeError as err:
+        raise ConfigError(f"{resource}: not a text (UTF-8) file: {err.reason} at byte {err.start}") from err
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{resource}: not valid TOML: {err}") from err
     try:

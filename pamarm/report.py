@@ -19,7 +19,15 @@ from typing import Any
 from pamarm import cli
 from pamarm.control.params import load_control_config
 from pamarm.control.trajectories import peak_rates_deg
-from pamarm.experiments.tuning import run_tuning
+from pamarm.experiments.common import (
+    add_number,
+    add_out_option,
+    add_robot_options,
+    control_config,
+    prepare_out,
+)
+from pamarm.experiments.tuning import DEFAULT_ITERATIONS, ITERATIONS_OPTION, run_tuning
+from pamarm.robot.arm_config import load_arm_config
 
 PAPER = {
     "rise_time_s": "≤ 0.25 (fig:step)",
@@ -212,25 +220,31 @@ def write_report(out: Path, results: dict[str, dict[str, Any]], times: dict[str,
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", type=Path, default=Path("results/reproduce"), help="report folder")
-    parser.add_argument("--iterations", type=int, default=200, help="BO iterations per DoF (default 200)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the tuning run (default 0)")
+    add_out_option(parser, "results/reproduce")
+    add_number(parser, "--iterations", ITERATIONS_OPTION, DEFAULT_ITERATIONS, "BO iterations per DoF")
+    add_robot_options(parser, control=True, seed_help="seed of every experiment and of the tuning run")
 
 
 def run(args: argparse.Namespace) -> dict:
-    if args.iterations < 1:
-        raise ValueError(f"--iterations must be >= 1, got {args.iterations}")
-    out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
+    out = prepare_out(args.out, args.command, args.force)
+    control, arm = control_config(args), load_arm_config(args.arm_config)
+    robot_options = [f"--seed={args.seed}", *(["--force"] if args.force else [])]
+    if args.arm_config is not None:
+        robot_options.append(f"--arm-config={args.arm_config}")
+    control_options = [] if args.control_config is None else [f"--control-config={args.control_config}"]
     times: dict[str, float] = {}
     results = {
-        name: _timed(times, name, lambda c=command, n=name: _run_command(c, out / n))
-        for name, command in (
-            ("step_response", "step-response"),
-            ("ballistic", "ballistic"),
-            ("static", "static"),
-            ("track", "track"),
-            ("sweep_p0", "sweep-p0"),
+        name: _timed(
+            times,
+            name,
+            lambda c=command, n=name, o=extra: _run_command(c, out / n, *robot_options, *o),
+        )
+        for name, command, extra in (
+            ("step_response", "step-response", []),
+            ("ballistic", "ballistic", []),
+            ("static", "static", []),
+            ("track", "track", control_options),
+            ("sweep_p0", "sweep-p0", control_options),
         )
     }
     tune_dir = out / "tune"
@@ -238,7 +252,9 @@ def run(args: argparse.Namespace) -> dict:
     results["tune"] = _timed(
         times,
         "tune",
-        lambda: run_tuning(tune_dir, iterations=args.iterations, seed=args.seed, resume=resume),
+        lambda: run_tuning(
+            tune_dir, iterations=args.iterations, seed=args.seed, resume=resume, control=control, arm=arm
+        ),
     )
     report = write_report(out, results, times)
     return {"report": report, "time_s": times, "total_s": sum(times.values())}

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pamarm.experiments.common import add_common, make_arm
+from pamarm.experiments.common import add_common, make_robot, prepare_out
 from pamarm.plots import new_figure, save
 from pamarm.robot.kinematics import forward, tool_velocity
 from pamarm.robot.sim import SimulatedArm
@@ -108,5 +108,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> dict:
-    b = ballistic(make_arm(args))
-    return {**b.summary(), "figure": plot(b, args.out)}
+    out = prepare_out(args.out, args.command, args.force)
+    b = ballistic(make_robot(args))
+    return {**b.summary(), "figure": plot(b, out)}

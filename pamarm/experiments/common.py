@@ -1,25 +1,203 @@
-"""Options and helpers shared by the experiment commands."""
+"""Options and helpers shared by the experiment commands.
+
+Numeric options are parsed by :func:`bounded_int` / :func:`bounded_float`, which refuse a value
+outside the option's documented range at parse time; configuration files named on the command
+line are loaded (and so validated) at parse time too. The robot options (``--arm-config``,
+``--control-config``, ``--seed``) and the output folder (``--out``, ``--force``) are added by
+:func:`add_robot_options` and :func:`add_out_option`; :func:`robot_factory` and :func:`make_robot`
+turn the parsed options into the robot, and :func:`prepare_out` checks and claims the output
+folder before anything is simulated.
+
+A folder is *a run of its own* for a command when it holds the marker file :data:`RUN_MARKER`
+naming that command (pamarm writes it into every output folder before it writes anything else).
+"""
 
 from __future__ import annotations
 
 import argparse
+import functools
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
+from pamarm.config import ConfigError
+from pamarm.control.params import ControlConfig, load_control_config
+from pamarm.errors import UsageError
+from pamarm.robot.arm_config import load_arm_config
+from pamarm.robot.interface import Robot
 from pamarm.robot.sim import SimulatedArm
 
+RUN_MARKER = ".pamarm-run"
+"""File naming the command that made an output folder (one line, e.g. ``step-response``)."""
+SEED_RANGE = (0, 2**32 - 1)
+"""Allowed ``--seed`` values (inclusive)."""
 
-def add_common(parser: argparse.ArgumentParser, out: str) -> None:
-    """Add ``--out``, ``--seed`` and ``--arm-config`` (default output folder ``out``)."""
-    parser.add_argument("--out", type=Path, default=Path(out), help=f"folder for figures (default {out})")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the sensor noise (default 0)")
+RobotFactory = Callable[[], Robot]
+
+
+@dataclass(frozen=True)
+class Bounded:
+    """An argparse ``type``: a number of type ``kind`` in ``[lo, hi]`` (``unit`` for the messages)."""
+
+    kind: type
+    lo: float
+    hi: float
+    unit: str = ""
+
+    @property
+    def range_text(self) -> str:
+        lo, hi = (str(int(v)) if self.kind is int else f"{v:g}" for v in (self.lo, self.hi))
+        return f"[{lo}, {hi}]" + (f" {self.unit}" if self.unit not in ("", "1") else "")
+
+    def __call__(self, text: str) -> Any:
+        what = "an integer" if self.kind is int else "a number"
+        try:
+            value = self.kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what} in {self.range_text}, got {text!r}") from None
+        if not self.lo <= value <= self.hi:  # also refuses nan and inf
+            raise argparse.ArgumentTypeError(f"allowed range {self.range_text}, got {text!r}")
+        return value
+
+
+def bounded_int(lo: int, hi: int, unit: str = "") -> Bounded:
+    """An argparse ``type`` accepting a decimal integer in ``[lo, hi]``."""
+    return Bounded(int, lo, hi, unit)
+
+
+def bounded_float(lo: float, hi: float, unit: str = "") -> Bounded:
+    """An argparse ``type`` accepting a finite number in ``[lo, hi]``."""
+    return Bounded(float, lo, hi, unit)
+
+
+def add_number(
+    parser: argparse.ArgumentParser, flag: str, kind: Bounded, default: Any, help_text: str
+) -> None:
+    """Add the numeric option ``flag`` parsed by ``kind``; its range and default go into the help."""
+    shown = "" if default is None else f"; default {default}"
     parser.add_argument(
-        "--arm-config",
-        type=Path,
-        default=None,
-        help="arm configuration TOML (default: the packaged pamarm/configs/arm.toml)",
+        flag,
+        type=kind,
+        default=default,
+        help=f"{help_text} (range {kind.range_text}{shown})",
     )
 
 
-def make_arm(args: argparse.Namespace, log_physics: bool = False) -> SimulatedArm:
-    """The simulated arm the command line asked for."""
-    return SimulatedArm(args.arm_config, seed=args.seed, log_physics=log_physics)
+def config_file(load: Callable[[Path], Any]) -> Callable[[str], Path]:
+    """An argparse ``type`` for a configuration file: the path, after ``load`` accepted the file."""
+
+    def parse(text: str) -> Path:
+        path = Path(text)
+        try:
+            load(path)
+        except ConfigError as err:
+            raise argparse.ArgumentTypeError(str(err)) from None
+        return path
+
+    return parse
+
+
+def output_path(text: str) -> Path:
+    """An argparse ``type`` for ``--out``: a non-empty path (checked further by :func:`prepare_out`)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("expected a folder, got an empty path")
+    return Path(text)
+
+
+def add_robot_options(
+    parser: argparse.ArgumentParser,
+    *,
+    control: bool,
+    seed: int | None = 0,
+    seed_help: str = "seed of the sensor noise",
+) -> None:
+    """Add ``--arm-config``, ``--seed`` and (``control``) ``--control-config``."""
+    parser.add_argument(
+        "--arm-config",
+        type=config_file(load_arm_config),
+        default=None,
+        metavar="TOML",
+        help="arm configuration (default: the packaged pamarm/configs/arm.toml)",
+    )
+    if control:
+        parser.add_argument(
+            "--control-config",
+            type=config_file(load_control_config),
+            default=None,
+            metavar="TOML",
+            help="control configuration (default: the packaged pamarm/configs/control.toml)",
+        )
+    add_number(parser, "--seed", bounded_int(*SEED_RANGE), seed, seed_help)
+
+
+def add_out_option(parser: argparse.ArgumentParser, default: str | None, default_text: str = "") -> None:
+    """Add ``--out`` (default ``default``) and ``--force``."""
+    parser.add_argument(
+        "--out",
+        type=output_path,
+        default=None if default is None else Path(default),
+        metavar="DIR",
+        help=f"output folder (default {default_text or default}); it must be new, empty or a run of "
+        f"the same command (a folder holding a {RUN_MARKER} file naming it)",
+    )
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="write into a non-empty --out folder that is not a run of this command (files of the "
+        "same name are replaced)",
+    )
+
+
+def add_common(parser: argparse.ArgumentParser, out: str, *, control: bool = False) -> None:
+    """The options of an experiment that builds a robot: :func:`add_out_option`, :func:`add_robot_options`."""
+    add_out_option(parser, out)
+    add_robot_options(parser, control=control)
+
+
+def prepare_out(out: Path, command: str, force: bool = False) -> Path:
+    """Check and claim the output folder ``out`` for ``command`` before anything is simulated.
+
+    Creates ``out`` if needed and writes :data:`RUN_MARKER` into it.
+
+    Raises:
+        UsageError: ``out`` is not a folder, cannot be created or written, or is a non-empty
+            folder that is not a run of ``command`` (and ``force`` is false).
+    """
+    marker = out / RUN_MARKER
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out}: not a folder")
+    if out.is_dir() and not force and any(out.iterdir()):
+        owner = marker.read_text().strip() if marker.is_file() else None
+        if owner != command:
+            made_by = "no pamarm run" if owner is None else f"a run of `pamarm {owner}`"
+            raise UsageError(
+                f"--out {out}: the folder is not empty and holds {made_by}; choose another folder "
+                "or give --force"
+            )
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        marker.write_text(command + "\n")
+    except OSError as err:
+        raise UsageError(f"--out {out}: cannot write there: {err.strerror or err}") from None
+    return out
+
+
+def robot_factory(args: argparse.Namespace) -> RobotFactory:
+    """A zero-argument, picklable factory of the robot the command line names (unseeded)."""
+    return functools.partial(SimulatedArm, args.arm_config)
+
+
+def make_robot(args: argparse.Namespace) -> Robot:
+    """The robot of :func:`robot_factory`, its noise seeded with ``--seed``.
+
+    This is the one place where the command line's seed reaches a robot.
+    """
+    robot = robot_factory(args)()
+    robot.reset(seed=args.seed)
+    return robot
+
+
+def control_config(args: argparse.Namespace) -> ControlConfig:
+    """The control configuration the command line names (``--control-config``)."""
+    return load_control_config(args.control_config)

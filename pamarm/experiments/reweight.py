@@ -15,10 +15,14 @@ from pathlib import Path
 from typing import Any
 
 from pamarm.control.controller import THETA_NAMES
+from pamarm.experiments.common import add_number, bounded_float
 from pamarm.experiments.tuning import stored_control
 from pamarm.learning.store import TrialStore
 from pamarm.learning.tuning import check_weights, reweighted, summarize
 from pamarm.robot.interface import N_DOF
+
+MAX_WEIGHT = 1e9
+"""Largest loss weight the command line accepts (each loss is at most a few rad², so no overflow)."""
 
 
 def reweight(
@@ -65,11 +69,12 @@ def reweight(
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="a run directory made by `pamarm tune`")
     for name, unit in (("pos", "1"), ("vel", "s^2"), ("act", "rad^2")):
-        parser.add_argument(
+        add_number(
+            parser,
             f"--w-{name}",
-            type=float,
-            default=None,
-            help=f"weight of L_{name} ({unit}; default: the stored one)",
+            bounded_float(0.0, MAX_WEIGHT, unit),
+            None,
+            f"weight of L_{name} (default: the stored one)",
         )
 
 

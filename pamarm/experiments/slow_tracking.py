@@ -21,19 +21,28 @@ from pathlib import Path
 
 import numpy as np
 
-from pamarm.config import validate
+from pamarm.config import field_range, validate
 from pamarm.control.cocontraction import symmetric
 from pamarm.control.controller import PIDFF
-from pamarm.control.params import SlowTrackingConfig, load_control_config
+from pamarm.control.params import SlowTrackingConfig
 from pamarm.control.rollout import SafetyMonitor, rollout
 from pamarm.control.trace import Trace
 from pamarm.control.trajectories import Reference
-from pamarm.experiments.common import add_common, make_arm
+from pamarm.experiments.common import (
+    add_common,
+    add_number,
+    bounded_float,
+    control_config,
+    make_robot,
+    prepare_out,
+)
 from pamarm.learning.losses import max_error_deg, rmse_deg
 from pamarm.plots import DOF_LABELS, new_figure, save
 from pamarm.robot.interface import Robot
 
 KINDS = ("sine", "ramp")
+MAX_DURATION_S = 3600.0
+"""Longest ``--duration`` (s) the command line accepts."""
 
 
 def select_references(
@@ -117,23 +126,27 @@ def plot(traces: dict[str, Trace], out_dir: str | Path) -> Path:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    add_common(parser, "results/tracking")
+    add_common(parser, "results/tracking", control=True)
     parser.add_argument(
         "--reference", choices=KINDS, default=None, help="sine or ramp only (default: all four paper cases)"
     )
-    parser.add_argument("--frequency", type=float, default=None, help="one sine at this frequency, Hz")
-    parser.add_argument(
-        "--duration", type=float, default=None, help="length of the sine(s), or one ramp of this length, s"
-    )
-    parser.add_argument(
-        "--control-config", type=Path, default=None, help="control TOML (default pamarm/configs/control.toml)"
+    low, high = field_range(SlowTrackingConfig, "sine_frequencies")
+    add_number(parser, "--frequency", bounded_float(low, high, "Hz"), None, "one sine at this frequency")
+    low, _ = field_range(SlowTrackingConfig, "sine_duration")
+    add_number(
+        parser,
+        "--duration",
+        bounded_float(low, MAX_DURATION_S, "s"),
+        None,
+        "length of the sine(s), or one ramp of this length",
     )
 
 
 def run(args: argparse.Namespace) -> dict:
-    control = load_control_config(args.control_config)
+    control = control_config(args)
     cfg = control.slow_tracking
     refs = select_references(cfg, args.reference, args.frequency, args.duration)
-    arm, theta = make_arm(args), cfg.pid.array()
+    out = prepare_out(args.out, args.command, args.force)
+    arm, theta = make_robot(args), cfg.pid.array()
     traces = {name: track(arm, ref, theta, control.safety.monitor()) for name, ref in refs.items()}
-    return {**summarise(traces), "figure": plot(traces, args.out)}
+    return {**summarise(traces), "figure": plot(traces, out)}

@@ -17,12 +17,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pamarm.experiments.common import add_common, make_arm
+from pamarm.experiments.common import add_common, add_number, bounded_float, make_robot, prepare_out
 from pamarm.plots import DOF_LABELS, new_figure, save
 from pamarm.robot.interface import N_DOF
 from pamarm.robot.sim import SimulatedArm
 
 SWEEP_S = 20.0  # s per branch of the sweep
+BRANCH_S_RANGE = (1.0, 600.0)  # s, allowed branch lengths: at least 10 samples, at most 10 min
 SETTLE_S = 2.0  # s to settle at each equal-pressure level
 EQUAL_LEVELS = (0.25, 0.5, 0.75)  # equal pressures, fraction of [p_min, p_max]
 START_DEG = 30.0  # deg, start offset for the equal-pressure test
@@ -123,13 +124,14 @@ def plot(sweeps: list[Sweep], out_dir):  # type: ignore[no-untyped-def]
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_common(parser, "results/static")
-    parser.add_argument("--branch-s", type=float, default=SWEEP_S, help=f"s per sweep branch ({SWEEP_S})")
+    add_number(
+        parser, "--branch-s", bounded_float(*BRANCH_S_RANGE, "s"), SWEEP_S, "length of each sweep branch"
+    )
 
 
 def run(args: argparse.Namespace) -> dict:
-    if not args.branch_s > 0:
-        raise ValueError(f"--branch-s must be > 0 s, got {args.branch_s}")
-    arm = make_arm(args)
+    out = prepare_out(args.out, args.command, args.force)
+    arm = make_robot(args)
     sweeps = [sweep(arm, j, args.branch_s) for j in range(N_DOF)]
     equal = [np.degrees(equal_pressure_angles(arm, j)).tolist() for j in range(N_DOF)]
     return {
@@ -138,5 +140,5 @@ def run(args: argparse.Namespace) -> dict:
         "hysteresis_width_deg": [s.hysteresis_deg for s in sweeps],
         "monotonic": [s.monotonic for s in sweeps],
         "static_range_deg": [[float(np.degrees(s.q.min())), float(np.degrees(s.q.max()))] for s in sweeps],
-        "figure": plot(sweeps, args.out),
+        "figure": plot(sweeps, out),
     }

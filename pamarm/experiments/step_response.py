@@ -14,8 +14,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pamarm.experiments.common import add_common, make_arm
+from pamarm.config import field_range
+from pamarm.experiments.common import (
+    add_common,
+    add_number,
+    bounded_float,
+    bounded_int,
+    make_robot,
+    prepare_out,
+)
 from pamarm.plots import new_figure, save
+from pamarm.robot.arm_config import PneumaticsConfig
+from pamarm.robot.interface import N_MUSCLES
 from pamarm.robot.sim import SimulatedArm
 
 SETTLE_S = 0.5  # s at minimum pressure before the step
@@ -85,13 +95,23 @@ def plot(resp: StepResponse, out_dir, muscle: int):  # type: ignore[no-untyped-d
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_common(parser, "results/step_response")
-    parser.add_argument("--muscle", type=int, default=4, help="muscle index 0..7 (default 4: DoF3 agonist)")
-    parser.add_argument("--target", type=float, default=3.0, help="step target, bar (default 3.0)")
+    add_number(
+        parser,
+        "--muscle",
+        bounded_int(0, N_MUSCLES - 1),
+        4,
+        "muscle index: 2j is the agonist, 2j + 1 the antagonist of DoF(j+1); 4 is DoF3's agonist",
+    )
+    lo, hi = field_range(PneumaticsConfig, "p_max")
+    add_number(
+        parser, "--target", bounded_float(lo, hi, "bar"), 3.0, "step target, within the muscle's p_min..p_max"
+    )
 
 
 def run(args: argparse.Namespace) -> dict:
-    resp = step_response(make_arm(args), args.muscle, args.target)
-    figure = plot(resp, args.out, args.muscle)
+    out = prepare_out(args.out, args.command, args.force)
+    resp = step_response(make_robot(args), args.muscle, args.target)
+    figure = plot(resp, out, args.muscle)
     return {
         "rise_time_s": resp.rise_time_s,
         "overshoot_frac": resp.overshoot_frac,

@@ -29,11 +29,17 @@ import numpy as np
 
 from pamarm.control.cocontraction import adapted
 from pamarm.control.controller import P0, PIDFF
-from pamarm.control.params import load_control_config
 from pamarm.control.rollout import SafetyMonitor, rollout
 from pamarm.control.trace import Status
 from pamarm.control.trajectories import Reference
-from pamarm.experiments.common import add_common, make_arm
+from pamarm.experiments.common import (
+    add_common,
+    add_number,
+    bounded_int,
+    control_config,
+    make_robot,
+    prepare_out,
+)
 from pamarm.learning.losses import rmse_deg
 from pamarm.plots import DOF_LABELS, new_figure, save
 from pamarm.robot.interface import Robot
@@ -112,20 +118,18 @@ def plot(s: Sweep, out_dir: str | Path) -> Path:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    add_common(parser, "results/sweep_p0")
-    parser.add_argument("--points", type=int, default=19, help="grid points over [0.05, 0.95] (default 19)")
-    parser.add_argument(
-        "--control-config", type=Path, default=None, help="control TOML (default pamarm/configs/control.toml)"
-    )
+    add_common(parser, "results/sweep_p0", control=True)
+    add_number(parser, "--points", bounded_int(3, 1000), 19, f"p0 grid points over {list(P0_RANGE)}")
 
 
 def run(args: argparse.Namespace) -> dict:
-    control = load_control_config(args.control_config)
+    out = prepare_out(args.out, args.command, args.force)
+    control = control_config(args)
     s = sweep(
-        make_arm(args),
+        make_robot(args),
         control.manual.array(),
         control.hitting.reference(),
         grid(args.points),
         control.safety.monitor(),
     )
-    return {**s.summary(), "figure": plot(s, args.out)}
+    return {**s.summary(), "figure": plot(s, out)}

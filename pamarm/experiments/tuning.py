@@ -32,6 +32,14 @@ from pamarm.config import from_dict, to_dict
 from pamarm.control.controller import P0, THETA_NAMES
 from pamarm.control.params import ControlConfig, load_control_config
 from pamarm.control.trace import Trace
+from pamarm.experiments.common import (
+    add_number,
+    add_out_option,
+    add_robot_options,
+    bounded_int,
+    control_config,
+    prepare_out,
+)
 from pamarm.learning.losses import rmse_deg
 from pamarm.learning.pareto import near_front_mask, p0_band, pareto_front
 from pamarm.learning.store import Trial, TrialStore
@@ -45,6 +53,8 @@ log = logging.getLogger(__name__)
 DEFAULT_ITERATIONS = 200
 """``N_it`` of ``fig:mintrace``: 200 iterations per DoF."""
 DEFAULT_SEED = 0
+ITERATIONS_OPTION = bounded_int(1, 10_000)
+"""``--iterations``: ``N_it`` per DoF the command line accepts."""
 
 PAPER_RMSE_MANUAL = (12.08, 11.06, 7.22, 3.47)
 PAPER_RMSE_OPTIMIZED = (3.29, 2.00, 3.74, 2.11)
@@ -375,21 +385,28 @@ def write_perfcomp(
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
+    add_number(
+        parser,
         "--iterations",
-        type=int,
-        default=None,
-        help=f"iterations per DoF, N_it (default {DEFAULT_ITERATIONS}; on --resume the stored value)",
+        ITERATIONS_OPTION,
+        None,
+        f"iterations per DoF, N_it (default {DEFAULT_ITERATIONS}; on --resume the stored value)",
     )
-    parser.add_argument(
-        "--seed",
-        type=int,
-        default=None,
-        help=f"run seed (default {DEFAULT_SEED}; on --resume the stored value)",
-    )
-    parser.add_argument("--out", type=Path, default=None, help="new run directory (default runs/<timestamp>)")
+    add_out_option(parser, None, "runs/<timestamp>")
     parser.add_argument("--resume", type=Path, default=None, metavar="RUN_DIR", help="continue this run")
+    add_robot_options(
+        parser,
+        control=True,
+        seed=None,
+        seed_help=f"run seed (default {DEFAULT_SEED}; on --resume the stored value)",
+    )
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    return run_tuning(args.out, args.iterations, args.seed, args.resume)
+    out = args.out
+    if args.resume is None:
+        out = prepare_out(
+            Path("runs") / time.strftime("%Y%m%d-%H%M%S") if out is None else out, args.command, args.force
+        )
+    control, arm = control_config(args), load_arm_config(args.arm_config)
+    return run_tuning(out, args.iterations, args.seed, args.resume, control=control, arm=arm)

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import argparse
 import importlib.metadata
 import json
 import os
+import pickle
 import signal
 import sqlite3
 import subprocess
@@ -12,12 +14,16 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from pamarm import cli
-from pamarm.experiments.common import RUN_MARKER
+from pamarm.config import DEFAULTS
+from pamarm.experiments.common import RUN_MARKER, Bounded, make_robot, robot_factory
+from pamarm.learning.store import TrialStore
 
 REPO = Path(__file__).resolve().parents[1]
+ARM_TOML, CONTROL_TOML = Path(str(DEFAULTS / "arm.toml")), Path(str(DEFAULTS / "control.toml"))
 
 OUT_COMMANDS = ("step-response", "ballistic", "static", "track", "sweep-p0", "tune", "reproduce")
 
@@ -255,3 +261,80 @@ def test_ctrl_c_during_tuning_is_status_130_and_one_line(tmp_path: Path) -> None
     assert proc.returncode == 130
     last = [line for line in err.splitlines() if line.strip()][-1]
     assert "Traceback" not in err and last == "pamarm tune: interrupted"
+
+
+# --------------------------------------------------------------------------- shared robot options
+
+ROBOT_COMMANDS = {
+    "step-response": False,
+    "ballistic": False,
+    "static": False,
+    "track": True,
+    "sweep-p0": True,
+    "tune": True,
+    "reproduce": True,
+}
+"""Every command that builds a robot, and whether it reads the control configuration."""
+
+
+def subparser(command: str) -> argparse.ArgumentParser:
+    parser = cli.build_parser(command)
+    (sub,) = (a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return sub.choices[command]
+
+
+@pytest.mark.parametrize("command", sorted(ROBOT_COMMANDS))
+def test_every_robot_command_takes_the_same_configuration_options(command: str) -> None:
+    arm, control = str(ARM_TOML), str(CONTROL_TOML)
+    argv = [command, "--arm-config", arm, "--seed", "7"]
+    argv += ["--control-config", control] if ROBOT_COMMANDS[command] else []
+    args = cli.build_parser(command).parse_args(argv)
+    assert (args.arm_config, args.seed) == (ARM_TOML, 7)
+    if ROBOT_COMMANDS[command]:
+        assert args.control_config == CONTROL_TOML
+
+
+@pytest.mark.parametrize("command", sorted(cli.COMMANDS))
+def test_every_numeric_option_has_a_range_shown_in_its_help(command: str) -> None:
+    for action in subparser(command)._actions:
+        if action.type in (int, float):
+            pytest.fail(f"{command} {action.option_strings}: a number without a range")
+        if isinstance(action.type, Bounded):
+            assert f"range {action.type.range_text}" in action.help
+
+
+def test_tune_runs_with_the_given_arm_and_control_configuration(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    arm = tmp_path / "arm.toml"
+    arm.write_text("[physics]\njoint_limit_deg = 80.0\n")
+    control = tmp_path / "control.toml"
+    control.write_text("[weights]\nw_act = 0.002\n")
+    run = tmp_path / "run"
+    argv = ["tune", "--iterations", "1", "--seed", "3", "--out", str(run)]
+    code, out, err = run_cli(
+        capsys, *argv, "--arm-config", str(arm), "--control-config", str(control), "--json"
+    )
+    assert code == 0, err
+    with TrialStore.open(run, read_only=True) as store:
+        assert store.config["arm"]["physics"]["joint_limit_deg"] == 80.0
+        assert store.config["control"]["weights"]["w_act"] == 0.002
+        assert store.seed == 3
+    assert json.loads(out)["iterations"] == 1
+
+
+def test_the_robot_factory_is_picklable_and_make_robot_is_seeded(tmp_path: Path) -> None:
+    arm = tmp_path / "arm.toml"
+    arm.write_text("[physics]\njoint_limit_deg = 80.0\n")
+    args = cli.build_parser("static").parse_args(["static", "--arm-config", str(arm), "--seed", "5"])
+    robot = pickle.loads(pickle.dumps(robot_factory(args)))()
+    assert robot.q_max[0] == pytest.approx(np.radians(80.0))
+
+    def pressures(seed: str) -> np.ndarray:
+        args = cli.build_parser("static").parse_args(["static", "--seed", seed])
+        arm = make_robot(args)
+        p = 0.5 * (arm.p_min + arm.p_max)
+        return np.array([arm.step(p).p for _ in range(5)])
+
+    assert np.array_equal(pressures("5"), pressures("5"))
+    assert not np.array_equal(pressures("5"), pressures("6"))

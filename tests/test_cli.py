@@ -165,6 +165,8 @@ BAD_INPUTS = [
     (["track", "--duration", "inf"], 2, ["--duration", "[0.01, 3600] s", "'inf'"]),
     (["track", "--duration", "1e15"], 2, ["--duration", "'1e15'"]),
     (["track", "--duration", "nan"], 2, ["--duration", "'nan'"]),
+    (["track", "--frequency", "0.1"], 2, ["--frequency", "--reference"]),
+    (["track", "--reference", "ramp", "--frequency", "0.1"], 2, ["--frequency", "sine"]),
     (["static", "--branch-s", "inf"], 2, ["--branch-s", "[1, 600] s"]),
     (["static", "--branch-s", "1e15"], 2, ["--branch-s", "'1e15'"]),
     (["static", "--branch-s", "0.005"], 2, ["--branch-s", "'0.005'"]),

@@ -52,7 +52,7 @@ def test_numeric_options_end_in_success_or_a_clean_error(
     command, fixed, option, cheap_up_to = CASES[case]
     assume(not _too_long(value, cheap_up_to))
     root = Path(tempfile.mkdtemp(dir=tmp_path))
-    (root / "neighbour.txt").write_text("untouched\n")
+    (root / "neighbor.txt").write_text("untouched\n")
     before = _files(root)
     out = root / "out"
     code = cli.main([command, *fixed, f"{option}={value}", "--out", str(out)])

@@ -28,6 +28,7 @@ from pamarm.control.params import SlowTrackingConfig
 from pamarm.control.rollout import SafetyMonitor, rollout
 from pamarm.control.trace import Trace
 from pamarm.control.trajectories import Reference
+from pamarm.errors import UsageError
 from pamarm.experiments.common import (
     add_common,
     add_number,
@@ -145,7 +146,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> dict:
     control = control_config(args)
     cfg = control.slow_tracking
-    refs = select_references(cfg, args.reference, args.frequency, args.duration)
+    try:
+        refs = select_references(cfg, args.reference, args.frequency, args.duration)
+    except ValueError as err:  # options that do not fit together
+        raise UsageError(str(err)) from None
     out = prepare_out(args.out, args.command, args.force)
     arm, theta = make_robot(args), cfg.pid.array()
     traces = {name: track(arm, ref, theta, control.safety.monitor()) for name, ref in refs.items()}

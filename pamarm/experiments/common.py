@@ -33,8 +33,6 @@ RUN_MARKER = ".pamarm-run"
 SEED_RANGE = (0, 2**32 - 1)
 """Allowed ``--seed`` values (inclusive)."""
 
-RobotFactory = Callable[[], Robot]
-
 
 @dataclass(frozen=True)
 class Bounded:
@@ -165,17 +163,17 @@ def prepare_out(out: Path, command: str, force: bool = False) -> Path:
             folder that is not a run of ``command`` (and ``force`` is false).
     """
     marker = out / RUN_MARKER
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {out}: not a folder")
-    if out.is_dir() and not force and any(out.iterdir()):
-        owner = marker.read_text().strip() if marker.is_file() else None
-        if owner != command:
-            made_by = "no pamarm run" if owner is None else f"a run of `pamarm {owner}`"
-            raise UsageError(
-                f"--out {out}: the folder is not empty and holds {made_by}; choose another folder "
-                "or give --force"
-            )
     try:
+        if out.exists() and not out.is_dir():
+            raise UsageError(f"--out {out}: not a folder")
+        if out.is_dir() and not force and any(out.iterdir()):
+            owner = _run_owner(marker)
+            if owner != command:
+                made_by = "no pamarm run" if owner is None else f"a run of `pamarm {owner}`"
+                raise UsageError(
+                    f"--out {out}: the folder is not empty and holds {made_by}; choose another folder "
+                    "or give --force"
+                )
         out.mkdir(parents=True, exist_ok=True)
         marker.write_text(command + "\n")
     except OSError as err:
@@ -183,7 +181,15 @@ def prepare_out(out: Path, command: str, force: bool = False) -> Path:
     return out
 
 
-def robot_factory(args: argparse.Namespace) -> RobotFactory:
+def _run_owner(marker: Path) -> str | None:
+    """The command named in the run marker ``marker``; None if there is no readable marker."""
+    try:
+        return marker.read_text().strip() if marker.is_file() else None
+    except (OSError, UnicodeDecodeError):
+        return None
+
+
+def robot_factory(args: argparse.Namespace) -> Callable[[], Robot]:
     """A zero-argument, picklable factory of the robot the command line names (unseeded)."""
     return functools.partial(SimulatedArm, args.arm_config)
 

@@ -22,11 +22,18 @@ from pamarm.control.params import ControlConfig, load_control_config
 from pamarm.control.trajectories import Reference, peak_rates_deg
 from pamarm.experiments import paper
 from pamarm.experiments.ballistic import run_ballistic
+from pamarm.experiments.common import (
+    add_number,
+    add_out_option,
+    add_robot_options,
+    control_config,
+    prepare_out,
+)
 from pamarm.experiments.slow_tracking import run_track
 from pamarm.experiments.static import run_static
 from pamarm.experiments.step_response import run_step_response
 from pamarm.experiments.sweep_p0 import run_sweep_p0
-from pamarm.experiments.tuning import DEFAULT_SEED, run_tuning
+from pamarm.experiments.tuning import DEFAULT_SEED, ITERATIONS_OPTION, run_tuning
 from pamarm.learning.tuning import OptimizerFactory
 from pamarm.plots import DOF_LABELS
 from pamarm.robot.arm_config import ArmConfig, load_arm_config
@@ -336,10 +343,23 @@ def reproduce(
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", type=Path, default=Path("results/reproduce"), help="report folder")
-    parser.add_argument("--iterations", type=int, default=200, help="BO iterations per DoF (default 200)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the tuning run (default 0)")
+    add_out_option(parser, "results/reproduce")
+    add_number(
+        parser,
+        "--iterations",
+        ITERATIONS_OPTION,
+        None,
+        f"BO iterations per DoF (default [tuning] iterations = {ControlConfig().tuning.iterations})",
+    )
+    add_robot_options(parser, control=True, seed_help="seed of every experiment and of the tuning run")
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    return reproduce(args.out, iterations=args.iterations, seed=args.seed)
+    out = prepare_out(args.out, args.command, args.force)
+    return reproduce(
+        out,
+        iterations=args.iterations,
+        seed=args.seed,
+        arm=load_arm_config(args.arm_config),
+        control=control_config(args),
+    )

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from pamarm.experiments.common import add_common, make_arm
+from pamarm.experiments.common import add_common, make_robot, prepare_out
 from pamarm.experiments.simulation import physics_logging
 from pamarm.plots import DOF_LABELS, new_figure, save
 from pamarm.robot.interface import Robot
@@ -129,4 +129,5 @@ def run_ballistic(
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    return run_ballistic(make_arm(args), out_dir=args.out)
+    out = prepare_out(args.out, args.command, args.force)
+    return run_ballistic(make_robot(args), out_dir=out)

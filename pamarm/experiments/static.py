@@ -22,11 +22,12 @@ from typing import Any
 
 import numpy as np
 
-from pamarm.experiments.common import add_common, make_arm
+from pamarm.experiments.common import add_common, add_number, bounded_float, make_robot, prepare_out
 from pamarm.plots import DOF_LABELS, new_figure, save
 from pamarm.robot.interface import N_DOF, Robot
 
 SWEEP_S = 20.0  # s per branch of the sweep
+BRANCH_S_RANGE = (1.0, 600.0)  # s, allowed branch lengths: at least 10 samples, at most 10 min
 SETTLE_S = 2.0  # s to settle at each equal-pressure level
 EQUAL_LEVELS = (0.25, 0.5, 0.75)  # equal pressures, fraction of [p_min, p_max]
 START_DEG = 30.0  # deg, start offset for the equal-pressure test
@@ -128,7 +129,9 @@ def plot(sweeps: list[Sweep], out_dir: str | Path) -> Path:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_common(parser, "results/static")
-    parser.add_argument("--branch-s", type=float, default=SWEEP_S, help=f"s per sweep branch ({SWEEP_S})")
+    add_number(
+        parser, "--branch-s", bounded_float(*BRANCH_S_RANGE, "s"), SWEEP_S, "length of each sweep branch"
+    )
 
 
 def run_static(
@@ -159,4 +162,5 @@ def run_static(
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    return run_static(make_arm(args), out_dir=args.out, branch_s=args.branch_s)
+    out = prepare_out(args.out, args.command, args.force)
+    return run_static(make_robot(args), out_dir=out, branch_s=args.branch_s)

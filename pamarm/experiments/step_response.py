@@ -22,11 +22,20 @@ from typing import Any
 
 import numpy as np
 
+from pamarm.config import field_range
 from pamarm.experiments import paper
-from pamarm.experiments.common import add_common, make_arm
+from pamarm.experiments.common import (
+    add_common,
+    add_number,
+    bounded_float,
+    bounded_int,
+    make_robot,
+    prepare_out,
+)
 from pamarm.experiments.simulation import physics_logging
 from pamarm.plots import DOF_LABELS, new_figure, save
-from pamarm.robot.interface import Robot
+from pamarm.robot.arm_config import PneumaticsConfig
+from pamarm.robot.interface import N_MUSCLES, Robot
 
 SETTLE_S = 0.5  # s at minimum pressure before the step
 RECORD_S = 1.0  # s recorded after the step
@@ -169,9 +178,19 @@ def run_step_response(
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_common(parser, "results/step_response")
-    parser.add_argument("--muscle", type=int, default=4, help="muscle index 0..7 (default 4: DoF3 agonist)")
-    parser.add_argument("--target", type=float, default=3.0, help="step target, bar (default 3.0)")
+    add_number(
+        parser,
+        "--muscle",
+        bounded_int(0, N_MUSCLES - 1),
+        4,
+        "muscle index: 2j is the agonist, 2j + 1 the antagonist of DoF(j+1); 4 is DoF3's agonist",
+    )
+    lo, hi = field_range(PneumaticsConfig, "p_max")
+    add_number(
+        parser, "--target", bounded_float(lo, hi, "bar"), 3.0, "step target, within the muscle's p_min..p_max"
+    )
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    return run_step_response(make_arm(args), out_dir=args.out, muscle=args.muscle, target=args.target)
+    out = prepare_out(args.out, args.command, args.force)
+    return run_step_response(make_robot(args), out_dir=out, muscle=args.muscle, target=args.target)

@@ -32,6 +32,14 @@ from typing import Any
 from pamarm.config import from_dict, to_dict
 from pamarm.control.params import ControlConfig, load_control_config
 from pamarm.control.trace import Trace
+from pamarm.experiments.common import (
+    add_number,
+    add_out_option,
+    add_robot_options,
+    bounded_int,
+    control_config,
+    prepare_out,
+)
 from pamarm.experiments.tuning_figures import plot_botrack, plot_mintrace, plot_pareto
 from pamarm.experiments.tuning_summary import result_dict
 from pamarm.experiments.tuning_table import write_perfcomp
@@ -50,6 +58,8 @@ from pamarm.robot.arm_config import ArmConfig, load_arm_config
 log = logging.getLogger(__name__)
 
 DEFAULT_SEED = 0
+ITERATIONS_OPTION = bounded_int(1, 10_000)
+"""``--iterations``: ``N_it`` per DoF the command line accepts."""
 
 CONTROL_SECTIONS = ("manual", "bounds", "weights", "hitting", "safety")
 """The parts of the control configuration that Algorithm 1 reads (recorded in the store)."""
@@ -221,21 +231,29 @@ def write_outputs(run_dir: Path, result: TuningResult, manual: Trace, optimized:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
+    add_number(
+        parser,
         "--iterations",
-        type=int,
-        default=None,
-        help=f"iterations per DoF, N_it (default [tuning] iterations = {ControlConfig().tuning.iterations})",
+        ITERATIONS_OPTION,
+        None,
+        f"iterations per DoF, N_it (default [tuning] iterations = {ControlConfig().tuning.iterations}; "
+        "on --resume the stored value)",
     )
-    parser.add_argument(
-        "--seed",
-        type=int,
-        default=None,
-        help=f"run seed (default {DEFAULT_SEED}; on --resume the stored value)",
-    )
-    parser.add_argument("--out", type=Path, default=None, help="new run directory (default runs/<timestamp>)")
+    add_out_option(parser, None, "runs/<timestamp>")
     parser.add_argument("--resume", type=Path, default=None, metavar="RUN_DIR", help="continue this run")
+    add_robot_options(
+        parser,
+        control=True,
+        seed=None,
+        seed_help=f"run seed (default {DEFAULT_SEED}; on --resume the stored value)",
+    )
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    return run_tuning(args.out, args.iterations, args.seed, args.resume)
+    out = args.out
+    if args.resume is None:
+        out = prepare_out(
+            Path("runs") / time.strftime("%Y%m%d-%H%M%S") if out is None else out, args.command, args.force
+        )
+    control, arm = control_config(args), load_arm_config(args.arm_config)
+    return run_tuning(out, args.iterations, args.seed, args.resume, control=control, arm=arm)

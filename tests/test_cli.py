@@ -66,8 +66,9 @@ def test_global_options_before_the_command_reach_its_help(
     capsys: pytest.CaptureFixture[str], argv: list[str]
 ) -> None:
     code, out, err = run_cli(capsys, *argv)
+    text = " ".join(out.split())  # argparse wraps the help at the terminal's width
     assert code == 0 and not err
-    assert "usage: pamarm tune" in out and "--iterations" in out and "range [1, 10000]" in out
+    assert "usage: pamarm tune" in text and "--iterations" in text and "range [1, 10000]" in text
 
 
 @pytest.mark.parametrize("where", ["before", "after"])
@@ -78,7 +79,7 @@ def test_json_is_accepted_before_and_after_the_command(
     argv = ["--json", *command] if where == "before" else [*command, "--json"]
     code, out, _ = run_cli(capsys, *argv)
     assert code == 0
-    assert 0.0 < json.loads(out)["rise_time_s"] < 1.0
+    assert 0.0 < json.loads(out)["settling_time_5pct_s"] < 1.0
 
 
 def test_an_unknown_option_before_the_command_is_a_one_line_usage_error(

@@ -32,6 +32,7 @@ from pamarm.control.controller import PIDFF
 from pamarm.control.params import ControlConfig, HittingConfig, load_control_config
 from pamarm.control.rollout import ClosedLoop
 from pamarm.control.trace import Status
+from pamarm.experiments.common import SEED_RANGE, add_number, bounded_int
 from pamarm.robot.arm_config import ArmConfig, load_arm_config
 from pamarm.robot.interface import N_DOF
 from pamarm.robot.sim import SimulatedArm
@@ -249,16 +250,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="video file (default RUN_DIR/hit_<params>.mp4 or ./hit_manual.mp4); the still beside it as .png",
     )
-    parser.add_argument(
-        "--fps",
-        type=int,
-        default=DEFAULT_FPS,
-        help=f"video frames per simulated second (default {DEFAULT_FPS})",
-    )
-    parser.add_argument("--width", type=int, default=640, help="frame width, pixels (default 640)")
-    parser.add_argument("--height", type=int, default=480, help="frame height, pixels (default 480)")
-    parser.add_argument(
-        "--seed", type=int, default=None, help="noise seed (default: the run's evaluation seed, else 0)"
+    add_number(parser, "--fps", bounded_int(1, 100), DEFAULT_FPS, "video frames per simulated second")
+    add_number(parser, "--width", bounded_int(16, 4096), 640, "frame width, pixels")
+    add_number(parser, "--height", bounded_int(16, 4096), 480, "frame height, pixels")
+    add_number(
+        parser,
+        "--seed",
+        bounded_int(*SEED_RANGE),
+        None,
+        "noise seed (default: the run's evaluation seed, else 0)",
     )
 
 

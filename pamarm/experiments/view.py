@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from pamarm.experiments.common import SEED_RANGE, add_number, bounded_int
 from pamarm.experiments.render import PARAMS, hit_motion, load_setup
 
 
@@ -31,11 +32,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="θ_man or the run's θ_opt (default: optimized with RUN_DIR, else manual)",
     )
-    parser.add_argument(
-        "--repeat", type=int, default=0, help="play the motion this often, 0 = until closed (default)"
-    )
-    parser.add_argument(
-        "--seed", type=int, default=None, help="noise seed (default: the run's evaluation seed, else 0)"
+    add_number(parser, "--repeat", bounded_int(0, 10_000), 0, "play the motion this often, 0 = until closed")
+    add_number(
+        parser,
+        "--seed",
+        bounded_int(*SEED_RANGE),
+        None,
+        "noise seed (default: the run's evaluation seed, else 0)",
     )
 
 

@@ -30,6 +30,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "tune": ("pamarm.experiments.tuning", "Bayesian-optimization tuning, Algorithm 1 (alg:bo)"),
     "reweight": ("pamarm.experiments.reweight", "recompute a run's best parameters under new loss weights"),
     "reproduce": ("pamarm.report", "every experiment of the paper into one report directory"),
+    "serve": ("pamarm.experiments.serve", "serve the arm to other processes: lockstep or realtime"),
+    "log": ("pamarm.experiments.log", "summarise one episode log of pamarm serve"),
 }
 
 

@@ -1,0 +1,160 @@
+"""Episode logs of the robot server: one Parquet file per episode, one row per control period.
+
+Columns (DoF and muscle labels 1-based; muscle ``DoFi_agonist`` / ``DoFi_antagonist``):
+
+* ``t`` (s): the backend's time since the episode's reset; ``t_wall`` (s): wall-clock time of
+  the period since the episode's start (``time.perf_counter``);
+* ``p_req_<muscle>`` (bar): the pressures the client requested (NaN where none was: a vent
+  or a held command); ``p_des_<muscle>`` (bar): the pressures applied, after clipping;
+* ``p_<muscle>`` (bar): measured pressures; ``q_DoFi`` (rad), ``dq_DoFi`` (rad/s): encoder readings;
+* ``clipped_<muscle>`` (bool): the request was clipped to the limits;
+* ``vented`` (bool): the period applied the vent (every muscle at ``p_min``);
+* ``fault`` (str): why the server vented in this period (``""`` when it did not):
+  ``watchdog``, ``joint_limit``, ``released``, ``shutdown``, ``backend``.
+
+Row 0 is the observation returned by the reset (no command; ``p_req`` NaN). The file's
+metadata (key ``pamarm``, JSON) holds the backend's description (arm configuration and its
+hash), the seed, the mode, the code version and how the episode ended. Reading needs
+``pyarrow`` and ``pandas`` (``pip install 'pamarm[server]'``).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pamarm.robot.interface import N_DOF, N_MUSCLES, Observation
+
+METADATA_KEY = b"pamarm"
+MUSCLES = tuple(f"DoF{i // 2 + 1}_{'agonist' if i % 2 == 0 else 'antagonist'}" for i in range(N_MUSCLES))
+DOFS = tuple(f"DoF{i + 1}" for i in range(N_DOF))
+FAULTS = ("watchdog", "joint_limit", "released", "shutdown", "backend")
+
+
+class LogError(ValueError):
+    """An episode log that is missing or cannot be read."""
+
+
+def require(module: str) -> Any:
+    """Import an optional dependency of the ``server`` extra, naming the extra if it is missing."""
+    import importlib
+
+    try:
+        return importlib.import_module(module)
+    except ImportError as err:
+        raise ImportError(f"{module} is needed here: pip install 'pamarm[server]' ({err})") from err
+
+
+class EpisodeLog:
+    """Rows of one episode, kept in memory and written as Parquet by :meth:`write`.
+
+    Args:
+        metadata: JSON-able metadata stored with the file.
+    """
+
+    def __init__(self, metadata: dict[str, Any]) -> None:
+        self.metadata = dict(metadata)
+        self._start = time.perf_counter()
+        self._rows: list[tuple[float, float, np.ndarray, Observation, bool, str]] = []
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    def record(
+        self, wall: float, p_req: np.ndarray | None, obs: Observation, vented: bool, fault: str
+    ) -> None:
+        """One control period: wall time (``time.perf_counter``, s), the request (or None), the result."""
+        req = np.full(N_MUSCLES, np.nan) if p_req is None else np.array(p_req, dtype=float)
+        self._rows.append((obs.t, wall - self._start, req, obs, vented, fault))
+
+    def write(self, path: Path, ended: str) -> Path:
+        """Write the episode to ``path`` (a temporary file renamed into place); ``ended``: why it ended."""
+        pa = require("pyarrow")
+        pq = require("pyarrow.parquet")
+        rows = self._rows
+        columns: dict[str, Any] = {
+            "t": np.array([r[0] for r in rows], dtype=float),
+            "t_wall": np.array([r[1] for r in rows], dtype=float),
+        }
+        stacks = {
+            "p_req": np.array([r[2] for r in rows]).reshape(-1, N_MUSCLES),
+            "p_des": np.array([r[3].p_des for r in rows]).reshape(-1, N_MUSCLES),
+            "p": np.array([r[3].p for r in rows]).reshape(-1, N_MUSCLES),
+            "q": np.array([r[3].q for r in rows]).reshape(-1, N_DOF),
+            "dq": np.array([r[3].dq for r in rows]).reshape(-1, N_DOF),
+            "clipped": np.array([r[3].clipped for r in rows], dtype=bool).reshape(-1, N_MUSCLES),
+        }
+        for name, values in stacks.items():
+            labels = DOFS if values.shape[1] == N_DOF else MUSCLES
+            for j, label in enumerate(labels):
+                columns[f"{name}_{label}"] = values[:, j]
+        columns["vented"] = np.array([r[4] for r in rows], dtype=bool)
+        columns["fault"] = pa.array([r[5] for r in rows], type=pa.string())
+        table = pa.table(columns)
+        meta = {**self.metadata, "ended": ended, "periods": len(rows)}
+        table = table.replace_schema_metadata({METADATA_KEY: json.dumps(meta).encode("utf-8")})
+        path = Path(path)
+        tmp = path.with_name(path.name + ".tmp")
+        pq.write_table(table, tmp)
+        tmp.replace(path)
+        return path
+
+
+def load(path: str | Path) -> tuple[Any, dict[str, Any]]:
+    """``(pandas.DataFrame, metadata)`` of an episode log written by :class:`EpisodeLog`.
+
+    Raises:
+        LogError: the file is missing, not Parquet, or not a pamarm episode log.
+    """
+    pq = require("pyarrow.parquet")
+    require("pandas")
+    path = Path(path)
+    if not path.is_file():
+        raise LogError(f"episode log {str(path)!r} does not exist")
+    try:
+        table = pq.read_table(path)
+    except Exception as err:  # pyarrow raises several types for a corrupt file
+        raise LogError(f"episode log {str(path)!r} is not a readable Parquet file: {err}") from err
+    raw = (table.schema.metadata or {}).get(METADATA_KEY)
+    if raw is None:
+        raise LogError(f"{str(path)!r} is a Parquet file without pamarm episode metadata (key 'pamarm')")
+    try:
+        metadata = json.loads(raw)
+    except json.JSONDecodeError as err:
+        raise LogError(f"{str(path)!r}: the episode metadata is not valid JSON: {err}") from err
+    return table.to_pandas(), metadata
+
+
+def summary(path: str | Path) -> dict[str, Any]:
+    """A short description of one episode log: size, duration, faults, clipping, ranges per DoF."""
+    frame, metadata = load(path)
+    faults = frame["fault"][frame["fault"] != ""]
+    first_fault = None
+    if len(faults):
+        k = int(faults.index[0])
+        first_fault = {"fault": str(faults.iloc[0]), "t": float(frame["t"].iloc[k]), "row": k}
+    q = {d: frame[f"q_{d}"].to_numpy() for d in DOFS}
+    return {
+        "path": str(path),
+        "backend": metadata.get("backend"),
+        "mode": metadata.get("mode"),
+        "seed": metadata.get("seed"),
+        "arm_config_hash": metadata.get("arm_config_hash"),
+        "code_version": metadata.get("code_version"),
+        "ended": metadata.get("ended"),
+        "periods": len(frame),
+        "duration_s": float(frame["t"].iloc[-1] - frame["t"].iloc[0]) if len(frame) else 0.0,
+        "vented_periods": int(frame["vented"].sum()),
+        "clipped_periods": int(frame[[f"clipped_{m}" for m in MUSCLES]].any(axis=1).sum()),
+        "first_fault": first_fault,
+        "faults": {
+            name: int((frame["fault"] == name).sum()) for name in FAULTS if (frame["fault"] == name).any()
+        },
+        "q_range_deg": {
+            d: [float(np.rad2deg(v.min())), float(np.rad2deg(v.max()))] for d, v in q.items() if v.size
+        },
+    }

@@ -1,0 +1,165 @@
+"""``RemoteArm``: a :class:`~pamarm.robot.interface.Robot` whose arm is behind a robot server.
+
+The client speaks :mod:`pamarm.robot.protocol` over a ZeroMQ DEALER socket to the server's
+ROUTER (``pamarm serve``). Every call waits at most ``timeout_s`` for its reply and raises
+:class:`ConnectionError` when none comes (server dead or unreachable): it never hangs. Error
+replies become exceptions: a bad value :class:`ValueError` (as the in-process arm raises), a
+refusal because another client holds the arm :class:`ConnectionRefusedError`, a fault (the arm
+was vented by the watchdog, a joint limit or the backend) or a protocol mismatch
+:class:`RemoteError`.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from pamarm.robot import protocol as wire
+from pamarm.robot.interface import N_MUSCLES, Observation
+from pamarm.robot.log import require
+from pamarm.robot.protocol import ErrorCode, Kind
+
+MAX_SEED = 2**63 - 1
+
+
+class RemoteError(RuntimeError):
+    """An error reply other than a bad value or a refusal; ``code`` is its :class:`ErrorCode` value."""
+
+    def __init__(self, code: int, message: str) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+class RemoteArm:
+    """The arm served at ``address`` (implements :class:`~pamarm.robot.interface.Robot`).
+
+    Construction asks the server for the arm's period and limits (and takes the arm: a second
+    client is refused while this one holds it). :meth:`close` (or leaving a ``with`` block)
+    releases it.
+
+    Args:
+        address: the server's ZeroMQ endpoint, e.g. ``tcp://127.0.0.1:5555``.
+        timeout_s: longest wait for any reply, s (> 0). In realtime mode a step's reply comes
+            at the server's next tick, up to one period later.
+
+    Raises:
+        ConnectionError: no reply within ``timeout_s``; ``ConnectionRefusedError`` when another
+            client holds the arm.
+    """
+
+    def __init__(self, address: str, timeout_s: float = 1.0) -> None:
+        if not (isinstance(timeout_s, int | float) and 0.0 < timeout_s < float("inf")):
+            raise ValueError(f"timeout_s must be a finite number of seconds > 0, got {timeout_s!r}")
+        zmq = require("zmq")
+        self.address = address
+        self.timeout_s = float(timeout_s)
+        self._zmq = zmq
+        self._context = zmq.Context.instance()
+        self._socket = self._context.socket(zmq.DEALER)
+        self._socket.setsockopt(zmq.LINGER, 0)
+        self._socket.connect(address)
+        self._seq = 0
+        self._step_frame = bytearray(wire.HEADER_SIZE + 8 * N_MUSCLES)
+        self._step_values = np.frombuffer(self._step_frame, dtype=wire.F64, offset=wire.HEADER_SIZE)
+        try:
+            payload = self._request(wire.header(Kind.HELLO, self._next_seq()), Kind.INFO)
+        except BaseException:
+            self._socket.close()
+            raise
+        self.dt, self.p_min, self.p_max, self.q_min, self.q_max = wire.decode_info(payload)
+
+    def reset(self, seed: int | None = None, q0: np.ndarray | None = None) -> Observation:
+        """Return the arm to rest (at ``q0`` (4,) rad if given), every muscle at ``p_min``.
+
+        ``seed`` given: the server's arm restarts its noise streams from it; ``None``: they continue.
+        """
+        if seed is not None and not (isinstance(seed, int | np.integer) and 0 <= seed <= MAX_SEED):
+            raise ValueError(f"seed must be an integer in [0, {MAX_SEED}] or None, got {seed!r}")
+        if q0 is not None:
+            q0 = np.asarray(q0, dtype=float)
+            if q0.shape != self.q_min.shape:
+                raise ValueError(f"q0 must have shape {self.q_min.shape} (rad), got shape {q0.shape}")
+        frame = wire.encode_reset(self._next_seq(), None if seed is None else int(seed), q0)
+        return wire.decode_observation(self._request(frame, Kind.OBS))
+
+    def step(self, p_des: np.ndarray) -> Observation:
+        """Apply (8,) desired pressures (bar) for one control period; the server clips and flags them."""
+        values = np.asarray(p_des, dtype=wire.F64)
+        if values.shape == self._step_values.shape:
+            wire.HEADER.pack_into(
+                self._step_frame, 0, wire.MAGIC, wire.VERSION, Kind.STEP, 0, self._next_seq()
+            )
+            self._step_values[:] = values
+            frame: bytes | bytearray = self._step_frame
+        else:
+            frame = wire.encode_step(self._next_seq(), values.ravel())
+        return wire.decode_observation(self._request(frame, Kind.OBS))
+
+    def vent(self) -> Observation:
+        """Safe state: every muscle commanded to its minimum pressure for one period."""
+        return wire.decode_observation(self._request(wire.header(Kind.VENT, self._next_seq()), Kind.OBS))
+
+    def close(self) -> None:
+        """Release the arm (the server vents it in realtime mode) and close the connection."""
+        if self._socket.closed:
+            return
+        try:
+            self._request(wire.header(Kind.BYE, self._next_seq()), Kind.INFO)
+        except (ConnectionError, RemoteError):
+            pass
+        finally:
+            self._socket.close()
+
+    def __enter__(self) -> RemoteArm:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __getstate__(self) -> dict[str, Any]:
+        raise TypeError(
+            "a RemoteArm holds a connection; pickle functools.partial(RemoteArm, address) instead"
+        )
+
+    def _next_seq(self) -> int:
+        self._seq = (self._seq + 1) % 2**64
+        return self._seq
+
+    def _request(self, frame: bytes | bytearray, expected: Kind) -> memoryview:
+        """Send ``frame``, wait for the reply with its sequence number; the reply's payload."""
+        if self._socket.closed:
+            raise ConnectionError(f"the connection to the robot server at {self.address} is closed")
+        zmq, seq = self._zmq, self._seq
+        deadline = time.perf_counter() + self.timeout_s
+        try:
+            self._socket.send(frame, zmq.NOBLOCK)
+        except zmq.Again:
+            raise ConnectionError(self._no_reply()) from None
+        while True:
+            wait_ms = 1e3 * (deadline - time.perf_counter())
+            if wait_ms <= 0 or not self._socket.poll(max(1, int(wait_ms))):
+                raise ConnectionError(self._no_reply())
+            try:
+                kind, code, reply_seq, payload = wire.parse(self._socket.recv())
+            except wire.ProtocolError as err:
+                raise RemoteError(err.code, f"unreadable reply from {self.address}: {err}") from None
+            if reply_seq == seq:
+                break
+        if kind == Kind.ERROR:
+            text = bytes(payload).decode("utf-8", errors="replace")
+            if code == ErrorCode.BAD_VALUE:
+                raise ValueError(text)
+            if code == ErrorCode.BUSY:
+                raise ConnectionRefusedError(f"robot server at {self.address} refused: {text}")
+            raise RemoteError(code, text)
+        if kind != expected:
+            raise RemoteError(ErrorCode.MALFORMED, f"expected a {expected.name} reply, got {kind.name}")
+        return payload
+
+    def _no_reply(self) -> str:
+        return (
+            f"no reply from the robot server at {self.address} within {self.timeout_s} s "
+            "(is `pamarm serve` running there?)"
+        )

@@ -89,6 +89,9 @@ def build_simulated_arm(config: ArmConfig, seed: int) -> SimulatedArm:
 class SimBackend:
     """:class:`SimulatedArm` as a :class:`Backend` (lockstep or realtime).
 
+    The physics kernel is run once at construction (then the arm is reset with ``seed``), so
+    the first served step does not pay for loading the compiled code.
+
     Args:
         config: an :class:`ArmConfig`, a TOML path, or ``None`` for the packaged default.
         seed: seed of the arm's noise streams at start (later ``reset(seed=...)`` reseeds).
@@ -101,6 +104,8 @@ class SimBackend:
         self.config = config if isinstance(config, ArmConfig) else load_arm_config(config)
         self.seed = seed
         self.arm = build_simulated_arm(self.config, seed)
+        self.arm.step(self.arm.p_min)
+        self.arm.reset(seed=seed)
         self.dt = self.arm.dt
         self.p_min, self.p_max = self.arm.p_min, self.arm.p_max
         self.q_min, self.q_max = self.arm.q_min, self.arm.q_max

@@ -1,0 +1,398 @@
+"""The robot server with real processes over 127.0.0.1: equivalence, faults, refusals, logs."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+zmq = pytest.importorskip("zmq")
+pytest.importorskip("pyarrow")
+
+from pamarm.control.controller import PIDFF  # noqa: E402
+from pamarm.control.params import load_control_config  # noqa: E402
+from pamarm.control.rollout import rollout  # noqa: E402
+from pamarm.robot import protocol as wire  # noqa: E402
+from pamarm.robot.arm_config import load_arm_config  # noqa: E402
+from pamarm.robot.backend import build_simulated_arm  # noqa: E402
+from pamarm.robot.log import load  # noqa: E402
+from pamarm.robot.remote import RemoteArm, RemoteError  # noqa: E402
+from pamarm.robot.server import ServerConfig, check_address  # noqa: E402
+
+STARTUP_S = 90.0
+"""Longest wait for a server process to answer its first request (imports on a loaded machine)."""
+SERVER_SEED = 4
+WATCHDOG_S = 0.03
+"""The realtime tests' watchdog: three periods, so a loaded test machine does not trip it mid-motion."""
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@dataclass
+class Server:
+    address: str
+    process: subprocess.Popen
+    log_dir: Path
+
+    def logs(self) -> list[Path]:
+        return sorted(self.log_dir.glob("*.parquet"))
+
+    def wait_for_logs(self, n: int, timeout_s: float = 20.0) -> list[Path]:
+        deadline = time.monotonic() + timeout_s
+        while len(self.logs()) < n and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert len(self.logs()) >= n, f"expected {n} episode logs, found {self.logs()}"
+        return self.logs()
+
+
+@contextlib.contextmanager
+def serving(tmp_path: Path, *args: str) -> Iterator[Server]:
+    """A ``pamarm serve`` process on a free loopback port; killed on exit if still running."""
+    address = f"tcp://127.0.0.1:{free_port()}"
+    log_dir = tmp_path / "logs"
+    command = [sys.executable, "-m", "pamarm.cli", "serve", "--json", "--address", address]
+    command += ["--log-dir", str(log_dir), "--seed", str(SERVER_SEED), *args]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        with RemoteArm(address, timeout_s=STARTUP_S):  # the server is up once it answers
+            pass
+        yield Server(address, process, log_dir)
+    finally:
+        if process.poll() is None:
+            process.kill()
+        process.communicate(timeout=30)
+
+
+@pytest.fixture(scope="module")
+def lockstep(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    with serving(tmp_path_factory.mktemp("lockstep"), "--mode", "lockstep") as server:
+        yield server
+
+
+def local_arm():
+    return build_simulated_arm(load_arm_config(), SERVER_SEED)
+
+
+def assert_same_observation(a, b) -> None:
+    assert a.t == b.t
+    for name in ("q", "dq", "p", "p_des", "clipped"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert x.dtype == y.dtype and np.array_equal(x, y), name
+
+
+def hitting_rollout(robot):
+    control = load_control_config()
+    reference = control.hitting.reference(robot.dt)
+    controller = PIDFF(control.manual.array(), robot.dt)
+    robot.reset(seed=11)
+    return rollout(robot, controller, reference, monitor=control.safety.monitor())
+
+
+# --------------------------------------------------------------------------- lockstep equivalence
+
+
+def test_lockstep_hitting_motion_is_bit_identical_to_the_in_process_arm(lockstep: Server) -> None:
+    local = local_arm()
+    with RemoteArm(lockstep.address, timeout_s=10) as remote:
+        for name in ("p_min", "p_max", "q_min", "q_max"):
+            assert np.array_equal(getattr(remote, name), getattr(local, name)), name
+        assert remote.dt == local.dt
+        a, b = hitting_rollout(remote), hitting_rollout(local)
+    assert a.status == b.status and a.reason == b.reason
+    assert a.t.shape[0] == load_control_config().hitting.reference(local.dt).t.shape[0]
+    for name in ("t", "q", "dq", "p", "p_des", "u_raw", "u", "q_des"):
+        assert np.array_equal(getattr(a, name), getattr(b, name), equal_nan=True), name
+
+
+def test_lockstep_steps_resets_and_clipping_match_the_in_process_arm(lockstep: Server) -> None:
+    local, rng = local_arm(), np.random.default_rng(0)
+    with RemoteArm(lockstep.address, timeout_s=10) as remote:
+        q0 = np.deg2rad([10.0, -5.0, 3.0, 0.0])
+        assert_same_observation(remote.reset(seed=5, q0=q0), local.reset(seed=5, q0=q0))
+        for _episode in range(2):
+            for _ in range(40):
+                p = rng.uniform(-1.0, 5.0, 8)  # beyond both limits: clipped and flagged
+                assert_same_observation(remote.step(p), local.step(p))
+            assert_same_observation(remote.vent(), local.vent())
+            assert_same_observation(remote.reset(q0=q0), local.reset(q0=q0))
+        assert local.step(rng.uniform(-1.0, 5.0, 8)).clipped.any()
+
+
+def test_tuning_through_remote_arm_gives_the_in_process_result(lockstep: Server) -> None:
+    from pamarm.experiments.tuning import make_problem, sim_factory
+    from pamarm.learning.tuning import tune
+
+    arm_config = load_arm_config()
+    problem = make_problem(load_control_config(), arm_config, iterations=1, seed=3)
+    with RemoteArm(lockstep.address, timeout_s=10) as remote:
+
+        def remote_factory(seed: int) -> RemoteArm:
+            remote.reset(seed=seed)
+            return remote
+
+        through_server = tune(remote_factory, problem)
+    in_process = tune(sim_factory(arm_config), problem)
+    assert len(through_server.trials) == len(in_process.trials) == 4
+    for a, b in zip(through_server.trials, in_process.trials, strict=True):
+        assert a.same_outcome(b)
+    assert np.array_equal(through_server.theta_opt, in_process.theta_opt)
+
+
+# --------------------------------------------------------------------------- bad requests, refusals
+
+
+def raw_client(address: str):
+    s = zmq.Context.instance().socket(zmq.DEALER)
+    s.setsockopt(zmq.LINGER, 0)
+    s.connect(address)
+    return s
+
+
+def exchange(sock, frame: bytes) -> tuple[wire.Kind, int, bytes]:
+    sock.send(frame)
+    assert sock.poll(10_000), "no reply"
+    kind, code, _seq, payload = wire.parse(sock.recv())
+    return kind, code, bytes(payload)
+
+
+def test_bad_requests_get_an_error_naming_the_problem_and_change_nothing(lockstep: Server) -> None:
+    local = local_arm()
+    sock = raw_client(lockstep.address)
+    try:
+        assert exchange(sock, wire.header(wire.Kind.HELLO, 1))[0] == wire.Kind.INFO
+        exchange(sock, wire.encode_reset(2, 9, None))
+        local.reset(seed=9)
+        p = (local.p_min + local.p_max) / 2
+        exchange(sock, wire.encode_step(3, p))
+        local.step(p)
+        bad = {
+            b"\x00garbage": (wire.ErrorCode.MALFORMED, "shorter than the 16-byte header"),
+            b"GARBAGE-GARBAGE-GARBAGE": (wire.ErrorCode.MALFORMED, "bad magic"),
+            wire.HEADER.pack(wire.MAGIC, 9, wire.Kind.STEP, 0, 4) + p.tobytes(): (
+                wire.ErrorCode.VERSION,
+                "protocol version 9",
+            ),
+            wire.encode_step(5, np.where(np.arange(8) == 3, np.nan, p)): (wire.ErrorCode.BAD_VALUE, "finite"),
+            wire.encode_step(6, np.full(8, np.inf)): (wire.ErrorCode.BAD_VALUE, "finite"),
+            wire.encode_step(7, p[:7]): (wire.ErrorCode.BAD_VALUE, "shape (8,)"),
+            wire.encode_step(8, p)[:-3]: (wire.ErrorCode.MALFORMED, "8 float64"),
+            wire.header(wire.Kind.OBS, 9): (wire.ErrorCode.MALFORMED, "reply, not a request"),
+            wire.encode_reset(10, None, np.array([0.0, 0.0, 3.0, 0.0])): (wire.ErrorCode.BAD_VALUE, "q0"),
+        }
+        for frame, (code, text) in bad.items():
+            kind, got, message = exchange(sock, frame)
+            assert (kind, got) == (wire.Kind.ERROR, code), message
+            assert text in message.decode()
+        kind, _, payload = exchange(sock, wire.encode_step(11, p))
+        assert kind == wire.Kind.OBS
+        assert_same_observation(wire.decode_observation(memoryview(payload)), local.step(p))
+        exchange(sock, wire.header(wire.Kind.BYE, 12))
+    finally:
+        sock.close()
+
+
+def test_remote_arm_raises_value_error_for_nan_like_the_in_process_arm(lockstep: Server) -> None:
+    with RemoteArm(lockstep.address, timeout_s=10) as remote:
+        remote.reset(seed=1)
+        with pytest.raises(ValueError, match="finite"):
+            remote.step(np.full(8, np.nan))
+        with pytest.raises(ValueError, match=r"shape \(8,\)"):
+            remote.step(np.ones(3))
+        with pytest.raises(ValueError, match="seed"):
+            remote.reset(seed=-1)
+
+
+def test_a_second_client_is_refused_while_one_holds_the_arm(lockstep: Server) -> None:
+    first = RemoteArm(lockstep.address, timeout_s=10)
+    try:
+        first.reset(seed=0)
+        with pytest.raises(ConnectionRefusedError, match="held by another client"):
+            RemoteArm(lockstep.address, timeout_s=10)
+        first.step(first.p_min)
+    finally:
+        first.close()
+    with RemoteArm(lockstep.address, timeout_s=10) as second:
+        second.reset(seed=0)
+
+
+def test_step_before_reset_is_refused(lockstep: Server) -> None:
+    with RemoteArm(lockstep.address, timeout_s=10) as remote, pytest.raises(RemoteError, match="RESET first"):
+        remote.step(remote.p_min)
+
+
+# --------------------------------------------------------------------------- dead server, addresses
+
+
+def test_unreachable_server_raises_connection_error_within_the_timeout() -> None:
+    start = time.monotonic()
+    with pytest.raises(ConnectionError, match="no reply"):
+        RemoteArm(f"tcp://127.0.0.1:{free_port()}", timeout_s=0.3)
+    assert time.monotonic() - start < 2.0
+
+
+def test_killed_server_makes_step_raise_connection_error_within_the_timeout(tmp_path: Path) -> None:
+    with serving(tmp_path, "--mode", "lockstep") as server:
+        remote = RemoteArm(server.address, timeout_s=0.5)
+        try:
+            remote.reset(seed=0)
+            remote.step(remote.p_min)
+            server.process.send_signal(signal.SIGKILL)
+            server.process.wait(timeout=10)
+            start = time.monotonic()
+            with pytest.raises(ConnectionError, match=r"within 0\.5 s"):
+                remote.step(remote.p_min)
+            assert time.monotonic() - start < 1.5
+        finally:
+            remote.close()
+
+
+def test_only_loopback_addresses_bind_unless_allowed() -> None:
+    for ok in ("tcp://127.0.0.1:5555", "tcp://localhost:1", "tcp://[::1]:80", "ipc:///tmp/arm"):
+        check_address(ok, allow_remote=False)
+    with pytest.raises(ValueError, match="--allow-remote"):
+        ServerConfig(address="tcp://0.0.0.0:5555")
+    ServerConfig(address="tcp://0.0.0.0:5555", allow_remote=True)
+    with pytest.raises(ValueError, match="port"):
+        check_address("tcp://127.0.0.1:0", allow_remote=False)
+    with pytest.raises(ValueError, match="tcp://HOST:PORT"):
+        check_address("udp://127.0.0.1:5", allow_remote=False)
+
+
+# --------------------------------------------------------------------------- safety: joint limit, signals
+
+
+def test_a_joint_inside_the_limit_margin_is_vented(tmp_path: Path) -> None:
+    with serving(tmp_path, "--mode", "lockstep", "--limit-margin-deg", "83") as server:
+        with RemoteArm(server.address, timeout_s=10) as remote:
+            remote.reset(seed=0)
+            push = remote.p_min.copy()
+            push[0] = remote.p_max[0]  # DoF1's agonist at full pressure
+            with pytest.raises(RemoteError, match=r"DoF1 .* within 83\.0 deg of its hard limit"):
+                for _ in range(300):
+                    remote.step(push)
+            with pytest.raises(RemoteError, match="send RESET"):
+                remote.step(push)
+            assert remote.reset(seed=0).t == 0.0
+        path = server.wait_for_logs(2)[0]
+    frame, _ = load(path)
+    vent = frame.index[frame["fault"] == "joint_limit"]
+    assert len(vent) == 1 and frame["vented"][vent[0]]
+    assert np.allclose(frame.loc[vent[0], [c for c in frame if c.startswith("p_des_")]], remote.p_min)
+    assert np.rad2deg(frame["q_DoF1"][vent[0] - 1]) > 2.0
+
+
+@pytest.mark.parametrize(("signum", "mode"), [(signal.SIGTERM, "realtime"), (signal.SIGINT, "lockstep")])
+def test_a_signal_vents_writes_the_log_and_exits_zero(tmp_path: Path, signum: int, mode: str) -> None:
+    with serving(tmp_path, "--mode", mode, "--watchdog-s", "10") as server:
+        remote = RemoteArm(server.address, timeout_s=10)
+        remote.reset(seed=0)
+        for _ in range(5):
+            remote.step(remote.p_max)
+        server.process.send_signal(signum)
+        out, err = server.process.communicate(timeout=30)
+        assert server.process.returncode == 0, err
+        assert json.loads(out)["stopped_by"] == signal.Signals(signum).name
+        (path,) = server.logs()
+    frame, metadata = load(path)
+    assert metadata["ended"] == "shutdown" and metadata["mode"] == mode
+    assert len(frame) == 7 and frame["fault"].iloc[-1] == "shutdown" and frame["vented"].iloc[-1]
+    assert not frame["vented"].iloc[:-1].any()
+
+
+# --------------------------------------------------------------------------- realtime watchdog
+
+CLIENT = """
+import sys, time
+from pamarm.control.controller import PIDFF
+from pamarm.control.params import load_control_config
+from pamarm.control.rollout import SafetyMonitor, rollout
+from pamarm.robot.remote import RemoteArm
+
+address, behaviour = sys.argv[1], sys.argv[2]
+
+class Announce(SafetyMonitor):
+    def check(self, obs, q_des):
+        self.ticks = getattr(self, "ticks", 0) + 1
+        if self.ticks == 120:
+            print("mid-motion", flush=True)
+            if behaviour == "sleep":
+                time.sleep(600)
+        return super().check(obs, q_des)
+
+control = load_control_config()
+arm = RemoteArm(address, timeout_s=30)
+arm.reset(seed=2)
+rollout(arm, PIDFF(control.manual.array(), arm.dt), control.hitting.reference(arm.dt), monitor=Announce())
+"""
+
+
+@pytest.fixture(scope="module")
+def realtime(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    args = ("--mode", "realtime", "--watchdog-s", str(WATCHDOG_S), "--lease-s", "0.5")
+    with serving(tmp_path_factory.mktemp("realtime"), *args) as server:
+        yield server
+
+
+@pytest.mark.parametrize("behaviour", ["kill", "sleep"])
+def test_a_client_that_dies_or_stops_sending_is_vented_by_the_watchdog(
+    realtime: Server, behaviour: str
+) -> None:
+    before = len(realtime.logs())
+    client = subprocess.Popen(
+        [sys.executable, "-c", CLIENT, realtime.address, behaviour],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        line = client.stdout.readline()  # blocks until mid-motion (or the client's end)
+        assert line.strip() == "mid-motion", client.communicate(timeout=30)
+        if behaviour == "kill":
+            client.send_signal(signal.SIGKILL)
+        path = realtime.wait_for_logs(before + 2)[-1]  # the pre-seeding reset, then the rollout
+    finally:
+        client.kill()
+        client.communicate(timeout=30)
+    frame, metadata = load(path)
+    assert metadata["mode"] == "realtime" and metadata["ended"] == "released"
+    commanded = frame.index[frame["p_req_DoF1_agonist"].notna()]
+    last = commanded[-1]
+    assert last >= 100  # the client ran mid-motion before it went quiet
+    vent = frame.index[frame["fault"] == "watchdog"]
+    assert len(vent) == 1
+    dt = metadata["dt"]
+    periods = round(WATCHDOG_S / dt)
+    assert vent[0] == last + periods  # held for the watchdog's periods, vented at its deadline
+    assert frame["t"][vent[0]] - frame["t"][last] == pytest.approx(periods * dt)
+    assert frame["t_wall"][vent[0]] - frame["t_wall"][last] < WATCHDOG_S + dt + 0.05  # loaded machine
+    assert frame["vented"][vent[0] :].all() and not frame["vented"][: vent[0]].any()
+    p_des = frame[[c for c in frame if c.startswith("p_des_")]].to_numpy()
+    assert (p_des[vent[0] :] == np.array(metadata["arm_config"]["pneumatics"]["p_min"])).all()
+
+
+def test_realtime_step_after_the_watchdog_reports_the_fault(realtime: Server) -> None:
+    with RemoteArm(realtime.address, timeout_s=10) as remote:
+        remote.reset(seed=0)
+        remote.step(remote.p_min)
+        time.sleep(WATCHDOG_S + 0.05)
+        with pytest.raises(RemoteError, match="watchdog"):
+            remote.step(remote.p_min)
+        remote.reset(seed=0)
+        start = time.perf_counter()
+        for _ in range(5):
+            remote.step(remote.p_min)
+        assert time.perf_counter() - start > 4 * remote.dt  # the server's clock paces the steps

@@ -33,7 +33,7 @@ def test_quick_server_benchmark_prints_its_figures() -> None:
         timeout=300,
     )
     result = json.loads(out.stdout.strip().splitlines()[-1])
-    assert KEYS <= set(result)
+    assert set(result) >= KEYS
     assert all(math.isfinite(result[k]) and result[k] > 0 for k in KEYS - {"jitter_p99_ms"})
     assert result["rtt_p50_ms"] > result["raw_rtt_p50_ms"]
     assert result["rtt_overhead"] == pytest.approx(

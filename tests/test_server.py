@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
+import pickle
 import signal
 import socket
 import subprocess
@@ -26,7 +28,7 @@ from pamarm.robot import protocol as wire  # noqa: E402
 from pamarm.robot.arm_config import load_arm_config  # noqa: E402
 from pamarm.robot.backend import build_simulated_arm  # noqa: E402
 from pamarm.robot.log import load  # noqa: E402
-from pamarm.robot.remote import RemoteArm, RemoteError  # noqa: E402
+from pamarm.robot.remote import RemoteArm, RemoteError, connect  # noqa: E402
 from pamarm.robot.server import ServerConfig, check_address  # noqa: E402
 
 STARTUP_S = 90.0
@@ -138,18 +140,24 @@ def test_tuning_through_remote_arm_gives_the_in_process_result(lockstep: Server)
 
     arm_config = load_arm_config()
     problem = make_problem(load_control_config(), arm_config, iterations=1, seed=3)
-    with RemoteArm(lockstep.address, timeout_s=10) as remote:
+    shared = functools.partial(connect, lockstep.address, 10.0)  # picklable; one connection per process
 
-        def remote_factory(seed: int) -> RemoteArm:
-            remote.reset(seed=seed)
-            return remote
+    def remote_factory(seed: int) -> RemoteArm:
+        remote = shared()
+        remote.reset(seed=seed)
+        return remote
 
+    try:
         through_server = tune(remote_factory, problem)
+        assert shared() is shared()
+    finally:
+        shared().close()
     in_process = tune(sim_factory(arm_config), problem)
     assert len(through_server.trials) == len(in_process.trials) == 4
     for a, b in zip(through_server.trials, in_process.trials, strict=True):
         assert a.same_outcome(b)
     assert np.array_equal(through_server.theta_opt, in_process.theta_opt)
+    assert pickle.loads(pickle.dumps(shared)).args == shared.args
 
 
 # --------------------------------------------------------------------------- bad requests, refusals

@@ -49,57 +49,71 @@ def require(module: str) -> Any:
         raise ImportError(f"{module} is needed here: pip install 'pamarm[server]' ({err})") from err
 
 
+_SLICES = {
+    "p_req": N_MUSCLES,
+    "p_des": N_MUSCLES,
+    "p": N_MUSCLES,
+    "q": N_DOF,
+    "dq": N_DOF,
+    "clipped": N_MUSCLES,
+}
+_ROW = 2 + sum(_SLICES.values()) + 1  # t, t_wall, the arrays above, vented
+
+
 class EpisodeLog:
-    """Rows of one episode, kept in memory and written as Parquet by :meth:`write`.
+    """Rows of one episode, packed into a growing float64 table, written as Parquet by :meth:`write`.
 
     Args:
         metadata: JSON-able metadata stored with the file.
+        capacity: initial number of rows (the table doubles when full).
     """
 
-    def __init__(self, metadata: dict[str, Any]) -> None:
+    def __init__(self, metadata: dict[str, Any], capacity: int = 1024) -> None:
         self.metadata = dict(metadata)
         self._start = time.perf_counter()
-        self._rows: list[tuple[float, float, np.ndarray, Observation, bool, str]] = []
+        self._table = np.empty((capacity, _ROW))
+        self._faults: list[str] = []
 
     def __len__(self) -> int:
-        return len(self._rows)
+        return len(self._faults)
 
     def record(
         self, wall: float, p_req: np.ndarray | None, obs: Observation, vented: bool, fault: str
     ) -> None:
         """One control period: wall time (``time.perf_counter``, s), the request (or None), the result."""
-        req = np.full(N_MUSCLES, np.nan) if p_req is None else np.array(p_req, dtype=float)
-        self._rows.append((obs.t, wall - self._start, req, obs, vented, fault))
+        n = len(self._faults)
+        if n == self._table.shape[0]:
+            self._table = np.concatenate([self._table, np.empty_like(self._table)])
+        row = self._table[n]
+        row[0], row[1], row[-1] = obs.t, wall - self._start, vented
+        k = 2
+        for name, size in _SLICES.items():
+            value = p_req if name == "p_req" else getattr(obs, name)
+            row[k : k + size] = np.nan if value is None else value
+            k += size
+        self._faults.append(fault)
 
     def write(self, path: Path, ended: str) -> Path:
         """Write the episode to ``path`` (a temporary file renamed into place); ``ended``: why it ended."""
         pa = require("pyarrow")
         pq = require("pyarrow.parquet")
-        rows = self._rows
-        columns: dict[str, Any] = {
-            "t": np.array([r[0] for r in rows], dtype=float),
-            "t_wall": np.array([r[1] for r in rows], dtype=float),
-        }
-        stacks = {
-            "p_req": np.array([r[2] for r in rows]).reshape(-1, N_MUSCLES),
-            "p_des": np.array([r[3].p_des for r in rows]).reshape(-1, N_MUSCLES),
-            "p": np.array([r[3].p for r in rows]).reshape(-1, N_MUSCLES),
-            "q": np.array([r[3].q for r in rows]).reshape(-1, N_DOF),
-            "dq": np.array([r[3].dq for r in rows]).reshape(-1, N_DOF),
-            "clipped": np.array([r[3].clipped for r in rows], dtype=bool).reshape(-1, N_MUSCLES),
-        }
-        for name, values in stacks.items():
-            labels = DOFS if values.shape[1] == N_DOF else MUSCLES
+        table = self._table[: len(self._faults)]
+        columns: dict[str, Any] = {"t": table[:, 0], "t_wall": table[:, 1]}
+        k = 2
+        for name, size in _SLICES.items():
+            labels = DOFS if size == N_DOF else MUSCLES
             for j, label in enumerate(labels):
-                columns[f"{name}_{label}"] = values[:, j]
-        columns["vented"] = np.array([r[4] for r in rows], dtype=bool)
-        columns["fault"] = pa.array([r[5] for r in rows], type=pa.string())
-        table = pa.table(columns)
-        meta = {**self.metadata, "ended": ended, "periods": len(rows)}
-        table = table.replace_schema_metadata({METADATA_KEY: json.dumps(meta).encode("utf-8")})
+                values = table[:, k + j]
+                columns[f"{name}_{label}"] = values.astype(bool) if name == "clipped" else values
+            k += size
+        columns["vented"] = table[:, -1].astype(bool)
+        columns["fault"] = pa.array(self._faults, type=pa.string())
+        arrow = pa.table(columns)
+        meta = {**self.metadata, "ended": ended, "periods": len(self._faults)}
+        arrow = arrow.replace_schema_metadata({METADATA_KEY: json.dumps(meta).encode("utf-8")})
         path = Path(path)
         tmp = path.with_name(path.name + ".tmp")
-        pq.write_table(table, tmp)
+        pq.write_table(arrow, tmp)
         tmp.replace(path)
         return path
 

@@ -11,6 +11,7 @@ was vented by the watchdog, a joint limit or the backend) or a protocol mismatch
 
 from __future__ import annotations
 
+import os
 import time
 from typing import Any
 
@@ -22,6 +23,7 @@ from pamarm.robot.log import require
 from pamarm.robot.protocol import ErrorCode, Kind
 
 MAX_SEED = 2**63 - 1
+_CONNECTIONS: dict[tuple[int, str], RemoteArm] = {}
 
 
 class RemoteError(RuntimeError):
@@ -101,6 +103,11 @@ class RemoteArm:
         """Safe state: every muscle commanded to its minimum pressure for one period."""
         return wire.decode_observation(self._request(wire.header(Kind.VENT, self._next_seq()), Kind.OBS))
 
+    @property
+    def closed(self) -> bool:
+        """True once :meth:`close` ran (or the first request failed)."""
+        return self._socket.closed
+
     def close(self) -> None:
         """Release the arm (the server vents it in realtime mode) and close the connection."""
         if self._socket.closed:
@@ -163,3 +170,17 @@ class RemoteArm:
             f"no reply from the robot server at {self.address} within {self.timeout_s} s "
             "(is `pamarm serve` running there?)"
         )
+
+
+def connect(address: str, timeout_s: float = 1.0) -> RemoteArm:
+    """This process's one open :class:`RemoteArm` to ``address`` (opened on first use).
+
+    ``functools.partial(connect, address)`` is a picklable robot factory: every call in a
+    process returns the same connection, so a tuner calling it per trial keeps holding the
+    arm instead of being refused by its own previous connection.
+    """
+    key = (os.getpid(), address)
+    arm = _CONNECTIONS.get(key)
+    if arm is None or arm.closed:
+        arm = _CONNECTIONS[key] = RemoteArm(address, timeout_s=timeout_s)
+    return arm

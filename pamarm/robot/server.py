@@ -443,7 +443,6 @@ class RobotServer:
 
     def _backend_failed(self, seq: int, what: str, err: Exception) -> bytes:
         message = f"backend {self.backend.name!r} failed during {what}: {type(err).__name__}: {err}"
-        log.error("%s", message)
         self._latch("backend", message)
         if self.config.mode == "lockstep" and self.episode is not None:
             self._vent_now("backend", message)

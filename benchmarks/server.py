@@ -8,12 +8,14 @@ Every figure comes from the same run, over loopback TCP (127.0.0.1):
 * ``rtt_p50_ms``, ``rtt_p99_ms``: ``RemoteArm.step`` against ``pamarm serve --mode lockstep``
   (target p99 <= 1 ms);
 * ``rtt_overhead`` = ``rtt_p50_ms / (raw_rtt_p50_ms + inprocess_step_ms)`` (target <= 1.5);
-* ``jitter_p99_ms``: realtime mode, p99 of ``|period - dt|`` over the episode log's wall-clock
-  times of the commanded periods (target <= 1 ms on an idle machine);
+* ``jitter_p99_ms``: realtime mode, p99 of ``|period - dt|`` over the wall-clock times of the
+  server's ticks in the episode log (target <= 1 ms on an idle machine);
 * ``lockstep_episodes_per_s``, ``inprocess_episodes_per_s``: hitting-motion rollouts under
   ``θ_man`` through the server and in process; ``lockstep_ratio`` their quotient (target >= 0.3).
 
-``load_average_1min`` says how busy the machine was. ``--quick`` runs few samples (for tests).
+``load_average_1min`` says how busy the machine was; ``--rt-priority N`` adds
+``jitter_p99_ms_rt_priority``, the same measurement with the server under ``SCHED_FIFO``
+(``pamarm serve --rt-priority N``). ``--quick`` runs few samples (for tests).
 """
 
 from __future__ import annotations
@@ -132,10 +134,13 @@ def episodes_per_s(robot, n: int) -> float:
     return n / (time.perf_counter() - start)
 
 
-def jitter_ms(periods: int) -> np.ndarray:
-    """``|period - dt|`` of a realtime episode's commanded periods, from its log, ms."""
+def jitter_ms(periods: int, rt_priority: int | None) -> np.ndarray:
+    """``|period - dt|`` of the server's ticks in a realtime episode (from its log: every row after
+    the reset's, commanded or held), ms."""
+    priority = () if rt_priority is None else ("--rt-priority", str(rt_priority))
     with tempfile.TemporaryDirectory() as log_dir:
-        address, process = start_server("--mode", "realtime", "--log-dir", log_dir, "--watchdog-s", "1")
+        args = ("--mode", "realtime", "--log-dir", log_dir, "--watchdog-s", "1", *priority)
+        address, process = start_server(*args)
         try:
             with RemoteArm(address, timeout_s=10) as remote:
                 remote.reset(seed=0)
@@ -146,7 +151,7 @@ def jitter_ms(periods: int) -> np.ndarray:
             stop_server(process)
         (path,) = sorted(Path(log_dir).glob("*.parquet"))
         frame, metadata = load(path)
-    wall = frame["t_wall"].to_numpy()[frame["p_req_DoF1_agonist"].notna().to_numpy()]
+    wall = frame["t_wall"].to_numpy()[1:]
     return 1e3 * np.abs(np.diff(wall) - metadata["dt"])
 
 
@@ -154,6 +159,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--quick", action="store_true", help="few samples (for tests)")
+    parser.add_argument(
+        "--rt-priority",
+        type=int,
+        default=None,
+        help="SCHED_FIFO priority of the realtime server (default none)",
+    )
     args = parser.parse_args()
     n_steps, n_episodes, n_periods = (200, 1, 100) if args.quick else (3000, 5, 1000)
 
@@ -170,7 +181,8 @@ def main() -> None:
             lockstep_eps = episodes_per_s(remote, n_episodes)
     finally:
         stop_server(process)
-    jitter = jitter_ms(n_periods)
+    jitter = jitter_ms(n_periods, None)
+    jitter_rt = None if args.rt_priority is None else jitter_ms(n_periods, args.rt_priority)
 
     raw_p50, rtt_p50 = float(np.median(raw)), float(np.median(rtt))
     result = {
@@ -181,12 +193,14 @@ def main() -> None:
         "rtt_overhead": rtt_p50 / (raw_p50 + inprocess),
         "jitter_p99_ms": float(np.percentile(jitter, 99)),
         "jitter_max_ms": float(jitter.max()),
+        "jitter_p99_ms_rt_priority": None if jitter_rt is None else float(np.percentile(jitter_rt, 99)),
         "lockstep_episodes_per_s": lockstep_eps,
         "inprocess_episodes_per_s": inprocess_eps,
         "lockstep_ratio": lockstep_eps / inprocess_eps,
         "steps": n_steps,
         "episodes": n_episodes,
         "realtime_periods": n_periods,
+        "rt_priority": args.rt_priority,
         "load_average_1min": os.getloadavg()[0],
     }
     if args.json:

@@ -33,6 +33,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--allow-remote", action="store_true", help="allow binding a non-loopback address")
     parser.add_argument("--mode", choices=MODES, default="lockstep", help="lockstep (default) or realtime")
     parser.add_argument("--log-dir", type=Path, default=None, help="folder for one Parquet log per episode")
+    parser.add_argument(
+        "--rt-priority",
+        type=int,
+        default=None,
+        help="realtime: SCHED_FIFO priority 1..99 (needs CAP_SYS_NICE; default: normal scheduling)",
+    )
     defaults = ServerConfig()
     parser.add_argument(
         "--watchdog-s",
@@ -63,6 +69,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         lease_s=args.lease_s,
         log_dir=args.log_dir,
         allow_remote=args.allow_remote,
+        rt_priority=args.rt_priority,
     )
     if args.seed < 0:
         raise ValueError(f"--seed must be an integer >= 0, got {args.seed}")

@@ -27,9 +27,11 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
+import gc
 import ipaddress
 import logging
 import math
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -67,6 +69,8 @@ class ServerConfig:
         spin_s: realtime: the last part of each period waited by spinning instead of sleeping, s.
         log_dir: folder for the episode logs; None writes none.
         allow_remote: allow binding a non-loopback address.
+        rt_priority: realtime: run the serving process under ``SCHED_FIFO`` at this priority
+            (1..99; needs ``CAP_SYS_NICE``); None keeps the normal scheduler.
     """
 
     address: str = DEFAULT_ADDRESS
@@ -77,10 +81,15 @@ class ServerConfig:
     spin_s: float = 0.001
     log_dir: Path | None = None
     allow_remote: bool = False
+    rt_priority: int | None = None
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
+        if self.rt_priority is not None and not (
+            isinstance(self.rt_priority, int) and 1 <= self.rt_priority <= 99
+        ):
+            raise ValueError(f"rt_priority must be an integer in [1, 99] or None, got {self.rt_priority!r}")
         for name, lo in (("limit_margin_deg", 0.0), ("spin_s", 0.0)):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= lo):
@@ -202,6 +211,16 @@ class RobotServer:
                 self._drain()
 
     def _serve_realtime(self) -> None:
+        if self.config.rt_priority is not None:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.config.rt_priority))
+            except (OSError, AttributeError) as err:
+                raise OSError(
+                    f"cannot run under SCHED_FIFO priority {self.config.rt_priority} (needs Linux and "
+                    f"CAP_SYS_NICE): {err}"
+                ) from err
+        gc.collect()
+        gc.freeze()  # what exists now is never scanned again: shorter collections inside the loop
         self._next_tick = time.perf_counter() + self.dt
         while not self._stop:
             self._receive_until(self._next_tick)

@@ -268,6 +268,20 @@ def test_killed_server_makes_step_raise_connection_error_within_the_timeout(tmp_
             remote.close()
 
 
+def test_an_address_in_use_is_refused_naming_it(lockstep: Server) -> None:
+    from pamarm.robot.backend import SimBackend
+    from pamarm.robot.server import RobotServer
+
+    with pytest.raises(ValueError, match="cannot bind the robot server there"):
+        RobotServer(SimBackend(), ServerConfig(address=lockstep.address))
+
+
+def test_server_settings_are_checked() -> None:
+    for bad in ({"mode": "bursting"}, {"lease_s": 0.0}, {"watchdog_s": float("nan")}, {"rt_priority": 0}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            ServerConfig(**bad)
+
+
 def test_only_loopback_addresses_bind_unless_allowed() -> None:
     for ok in ("tcp://127.0.0.1:5555", "tcp://localhost:1", "tcp://[::1]:80", "ipc:///tmp/arm"):
         check_address(ok, allow_remote=False)

@@ -178,7 +178,10 @@ class RobotServer:
         except zmq.ZMQError as err:
             self._socket.close()
             self._context.term()
-            raise OSError(f"cannot bind the robot server to {config.address!r}: {err}") from err
+            raise ValueError(
+                f"address {config.address!r}: cannot bind the robot server there ({err}; "
+                "is another one running?)"
+            ) from err
 
     def stop(self) -> None:
         """Ask the serve loop to vent, write the open log and return (safe from a signal handler)."""

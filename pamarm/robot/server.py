@@ -52,7 +52,9 @@ MODES = ("lockstep", "realtime")
 DEFAULT_ADDRESS = "tcp://127.0.0.1:5555"
 LOOPBACK_NAMES = ("localhost",)
 IDLE_POLL_MS = 20
-"""Lockstep: how often the loop wakes without traffic to check leases and stop requests, ms."""
+"""Lockstep: how often the loop wakes without traffic to check for a stop request, ms."""
+DRAIN_MAX = 64
+"""Most requests handled in one go, so a flood of messages cannot hold up a realtime tick."""
 
 
 @dataclass(frozen=True)
@@ -253,7 +255,7 @@ class RobotServer:
 
     def _drain(self) -> None:
         zmq = self._zmq
-        while True:
+        for _ in range(DRAIN_MAX):
             try:
                 parts = self._socket.recv_multipart(zmq.NOBLOCK)
             except zmq.Again:

@@ -58,6 +58,12 @@ _SLICES = {
     "clipped": N_MUSCLES,
 }
 _ROW = 2 + sum(_SLICES.values()) + 1  # t, t_wall, the arrays above, vented
+_COLUMNS = {
+    name: slice(start, start + size)
+    for name, size, start in zip(
+        _SLICES, _SLICES.values(), np.cumsum([2, *_SLICES.values()])[:-1].tolist(), strict=True
+    )
+}
 
 
 class EpisodeLog:
@@ -84,13 +90,11 @@ class EpisodeLog:
         n = len(self._faults)
         if n == self._table.shape[0]:
             self._table = np.concatenate([self._table, np.empty_like(self._table)])
-        row = self._table[n]
+        row, c = self._table[n], _COLUMNS
         row[0], row[1], row[-1] = obs.t, wall - self._start, vented
-        k = 2
-        for name, size in _SLICES.items():
-            value = p_req if name == "p_req" else getattr(obs, name)
-            row[k : k + size] = np.nan if value is None else value
-            k += size
+        row[c["p_req"]] = np.nan if p_req is None else p_req
+        row[c["p_des"]], row[c["p"]], row[c["q"]] = obs.p_des, obs.p, obs.q
+        row[c["dq"]], row[c["clipped"]] = obs.dq, obs.clipped
         self._faults.append(fault)
 
     def write(self, path: Path, ended: str) -> Path:
@@ -99,13 +103,10 @@ class EpisodeLog:
         pq = require("pyarrow.parquet")
         table = self._table[: len(self._faults)]
         columns: dict[str, Any] = {"t": table[:, 0], "t_wall": table[:, 1]}
-        k = 2
-        for name, size in _SLICES.items():
-            labels = DOFS if size == N_DOF else MUSCLES
-            for j, label in enumerate(labels):
-                values = table[:, k + j]
+        for name, where in _COLUMNS.items():
+            labels = DOFS if _SLICES[name] == N_DOF else MUSCLES
+            for label, values in zip(labels, table[:, where].T, strict=True):
                 columns[f"{name}_{label}"] = values.astype(bool) if name == "clipped" else values
-            k += size
         columns["vented"] = table[:, -1].astype(bool)
         columns["fault"] = pa.array(self._faults, type=pa.string())
         arrow = pa.table(columns)

@@ -153,7 +153,9 @@ class RobotServer:
         self.watchdog_s = self.dt if config.watchdog_s is None else float(config.watchdog_s)
         self._watchdog_periods = max(1, round(self.watchdog_s / self.dt))
         margin = math.radians(config.limit_margin_deg)
-        self._q_lo, self._q_hi = backend.q_min + margin, backend.q_max - margin
+        self._q_bounds = list(
+            zip((backend.q_min + margin).tolist(), (backend.q_max - margin).tolist(), strict=True)
+        )
         self._vent_obs_clipped = np.zeros(backend.p_min.shape, dtype=bool)
         self._code_version = code_version()
         self._started = datetime.datetime.now(datetime.UTC).strftime("%Y%m%dT%H%M%S")
@@ -393,11 +395,11 @@ class RobotServer:
 
     def _near_limit(self, obs: Observation) -> str:
         """Why ``obs`` is inside the joint-limit margin, or ``""``."""
-        q = np.asarray(obs.q)
-        near = np.flatnonzero((q > self._q_hi) | (q < self._q_lo))
-        if not near.size:
+        q = np.asarray(obs.q).tolist()  # four Python comparisons beat four numpy calls per period
+        near = [i for i, (x, (lo, hi)) in enumerate(zip(q, self._q_bounds, strict=True)) if not lo <= x <= hi]
+        if not near:
             return ""
-        i = int(near[0])
+        i = near[0]
         lo, hi = math.degrees(self.backend.q_min[i]), math.degrees(self.backend.q_max[i])
         return (
             f"t={obs.t:.3f} s: DoF{i + 1} at {math.degrees(q[i]):.2f} deg is within "

@@ -21,11 +21,12 @@ import pytest
 zmq = pytest.importorskip("zmq")
 pytest.importorskip("pyarrow")
 
+from pamarm.config import from_dict  # noqa: E402
 from pamarm.control.controller import PIDFF  # noqa: E402
 from pamarm.control.params import load_control_config  # noqa: E402
 from pamarm.control.rollout import rollout  # noqa: E402
 from pamarm.robot import protocol as wire  # noqa: E402
-from pamarm.robot.arm_config import load_arm_config  # noqa: E402
+from pamarm.robot.arm_config import ArmConfig, load_arm_config  # noqa: E402
 from pamarm.robot.backend import build_simulated_arm  # noqa: E402
 from pamarm.robot.log import load  # noqa: E402
 from pamarm.robot.remote import RemoteArm, RemoteError, connect  # noqa: E402
@@ -113,6 +114,9 @@ def test_lockstep_hitting_motion_is_bit_identical_to_the_in_process_arm(lockstep
         for name in ("p_min", "p_max", "q_min", "q_max"):
             assert np.array_equal(getattr(remote, name), getattr(local, name)), name
         assert remote.dt == local.dt
+        description = remote.describe()
+        assert from_dict(ArmConfig, description["arm_config"]) == local.config
+        assert description["backend"] == "sim" and description["mode"] == "lockstep"
         a, b = hitting_rollout(remote), hitting_rollout(local)
     assert a.status == b.status and a.reason == b.reason
     assert a.t.shape[0] == load_control_config().hitting.reference(local.dt).t.shape[0]

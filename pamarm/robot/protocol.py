@@ -5,7 +5,7 @@ Every message is one ZeroMQ frame: a 16-byte little-endian header followed by a 
 Header (``<4sBBHQ``): magic ``b"PAMA"``, protocol version (u8), message type (u8), code (u16:
 request flags, or the error code of an ``ERROR`` reply), sequence number (u64; a reply repeats
 its request's). Payloads are little-endian float64 arrays, except ``RESET``'s leading int64
-seed and ``ERROR``'s UTF-8 text. Nothing is pickled.
+seed and the UTF-8 text of ``TEXT`` and ``ERROR``. Nothing is pickled.
 
 Requests and their replies:
 
@@ -19,6 +19,8 @@ RESET      int64 seed, then q0 (4) if flag HAS_Q0;   OBS
 STEP       p_des (8), bar                            OBS
 VENT       none                                      OBS
 BYE        none                                      INFO (the arm is released)
+DESCRIBE   none                                      TEXT: UTF-8 JSON of the backend's
+                                                     description and the server's mode
 =========  ========================================  =====================================
 
 ``OBS`` carries ``t, q (4), dq (4), p (8), p_des (8), clipped (8, 0.0 or 1.0)`` — 33 float64.
@@ -54,8 +56,10 @@ class Kind(IntEnum):
     STEP = 3
     VENT = 4
     BYE = 5
+    DESCRIBE = 6
     INFO = 16
     OBS = 17
+    TEXT = 18
     ERROR = 32
 
 
@@ -195,6 +199,11 @@ def decode_observation(payload: memoryview) -> Observation:
         p_des=v[1 + 2 * d + m : 1 + 2 * d + 2 * m],
         clipped=v[1 + 2 * d + 2 * m :] != 0.0,
     )
+
+
+def encode_text(seq: int, text: str) -> bytes:
+    """A ``TEXT`` reply (UTF-8)."""
+    return header(Kind.TEXT, seq) + text.encode("utf-8")
 
 
 def encode_error(seq: int, code: ErrorCode, message: str) -> bytes:

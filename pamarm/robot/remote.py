@@ -11,6 +11,7 @@ was vented by the watchdog, a joint limit or the backend) or a protocol mismatch
 
 from __future__ import annotations
 
+import json
 import os
 import time
 from typing import Any
@@ -107,6 +108,12 @@ class RemoteArm:
     def closed(self) -> bool:
         """True once :meth:`close` ran (or the first request failed)."""
         return self._socket.closed
+
+    def describe(self) -> dict[str, Any]:
+        """The server's backend description: ``backend``, ``arm_config`` (a dict; ``ArmConfig``
+        through :func:`pamarm.config.from_dict`), ``arm_config_hash``, ``mode``, ``dt``, ..."""
+        payload = self._request(wire.header(Kind.DESCRIBE, self._next_seq()), Kind.TEXT)
+        return json.loads(bytes(payload).decode("utf-8"))
 
     def close(self) -> None:
         """Release the arm (the server vents it in realtime mode) and close the connection."""

@@ -29,6 +29,7 @@ import dataclasses
 import datetime
 import gc
 import ipaddress
+import json
 import logging
 import math
 import os
@@ -276,7 +277,7 @@ class RobotServer:
             )
         try:
             kind, code, seq, payload = wire.parse(parts[1])
-            if kind not in (Kind.HELLO, Kind.RESET, Kind.STEP, Kind.VENT, Kind.BYE):
+            if kind not in (Kind.HELLO, Kind.RESET, Kind.STEP, Kind.VENT, Kind.BYE, Kind.DESCRIBE):
                 raise ProtocolError(ErrorCode.MALFORMED, f"{kind.name} is a reply, not a request")
             busy = self._busy(identity)
             if busy:
@@ -288,6 +289,9 @@ class RobotServer:
             self._last_seen = time.perf_counter()
             if kind == Kind.HELLO:
                 return self._info(seq)
+            if kind == Kind.DESCRIBE:
+                description = {**self.backend.describe(), "mode": self.config.mode, "dt": self.dt}
+                return wire.encode_text(seq, json.dumps(description))
             if kind == Kind.BYE:
                 self._release("released")
                 return self._info(seq)

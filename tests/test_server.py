@@ -280,6 +280,17 @@ def test_an_address_in_use_is_refused_naming_it(lockstep: Server) -> None:
         RobotServer(SimBackend(), ServerConfig(address=lockstep.address))
 
 
+def test_the_default_watchdog_is_one_control_period() -> None:
+    from pamarm.robot.backend import SimBackend
+    from pamarm.robot.server import RobotServer
+
+    address = f"tcp://127.0.0.1:{free_port()}"
+    server = RobotServer(SimBackend(), ServerConfig(address=address, mode="realtime"))
+    assert server.watchdog_s == server.dt == 0.01
+    server.stop()
+    assert server.serve() == {"episodes": 0, "logs": [], "mode": "realtime", "address": address}
+
+
 def test_server_settings_are_checked() -> None:
     for bad in ({"mode": "bursting"}, {"lease_s": 0.0}, {"watchdog_s": float("nan")}, {"rt_priority": 0}):
         with pytest.raises(ValueError, match=next(iter(bad))):

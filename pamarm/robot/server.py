@@ -520,7 +520,7 @@ class RobotServer:
     def _record(
         self, p_req: np.ndarray | None, obs: Observation, vented: bool, fault: str, wall: float | None = None
     ) -> None:
-        if self.episode is not None:
+        if self.episode is not None and self.config.log_dir is not None:
             self.episode.record(time.perf_counter() if wall is None else wall, p_req, obs, vented, fault)
 
     def _close_episode(self, ended: str) -> None:

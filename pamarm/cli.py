@@ -37,6 +37,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "reproduce": ("pamarm.report", "every experiment of the paper into one report directory"),
     "render": ("pamarm.experiments.render", "video and fig:video stills of the hitting motion"),
     "view": ("pamarm.experiments.view", "MuJoCo's interactive viewer running the hitting motion"),
+    "serve": ("pamarm.experiments.serve", "serve the arm to other processes: lockstep or realtime"),
+    "log": ("pamarm.experiments.log", "summarize one episode log of pamarm serve"),
 }
 
 EXIT_RUNTIME, EXIT_USAGE, EXIT_INTERRUPTED = 1, 2, 130

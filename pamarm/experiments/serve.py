@@ -1,0 +1,89 @@
+"""``pamarm serve``: the arm behind a robot server (:mod:`pamarm.robot.server`).
+
+Serves the simulated arm (``--robot sim``, ``--arm-config``, ``--seed``) on ``--address``
+(loopback unless ``--allow-remote``), in ``--mode lockstep`` (one period per command) or
+``--mode realtime`` (the 10 ms period against the wall clock, with the watchdog), writing
+episode logs into ``--log-dir``. SIGINT/SIGTERM vent the arm, write the open log and end the
+command with exit status 0. Any command's ``--robot ADDRESS`` (or
+``pamarm.robot.remote.RemoteArm(ADDRESS)``) then drives this arm.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+from pathlib import Path
+from typing import Any
+
+from pamarm.experiments.common import add_number, add_robot_options, bounded_float, bounded_int
+from pamarm.robot.backend import SimBackend
+from pamarm.robot.server import DEFAULT_ADDRESS, MODES, RobotServer, ServerConfig
+
+BACKENDS = ("sim",)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--robot", choices=BACKENDS, default="sim", help="backend to serve (default sim)")
+    add_robot_options(parser, control=False, seed_help="initial seed of the sim's noise streams")
+    parser.add_argument(
+        "--address", default=DEFAULT_ADDRESS, help=f"ZeroMQ endpoint to bind (default {DEFAULT_ADDRESS})"
+    )
+    parser.add_argument("--allow-remote", action="store_true", help="allow binding a non-loopback address")
+    parser.add_argument("--mode", choices=MODES, default="lockstep", help="lockstep (default) or realtime")
+    parser.add_argument("--log-dir", type=Path, default=None, help="folder for one Parquet log per episode")
+    add_number(
+        parser,
+        "--rt-priority",
+        bounded_int(1, 99),
+        None,
+        "realtime: SCHED_FIFO priority (needs CAP_SYS_NICE; default: normal scheduling)",
+    )
+    defaults = ServerConfig()
+    add_number(
+        parser,
+        "--watchdog-s",
+        bounded_float(0.001, 10.0, "s"),
+        None,
+        "realtime: vent after this long without a valid command (default one control period)",
+    )
+    add_number(
+        parser,
+        "--limit-margin-deg",
+        bounded_float(0.0, 30.0, "deg"),
+        defaults.limit_margin_deg,
+        "vent when a joint is this close to its hard limit",
+    )
+    add_number(
+        parser,
+        "--lease-s",
+        bounded_float(0.01, 3600.0, "s"),
+        defaults.lease_s,
+        "a silent client loses the arm after this long",
+    )
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    config = ServerConfig(
+        address=args.address,
+        mode=args.mode,
+        watchdog_s=args.watchdog_s,
+        limit_margin_deg=args.limit_margin_deg,
+        lease_s=args.lease_s,
+        log_dir=args.log_dir,
+        allow_remote=args.allow_remote,
+        rt_priority=args.rt_priority,
+    )
+    server = RobotServer(SimBackend(args.arm_config, seed=args.seed), config)
+    stopped_by: list[str] = []
+
+    def stop(signum: int, _frame: object) -> None:
+        stopped_by.append(signal.Signals(signum).name)
+        server.stop()
+
+    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        result = server.serve()
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return {**result, "stopped_by": stopped_by[0] if stopped_by else None}

@@ -72,5 +72,7 @@ def test_missing_or_foreign_files_are_refused_clearly(
     pq.write_table(pa.table({"x": [1.0]}), tmp_path / "foreign.parquet")
     with pytest.raises(LogError, match="without pamarm episode metadata"):
         load(tmp_path / "foreign.parquet")
-    assert main(["log", str(tmp_path / "nope.parquet")]) == 2
+    assert (
+        main(["log", str(tmp_path / "nope.parquet")]) == 1
+    )  # a runtime error (pamarm.errors: ValueError, OSError)
     assert "does not exist" in capsys.readouterr().err

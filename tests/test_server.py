@@ -145,14 +145,8 @@ def test_tuning_through_remote_arm_gives_the_in_process_result(lockstep: Server)
     arm_config = load_arm_config()
     problem = make_problem(load_control_config(), arm_config, iterations=1, seed=3)
     shared = functools.partial(connect, lockstep.address, 10.0)  # picklable; one connection per process
-
-    def remote_factory(seed: int) -> RemoteArm:
-        remote = shared()
-        remote.reset(seed=seed)
-        return remote
-
     try:
-        through_server = tune(remote_factory, problem)
+        through_server = tune(shared, problem)
         assert shared() is shared()
     finally:
         shared().close()

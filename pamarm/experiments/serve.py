@@ -49,7 +49,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_number(
         parser,
         "--limit-margin-deg",
-        bounded_float(0.0, 30.0, "deg"),
+        bounded_float(0.0, 90.0, "deg"),
         defaults.limit_margin_deg,
         "vent when a joint is this close to its hard limit",
     )

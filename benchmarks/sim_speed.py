@@ -49,7 +49,8 @@ def time_bare(model: mujoco.MjModel, n_steps: int) -> float:
 
 def measure(repeats: int = 7, seed: int = 0) -> dict[str, float]:
     """Median episode and bare times over ``repeats`` interleaved runs, and their ratio."""
-    arm = SimulatedArm(seed=seed)
+    arm = SimulatedArm()
+    arm.reset(seed=seed)
     n_control = round(EPISODE_S / arm.dt)
     rng = np.random.default_rng(seed)
     commands = arm.p_min + rng.uniform(0, 1, (n_control, 8)) * (arm.p_max - arm.p_min)

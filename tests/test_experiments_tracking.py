@@ -97,17 +97,17 @@ def test_unstable_gains_on_the_hit_abort_vent_and_leave_the_joints_inside_their_
     assert trace.t.size < hit.t.size
     assert arm.vented_at == [pytest.approx(trace.t[-1] + arm.dt)]  # right after the last tick
 
-    p_abort = np.concatenate(arm.physics_log)[-arm.n_substeps - 1, 13:21]
+    p_abort = arm.physics_log().p[-arm.n_substeps - 1]
     for _ in range(round(1.0 / arm.dt)):
         arm.vent()
-    log = np.concatenate(arm.physics_log)
-    after = log[log[:, 0] > arm.vented_at[0], 13:21]
+    log = arm.physics_log()
+    after = log.after(arm.vented_at[0]).p
     assert np.all(after <= p_abort + 0.05)  # no muscle refills after the abort
     high = p_abort - arm.p_min > 0.2
     assert high.any()
     assert np.all((after[-1] - arm.p_min)[high] < 0.5 * (p_abort - arm.p_min)[high])
     assert np.all(after[-1] - arm.p_min < 0.25)
-    assert np.all(np.abs(log[:, 1:5]) < arm.q_max)
+    assert np.all(np.abs(log.q) < arm.q_max)
 
 
 def test_flipped_sign_with_the_default_monitor_is_a_bounded_instability():
@@ -115,6 +115,6 @@ def test_flipped_sign_with_the_default_monitor_is_a_bounded_instability():
     theta = flipped_sign(CONTROL.manual.array())
     trace = rollout(arm, PIDFF(theta, 0.01), CONTROL.hitting.reference(), adapted, CONTROL.safety.monitor())
     assert trace.status is Status.OK
-    q = np.concatenate(arm.physics_log)[:, 1:5]
+    q = arm.physics_log().q
     assert np.abs(q).max() > np.deg2rad(55.0)  # driven far out ...
     assert np.all(np.abs(q) < arm.q_max - np.deg2rad(5.0))  # ... but decelerated before the limit

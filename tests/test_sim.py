@@ -8,7 +8,7 @@ import pytest
 
 from pamarm.config import ConfigError, from_dict, load
 from pamarm.robot.arm_config import ArmConfig, NonIdealities, load_arm_config
-from pamarm.robot.interface import Observation, Robot
+from pamarm.robot.interface import Observation, RobotFault
 from pamarm.robot.kinematics import forward, tool_velocity
 from pamarm.robot.model import load_model
 from pamarm.robot.sim import SimulatedArm
@@ -38,28 +38,34 @@ def test_model_loads_and_steps() -> None:
     assert model.nq == 4 and np.all(np.isfinite(data.qpos))
 
 
-def test_default_arm_implements_the_robot_interface() -> None:
-    arm = SimulatedArm(seed=0)
-    assert isinstance(arm, Robot)
-    assert arm.dt == pytest.approx(0.01)
-    obs = arm.reset()
-    assert obs.q.shape == (4,) and obs.dq.shape == (4,) and obs.p.shape == (8,)
-    obs = arm.step(arm.p_min)
-    assert obs.t == pytest.approx(0.01)
-    np.testing.assert_allclose(arm.vent().p_des, arm.p_min)
-
-
 def test_default_config_file_equals_the_dataclass_defaults() -> None:
     assert load_arm_config() == ArmConfig()
 
 
+GOOD = np.full(8, 1.5)
+
+
 @pytest.mark.parametrize(
     ("p_des", "message"),
-    [(np.zeros(7), "shape"), (np.array([1.0] * 7 + [np.nan]), "non-finite entries at muscles \\[7\\]")],
+    [
+        (np.zeros(7), "shape"),
+        (np.array([1.0] * 7 + [np.nan]), "non-finite entries at muscles \\[7\\]"),
+        (np.array([1.0] * 7 + [np.inf]), "non-finite"),
+        (np.ones(8, dtype=bool), "dtype bool"),
+        ([True] + [1.5] * 7, "booleans"),
+        (GOOD + 0j, "dtype complex128"),
+        (["1.5"] * 8, "dtype <U3"),
+        (None, "dtype object"),
+    ],
 )
-def test_bad_commands_are_refused(p_des: np.ndarray, message: str) -> None:
+def test_bad_commands_are_refused_and_change_nothing(p_des: object, message: str) -> None:
+    arm = SimulatedArm()
+    arm.step(GOOD)
+    before = (arm.data.time, arm.q_true, arm.pressures)
     with pytest.raises(ValueError, match=message):
-        SimulatedArm().step(p_des)
+        arm.step(p_des)  # type: ignore[arg-type]
+    assert (arm.data.time, *arm.q_true, *arm.pressures) == (before[0], *before[1], *before[2])
+    assert arm.step([1, 1, 1, 1, 1, 1, 1, 1]).t == pytest.approx(2 * arm.dt)  # ints are pressures
 
 
 def test_out_of_range_pressures_are_clipped_and_reported() -> None:
@@ -71,22 +77,136 @@ def test_out_of_range_pressures_are_clipped_and_reported() -> None:
     assert obs.clipped.tolist() == [True, False, False, True, False, False, False, False]
 
 
-def test_same_seed_gives_bit_identical_observations() -> None:
-    a, b = SimulatedArm(seed=7), SimulatedArm(seed=7)
+def observations(arm: SimulatedArm, seq: list[np.ndarray], **reset: object) -> np.ndarray:
+    """(n, 16) encoder angles, velocities and measured pressures of one episode."""
+    arm.reset(**reset)  # type: ignore[arg-type]
+    return np.array([np.concatenate([o.q, o.dq, o.p]) for o in (arm.step(p) for p in seq)])
+
+
+def test_same_seed_gives_bit_identical_episodes_and_other_seeds_other_noise() -> None:
+    a, b = SimulatedArm(), SimulatedArm()
     seq = pressure_sequence(a)
-    for oa, ob in zip(run(a, seq), run(b, seq), strict=True):
-        assert np.array_equal(oa.q, ob.q) and np.array_equal(oa.p, ob.p) and np.array_equal(oa.dq, ob.dq)
-    other = run(SimulatedArm(seed=8), seq)
-    assert not np.array_equal(other[-1].p, run(a, seq)[-1].p)
+    np.testing.assert_array_equal(observations(a, seq, seed=7), observations(b, seq, seed=7))
+    assert not np.array_equal(observations(a, seq, seed=7), observations(b, seq, seed=8))
 
 
-def test_reset_with_seed_restarts_the_noise_stream() -> None:
-    arm = SimulatedArm(seed=1)
+def test_reset_without_seed_continues_the_noise_stream() -> None:
+    arm, fresh = SimulatedArm(), SimulatedArm()
     seq = pressure_sequence(arm, n=10)
-    first = run(arm, seq)
-    arm.reset(seed=1)
-    again = [arm.step(p) for p in seq]
-    assert all(np.array_equal(x.p, y.p) for x, y in zip(first, again, strict=True))
+    first = observations(arm, seq, seed=1)
+    second = observations(arm, seq)
+    assert not np.array_equal(first, second)  # the next episode sees new noise ...
+    fresh.reset(seed=1)
+    for p in seq:  # ... exactly the noise a continuous run would have drawn next
+        fresh.step(p)
+    np.testing.assert_array_equal(observations(fresh, seq), second)
+
+
+def test_a_never_seeded_arm_behaves_as_if_seeded_with_zero() -> None:
+    seq = pressure_sequence(SimulatedArm(), n=10)
+    np.testing.assert_array_equal(
+        observations(SimulatedArm(), seq), observations(SimulatedArm(), seq, seed=0)
+    )
+
+
+def test_reset_with_seed_makes_a_used_arm_equal_to_a_fresh_one() -> None:
+    used = SimulatedArm(log_physics=True)
+    for p in pressure_sequence(used, n=500, seed=9):  # more periods than one block of drawn noise
+        used.step(p)
+    used.reset(seed=4, q0=np.full(4, 0.5))
+    seq = pressure_sequence(used, n=30)
+    q0 = np.array([0.1, -0.2, 0.3, 0.0])
+    np.testing.assert_array_equal(
+        observations(used, seq, seed=5, q0=q0),
+        observations(SimulatedArm(log_physics=True), seq, seed=5, q0=q0),
+    )
+    assert used.physics_log().t.size == 30 * used.n_substeps  # the log restarted at the reset
+
+
+@pytest.mark.parametrize("seed", [-1, 1.5, "3", True, np.float64(2.0)])
+def test_a_bad_seed_is_refused_before_anything_changes(seed: object) -> None:
+    arm, fresh = SimulatedArm(), SimulatedArm()
+    seq = pressure_sequence(arm, n=5)
+    first = observations(arm, seq, seed=2)
+    with pytest.raises(ValueError, match="seed must be an int >= 0"):
+        arm.reset(seed=seed)  # type: ignore[arg-type]
+    observations(fresh, seq, seed=2)
+    np.testing.assert_array_equal(observations(arm, seq), observations(fresh, seq))  # stream untouched
+    assert first.shape == (5, 16)
+    arm.reset(seed=np.int64(3))  # numpy integers are seeds
+
+
+def test_an_episode_matches_the_values_recorded_before_the_kernel_was_compiled_per_period() -> None:
+    """Regression values recorded with the previous implementation (Python per-period work) before the
+    whole period moved into the compiled loop; the semantics did not change, so they must match."""
+    arm = SimulatedArm()
+    arm.reset(seed=5, q0=np.array([0.1, -0.2, 0.3, 0.05]))
+    rng = np.random.default_rng(11)
+    for _ in range(300):
+        obs = arm.step(arm.p_min + rng.uniform(0, 1, 8) * (arm.p_max - arm.p_min))
+    np.testing.assert_allclose(
+        obs.q,
+        [0.07095810606908146, -0.0, 0.005068436147791532, -0.012189379495928397],
+        rtol=1e-12,
+        atol=1e-15,
+    )
+    np.testing.assert_allclose(
+        obs.dq, [0.06335545184739388, 0.8869763258635182, 0.2534218073895766, -0.1354375499547599], rtol=1e-12
+    )
+    np.testing.assert_allclose(
+        obs.p,
+        [2.4159817491870728, 2.3336603821599784, 2.174247627564089, 2.3283357475568693]
+        + [2.04753628165387, 2.10261453938196, 1.9475269161515083, 1.972725264981116],
+        rtol=1e-12,
+    )
+
+
+def test_physics_log_has_named_arrays_at_the_physics_rate() -> None:
+    arm = SimulatedArm(log_physics=True)
+    for p in pressure_sequence(arm, n=5):
+        obs = arm.step(p)
+    log = arm.physics_log()
+    n = 5 * arm.n_substeps
+    assert (
+        log.t.shape == (n,)
+        and log.q.shape == log.dq.shape == log.ddq.shape == (n, 4)
+        and log.p.shape == (n, 8)
+    )
+    np.testing.assert_allclose(log.t, arm.model.opt.timestep * np.arange(1, n + 1), atol=1e-12)
+    np.testing.assert_array_equal(log.q[-1], arm.q_true)
+    np.testing.assert_allclose(log.p[-1], arm.pressures)
+    late = log.after(obs.t - arm.dt)
+    assert late.t.size == arm.n_substeps and np.all(late.t > obs.t - arm.dt)
+    arm.clear_physics_log()
+    assert arm.physics_log().t.size == 0
+    arm.log_physics = False
+    arm.step(GOOD)
+    assert arm.physics_log().t.size == 0
+
+
+def test_encoders_report_a_joint_at_its_stop_honestly_rounded() -> None:
+    """At rest at q_max the encoder reads the nearest count, which may lie up to half a count beyond
+    the stop: the reading is reported as a real encoder would give it, not clamped."""
+    arm = SimulatedArm()
+    res = np.radians(arm.config.sensors.encoder_resolution_deg)
+    obs = arm.reset(q0=arm.q_max)
+    np.testing.assert_allclose(obs.q, np.round(arm.q_max / res) * res, rtol=0, atol=1e-15)
+    assert np.all(np.abs(obs.q - arm.q_max) <= res / 2 + 1e-15)
+    assert np.any(obs.q > arm.q_max)  # 85 deg is not a whole number of counts of these encoders
+    obs = arm.reset(q0=arm.q_min)
+    assert np.all(np.abs(obs.q - arm.q_min) <= res / 2 + 1e-15)
+
+
+def test_a_diverging_simulation_raises_robot_fault_until_reset() -> None:
+    arm = SimulatedArm()
+    arm.step(GOOD)
+    arm.data.qvel[2] = 1e9  # as if the integration had blown up
+    with pytest.raises(RobotFault, match=r"simulation diverged at t=.*physics.timestep.*docs/calibration.md"):
+        arm.step(GOOD)
+    with pytest.raises(RobotFault, match="diverged"):
+        arm.vent()
+    obs = arm.reset()
+    assert np.all(np.isfinite(obs.q)) and np.all(np.isfinite(arm.step(GOOD).q))
 
 
 def test_ideal_sensors_report_the_true_state() -> None:

@@ -30,7 +30,7 @@ class ToyArm:
         self.vented = 0
         self.reset()
 
-    def reset(self, q0: np.ndarray | None = None) -> Observation:
+    def reset(self, seed: int | None = None, q0: np.ndarray | None = None) -> Observation:
         self.t = 0.0
         self.q = np.zeros(N_DOF) if q0 is None else np.array(q0, dtype=float)
         self.dq = np.zeros(N_DOF)
@@ -77,7 +77,7 @@ class ScriptedArm:
         self.steps = 0
         self.t = 0.0
 
-    def reset(self, q0: np.ndarray | None = None) -> Observation:
+    def reset(self, seed: int | None = None, q0: np.ndarray | None = None) -> Observation:
         self.t, self.steps = 0.0, 0
         return self._observe(self.p_min)
 

@@ -3,8 +3,13 @@
 Tuners that propose several parameter sets at a time (random search, CMA-ES populations)
 hand them to :class:`BatchRollout`, which runs one :func:`~pamarm.control.rollout.rollout`
 per parameter set on a robot per worker process. Each rollout is seeded
-(``robot.reset(seed=...)``), so the traces do not depend on how jobs are spread over the
-workers: ``workers=1`` (in-process) and ``workers=n`` give bit-identical results.
+(``rollout(..., seed=...)`` restarts the robot's noise streams), so the traces do not depend
+on how jobs are spread over the workers: ``workers=1`` (in-process) and ``workers=n`` give
+bit-identical results.
+
+Worker processes are started with ``spawn`` by default: a fresh interpreter that inherits no
+threads or locks of the parent (``fork`` after torch or numba started threads can deadlock),
+available on every platform. Everything handed to the workers must therefore be picklable.
 """
 
 from __future__ import annotations
@@ -40,9 +45,10 @@ class _Worker:
         self.monitor_factory = monitor_factory
 
     def run(self, theta: np.ndarray, seed: int) -> Trace:
-        self.robot.reset(seed=seed)  # type: ignore[call-arg]
         controller = PIDFF(theta, self.reference.dt)
-        return rollout(self.robot, controller, self.reference, self.cocontraction, self.monitor_factory())
+        return rollout(
+            self.robot, controller, self.reference, self.cocontraction, self.monitor_factory(), seed=seed
+        )
 
 
 _PROCESS_WORKER: list[_Worker] = []  # the worker of this process, in a pool's child process
@@ -60,12 +66,14 @@ class BatchRollout:
     """Run ``rollout`` for many parameter sets on ``workers`` processes.
 
     Args:
-        robot_factory: picklable callable building one robot per worker (e.g.
-            ``functools.partial(SimulatedArm, config)``); its ``reset`` must accept ``seed``.
+        robot_factory: picklable zero-argument callable building one robot per worker (e.g.
+            ``functools.partial(SimulatedArm, config)``).
         reference: the trajectory every rollout tracks.
         cocontraction: the co-contraction map (``adapted``: ``eq:dpcorr``).
         monitor_factory: builds a fresh safety monitor per rollout.
         workers: number of processes; 1 runs in this process; ``None`` uses every core.
+        start_method: how worker processes start (``"spawn"``, ``"forkserver"`` or ``"fork"``,
+            as this platform offers them).
     """
 
     def __init__(
@@ -75,10 +83,14 @@ class BatchRollout:
         cocontraction: CoContraction = adapted,
         monitor_factory: Callable[[], SafetyMonitor] = SafetyMonitor,
         workers: int | None = 1,
+        start_method: str = "spawn",
     ) -> None:
         self.workers = (os.cpu_count() or 1) if workers is None else workers
         if self.workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
+        if start_method not in mp.get_all_start_methods():
+            methods = mp.get_all_start_methods()
+            raise ValueError(f"start_method must be one of {methods} on this platform, got {start_method!r}")
         init_args = (robot_factory, reference, cocontraction, monitor_factory)
         self._pool: ProcessPoolExecutor | None = None
         self._local: _Worker | None = None
@@ -86,7 +98,10 @@ class BatchRollout:
             self._local = _Worker(*init_args)
         else:
             self._pool = ProcessPoolExecutor(
-                self.workers, mp_context=mp.get_context("fork"), initializer=_init_process, initargs=init_args
+                self.workers,
+                mp_context=mp.get_context(start_method),
+                initializer=_init_process,
+                initargs=init_args,
             )
 
     def run(self, thetas: np.ndarray | Sequence[np.ndarray], seeds: Sequence[int]) -> list[Trace]:

@@ -133,6 +133,7 @@ def rollout(
     reference: Reference,
     cocontraction: CoContraction = adapted,
     monitor: SafetyMonitor | None = None,
+    seed: int | None = None,
 ) -> Trace:
     """Track ``reference`` with ``controller`` on ``robot``; one tick per reference sample.
 
@@ -145,6 +146,7 @@ def rollout(
         reference: desired trajectory (N samples).
         cocontraction: ``adapted`` (``eq:dpcorr``, default) or ``symmetric`` (``eq:dp``).
         monitor: safety monitor; ``None`` uses ``SafetyMonitor()`` with its defaults.
+        seed: passed to ``robot.reset``: restarts the robot's noise streams; ``None`` continues them.
 
     Returns:
         A :class:`Trace` of N rows, or fewer with status ``ABORTED`` if the monitor fired.
@@ -161,7 +163,7 @@ def rollout(
     rows |= {name: np.full((n, N_MUSCLES), np.nan) for name in ("p_des", "p")}
     status, reason = Status.OK, ""
 
-    obs = robot.reset(q0=reference.q[0])
+    obs = robot.reset(seed=seed, q0=reference.q[0])
     controller.reset()
     monitor.start(robot.q_min, robot.q_max, robot.dt)
     for k in range(n):

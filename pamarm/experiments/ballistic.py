@@ -71,9 +71,8 @@ def ballistic(arm: SimulatedArm, switches: int = 2) -> Ballistic:
         for _ in range(round(HOLD_S / arm.dt)):
             arm.step(p)
         sign = -sign
-    log = np.concatenate(arm.physics_log)
-    log = log[log[:, 0] > SKIP_S]
-    t, q, dq, ddq = log[:, 0], log[:, 1:5], log[:, 5:9], log[:, 9:13]
+    log = arm.physics_log().after(SKIP_S)
+    t, q, dq, ddq = log.t, log.q, log.dq, log.ddq
     v = tool_velocity(q, dq)
     return Ballistic(
         t=t, q=q, dq=dq, ddq=ddq, x=forward(q), v=v, a=np.gradient(v, t, axis=0), joint_limit=arm.q_max[0]

@@ -21,5 +21,7 @@ def add_common(parser: argparse.ArgumentParser, out: str) -> None:
 
 
 def make_arm(args: argparse.Namespace, log_physics: bool = False) -> SimulatedArm:
-    """The simulated arm the command line asked for."""
-    return SimulatedArm(args.arm_config, seed=args.seed, log_physics=log_physics)
+    """The simulated arm the command line asked for, its noise seeded with ``--seed``."""
+    arm = SimulatedArm(args.arm_config, log_physics=log_physics)
+    arm.reset(seed=args.seed)
+    return arm

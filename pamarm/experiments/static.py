@@ -81,7 +81,7 @@ def equal_pressure_angles(arm: SimulatedArm, dof: int) -> np.ndarray:
         for k, sign in enumerate((1.0, -1.0)):
             q0 = np.zeros(N_DOF)
             q0[dof] = sign * np.radians(START_DEG)
-            arm.reset(q0)
+            arm.reset(q0=q0)
             p = _held(arm)
             for m in (2 * dof, 2 * dof + 1):
                 p[m] = arm.p_min[m] + level * (arm.p_max[m] - arm.p_min[m])

@@ -59,15 +59,15 @@ def step_response(arm: SimulatedArm, muscle: int = 4, target: float = 3.0) -> St
     arm.reset()
     for _ in range(round(SETTLE_S / arm.dt)):
         arm.vent()
-    arm.physics_log = []
+    arm.clear_physics_log()
     p_des = arm.p_min.copy()
     p_des[muscle] = target
     p_start = float(arm.pressures[muscle])
     for _ in range(round(RECORD_S / arm.dt)):
         arm.step(p_des)
-    log = np.concatenate(arm.physics_log)
-    t = log[:, 0] - log[0, 0] + arm.model.opt.timestep
-    return StepResponse(t=t, p=log[:, 13 + muscle], p_start=p_start, target=target)
+    log = arm.physics_log()
+    t = log.t - log.t[0] + arm.model.opt.timestep
+    return StepResponse(t=t, p=log.p[:, muscle], p_start=p_start, target=target)
 
 
 def plot(resp: StepResponse, out_dir, muscle: int):  # type: ignore[no-untyped-def]

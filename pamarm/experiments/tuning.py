@@ -118,7 +118,9 @@ def sim_factory(arm: ArmConfig) -> RobotFactory:
     from pamarm.robot.sim import SimulatedArm
 
     def build(seed: int) -> SimulatedArm:
-        return SimulatedArm(arm, seed=seed)
+        robot = SimulatedArm(arm)
+        robot.reset(seed=seed)
+        return robot
 
     return build
 

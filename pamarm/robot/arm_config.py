@@ -30,6 +30,13 @@ class PhysicsConfig:
         length=4,
         source="reflected inertia of muscle and tendon mass (~0.1 kg per muscle at r = 0.037 m)",
     )
+    stop_time_constant: float = param(0.002, unit="s", lo=1e-4, hi=0.05, source="STOPS")
+    stop_damping_ratio: float = param(1.0, unit="1", lo=0.2, hi=5.0, source="STOPS")
+    stop_impedance: tuple[float, ...] = param(
+        (0.99, 0.999), unit="1", lo=0.9, hi=0.9999, length=2, source="STOPS"
+    )
+    divergence_margin_deg: float = param(5.0, unit="deg", lo=1.0, hi=90.0, source="STAB")
+    stability_limit: float = param(1.5, unit="1", lo=0.1, hi=1.9, source="STAB")
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
-"""The robot interface: the only thing controllers see (DESIGN.md, "Layers").
+"""The robot interface: the only thing controllers see.
 
-Muscle index convention: muscle ``2*i`` is DoF ``i``'s agonist (raising its pressure
+Muscle index convention: muscle ``2*i`` is DoF ``i + 1``'s agonist (raising its pressure
 raises ``q_i``), muscle ``2*i + 1`` its antagonist. Pressures are gauge pressures in bar,
 angles in rad, time in s.
 """
@@ -16,13 +16,22 @@ N_DOF = 4
 N_MUSCLES = 2 * N_DOF
 
 
+class RobotFault(RuntimeError):  # noqa: N818 (the name is part of the Robot contract)
+    """The robot cannot continue (the simulation diverged, a hardware fault); the message names the cause.
+
+    Raised by :meth:`Robot.reset` or :meth:`Robot.step`; a simulated arm that raised it keeps
+    raising it until it is reset.
+    """
+
+
 @dataclass(slots=True)
 class Observation:
     """What the robot reports after each control period.
 
     Attributes:
         t: time since reset, s.
-        q: (4,) joint angles as the encoders read them, rad (delayed, quantised).
+        q: (4,) joint angles as the encoders read them, rad (delayed, quantised: a joint resting
+            at its stop may read up to half an encoder count beyond it, as a real encoder does).
         dq: (4,) joint velocities estimated from encoder positions, rad/s.
         p: (8,) measured muscle pressures, bar.
         p_des: (8,) desired pressures actually applied, bar (after clipping).
@@ -44,7 +53,7 @@ class Robot(Protocol):
     Attributes:
         dt: control period, s.
         p_min, p_max: (8,) per-muscle pressure limits, bar.
-        q_min, q_max: (4,) joint hard limits, rad.
+        q_min, q_max: (4,) joint hard limits (mechanical stops), rad.
     """
 
     dt: float
@@ -53,8 +62,13 @@ class Robot(Protocol):
     q_min: np.ndarray
     q_max: np.ndarray
 
-    def reset(self, q0: np.ndarray | None = None) -> Observation:
-        """Return the arm to rest (at ``q0`` if given, rad) with all muscles at ``p_min``."""
+    def reset(self, seed: int | None = None, q0: np.ndarray | None = None) -> Observation:
+        """Return the arm to rest (at ``q0`` if given, rad) with all muscles at ``p_min``.
+
+        ``seed`` (an int >= 0) restarts every noise stream from that seed; ``None`` lets the
+        streams continue where the last episode left them (Gymnasium semantics). A robot never
+        seeded behaves as if seeded with 0 when it was built. Call with keywords.
+        """
         ...
 
     def step(self, p_des: np.ndarray) -> Observation:
@@ -66,7 +80,36 @@ class Robot(Protocol):
         ...
 
 
-def check_pressures(p_des: np.ndarray, p_min: np.ndarray, p_max: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def pressure_array(p_des: object, n: int = N_MUSCLES) -> np.ndarray:
+    """``p_des`` as an (n,) float64 array of pressures in bar, refusing what is not real numbers.
+
+    Integers are accepted; booleans, complex numbers, strings and objects are refused (a
+    pressure command is never coerced from them). Finiteness is not checked here.
+
+    Raises:
+        ValueError: wrong type or shape, naming what was given.
+    """
+    if type(p_des) is np.ndarray and p_des.dtype == np.float64 and p_des.shape == (n,):
+        return p_des
+    if isinstance(p_des, (list, tuple)) and any(isinstance(x, (bool, np.bool_)) for x in p_des):
+        raise ValueError(f"p_des must be real pressures in bar, got booleans in {p_des!r}")
+    p = np.asarray(p_des)
+    if p.dtype.kind not in "iuf":
+        raise ValueError(
+            f"p_des must be real pressures in bar (float or int array), got dtype {p.dtype} ({p_des!r})"
+        )
+    if p.shape != (n,):
+        raise ValueError(f"p_des must have shape ({n},) (one pressure per muscle, bar), got shape {p.shape}")
+    return p.astype(np.float64)
+
+
+def non_finite_error(p: np.ndarray) -> ValueError:
+    """The error for a pressure command with non-finite entries (naming the muscle indices 0..7)."""
+    bad = np.flatnonzero(~np.isfinite(p))
+    return ValueError(f"p_des must be finite; non-finite entries at muscles {bad.tolist()}: {p[bad]}")
+
+
+def check_pressures(p_des: object, p_min: np.ndarray, p_max: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Validate and clip a desired-pressure command as the low-level loop would.
 
     Args:
@@ -78,17 +121,10 @@ def check_pressures(p_des: np.ndarray, p_min: np.ndarray, p_max: np.ndarray) -> 
         the entries that were clipped.
 
     Raises:
-        ValueError: if ``p_des`` has the wrong shape or a non-finite entry.
+        ValueError: wrong type or shape, or a non-finite entry (see :func:`pressure_array`).
     """
-    p = np.asarray(p_des, dtype=float)
-    if p.shape != p_min.shape:
-        raise ValueError(
-            f"p_des must have shape {p_min.shape} (one pressure per muscle, bar), got shape {p.shape}"
-        )
-    bad = ~np.isfinite(p)
-    if bad.any():
-        raise ValueError(
-            f"p_des must be finite; non-finite entries at muscles {np.flatnonzero(bad).tolist()}: {p[bad]}"
-        )
+    p = pressure_array(p_des, p_min.size)
+    if not np.isfinite(p).all():
+        raise non_finite_error(p)
     clipped_p = np.clip(p, p_min, p_max)
     return clipped_p, clipped_p != p

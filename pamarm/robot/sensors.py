@@ -1,16 +1,19 @@
-"""Sensing and timing (DESIGN.md, "Sensing and timing"; paper ``ssec:pid``).
+"""Sensing and timing (paper ``ssec:pid``; docs/calibration.md, "Sensors").
 
 Encoders quantise each joint angle to their resolution; position feedback reaches the
-controller one control period late (the newest sample is held back); joint velocity is the
-backward difference of consecutive encoder samples over the control period; pressure
-sensors add Gaussian noise.
+controller ``delay`` control periods late; joint velocity is the backward difference of
+consecutive reported encoder samples over the control period; pressure sensors add
+Gaussian noise. A joint at its stop may read up to half a count beyond it, as a real
+encoder does (the reading is not clamped).
+
+The encoder history is a ring of ``delay + 2`` samples (rad), one row per control period;
+:func:`encoder_read` runs inside the compiled control period.
 """
 
 from __future__ import annotations
 
-from collections import deque
-
 import numpy as np
+from numba import njit
 
 
 def quantise(q: np.ndarray, resolution: np.ndarray) -> np.ndarray:
@@ -18,32 +21,42 @@ def quantise(q: np.ndarray, resolution: np.ndarray) -> np.ndarray:
     return np.round(q / resolution) * resolution
 
 
-class EncoderChannel:
-    """Quantised, delayed joint angles and the velocity estimated from them.
+@njit(cache=True)
+def encoder_sample(q: float, resolution: float, quantised: bool) -> float:
+    """One encoder reading of angle ``q`` (rad): rounded to the nearest count (half to even)."""
+    return np.rint(q / resolution) * resolution if quantised else q
 
-    Args:
-        resolution: (4,) rad per count, or ``None`` for exact readings.
-        delay: control periods by which the reported position lags the true one (0: none).
-        dt: control period, s.
+
+@njit(cache=True)
+def encoder_fill(history: np.ndarray, q: np.ndarray, resolution: np.ndarray, quantised: bool) -> None:
+    """Fill the (delay + 2, 4) ``history`` with the arm at rest at ``q`` (rad)."""
+    for i in range(history.shape[0]):
+        for j in range(q.size):
+            history[i, j] = encoder_sample(q[j], resolution[j], quantised)
+
+
+@njit(cache=True)
+def encoder_read(
+    history: np.ndarray,
+    newest_row: int,
+    q: np.ndarray,
+    resolution: np.ndarray,
+    quantised: bool,
+    dt: float,
+    q_out: np.ndarray,
+    dq_out: np.ndarray,
+) -> int:
+    """Sample the true angles ``q`` (rad) into row ``newest_row`` of the ring ``history``.
+
+    Writes the reported angles (``delay = rows - 2`` periods old) to ``q_out`` (rad) and their
+    backward difference over ``dt`` (s) to ``dq_out`` (rad/s); returns the next row to write.
     """
-
-    def __init__(self, resolution: np.ndarray | None, delay: int, dt: float) -> None:
-        self.resolution = None if resolution is None else np.asarray(resolution, dtype=float)
-        self.delay = delay
-        self.dt = dt
-        self._samples: deque[np.ndarray] = deque(maxlen=delay + 2)
-
-    def reset(self, q: np.ndarray) -> None:
-        """Fill the history with the arm at rest at ``q`` (rad)."""
-        reading = self._reading(q)
-        self._samples.clear()
-        self._samples.extend(reading.copy() for _ in range(self.delay + 2))
-
-    def read(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Sample the true angles ``q`` (rad); return the reported ``(q, dq)`` (rad, rad/s)."""
-        self._samples.append(self._reading(q))
-        newest, previous = self._samples[-1 - self.delay], self._samples[-2 - self.delay]
-        return newest.copy(), (newest - previous) / self.dt
-
-    def _reading(self, q: np.ndarray) -> np.ndarray:
-        return q.copy() if self.resolution is None else quantise(q, self.resolution)
+    rows = history.shape[0]
+    delay = rows - 2
+    reported, previous = (newest_row - delay) % rows, (newest_row - delay - 1) % rows
+    for j in range(q.size):
+        history[newest_row, j] = encoder_sample(q[j], resolution[j], quantised)
+    for j in range(q.size):
+        q_out[j] = history[reported, j]
+        dq_out[j] = (history[reported, j] - history[previous, j]) / dt
+    return (newest_row + 1) % rows

@@ -9,169 +9,65 @@ supply. Every ``control_period`` the arm reports an :class:`Observation`.
 
 The friction that the cables add is handed to MuJoCo as the joint's ``frictionloss``
 (dry friction solved by the constraint solver, so the joint can stick); it takes effect
-from the next physics step.
+from the next physics step. The mechanical stops at ``q_min``/``q_max`` are MuJoCo joint
+limits made stiff (``physics.stop_*``) and caught one step early (the limit's margin is one
+step's travel), so no joint passes its stop by more than a fraction of a degree.
 
-Speed: a whole control period (``mj_step1``, muscle kernel, ``mj_step2``, times the
-number of physics steps) runs inside one numba-compiled loop that calls MuJoCo's C
-library directly, so Python is entered once per control period, not once per physics step.
+Noise streams (contract of :meth:`SimulatedArm.reset`): the pressure-sensor noise is one
+stream of standard normals per arm, ``n_substeps + 1`` rows of 8 per control period.
+``reset(seed=s)`` restarts it from ``s``; ``reset()`` lets it continue, so consecutive
+episodes see fresh noise; an arm never seeded starts as if seeded with 0.
+
+Speed: a whole control period (command clipping, ``n_substeps`` times ``mj_step1``, muscle
+kernel, ``mj_step2``, divergence watch, encoders, observation) runs in one compiled call
+(:mod:`pamarm.robot.kernel`), so Python is entered once per control period.
 """
 
 from __future__ import annotations
 
-import ctypes
 import math
-from pathlib import Path
+import numbers
+from dataclasses import dataclass
 
-import llvmlite.binding as llvm
 import mujoco
 import numpy as np
-from numba import njit, types
 
 from pamarm.config import ConfigError
+from pamarm.robot import kernel
 from pamarm.robot.arm_config import ArmConfig, load_arm_config
-from pamarm.robot.interface import N_DOF, N_MUSCLES, Observation, check_pressures
+from pamarm.robot.interface import N_DOF, N_MUSCLES, Observation, RobotFault, non_finite_error, pressure_array
 from pamarm.robot.model import load_model
+from pamarm.robot.mujoco_c import pointers
 from pamarm.robot.muscle import BAR, braid_constants
-from pamarm.robot.pneumatics import (
-    P_ATM,
-    R_AIR,
-    iso6358_mass_flow,
-    pressure_rate,
-    volume_ratio,
-    volume_ratio_slope,
-)
-from pamarm.robot.sensors import EncoderChannel
-from pamarm.robot.transmission import tendon_tension
+from pamarm.robot.pneumatics import P_ATM
+from pamarm.robot.sensors import encoder_fill
+from pamarm.robot.stability import check_stability
+
+_NOISE_PERIODS = 256  # control periods of noise drawn at a time (the stream is the same either way)
 
 
-def _register_mujoco_steps() -> tuple[types.ExternalFunction, types.ExternalFunction]:
-    """``mj_step1`` and ``mj_step2`` of the MuJoCo library that the ``mujoco`` package loaded,
-    as external functions numba links by name (so the compiled loop can be cached on disk)."""
-    (path,) = sorted(Path(mujoco.__file__).parent.glob("libmujoco.so*"))[-1:]
-    lib = ctypes.CDLL(str(path))
-    signature = types.void(types.voidptr, types.voidptr)
-    steps = []
-    for name in ("mj_step1", "mj_step2"):
-        llvm.add_symbol(name, ctypes.cast(getattr(lib, name), ctypes.c_void_p).value)
-        steps.append(types.ExternalFunction(name, signature))
-    return steps[0], steps[1]
+@dataclass(frozen=True)
+class PhysicsLog:
+    """The true state at every physics step (no sensor effects).
 
-
-_mj_step1, _mj_step2 = _register_mujoco_steps()
-
-# Columns of the per-muscle parameter table passed to the kernel.
-_SIGN, _R, _L0, _EPS_N, _COMPLIANCE, _V0 = range(6)
-# Entries of the scalar parameter vector.
-(_AREA, _A, _B, _K, _PTH, _KEL, _KEXT, _STROKE, _C, _BCRIT, _SPOOL_ALPHA, _KP, _KI) = range(13)
-(_N, _TEMP, _VDEAD, _PSET, _VSUP, _CREG, _COSA0, _DT, _PULL, _VOLCHG, _SHARED) = range(13, 24)
-
-
-@njit(cache=True)
-def _muscle_step(
-    qpos: np.ndarray,
-    qvel: np.ndarray,
-    qfrc: np.ndarray,
-    frictionloss: np.ndarray,
-    p_des: np.ndarray,
-    noise: np.ndarray,
-    state: np.ndarray,
-    mp: np.ndarray,
-    dofp: np.ndarray,
-    sp: np.ndarray,
-) -> None:
-    """One physics step of the eight muscles, in place.
-
-    Reads ``qpos``/``qvel`` (4,), writes ``qfrc`` (4, N*m) and ``frictionloss`` (4, N*m).
-    ``p_des`` (8) is gauge Pa, ``noise`` (8) the pressure-sensor noise in Pa. ``state``
-    (33) holds, in order, the chamber pressures (8, absolute Pa), valve spools (8, -1..1),
-    pressure-loop integrals (8, bar*s), tendon tensions (8, N) and the supply pressure
-    (absolute Pa). ``mp`` (8, 6) and ``dofp`` (4, 3: capstan cosh, sinh, Coulomb N*m) and
-    ``sp`` hold the parameters.
+    Attributes:
+        t: (n,) simulated time, s.
+        q, dq, ddq: (n, 4) joint angles, velocities and accelerations, rad, rad/s, rad/s^2.
+        p: (n, 8) chamber pressures, bar (gauge).
     """
-    p, spool, integ, tension = state[0:8], state[8:16], state[16:24], state[24:32]
-    pull_only, volume_change, shared_supply = sp[_PULL] > 0.0, sp[_VOLCHG] > 0.0, sp[_SHARED] > 0.0
-    dt = sp[_DT]
-    for j in range(4):
-        qfrc[j] = 0.0
-        frictionloss[j] = dofp[j, 2]
-    drawn = 0.0
-    for m in range(8):
-        j = m // 2
-        s, r, l0 = mp[m, _SIGN], mp[m, _R], mp[m, _L0]
-        eps_g = mp[m, _EPS_N] + s * r * qpos[j] / l0
-        t, eps = tendon_tension(
-            p[m] - P_ATM,
-            eps_g,
-            mp[m, _COMPLIANCE],
-            sp[_AREA],
-            sp[_A],
-            sp[_B],
-            sp[_K],
-            sp[_PTH],
-            sp[_KEL],
-            sp[_KEXT],
-            sp[_STROKE],
-            pull_only,
+
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    ddq: np.ndarray
+    p: np.ndarray
+
+    def after(self, t0: float) -> PhysicsLog:
+        """The samples with ``t > t0`` (s)."""
+        keep = self.t > t0
+        return PhysicsLog(
+            t=self.t[keep], q=self.q[keep], dq=self.dq[keep], ddq=self.ddq[keep], p=self.p[keep]
         )
-        tension[m] = t
-        qfrc[j] += s * r * dofp[j, 0] * t
-        frictionloss[j] += r * dofp[j, 1] * t
-
-        if volume_change:
-            vol = mp[m, _V0] * volume_ratio(eps, sp[_COSA0]) + sp[_VDEAD]
-            dvol = mp[m, _V0] * volume_ratio_slope(eps, sp[_COSA0]) * s * r * qvel[j] / l0
-        else:
-            vol = mp[m, _V0] + sp[_VDEAD]
-            dvol = 0.0
-        err = (p_des[m] - (p[m] + noise[m] - P_ATM)) / BAR
-        cmd = sp[_KP] * err + sp[_KI] * integ[m]
-        if -1.0 < cmd < 1.0 or cmd * err < 0.0:
-            integ[m] += err * dt
-        cmd = min(max(cmd, -1.0), 1.0)
-        spool[m] += sp[_SPOOL_ALPHA] * (cmd - spool[m])
-        x = spool[m]
-        m_in = iso6358_mass_flow(sp[_C] * x, sp[_BCRIT], state[32], p[m]) if x > 0.0 else 0.0
-        m_out = iso6358_mass_flow(-sp[_C] * x, sp[_BCRIT], p[m], P_ATM) if x < 0.0 else 0.0
-        p[m] += dt * pressure_rate(p[m], vol, dvol, m_in - m_out, sp[_N], sp[_TEMP])
-        p[m] = max(p[m], 0.5e5)
-        drawn += m_in
-    if shared_supply:
-        m_reg = iso6358_mass_flow(sp[_CREG], sp[_BCRIT], sp[_PSET], state[32])
-        state[32] += dt * sp[_N] * R_AIR * sp[_TEMP] * (m_reg - drawn) / sp[_VSUP]
-
-
-@njit(cache=True)
-def _control_period(
-    model_ptr: int,
-    data_ptr: int,
-    qpos: np.ndarray,
-    qvel: np.ndarray,
-    qacc: np.ndarray,
-    qfrc: np.ndarray,
-    frictionloss: np.ndarray,
-    p_des: np.ndarray,
-    noise: np.ndarray,
-    state: np.ndarray,
-    mp: np.ndarray,
-    dofp: np.ndarray,
-    sp: np.ndarray,
-    log: np.ndarray,
-) -> None:
-    """``len(noise)`` physics steps: ``mj_step1``, :func:`_muscle_step`, ``mj_step2``.
-
-    ``log`` is (len(noise), 20) true ``qpos``, ``qvel``, ``qacc`` and chamber pressures
-    (absolute Pa) after each step, or (0, 20) to keep no log.
-    """
-    keep = log.shape[0] > 0
-    for k in range(noise.shape[0]):
-        _mj_step1(model_ptr, data_ptr)
-        _muscle_step(qpos, qvel, qfrc, frictionloss, p_des, noise[k], state, mp, dofp, sp)
-        _mj_step2(model_ptr, data_ptr)
-        if keep:
-            log[k, 0:4] = qpos
-            log[k, 4:8] = qvel
-            log[k, 8:12] = qacc
-            log[k, 12:20] = state[0:8]
 
 
 class SimulatedArm:
@@ -180,17 +76,20 @@ class SimulatedArm:
     Args:
         config: an :class:`ArmConfig`, a path to a TOML file, or ``None`` for
             ``pamarm/configs/arm.toml``.
-        seed: seed of the sensor noise; the same seed and inputs give bit-identical
-            observations.
-        log_physics: keep the true joint state at every physics step in
-            :attr:`physics_log`, one (n_substeps, 21) block per control period with
-            columns t, q (4), dq (4), ddq (4), p (8, bar) (for peaks at the physics rate).
+        log_physics: keep the true state at every physics step (see :meth:`physics_log`);
+            settable later through the attribute of the same name. A period that diverged
+            is not logged.
+
+    Raises:
+        ConfigError: inconsistent limits, a control period that is not a whole number of
+            physics steps, or a combination that cannot be simulated stably
+            (:func:`pamarm.robot.stability.check_stability`).
     """
 
-    def __init__(self, config: ArmConfig | str | None = None, seed: int = 0, log_physics: bool = False):
+    def __init__(self, config: ArmConfig | str | None = None, *, log_physics: bool = False) -> None:
         cfg = config if isinstance(config, ArmConfig) else load_arm_config(config)
         self.config = cfg
-        pn, mu, tr, ph, ni = cfg.pneumatics, cfg.muscle, cfg.transmission, cfg.physics, cfg.nonideal
+        pn, tr, ph, ni = cfg.pneumatics, cfg.transmission, cfg.physics, cfg.nonideal
         self.p_min = np.array(pn.p_min, dtype=float)
         self.p_max = np.array(pn.p_max, dtype=float)
         bad = np.flatnonzero(self.p_min >= self.p_max)
@@ -219,79 +118,108 @@ class SimulatedArm:
         self.model = load_model(ph.timestep, ph.joint_limit_deg)
         self.model.dof_armature[:] = ph.armature
         self.model.dof_damping[:] = tr.joint_damping if ni.joint_friction else 0.0
+        self.model.jnt_solref[:] = [ph.stop_time_constant, ph.stop_damping_ratio]
+        self.model.jnt_solimp[:, :2] = ph.stop_impedance
         self.data = mujoco.MjData(self.model)
-        self._tool_site = self.model.site("tool").id
+        check_stability(cfg, self.model, self.data)
+        self._pointers = pointers(self.model, self.data)
 
-        a, b = braid_constants(math.radians(mu.alpha0_deg))
-        sp = np.zeros(24)
-        sp[[_AREA, _A, _B, _K, _PTH, _KEL, _KEXT, _STROKE]] = [
-            math.pi * mu.r0**2,
-            a,
-            b,
-            mu.k,
-            mu.p_threshold * BAR,
-            mu.k_elastic,
-            mu.k_extension,
-            mu.stroke_max,
-        ]
-        spool_alpha = 1.0 - math.exp(-ph.timestep / pn.valve_time_constant) if ni.valve_dynamics else 1.0
-        sp[[_C, _BCRIT, _SPOOL_ALPHA, _KP, _KI]] = [
-            pn.sonic_conductance,
-            pn.critical_ratio,
-            spool_alpha,
-            pn.loop_kp,
-            pn.loop_ki,
-        ]
-        sp[[_N, _TEMP, _VDEAD, _PSET, _VSUP, _CREG, _COSA0, _DT]] = [
-            pn.polytropic_n,
-            pn.temperature,
-            pn.dead_volume,
-            pn.supply_pressure * BAR + P_ATM,
-            pn.supply_volume,
-            pn.regulator_conductance,
-            math.cos(math.radians(mu.alpha0_deg)),
-            ph.timestep,
-        ]
-        sp[[_PULL, _VOLCHG, _SHARED]] = [ni.tendon_slack, ni.volume_change, ni.shared_supply]
-        self._sp = sp
-        mp = np.zeros((N_MUSCLES, 6))
-        for m in range(N_MUSCLES):
-            j = m // 2
-            l0 = mu.rest_length[j]
-            mp[m] = [
-                1.0 if m % 2 == 0 else -1.0,
-                tr.pulley_radius[j],
-                l0,
-                mu.neutral_contraction[j],
-                1.0 / (tr.tendon_stiffness * l0) if ni.tendon_compliance else 0.0,
-                math.pi * mu.r0**2 * l0,
-            ]
-        self._mp = mp
-        mu_theta = np.array(tr.capstan_mu_theta) if ni.bowden_friction else np.zeros(N_DOF)
-        coulomb = np.array(tr.joint_coulomb) if ni.joint_friction else np.zeros(N_DOF)
-        self._dofp = np.stack([np.cosh(mu_theta), np.sinh(mu_theta), coulomb], axis=1)
-        self._noise_std = cfg.sensors.pressure_noise_std * BAR if ni.pressure_noise else 0.0
-        resolution = np.radians(cfg.sensors.encoder_resolution_deg) if ni.encoder_quantisation else None
+        self._plant = self._plant_record(cfg)
+        self._supply_set = float(self._plant[0]["supply_set"])
         delay = cfg.sensors.feedback_delay_cycles if ni.feedback_delay else 0
-        self._encoders = EncoderChannel(resolution, delay, self.dt)
+        self._history = np.zeros((delay + 2, N_DOF))
 
-        self._state = np.zeros(4 * N_MUSCLES + 1)
-        self._p = self._state[0:8]
-        self.tension = self._state[24:32]
-        self._seed = seed
+        self._state = np.zeros(1, kernel.STATE)
+        self._chamber = self._state[0]["p"]
+        self._rng = np.random.default_rng(0)
+        self._noise = np.zeros((0, N_MUSCLES))
+        self._noise_row = 0
+        self._fault = ""
         self.log_physics = log_physics
-        self.physics_log: list[np.ndarray] = []
-        self.reset()
+        self._log = np.zeros(0, kernel.LOG)
+        self._log_rows = 0
+        self._no_log = np.zeros(0, kernel.LOG)
+        self.reset(seed=0)
+
+    @staticmethod
+    def _plant_record(cfg: ArmConfig) -> np.ndarray:
+        mu, tr, pn, ph, ni, se = (
+            cfg.muscle,
+            cfg.transmission,
+            cfg.pneumatics,
+            cfg.physics,
+            cfg.nonideal,
+            cfg.sensors,
+        )
+        a, b = braid_constants(math.radians(mu.alpha0_deg))
+        dof = np.arange(N_MUSCLES) // 2
+        rest_length = np.array(mu.rest_length)[dof]
+        mu_theta = np.array(tr.capstan_mu_theta) if ni.bowden_friction else np.zeros(N_DOF)
+        plant = np.zeros(1, kernel.PLANT)
+        values = {
+            "sign": np.where(np.arange(N_MUSCLES) % 2 == 0, 1.0, -1.0),
+            "pulley_radius": np.array(tr.pulley_radius)[dof],
+            "rest_length": rest_length,
+            "neutral_contraction": np.array(mu.neutral_contraction)[dof],
+            "compliance": 1.0 / (tr.tendon_stiffness * rest_length) if ni.tendon_compliance else 0.0,
+            "rest_volume": math.pi * mu.r0**2 * rest_length,
+            "p_min": pn.p_min,
+            "p_max": pn.p_max,
+            "capstan_cosh": np.cosh(mu_theta),
+            "capstan_sinh": np.sinh(mu_theta),
+            "coulomb": np.array(tr.joint_coulomb) if ni.joint_friction else 0.0,
+            "q_stop": math.radians(ph.joint_limit_deg),
+            "encoder_resolution": np.radians(se.encoder_resolution_deg),
+            "area": math.pi * mu.r0**2,
+            "braid_a": a,
+            "braid_b": b,
+            "braid_k": mu.k,
+            "p_threshold": mu.p_threshold * BAR,
+            "k_elastic": mu.k_elastic,
+            "k_extension": mu.k_extension,
+            "stroke_max": mu.stroke_max,
+            "sonic_conductance": pn.sonic_conductance,
+            "critical_ratio": pn.critical_ratio,
+            "spool_alpha": (
+                1.0 - math.exp(-ph.timestep / pn.valve_time_constant) if ni.valve_dynamics else 1.0
+            ),
+            "loop_kp": pn.loop_kp,
+            "loop_ki": pn.loop_ki,
+            "polytropic_n": pn.polytropic_n,
+            "temperature": pn.temperature,
+            "dead_volume": pn.dead_volume,
+            "supply_set": pn.supply_pressure * BAR + P_ATM,
+            "supply_volume": pn.supply_volume,
+            "regulator_conductance": pn.regulator_conductance,
+            "cos_alpha0": math.cos(math.radians(mu.alpha0_deg)),
+            "timestep": ph.timestep,
+            "control_period": ph.control_period,
+            "noise_std": se.pressure_noise_std * BAR if ni.pressure_noise else 0.0,
+            "divergence_margin": math.radians(ph.divergence_margin_deg),
+            "pull_only": ni.tendon_slack,
+            "volume_change": ni.volume_change,
+            "shared_supply": ni.shared_supply,
+            "quantised": ni.encoder_quantisation,
+            "n_substeps": round(ph.control_period / ph.timestep),
+        }
+        for name, value in values.items():
+            plant[0][name] = value
+        return plant
 
     @property
     def pressures(self) -> np.ndarray:
         """(8,) true chamber pressures, bar (gauge)."""
-        return (self._p - P_ATM) / BAR
+        return (self._chamber - P_ATM) / BAR
 
     @property
     def supply_pressure(self) -> float:
         """Pressure of the shared supply, bar (gauge)."""
-        return float((self._state[32] - P_ATM) / BAR)
+        return float((self._state[0]["supply"] - P_ATM) / BAR)
+
+    @property
+    def tension(self) -> np.ndarray:
+        """(8,) tendon tensions at the last physics step, N."""
+        return self._state[0]["tension"].copy()
 
     @property
     def q_true(self) -> np.ndarray:
@@ -303,73 +231,158 @@ class SimulatedArm:
         """(4,) true joint velocities, rad/s."""
         return self.data.qvel.copy()
 
-    def reset(self, q0: np.ndarray | None = None, seed: int | None = None) -> Observation:
+    def reset(self, seed: int | None = None, q0: np.ndarray | None = None) -> Observation:
         """Put the arm at rest at ``q0`` (rad, default zero) with every muscle at ``p_min``.
 
-        ``seed`` (optional) reseeds the sensor noise for this and later episodes.
+        Args:
+            seed: an int >= 0 restarts the pressure-noise stream from ``seed`` (the arm is then
+                indistinguishable from a freshly built one reset the same way); ``None`` lets
+                the stream continue from where the last episode left it.
+            q0: (4,) joint angles inside ``[q_min, q_max]``, rad.
+
+        Raises:
+            ValueError: a bad ``seed`` or ``q0``; nothing is changed then.
         """
-        if seed is not None:
-            self._seed = seed
-        self._rng = np.random.default_rng(self._seed)
+        if seed is not None and (
+            isinstance(seed, (bool, np.bool_)) or not isinstance(seed, numbers.Integral) or seed < 0
+        ):
+            raise ValueError(f"seed must be an int >= 0 or None, got {seed!r}")
         q = np.zeros(N_DOF) if q0 is None else np.asarray(q0, dtype=float)
         if q.shape != (N_DOF,) or not np.all(np.isfinite(q)):
             raise ValueError(f"q0 must be 4 finite joint angles in rad, got {q0!r}")
         if np.any(q < self.q_min) or np.any(q > self.q_max):
             raise ValueError(
-                f"q0 must lie inside the joint limits +-{self.q_max[0]:.4f} rad, got {q.tolist()}"
+                f"q0 must lie inside the joint limits [{self.q_min[0]:.4f}, {self.q_max[0]:.4f}] rad, "
+                f"got {q.tolist()}"
             )
+        if seed is not None:
+            self._rng = np.random.default_rng(int(seed))
+            self._noise, self._noise_row = np.zeros((0, N_MUSCLES)), 0
         mujoco.mj_resetData(self.model, self.data)
         self.data.qpos[:] = q
         mujoco.mj_forward(self.model, self.data)
-        self._state[:] = 0.0
-        self._p[:] = self.p_min * BAR + P_ATM
-        self._state[32] = self._sp[_PSET]
-        self._p_des = self.p_min.copy()
-        self._encoders.reset(q)
-        self.physics_log = []
-        self._qpos, self._qvel, self._qacc = self.data.qpos, self.data.qvel, self.data.qacc
-        self._qfrc, self._friction = self.data.qfrc_applied, self.model.dof_frictionloss
-        self._friction[:] = self._dofp[:, 2]
-        return self._observe(np.zeros(N_MUSCLES, dtype=bool), np.zeros(N_MUSCLES))
+        self._views = (
+            self.data.qpos,
+            self.data.qvel,
+            self.data.qacc,
+            self.data.qfrc_applied,
+            self.model.dof_frictionloss,
+            self.model.jnt_margin,
+            self.data.warning.number,
+        )
+        self.model.dof_frictionloss[:] = self._plant[0]["coulomb"]
+        self.model.jnt_margin[:] = 0.0
+        state = self._state[0]
+        self._state[:] = np.zeros((), kernel.STATE)
+        state["p"] = self.p_min * BAR + P_ATM
+        state["p_des"] = self.p_min * BAR
+        state["supply"] = self._supply_set
+        plant = self._plant[0]
+        encoder_fill(self._history, q, plant["encoder_resolution"], bool(plant["quantised"]))
+        self._fault = ""
+        self.clear_physics_log()
+        obs = Observation(
+            t=float(self.data.time),
+            q=np.empty(N_DOF),
+            dq=np.empty(N_DOF),
+            p=np.empty(N_MUSCLES),
+            p_des=self.p_min.copy(),
+            clipped=np.zeros(N_MUSCLES, dtype=bool),
+        )
+        kernel.observe(q, np.zeros(N_MUSCLES), self._state[0], plant, self._history, obs.q, obs.dq, obs.p)
+        return obs
 
     def step(self, p_des: np.ndarray) -> Observation:
-        """Apply (8,) desired pressures (bar) for one control period; clip to the limits."""
-        p_cmd, clipped = check_pressures(p_des, self.p_min, self.p_max)
-        self._p_des = p_cmd
-        p_des_pa = p_cmd * BAR
+        """Apply (8,) desired pressures (bar) for one control period; clip them to ``[p_min, p_max]``.
+
+        Raises:
+            ValueError: ``p_des`` is not 8 finite real numbers (booleans and complex numbers are
+                refused, not coerced); nothing is changed then.
+            RobotFault: the simulation diverged (this period or an earlier one since the reset).
+        """
+        if self._fault:
+            raise RobotFault(self._fault)
+        p = pressure_array(p_des)
         n = self.n_substeps
-        noise = self._rng.standard_normal((n + 1, N_MUSCLES)) * self._noise_std
-        log = np.zeros((n if self.log_physics else 0, 20))
-        _control_period(
-            self.model._address,
-            self.data._address,
-            self._qpos,
-            self._qvel,
-            self._qacc,
-            self._qfrc,
-            self._friction,
-            p_des_pa,
-            noise[:n],
+        row = self._noise_row
+        if row + n + 1 > self._noise.shape[0]:
+            self._draw_noise()
+            row = 0
+        self._noise_row = row + n + 1
+        q, dq, p_meas, p_applied = np.empty(N_DOF), np.empty(N_DOF), np.empty(N_MUSCLES), np.empty(N_MUSCLES)
+        clipped = np.empty(N_MUSCLES, dtype=bool)
+        if self.log_physics:
+            if self._log_rows + n > self._log.shape[0]:
+                self._log = np.concatenate(
+                    [self._log[: self._log_rows], np.zeros(max(self._log_rows, 64 * n), kernel.LOG)]
+                )
+            log = self._log[self._log_rows : self._log_rows + n]
+        else:
+            log = self._no_log
+        code = kernel.control_period(
+            *self._pointers,
+            *self._views,
+            p,
+            self._noise[row : row + n + 1],
             self._state,
-            self._mp,
-            self._dofp,
-            self._sp,
+            self._plant,
+            self._history,
+            q,
+            dq,
+            p_meas,
+            p_applied,
+            clipped,
             log,
         )
+        if code == kernel.BAD_COMMAND:
+            raise non_finite_error(p)
+        if code == kernel.DIVERGED:
+            self._fault = self._divergence_message()
+            raise RobotFault(self._fault)
         if self.log_physics:
-            t0 = self.data.time - n * self.model.opt.timestep
-            times = t0 + self.model.opt.timestep * np.arange(1, n + 1)
-            log[:, 12:20] = (log[:, 12:20] - P_ATM) / BAR
-            self.physics_log.append(np.column_stack([times, log]))
-        return self._observe(clipped, noise[n])
+            h = self.model.opt.timestep
+            log["t"] = (self.data.time - n * h) + h * np.arange(1, n + 1)
+            self._log_rows += n
+        return Observation(t=float(self.data.time), q=q, dq=dq, p=p_meas, p_des=p_applied, clipped=clipped)
 
     def vent(self) -> Observation:
         """Safe state: every muscle commanded to its minimum pressure for one control period."""
         return self.step(self.p_min)
 
-    def _observe(self, clipped: np.ndarray, noise_pa: np.ndarray) -> Observation:
-        q, dq = self._encoders.read(self._qpos)
-        p_meas = (self._p + noise_pa - P_ATM) / BAR
-        return Observation(
-            t=float(self.data.time), q=q, dq=dq, p=p_meas, p_des=self._p_des.copy(), clipped=clipped
+    def physics_log(self) -> PhysicsLog:
+        """Everything kept at the physics rate since the last reset or :meth:`clear_physics_log` (copies)."""
+        rows = self._log[: self._log_rows]
+        return PhysicsLog(
+            t=rows["t"].copy(),
+            q=rows["q"].copy(),
+            dq=rows["dq"].copy(),
+            ddq=rows["ddq"].copy(),
+            p=rows["p"].copy(),
+        )
+
+    def clear_physics_log(self) -> None:
+        """Forget the physics-rate log kept so far."""
+        self._log_rows = 0
+
+    def _draw_noise(self) -> None:
+        """Append the next block of the noise stream after its unused rows."""
+        fresh = self._rng.standard_normal(((self.n_substeps + 1) * _NOISE_PERIODS, N_MUSCLES))
+        self._noise = np.concatenate([self._noise[self._noise_row :], fresh])
+        self._noise_row = 0
+
+    def _divergence_message(self) -> str:
+        names = [name for name in mujoco.mjtWarning.__members__ if name != "mjNWARNING"]
+        warned = [names[i] for i in np.flatnonzero(self.data.warning.number[: len(names)])]
+        q = self.data.qpos
+        where = (
+            f"MuJoCo warning {', '.join(warned)}"
+            if warned
+            else "state "
+            + ", ".join(f"DoF{j + 1} q={q[j]:.4g} rad dq={self.data.qvel[j]:.4g} rad/s" for j in range(N_DOF))
+        )
+        return (
+            f"simulation diverged at t={self.data.time:.4f} s ({where}); likely cause: physics.timestep "
+            f"({self.model.opt.timestep} s) too large for the muscle and tendon stiffness "
+            "(transmission.tendon_stiffness, pneumatics.p_max) over the joint inertia (physics.armature) "
+            "with little damping (transmission.joint_damping); see docs/calibration.md, section Stability"
         )

@@ -1,0 +1,271 @@
+"""The compiled physics kernel of :class:`pamarm.robot.sim.SimulatedArm` and its named data.
+
+Every array the kernel keeps is a numpy structured array whose fields are named here, in one
+place (``PLANT``, ``STATE``, ``LOG``), so no reader counts columns; the observation is written
+into the arrays of an ``Observation``. Units: pressures in the kernel are absolute Pa unless a
+field says gauge or bar; angles rad; forces N; volumes m^3.
+
+One call of :func:`control_period` is one control period: it validates and clips the
+command, runs ``n_substeps`` physics steps (``mj_step1``, :func:`muscle_step`, ``mj_step2``,
+with the sensor noise of the period given as standard normals), watches for
+divergence, and fills the observation (pressure noise, encoder quantisation, delay and
+velocity), so Python is entered once per control period.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from pamarm.robot.interface import N_DOF, N_MUSCLES
+from pamarm.robot.mujoco_c import register_steps
+from pamarm.robot.muscle import BAR
+from pamarm.robot.pneumatics import (
+    P_ATM,
+    R_AIR,
+    iso6358_mass_flow,
+    pressure_rate,
+    volume_ratio,
+    volume_ratio_slope,
+)
+from pamarm.robot.sensors import encoder_read
+from pamarm.robot.transmission import tendon_tension
+
+_f8, _b1, _i8 = np.float64, np.bool_, np.int64
+
+PLANT = np.dtype(
+    [
+        # per muscle (agonist 2i, antagonist 2i + 1 of DoF i + 1)
+        ("sign", _f8, N_MUSCLES),  # +1 agonist (shortens as q rises), -1 antagonist
+        ("pulley_radius", _f8, N_MUSCLES),  # m
+        ("rest_length", _f8, N_MUSCLES),  # m, L0
+        ("neutral_contraction", _f8, N_MUSCLES),  # 1, contraction at q = 0
+        ("compliance", _f8, N_MUSCLES),  # 1/N, 1 / (k_t L0); 0 for a rigid tendon
+        ("rest_volume", _f8, N_MUSCLES),  # m^3, chamber volume at zero contraction
+        ("p_min", _f8, N_MUSCLES),  # bar gauge, command limits
+        ("p_max", _f8, N_MUSCLES),
+        # per joint (DoF1..DoF4)
+        ("capstan_cosh", _f8, N_DOF),  # 1, cosh(mu theta) of the Bowden cable
+        ("capstan_sinh", _f8, N_DOF),  # 1, sinh(mu theta)
+        ("coulomb", _f8, N_DOF),  # N*m, bearing friction
+        ("q_stop", _f8, N_DOF),  # rad, |q| of the mechanical stops
+        ("encoder_resolution", _f8, N_DOF),  # rad per count
+        # scalars
+        ("area", _f8),  # m^2, pi r0^2
+        ("braid_a", _f8),  # 1, 3 / tan^2 alpha0
+        ("braid_b", _f8),  # 1, 1 / sin^2 alpha0
+        ("braid_k", _f8),  # 1
+        ("p_threshold", _f8),  # Pa gauge
+        ("k_elastic", _f8),  # N
+        ("k_extension", _f8),  # N
+        ("stroke_max", _f8),  # 1
+        ("sonic_conductance", _f8),  # m^3/(s*Pa)
+        ("critical_ratio", _f8),  # 1
+        ("spool_alpha", _f8),  # 1, per-step first-order spool filter gain
+        ("loop_kp", _f8),  # 1/bar
+        ("loop_ki", _f8),  # 1/(bar*s)
+        ("polytropic_n", _f8),  # 1
+        ("temperature", _f8),  # K
+        ("dead_volume", _f8),  # m^3
+        ("supply_set", _f8),  # Pa, regulator set point
+        ("supply_volume", _f8),  # m^3
+        ("regulator_conductance", _f8),  # m^3/(s*Pa)
+        ("cos_alpha0", _f8),  # 1
+        ("timestep", _f8),  # s, physics step
+        ("control_period", _f8),  # s
+        ("noise_std", _f8),  # Pa, pressure-sensor noise (0: off)
+        ("divergence_margin", _f8),  # rad past a stop taken as a diverged simulation
+        ("pull_only", _b1),  # tendon slack on
+        ("volume_change", _b1),
+        ("shared_supply", _b1),
+        ("quantised", _b1),  # encoder quantisation on
+        ("n_substeps", _i8),  # physics steps per control period
+    ]
+)
+"""Every constant of the plant (a one-element array)."""
+
+STATE = np.dtype(
+    [
+        ("p", _f8, N_MUSCLES),  # Pa, chamber pressures
+        ("spool", _f8, N_MUSCLES),  # 1, valve spool positions -1..1
+        ("integral", _f8, N_MUSCLES),  # bar*s, pressure-loop integrals
+        ("tension", _f8, N_MUSCLES),  # N, tendon tensions
+        ("p_des", _f8, N_MUSCLES),  # Pa gauge, applied command
+        ("supply", _f8),  # Pa, shared supply
+        ("encoder_row", _i8),  # next row of the encoder history to write
+    ]
+)
+"""The plant's evolving state besides MuJoCo's (a one-element array)."""
+
+LOG = np.dtype(
+    [
+        ("t", _f8),  # s
+        ("q", _f8, N_DOF),  # rad, true
+        ("dq", _f8, N_DOF),  # rad/s
+        ("ddq", _f8, N_DOF),  # rad/s^2
+        ("p", _f8, N_MUSCLES),  # bar gauge, true chamber pressures
+    ]
+)
+"""One row per physics step of the physics-rate log."""
+
+OK, BAD_COMMAND, DIVERGED = 0, 1, 2
+"""Return codes of :func:`control_period`."""
+
+_mj_step1, _mj_step2 = register_steps()
+
+
+@njit(cache=True)
+def muscle_step(qpos, qvel, qfrc, frictionloss, noise, state, plant) -> None:  # type: ignore[no-untyped-def]
+    """One physics step of the eight muscles, in place (transmission, pressure loop, valves, supply).
+
+    Reads ``qpos``/``qvel`` (4,), writes ``qfrc`` (4,) N*m and ``frictionloss`` (4,) N*m (which
+    MuJoCo uses from the next step); ``noise`` (8,) is the pressure-sensor noise of this step, in
+    standard deviations. ``state``, ``plant`` are records of ``STATE``, ``PLANT``.
+    """
+    p, spool, integral, tension = state.p, state.spool, state.integral, state.tension
+    dt = plant.timestep
+    for j in range(N_DOF):
+        qfrc[j] = 0.0
+        frictionloss[j] = plant.coulomb[j]
+    drawn = 0.0
+    for m in range(N_MUSCLES):
+        j = m // 2
+        s, r, l0 = plant.sign[m], plant.pulley_radius[m], plant.rest_length[m]
+        eps_g = plant.neutral_contraction[m] + s * r * qpos[j] / l0
+        t, eps = tendon_tension(
+            p[m] - P_ATM,
+            eps_g,
+            plant.compliance[m],
+            plant.area,
+            plant.braid_a,
+            plant.braid_b,
+            plant.braid_k,
+            plant.p_threshold,
+            plant.k_elastic,
+            plant.k_extension,
+            plant.stroke_max,
+            plant.pull_only,
+        )
+        tension[m] = t
+        qfrc[j] += s * r * plant.capstan_cosh[j] * t
+        frictionloss[j] += r * plant.capstan_sinh[j] * t
+
+        if plant.volume_change:
+            vol = plant.rest_volume[m] * volume_ratio(eps, plant.cos_alpha0) + plant.dead_volume
+            dvol = plant.rest_volume[m] * volume_ratio_slope(eps, plant.cos_alpha0) * s * r * qvel[j] / l0
+        else:
+            vol = plant.rest_volume[m] + plant.dead_volume
+            dvol = 0.0
+        err = (state.p_des[m] - (p[m] + noise[m] * plant.noise_std - P_ATM)) / BAR
+        cmd = plant.loop_kp * err + plant.loop_ki * integral[m]
+        if -1.0 < cmd < 1.0 or cmd * err < 0.0:
+            integral[m] += err * dt
+        cmd = min(max(cmd, -1.0), 1.0)
+        spool[m] += plant.spool_alpha * (cmd - spool[m])
+        x = spool[m]
+        c, b = plant.sonic_conductance, plant.critical_ratio
+        m_in = iso6358_mass_flow(c * x, b, state.supply, p[m]) if x > 0.0 else 0.0
+        m_out = iso6358_mass_flow(-c * x, b, p[m], P_ATM) if x < 0.0 else 0.0
+        p[m] += dt * pressure_rate(p[m], vol, dvol, m_in - m_out, plant.polytropic_n, plant.temperature)
+        p[m] = max(p[m], 0.5e5)
+        drawn += m_in
+    if plant.shared_supply:
+        m_reg = iso6358_mass_flow(
+            plant.regulator_conductance, plant.critical_ratio, plant.supply_set, state.supply
+        )
+        state.supply += (
+            dt * plant.polytropic_n * R_AIR * plant.temperature * (m_reg - drawn) / plant.supply_volume
+        )
+
+
+@njit(cache=True)
+def observe(qpos, noise, state, plant, history, q, dq, p) -> None:  # type: ignore[no-untyped-def]
+    """Write the observation: ``q``, ``dq`` (4,) the encoder reading of ``qpos`` (delayed,
+    differenced; rad, rad/s) and ``p`` (8,) the chamber pressures
+    with ``noise`` (8,) standard deviations of sensor noise, bar gauge."""
+    state.encoder_row = encoder_read(
+        history,
+        state.encoder_row,
+        qpos,
+        plant.encoder_resolution,
+        plant.quantised,
+        plant.control_period,
+        q,
+        dq,
+    )
+    for m in range(N_MUSCLES):
+        p[m] = (state.p[m] + noise[m] * plant.noise_std - P_ATM) / BAR
+
+
+@njit(cache=True)
+def _diverged(qpos, qvel, warnings, state, plant) -> bool:  # type: ignore[no-untyped-def]
+    for j in range(N_DOF):
+        if not (abs(qpos[j]) <= plant.q_stop[j] + plant.divergence_margin and np.isfinite(qvel[j])):
+            return True
+    for m in range(N_MUSCLES):
+        if not np.isfinite(state.p[m]):
+            return True
+    return warnings.sum() > 0
+
+
+@njit(cache=True)
+def control_period(  # type: ignore[no-untyped-def]
+    model_ptr,
+    data_ptr,
+    qpos,
+    qvel,
+    qacc,
+    qfrc,
+    frictionloss,
+    stop_margin,
+    warnings,
+    p_des,
+    noise,
+    state_array,
+    plant_array,
+    history,
+    q,
+    dq,
+    p,
+    p_applied,
+    clipped,
+    log,
+) -> int:
+    """One control period with command ``p_des`` (8,) bar; returns ``OK``, ``BAD_COMMAND`` or ``DIVERGED``.
+
+    MuJoCo views: ``qpos``, ``qvel``, ``qacc``, ``qfrc`` (``qfrc_applied``), ``frictionloss``
+    (``dof_frictionloss``), ``stop_margin`` (``jnt_margin``, set to one step's travel so that a
+    joint is caught at its stop instead of a step past it), ``warnings`` (``warning.number``).
+    ``noise`` (n_substeps + 1, 8) standard normals: one row per physics step, the last for the
+    observation. ``history`` is the encoder ring. ``log`` has ``n_substeps`` ``LOG`` rows
+    to fill (``t`` left to the caller), or none. The observation goes to ``q``, ``dq`` (4,), ``p``,
+    ``p_applied`` (8,) bar and ``clipped`` (8,) bool. A non-finite command changes nothing; on
+    divergence the period stops at the offending step.
+    """
+    state, plant = state_array[0], plant_array[0]
+    for m in range(N_MUSCLES):
+        if not np.isfinite(p_des[m]):
+            return BAD_COMMAND
+    for m in range(N_MUSCLES):
+        command = min(max(p_des[m], plant.p_min[m]), plant.p_max[m])
+        clipped[m] = command != p_des[m]
+        p_applied[m] = command
+        state.p_des[m] = command * BAR
+    n, h = plant.n_substeps, plant.timestep
+    keep = log.shape[0] > 0
+    for k in range(n):
+        _mj_step1(model_ptr, data_ptr)
+        muscle_step(qpos, qvel, qfrc, frictionloss, noise[k], state, plant)
+        _mj_step2(model_ptr, data_ptr)
+        for j in range(N_DOF):
+            stop_margin[j] = abs(qvel[j]) * h
+        if keep:
+            entry = log[k]
+            for j in range(N_DOF):
+                entry.q[j], entry.dq[j], entry.ddq[j] = qpos[j], qvel[j], qacc[j]
+            for m in range(N_MUSCLES):
+                entry.p[m] = (state.p[m] - P_ATM) / BAR
+        if _diverged(qpos, qvel, warnings, state, plant):
+            return DIVERGED
+    observe(qpos, noise[n], state, plant, history, q, dq, p)
+    return OK

@@ -21,7 +21,7 @@ CALIBRATED = "calibrated here against the paper's step and ballistic figures"
 class PhysicsConfig:
     timestep: float = param(0.001, unit="s", lo=1e-5, hi=0.002, source="issue 2: physics at 1 kHz or faster")
     control_period: float = param(0.01, unit="s", lo=0.001, hi=0.1, source="paper ssec:software: 100 Hz")
-    joint_limit_deg: float = param(85.0, unit="deg", lo=10.0, hi=180.0, source="DESIGN.md: joint ranges")
+    joint_limit_deg: float = param(85.0, unit="deg", lo=60.0, hi=120.0, source="DESIGN.md: joint ranges")
     armature: tuple[float, ...] = param(
         (4e-4, 3e-4, 2e-4, 1e-4),
         unit="kg*m^2",
@@ -30,13 +30,13 @@ class PhysicsConfig:
         length=4,
         source="reflected inertia of muscle and tendon mass (~0.1 kg per muscle at r = 0.037 m)",
     )
-    stop_time_constant: float = param(0.002, unit="s", lo=1e-4, hi=0.05, source="STOPS")
+    stop_time_constant: float = param(0.002, unit="s", lo=1e-4, hi=0.004, source="STOPS")
     stop_damping_ratio: float = param(1.0, unit="1", lo=0.2, hi=5.0, source="STOPS")
     stop_impedance: tuple[float, ...] = param(
-        (0.99, 0.999), unit="1", lo=0.9, hi=0.9999, length=2, source="STOPS"
+        (0.999, 0.9999), unit="1", lo=0.99, hi=0.9999, length=2, source="STOPS"
     )
     divergence_margin_deg: float = param(5.0, unit="deg", lo=1.0, hi=90.0, source="STAB")
-    stability_limit: float = param(1.5, unit="1", lo=0.1, hi=1.9, source="STAB")
+    stop_lookahead: float = param(2.0, unit="physics steps", lo=2.0, hi=5.0, source="STOPS")
 
 
 @dataclass(frozen=True)
@@ -113,7 +113,7 @@ class TransmissionConfig:
 @dataclass(frozen=True)
 class SensorConfig:
     encoder_resolution_deg: tuple[float, ...] = param(
-        (0.0363, 0.0726, 0.0726, 0.0776), unit="deg", lo=0.0, hi=5.0, length=4, source="DESIGN.md encoders"
+        (0.0363, 0.0726, 0.0726, 0.0776), unit="deg", lo=1e-4, hi=5.0, length=4, source="DESIGN.md encoders"
     )
     pressure_noise_std: float = param(0.01, unit="bar", lo=0.0, hi=1.0, source="assumed Festo sensor noise")
     feedback_delay_cycles: int = param(1, unit="control periods", lo=1, hi=10, source="paper ssec:pid")

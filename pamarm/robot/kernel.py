@@ -75,6 +75,7 @@ PLANT = np.dtype(
         ("control_period", _f8),  # s
         ("noise_std", _f8),  # Pa, pressure-sensor noise (0: off)
         ("divergence_margin", _f8),  # rad past a stop taken as a diverged simulation
+        ("stop_lookahead", _f8),  # physics steps of travel ahead at which a stop engages
         ("pull_only", _b1),  # tendon slack on
         ("volume_change", _b1),
         ("shared_supply", _b1),
@@ -234,8 +235,8 @@ def control_period(  # type: ignore[no-untyped-def]
     """One control period with command ``p_des`` (8,) bar; returns ``OK``, ``BAD_COMMAND`` or ``DIVERGED``.
 
     MuJoCo views: ``qpos``, ``qvel``, ``qacc``, ``qfrc`` (``qfrc_applied``), ``frictionloss``
-    (``dof_frictionloss``), ``stop_margin`` (``jnt_margin``, set to one step's travel so that a
-    joint is caught at its stop instead of a step past it), ``warnings`` (``warning.number``).
+    (``dof_frictionloss``), ``stop_margin`` (``jnt_margin``, set to ``stop_lookahead`` steps' travel so
+    that a joint is caught at its stop instead of a step past it), ``warnings`` (``warning.number``).
     ``noise`` (n_substeps + 1, 8) standard normals: one row per physics step, the last for the
     observation. ``history`` is the encoder ring. ``log`` has ``n_substeps`` ``LOG`` rows
     to fill (``t`` left to the caller), or none. The observation goes to ``q``, ``dq`` (4,), ``p``,
@@ -251,14 +252,14 @@ def control_period(  # type: ignore[no-untyped-def]
         clipped[m] = command != p_des[m]
         p_applied[m] = command
         state.p_des[m] = command * BAR
-    n, h = plant.n_substeps, plant.timestep
+    n, lookahead = plant.n_substeps, plant.timestep * plant.stop_lookahead
     keep = log.shape[0] > 0
     for k in range(n):
         _mj_step1(model_ptr, data_ptr)
         muscle_step(qpos, qvel, qfrc, frictionloss, noise[k], state, plant)
         _mj_step2(model_ptr, data_ptr)
         for j in range(N_DOF):
-            stop_margin[j] = abs(qvel[j]) * h
+            stop_margin[j] = abs(qvel[j]) * lookahead
         if keep:
             entry = log[k]
             for j in range(N_DOF):

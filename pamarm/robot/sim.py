@@ -10,8 +10,9 @@ supply. Every ``control_period`` the arm reports an :class:`Observation`.
 The friction that the cables add is handed to MuJoCo as the joint's ``frictionloss``
 (dry friction solved by the constraint solver, so the joint can stick); it takes effect
 from the next physics step. The mechanical stops at ``q_min``/``q_max`` are MuJoCo joint
-limits made stiff (``physics.stop_*``) and caught one step early (the limit's margin is one
-step's travel), so no joint passes its stop by more than a fraction of a degree.
+limits made stiff (``physics.stop_*``) that engage ``stop_lookahead`` physics steps of travel
+ahead (the limit's margin follows the joint speed), so no joint passes its stop by more than
+a fraction of a degree (docs/calibration.md, "Mechanical stops").
 
 Noise streams (contract of :meth:`SimulatedArm.reset`): the pressure-sensor noise is one
 stream of standard normals per arm, ``n_substeps + 1`` rows of 8 per control period.
@@ -196,6 +197,7 @@ class SimulatedArm:
             "control_period": ph.control_period,
             "noise_std": se.pressure_noise_std * BAR if ni.pressure_noise else 0.0,
             "divergence_margin": math.radians(ph.divergence_margin_deg),
+            "stop_lookahead": ph.stop_lookahead,
             "pull_only": ni.tendon_slack,
             "volume_change": ni.volume_change,
             "shared_supply": ni.shared_supply,
@@ -373,13 +375,18 @@ class SimulatedArm:
     def _divergence_message(self) -> str:
         names = [name for name in mujoco.mjtWarning.__members__ if name != "mjNWARNING"]
         warned = [names[i] for i in np.flatnonzero(self.data.warning.number[: len(names)])]
-        q = self.data.qpos
-        where = (
-            f"MuJoCo warning {', '.join(warned)}"
-            if warned
-            else "state "
-            + ", ".join(f"DoF{j + 1} q={q[j]:.4g} rad dq={self.data.qvel[j]:.4g} rad/s" for j in range(N_DOF))
-        )
+        q, dq = self.data.qpos, self.data.qvel
+        state = ", ".join(f"DoF{j + 1} q={q[j]:.4g} rad dq={dq[j]:.4g} rad/s" for j in range(N_DOF))
+        where = f"MuJoCo warning {', '.join(warned)}; {state}" if warned else state
+        past = np.abs(q) - self.q_max
+        if not warned and np.all(np.isfinite(q)) and np.all(np.isfinite(dq)) and np.abs(dq).max() < 1e3:
+            j = int(np.argmax(past))
+            return (
+                f"simulation stopped at t={self.data.time:.4f} s: DoF{j + 1} passed its mechanical stop by "
+                f"{np.degrees(past[j]):.1f} deg ({state}); likely cause: stops too soft for this arm "
+                "(physics.stop_time_constant, physics.stop_impedance) or a physics.timestep too long; "
+                "see docs/calibration.md, section Mechanical stops"
+            )
         return (
             f"simulation diverged at t={self.data.time:.4f} s ({where}); likely cause: physics.timestep "
             f"({self.model.opt.timestep} s) too large for the muscle and tendon stiffness "

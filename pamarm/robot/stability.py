@@ -12,9 +12,10 @@ DoF by the stiffest the pair can be anywhere in the joint range at ``p_max``:
 
 with ``eps_min = eps_n - r q_stop / L0`` the most stretched contraction. ``M`` is the joint
 inertia (with armature) at the poses where it is smallest. The configuration is refused when
-``h * omega`` exceeds ``physics.stability_limit`` (a safety factor below 2: the viscous joint
-damping is integrated implicitly and helps, the pressure dynamics and the stops do not
-enter this bound).
+``h * omega >= STABILITY_LIMIT = 2``. Since ``K`` is an upper bound (both muscles of a pair at
+their stiffest at once) and the viscous joint damping, integrated implicitly, only helps, this
+is a sufficient condition: it refuses every combination seen to diverge and some that would
+survive by luck.
 """
 
 from __future__ import annotations
@@ -29,6 +30,9 @@ from pamarm.config import ConfigError
 from pamarm.robot.arm_config import ArmConfig
 from pamarm.robot.interface import N_DOF
 from pamarm.robot.muscle import BAR, braid_constants
+
+STABILITY_LIMIT = 2.0
+"""``h * omega`` at which semi-implicit Euler on an undamped explicit spring turns unstable."""
 
 
 def pair_stiffness(cfg: ArmConfig) -> np.ndarray:
@@ -76,12 +80,12 @@ def check_stability(cfg: ArmConfig, model: mujoco.MjModel, data: mujoco.MjData) 
     """
     omega = max_frequency(cfg, model, data)
     h = cfg.physics.timestep
-    limit = cfg.physics.stability_limit
-    if h * omega > limit:
+    limit = STABILITY_LIMIT
+    if h * omega >= limit:
         raise ConfigError(
             f"physics.timestep ({h} s) is too long for this arm: the muscles and tendons "
             f"(transmission.tendon_stiffness, pneumatics.p_max, muscle.k_extension) on the joint inertia "
             f"(physics.armature) give a natural frequency of {omega:.0f} rad/s, and timestep * frequency = "
-            f"{h * omega:.2f} exceeds physics.stability_limit = {limit}; allowed: timestep <= "
-            f"{limit / omega:.2e} s (see docs/calibration.md, section Stability)"
+            f"{h * omega:.2f} must stay below {limit}; allowed: timestep "
+            f"< {limit / omega:.2e} s (see docs/calibration.md, section Stability)"
         )

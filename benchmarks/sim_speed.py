@@ -1,12 +1,13 @@
 """Simulation speed.
 
 1. A 5 s episode at 100 Hz control with every non-ideality on, against bare ``mj_step`` of
-   the same model for the same number of physics steps, measured in the same run. Target
-   (issue 2): ratio <= 2.0 and an episode in <= 50 ms on one core (100x real time).
+   the same model for the same number of physics steps, measured in the same run. Targets:
+   ratio <= 1.6 (the whole control period runs compiled) and an episode in <= 50 ms on one
+   core (100x real time).
 2. Throughput of many independent closed-loop rollouts of the hitting trajectory (random
    parameters inside the bounds, as random search or a CMA-ES population would propose)
    through :class:`pamarm.control.batch.BatchRollout`, on one worker and on every core.
-   Target (issue 5): >= 1.8x from two cores.
+   Target: >= 1.8x from two cores.
 
     python benchmarks/sim_speed.py [--json] [--repeats N] [--episodes K] [--quick]
 """
@@ -102,7 +103,7 @@ def main() -> None:
         print(
             f"5 s episode: {result['episode_s'] * 1e3:.1f} ms ({result['real_time_factor']:.0f}x real time); "
             f"bare mj_step: {result['bare_episode_s'] * 1e3:.1f} ms; "
-            f"ratio {result['ratio']:.2f} (target <= 2.0)"
+            f"ratio {result['ratio']:.2f} (target <= 1.6)"
         )
         print(
             f"throughput: {result['episodes_per_s_1_core']:.1f} episodes/s on 1 core, "

@@ -1,4 +1,4 @@
-"""Muscle force against the Tondu & Lopez formula and against DESIGN.md's measured Festo map."""
+"""Muscle force against the Tondu & Lopez formula and a measured Festo force map (docs/calibration.md)."""
 
 import math
 
@@ -10,7 +10,7 @@ from pamarm.robot.pneumatics import iso6358_mass_flow, volume_ratio, volume_rati
 
 FIT = dict(r0=0.010, alpha0_deg=25.2, k=0.77, p_threshold_bar=0.5, k_elastic=2800.0)
 
-# Measured map of a 20 mm, 0.296 m Festo muscle (DESIGN.md): force in N.
+# Measured map of a 20 mm, 0.296 m Festo muscle: force in N.
 MAP_P_KPA = np.array([312.5, 600.0])
 MAP_EPS = np.array([0.0, 0.047, 0.098, 0.155, 0.199])
 MAP_F = np.array([[709, 380, 221, 81, 0], [1460, 1004, 715, 444, 188]], dtype=float)
@@ -34,7 +34,7 @@ def test_fit_reproduces_the_measured_map() -> None:
     model = force(p, eps, **FIT)
     err = model - MAP_F
     rmse = float(np.sqrt(np.mean(err**2)))
-    # Measured here: RMSE 55 N, worst 86 N (DESIGN.md quotes 37 N for its fit; the gap is the
+    # Measured here: RMSE 55 N, worst 86 N (the published fit quoted 37 N; the gap is the
     # 15.5 % point at 3.1 bar, where the fit predicts slack and the muscle still pulls 81 N).
     assert rmse <= 60.0, f"RMSE {rmse:.1f} N against the measured map"
     assert np.abs(err).max() <= 90.0

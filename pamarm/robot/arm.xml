@@ -1,11 +1,12 @@
 <!--
   Four-DoF Igus Robolink arm of the paper (fig:arm, fig:system b).
-  Geometry and masses after the group's public "pamy1" MuJoCo model (DESIGN.md):
+  Geometry and masses after the group's public "pamy1" MuJoCo model (docs/calibration.md):
   DoF1 about the vertical axis; DoF2 about a horizontal axis 0.075 m above it; DoF3 about a
   parallel axis 0.405 m along the upper arm; DoF4 about the forearm's long axis; tool point
   0.19 m beyond DoF3 plus a light 0.1 m end effector. Joint housings 0.03 kg each, upper-arm
   tube (r 13 mm, 0.29 m) 0.148 kg, forearm tube (0.15 m) 0.114 kg, handle 0.02 kg, end
-  effector 0.07 kg (a light paddle, DESIGN.md prototype). Joint ranges +-85 deg.
+  effector 0.07 kg (a light paddle). Joint ranges +-85 deg (the mechanical stops: limits made
+  stiff and engaged ahead of contact from configuration, docs/calibration.md).
   Muscles are not MuJoCo actuators: their torques come from pamarm.robot.sim between
   mj_step1 and mj_step2. Damping, armature and friction are set from configuration.
 -->

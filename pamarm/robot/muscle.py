@@ -1,6 +1,6 @@
-"""Static force of a McKibben muscle (paper ``ssec:pam``; DESIGN.md, "Muscles").
+"""Static force of a McKibben muscle (paper ``ssec:pam``; docs/calibration.md, "Muscle").
 
-Tondu & Lopez (2000) with the fit of DESIGN.md's measured Festo map::
+Tondu & Lopez (2000) with the fit of a measured Festo force map (docs/calibration.md)::
 
     F(p, eps) = A (p - p_th)+ [a (1 - k eps)^2 - b] - K_el eps + K_ext (-eps)+
 

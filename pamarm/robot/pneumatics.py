@@ -1,4 +1,4 @@
-"""Muscle pneumatics: valve flow, chamber volume and pressure dynamics (DESIGN.md, "Pneumatics").
+"""Muscle pneumatics: valve flow, chamber volume and pressure dynamics (docs/calibration.md, "Pneumatics").
 
 Chamber pressure (absolute, Pa) follows the polytropic energy balance::
 

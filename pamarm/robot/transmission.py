@@ -1,4 +1,4 @@
-"""Tendon transmission: geometry, compliance, slack and Bowden-cable friction (DESIGN.md, "Transmission").
+"""Tendon transmission: geometry, compliance, slack and Bowden-cable friction (docs/calibration.md).
 
 Geometry: a pulley of radius ``r`` turns joint angle into tendon travel, so muscle ``m``
 of DoF ``j`` has geometric contraction ``eps_g = eps_n + s_m r q_j / L0`` with

@@ -235,13 +235,14 @@ def control_period(  # type: ignore[no-untyped-def]
     """One control period with command ``p_des`` (8,) bar; returns ``OK``, ``BAD_COMMAND`` or ``DIVERGED``.
 
     MuJoCo views: ``qpos``, ``qvel``, ``qacc``, ``qfrc`` (``qfrc_applied``), ``frictionloss``
-    (``dof_frictionloss``), ``stop_margin`` (``jnt_margin``, set to ``stop_lookahead`` steps' travel so
-    that a joint is caught at its stop instead of a step past it), ``warnings`` (``warning.number``).
-    ``noise`` (n_substeps + 1, 8) standard normals: one row per physics step, the last for the
-    observation. ``history`` is the encoder ring. ``log`` has ``n_substeps`` ``LOG`` rows
-    to fill (``t`` left to the caller), or none. The observation goes to ``q``, ``dq`` (4,), ``p``,
-    ``p_applied`` (8,) bar and ``clipped`` (8,) bool. A non-finite command changes nothing; on
-    divergence the period stops at the offending step.
+    (``dof_frictionloss``), ``stop_margin`` (``jnt_margin``, set to ``stop_lookahead`` steps'
+    travel so that a joint is caught at its stop instead of a step past it), ``warnings``
+    (``warning.number``). ``noise`` (n_substeps + 1, 8) standard normals: one row per physics
+    step, the last for the observation. ``history`` is the encoder ring. ``log`` has
+    ``n_substeps`` ``LOG`` rows to fill (``t`` left to the caller), or none. The observation goes
+    to ``q``, ``dq`` (4,), ``p``, ``p_applied`` (8,) bar and ``clipped`` (8,) bool. A non-finite
+    command changes nothing. Divergence (a non-finite or absurd state, or any MuJoCo warning
+    since the reset) is checked at the end of the period.
     """
     state, plant = state_array[0], plant_array[0]
     for m in range(N_MUSCLES):
@@ -266,7 +267,7 @@ def control_period(  # type: ignore[no-untyped-def]
                 entry.q[j], entry.dq[j], entry.ddq[j] = qpos[j], qvel[j], qacc[j]
             for m in range(N_MUSCLES):
                 entry.p[m] = (state.p[m] - P_ATM) / BAR
-        if _diverged(qpos, qvel, warnings, state, plant):
-            return DIVERGED
+    if _diverged(qpos, qvel, warnings, state, plant):
+        return DIVERGED
     observe(qpos, noise[n], state, plant, history, q, dq, p)
     return OK

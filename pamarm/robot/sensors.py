@@ -16,11 +16,6 @@ import numpy as np
 from numba import njit
 
 
-def quantise(q: np.ndarray, resolution: np.ndarray) -> np.ndarray:
-    """Encoder reading of angles ``q`` (rad) with per-joint ``resolution`` (rad/count, > 0)."""
-    return np.round(q / resolution) * resolution
-
-
 @njit(cache=True)
 def encoder_sample(q: float, resolution: float, quantised: bool) -> float:
     """One encoder reading of angle ``q`` (rad): rounded to the nearest count (half to even)."""

@@ -263,7 +263,8 @@ class SimulatedArm:
         mujoco.mj_resetData(self.model, self.data)
         self.data.qpos[:] = q
         mujoco.mj_forward(self.model, self.data)
-        self._views = (
+        self._mujoco = (
+            *self._pointers,
             self.data.qpos,
             self.data.qvel,
             self.data.qacc,
@@ -322,8 +323,7 @@ class SimulatedArm:
         else:
             log = self._no_log
         code = kernel.control_period(
-            *self._pointers,
-            *self._views,
+            *self._mujoco,
             p,
             self._noise[row : row + n + 1],
             self._state,

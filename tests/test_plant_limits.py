@@ -7,6 +7,7 @@ them at up to ~70 rad/s, and the stops must still hold to a fraction of a degree
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -137,9 +138,16 @@ def config_strategy() -> st.SearchStrategy:
     return build()
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(
+    max_examples=25,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+)
 @given(data=config_strategy(), seed=st.integers(0, 2**31 - 1))
-def test_any_accepted_configuration_runs_cleanly_inside_its_stops(data: dict, seed: int) -> None:
+def test_any_accepted_configuration_runs_cleanly_inside_its_stops(
+    data: dict, seed: int, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)  # a diverging run makes MuJoCo write MUJOCO_LOG.TXT in the working directory
     try:
         arm = SimulatedArm(from_dict(ArmConfig, data), log_physics=True)
     except ConfigError:

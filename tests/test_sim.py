@@ -1,6 +1,7 @@
 """The simulated arm: model loading, the robot interface, determinism, non-idealities, kinematics."""
 
 import dataclasses
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -199,7 +200,10 @@ def test_encoders_report_a_joint_at_its_stop_honestly_rounded() -> None:
     assert np.all(np.abs(obs.q - arm.q_min) <= res / 2 + 1e-15)
 
 
-def test_a_diverging_simulation_raises_robot_fault_until_reset() -> None:
+def test_a_diverging_simulation_raises_robot_fault_until_reset(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes its warning to MUJOCO_LOG.TXT in the working directory
     arm = SimulatedArm()
     arm.step(GOOD)
     arm.data.qvel[2] = 1e9  # as if the integration had blown up

@@ -10,6 +10,11 @@ command, runs ``n_substeps`` physics steps (``mj_step1``, :func:`muscle_step`, `
 with the sensor noise of the period given as standard normals), watches for
 divergence, and fills the observation (pressure noise, encoder quantisation, delay and
 velocity), so Python is entered once per control period.
+
+The kernels (here and in muscle, pneumatics, transmission, sensors) compile with IEEE division
+(``error_model="numpy"``: no zero-divisor branch per division). No divisor can be zero in a
+configuration the validator accepts; if one were, it would surface as a non-finite state and
+a ``RobotFault``, not as a silent value.
 """
 
 from __future__ import annotations
@@ -115,7 +120,7 @@ OK, BAD_COMMAND, DIVERGED = 0, 1, 2
 _mj_step1, _mj_step2 = register_steps()
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def muscle_step(qpos, qvel, qfrc, frictionloss, noise, state, plant) -> None:  # type: ignore[no-untyped-def]
     """One physics step of the eight muscles, in place (transmission, pressure loop, valves, supply).
 
@@ -179,7 +184,7 @@ def muscle_step(qpos, qvel, qfrc, frictionloss, noise, state, plant) -> None:  #
         )
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def observe(qpos, noise, state, plant, history, q, dq, p) -> None:  # type: ignore[no-untyped-def]
     """Write the observation: ``q``, ``dq`` (4,) the encoder reading of ``qpos`` (delayed,
     differenced; rad, rad/s) and ``p`` (8,) the chamber pressures
@@ -198,7 +203,7 @@ def observe(qpos, noise, state, plant, history, q, dq, p) -> None:  # type: igno
         p[m] = (state.p[m] + noise[m] * plant.noise_std - P_ATM) / BAR
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _diverged(qpos, qvel, warnings, state, plant) -> bool:  # type: ignore[no-untyped-def]
     for j in range(N_DOF):
         if not (abs(qpos[j]) <= plant.q_stop[j] + plant.divergence_margin and np.isfinite(qvel[j])):
@@ -209,7 +214,7 @@ def _diverged(qpos, qvel, warnings, state, plant) -> bool:  # type: ignore[no-un
     return warnings.sum() > 0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def control_period(  # type: ignore[no-untyped-def]
     model_ptr,
     data_ptr,

@@ -31,7 +31,7 @@ def braid_constants(alpha0_rad: float) -> tuple[float, float]:
     return 3.0 / math.tan(alpha0_rad) ** 2, 1.0 / math.sin(alpha0_rad) ** 2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def force_scalar(
     p_gauge: float,
     eps: float,
@@ -62,7 +62,7 @@ def force_scalar(
     return f
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def force_slope_scalar(
     p_gauge: float, eps: float, area: float, a: float, k: float, p_th: float, k_el: float, k_ext: float
 ) -> float:

@@ -30,7 +30,7 @@ RHO0 = 1.185  # kg/m^3, ISO 6358 reference density (ANR, 20 C, 1 atm)
 P_ATM = 1.01325e5  # Pa
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def iso6358_mass_flow(conductance: float, b: float, p_up: float, p_down: float) -> float:
     """Mass flow, kg/s, through a restriction from ``p_up`` to ``p_down`` (absolute Pa).
 
@@ -46,21 +46,21 @@ def iso6358_mass_flow(conductance: float, b: float, p_up: float, p_down: float) 
     return conductance * RHO0 * p_up * psi
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def volume_ratio(eps: float, cos_alpha0: float) -> float:
     """``V(eps) / V(0)`` from braid geometry (see module docstring), 1."""
     c = (1.0 - eps) * cos_alpha0
     return (1.0 - c * c) * c / ((1.0 - cos_alpha0 * cos_alpha0) * cos_alpha0)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def volume_ratio_slope(eps: float, cos_alpha0: float) -> float:
     """``d(V/V0)/d eps``, 1 per unit contraction."""
     c = (1.0 - eps) * cos_alpha0
     return -(1.0 - 3.0 * c * c) / (1.0 - cos_alpha0 * cos_alpha0)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def pressure_rate(
     p: float, volume: float, dvolume_dt: float, mdot_net: float, n: float, temp: float
 ) -> float:

@@ -16,13 +16,13 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def encoder_sample(q: float, resolution: float, quantised: bool) -> float:
     """One encoder reading of angle ``q`` (rad): rounded to the nearest count (half to even)."""
     return np.rint(q / resolution) * resolution if quantised else q
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def encoder_fill(history: np.ndarray, q: np.ndarray, resolution: np.ndarray, quantised: bool) -> None:
     """Fill the (delay + 2, 4) ``history`` with the arm at rest at ``q`` (rad)."""
     for i in range(history.shape[0]):
@@ -30,7 +30,7 @@ def encoder_fill(history: np.ndarray, q: np.ndarray, resolution: np.ndarray, qua
             history[i, j] = encoder_sample(q[j], resolution[j], quantised)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def encoder_read(
     history: np.ndarray,
     newest_row: int,

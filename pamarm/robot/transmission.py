@@ -23,7 +23,7 @@ from numba import njit
 from pamarm.robot.muscle import force_scalar, force_slope_scalar
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def tendon_tension(
     p_gauge: float,
     eps_g: float,

@@ -294,3 +294,13 @@ def test_arm_refuses_inconsistent_pressure_limits() -> None:
     cfg = from_dict(ArmConfig, {"pneumatics": {"p_min": [3.0] + [0.7] * 7}})
     with pytest.raises(ConfigError, match=r"muscles \[0\]"):
         SimulatedArm(cfg)
+
+
+def test_a_configuration_built_in_code_gets_the_range_checks_of_a_file() -> None:
+    cfg = dataclasses.replace(
+        ArmConfig(), physics=dataclasses.replace(ArmConfig().physics, joint_limit_deg=10.0)
+    )
+    with pytest.raises(
+        ConfigError, match=r"physics.joint_limit_deg: allowed range \[60.0, 120.0\] deg, got 10.0"
+    ):
+        SimulatedArm(cfg)

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from pamarm.config import ConfigError
+from pamarm.config import ConfigError, validate
 from pamarm.robot import kernel
 from pamarm.robot.arm_config import ArmConfig, load_arm_config
 from pamarm.robot.interface import N_DOF, N_MUSCLES, Observation, RobotFault, non_finite_error, pressure_array
@@ -82,13 +82,14 @@ class SimulatedArm:
             is not logged.
 
     Raises:
-        ConfigError: inconsistent limits, a control period that is not a whole number of
-            physics steps, or a combination that cannot be simulated stably
-            (:func:`pamarm.robot.stability.check_stability`).
+        ConfigError: a value outside its allowed range, inconsistent limits, a control period
+            that is not a whole number of physics steps, or a combination that cannot be
+            simulated stably (:func:`pamarm.robot.stability.check_stability`).
     """
 
     def __init__(self, config: ArmConfig | str | None = None, *, log_physics: bool = False) -> None:
         cfg = config if isinstance(config, ArmConfig) else load_arm_config(config)
+        validate(cfg)  # a configuration built in code gets the same range checks as a file
         self.config = cfg
         pn, tr, ph, ni = cfg.pneumatics, cfg.transmission, cfg.physics, cfg.nonideal
         self.p_min = np.array(pn.p_min, dtype=float)

@@ -119,14 +119,14 @@ def step_response(
     stepped_at = arm.reset(seed=seed).t  # s, time of the step
     for _ in range(round(SETTLE_S / arm.dt)):
         stepped_at = arm.vent().t
-    arm.physics_log = []
+    arm.clear_physics_log()
     p_des = arm.p_min.copy()
     p_des[muscle] = target
     p_start = float(arm.pressures[muscle])
     for _ in range(round(RECORD_S / arm.dt)):
         arm.step(p_des)
-    log = np.concatenate(arm.physics_log)
-    return StepResponse(t=log[:, 0] - stepped_at, p=log[:, 13 + muscle], p_start=p_start, target=target)
+    log = arm.physics_log()
+    return StepResponse(t=log.t - stepped_at, p=log.p[:, muscle], p_start=p_start, target=target)
 
 
 def plot(resp: StepResponse, out_dir: str | Path, muscle: int) -> Path:

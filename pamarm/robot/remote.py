@@ -6,7 +6,7 @@ ROUTER (``pamarm serve``). Every call waits at most ``timeout_s`` for its reply 
 replies become exceptions: a bad value :class:`ValueError` (as the in-process arm raises), a
 refusal because another client holds the arm :class:`ConnectionRefusedError`, a fault (the arm
 was vented by the watchdog, a joint limit or the backend) or a protocol mismatch
-:class:`RemoteError`.
+:class:`RemoteError`, a :class:`~pamarm.robot.interface.RobotFault` as the in-process arm raises.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from pamarm.robot import protocol as wire
-from pamarm.robot.interface import N_MUSCLES, Observation
+from pamarm.robot.interface import N_MUSCLES, Observation, RobotFault
 from pamarm.robot.log import require
 from pamarm.robot.protocol import ErrorCode, Kind
 
@@ -27,7 +27,7 @@ MAX_SEED = 2**63 - 1
 _CONNECTIONS: dict[tuple[int, str], RemoteArm] = {}
 
 
-class RemoteError(RuntimeError):
+class RemoteError(RobotFault):
     """An error reply other than a bad value or a refusal; ``code`` is its :class:`ErrorCode` value."""
 
     def __init__(self, code: int, message: str) -> None:

@@ -31,6 +31,6 @@ def test_batched_rollouts_on_spawned_workers_equal_in_process_rollouts() -> None
 
 
 def test_unknown_start_method_is_refused() -> None:
-    ref = sine(0.5, np.radians([10.0] * 4), np.zeros(4), duration=0.1)
+    ref = sine(0.5, np.radians([10.0] * 4), np.zeros(4), duration=0.1, dt=0.01)
     with pytest.raises(ValueError, match="start_method must be one of"):
         BatchRollout(functools.partial(SimulatedArm, None), ref, workers=2, start_method="teleport")

@@ -11,6 +11,7 @@ interrupted reproduce loses no trial).
 from __future__ import annotations
 
 import argparse
+import functools
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -26,15 +27,17 @@ from pamarm.experiments.common import (
     add_number,
     add_out_option,
     add_robot_options,
+    arm_config,
     control_config,
     prepare_out,
+    robot_factory,
 )
 from pamarm.experiments.slow_tracking import run_track
 from pamarm.experiments.static import run_static
 from pamarm.experiments.step_response import run_step_response
 from pamarm.experiments.sweep_p0 import run_sweep_p0
 from pamarm.experiments.tuning import DEFAULT_SEED, ITERATIONS_OPTION, run_tuning
-from pamarm.learning.tuning import OptimizerFactory
+from pamarm.learning.tuning import OptimizerFactory, RobotFactory
 from pamarm.plots import DOF_LABELS
 from pamarm.robot.arm_config import ArmConfig, load_arm_config
 from pamarm.robot.sim import SimulatedArm
@@ -285,6 +288,7 @@ def reproduce(
     arm: ArmConfig | None = None,
     control: ControlConfig | None = None,
     optimizer_factory: OptimizerFactory | None = None,
+    robot_factory: RobotFactory | None = None,
     progress: bool = True,
 ) -> dict[str, Any]:
     """Run every experiment into ``out`` (one sub-folder each) and write ``out/report.md``.
@@ -295,6 +299,8 @@ def reproduce(
         seed: seed of every experiment's noise and of the tuning run.
         arm, control: configurations (default: the packaged ``arm.toml`` and ``control.toml``).
         optimizer_factory: Algorithm 1's optimizer per DoF (:func:`~pamarm.experiments.tuning.run_tuning`).
+        robot_factory: the robot every experiment runs on (default: a ``SimulatedArm`` with ``arm``;
+            with a served arm, ``arm`` should be its configuration: the run records it).
         progress: the tuning's progress bar on stderr.
 
     Returns:
@@ -316,11 +322,12 @@ def reproduce(
         "track": (run_track, {"control": control}),
         "sweep_p0": (run_sweep_p0, {"control": control}),
     }
+    make_robot = functools.partial(SimulatedArm, arm) if robot_factory is None else robot_factory
     times: dict[str, float] = {}
     results: dict[str, Result] = {}
     for name, (experiment, options) in robot_experiments.items():
         start = time.perf_counter()
-        results[name] = experiment(SimulatedArm(arm), out_dir=out / name, seed=seed, **options)
+        results[name] = experiment(make_robot(), out_dir=out / name, seed=seed, **options)
         times[name] = time.perf_counter() - start
     start = time.perf_counter()
     results["tune"] = run_tuning(
@@ -332,6 +339,7 @@ def reproduce(
         arm=arm,
         progress=progress,
         optimizer_factory=optimizer_factory,
+        robot_factory=robot_factory,
     )
     times["tune"] = time.perf_counter() - start
     hitting = control.hitting.reference(arm.physics.control_period)
@@ -355,11 +363,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
+    control, arm, robot = control_config(args), arm_config(args), robot_factory(args)
     out = prepare_out(args.out, args.command, args.force)
     return reproduce(
-        out,
-        iterations=args.iterations,
-        seed=args.seed,
-        arm=load_arm_config(args.arm_config),
-        control=control_config(args),
+        out, iterations=args.iterations, seed=args.seed, arm=arm, control=control, robot_factory=robot
     )

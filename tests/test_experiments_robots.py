@@ -45,15 +45,21 @@ def test_settling_time_is_when_the_pressure_stays_within_5_percent_of_the_target
 class SeedableToyArm(ToyArm):
     """The toy arm with the protocol's ``reset(seed=..., q0=...)`` (it has no noise to seed)."""
 
-    def reset(self, q0: np.ndarray | None = None, seed: int | None = None) -> Observation:
-        return super().reset(q0)
+    def reset(self, seed: int | None = None, q0: np.ndarray | None = None) -> Observation:
+        return super().reset(q0=q0)
 
 
-def test_experiments_that_need_the_physics_log_refuse_another_robot(tmp_path: Path) -> None:
-    for run in (run_step_response, run_ballistic):
-        with pytest.raises(TypeError, match="only a SimulatedArm records; got a SeedableToyArm"):
-            run(SeedableToyArm(), out_dir=tmp_path)
-    assert not any(tmp_path.iterdir())
+def test_the_physics_rate_experiments_use_the_observations_of_another_robot(tmp_path: Path) -> None:
+    arm = SeedableToyArm()
+    step = run_step_response(arm, out_dir=tmp_path, muscle=4, target=3.0)
+    assert step["sample_rate_hz"] == pytest.approx(1.0 / arm.dt)
+    assert step["settling_time_5pct_s"] == 0.0  # the toy's pressures follow their commands at once
+    assert Path(step["figure"]).is_file()
+    swing = run_ballistic(arm, out_dir=tmp_path)
+    assert swing["sample_rate_hz"] == pytest.approx(1.0 / arm.dt)
+    # the toy joint follows its pressure difference: DoF2 and DoF3 swing, DoF1 and DoF4 stay put
+    speed = np.asarray(swing["joint_speed_peak_degps"])
+    assert speed[1] > 10.0 and speed[2] > 10.0 and speed[0] == speed[3] == 0.0
 
 
 def test_the_static_experiment_runs_on_any_robot(tmp_path: Path) -> None:

@@ -158,6 +158,29 @@ def test_tuning_through_remote_arm_gives_the_in_process_result(lockstep: Server)
     assert pickle.loads(pickle.dumps(shared)).args == shared.args
 
 
+def test_tune_with_robot_address_ends_as_tune_in_process(
+    lockstep: Server, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from pamarm.cli import main
+    from pamarm.experiments.common import REMOTE_TIMEOUT_S
+
+    command = ["tune", "--iterations", "5", "--seed", str(SERVER_SEED), "--json"]
+    assert main([*command, "--out", str(tmp_path / "in_process")]) == 0
+    in_process = json.loads(capsys.readouterr().out)
+    try:
+        assert main([*command, "--out", str(tmp_path / "served"), "--robot", lockstep.address]) == 0
+    finally:
+        connect(lockstep.address, REMOTE_TIMEOUT_S).close()  # release the arm for the other tests
+    served = json.loads(capsys.readouterr().out)
+    for key in ("rmse_manual_deg", "rmse_optimized_deg", "best_loss", "theta_opt", "best_iteration"):
+        assert served[key] == in_process[key], key
+    arm = tmp_path / "arm.toml"
+    arm.write_text("[physics]\n")
+    both = ["--robot", lockstep.address, "--arm-config", str(arm), "--out", str(tmp_path / "both")]
+    assert main(["tune", *both]) == 2
+    assert "exclude each other" in capsys.readouterr().err and not (tmp_path / "both").exists()
+
+
 # --------------------------------------------------------------------------- bad requests, refusals
 
 

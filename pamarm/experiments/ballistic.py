@@ -4,10 +4,11 @@ DoF2's and DoF3's muscles are switched between their minimum and maximum pressur
 arm first rests with both joints at their negative extreme (antagonists at ``p_max``,
 agonists at ``p_min``), then both pairs switch at once to the positive extreme, then back.
 DoF1 and DoF4 stay at their minimum pressures. Peaks are taken from the true simulated
-state at the physics rate (the real robot read its encoders at 100 kHz), skipping the
-first second (the move from the reset pose to the first extreme), so the robot must be a
-:class:`~pamarm.robot.sim.SimulatedArm`. The tool-point velocity is ``J(q) dq``; its
-acceleration is differentiated at the physics rate.
+state at the physics rate on a :class:`~pamarm.robot.sim.SimulatedArm` (the real robot read
+its encoders at 100 kHz), and from the observations at the control rate on any other robot
+(:mod:`pamarm.experiments.simulation`), skipping the first second (the move from the reset pose
+to the first extreme). The tool-point velocity is ``J(q) dq``; its acceleration, and at the
+control rate the joints' too, are differentiated at the sample rate.
 """
 
 from __future__ import annotations
@@ -53,6 +54,7 @@ class Ballistic:
             "joint_accel_peak_degps2": np.degrees(np.abs(self.ddq).max(axis=0)).tolist(),
             "max_abs_q_deg": np.degrees(np.abs(self.q).max(axis=0)).tolist(),
             "hit_joint_limit": bool(np.abs(self.q).max() >= self.joint_limit - 1e-9),
+            "sample_rate_hz": float(1.0 / (self.t[1] - self.t[0])),
         }
 
 
@@ -68,22 +70,27 @@ def switch_pattern(arm: Robot, sign: int) -> np.ndarray:
 def ballistic(robot: Robot, switches: int = 2, seed: int | None = None) -> Ballistic:
     """Hold the negative extreme, then switch ``switches`` times, ``HOLD_S`` per phase.
 
-    ``seed`` restarts the arm's noise streams (None: they continue). Raises ``TypeError`` for a
-    robot without a physics-rate log.
+    ``seed`` restarts the robot's noise streams (None: they continue).
     """
-    arm = physics_logging(robot, "the ballistic experiment")
-    arm.reset(seed=seed)
+    arm = physics_logging(robot)
+    robot.reset(seed=seed)
+    observed = []
     sign = -1
     for _ in range(switches + 1):
-        p = switch_pattern(arm, sign)
-        for _ in range(round(HOLD_S / arm.dt)):
-            arm.step(p)
+        p = switch_pattern(robot, sign)
+        observed += [robot.step(p) for _ in range(round(HOLD_S / robot.dt))]
         sign = -sign
-    log = arm.physics_log().after(SKIP_S)
-    t, q, dq, ddq = log.t, log.q, log.dq, log.ddq
+    if arm is not None:
+        log = arm.physics_log().after(SKIP_S)
+        t, q, dq, ddq = log.t, log.q, log.dq, log.ddq
+    else:
+        kept = [o for o in observed if o.t > SKIP_S]
+        t = np.array([o.t for o in kept])
+        q, dq = np.array([o.q for o in kept]), np.array([o.dq for o in kept])
+        ddq = np.gradient(dq, t, axis=0)
     v = tool_velocity(q, dq)
     return Ballistic(
-        t=t, q=q, dq=dq, ddq=ddq, x=forward(q), v=v, a=np.gradient(v, t, axis=0), joint_limit=arm.q_max[0]
+        t=t, q=q, dq=dq, ddq=ddq, x=forward(q), v=v, a=np.gradient(v, t, axis=0), joint_limit=robot.q_max[0]
     )
 
 
@@ -118,7 +125,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run_ballistic(
     robot: Robot, *, out_dir: str | Path, switches: int = 2, seed: int | None = None
 ) -> dict[str, Any]:
-    """The ballistic experiment on ``robot`` (a simulated arm), its figure in ``out_dir``.
+    """The ballistic experiment on ``robot``, its figure in ``out_dir``.
 
     Returns:
         :meth:`Ballistic.summary` and ``figure`` (path).

@@ -21,10 +21,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from pamarm.config import ConfigError
+from pamarm.config import ConfigError, from_dict
 from pamarm.control.params import ControlConfig, load_control_config
 from pamarm.errors import UsageError
-from pamarm.robot.arm_config import load_arm_config
+from pamarm.robot.arm_config import ArmConfig, load_arm_config
 from pamarm.robot.interface import Robot
 from pamarm.robot.sim import SimulatedArm
 
@@ -32,6 +32,8 @@ RUN_MARKER = ".pamarm-run"
 """File naming the command that made an output folder (one line, e.g. ``step-response``)."""
 SEED_RANGE = (0, 2**32 - 1)
 """Allowed ``--seed`` values (inclusive)."""
+REMOTE_TIMEOUT_S = 10.0
+"""How long a command waits for each reply of a ``--robot`` server before it gives up, s."""
 
 
 @dataclass(frozen=True)
@@ -109,8 +111,9 @@ def add_robot_options(
     control: bool,
     seed: int | None = 0,
     seed_help: str = "seed of the sensor noise",
+    remote: bool = True,
 ) -> None:
-    """Add ``--arm-config``, ``--seed`` and (``control``) ``--control-config``."""
+    """Add ``--arm-config``, ``--seed``, (``control``) ``--control-config`` and (``remote``) ``--robot``."""
     parser.add_argument(
         "--arm-config",
         type=config_file(load_arm_config),
@@ -127,6 +130,14 @@ def add_robot_options(
             help="control configuration (default: the packaged pamarm/configs/control.toml)",
         )
     add_number(parser, "--seed", bounded_int(*SEED_RANGE), seed, seed_help)
+    if remote:
+        parser.add_argument(
+            "--robot",
+            metavar="ADDRESS",
+            default=None,
+            help="drive the arm served by `pamarm serve` at ADDRESS (e.g. tcp://127.0.0.1:5555) instead of "
+            "the in-process simulated arm; the arm's configuration is the server's",
+        )
 
 
 def add_out_option(parser: argparse.ArgumentParser, default: str | None, default_text: str = "") -> None:
@@ -189,9 +200,43 @@ def _run_owner(marker: Path) -> str | None:
         return None
 
 
+def _robot_address(args: argparse.Namespace) -> str | None:
+    """``--robot``'s address, or None for the in-process arm.
+
+    Raises:
+        UsageError: ``--robot`` given together with ``--arm-config``.
+    """
+    address = getattr(args, "robot", None)
+    if address is not None and args.arm_config is not None:
+        raise UsageError(
+            "--robot and --arm-config exclude each other: the served arm has its own configuration "
+            "(give --arm-config to pamarm serve)"
+        )
+    return address
+
+
 def robot_factory(args: argparse.Namespace) -> Callable[[], Robot]:
-    """A zero-argument, picklable factory of the robot the command line names (unseeded)."""
-    return functools.partial(SimulatedArm, args.arm_config)
+    """A zero-argument, picklable factory of the robot the command line names (unseeded).
+
+    Without ``--robot`` it builds a :class:`SimulatedArm` from ``--arm-config``; with it, it returns
+    this process's one connection to the server (:func:`pamarm.robot.remote.connect`).
+    """
+    address = _robot_address(args)
+    if address is None:
+        return functools.partial(SimulatedArm, args.arm_config)
+    from pamarm.robot.remote import connect
+
+    return functools.partial(connect, address, REMOTE_TIMEOUT_S)
+
+
+def arm_config(args: argparse.Namespace) -> ArmConfig:
+    """The configuration of the arm the command line names: ``--arm-config``'s, or the served arm's."""
+    address = _robot_address(args)
+    if address is None:
+        return load_arm_config(args.arm_config)
+    from pamarm.robot.remote import connect
+
+    return from_dict(ArmConfig, connect(address, REMOTE_TIMEOUT_S).describe()["arm_config"])
 
 
 def make_robot(args: argparse.Namespace) -> Robot:

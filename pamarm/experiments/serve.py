@@ -24,7 +24,9 @@ BACKENDS = ("sim",)
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robot", choices=BACKENDS, default="sim", help="backend to serve (default sim)")
-    add_robot_options(parser, control=False, seed_help="initial seed of the sim's noise streams")
+    add_robot_options(
+        parser, control=False, seed_help="initial seed of the sim's noise streams", remote=False
+    )
     parser.add_argument(
         "--address", default=DEFAULT_ADDRESS, help=f"ZeroMQ endpoint to bind (default {DEFAULT_ADDRESS})"
     )

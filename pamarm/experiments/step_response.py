@@ -2,7 +2,8 @@
 
 One muscle's desired pressure steps from its minimum to ``target`` bar while its antagonist
 stays at its minimum and the joint moves freely, as on the robot. The true chamber pressure is
-read at the physics rate (so the robot must be a :class:`~pamarm.robot.sim.SimulatedArm`).
+read at the physics rate on a :class:`~pamarm.robot.sim.SimulatedArm`, the measured pressure at the
+control rate on any other robot (:mod:`pamarm.experiments.simulation`).
 Three figures describe the response, each defined precisely in its function:
 
 - the 10-90 % rise time (:func:`rise_time`): from 10 % to 90 % of the step height;
@@ -103,30 +104,34 @@ class StepResponse:
 def step_response(
     robot: Robot, muscle: int = DEFAULT_MUSCLE, target: float = paper.STEP_TARGET_BAR, seed: int | None = None
 ) -> StepResponse:
-    """Step ``muscle``'s (0-based) desired pressure from ``p_min`` to ``target`` bar on a simulated arm.
+    """Step ``muscle``'s (0-based) desired pressure from ``p_min`` to ``target`` bar on ``robot``.
 
-    ``seed`` restarts the arm's noise streams (None: they continue). Raises ``TypeError`` for a
-    robot without a physics-rate log, ``ValueError`` for a muscle or target out of range.
+    ``seed`` restarts the robot's noise streams (None: they continue). Raises ``ValueError`` for a
+    muscle or target out of range.
     """
-    arm = physics_logging(robot, "the pressure step response")
-    if not 0 <= muscle < arm.p_min.size:
-        raise ValueError(f"muscle must be in [0, {arm.p_min.size - 1}], got {muscle}")
-    if not arm.p_min[muscle] < target <= arm.p_max[muscle]:
+    if not 0 <= muscle < robot.p_min.size:
+        raise ValueError(f"muscle must be in [0, {robot.p_min.size - 1}], got {muscle}")
+    if not robot.p_min[muscle] < target <= robot.p_max[muscle]:
         raise ValueError(
-            f"target must be in ({arm.p_min[muscle]}, {arm.p_max[muscle]}] bar for muscle {muscle}, "
+            f"target must be in ({robot.p_min[muscle]}, {robot.p_max[muscle]}] bar for muscle {muscle}, "
             f"got {target}"
         )
-    stepped_at = arm.reset(seed=seed).t  # s, time of the step
-    for _ in range(round(SETTLE_S / arm.dt)):
-        stepped_at = arm.vent().t
-    arm.clear_physics_log()
-    p_des = arm.p_min.copy()
+    arm = physics_logging(robot)
+    obs = robot.reset(seed=seed)
+    for _ in range(round(SETTLE_S / robot.dt)):
+        obs = robot.vent()
+    stepped_at, p_start = obs.t, float(obs.p[muscle])  # s, bar
+    p_des = robot.p_min.copy()
     p_des[muscle] = target
-    p_start = float(arm.pressures[muscle])
-    for _ in range(round(RECORD_S / arm.dt)):
-        arm.step(p_des)
-    log = arm.physics_log()
-    return StepResponse(t=log.t - stepped_at, p=log.p[:, muscle], p_start=p_start, target=target)
+    if arm is not None:
+        arm.clear_physics_log()
+        p_start = float(arm.pressures[muscle])
+    observed = [robot.step(p_des) for _ in range(round(RECORD_S / robot.dt))]
+    if arm is not None:
+        log = arm.physics_log()
+        return StepResponse(t=log.t - stepped_at, p=log.p[:, muscle], p_start=p_start, target=target)
+    t = np.array([o.t for o in observed]) - stepped_at
+    return StepResponse(t=t, p=np.array([o.p[muscle] for o in observed]), p_start=p_start, target=target)
 
 
 def plot(resp: StepResponse, out_dir: str | Path, muscle: int) -> Path:
@@ -159,11 +164,11 @@ def run_step_response(
     target: float = paper.STEP_TARGET_BAR,
     seed: int | None = None,
 ) -> dict[str, Any]:
-    """The pressure step on ``robot`` (a :class:`~pamarm.robot.sim.SimulatedArm`), its figure in ``out_dir``.
+    """The pressure step on ``robot``, its figure in ``out_dir``.
 
     Returns:
         ``rise_time_10_90_s``, ``settling_time_5pct_s`` (s), ``overshoot_frac``, ``p_start_bar``,
-        ``target_bar`` and ``figure`` (path).
+        ``target_bar``, ``sample_rate_hz`` (the physics or the control rate) and ``figure`` (path).
     """
     resp = step_response(robot, muscle, target, seed)
     return {
@@ -172,6 +177,7 @@ def run_step_response(
         "overshoot_frac": resp.overshoot_frac,
         "p_start_bar": resp.p_start,
         "target_bar": resp.target,
+        "sample_rate_hz": float(1.0 / (resp.t[1] - resp.t[0])),
         "figure": plot(resp, out_dir, muscle),
     }
 

@@ -36,9 +36,11 @@ from pamarm.experiments.common import (
     add_number,
     add_out_option,
     add_robot_options,
+    arm_config,
     bounded_int,
     control_config,
     prepare_out,
+    robot_factory,
 )
 from pamarm.experiments.tuning_figures import plot_botrack, plot_mintrace, plot_pareto
 from pamarm.experiments.tuning_summary import result_dict
@@ -149,8 +151,9 @@ def run_tuning(
     arm: ArmConfig | None = None,
     progress: bool = True,
     optimizer_factory: OptimizerFactory | None = None,
+    robot_factory: RobotFactory | None = None,
 ) -> dict[str, Any]:
-    """Run (or resume) Algorithm 1 on the simulated arm and write traces, figures and tables.
+    """Run (or resume) Algorithm 1 on a robot and write traces, figures and tables.
 
     Args:
         out_dir: new run directory (default ``runs/<timestamp>``); must not hold a run already.
@@ -162,6 +165,9 @@ def run_tuning(
         progress: tqdm progress bar on stderr.
         optimizer_factory: builds each DoF's optimizer as ``factory(bounds (7, 2), seed)``
             (default: :class:`~pamarm.learning.bo.BayesianOptimizer`).
+        robot_factory: the robot to tune on (e.g. a served arm, :func:`pamarm.robot.remote.connect`);
+            default: a :class:`~pamarm.robot.sim.SimulatedArm` with configuration ``arm``. ``arm``
+            is what the run records, so give the served arm's configuration with a served arm.
 
     Returns:
         The result dict (keys in :func:`~pamarm.experiments.tuning_summary.result_dict`).
@@ -190,7 +196,7 @@ def run_tuning(
         store = TrialStore.create(out, config, seed)
     with store:
         problem = make_problem(control, arm, iterations, seed, optimizer_factory)
-        factory = sim_factory(arm)
+        factory = sim_factory(arm) if robot_factory is None else robot_factory
         result = tune(factory, problem, store, progress=progress)
         robot = factory()
 
@@ -250,10 +256,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
+    control, arm, robot = control_config(args), arm_config(args), robot_factory(args)
     out = args.out
     if args.resume is None:
         out = prepare_out(
             Path("runs") / time.strftime("%Y%m%d-%H%M%S") if out is None else out, args.command, args.force
         )
-    control, arm = control_config(args), load_arm_config(args.arm_config)
-    return run_tuning(out, args.iterations, args.seed, args.resume, control=control, arm=arm)
+    return run_tuning(
+        out, args.iterations, args.seed, args.resume, control=control, arm=arm, robot_factory=robot
+    )

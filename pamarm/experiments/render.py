@@ -230,7 +230,8 @@ def render(
     }
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
+def add_motion_arguments(parser: argparse.ArgumentParser) -> None:
+    """Which hitting motion to show: ``RUN_DIR``, ``--params`` and ``--seed`` (``render`` and ``view``)."""
     parser.add_argument(
         "run_dir",
         nargs="?",
@@ -244,6 +245,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="θ_man or the run's θ_opt (default: optimized with RUN_DIR, else manual)",
     )
+    add_number(
+        parser,
+        "--seed",
+        bounded_int(*SEED_RANGE),
+        None,
+        "noise seed (default: the run's evaluation seed, else 0)",
+    )
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_motion_arguments(parser)
     parser.add_argument(
         "--out",
         type=Path,
@@ -253,13 +265,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_number(parser, "--fps", bounded_int(1, 100), DEFAULT_FPS, "video frames per simulated second")
     add_number(parser, "--width", bounded_int(16, 4096), 640, "frame width, pixels")
     add_number(parser, "--height", bounded_int(16, 4096), 480, "frame height, pixels")
-    add_number(
-        parser,
-        "--seed",
-        bounded_int(*SEED_RANGE),
-        None,
-        "noise seed (default: the run's evaluation seed, else 0)",
-    )
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:

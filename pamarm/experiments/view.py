@@ -11,35 +11,15 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
-from pamarm.experiments.common import SEED_RANGE, add_number, bounded_int
-from pamarm.experiments.render import PARAMS, hit_motion, load_setup
+from pamarm.experiments.common import add_number, bounded_int
+from pamarm.experiments.render import add_motion_arguments, hit_motion, load_setup
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "run_dir",
-        nargs="?",
-        type=Path,
-        default=None,
-        help="a pamarm tune run (default: θ_man, default configuration)",
-    )
-    parser.add_argument(
-        "--params",
-        choices=PARAMS,
-        default=None,
-        help="θ_man or the run's θ_opt (default: optimized with RUN_DIR, else manual)",
-    )
+    add_motion_arguments(parser)
     add_number(parser, "--repeat", bounded_int(0, 10_000), 0, "play the motion this often, 0 = until closed")
-    add_number(
-        parser,
-        "--seed",
-        bounded_int(*SEED_RANGE),
-        None,
-        "noise seed (default: the run's evaluation seed, else 0)",
-    )
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:

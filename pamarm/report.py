@@ -32,6 +32,7 @@ from pamarm.experiments.common import (
     prepare_out,
     robot_factory,
 )
+from pamarm.experiments.render import render_run
 from pamarm.experiments.slow_tracking import run_track
 from pamarm.experiments.static import run_static
 from pamarm.experiments.step_response import run_step_response
@@ -44,6 +45,8 @@ from pamarm.robot.sim import SimulatedArm
 
 Result = dict[str, Any]
 """One experiment's result dict (what its command prints)."""
+VIDEO_SIZE = (480, 360)
+"""Pixels of the video and still in the report (software rendering: a few seconds per 100 frames)."""
 
 CHOICES = """\
 - **Plant.** A MuJoCo model of the Igus arm (geometry and masses after the public pamy1 model) driven
@@ -241,6 +244,21 @@ def choices_section() -> list[str]:
     return ["## Choices where the paper is silent", "", CHOICES]
 
 
+def video_section(out: Path, video: Result | None) -> list[str]:
+    """``fig:video``: the still of the tuned hit (zero, start, hit, back to zero) and its video."""
+    if video is None:
+        return ["## The hit (fig:video)", "", "Not rendered (`reproduce(video_size=None)`).", ""]
+    link = Path(video["video"]).resolve().relative_to(out.resolve())
+    return [
+        "## The hit (fig:video)",
+        "",
+        _image(out, video["still"], "fig:video: zero position, start position, hit, back to zero; θ_opt"),
+        "",
+        f"The whole motion at real-time speed, the desired pose as a ghost arm: [{link}]({link}).",
+        "",
+    ]
+
+
 def times_section(times: Mapping[str, float], tune_times: Mapping[str, float]) -> list[str]:
     """Wall time per experiment, and the tuning's own split."""
     rows = [[name, t] for name, t in times.items()] + [[f"tune: {k}", v] for k, v in tune_times.items()]
@@ -253,7 +271,8 @@ def write_report(
     """Write ``out/report.md`` from the experiments' results.
 
     ``results`` maps ``step_response``, ``ballistic``, ``static``, ``track``, ``sweep_p0`` and
-    ``tune`` to each one's result dict (what :func:`reproduce` collects).
+    ``tune`` to each one's result dict, and ``video`` to the paths of :func:`render_run` (absent:
+    not rendered), as :func:`reproduce` collects them.
 
     ``times`` is the wall time per experiment (s); ``hitting`` the hitting reference Algorithm 1
     tracked (its peak rates are tabulated).
@@ -269,6 +288,7 @@ def write_report(
         *tracking_section(out, results["track"]),
         *sweep_section(out, results["sweep_p0"]),
         *tuning_section(out, results["tune"], hitting),
+        *video_section(out, results.get("video")),
         *choices_section(),
         *times_section(times, results["tune"]["time_s"]),
     ]
@@ -289,6 +309,7 @@ def reproduce(
     control: ControlConfig | None = None,
     optimizer_factory: OptimizerFactory | None = None,
     robot_factory: RobotFactory | None = None,
+    video_size: tuple[int, int] | None = VIDEO_SIZE,
     progress: bool = True,
 ) -> dict[str, Any]:
     """Run every experiment into ``out`` (one sub-folder each) and write ``out/report.md``.
@@ -301,6 +322,8 @@ def reproduce(
         optimizer_factory: Algorithm 1's optimizer per DoF (:func:`~pamarm.experiments.tuning.run_tuning`).
         robot_factory: the robot every experiment runs on (default: a ``SimulatedArm`` with ``arm``;
             with a served arm, ``arm`` should be its configuration: the run records it).
+        video_size: ``(width, height)`` in pixels of the video and still of the tuned hit (rendered
+            on the simulated arm with the run's configuration); None renders none.
         progress: the tuning's progress bar on stderr.
 
     Returns:
@@ -342,6 +365,10 @@ def reproduce(
         robot_factory=robot_factory,
     )
     times["tune"] = time.perf_counter() - start
+    if video_size is not None:
+        start = time.perf_counter()
+        results["video"] = render_run(tune_dir, out / "video", size=video_size)
+        times["video"] = time.perf_counter() - start
     hitting = control.hitting.reference(arm.physics.control_period)
     report = write_report(out, results, times, hitting)
     return {"report": report, "time_s": times, "total_s": sum(times.values())}

@@ -11,13 +11,13 @@ Usage: ``python benchmarks/bo_overhead.py [--quick] [--json] [--warps] [--seeds 
   during one run of ``N_it`` trials (``[tuning] iterations`` of the control configuration) in D = 7.
 * **Regret.** Hartmann-6 (Branin with ``--quick``), ``--seeds`` seeds, the same Sobol initial
   design for both, then sequential BO; the simple regret ``min_i f(x_i) - f*`` after the budget.
-* **Warps** (``--warps``): our optimiser with each output warp on functions of very different
+* **Warps** (``--warps``): our optimizer with each output warp on functions of very different
   dynamic range, including ``unstable7`` (a robot-like loss with a quadratic bowl and a steep
   instability barrier, range 1e-2 .. 2e4). All warps are shift-invariant, so a shifted copy
   (e.g. with negative values) would give identical results.
 
 The stock loop uses the same GP specification as ours (:func:`pamarm.learning.gp.build_gp` with the
-same warp) but, on every proposal, fits it from scratch with ``fit_gpytorch_mll`` and maximises
+same warp) but, on every proposal, fits it from scratch with ``fit_gpytorch_mll`` and maximizes
 LogEI with ``optimize_acqf(num_restarts=10, raw_samples=512)`` (BoTorch's defaults otherwise), so
 the difference is our speed tricks only. Both run with one torch thread.
 """
@@ -71,18 +71,18 @@ def _botorch_fn(fn: torch.nn.Module, pad: int = 0) -> Objective:
 
 
 UNSTABLE_WEIGHTS = 10.0 ** np.linspace(1.0, -1.0, 7)
-UNSTABLE_CENTRE = np.array([0.7, 0.7, 0.7, 0.5, 0.3, 0.6, 0.4])
+UNSTABLE_CENTER = np.array([0.7, 0.7, 0.7, 0.5, 0.3, 0.6, 0.4])
 
 
 def unstable7(x: np.ndarray) -> float:
     """Robot-like loss on [0, 1]^7: ``0.01 + sum_d w_d (x_d - c_d)^2 + 1e5 max(0, s(x))^2``.
 
     ``s(x) = mean(x_0..x_2) + 0.3 x_3 - 0.9`` is a stability margin (aggressive "gains" make the
-    loss explode); the bowl's centre ``c`` lies just inside the stable region, so the minimum is
+    loss explode); the bowl's center ``c`` lies just inside the stable region, so the minimum is
     0.01 at ``c``. Range about 1e-2 .. 2e4.
     """
     s = x[:3].mean() + 0.3 * x[3] - 0.9
-    return float(0.01 + UNSTABLE_WEIGHTS @ (x - UNSTABLE_CENTRE) ** 2 + 1e5 * max(0.0, s) ** 2)
+    return float(0.01 + UNSTABLE_WEIGHTS @ (x - UNSTABLE_CENTER) ** 2 + 1e5 * max(0.0, s) ** 2)
 
 
 def problems(quick: bool) -> dict[str, Problem]:
@@ -197,7 +197,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--workers", type=int, default=2, help="processes for the regret runs")
     a = p.parse_args(argv)
     # The stock loop's optimize_acqf warns and retries when a line search ends early; that is its
-    # normal behaviour, not a problem of this benchmark.
+    # normal behavior, not a problem of this benchmark.
     warnings.filterwarnings("ignore", message="Optimization failed", category=RuntimeWarning)
     quick = a.quick
     seeds = range(1 if quick else a.seeds)

@@ -9,7 +9,7 @@ episodes interleaved; the target is one env >= 0.7x the rollout loop.
 
 Learning: Stable-Baselines3's PPO (``docs/envs.md`` says why PPO) on the residual env for a fixed
 budget of ``--steps`` environment steps (``--envs`` environments in one process, observations
-and rewards normalised by ``VecNormalize``), the policy's mean starting near the zero
+and rewards normalized by ``VecNormalize``), the policy's mean starting near the zero
 correction, i.e. near ``θ_man``. Every ``--eval-every`` steps the deterministic policy runs one
 episode on the evaluation noise seed; its RMSE per DoF is the learning curve (figure
 ``rl_curve.png``). The RMSEs reached are compared with ``θ_man`` and a BO-tuned ``θ_opt`` rolled

@@ -3,7 +3,7 @@
 The target is an optimized RMSE of at most 0.6x the manual one. This benchmark measures what
 the controller family of the paper (``eq:compfb`` + ``eq:compff`` + ``eq:dpcorr``, seven
 parameters per DoF) can reach at all on the simulated arm, independently of BO's budget and of
-``θ_lim``: per DoF, CMA-ES (the ``cma`` package) minimises the position loss ``L_pos`` plus the
+``θ_lim``: per DoF, CMA-ES (the ``cma`` package) minimizes the position loss ``L_pos`` plus the
 configured ``w_act L_act`` (``w_vel = 0``: RMSE is the target) over a box ``--widen`` times
 ``θ_lim``'s upper gains (``p0`` stays in [0, 1]), starting at a tuning run's ``θ_opt``, for
 ``--budget`` rollouts. The other DoFs run that run's ``θ_opt`` on the run's arm configuration

@@ -1,4 +1,4 @@
-"""Tests of the ask/tell Bayesian optimiser (pamarm.learning.bo) and its pieces."""
+"""Tests of the ask/tell Bayesian optimizer (pamarm.learning.bo) and its pieces."""
 
 from __future__ import annotations
 
@@ -96,7 +96,7 @@ def test_proposals_lie_in_the_unit_cube_before_any_clipping(monkeypatch) -> None
         opt.tell(x, quadratic(x))
     inside = [(x >= BOX3[:, 0]).all() and (x <= BOX3[:, 1]).all() for x in points]
     assert inside == [True] * len(points)
-    # The model phase proposes points other than the design's (the acquisition was optimised).
+    # The model phase proposes points other than the design's (the acquisition was optimized).
     assert len({tuple(x) for x in points}) == len(points)
 
 
@@ -188,7 +188,7 @@ def test_same_seed_same_data_same_point_and_no_global_rng_dependence() -> None:
 def test_rebuilt_from_history_asks_the_same_point() -> None:
     """A run resumed by re-telling its trials (incl. failures) continues bit-identically."""
     lived = BayesianOptimizer(BOX3, seed=1, n_initial=4, refit_every=5)
-    for i in range(11):  # passes checkpoints 4 and 9, whose fits the rebuilt optimiser recomputes
+    for i in range(11):  # passes checkpoints 4 and 9, whose fits the rebuilt optimizer recomputes
         x = lived.ask()
         if i == 6:
             lived.tell(x, None, failed=True)
@@ -243,12 +243,12 @@ def test_warps_are_monotone_finite_and_shift_scale_invariant(method: str) -> Non
     y = np.array([3.0, -1.0, 1e9, 0.0, 0.0, 2.5, 7.0])
     z = warp_targets(y, method)
     assert np.isfinite(z).all() and np.all(np.diff(z[np.argsort(y)]) >= 0) and np.argmin(z) == np.argmin(y)
-    zs = warp_targets(5.0 * y - 3.0, method)  # after standardisation, the same as z
+    zs = warp_targets(5.0 * y - 3.0, method)  # after standardization, the same as z
     np.testing.assert_allclose((zs - zs.mean()) / zs.std(), (z - z.mean()) / z.std(), atol=1e-9)
     assert np.isfinite(warp_targets(np.full(4, 2.0), method)).all()
 
 
-# ------------------------------------------------------------------------- optimisation quality
+# ------------------------------------------------------------------------- optimization quality
 
 
 def _bo_regret(f: Objective, bounds: np.ndarray, budget: int, seed: int, f_star: float) -> float:

@@ -1,4 +1,4 @@
-"""Episode logs: written and read back, summarised by ``pamarm log``, bad files refused clearly."""
+"""Episode logs: written and read back, summarized by ``pamarm log``, bad files refused clearly."""
 
 from __future__ import annotations
 

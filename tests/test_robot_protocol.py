@@ -1,4 +1,4 @@
-"""Behaviour every Robot must show (reset, step, vent, limits), on the simulated arm and the toy arm.
+"""Behavior every Robot must show (reset, step, vent, limits), on the simulated arm and the toy arm.
 
 These exercise what the ``Robot`` protocol promises, not only that the attributes exist.
 """

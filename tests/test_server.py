@@ -376,14 +376,14 @@ from pamarm.control.params import load_control_config
 from pamarm.control.rollout import SafetyMonitor, rollout
 from pamarm.robot.remote import RemoteArm
 
-address, behaviour = sys.argv[1], sys.argv[2]
+address, behavior = sys.argv[1], sys.argv[2]
 
 class Announce(SafetyMonitor):
     def check(self, obs, q_des):
         self.ticks = getattr(self, "ticks", 0) + 1
         if self.ticks == 120:
             print("mid-motion", flush=True)
-            if behaviour == "sleep":
+            if behavior == "sleep":
                 time.sleep(600)
         return super().check(obs, q_des)
 
@@ -401,13 +401,13 @@ def realtime(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
         yield server
 
 
-@pytest.mark.parametrize("behaviour", ["kill", "sleep"])
+@pytest.mark.parametrize("behavior", ["kill", "sleep"])
 def test_a_client_that_dies_or_stops_sending_is_vented_by_the_watchdog(
-    realtime: Server, behaviour: str
+    realtime: Server, behavior: str
 ) -> None:
     before = len(realtime.logs())
     client = subprocess.Popen(
-        [sys.executable, "-c", CLIENT, realtime.address, behaviour],
+        [sys.executable, "-c", CLIENT, realtime.address, behavior],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -415,7 +415,7 @@ def test_a_client_that_dies_or_stops_sending_is_vented_by_the_watchdog(
     try:
         line = client.stdout.readline()  # blocks until mid-motion (or the client's end)
         assert line.strip() == "mid-motion", client.communicate(timeout=30)
-        if behaviour == "kill":
+        if behavior == "kill":
             client.send_signal(signal.SIGKILL)
         path = realtime.wait_for_logs(before + 2)[-1]  # the pre-seeding reset, then the rollout
     finally:

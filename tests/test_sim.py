@@ -223,8 +223,8 @@ def test_ideal_sensors_report_the_true_state() -> None:
     np.testing.assert_allclose(obs.p, arm.pressures)
 
 
-def test_position_feedback_is_delayed_one_cycle_and_quantised() -> None:
-    arm = SimulatedArm(with_nonideal(feedback_delay=True, encoder_quantisation=True))
+def test_position_feedback_is_delayed_one_cycle_and_quantized() -> None:
+    arm = SimulatedArm(with_nonideal(feedback_delay=True, encoder_quantization=True))
     res = np.radians(arm.config.sensors.encoder_resolution_deg)
     previous = arm.q_true
     p = arm.p_min.copy()
@@ -237,7 +237,7 @@ def test_position_feedback_is_delayed_one_cycle_and_quantised() -> None:
 
 
 @pytest.mark.parametrize("switch", [f.name for f in dataclasses.fields(NonIdealities)])
-def test_every_nonideality_changes_the_behaviour(switch: str) -> None:
+def test_every_nonideality_changes_the_behavior(switch: str) -> None:
     seq = pressure_sequence(SimulatedArm(), n=40)
     ideal = run(SimulatedArm(with_nonideal()), seq)
     one = run(SimulatedArm(with_nonideal(**{switch: True})), seq)

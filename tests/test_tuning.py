@@ -473,7 +473,7 @@ def test_tune_builds_one_robot_and_seeds_every_trial_through_its_reset() -> None
 
 
 class GridOptimizer:
-    """A minimal :class:`~pamarm.learning.bo.Optimizer`: the box's lower corner, then its centre, ..."""
+    """A minimal :class:`~pamarm.learning.bo.Optimizer`: the box's lower corner, then its center, ..."""
 
     def __init__(self, bounds: np.ndarray, seed: int) -> None:
         self.bounds, self.seed, self.told = bounds, seed, []

@@ -14,7 +14,7 @@ Q_LIM = np.deg2rad(85.0)
 
 
 class ToyArm:
-    """Four independent damped second-order joints driven by the normalised pressure difference.
+    """Four independent damped second-order joints driven by the normalized pressure difference.
 
     ``q̈ = ω² (gain * d - q) - 2 ζ ω q̇`` with ``d = x_agonist - x_antagonist`` and
     ``x = (p - p_min) / (p_max - p_min)``, so ``u = ±1`` under ``eq:dpcorr`` at ``p0 = 0.5``

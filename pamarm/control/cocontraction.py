@@ -1,11 +1,11 @@
 """Co-contraction maps: one scalar control signal per DoF to two desired muscle pressures.
 
-Both maps take ``u`` (4,) and the co-contraction ``p0`` (4,) in normalised units and the
+Both maps take ``u`` (4,) and the co-contraction ``p0`` (4,) in normalized units and the
 per-muscle limits ``p_min``, ``p_max`` (8,) in bar, and return (8,) desired pressures in bar
 in muscle order: muscle ``2*i`` (DoF ``i``'s agonist) gets the "+" sign, so a positive ``u``
 raises ``q_i``; muscle ``2*i + 1`` (the antagonist) gets the "-" sign.
 
-``p0`` is normalised: 0 is a muscle's minimum pressure, 1 its maximum. Both maps keep every
+``p0`` is normalized: 0 is a muscle's minimum pressure, 1 its maximum. Both maps keep every
 output inside ``[p_min, p_max]`` for any finite ``u``, however large.
 """
 
@@ -54,7 +54,7 @@ def _check(u: np.ndarray, p0: np.ndarray, p_min: np.ndarray, p_max: np.ndarray) 
 
 
 def _to_pressures(x_a: np.ndarray, x_b: np.ndarray, p_min: np.ndarray, p_max: np.ndarray) -> np.ndarray:
-    """Interleave normalised agonist/antagonist levels (4,) each in [0, 1] into (8,) pressures, bar."""
+    """Interleave normalized agonist/antagonist levels (4,) each in [0, 1] into (8,) pressures, bar."""
     x = np.empty(N_MUSCLES)
     x[0::2] = x_a
     x[1::2] = x_b

@@ -8,11 +8,11 @@ map turns it into pressures); the gains therefore carry the units
 
     kp: 1/rad,  kd: s/rad,  ki: 1/(rad*s),  kpos: 1/rad,  kvel: s/rad,  kacc: s^2/rad.
 
-``p0`` (normalised co-contraction, [0, 1]) is carried here because it is tuned with the
+``p0`` (normalized co-contraction, [0, 1]) is carried here because it is tuned with the
 gains, but only the co-contraction map uses it.
 
 Sign convention. The paper's error is ``q̃ = q - q_des``. With muscle ``2i`` the agonist
-(positive ``u`` raises ``q_i``), ``eq:compfb`` is stabilising for positive gains only with
+(positive ``u`` raises ``q_i``), ``eq:compfb`` is stabilizing for positive gains only with
 a minus sign, so this module uses
 
     u_fb = -(kp q̃ + kd q̃̇ + ki q̃ˢ) = kp e + kd ė + ki ∫e,    e = q_des - q,
@@ -98,7 +98,7 @@ class PIDFF:
 
     @property
     def p0(self) -> np.ndarray:
-        """(4,) co-contraction, normalised [0, 1]."""
+        """(4,) co-contraction, normalized [0, 1]."""
         return self.theta[:, P0]
 
     def reset(self) -> None:

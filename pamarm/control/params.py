@@ -4,7 +4,7 @@ references and the safety monitor (``pamarm/configs/control.toml``).
 Controller parameters are tables with one 4-tuple (DoF1..DoF4) per parameter of
 ``θ_i = [kp, kd, ki, kpos, kvel, kacc, p0]`` (``eq:BOpara``), in the units of
 :mod:`pamarm.control.controller` (gains map rad, rad/s, rad/s², rad·s to the dimensionless
-``u``; all gains >= 0 under its sign convention; ``p0`` normalised to [0, 1]). Angles in the
+``u``; all gains >= 0 under its sign convention; ``p0`` normalized to [0, 1]). Angles in the
 file are in degrees (fields ending in ``_deg``) for editing; builders convert to rad.
 """
 
@@ -42,7 +42,7 @@ def _theta(name: str, default: float | tuple[float, ...], source: str) -> Any:
 
 
 class _ThetaTable:
-    """Shared behaviour of the parameter tables below (fields named as :data:`THETA_NAMES`)."""
+    """Shared behavior of the parameter tables below (fields named as :data:`THETA_NAMES`)."""
 
     def array(self) -> np.ndarray:
         """The table as ``theta``, (4, 7), columns :data:`~pamarm.control.controller.THETA_NAMES`."""
@@ -88,7 +88,7 @@ class SlowTrackingTheta(_ThetaTable):
 
 
 _LIM = (
-    "choice: gains >= 0 (stabilising sign), upper limits keep instabilities bounded (ssec:pid, ssec:autotune)"
+    "choice: gains >= 0 (stabilizing sign), upper limits keep instabilities bounded (ssec:pid, ssec:autotune)"
 )
 
 
@@ -142,7 +142,7 @@ class ThetaBounds:
 
 @dataclass(frozen=True)
 class LossWeights:
-    """``w = [w_pos, w_vel, w_act]`` of the scalarised loss (``alg:bo``); the sum is in rad²-equivalents."""
+    """``w = [w_pos, w_vel, w_act]`` of the scalarized loss (``alg:bo``); the sum is in rad²-equivalents."""
 
     w_pos: float = param(1.0, unit="1", lo=0.0, source="choice: position loss as the unit")
     w_vel: float = param(
@@ -153,7 +153,7 @@ class LossWeights:
         "(there L_vel / L_pos is 300-3000 s^-2)",
     )
     w_act: float = param(
-        0.001, unit="rad^2", lo=0.0, source="choice: eq:la merely regularises (ssec:botrack)"
+        0.001, unit="rad^2", lo=0.0, source="choice: eq:la merely regularizes (ssec:botrack)"
     )
 
 

@@ -1,4 +1,4 @@
-"""``pamarm log FILE``: summarise one episode log of the robot server (:mod:`pamarm.robot.log`)."""
+"""``pamarm log FILE``: summarize one episode log of the robot server (:mod:`pamarm.robot.log`)."""
 
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
-"""Acquisition function and its optimisation on the unit cube (paper section ``ssec:bo``).
+"""Acquisition function and its optimization on the unit cube (paper section ``ssec:bo``).
 
 * :func:`log_expected_improvement`: the paper's expected improvement, computed in log space.
-* :func:`initial_conditions`: deterministic, cheap start points for the acquisition optimiser.
+* :func:`initial_conditions`: deterministic, cheap start points for the acquisition optimizer.
 * :func:`optimize_acquisition`: multi-start L-BFGS-B from those start points.
 """
 
@@ -22,13 +22,13 @@ PERTURBATION_SCALES = (0.01, 0.05, 0.2)
 
 
 def log_expected_improvement(model: Model, best_z: float) -> LogExpectedImprovement:
-    """``alpha(u) = log E[max(0, z* - f(u))]`` for minimisation, ``z* = best_z`` the incumbent.
+    """``alpha(u) = log E[max(0, z* - f(u))]`` for minimization, ``z* = best_z`` the incumbent.
 
     With ``f(u) ~ N(mu, s^2)`` and ``t = (z* - mu) / s``, ``EI = s * (t Phi(t) + phi(t))``.
     LogEI has the same maximiser as EI (log is monotone) but BoTorch evaluates it with an
     asymptotically exact ``log h(t)`` (Ament et al., 2023): far from the incumbent (``t << 0``) EI
     and its gradient underflow to exactly 0 in float64 (``phi(t) ~ exp(-t^2/2)``), leaving the
-    gradient-based optimiser flat plateaus, while LogEI stays finite with informative gradients.
+    gradient-based optimizer flat plateaus, while LogEI stays finite with informative gradients.
     """
     return LogExpectedImprovement(model, best_f=best_z, maximize=False)
 
@@ -54,10 +54,10 @@ def initial_conditions(
     opts = {"dtype": best_u.dtype, "device": best_u.device}
     global_pool = SobolEngine(dim, scramble=True, seed=seed).draw(n_raw, dtype=best_u.dtype).to(best_u.device)
     gen = torch.Generator(device=best_u.device).manual_seed(seed)
-    centres = best_u.repeat_interleave(math.ceil(n_local / best_u.shape[0]), dim=0)[:n_local]
+    centers = best_u.repeat_interleave(math.ceil(n_local / best_u.shape[0]), dim=0)[:n_local]
     scales = torch.tensor(PERTURBATION_SCALES, **opts).repeat(math.ceil(n_local / len(PERTURBATION_SCALES)))
     noise = torch.randn(n_local, dim, generator=gen, **opts) * scales[:n_local, None]
-    pool = torch.cat([global_pool, best_u, (centres + noise).clamp(0.0, 1.0)])
+    pool = torch.cat([global_pool, best_u, (centers + noise).clamp(0.0, 1.0)])
     with torch.no_grad():
         values = acqf(pool.unsqueeze(-2))
     n_global = min(math.ceil(n_restarts / 2), n_raw)
@@ -72,7 +72,7 @@ def initial_conditions(
 def optimize_acquisition(
     acqf: LogExpectedImprovement, starts: torch.Tensor, *, maxiter: int
 ) -> tuple[torch.Tensor, float]:
-    """Maximise ``acqf`` over the unit cube from ``starts`` (b, 1, D) by L-BFGS-B (``maxiter`` each).
+    """Maximize ``acqf`` over the unit cube from ``starts`` (b, 1, D) by L-BFGS-B (``maxiter`` each).
 
     Each start is its own bounded L-BFGS-B problem (BoTorch's batched mode). Returns the best
     point (D,) and its acquisition value. A start whose line search stops early (scipy's

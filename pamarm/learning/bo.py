@@ -1,8 +1,8 @@
-"""Ask/tell Bayesian optimiser (paper section ``ssec:bo``, the ``BO(D, theta_lim)`` step of ``alg:bo``).
+"""Ask/tell Bayesian optimizer (paper section ``ssec:bo``, the ``BO(D, theta_lim)`` step of ``alg:bo``).
 
 >>> opt = BayesianOptimizer(np.array([[0.0, 1.0], [-5.0, 5.0]]), seed=0)
 >>> x = opt.ask()                  # (D,) float64 inside the bounds
->>> opt.tell(x, 3.2)               # y is minimised
+>>> opt.tell(x, 3.2)               # y is minimized
 >>> opt.tell(x, None, failed=True) # a trial aborted by a safety monitor
 
 How ``ask`` chooses the next point:
@@ -13,16 +13,16 @@ How ``ask`` chooses the next point:
    told trials, design point ``i`` is proposed. Default ``n_initial = max(5, 2 D)`` (as Ax).
    The design is continued past ``n_initial`` while fewer than two trials have a finite value.
 2. **Model.** All trials enter a GP (:mod:`pamarm.learning.gp`) on unit-cube inputs (fixed
-   bounds) with targets warped by :func:`~pamarm.learning.gp.warp_targets` and standardised.
+   bounds) with targets warped by :func:`~pamarm.learning.gp.warp_targets` and standardized.
    A **failed** trial's value is imputed by :func:`~pamarm.learning.imputation.impute_failed`
    (the worst finite value observed so far), recomputed on every ask so it tracks the data; while
    no trial is finite failed trials stay out of the GP (the design continues).
-3. **Acquisition.** LogEI for minimisation (:mod:`pamarm.learning.acquisition`), maximised by
+3. **Acquisition.** LogEI for minimization (:mod:`pamarm.learning.acquisition`), maximized by
    L-BFGS-B from a few starts picked among Sobol points and perturbations of the best points.
 
 Determinism and resuming: ``ask`` is a pure function of ``(seed, told trials)``; it does not
 touch or depend on global RNG state, runs in float64 with ``num_threads`` torch threads, and is
-idempotent (asking twice without telling returns the same point). A new optimiser constructed
+idempotent (asking twice without telling returns the same point). A new optimizer constructed
 with the same arguments and told the same history (e.g. from :attr:`X`, :attr:`y`,
 :attr:`failed`) proposes a bit-identical next point.
 
@@ -34,7 +34,7 @@ Speed: GP hyperparameters are fitted to convergence from the prior modes only at
 at every other ask they are warm-started from the fit at the latest checkpoint and refined for at
 most ``warm_maxiter`` L-BFGS-B iterations (a full fit is used instead while the latest checkpoint
 had fewer than two finite values). Both fits are pure functions of the data prefix, so a rebuilt
-optimiser reproduces them (paying at most one extra full fit). The acquisition is maximised from
+optimizer reproduces them (paying at most one extra full fit). The acquisition is maximized from
 ``num_restarts`` starts chosen among ``raw_samples`` Sobol points and ``local_samples``
 perturbations of the best points, for at most ``acq_maxiter`` iterations, all starts in one
 batched L-BFGS-B (its cost is per call, nearly independent of the batch size).
@@ -68,7 +68,7 @@ from pamarm.learning.seeding import derived_seed
 
 log = logging.getLogger(__name__)
 
-N_BEST_CENTRES = 4
+N_BEST_CENTERS = 4
 """How many of the best observed points seed local acquisition starts."""
 
 
@@ -109,7 +109,7 @@ def _validate_bounds(bounds: np.ndarray) -> np.ndarray:
 
 
 class BayesianOptimizer:
-    """Minimise a black-box function over the box ``bounds`` (D, 2) by GP-based Bayesian optimisation.
+    """Minimize a black-box function over the box ``bounds`` (D, 2) by GP-based Bayesian optimization.
 
     Args:
         bounds: (D, 2) array, ``[lower, upper]`` per dimension, finite with lower < upper.
@@ -247,7 +247,7 @@ class BayesianOptimizer:
         return x
 
     def tell(self, x: np.ndarray, y: float | None, failed: bool = False) -> None:
-        """Record the value ``y`` (minimised) of trial ``x`` (D,).
+        """Record the value ``y`` (minimized) of trial ``x`` (D,).
 
         A trial aborted before giving a value (e.g. stopped by a safety monitor) is told with
         ``failed=True`` and ``y`` None (or NaN); any other ``y`` must be a finite real.
@@ -338,7 +338,7 @@ class BayesianOptimizer:
         u, z = self._training_data(n)
         model = self._fitted_gp(n, u, z)
         acqf = log_expected_improvement(model, float(z.min()))
-        best_u = u[torch.argsort(z[:, 0], stable=True)[:N_BEST_CENTRES]]
+        best_u = u[torch.argsort(z[:, 0], stable=True)[:N_BEST_CENTERS]]
         starts = initial_conditions(
             acqf,
             best_u,

@@ -1,14 +1,14 @@
-"""Gaussian-process surrogate for Bayesian optimisation (paper section ``ssec:bo``).
+"""Gaussian-process surrogate for Bayesian optimization (paper section ``ssec:bo``).
 
 Three small pieces, used by :mod:`pamarm.learning.bo`:
 
 * :func:`to_unit` / :func:`from_unit`: the affine map between the search box and the unit cube,
   ``u = (x - lo) / (hi - lo)``, using the FIXED bounds of the problem (never the data), so that a
   point keeps its coordinates however the data set grows.
-* :func:`warp_targets`: a monotone output warp applied before standardisation (see its docstring
+* :func:`warp_targets`: a monotone output warp applied before standardization (see its docstring
   for the rule and the benchmark that chose it).
 * :func:`build_gp` / :func:`fit_gp`: a BoTorch ``SingleTaskGP`` with constant mean, the paper's
-  Matérn-5/2 ARD kernel and learned Gaussian noise, fitted by maximising the marginal likelihood
+  Matérn-5/2 ARD kernel and learned Gaussian noise, fitted by maximizing the marginal likelihood
   plus log-priors (MAP) with L-BFGS-B.
 
 The model (paper eqs. for ``mu`` and ``sigma^2``) is
@@ -16,7 +16,7 @@ The model (paper eqs. for ``mu`` and ``sigma^2``) is
     z(u) ~ GP(c, k),   k(a, b) = s_f * (1 + sqrt(5) r + 5/3 r^2) exp(-sqrt(5) r),
     r^2 = sum_d (a_d - b_d)^2 / l_d^2,   z_i = z(u_i) + eps_i,  eps_i ~ N(0, s_n),
 
-on unit-cube inputs ``u`` and standardised warped targets ``z``.
+on unit-cube inputs ``u`` and standardized warped targets ``z``.
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ OutputWarp = Literal["auto", "none", "log", "copula"]
 """Name of an output warp, see :func:`warp_targets`."""
 
 NOISE_FLOOR = 1e-6
-"""Lower bound on the noise variance of the standardised targets (keeps the Cholesky stable)."""
+"""Lower bound on the noise variance of the standardized targets (keeps the Cholesky stable)."""
 
 LENGTHSCALE_FLOOR = 2.5e-2
 """Lower bound on the unit-cube lengthscales (as BoTorch's default model)."""
@@ -65,7 +65,7 @@ def from_unit(u: np.ndarray, bounds: np.ndarray) -> np.ndarray:
 
 
 def warp_targets(y: np.ndarray, method: OutputWarp = "auto") -> np.ndarray:
-    """Monotone (order-preserving) warp of the targets ``y`` (n,) before standardisation.
+    """Monotone (order-preserving) warp of the targets ``y`` (n,) before standardization.
 
     * ``"log"``: ``z = log(min(y - min(y), 3 delta) + delta)`` with ``delta = median(y) - min(y)``
       (``mean(y) - min(y)`` if that is 0; 1 if all ``y`` are equal). A log of the distance to the
@@ -101,8 +101,8 @@ def warp_targets(y: np.ndarray, method: OutputWarp = "auto") -> np.ndarray:
 def build_gp(train_u: torch.Tensor, train_z: torch.Tensor) -> SingleTaskGP:
     """GP on unit-cube inputs ``train_u`` (n, D) and warped targets ``train_z`` (n, 1), float64.
 
-    Kernel ``ScaleKernel(MaternKernel(nu=2.5, ard_num_dims=D))``; targets standardised by BoTorch's
-    ``Standardize`` (posteriors come back on the warped scale). Priors (all weak, on standardised
+    Kernel ``ScaleKernel(MaternKernel(nu=2.5, ard_num_dims=D))``; targets standardized by BoTorch's
+    ``Standardize`` (posteriors come back on the warped scale). Priors (all weak, on standardized
     targets and unit-cube inputs): lengthscales ``LogNormal(sqrt(2) + log(D)/2, sqrt(3))``, the
     dimension-scaled prior of Hvarfner et al. (2024) that BoTorch uses by default, floored at
     :data:`LENGTHSCALE_FLOOR`; signal variance ``LogNormal(0, 1)``; noise variance

@@ -1,6 +1,6 @@
 """Tracking losses of a ``Trace``, kept apart per DoF and per kind (``eq:lp``, ``eq:lv``, ``eq:la``).
 
-Normalisation: the paper writes ``eq:lp`` and ``eq:lv`` as sums over the trajectory; here
+Normalization: the paper writes ``eq:lp`` and ``eq:lv`` as sums over the trajectory; here
 every loss is the MEAN over the trace's N samples, so a loss does not depend on the
 trajectory's duration or sampling rate and an aborted trace (fewer rows) is comparable:
 
@@ -8,7 +8,7 @@ trajectory's duration or sampling rate and an aborted trace (fewer rows) is comp
     L_vel_i = mean_t ė_i^2,   ė = dq_des - dq        (rad/s)^2      (eq:lv)
     L_act_i = mean_t max(|u_raw_i| - 1, 0)           1              (eq:la)
 
-``eq:la`` penalises the UNCLIPPED controller output ``u_raw``. For an aborted trace the
+``eq:la`` penalizes the UNCLIPPED controller output ``u_raw``. For an aborted trace the
 losses cover the part that ran; the optimizer treats aborted trials separately.
 """
 
@@ -62,17 +62,17 @@ def losses(trace: Trace) -> Losses:
 
 
 def weighted(losses: Losses, w_pos: float, w_vel: float, w_act: float) -> np.ndarray:
-    """Scalarised loss per DoF, ``w_pos L_pos + w_vel L_vel + w_act L_act``, (4,)."""
+    """Scalarized loss per DoF, ``w_pos L_pos + w_vel L_vel + w_act L_act``, (4,)."""
     return w_pos * losses.pos + w_vel * losses.vel + w_act * losses.act
 
 
 def tuning_loss(
     losses: Losses, dof: int, w_pos: float, w_vel: float, w_act: float, include: Sequence[int] | None = None
 ) -> float:
-    """The scalar ``L`` that Algorithm 1 (``alg:bo``) minimises while tuning DoF ``dof``.
+    """The scalar ``L`` that Algorithm 1 (``alg:bo``) minimizes while tuning DoF ``dof``.
 
     Decision: by default only the tuned DoF's own weighted loss enters (``include = (dof,)``):
-    the others run fixed parameters (manual or already optimised), so their losses add an
+    the others run fixed parameters (manual or already optimized), so their losses add an
     almost constant offset that only dilutes the signal. Pass ``include`` (DoF indices) to sum
     the weighted losses of other DoFs as well, e.g. ``range(4)`` for all of them.
     """

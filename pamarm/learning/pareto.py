@@ -1,6 +1,6 @@
 """Pareto front of the tracking objectives (``eq:pareto``, ``fig:pareto``), as pure functions.
 
-All objectives are minimised. A point ``a`` dominates ``b`` (``eq:pareto``) when it is no worse
+All objectives are minimized. A point ``a`` dominates ``b`` (``eq:pareto``) when it is no worse
 in every objective and strictly better in at least one; equal points therefore never dominate
 each other, and duplicates on the front are all kept.
 """
@@ -22,7 +22,7 @@ def _points(points: np.ndarray, name: str = "points") -> np.ndarray:
 
 
 def dominates(a: np.ndarray, b: np.ndarray) -> bool:
-    """``eq:pareto``: ``a`` (M,) dominates ``b`` (M,) under minimisation."""
+    """``eq:pareto``: ``a`` (M,) dominates ``b`` (M,) under minimization."""
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     return bool(np.all(a <= b) and np.any(a < b))
 
@@ -78,7 +78,7 @@ def p0_band(
 
     Args:
         points: (N, M) objectives, e.g. ``(L_pos, L_vel)`` of each trial, all > 0.
-        p0: (N,) the trials' co-contraction parameter, normalised [0, 1].
+        p0: (N,) the trials' co-contraction parameter, normalized [0, 1].
         rel_tol: relative distance to the front within which a point counts as near (>= 0).
         quantiles: ``(lo, hi)`` in [0, 1]; ``(0, 1)`` gives min..max, default 10th..90th percentile.
 

@@ -75,7 +75,7 @@ OPTIMIZER_STREAM, TRIAL_STREAM, EVALUATION_STREAM = 0, 1, 2
 """Stream tags of :func:`~pamarm.learning.seeding.derived_seed`."""
 
 Weights = tuple[float, float, float]
-"""``(w_pos, w_vel, w_act)`` of the scalarised loss (``alg:bo``)."""
+"""``(w_pos, w_vel, w_act)`` of the scalarized loss (``alg:bo``)."""
 
 
 def check_weights(w_pos: float, w_vel: float, w_act: float) -> Weights:

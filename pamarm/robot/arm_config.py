@@ -167,7 +167,7 @@ class NonIdealities:
     valve_dynamics: bool = param(True, source=f"{DOC}, Non-idealities: spool lag")
     shared_supply: bool = param(True, source="paper sec:hardware: the PAMs share one supply")
     volume_change: bool = param(True, source=f"{DOC}, Non-idealities: force-velocity limit")
-    encoder_quantisation: bool = param(True, source=f"{DOC}, Non-idealities")
+    encoder_quantization: bool = param(True, source=f"{DOC}, Non-idealities")
     pressure_noise: bool = param(True, source=f"{DOC}, Non-idealities")
     feedback_delay: bool = param(True, source="paper ssec:pid")
 

@@ -30,7 +30,7 @@ class Observation:
 
     Attributes:
         t: time since reset, s.
-        q: (4,) joint angles as the encoders read them, rad (delayed, quantised: a joint resting
+        q: (4,) joint angles as the encoders read them, rad (delayed, quantized: a joint resting
             at its stop may read up to half an encoder count beyond it, as a real encoder does).
         dq: (4,) joint velocities estimated from encoder positions, rad/s.
         p: (8,) measured muscle pressures, bar.

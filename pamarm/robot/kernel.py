@@ -8,7 +8,7 @@ field says gauge or bar; angles rad; forces N; volumes m^3.
 One call of :func:`control_period` is one control period: it validates and clips the
 command, runs ``n_substeps`` physics steps (``mj_step1``, :func:`muscle_step`, ``mj_step2``,
 with the sensor noise of the period given as standard normals), watches for
-divergence, and fills the observation (pressure noise, encoder quantisation, delay and
+divergence, and fills the observation (pressure noise, encoder quantization, delay and
 velocity), so Python is entered once per control period.
 
 The kernels (here and in muscle, pneumatics, transmission, sensors) compile with IEEE division
@@ -84,7 +84,7 @@ PLANT = np.dtype(
         ("pull_only", _b1),  # tendon slack on
         ("volume_change", _b1),
         ("shared_supply", _b1),
-        ("quantised", _b1),  # encoder quantisation on
+        ("quantized", _b1),  # encoder quantization on
         ("n_substeps", _i8),  # physics steps per control period
     ]
 )
@@ -194,7 +194,7 @@ def observe(qpos, noise, state, plant, history, q, dq, p) -> None:  # type: igno
         state.encoder_row,
         qpos,
         plant.encoder_resolution,
-        plant.quantised,
+        plant.quantized,
         plant.control_period,
         q,
         dq,

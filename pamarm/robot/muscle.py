@@ -13,7 +13,7 @@ formula is negative or the contraction passes the stroke limit, the tendon is sl
 the force is zero.
 
 The functions are numba-compiled scalar kernels (called per muscle inside the physics
-step) with numpy-vectorised wrappers for tests and analysis.
+step) with numpy-vectorized wrappers for tests and analysis.
 """
 
 from __future__ import annotations
@@ -93,7 +93,7 @@ def force(
     k_extension: float = 0.0,
     stroke_max: float = 1.0,
 ) -> np.ndarray:
-    """Vectorised muscle force, N, for pressures in bar (gauge) and contraction ratios.
+    """Vectorized muscle force, N, for pressures in bar (gauge) and contraction ratios.
 
     Broadcasts ``p_bar`` against ``eps``; see the module docstring for the formula.
     """

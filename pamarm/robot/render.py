@@ -24,7 +24,7 @@ import numpy as np
 from pamarm.robot.model import load_model
 
 GHOST_RGBA = (0.1, 0.9, 0.2, 0.4)
-"""Colour of the desired-pose ghost arm (RGBA)."""
+"""Color of the desired-pose ghost arm (RGBA)."""
 HEADLIGHT_AMBIENT, HEADLIGHT_DIFFUSE = (0.35, 0.35, 0.35), (0.6, 0.6, 0.6)
 """Camera headlight of the pictures (RGB intensities; MuJoCo's defaults are 0.1 and 0.4)."""
 HEADLESS_BACKENDS = ("egl", "osmesa")
@@ -88,7 +88,7 @@ def _display_model() -> mujoco.MjModel:
 
 
 def _ghost_geoms(model: mujoco.MjModel, data: mujoco.MjData, scene: mujoco.MjvScene) -> None:
-    """Append the geoms of the arm's moving bodies, posed as in ``data``, to ``scene`` in the ghost colour."""
+    """Append the geoms of the arm's moving bodies, posed as in ``data``, to ``scene`` in the ghost color."""
     rgba = np.array(GHOST_RGBA, dtype=np.float32)
     for g in range(model.ngeom):
         if model.geom_bodyid[g] == 0 or scene.ngeom >= scene.maxgeom:

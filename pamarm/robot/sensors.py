@@ -1,6 +1,6 @@
 """Sensing and timing (paper ``ssec:pid``; docs/calibration.md, "Sensors").
 
-Encoders quantise each joint angle to their resolution; position feedback reaches the
+Encoders quantize each joint angle to their resolution; position feedback reaches the
 controller ``delay`` control periods late; joint velocity is the backward difference of
 consecutive reported encoder samples over the control period; pressure sensors add
 Gaussian noise. A joint at its stop may read up to half a count beyond it, as a real
@@ -17,17 +17,17 @@ from numba import njit
 
 
 @njit(cache=True, error_model="numpy")
-def encoder_sample(q: float, resolution: float, quantised: bool) -> float:
+def encoder_sample(q: float, resolution: float, quantized: bool) -> float:
     """One encoder reading of angle ``q`` (rad): rounded to the nearest count (half to even)."""
-    return np.rint(q / resolution) * resolution if quantised else q
+    return np.rint(q / resolution) * resolution if quantized else q
 
 
 @njit(cache=True, error_model="numpy")
-def encoder_fill(history: np.ndarray, q: np.ndarray, resolution: np.ndarray, quantised: bool) -> None:
+def encoder_fill(history: np.ndarray, q: np.ndarray, resolution: np.ndarray, quantized: bool) -> None:
     """Fill the (delay + 2, 4) ``history`` with the arm at rest at ``q`` (rad)."""
     for i in range(history.shape[0]):
         for j in range(q.size):
-            history[i, j] = encoder_sample(q[j], resolution[j], quantised)
+            history[i, j] = encoder_sample(q[j], resolution[j], quantized)
 
 
 @njit(cache=True, error_model="numpy")
@@ -36,7 +36,7 @@ def encoder_read(
     newest_row: int,
     q: np.ndarray,
     resolution: np.ndarray,
-    quantised: bool,
+    quantized: bool,
     dt: float,
     q_out: np.ndarray,
     dq_out: np.ndarray,
@@ -50,7 +50,7 @@ def encoder_read(
     delay = rows - 2
     reported, previous = (newest_row - delay) % rows, (newest_row - delay - 1) % rows
     for j in range(q.size):
-        history[newest_row, j] = encoder_sample(q[j], resolution[j], quantised)
+        history[newest_row, j] = encoder_sample(q[j], resolution[j], quantized)
     for j in range(q.size):
         q_out[j] = history[reported, j]
         dq_out[j] = (history[reported, j] - history[previous, j]) / dt

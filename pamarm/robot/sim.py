@@ -202,7 +202,7 @@ class SimulatedArm:
             "pull_only": ni.tendon_slack,
             "volume_change": ni.volume_change,
             "shared_supply": ni.shared_supply,
-            "quantised": ni.encoder_quantisation,
+            "quantized": ni.encoder_quantization,
             "n_substeps": round(ph.control_period / ph.timestep),
         }
         for name, value in values.items():
@@ -282,7 +282,7 @@ class SimulatedArm:
         state["p_des"] = self.p_min * BAR
         state["supply"] = self._supply_set
         plant = self._plant[0]
-        encoder_fill(self._history, q, plant["encoder_resolution"], bool(plant["quantised"]))
+        encoder_fill(self._history, q, plant["encoder_resolution"], bool(plant["quantized"]))
         self._fault = ""
         self.clear_physics_log()
         obs = Observation(

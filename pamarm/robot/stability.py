@@ -55,7 +55,7 @@ def pair_stiffness(cfg: ArmConfig) -> np.ndarray:
 
 
 def max_frequency(cfg: ArmConfig, model: mujoco.MjModel, data: mujoco.MjData) -> float:
-    """Largest natural frequency of the muscle-driven joints, rad/s, over the inertia-minimising poses.
+    """Largest natural frequency of the muscle-driven joints, rad/s, over the inertia-minimizing poses.
 
     Uses ``data`` as scratch (it is left at the last pose probed; reset it afterwards).
     """

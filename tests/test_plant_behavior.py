@@ -1,4 +1,4 @@
-"""The paper's measured behaviour, on the default simulated arm with every non-ideality on."""
+"""The paper's measured behavior, on the default simulated arm with every non-ideality on."""
 
 import numpy as np
 import pytest

@@ -54,7 +54,7 @@ def run_one(optimizer: str, out: Path, iterations: int) -> dict[str, Any]:
     torch.set_num_threads(1)
     shutil.rmtree(out, ignore_errors=True)
     factory = (lambda bounds, seed: StockLoopOptimizer(bounds, seed=seed)) if optimizer == "stock" else None
-    result = reproduce(out, iterations=iterations, seed=0, optimizer_factory=factory)
+    result = reproduce(out, iterations=iterations, seed=0, optimizer_factory=factory, video_size=None)
     times = result["time_s"]
     tune_s = json.loads((out / "tune" / "result.json").read_text())["time_s"]
     return {

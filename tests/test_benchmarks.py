@@ -23,16 +23,28 @@ def _quick(script: str, *args: str) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-@pytest.mark.parametrize(
-    ("script", "keys"),
-    [
-        ("sim_speed.py", {"episode_s", "bare_episode_s", "ratio", "parallel_speedup"}),
-        ("end_to_end.py", {"ours", "stock", "ratio_total", "ratio_optimizer"}),
-    ],
-)
-def test_quick_benchmark_prints_its_figures(script: str, keys: set[str], tmp_path: Path) -> None:
-    out_args = ["--out", str(tmp_path)] if script == "end_to_end.py" else []
-    assert keys <= set(_quick(script, *out_args))
+def test_sim_speed_quick_figures_are_consistent() -> None:
+    result = _quick("sim_speed.py")
+    episode, bare = result["episode_s"], result["bare_episode_s"]
+    assert 0.0 < bare < episode < 5.0  # the arm costs more than bare mj_step, and runs faster than real time
+    assert result["ratio"] == pytest.approx(episode / bare)
+    assert result["real_time_factor"] == pytest.approx(5.0 / episode)
+    rates = [value for key, value in result.items() if key.startswith("episodes_per_s_")]
+    assert len(rates) == 2 and all(_positive(r) for r in rates)
+    assert result["parallel_speedup"] == pytest.approx(rates[1] / rates[0])
+
+
+def test_end_to_end_quick_times_add_up(tmp_path: Path) -> None:
+    result = _quick("end_to_end.py", "--out", str(tmp_path))
+    for name in ("ours", "stock"):
+        run = result[name]
+        parts = run["other_experiments_s"] + run["tune_s"]
+        assert _positive(run["tune_optimizer_s"]) and run["total_s"] == pytest.approx(parts)
+        assert run["tune_simulation_s"] + run["tune_optimizer_s"] <= run["tune_s"]
+    assert result["ratio_total"] == pytest.approx(result["ours"]["total_s"] / result["stock"]["total_s"])
+    assert result["ratio_optimizer"] == pytest.approx(
+        result["ours"]["tune_optimizer_s"] / result["stock"]["tune_optimizer_s"]
+    )
 
 
 def test_tuning_floor_starts_at_bo_and_never_ends_above_it(tmp_path: Path) -> None:

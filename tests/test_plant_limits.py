@@ -59,6 +59,10 @@ CASES = {
     "all off, joint limit 120 deg": with_physics(
         dataclasses.replace(ArmConfig(), nonideal=ALL_OFF), stop_lookahead=5.0
     ),
+    "no volume change, 0.01 ms physics step": with_physics(
+        dataclasses.replace(ArmConfig(), nonideal=dataclasses.replace(NonIdealities(), volume_change=False)),
+        timestep=1e-5,
+    ),
     "all off, softest stops": with_physics(
         dataclasses.replace(ArmConfig(), nonideal=ALL_OFF),
         stop_time_constant=0.004,
@@ -91,6 +95,19 @@ def test_the_unstable_combination_from_the_field_is_refused_with_the_keys_to_cha
     )
     with pytest.raises(ConfigError, match=r"physics.timestep \(0.002 s\) is too long.*allowed: timestep <"):
         SimulatedArm(cfg)
+
+
+@pytest.mark.parametrize(
+    ("table", "key", "value"),
+    [("muscle", "alpha0_deg", 10.0), ("transmission", "tendon_stiffness", 1e3)],
+)
+def test_configurations_found_to_fling_a_joint_through_its_stop_are_refused(
+    table: str, key: str, value: float
+) -> None:
+    # Hypothesis found both: a 10 deg braid angle (7x the muscle force) with the volume change off,
+    # and a 1 kN/m tendon with the slack off, drove DoF4 past its stop by 5-9 deg.
+    with pytest.raises(ConfigError, match=rf"{table}.{key}: allowed range"):
+        from_dict(ArmConfig, {table: {key: value}})
 
 
 def leaves(cls: type, prefix: str = "") -> list[tuple[str, dataclasses.Field]]:
@@ -140,6 +157,7 @@ def config_strategy() -> st.SearchStrategy:
 
 @settings(
     max_examples=25,
+    derandomize=True,  # the same examples on every run; raise max_examples locally to explore more
     deadline=None,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
 )

@@ -55,7 +55,7 @@ class MuscleConfig:
     r0: float = param(
         0.010, unit="m", lo=0.001, hi=0.05, source=f"{DOC}, Muscle: Festo 20 mm (paper ssec:pam)"
     )
-    alpha0_deg: float = param(25.2, unit="deg", lo=10.0, hi=50.0, source=FESTO_FIT)
+    alpha0_deg: float = param(25.2, unit="deg", lo=18.0, hi=40.0, source=FESTO_FIT)
     k: float = param(0.77, unit="1", lo=0.0, hi=3.0, source=FESTO_FIT)
     p_threshold: float = param(0.5, unit="bar", lo=0.0, hi=2.0, source=FESTO_FIT)
     k_elastic: float = param(2800.0, unit="N", lo=0.0, hi=1e5, source=FESTO_FIT)
@@ -117,7 +117,7 @@ class TransmissionConfig:
         (0.037,) * 4, unit="m", lo=0.001, hi=0.2, length=4, source=f"{DOC}, Transmission: pamy1 MuJoCo model"
     )
     tendon_stiffness: float = param(
-        2.18e5, unit="N/m", lo=1e3, hi=1e8, source=f"{DOC}, Transmission: pamy1 MuJoCo model"
+        2.18e5, unit="N/m", lo=2e4, hi=1e8, source=f"{DOC}, Transmission: pamy1 MuJoCo model"
     )
     capstan_mu_theta: tuple[float, ...] = param(
         (0.06, 0.08, 0.14, 0.16),

@@ -80,7 +80,7 @@ PLANT = np.dtype(
         ("control_period", _f8),  # s
         ("noise_std", _f8),  # Pa, pressure-sensor noise (0: off)
         ("divergence_margin", _f8),  # rad past a stop taken as a diverged simulation
-        ("stop_lookahead", _f8),  # physics steps of travel ahead at which a stop engages
+        ("stop_lookahead", _f8),  # s of travel ahead at which a stop engages
         ("pull_only", _b1),  # tendon slack on
         ("volume_change", _b1),
         ("shared_supply", _b1),
@@ -240,7 +240,7 @@ def control_period(  # type: ignore[no-untyped-def]
     """One control period with command ``p_des`` (8,) bar; returns ``OK``, ``BAD_COMMAND`` or ``DIVERGED``.
 
     MuJoCo views: ``qpos``, ``qvel``, ``qacc``, ``qfrc`` (``qfrc_applied``), ``frictionloss``
-    (``dof_frictionloss``), ``stop_margin`` (``jnt_margin``, set to ``stop_lookahead`` steps'
+    (``dof_frictionloss``), ``stop_margin`` (``jnt_margin``, set to ``stop_lookahead`` seconds'
     travel so that a joint is caught at its stop instead of a step past it), ``warnings``
     (``warning.number``). ``noise`` (n_substeps + 1, 8) standard normals: one row per physics
     step, the last for the observation. ``history`` is the encoder ring. ``log`` has
@@ -258,7 +258,7 @@ def control_period(  # type: ignore[no-untyped-def]
         clipped[m] = command != p_des[m]
         p_applied[m] = command
         state.p_des[m] = command * BAR
-    n, lookahead = plant.n_substeps, plant.timestep * plant.stop_lookahead
+    n, lookahead = plant.n_substeps, plant.stop_lookahead
     keep = log.shape[0] > 0
     for k in range(n):
         _mj_step1(model_ptr, data_ptr)

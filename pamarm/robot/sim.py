@@ -198,7 +198,8 @@ class SimulatedArm:
             "control_period": ph.control_period,
             "noise_std": se.pressure_noise_std * BAR if ni.pressure_noise else 0.0,
             "divergence_margin": math.radians(ph.divergence_margin_deg),
-            "stop_lookahead": ph.stop_lookahead,
+            # a stop needs about its own time constant to stop a joint: never look ahead less
+            "stop_lookahead": max(ph.stop_lookahead * ph.timestep, ph.stop_time_constant),
             "pull_only": ni.tendon_slack,
             "volume_change": ni.volume_change,
             "shared_supply": ni.shared_supply,

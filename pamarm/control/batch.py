@@ -9,6 +9,7 @@ workers: ``workers=1`` (in-process) and ``workers=n`` give bit-identical results
 
 from __future__ import annotations
 
+import functools
 import multiprocessing as mp
 import os
 from collections.abc import Callable, Sequence
@@ -22,6 +23,9 @@ from pamarm.control.rollout import SafetyMonitor, rollout
 from pamarm.control.trace import Trace
 from pamarm.control.trajectories import Reference
 from pamarm.robot.interface import Robot
+
+BACKENDS = ("process", "ray")
+"""Where :class:`BatchRollout` runs its rollouts."""
 
 
 class _Worker:
@@ -66,6 +70,8 @@ class BatchRollout:
         cocontraction: the co-contraction map (``adapted``: ``eq:dpcorr``).
         monitor_factory: builds a fresh safety monitor per rollout.
         workers: number of processes; 1 runs in this process; ``None`` uses every core.
+        backend: ``"process"`` (worker processes) or ``"ray"`` (``workers`` Ray actors, even for 1).
+        ray_address: the Ray cluster to use (``HOST:PORT``); None starts a local instance.
     """
 
     def __init__(
@@ -75,14 +81,23 @@ class BatchRollout:
         cocontraction: CoContraction = adapted,
         monitor_factory: Callable[[], SafetyMonitor] = SafetyMonitor,
         workers: int | None = 1,
+        backend: str = "process",
+        ray_address: str | None = None,
     ) -> None:
         self.workers = (os.cpu_count() or 1) if workers is None else workers
         if self.workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
         init_args = (robot_factory, reference, cocontraction, monitor_factory)
         self._pool: ProcessPoolExecutor | None = None
         self._local: _Worker | None = None
-        if self.workers == 1:
+        self._ray = None
+        if backend == "ray":
+            from pamarm.control.ray_backend import RayRollouts
+
+            self._ray = RayRollouts(functools.partial(_Worker, *init_args), self.workers, ray_address)
+        elif self.workers == 1:
             self._local = _Worker(*init_args)
         else:
             self._pool = ProcessPoolExecutor(
@@ -94,6 +109,8 @@ class BatchRollout:
         thetas = [np.asarray(t, dtype=float) for t in thetas]
         if len(thetas) != len(seeds):
             raise ValueError(f"got {len(thetas)} parameter sets but {len(seeds)} seeds")
+        if self._ray is not None:
+            return self._ray.run(thetas, seeds)
         if self._local is not None:
             return [self._local.run(t, s) for t, s in zip(thetas, seeds, strict=True)]
         if self._pool is None:
@@ -101,7 +118,9 @@ class BatchRollout:
         return list(self._pool.map(_run_in_process, thetas, seeds))
 
     def close(self) -> None:
-        """Shut the worker processes down."""
+        """Shut the worker processes (or Ray actors) down."""
+        if self._ray is not None:
+            self._ray.close()
         if self._pool is not None:
             self._pool.shutdown()
             self._pool = None

@@ -133,3 +133,23 @@ class RayRollouts:
         if self._owns_ray:
             self._ray.shutdown()
             self._owns_ray = False
+
+
+def map_tasks(
+    fn: Callable[[Any], Any], items: Sequence[Any], workers: int, address: str | None = None
+) -> list[Any]:
+    """``[fn(item) for item in items]`` as Ray tasks of one CPU each, on a local instance or ``address``.
+
+    Without ``address`` a local instance of ``workers`` CPUs is started and shut down afterwards
+    (so at most ``workers`` tasks run at once); on a cluster every free CPU takes one. A task
+    whose process dies is retried (up to :data:`MAX_TASK_RETRIES` times): ``fn`` must be safe to
+    run again on the same item (a tuning run resumes from its stored trials).
+    """
+    ray = import_ray()
+    owns = connect(address, workers)
+    try:
+        task = ray.remote(num_cpus=1, max_retries=MAX_TASK_RETRIES)(fn)
+        return ray.get([task.remote(item) for item in items])
+    finally:
+        if owns:
+            ray.shutdown()

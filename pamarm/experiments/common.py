@@ -6,7 +6,8 @@ line are loaded (and so validated) at parse time too. The robot options (``--arm
 ``--control-config``, ``--seed``) and the output folder (``--out``, ``--force``) are added by
 :func:`add_robot_options` and :func:`add_out_option`; :func:`robot_factory` and :func:`make_robot`
 turn the parsed options into the robot, and :func:`prepare_out` checks and claims the output
-folder before anything is simulated.
+folder before anything is simulated. Commands that run many independent rollouts or runs take
+``--backend``, ``--ray-address`` and ``--workers`` from :func:`add_backend_options`.
 
 A folder is *a run of its own* for a command when it holds the marker file :data:`RUN_MARKER`
 naming that command (pamarm writes it into every output folder before it writes anything else).
@@ -22,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from pamarm.config import ConfigError
+from pamarm.control.batch import BACKENDS
 from pamarm.control.params import ControlConfig, load_control_config
 from pamarm.errors import UsageError
 from pamarm.robot.arm_config import load_arm_config
@@ -207,3 +209,35 @@ def make_robot(args: argparse.Namespace) -> Robot:
 def control_config(args: argparse.Namespace) -> ControlConfig:
     """The control configuration the command line names (``--control-config``)."""
     return load_control_config(args.control_config)
+
+
+def add_backend_options(parser: argparse.ArgumentParser, workers: int | None = None) -> None:
+    """Add ``--backend {process,ray}``, ``--ray-address`` and (``workers`` not None) ``--workers``.
+
+    ``workers`` is the ``--workers`` default: processes of the process backend, Ray actors or
+    tasks at once (and the CPUs of the local Ray instance started without ``--ray-address``).
+    """
+    parser.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="process",
+        help="where independent rollouts or runs go: worker processes on this machine, or Ray "
+        "(a local instance, or the cluster at --ray-address); default process",
+    )
+    parser.add_argument(
+        "--ray-address",
+        default=None,
+        metavar="ADDRESS",
+        help="HOST:PORT of a running Ray cluster's head (ray start --head) for --backend ray; "
+        "default: start a local Ray instance and stop it at the end",
+    )
+    if workers is not None:
+        add_number(parser, "--workers", bounded_int(1, 1024), workers, "parallel workers")
+
+
+def check_backend_options(args: argparse.Namespace) -> None:
+    """Refuse ``--ray-address`` without ``--backend ray`` (:class:`UsageError`)."""
+    if args.ray_address is not None and args.backend != "ray":
+        raise UsageError(
+            f"--ray-address {args.ray_address} needs --backend ray, got --backend {args.backend}"
+        )

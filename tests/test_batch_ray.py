@@ -4,16 +4,20 @@ from __future__ import annotations
 
 import builtins
 import functools
+import json
 import os
 import signal
 from collections.abc import Iterator
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from pamarm import cli
 from pamarm.control.batch import BatchRollout
 from pamarm.control.params import load_control_config
 from pamarm.control.trajectories import sine
+from pamarm.experiments.sweep_p0 import run_sweep_p0
 from pamarm.robot.sim import SimulatedArm
 
 ray = pytest.importorskip("ray")
@@ -110,3 +114,15 @@ def test_ray_backend_without_ray_names_the_extra(monkeypatch: pytest.MonkeyPatch
 def test_unknown_backend_is_refused() -> None:
     with pytest.raises(ValueError, match="backend must be one of"):
         BatchRollout(functools.partial(SimulatedArm, None), _reference(), backend="dask")
+
+
+@pytest.mark.parametrize("backend", ["process", "ray"])
+def test_sweep_p0_on_a_backend_equals_the_sweep_on_one_robot(
+    local_ray: None, backend: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = ["--json", "sweep-p0", "--points", "3", "--workers", "2", "--backend", backend]
+    assert cli.main([*argv, "--seed", "4", "--out", str(tmp_path / backend)]) == 0
+    got = json.loads(capsys.readouterr().out)
+    expected = run_sweep_p0(SimulatedArm(), out_dir=tmp_path / "one", points=3, seed=4)
+    np.testing.assert_array_equal(got["rmse_deg"], expected["rmse_deg"])
+    assert got["status"] == ["ok"] * 3

@@ -18,33 +18,44 @@ Result: ``p0`` (G,), ``rmse_deg`` (G lists of 4), ``status`` (G), ``argmin_p0`` 
 ``interior`` (4 bools), ``n_interior``; aborted rollouts (none with θ_man) do not count for
 the argmin. The reference is sampled at the robot's control period; only the
 :class:`~pamarm.robot.interface.Robot` protocol is used.
+
+Seeds: with a run seed ``s`` the rollout of grid point ``k`` restarts the noise streams with
+``derived_seed(s, k)``, so the grid points are independent rollouts: the command line runs them
+through :class:`~pamarm.control.batch.BatchRollout` (``--backend``, ``--workers``), with the same
+results as :func:`run_sweep_p0` on one robot.
 """
 
 from __future__ import annotations
 
 import argparse
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from pamarm.control.batch import BatchRollout
 from pamarm.control.cocontraction import adapted
 from pamarm.control.controller import P0, PIDFF
 from pamarm.control.params import ControlConfig, load_control_config
 from pamarm.control.rollout import SafetyMonitor, rollout
-from pamarm.control.trace import Status
+from pamarm.control.trace import Status, Trace
 from pamarm.control.trajectories import Reference
 from pamarm.experiments.common import (
+    add_backend_options,
     add_common,
     add_number,
     bounded_int,
+    check_backend_options,
     control_config,
-    make_robot,
     prepare_out,
+    robot_factory,
 )
 from pamarm.learning.losses import rmse_deg
+from pamarm.learning.seeding import derived_seed
 from pamarm.plots import DOF_LABELS, new_figure, save
+from pamarm.robot.arm_config import load_arm_config
 from pamarm.robot.interface import Robot
 
 P0_RANGE = (0.05, 0.95)
@@ -90,18 +101,48 @@ def grid(points: int) -> np.ndarray:
     return np.round(np.linspace(*P0_RANGE, points), 12)
 
 
-def sweep(
-    robot: Robot, theta: np.ndarray, reference: Reference, p0_grid: np.ndarray, monitor: SafetyMonitor
-) -> Sweep:
-    """Track ``reference`` with ``theta`` (4, 7) under ``eq:dpcorr``, all DoFs' ``p0`` at each grid value."""
-    rmse, status = [], []
+def grid_thetas(theta: np.ndarray, p0_grid: np.ndarray) -> list[np.ndarray]:
+    """``theta`` (4, 7) with every DoF's ``p0`` set to each grid value: G arrays (4, 7)."""
+    thetas = []
     for p0 in p0_grid:
         th = np.array(theta, dtype=float)
         th[:, P0] = p0
-        trace = rollout(robot, PIDFF(th, reference.dt), reference, adapted, monitor)
-        rmse.append(rmse_deg(trace))
-        status.append(trace.status)
-    return Sweep(p0=np.asarray(p0_grid, dtype=float), rmse_deg=np.array(rmse), status=status)
+        thetas.append(th)
+    return thetas
+
+
+def point_seeds(seed: int, points: int) -> list[int]:
+    """Noise seed of each grid point's rollout for the run seed ``seed`` (module docstring)."""
+    return [derived_seed(seed, k) for k in range(points)]
+
+
+def from_traces(p0_grid: np.ndarray, traces: Sequence[Trace]) -> Sweep:
+    """The :class:`Sweep` of one trace per grid point."""
+    return Sweep(
+        p0=np.asarray(p0_grid, dtype=float),
+        rmse_deg=np.array([rmse_deg(t) for t in traces]),
+        status=[t.status for t in traces],
+    )
+
+
+def sweep(
+    robot: Robot,
+    theta: np.ndarray,
+    reference: Reference,
+    p0_grid: np.ndarray,
+    monitor: SafetyMonitor,
+    seeds: Sequence[int] | None = None,
+) -> Sweep:
+    """Track ``reference`` with ``theta`` (4, 7) under ``eq:dpcorr``, all DoFs' ``p0`` at each grid value.
+
+    ``seeds`` (G,): the noise seed of each point's rollout; None lets the noise streams continue.
+    """
+    point_seed = [None] * len(p0_grid) if seeds is None else list(seeds)
+    traces = [
+        rollout(robot, PIDFF(th, reference.dt), reference, adapted, monitor, seed=s)
+        for th, s in zip(grid_thetas(theta, p0_grid), point_seed, strict=True)
+    ]
+    return from_traces(p0_grid, traces)
 
 
 def plot(s: Sweep, out_dir: str | Path) -> Path:
@@ -123,6 +164,7 @@ def plot(s: Sweep, out_dir: str | Path) -> Path:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_common(parser, "results/sweep_p0", control=True)
     add_number(parser, "--points", bounded_int(3, 1000), 19, f"p0 grid points over {list(P0_RANGE)}")
+    add_backend_options(parser, workers=1)
 
 
 def run_sweep_p0(
@@ -140,20 +182,33 @@ def run_sweep_p0(
         out_dir: folder of ``sweep_p0.png``.
         control: control configuration (default: the packaged ``pamarm/configs/control.toml``).
         points: grid points over :data:`P0_RANGE`, >= 3.
-        seed: restarts the robot's noise streams once at the start (None: they continue).
+        seed: run seed of the grid points' noise (module docstring; None: the streams continue).
 
     Returns:
         :meth:`Sweep.summary` (module docstring) and ``figure`` (path).
     """
     control = load_control_config() if control is None else control
     p0_grid = grid(points)
-    robot.reset(seed=seed)
-    s = sweep(
-        robot, control.manual.array(), control.hitting.reference(robot.dt), p0_grid, control.safety.monitor()
-    )
+    seeds = None if seed is None else point_seeds(seed, points)
+    reference, monitor = control.hitting.reference(robot.dt), control.safety.monitor()
+    s = sweep(robot, control.manual.array(), reference, p0_grid, monitor, seeds)
     return {**s.summary(), "figure": plot(s, out_dir)}
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
+    check_backend_options(args)
     out = prepare_out(args.out, args.command, args.force)
-    return run_sweep_p0(make_robot(args), out_dir=out, control=control_config(args), points=args.points)
+    control = control_config(args)
+    p0_grid = grid(args.points)
+    reference = control.hitting.reference(load_arm_config(args.arm_config).physics.control_period)
+    with BatchRollout(
+        robot_factory(args),
+        reference,
+        monitor_factory=control.safety.monitor,
+        workers=args.workers,
+        backend=args.backend,
+        ray_address=args.ray_address,
+    ) as batch:
+        traces = batch.run(grid_thetas(control.manual.array(), p0_grid), point_seeds(args.seed, args.points))
+    s = from_traces(p0_grid, traces)
+    return {**s.summary(), "figure": plot(s, out)}

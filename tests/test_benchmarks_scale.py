@@ -1,0 +1,37 @@
+"""benchmarks/scale.py --quick: its figures are consistent with each other and the backends agree."""
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("ray")
+
+SCRIPT = Path(__file__).resolve().parent.parent / "benchmarks" / "scale.py"
+
+
+def test_quick_scale_benchmark_reports_consistent_figures() -> None:
+    out = subprocess.run(
+        [sys.executable, str(SCRIPT), "--quick", "--json"],
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=300,
+    )
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    rates = ("process_rollouts_per_s", "ray_rollouts_per_s_1", "ray_rollouts_per_s_2")
+    for key in rates:
+        assert math.isfinite(result[key]) and result[key] > 0.0, key
+    assert result["ray_vs_process"] == pytest.approx(
+        result["ray_rollouts_per_s_2"] / result["process_rollouts_per_s"]
+    )
+    assert result["ray_speedup_2_workers"] == pytest.approx(
+        result["ray_rollouts_per_s_2"] / result["ray_rollouts_per_s_1"]
+    )
+    assert 0.0 < result["task_overhead_ms"] < 1000.0
+    # a rollout takes tens of milliseconds, so no backend can exceed a few hundred per second on 2 workers
+    assert result["ray_rollouts_per_s_2"] < 1000.0
+    assert result["results_identical"] is True and result["rollouts"] == 8

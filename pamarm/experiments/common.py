@@ -25,6 +25,7 @@ from typing import Any
 from pamarm.config import ConfigError
 from pamarm.control.batch import BACKENDS
 from pamarm.control.params import ControlConfig, load_control_config
+from pamarm.control.ray_backend import import_ray
 from pamarm.errors import UsageError
 from pamarm.robot.arm_config import load_arm_config
 from pamarm.robot.interface import Robot
@@ -236,7 +237,12 @@ def add_backend_options(parser: argparse.ArgumentParser, workers: int | None = N
 
 
 def check_backend_options(args: argparse.Namespace) -> None:
-    """Refuse ``--ray-address`` without ``--backend ray`` (:class:`UsageError`)."""
+    """Refuse ``--ray-address`` without ``--backend ray`` and ``--backend ray`` without Ray (UsageError)."""
+    if args.backend == "ray":
+        try:
+            import_ray()
+        except ImportError as err:
+            raise UsageError(f"--backend ray: {err}") from None
     if args.ray_address is not None and args.backend != "ray":
         raise UsageError(
             f"--ray-address {args.ray_address} needs --backend ray, got --backend {args.backend}"

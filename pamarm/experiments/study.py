@@ -233,7 +233,8 @@ def plot_mintrace_band(min_traces: np.ndarray, out_dir: Path, name: str = "mintr
     for dof in range(N_DOF):
         (line,) = ax.plot(iterations, mid[dof], label=DOF_LABELS[dof])
         ax.fill_between(iterations, low[dof], high[dof], color=line.get_color(), alpha=0.25, lw=0)
-    ax.axvline(TENFOLD_WITHIN, color="0.5", ls=":", lw=1.0)
+    if mid.shape[1] >= TENFOLD_WITHIN:
+        ax.axvline(TENFOLD_WITHIN, color="0.5", ls=":", lw=1.0)  # where the tenfold drop is counted
     ax.set_yscale("log")
     ax.set_xlabel("iteration")
     ax.set_ylabel("minimum objective so far")

@@ -18,11 +18,15 @@ per DoF (median and interquartile range over seeds), and how many trials each tu
 reach the median loss that random search reaches after the full budget; per seed, the trial at
 which the best-so-far loss has fallen tenfold from its first value (the ``fig:mintrace`` claim).
 ``--tuners`` runs a subset (random search is always needed: it sets the table's target).
+``--backend ray [--ray-address HOST:PORT]`` runs the one-at-a-time jobs as Ray tasks and the
+populations on Ray actors (a local instance of ``--workers`` CPUs, or the cluster), with the same
+curves as on processes.
 
 Target: BO reaches random search's full-budget loss within 50 trials on every DoF,
 and its median at the full budget beats CMA-ES's and TPE's.
 
     python benchmarks/tuners.py [--budget N_IT] [--seeds 5] [--dofs 1 2 3 4] [--tuners ...] [--json]
+        [--backend process|ray] [--ray-address HOST:PORT]
 """
 
 from __future__ import annotations
@@ -32,9 +36,10 @@ import functools
 import json
 import math
 import multiprocessing as mp
+import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -45,6 +50,8 @@ from tqdm import tqdm
 
 from pamarm.control.batch import BatchRollout
 from pamarm.control.params import load_control_config
+from pamarm.control.ray_backend import connect, import_ray, map_tasks
+from pamarm.experiments.common import add_backend_options
 from pamarm.learning.analysis import tenfold_iteration
 from pamarm.learning.bo import BayesianOptimizer
 from pamarm.learning.imputation import impute_failed
@@ -137,12 +144,19 @@ RUNNERS = {"bo": run_bo, "random": run_random, "cma": run_cma, "tpe": run_tpe}
 SEQUENTIAL = ("bo", "tpe")  # tuners that propose one point at a time
 
 
-def run_job(job: tuple[str, int, int], setting: tuple, workers: int | None) -> tuple[np.ndarray, float]:  # type: ignore[type-arg]
+def run_job(
+    job: tuple[str, int, int],
+    setting: tuple,  # type: ignore[type-arg]
+    workers: int | None,
+    backend: str = "process",
+    ray_address: str | None = None,
+) -> tuple[np.ndarray, float]:
     """Best-so-far curve (budget,) and wall time (s) of one (tuner, DoF, seed) job."""
     name, dof, seed = job
     theta_manual, lower, upper, weights, reference, budget = setting
     bounds = np.stack([lower[dof], upper[dof]], 1)
-    with BatchRollout(functools.partial(SimulatedArm, None), reference, workers=workers) as batch:
+    factory = functools.partial(SimulatedArm, None)
+    with BatchRollout(factory, reference, workers=workers, backend=backend, ray_address=ray_address) as batch:
         start = time.perf_counter()
         curve = best_so_far(RUNNERS[name](Problem(dof, batch, theta_manual, bounds, weights), budget, seed))
         return curve, time.perf_counter() - start
@@ -200,6 +214,7 @@ def main() -> None:
         "--tuners", nargs="+", choices=TUNERS, default=list(TUNERS), help="tuners to run (random is needed)"
     )
     parser.add_argument("--quick", action="store_true", help="tiny run: 1 DoF, 2 seeds, budget 6")
+    add_backend_options(parser)
     args = parser.parse_args()
     if args.quick:
         args.budget, args.seeds, args.dofs = 6, 2, [4]
@@ -217,19 +232,26 @@ def main() -> None:
     jobs = [(name, dof, s) for dof in args.dofs for name in tuners for s in range(args.seeds)]
     sequential = [j for j in jobs if j[0] in SEQUENTIAL]
     population = [j for j in jobs if j[0] not in SEQUENTIAL]
+    cpus = args.workers or os.cpu_count() or 1
+    owns_ray = args.backend == "ray" and connect(args.ray_address, cpus)
+    one_job = functools.partial(run_job, setting=setting, workers=1)
     with tqdm(total=len(jobs), desc="tuners", file=sys.stderr) as bar:
-        # One-at-a-time tuners: one job per worker process, rollouts in the job's process.
-        with ProcessPoolExecutor(args.workers, mp_context=mp.get_context("fork")) as pool:
-            futures = {pool.submit(run_job, job, setting, 1): job for job in sequential}
-            for future in as_completed(futures):
-                (name, dof, s), (curve, seconds) = futures[future], future.result()
-                curves[name][s, dof], times[name] = curve, times[name] + seconds
-                bar.update()
+        # One-at-a-time tuners: one job per worker process or Ray task, rollouts in the job's process.
+        if args.backend == "ray":
+            done = map_tasks(one_job, sequential, cpus)
+        else:
+            with ProcessPoolExecutor(args.workers, mp_context=mp.get_context("fork")) as pool:
+                done = list(pool.map(one_job, sequential))
+        for (name, dof, s), (curve, seconds) in zip(sequential, done, strict=True):
+            curves[name][s, dof], times[name] = curve, times[name] + seconds
+            bar.update()
         # Population tuners: each population rolled out in parallel by BatchRollout.
         for job in population:
-            curve, seconds = run_job(job, setting, args.workers)
+            curve, seconds = run_job(job, setting, args.workers, args.backend, args.ray_address)
             curves[job[0]][job[2], job[1]], times[job[0]] = curve, times[job[0]] + seconds
             bar.update()
+    if owns_ray:
+        import_ray().shutdown()
     curves = {k: v.transpose(0, 2, 1) for k, v in curves.items()}  # (seeds, budget, 4)
     table, medians = {}, {}
     for dof in args.dofs:

@@ -135,6 +135,11 @@ class RayRollouts:
             self._owns_ray = False
 
 
+def _apply(fn: Callable[[Any], Any], item: Any) -> Any:
+    """The body of a :func:`map_tasks` task (any picklable callable, not only a function)."""
+    return fn(item)
+
+
 def map_tasks(
     fn: Callable[[Any], Any], items: Sequence[Any], workers: int, address: str | None = None
 ) -> list[Any]:
@@ -148,8 +153,8 @@ def map_tasks(
     ray = import_ray()
     owns = connect(address, workers)
     try:
-        task = ray.remote(num_cpus=1, max_retries=MAX_TASK_RETRIES)(fn)
-        return ray.get([task.remote(item) for item in items])
+        task = ray.remote(num_cpus=1, max_retries=MAX_TASK_RETRIES)(_apply)
+        return ray.get([task.remote(fn, item) for item in items])
     finally:
         if owns:
             ray.shutdown()

@@ -116,7 +116,21 @@ def add_robot_options(
     seed_help: str = "seed of the sensor noise",
     remote: bool = True,
 ) -> None:
-    """Add ``--arm-config``, ``--seed``, (``control``) ``--control-config`` and (``remote``) ``--robot``."""
+    """Add :func:`add_config_options`, ``--seed`` and (``remote``) ``--robot``."""
+    add_config_options(parser, control=control)
+    add_number(parser, "--seed", bounded_int(*SEED_RANGE), seed, seed_help)
+    if remote:
+        parser.add_argument(
+            "--robot",
+            metavar="ADDRESS",
+            default=None,
+            help="drive the arm served by `pamarm serve` at ADDRESS (e.g. tcp://127.0.0.1:5555) instead of "
+            "the in-process simulated arm; the arm's configuration is the server's",
+        )
+
+
+def add_config_options(parser: argparse.ArgumentParser, *, control: bool) -> None:
+    """Add ``--arm-config`` and (``control``) ``--control-config``."""
     parser.add_argument(
         "--arm-config",
         type=config_file(load_arm_config),
@@ -131,15 +145,6 @@ def add_robot_options(
             default=None,
             metavar="TOML",
             help="control configuration (default: the packaged pamarm/configs/control.toml)",
-        )
-    add_number(parser, "--seed", bounded_int(*SEED_RANGE), seed, seed_help)
-    if remote:
-        parser.add_argument(
-            "--robot",
-            metavar="ADDRESS",
-            default=None,
-            help="drive the arm served by `pamarm serve` at ADDRESS (e.g. tcp://127.0.0.1:5555) instead of "
-            "the in-process simulated arm; the arm's configuration is the server's",
         )
 
 

@@ -41,10 +41,10 @@ from pamarm.experiments import paper
 from pamarm.experiments.common import (
     SEED_RANGE,
     add_backend_options,
+    add_config_options,
     add_number,
     add_out_option,
     check_backend_options,
-    config_file,
     prepare_out,
 )
 from pamarm.experiments.tuning import ITERATIONS_OPTION, run_config, run_tuning
@@ -57,8 +57,6 @@ from pamarm.robot.interface import N_DOF
 
 RESULT_NAME = "result.json"
 """A seed's run is finished when its directory holds this file (written last by ``run_tuning``)."""
-DEFAULT_ITERATIONS = 200
-"""``--iterations`` default: the paper's ``N_it``."""
 
 
 # --------------------------------------------------------------------------- seeds
@@ -276,7 +274,7 @@ def summarize_study(outcomes: Sequence[SeedOutcome], out_dir: Path) -> dict[str,
 def run_study(
     out: Path,
     seeds: Sequence[int],
-    iterations: int = DEFAULT_ITERATIONS,
+    iterations: int | None = None,
     *,
     backend: str = "process",
     workers: int = 1,
@@ -289,7 +287,7 @@ def run_study(
     Args:
         out: the study folder (claimed by the caller, e.g. with ``prepare_out``).
         seeds: run seeds, distinct.
-        iterations: ``N_it`` per DoF of every seed.
+        iterations: ``N_it`` per DoF of every seed (default ``control.tuning.iterations``).
         backend: ``"process"`` (``workers`` spawned processes; 1 runs here) or ``"ray"``.
         workers: seeds run at once (Ray: the CPUs of the local instance it starts).
         ray_address: a Ray cluster's address; None starts a local instance.
@@ -298,6 +296,7 @@ def run_study(
     start = time.perf_counter()
     control = load_control_config() if control is None else control
     arm = load_arm_config() if arm is None else arm
+    iterations = control.tuning.iterations if iterations is None else iterations
     runs = [SeedRun(seed_dir(out, s), s, iterations, control, arm) for s in seeds]
     todo = [r for r in runs if not finished(r)]
     for run in todo:
@@ -324,23 +323,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="SEEDS",
         help='run seeds: ranges and lists such as "0-9", "0,3,5" or "0-2,7"',
     )
-    add_number(parser, "--iterations", ITERATIONS_OPTION, DEFAULT_ITERATIONS, "iterations per DoF, N_it")
+    add_number(
+        parser,
+        "--iterations",
+        ITERATIONS_OPTION,
+        None,
+        f"iterations per DoF, N_it (default [tuning] iterations = {ControlConfig().tuning.iterations})",
+    )
     add_backend_options(parser, workers=1)
     add_out_option(parser, "results/study")
-    parser.add_argument(
-        "--arm-config",
-        type=config_file(load_arm_config),
-        default=None,
-        metavar="TOML",
-        help="arm configuration (default: the packaged pamarm/configs/arm.toml)",
-    )
-    parser.add_argument(
-        "--control-config",
-        type=config_file(load_control_config),
-        default=None,
-        metavar="TOML",
-        help="control configuration (default: the packaged pamarm/configs/control.toml)",
-    )
+    add_config_options(parser, control=True)
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:

@@ -1,0 +1,474 @@
+"""System identification: fit arm constants so the simulator replays logged episodes.
+
+An episode log (:mod:`pamarm.robot.log`, the robot server's Parquet format) holds per control
+period the applied desired pressures ``p_des`` (8, bar), the measured pressures ``p`` (8, bar) and
+the encoder angles ``q`` (4, rad). :func:`replay` applies the logged ``p_des`` open loop to a
+:class:`~pamarm.robot.sim.SimulatedArm` built from a candidate configuration (pressure-sensor noise
+off, so a replay is deterministic), reset at the logged initial pose; row ``k`` of the replay is
+compared with row ``k`` of the log (row 0 is the reset's observation).
+
+Loss of a candidate (mean over the fitted episodes):
+``L = w_q mean(((q_sim - q) / s_q)^2) + w_p mean(((p_sim - p) / s_p)^2)``, with ``s_q`` =
+``q_scale_deg``, ``s_p`` = ``p_scale_bar`` and the weights of ``[fit]`` in
+``pamarm/configs/identification.toml``. A replay that fails (the simulation diverges) scores
+:data:`FAILED_LOSS`. The fit is CMA-ES (``cma``) in the normalised box of the chosen parameters,
+multi-start (``[fit] starts``, seeded), candidates x episodes spread over worker processes (spawn);
+the best point is then polished by bounded least squares (``scipy.optimize.least_squares``, ``[fit]
+polish_iterations``), since CMA-ES alone converges slowly on the steep valleys of this loss.
+
+Uncertainty: the curvature of the loss at the optimum, as the Gauss-Newton Fisher information of
+the angle and pressure residuals (central differences, each residual group's variance estimated
+at the optimum): ``cov = (sum_g J_g^T J_g / s2_g)^-1``, reported as the 1-sigma marginal standard
+deviation per parameter. Neighbouring samples' errors are correlated, so this is optimistic; a
+parameter traded off against another shows a large marginal deviation (not determined).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import multiprocessing as mp
+import os
+import sys
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from pamarm.learning.identification_config import FitConfig, Parameter, get_value, with_values
+from pamarm.robot.arm_config import ArmConfig
+from pamarm.robot.interface import N_DOF, N_MUSCLES
+from pamarm.robot.log import DOFS, MUSCLES, load
+from pamarm.robot.sim import SimulatedArm
+
+FAILED_LOSS = 1e6
+"""Loss of a candidate whose replay failed."""
+UNITS = {"t": "s", "q": "rad", "dq": "rad/s", "p": "bar", "p_des": "bar"}
+"""Units of an episode log's columns; a log whose metadata ``units`` says otherwise is refused."""
+MAX_ABS_P_BAR = 10.0
+"""Largest plausible logged pressure, bar (a larger one means another unit, e.g. kPa)."""
+
+
+class LogRefused(ValueError):
+    """An episode log that cannot be fitted; the message names the file and the problem."""
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One logged episode: ``q0`` (4,) rad, ``q`` (n, 4) rad, ``p`` and ``p_des`` (n, 8) bar.
+
+    ``name`` is the experiment (metadata ``excitation``, else the file's stem).
+    """
+
+    path: str
+    name: str
+    q0: np.ndarray
+    q: np.ndarray
+    p: np.ndarray
+    p_des: np.ndarray
+
+    @property
+    def periods(self) -> int:
+        return self.q.shape[0]
+
+
+def read_episode(path: str | Path, dt: float, min_periods: int) -> Episode:
+    """Read and check one episode log against a model of control period ``dt`` (s).
+
+    Raises:
+        LogRefused: unreadable, missing columns, wrong units in the metadata or data, non-finite
+            samples, or fewer than ``min_periods`` rows.
+    """
+    where = str(path)
+    try:
+        frame, metadata = load(path)
+    except ValueError as err:
+        raise LogRefused(str(err)) from err
+    columns = ["t", *(f"q_{d}" for d in DOFS), *(f"p_{m}" for m in MUSCLES), *(f"p_des_{m}" for m in MUSCLES)]
+    missing = [c for c in columns if c not in frame.columns]
+    if missing:
+        raise LogRefused(f"episode log {where!r}: missing column(s) {missing}")
+    units = metadata.get("units", {})
+    wrong = (
+        {k: v for k, v in units.items() if k in UNITS and v != UNITS[k]} if isinstance(units, dict) else units
+    )
+    if wrong:
+        raise LogRefused(f"episode log {where!r}: metadata units {wrong} differ from the expected {UNITS}")
+    logged_dt = metadata.get("dt")
+    if not isinstance(logged_dt, int | float) or abs(logged_dt - dt) > 1e-9 * max(1.0, dt):
+        raise LogRefused(
+            f"episode log {where!r}: metadata dt = {logged_dt!r} s differs from the model's control "
+            f"period {dt} s (another unit, or another arm configuration: give --arm-config)"
+        )
+    if len(frame) < min_periods:
+        raise LogRefused(
+            f"episode log {where!r}: {len(frame)} control periods, too short to fit (at least {min_periods})"
+        )
+    data = frame[columns].to_numpy(dtype=float)
+    bad = ~np.isfinite(data)
+    if bad.any():
+        row, col = np.argwhere(bad)[0]
+        raise LogRefused(
+            f"episode log {where!r}: {int(bad.sum())} non-finite sample(s), the first in column "
+            f"{columns[col]!r} at row {row}"
+        )
+    t, q, p, p_des = data[:, 0], data[:, 1:5], data[:, 5:13], data[:, 13:21]
+    steps = np.diff(t)
+    if steps.size and abs(float(np.median(steps)) - dt) > 0.01 * dt:
+        raise LogRefused(
+            f"episode log {where!r}: column 't' advances {float(np.median(steps))!r} per row, expected "
+            f"the control period {dt} s (t in another unit?)"
+        )
+    if np.abs(q).max() > np.pi:
+        raise LogRefused(
+            f"episode log {where!r}: joint angles up to {np.abs(q).max():.4g}, not rad (degrees?)"
+        )
+    if max(np.abs(p).max(), np.abs(p_des).max()) > MAX_ABS_P_BAR:
+        raise LogRefused(
+            f"episode log {where!r}: pressures up to {max(np.abs(p).max(), np.abs(p_des).max()):.4g}, "
+            f"beyond {MAX_ABS_P_BAR} bar (not bar?)"
+        )
+    q0 = metadata.get("q0")
+    q0 = q[0] if q0 is None else np.asarray(q0, dtype=float)
+    name = str(metadata.get("excitation") or Path(path).stem)
+    return Episode(where, name, q0, q, p, p_des)
+
+
+def replay_config(arm: ArmConfig) -> ArmConfig:
+    """``arm`` without pressure-sensor noise (a deterministic replay)."""
+    return dataclasses.replace(arm, nonideal=dataclasses.replace(arm.nonideal, pressure_noise=False))
+
+
+def replay(arm: ArmConfig, episode: Episode) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(q (n, 4) rad, p (n, 8) bar)`` observed when ``episode.p_des`` drives the arm ``arm``.
+
+    None when the simulation fails or leaves finite values.
+    """
+    robot = SimulatedArm(replay_config(arm))
+    n = episode.periods
+    q, p = np.empty((n, N_DOF)), np.empty((n, N_MUSCLES))
+    q0 = np.clip(episode.q0, robot.q_min, robot.q_max)
+    try:
+        obs = robot.reset(seed=0, q0=q0)
+        q[0], p[0] = obs.q, obs.p
+        for k in range(1, n):
+            obs = robot.step(episode.p_des[k])
+            q[k], p[k] = obs.q, obs.p
+    except (RuntimeError, ValueError, FloatingPointError):
+        return None
+    if not (np.isfinite(q).all() and np.isfinite(p).all()):
+        return None
+    return q, p
+
+
+def residuals(arm: ArmConfig, episode: Episode, fit: FitConfig) -> tuple[np.ndarray, np.ndarray] | None:
+    """Normalised residuals ``((q_sim - q) / s_q, (p_sim - p) / s_p)``, rows 1..n-1, flattened."""
+    out = replay(arm, episode)
+    if out is None:
+        return None
+    q, p = out
+    e_q = (q[1:] - episode.q[1:]) / np.radians(fit.q_scale_deg)
+    e_p = (p[1:] - episode.p[1:]) / fit.p_scale_bar
+    return e_q.ravel(), e_p.ravel()
+
+
+def episode_loss(arm: ArmConfig, episode: Episode, fit: FitConfig) -> float:
+    """``w_q mean(e_q^2) + w_p mean(e_p^2)`` of one episode (module docstring); FAILED_LOSS on failure."""
+    r = residuals(arm, episode, fit)
+    if r is None:
+        return FAILED_LOSS
+    return float(fit.weight_q * np.mean(r[0] ** 2) + fit.weight_p * np.mean(r[1] ** 2))
+
+
+def prediction_error(arm: ArmConfig, episode: Episode) -> dict[str, float]:
+    """``{"q_rmse_deg", "p_rmse_bar"}`` of replaying ``episode`` on ``arm`` (rows 1..n-1); NaN on failure."""
+    out = replay(arm, episode)
+    if out is None:
+        return {"q_rmse_deg": float("nan"), "p_rmse_bar": float("nan")}
+    q, p = out
+    return {
+        "q_rmse_deg": float(np.degrees(np.sqrt(np.mean((q[1:] - episode.q[1:]) ** 2)))),
+        "p_rmse_bar": float(np.sqrt(np.mean((p[1:] - episode.p[1:]) ** 2))),
+    }
+
+
+class _Problem:
+    """The fit's fixed inputs: start configuration, parameters, episodes, settings."""
+
+    def __init__(
+        self, start: ArmConfig, parameters: Sequence[Parameter], episodes: Sequence[Episode], fit: FitConfig
+    ) -> None:
+        self.start = start
+        self.parameters = tuple(parameters)
+        self.names = [p.name for p in parameters]
+        self.episodes = list(episodes)
+        self.fit = fit
+
+    def config(self, x: np.ndarray) -> ArmConfig:
+        """The start configuration with the parameters at normalised coordinates ``x`` (clipped to the box)."""
+        x = np.clip(np.asarray(x, dtype=float), 0.0, 1.0)
+        return with_values(
+            self.start, self.names, [p.physical(v) for p, v in zip(self.parameters, x, strict=True)]
+        )
+
+    def loss(self, x: np.ndarray, k: int) -> float:
+        return episode_loss(self.config(x), self.episodes[k], self.fit)
+
+    def residuals(self, x: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray] | None:
+        return residuals(self.config(x), self.episodes[k], self.fit)
+
+
+_WORKER: list[_Problem] = []  # the problem of this process, in a pool's child process
+
+
+def _init_worker(*args: Any) -> None:
+    _WORKER.append(_Problem(*args))
+
+
+def _worker_loss(x: np.ndarray, k: int) -> float:
+    return _WORKER[0].loss(x, k)
+
+
+def _worker_residuals(x: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray] | None:
+    return _WORKER[0].residuals(x, k)
+
+
+class _Evaluator:
+    """Evaluates candidates x episodes in this process (``workers == 1``) or a spawn pool."""
+
+    def __init__(self, problem: _Problem, workers: int) -> None:
+        self.problem = problem
+        self.evaluations = 0
+        self._pool: ProcessPoolExecutor | None = None
+        if workers > 1:
+            init = (problem.start, problem.parameters, problem.episodes, problem.fit)
+            self._pool = ProcessPoolExecutor(
+                workers, mp_context=mp.get_context("spawn"), initializer=_init_worker, initargs=init
+            )
+
+    def _map(self, local: Any, remote: Any, xs: Sequence[np.ndarray]) -> list[Any]:
+        n = len(self.problem.episodes)
+        jobs = [(np.asarray(x, dtype=float), k) for x in xs for k in range(n)]
+        self.evaluations += len(jobs)
+        if self._pool is None:
+            out = [local(x, k) for x, k in jobs]
+        else:
+            out = list(self._pool.map(remote, *zip(*jobs, strict=True)))
+        return [out[i * n : (i + 1) * n] for i in range(len(xs))]
+
+    def losses(self, xs: Sequence[np.ndarray]) -> np.ndarray:
+        """Mean loss over the episodes of each candidate ``xs[i]`` (normalised coordinates)."""
+        per = self._map(self.problem.loss, _worker_loss, xs)
+        return np.array([float(np.mean(row)) for row in per])
+
+    def residuals(self, xs: Sequence[np.ndarray]) -> list[list[tuple[np.ndarray, np.ndarray]] | None]:
+        """Per candidate, each episode's ``(e_q, e_p)`` residuals (None if any replay failed)."""
+        rows = self._map(self.problem.residuals, _worker_residuals, xs)
+        return [None if any(r is None for r in row) else row for row in rows]
+
+    def weighted(self, rows: list[tuple[np.ndarray, np.ndarray]] | None) -> np.ndarray:
+        """One residual vector whose sum of squares is the loss (module docstring)."""
+        fit, episodes = self.problem.fit, self.problem.episodes
+        if rows is None:
+            size = sum((e.periods - 1) * (N_DOF + N_MUSCLES) for e in episodes)
+            return np.full(size, np.sqrt(FAILED_LOSS / size))
+        n = len(rows)
+        return np.concatenate(
+            [
+                part
+                for e_q, e_p in rows
+                for part in (
+                    np.sqrt(fit.weight_q / (n * e_q.size)) * e_q,
+                    np.sqrt(fit.weight_p / (n * e_p.size)) * e_p,
+                )
+            ]
+        )
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """Outcome of :func:`fit`. Per parameter (same order as ``parameters``), physical units:
+    ``start``, ``fitted`` and ``uncertainty`` (1-sigma, curvature at the optimum) (n,);
+    ``determined`` (n,) bool; ``loss_start`` / ``loss_fitted`` on the fitted episodes;
+    ``start_losses`` the best loss of each CMA-ES start; ``config`` the fitted arm."""
+
+    parameters: tuple[Parameter, ...]
+    start: np.ndarray
+    fitted: np.ndarray
+    uncertainty: np.ndarray
+    determined: np.ndarray
+    loss_start: float
+    loss_fitted: float
+    start_losses: list[float]
+    evaluations: int
+    config: ArmConfig
+
+
+def _uncertainty(evaluator: _Evaluator, x: np.ndarray, step: float) -> np.ndarray:
+    """1-sigma marginal deviation per parameter in normalised units (module docstring); inf if singular."""
+    n = x.size
+    points = []
+    for i in range(n):
+        for sign in (1.0, -1.0):
+            xi = x.copy()
+            xi[i] = x[i] + sign * step
+            points.append(xi)
+    rows = evaluator.residuals([x, *points])
+    if any(r is None for r in rows):
+        return np.full(n, np.inf)
+    centre, *around = [tuple(np.concatenate([r[g] for r in row]) for g in range(2)) for row in rows]  # type: ignore[union-attr]
+    info = np.zeros((n, n))
+    for g in range(2):
+        variance = float(np.mean(centre[g] ** 2))
+        if centre[g].size == 0 or variance == 0.0:
+            continue
+        jac = np.stack([(around[2 * i][g] - around[2 * i + 1][g]) / (2 * step) for i in range(n)], axis=1)
+        info += jac.T @ jac / variance
+    try:
+        cov = np.linalg.inv(info)
+    except np.linalg.LinAlgError:
+        return np.full(n, np.inf)
+    diag = np.diag(cov)
+    return np.where(diag > 0, np.sqrt(np.abs(diag)), np.inf)
+
+
+def _polish(
+    evaluator: _Evaluator, x: np.ndarray, loss: float, settings: FitConfig
+) -> tuple[np.ndarray, float]:
+    """Refine ``x`` by bounded least squares (trust-region reflective, central-difference Jacobian)."""
+    from scipy.optimize import least_squares
+
+    step = settings.fd_step
+
+    def residual(z: np.ndarray) -> np.ndarray:
+        return evaluator.weighted(evaluator.residuals([z])[0])
+
+    def jacobian(z: np.ndarray) -> np.ndarray:
+        lo, hi = np.maximum(z - step, 0.0), np.minimum(z + step, 1.0)
+        points = []
+        for i in range(z.size):
+            for bound in (hi, lo):
+                zi = z.copy()
+                zi[i] = bound[i]
+                points.append(zi)
+        r = [evaluator.weighted(row) for row in evaluator.residuals(points)]
+        return np.stack([(r[2 * i] - r[2 * i + 1]) / (hi[i] - lo[i]) for i in range(z.size)], axis=1)
+
+    x0 = np.clip(x, 1e-9, 1.0 - 1e-9)
+    solution = least_squares(
+        residual, x0, jac=jacobian, bounds=(0.0, 1.0), method="trf", max_nfev=settings.polish_iterations
+    )
+    polished = float(np.sum(solution.fun**2))
+    return (np.asarray(solution.x), polished) if polished < loss else (x, loss)
+
+
+def fit(
+    episodes: Sequence[Episode],
+    start: ArmConfig,
+    parameters: Sequence[Parameter],
+    settings: FitConfig,
+    workers: int | None = 1,
+    progress: bool = False,
+) -> FitResult:
+    """Fit ``parameters`` of ``start`` to ``episodes`` with multi-start CMA-ES (module docstring).
+
+    Args:
+        episodes: the episodes fitted (held-out ones excluded by the caller).
+        start: the configuration the fit starts from (every other constant stays as it is).
+        parameters: the constants fitted, with their boxes.
+        settings: ``[fit]`` of the identification configuration.
+        workers: worker processes (1: in this process; None: every core).
+        progress: tqdm bar on stderr (start, generation, best loss).
+    """
+    import cma
+
+    if not episodes:
+        raise ValueError("no episode to fit: every log was held out (see --holdout)")
+    if not parameters:
+        raise ValueError("no parameter to fit (see --params)")
+    workers = (os.cpu_count() or 1) if workers is None else workers
+    problem = _Problem(start, parameters, episodes, settings)
+    x_start = np.clip([p.normalise(get_value(start, p.name)) for p in parameters], 0.0, 1.0)
+    rng = np.random.default_rng(settings.seed)
+    x0s = [x_start] + [rng.uniform(0.1, 0.9, x_start.size) for _ in range(settings.starts - 1)]
+    evaluator = _Evaluator(problem, workers)
+    bar = tqdm(
+        total=settings.starts * settings.generations,
+        desc="identify",
+        unit="gen",
+        file=sys.stderr,
+        disable=not progress,
+    )
+    try:
+        (loss_start,) = evaluator.losses([x_start])
+        best_x, best_loss, start_losses = x_start, float(loss_start), []
+        for s, x0 in enumerate(x0s):
+            es = cma.CMAEvolutionStrategy(
+                list(x0),
+                settings.sigma0,
+                {
+                    "bounds": [0.0, 1.0],
+                    "popsize": settings.popsize,
+                    "seed": settings.seed * 1000 + s + 1,
+                    "maxiter": settings.generations,
+                    "verbose": -9,
+                    "tolfun": 1e-12,
+                    "tolx": 1e-7,
+                },
+            )
+            generation = 0
+            while not es.stop():
+                xs = es.ask()
+                es.tell(xs, evaluator.losses(xs).tolist())
+                generation += 1
+                bar.set_postfix_str(
+                    f"start {s + 1}/{settings.starts} best {min(best_loss, es.result.fbest):.4g}"
+                )
+                bar.update()
+            bar.update(settings.generations - generation)
+            start_losses.append(float(es.result.fbest))
+            if es.result.fbest < best_loss:
+                best_x, best_loss = np.clip(np.asarray(es.result.xbest), 0.0, 1.0), float(es.result.fbest)
+        if settings.polish_iterations > 0:
+            best_x, best_loss = _polish(evaluator, best_x, best_loss, settings)
+            bar.set_postfix_str(f"polished: best {best_loss:.4g}")
+        sigma = _uncertainty(evaluator, best_x, settings.fd_step)
+    finally:
+        bar.close()
+        evaluator.close()
+    span = np.array([p.hi - p.lo for p in parameters])
+    fitted = np.array([p.physical(v) for p, v in zip(parameters, best_x, strict=True)])
+    uncertainty = sigma * span
+    return FitResult(
+        parameters=tuple(parameters),
+        start=np.array([get_value(start, p.name) for p in parameters]),
+        fitted=fitted,
+        uncertainty=uncertainty,
+        determined=uncertainty <= settings.determined_rel * np.abs(fitted),
+        loss_start=float(loss_start),
+        loss_fitted=best_loss,
+        start_losses=start_losses,
+        evaluations=evaluator.evaluations,
+        config=problem.config(best_x),
+    )
+
+
+def perturbed(
+    arm: ArmConfig, parameters: Sequence[Parameter], seed: int, low: float = 0.2, high: float = 0.4
+) -> ArmConfig:
+    """``arm`` with each parameter scaled by ``1 +- U(low, high)`` (seeded sign and size), kept in its box."""
+    rng = np.random.default_rng(seed)
+    names, values = [], []
+    for p in parameters:
+        factor = 1.0 + rng.choice([-1.0, 1.0]) * rng.uniform(low, high)
+        names.append(p.name)
+        values.append(float(np.clip(get_value(arm, p.name) * factor, p.lo, p.hi)))
+    return with_values(arm, names, values)

@@ -39,6 +39,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "view": ("pamarm.experiments.view", "MuJoCo's interactive viewer running the hitting motion"),
     "serve": ("pamarm.experiments.serve", "serve the arm to other processes: lockstep or realtime"),
     "log": ("pamarm.experiments.log", "summarize one episode log of pamarm serve"),
+    "excite": ("pamarm.experiments.excite", "identification experiments on a robot, logged as episode logs"),
+    "identify": ("pamarm.experiments.identify", "fit the arm model to episode logs (system identification)"),
 }
 
 EXIT_RUNTIME, EXIT_USAGE, EXIT_INTERRUPTED = 1, 2, 130

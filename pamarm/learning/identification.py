@@ -52,7 +52,7 @@ MAX_ABS_P_BAR = 10.0
 """Largest plausible logged pressure, bar (a larger one means another unit, e.g. kPa)."""
 
 
-class LogRefused(ValueError):
+class LogRefusedError(ValueError):
     """An episode log that cannot be fitted; the message names the file and the problem."""
 
 
@@ -79,55 +79,55 @@ def read_episode(path: str | Path, dt: float, min_periods: int) -> Episode:
     """Read and check one episode log against a model of control period ``dt`` (s).
 
     Raises:
-        LogRefused: unreadable, missing columns, wrong units in the metadata or data, non-finite
+        LogRefusedError: unreadable, missing columns, wrong units in the metadata or data, non-finite
             samples, or fewer than ``min_periods`` rows.
     """
     where = str(path)
     try:
         frame, metadata = load(path)
     except ValueError as err:
-        raise LogRefused(str(err)) from err
+        raise LogRefusedError(str(err)) from err
     columns = ["t", *(f"q_{d}" for d in DOFS), *(f"p_{m}" for m in MUSCLES), *(f"p_des_{m}" for m in MUSCLES)]
     missing = [c for c in columns if c not in frame.columns]
     if missing:
-        raise LogRefused(f"episode log {where!r}: missing column(s) {missing}")
+        raise LogRefusedError(f"episode log {where!r}: missing column(s) {missing}")
     units = metadata.get("units", {})
     wrong = (
         {k: v for k, v in units.items() if k in UNITS and v != UNITS[k]} if isinstance(units, dict) else units
     )
     if wrong:
-        raise LogRefused(f"episode log {where!r}: metadata units {wrong} differ from the expected {UNITS}")
+        raise LogRefusedError(f"episode log {where!r}: metadata units {wrong}, expected {UNITS}")
     logged_dt = metadata.get("dt")
     if not isinstance(logged_dt, int | float) or abs(logged_dt - dt) > 1e-9 * max(1.0, dt):
-        raise LogRefused(
+        raise LogRefusedError(
             f"episode log {where!r}: metadata dt = {logged_dt!r} s differs from the model's control "
             f"period {dt} s (another unit, or another arm configuration: give --arm-config)"
         )
     if len(frame) < min_periods:
-        raise LogRefused(
+        raise LogRefusedError(
             f"episode log {where!r}: {len(frame)} control periods, too short to fit (at least {min_periods})"
         )
     data = frame[columns].to_numpy(dtype=float)
     bad = ~np.isfinite(data)
     if bad.any():
         row, col = np.argwhere(bad)[0]
-        raise LogRefused(
+        raise LogRefusedError(
             f"episode log {where!r}: {int(bad.sum())} non-finite sample(s), the first in column "
             f"{columns[col]!r} at row {row}"
         )
     t, q, p, p_des = data[:, 0], data[:, 1:5], data[:, 5:13], data[:, 13:21]
     steps = np.diff(t)
     if steps.size and abs(float(np.median(steps)) - dt) > 0.01 * dt:
-        raise LogRefused(
+        raise LogRefusedError(
             f"episode log {where!r}: column 't' advances {float(np.median(steps))!r} per row, expected "
             f"the control period {dt} s (t in another unit?)"
         )
     if np.abs(q).max() > np.pi:
-        raise LogRefused(
+        raise LogRefusedError(
             f"episode log {where!r}: joint angles up to {np.abs(q).max():.4g}, not rad (degrees?)"
         )
     if max(np.abs(p).max(), np.abs(p_des).max()) > MAX_ABS_P_BAR:
-        raise LogRefused(
+        raise LogRefusedError(
             f"episode log {where!r}: pressures up to {max(np.abs(p).max(), np.abs(p_des).max()):.4g}, "
             f"beyond {MAX_ABS_P_BAR} bar (not bar?)"
         )
@@ -208,7 +208,7 @@ class _Problem:
         self.fit = fit
 
     def config(self, x: np.ndarray) -> ArmConfig:
-        """The start configuration with the parameters at normalised coordinates ``x`` (clipped to the box)."""
+        """The start configuration with the parameters at normalised ``x`` (clipped to the box)."""
         x = np.clip(np.asarray(x, dtype=float), 0.0, 1.0)
         return with_values(
             self.start, self.names, [p.physical(v) for p, v in zip(self.parameters, x, strict=True)]

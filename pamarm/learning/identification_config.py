@@ -172,6 +172,11 @@ def load_identification_config(path: str | Path | None = None) -> Identification
     return IdentificationConfig(parameters, sections.excite, sections.fit)
 
 
+def matches(name: str, pattern: str) -> bool:
+    """``name`` matches the glob ``pattern`` (``*`` and ``?`` are wildcards; brackets are literal indices)."""
+    return fnmatch.fnmatchcase(name, pattern.replace("[", "[[]"))
+
+
 def select(parameters: Sequence[Parameter], patterns: Sequence[str] | None) -> tuple[Parameter, ...]:
     """The parameters whose names match any glob in ``patterns`` (None: all), in declared order.
 
@@ -181,11 +186,12 @@ def select(parameters: Sequence[Parameter], patterns: Sequence[str] | None) -> t
     if patterns is None:
         return tuple(parameters)
     for pattern in patterns:
-        if not any(fnmatch.fnmatchcase(p.name, pattern) for p in parameters):
+        if not any(matches(p.name, pattern) for p in parameters):
             raise ConfigError(
-                f"--params {pattern!r} matches no identifiable parameter; declared: {[p.name for p in parameters]}"
+                f"--params {pattern!r} matches no identifiable parameter; declared: "
+                f"{[p.name for p in parameters]}"
             )
-    return tuple(p for p in parameters if any(fnmatch.fnmatchcase(p.name, pat) for pat in patterns))
+    return tuple(p for p in parameters if any(matches(p.name, pat) for pat in patterns))
 
 
 def get_value(arm: ArmConfig, name: str) -> float:
@@ -196,7 +202,7 @@ def get_value(arm: ArmConfig, name: str) -> float:
 
 
 def with_values(arm: ArmConfig, names: Sequence[str], values: Sequence[float]) -> ArmConfig:
-    """``arm`` with the constants ``names`` set to ``values`` (validated by :func:`pamarm.config.from_dict`)."""
+    """``arm`` with the constants ``names`` set to ``values`` (validated by ``from_dict``)."""
     data = to_dict(arm)
     for name, value in zip(names, values, strict=True):
         _cls, f, index = _field_meta(name)

@@ -1,0 +1,202 @@
+"""``pamarm identify LOG... --out DIR``: fit the arm model to episode logs (system identification).
+
+Reads the episode logs (files, or folders of ``*.parquet``: ``pamarm excite`` output or the logs of
+``pamarm serve --log-dir``), holds out the episodes whose experiment matches ``--holdout`` (default
+``[fit] holdout``: the hitting motion and the held-out chirp), fits the parameters selected by
+``--params`` (globs over ``[parameters]`` of ``pamarm/configs/identification.toml``; default all)
+starting from ``--arm-config`` (default the packaged arm), and writes into ``--out``:
+
+* ``fitted.toml``: the whole fitted arm configuration (``pamarm --arm-config fitted.toml`` loads it);
+* ``result.json``: per parameter start, fitted, change, 1-sigma uncertainty (curvature of the loss
+  at the optimum), determined; losses; held-out prediction errors before and after;
+* ``overlay.png``: logged vs simulated (start and fitted) joint angles and pressures of the first
+  held-out episode (the first fitted one if none is held out).
+"""
+
+from __future__ import annotations
+
+import argparse
+import fnmatch
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pamarm.experiments.common import add_number, add_out_option, bounded_int, config_file, prepare_out
+from pamarm.learning.identification import Episode, FitResult, fit, prediction_error, read_episode, replay
+from pamarm.learning.identification_config import (
+    IdentificationConfig,
+    arm_config_toml,
+    load_identification_config,
+    select,
+)
+from pamarm.plots import DOF_LABELS, new_figure, save
+from pamarm.robot.arm_config import ArmConfig, load_arm_config
+from pamarm.robot.log import LogError
+
+
+def log_files(paths: Sequence[Path]) -> list[Path]:
+    """The episode logs named by ``paths`` (a folder stands for its ``*.parquet`` files, sorted)."""
+    files: list[Path] = []
+    for path in paths:
+        if path.is_dir():
+            found = sorted(path.glob("*.parquet"))
+            if not found:
+                raise LogError(f"folder {str(path)!r} holds no episode log (*.parquet)")
+            files += found
+        else:
+            files.append(path)
+    return files
+
+
+def _pooled_rmse(errors: Sequence[dict[str, float]], episodes: Sequence[Episode], key: str) -> float:
+    weights = np.array([e.periods - 1 for e in episodes], dtype=float)
+    values = np.array([err[key] for err in errors])
+    return float(np.sqrt(np.sum(weights * values**2) / np.sum(weights))) if weights.size else float("nan")
+
+
+def plot_overlay(episode: Episode, start: ArmConfig, fitted: ArmConfig, out_dir: Path) -> Path:
+    """Logged vs simulated (start, fitted) joint angles (row 1) and agonist/antagonist pressures (row 2)."""
+    t = np.arange(episode.periods) * start.physics.control_period
+    runs = {"start": replay(start, episode), "fitted": replay(fitted, episode)}
+    fig, axes = new_figure(2, 4, width=16.0, height=6.0, sharex=True)
+    for j in range(4):
+        ax = axes[0, j]
+        ax.plot(t, np.degrees(episode.q[:, j]), "k", lw=1.5, label="logged")
+        for (label, run), style in zip(runs.items(), ("C1--", "C0-"), strict=True):
+            if run is not None:
+                ax.plot(t, np.degrees(run[0][:, j]), style, lw=1.0, label=label)
+        ax.set_title(f"{DOF_LABELS[j]} angle")
+        ax.set_ylabel("q (deg)")
+        ax = axes[1, j]
+        for m, side in ((2 * j, "agonist"), (2 * j + 1, "antagonist")):
+            ax.plot(t, episode.p[:, m], "k" if side == "agonist" else "0.5", lw=1.5, label=f"logged {side}")
+            run = runs["fitted"]
+            if run is not None:
+                ax.plot(
+                    t, run[1][:, m], "C0-" if side == "agonist" else "C2-", lw=1.0, label=f"fitted {side}"
+                )
+        ax.set_title(f"{DOF_LABELS[j]} pressures")
+        ax.set_ylabel("p (bar)")
+        ax.set_xlabel("t (s)")
+    axes[0, 0].legend(fontsize=7)
+    axes[1, 0].legend(fontsize=7)
+    fig.suptitle(f"{episode.name}: logged vs simulated")
+    return save(fig, out_dir, "overlay")
+
+
+def _params_table(result: FitResult) -> dict[str, dict[str, Any]]:
+    table = {}
+    for i, p in enumerate(result.parameters):
+        start, fitted = float(result.start[i]), float(result.fitted[i])
+        table[p.name] = {
+            "unit": p.unit,
+            "lo": p.lo,
+            "hi": p.hi,
+            "start": start,
+            "fitted": fitted,
+            "change": fitted - start,
+            "change_rel": (fitted - start) / start if start != 0 else None,
+            "uncertainty": float(result.uncertainty[i]),
+            "determined": bool(result.determined[i]),
+        }
+    return table
+
+
+def identify(
+    logs: Sequence[Path],
+    out_dir: Path,
+    start: ArmConfig,
+    config: IdentificationConfig,
+    params: Sequence[str] | None = None,
+    holdout: Sequence[str] | None = None,
+    workers: int | None = 1,
+    progress: bool = False,
+) -> dict[str, Any]:
+    """Fit, write ``fitted.toml``, ``result.json``, ``overlay.png`` into ``out_dir``; the result dict.
+
+    Raises:
+        LogRefusedError: a log cannot be fitted (the message names the file and the problem).
+    """
+    fit_cfg = config.fit
+    patterns = list(fit_cfg.holdout if holdout is None else holdout)
+    episodes = [read_episode(p, start.physics.control_period, fit_cfg.min_periods) for p in log_files(logs)]
+    is_held = [any(fnmatch.fnmatchcase(e.name, pat) for pat in patterns) for e in episodes]
+    held = [e for e, h in zip(episodes, is_held, strict=True) if h]
+    fitted_on = [e for e, h in zip(episodes, is_held, strict=True) if not h]
+    parameters = select(config.parameters, params)
+    result = fit(fitted_on, start, parameters, fit_cfg, workers=workers, progress=progress)
+
+    changed = ", ".join(f"{p.name} = {v:.6g}" for p, v in zip(parameters, result.fitted, strict=True))
+    header = (
+        "Arm configuration fitted by `pamarm identify` (pamarm.learning.identification) to\n"
+        + "\n".join(f"  {e.path}" for e in fitted_on)
+        + f"\nFitted: {changed}"
+    )
+    toml_path = out_dir / "fitted.toml"
+    toml_path.write_text(arm_config_toml(result.config, header))
+    load_arm_config(toml_path)  # what --arm-config will read
+
+    before = [prediction_error(start, e) for e in held]
+    after = [prediction_error(result.config, e) for e in held]
+    overlay = plot_overlay((held or fitted_on)[0], start, result.config, out_dir)
+    rmse_start = _pooled_rmse(before, held, "q_rmse_deg")
+    rmse_fitted = _pooled_rmse(after, held, "q_rmse_deg")
+    out = {
+        "params": _params_table(result),
+        "fitted_episodes": [e.path for e in fitted_on],
+        "heldout": {e.name: {"before": b, "after": a} for e, b, a in zip(held, before, after, strict=True)},
+        "rmse_start_deg": rmse_start,
+        "rmse_fitted_deg": rmse_fitted,
+        "rmse_reduction": rmse_start / rmse_fitted if held and rmse_fitted > 0 else None,
+        "loss_start": result.loss_start,
+        "loss_fitted": result.loss_fitted,
+        "start_losses": result.start_losses,
+        "evaluations": result.evaluations,
+        "files": {"fitted": toml_path, "overlay": overlay, "result": out_dir / "result.json"},
+    }
+    (out_dir / "result.json").write_text(json.dumps(out, indent=1, default=str))
+    return out
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("logs", nargs="+", type=Path, metavar="LOG", help="episode logs or folders of them")
+    add_out_option(parser, "runs/identify")
+    parser.add_argument(
+        "--arm-config",
+        type=config_file(load_arm_config),
+        default=None,
+        metavar="TOML",
+        help="arm configuration the fit starts from (default: the packaged pamarm/configs/arm.toml)",
+    )
+    parser.add_argument(
+        "--params",
+        nargs="+",
+        default=None,
+        metavar="PATTERN",
+        help="globs of the parameters to fit (default all)",
+    )
+    parser.add_argument(
+        "--holdout",
+        nargs="+",
+        default=None,
+        metavar="PATTERN",
+        help="experiments not fitted (default [fit] holdout)",
+    )
+    parser.add_argument(
+        "--identification-config",
+        type=Path,
+        default=None,
+        metavar="TOML",
+        help="identification configuration (default: the packaged pamarm/configs/identification.toml)",
+    )
+    add_number(parser, "--workers", bounded_int(1, 256), 1, "worker processes for the replays")
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    out = prepare_out(args.out, args.command, args.force)
+    config = load_identification_config(args.identification_config)
+    start = load_arm_config(args.arm_config)
+    return identify(args.logs, out, start, config, args.params, args.holdout, args.workers, progress=True)

@@ -1,0 +1,158 @@
+"""System identification: the twin (small case), bad logs refused, parameter addressing, CLI."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from pamarm.cli import main
+from pamarm.config import ConfigError
+from pamarm.control.params import load_control_config
+from pamarm.experiments.excite import excite
+from pamarm.experiments.identify import identify
+from pamarm.learning.identification import LogRefusedError, perturbed, read_episode
+from pamarm.learning.identification_config import (
+    get_value,
+    load_identification_config,
+    matches,
+    select,
+    with_values,
+)
+from pamarm.robot.arm_config import load_arm_config
+from pamarm.robot.log import METADATA_KEY
+from pamarm.robot.sim import SimulatedArm
+
+PARAMS = ["muscle.neutral_contraction[1]", "muscle.neutral_contraction[2]"]
+
+
+def small_config():
+    """Short patterns and a short fit, so the test runs in seconds."""
+    cfg = load_identification_config()
+    excite_cfg = dataclasses.replace(
+        cfg.excite, step_count=4, step_hold_s=0.3, chirp_s=1.5, sweep_s=1.0, ballistic_switches=2
+    )
+    fit_cfg = dataclasses.replace(cfg.fit, starts=1, generations=3, popsize=6, polish_iterations=8)
+    return dataclasses.replace(cfg, excite=excite_cfg, fit=fit_cfg)
+
+
+@pytest.fixture(scope="module")
+def twin_logs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, object]:
+    cfg = small_config()
+    twin = perturbed(load_arm_config(), select(cfg.parameters, PARAMS), seed=3)
+    out = tmp_path_factory.mktemp("excite")
+    experiments = ["steps", "ballistic", "hitting", "chirp_holdout"]
+    excite(SimulatedArm(twin), out, cfg.excite, load_control_config(), experiments, seed=0)
+    return out, twin
+
+
+def test_twin_is_recovered_and_prediction_improves(twin_logs, tmp_path: Path) -> None:
+    logs, twin = twin_logs
+    default = load_arm_config()
+    for name in PARAMS:
+        change = get_value(twin, name) / get_value(default, name) - 1.0
+        assert 0.2 <= abs(change) <= 0.4
+    result = identify([logs], tmp_path, default, small_config(), PARAMS)
+    assert set(result["heldout"]) == {"hitting", "chirp_holdout"}
+    assert result["rmse_reduction"] >= 3.0
+    for name in PARAMS:
+        row = result["params"][name]
+        assert row["determined"]
+        assert abs(row["fitted"] / get_value(twin, name) - 1.0) < 0.10
+        assert 0.0 < row["uncertainty"] < 0.05 * abs(row["fitted"])
+    fitted = load_arm_config(tmp_path / "fitted.toml")
+    assert get_value(fitted, PARAMS[0]) == pytest.approx(result["params"][PARAMS[0]]["fitted"])
+    assert fitted.sensors == default.sensors and fitted.nonideal == default.nonideal
+    assert (tmp_path / "overlay.png").stat().st_size > 0
+
+
+def _rewrite(src: Path, dst: Path, table=None, metadata=None) -> Path:
+    original = pq.read_table(src)
+    table = original if table is None else table
+    meta = original.schema.metadata if metadata is None else {METADATA_KEY: metadata}
+    pq.write_table(table.replace_schema_metadata(meta), dst)
+    return dst
+
+
+def test_bad_logs_are_refused_naming_file_and_problem(twin_logs, tmp_path: Path) -> None:
+    import json
+
+    import pyarrow as pa
+
+    logs, _twin = twin_logs
+    src = logs / "episode-steps.parquet"
+    table = pq.read_table(src)
+    meta = json.loads(table.schema.metadata[METADATA_KEY])
+    cases = {
+        "missing column": _rewrite(src, tmp_path / "a.parquet", table=table.drop(["q_DoF2"])),
+        "metadata units": _rewrite(
+            src, tmp_path / "b.parquet", metadata=json.dumps({**meta, "units": {"p": "kPa"}}).encode()
+        ),
+        "metadata dt": _rewrite(
+            src, tmp_path / "c.parquet", metadata=json.dumps({**meta, "dt": 10.0}).encode()
+        ),
+        "non-finite": _rewrite(
+            src,
+            tmp_path / "d.parquet",
+            table=table.set_column(
+                table.schema.get_field_index("p_DoF1_agonist"),
+                "p_DoF1_agonist",
+                pa.array(
+                    np.where(np.arange(table.num_rows) == 7, np.nan, table["p_DoF1_agonist"].to_numpy())
+                ),
+            ),
+        ),
+        "too short": _rewrite(src, tmp_path / "e.parquet", table=table.slice(0, 10)),
+    }
+    for problem, path in cases.items():
+        with pytest.raises(LogRefusedError, match=problem.split()[-1]) as info:
+            read_episode(path, 0.01, 50)
+        assert str(path) in str(info.value)
+    with pytest.raises(LogRefusedError, match="row 7"):
+        read_episode(cases["non-finite"], 0.01, 50)
+    with pytest.raises(LogRefusedError, match="does not exist"):
+        read_episode(tmp_path / "nope.parquet", 0.01, 50)
+
+
+def test_cli_refuses_a_bad_log_in_one_line(twin_logs, tmp_path: Path, capsys) -> None:
+    logs, _twin = twin_logs
+    bad = _rewrite(logs / "episode-steps.parquet", tmp_path / "short.parquet", table=None)
+    short = pq.read_table(bad).slice(0, 5)
+    _rewrite(logs / "episode-steps.parquet", bad, table=short)
+    assert main(["identify", str(bad), "--out", str(tmp_path / "out")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "short.parquet" in err[0] and "too short" in err[0]
+
+
+def test_parameter_names_globs_and_bounds() -> None:
+    cfg = load_identification_config()
+    names = [p.name for p in select(cfg.parameters, ["muscle.neutral_contraction[*]"])]
+    assert names == [f"muscle.neutral_contraction[{i}]" for i in range(4)]
+    assert matches("muscle.neutral_contraction[2]", "muscle.neutral_contraction[2]")
+    assert not matches("muscle.neutral_contraction[2]", "muscle.neutral_contraction[1]")
+    with pytest.raises(ConfigError, match="matches no identifiable parameter"):
+        select(cfg.parameters, ["muscle.nope"])
+    arm = with_values(load_arm_config(), ["transmission.joint_damping[3]", "muscle.k"], [0.07, 0.9])
+    assert arm.transmission.joint_damping[3] == 0.07 and arm.muscle.k == 0.9
+    with pytest.raises(ConfigError, match="allowed range"):
+        with_values(arm, ["muscle.k"], [-1.0])
+    default = load_arm_config()
+    for p in cfg.parameters:
+        value = get_value(default, p.name)
+        assert p.lo <= 0.6 * value and 1.4 * value <= p.hi, p.name
+
+
+def test_declared_parameters_are_checked(tmp_path: Path) -> None:
+    path = tmp_path / "ident.toml"
+    path.write_text('[parameters]\n"muscle.k" = { lo = 0.4, hi = 1.2, unit = "bar" }\n')
+    with pytest.raises(ConfigError, match="unit must be '1'"):
+        load_identification_config(path)
+    path.write_text('[parameters]\n"muscle.neutral_contraction" = { lo = 0.0, hi = 0.1, unit = "1" }\n')
+    with pytest.raises(ConfigError, match=r"index 0\.\.3"):
+        load_identification_config(path)
+    path.write_text('[parameters]\n"muscle.k" = { lo = 0.4, hi = 9.0, unit = "1" }\n')
+    with pytest.raises(ConfigError, match=r"range \[0.0, 3.0\]"):
+        load_identification_config(path)

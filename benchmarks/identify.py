@@ -13,7 +13,9 @@ Figures: ``rmse_default_deg``, ``rmse_fitted_deg`` (held-out joint-angle RMSE, p
 ``rmse_reduction`` (target >= 5, ``--quick`` >= 3), ``params`` (per parameter ``twin``, ``start``,
 ``fitted``, ``uncertainty``, ``determined``, ``error_rel``: target ``|error_rel| <= 0.1`` where
 determined), ``transfer_ratio_fitted`` (target <= 1.2), ``transfer_ratio_default``, ``wall_s``.
-``--quick``: five parameters, short patterns, one CMA-ES start, few tuning iterations (<= 3 min).
+``server_logs_accepted``: how many of the server's own episode logs (``--log-dir``) ``identify``
+reads as valid input. ``--quick``: five parameters, short patterns, one CMA-ES start, few tuning
+iterations (<= 3 min).
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ from pamarm.control.params import load_control_config
 from pamarm.experiments.excite import excite
 from pamarm.experiments.identify import identify
 from pamarm.experiments.tuning import make_problem, sim_factory
-from pamarm.learning.identification import perturbed
+from pamarm.learning.identification import perturbed, read_episode
 from pamarm.learning.identification_config import (
     arm_config_toml,
     get_value,
@@ -107,6 +109,8 @@ def main() -> None:
             ratio_default = transfer_ratio(default, address, iterations)
         finally:
             stop_server(server)
+        server_logs = sorted((root / "server").glob("*.parquet"))
+        accepted = [read_episode(p, default.physics.control_period, 2) for p in server_logs]
 
     params = {}
     for name, row in result["params"].items():
@@ -130,6 +134,7 @@ def main() -> None:
         ),
         "transfer_ratio_fitted": ratio_fitted,
         "transfer_ratio_default": ratio_default,
+        "server_logs_accepted": len(accepted),
         "tuning_iterations": iterations,
         "evaluations": result["evaluations"],
         "workers": workers,

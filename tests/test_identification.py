@@ -156,3 +156,18 @@ def test_declared_parameters_are_checked(tmp_path: Path) -> None:
     path.write_text('[parameters]\n"muscle.k" = { lo = 0.4, hi = 9.0, unit = "1" }\n')
     with pytest.raises(ConfigError, match=r"range \[0.0, 3.0\]"):
         load_identification_config(path)
+
+
+def test_excite_cli_logs_in_the_server_format_and_vents_beyond_the_envelope(tmp_path: Path) -> None:
+    from pamarm.robot.log import load, summary
+
+    assert main(["excite", "--out", str(tmp_path / "a"), "--experiments", "ballistic"]) == 0
+    frame, metadata = load(tmp_path / "a" / "episode-ballistic.parquet")
+    assert metadata["excitation"] == "ballistic" and metadata["dt"] == 0.01
+    assert summary(tmp_path / "a" / "episode-ballistic.parquet")["periods"] == len(frame) > 100
+    cfg = dataclasses.replace(small_config().excite, max_abs_q_deg=5.0)
+    result = excite(SimulatedArm(), tmp_path / "b", cfg, load_control_config(), ["ballistic"])
+    assert result["episodes"]["ballistic"]["ended"] == "joint_limit"
+    frame, _ = load(tmp_path / "b" / "episode-ballistic.parquet")
+    assert frame["vented"].any() and (frame["fault"] == "joint_limit").any()
+    assert np.degrees(np.abs(frame["q_DoF1"].to_numpy())).max() < 30.0

@@ -101,6 +101,7 @@ def excite(
     unknown = [n for n in names if n not in EXPERIMENTS]
     if unknown:
         raise ValueError(f"unknown experiment(s) {unknown}; allowed {list(EXPERIMENTS)}")
+    out_dir.mkdir(parents=True, exist_ok=True)
     described = _describe(robot)
     logs, episodes = [], {}
     for i, name in enumerate(names):

@@ -27,6 +27,7 @@ from pamarm.control.rollout import rollout
 from pamarm.experiments.common import (
     add_out_option,
     add_robot_options,
+    config_file,
     control_config,
     prepare_out,
     robot_factory,
@@ -157,7 +158,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--identification-config",
-        type=Path,
+        type=config_file(load_identification_config),
         default=None,
         metavar="TOML",
         help="identification configuration (default: the packaged pamarm/configs/identification.toml)",

@@ -187,7 +187,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--identification-config",
-        type=Path,
+        type=config_file(load_identification_config),
         default=None,
         metavar="TOML",
         help="identification configuration (default: the packaged pamarm/configs/identification.toml)",

@@ -45,4 +45,5 @@ def test_the_wheel_holds_the_model_the_default_configuration_and_the_entry_point
     assert sorted(p.name for p in (REPO / "pamarm" / "configs").glob("*.toml")) == [
         "arm.toml",
         "control.toml",
+        "identification.toml",
     ]

@@ -106,6 +106,9 @@ def test_bad_logs_are_refused_naming_file_and_problem(twin_logs, tmp_path: Path)
             ),
         ),
         "too short": _rewrite(src, tmp_path / "e.parquet", table=table.slice(0, 10)),
+        "metadata q0": _rewrite(
+            src, tmp_path / "f.parquet", metadata=json.dumps({**meta, "q0": [0.0]}).encode()
+        ),
     }
     for problem, path in cases.items():
         with pytest.raises(LogRefusedError, match=problem.split()[-1]) as info:

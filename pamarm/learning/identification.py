@@ -132,7 +132,17 @@ def read_episode(path: str | Path, dt: float, min_periods: int) -> Episode:
             f"beyond {MAX_ABS_P_BAR} bar (not bar?)"
         )
     q0 = metadata.get("q0")
-    q0 = q[0] if q0 is None else np.asarray(q0, dtype=float)
+    if q0 is None:
+        q0 = q[0]
+    else:
+        try:
+            q0 = np.asarray(q0, dtype=float)
+        except (TypeError, ValueError):
+            q0 = np.full(0, np.nan)
+        if q0.shape != (N_DOF,) or not (np.isfinite(q0).all() and np.abs(q0).max() <= np.pi):
+            raise LogRefusedError(
+                f"episode log {where!r}: metadata q0 must be 4 angles in rad, got {metadata['q0']!r}"
+            )
     name = str(metadata.get("excitation") or Path(path).stem)
     return Episode(where, name, q0, q, p, p_des)
 
@@ -388,7 +398,10 @@ def fit(
         workers: worker processes (1: in this process; None: every core).
         progress: tqdm bar on stderr (start, generation, best loss).
     """
-    import cma
+    try:
+        import cma
+    except ImportError as err:
+        raise ImportError(f"cma is needed for the fit: pip install 'pamarm[bench]' ({err})") from err
 
     if not episodes:
         raise ValueError("no episode to fit: every log was held out (see --holdout)")

@@ -18,9 +18,11 @@ polish_iterations``), since CMA-ES alone converges slowly on the steep valleys o
 
 Uncertainty: the curvature of the loss at the optimum, as the Gauss-Newton Fisher information of
 the angle and pressure residuals (central differences, each residual group's variance estimated
-at the optimum): ``cov = (sum_g J_g^T J_g / s2_g)^-1``, reported as the 1-sigma marginal standard
-deviation per parameter. Neighbouring samples' errors are correlated, so this is optimistic; a
-parameter traded off against another shows a large marginal deviation (not determined).
+at the optimum): ``cov = (sum_g J_g^T J_g / (s2_g f_g))^-1``, reported as the 1-sigma marginal
+standard deviation per parameter. Neighbouring samples' errors are correlated; ``f_g`` =
+``(1 + rho) / (1 - rho)`` (lag-1 autocorrelation ``rho`` of the group's residuals, an AR(1)
+effective sample size) widens the deviation accordingly. A parameter traded off against another
+shows a large marginal deviation (not determined).
 """
 
 from __future__ import annotations
@@ -322,25 +324,45 @@ class FitResult:
     config: ArmConfig
 
 
+def _central_points(x: np.ndarray, step: float) -> tuple[list[np.ndarray], np.ndarray]:
+    """Points ``x +- step`` per coordinate, kept in the box, and each coordinate's spread (n,)."""
+    lo, hi = np.maximum(x - step, 0.0), np.minimum(x + step, 1.0)
+    points = []
+    for i in range(x.size):
+        for bound in (hi, lo):
+            xi = x.copy()
+            xi[i] = bound[i]
+            points.append(xi)
+    return points, hi - lo
+
+
+def correlation_inflation(e: np.ndarray, channels: int) -> float:
+    """``(1 + rho) / (1 - rho)``: the variance inflation of a mean of AR(1)-correlated residuals.
+
+    ``e`` is the flattened (rows, channels) residual; ``rho`` its lag-1 autocorrelation per
+    channel (pooled), clipped to ``[0, 0.999]``.
+    """
+    if e.size <= 2 * channels:
+        return 1.0
+    rho = float(np.sum(e[channels:] * e[:-channels]) / max(float(np.sum(e**2)), 1e-300))
+    rho = min(max(rho, 0.0), 0.999)
+    return (1.0 + rho) / (1.0 - rho)
+
+
 def _uncertainty(evaluator: _Evaluator, x: np.ndarray, step: float) -> np.ndarray:
     """1-sigma marginal deviation per parameter in normalised units (module docstring); inf if singular."""
     n = x.size
-    points = []
-    for i in range(n):
-        for sign in (1.0, -1.0):
-            xi = x.copy()
-            xi[i] = x[i] + sign * step
-            points.append(xi)
+    points, spread = _central_points(x, step)
     rows = evaluator.residuals([x, *points])
     if any(r is None for r in rows):
         return np.full(n, np.inf)
     centre, *around = [tuple(np.concatenate([r[g] for r in row]) for g in range(2)) for row in rows]  # type: ignore[union-attr]
     info = np.zeros((n, n))
-    for g in range(2):
-        variance = float(np.mean(centre[g] ** 2))
+    for g, channels in enumerate((N_DOF, N_MUSCLES)):
+        variance = float(np.mean(centre[g] ** 2)) * correlation_inflation(centre[g], channels)
         if centre[g].size == 0 or variance == 0.0:
             continue
-        jac = np.stack([(around[2 * i][g] - around[2 * i + 1][g]) / (2 * step) for i in range(n)], axis=1)
+        jac = np.stack([(around[2 * i][g] - around[2 * i + 1][g]) / spread[i] for i in range(n)], axis=1)
         info += jac.T @ jac / variance
     try:
         cov = np.linalg.inv(info)
@@ -362,15 +384,9 @@ def _polish(
         return evaluator.weighted(evaluator.residuals([z])[0])
 
     def jacobian(z: np.ndarray) -> np.ndarray:
-        lo, hi = np.maximum(z - step, 0.0), np.minimum(z + step, 1.0)
-        points = []
-        for i in range(z.size):
-            for bound in (hi, lo):
-                zi = z.copy()
-                zi[i] = bound[i]
-                points.append(zi)
+        points, spread = _central_points(z, step)
         r = [evaluator.weighted(row) for row in evaluator.residuals(points)]
-        return np.stack([(r[2 * i] - r[2 * i + 1]) / (hi[i] - lo[i]) for i in range(z.size)], axis=1)
+        return np.stack([(r[2 * i] - r[2 * i + 1]) / spread[i] for i in range(z.size)], axis=1)
 
     x0 = np.clip(x, 1e-9, 1.0 - 1e-9)
     solution = least_squares(

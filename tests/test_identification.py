@@ -174,3 +174,22 @@ def test_excite_cli_logs_in_the_server_format_and_vents_beyond_the_envelope(tmp_
     frame, _ = load(tmp_path / "b" / "episode-ballistic.parquet")
     assert frame["vented"].any() and (frame["fault"] == "joint_limit").any()
     assert np.degrees(np.abs(frame["q_DoF1"].to_numpy())).max() < 30.0
+
+
+def test_parameters_declared_not_identifiable_are_never_determined(twin_logs, tmp_path: Path) -> None:
+    logs, _twin = twin_logs
+    cfg = small_config()
+    coulomb = select(cfg.parameters, ["transmission.joint_coulomb[*]"])
+    assert coulomb and not any(p.identifiable for p in coulomb)
+    fit_cfg = dataclasses.replace(cfg.fit, generations=1, popsize=4, polish_iterations=0)
+    result = identify([logs], tmp_path, load_arm_config(), dataclasses.replace(cfg, fit=fit_cfg), PARAMS[:1])
+    assert result["params"][PARAMS[0]]["uncertainty"] > 0
+    bare = dataclasses.replace(
+        cfg,
+        fit=fit_cfg,
+        parameters=tuple(
+            dataclasses.replace(p, identifiable=False) for p in select(cfg.parameters, PARAMS[:1])
+        ),
+    )
+    result = identify([logs], tmp_path, load_arm_config(), bare, PARAMS[:1])
+    assert not result["params"][PARAMS[0]]["determined"]

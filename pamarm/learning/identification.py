@@ -309,7 +309,8 @@ class _Evaluator:
 class FitResult:
     """Outcome of :func:`fit`. Per parameter (same order as ``parameters``), physical units:
     ``start``, ``fitted`` and ``uncertainty`` (1-sigma, curvature at the optimum) (n,);
-    ``determined`` (n,) bool; ``loss_start`` / ``loss_fitted`` on the fitted episodes;
+    ``determined`` (n,) bool (uncertainty below ``determined_rel`` of the value and declared
+    identifiable); ``loss_start`` / ``loss_fitted`` on the fitted episodes;
     ``start_losses`` the best loss of each CMA-ES start; ``config`` the fitted arm."""
 
     parameters: tuple[Parameter, ...]
@@ -481,7 +482,8 @@ def fit(
         start=np.array([get_value(start, p.name) for p in parameters]),
         fitted=fitted,
         uncertainty=uncertainty,
-        determined=uncertainty <= settings.determined_rel * np.abs(fitted),
+        determined=(uncertainty <= settings.determined_rel * np.abs(fitted))
+        & np.array([p.identifiable for p in parameters]),
         loss_start=float(loss_start),
         loss_fitted=best_loss,
         start_losses=start_losses,

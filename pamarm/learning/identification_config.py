@@ -28,12 +28,15 @@ _NAME = re.compile(r"^(?P<section>[a-z_]+)\.(?P<key>[a-z_0-9]+)(\[(?P<index>\d+)
 
 @dataclass(frozen=True)
 class Parameter:
-    """One identifiable constant: ``name`` (dotted), bounds ``lo..hi`` and ``unit`` (the key's unit)."""
+    """One fittable constant: ``name`` (dotted), bounds ``lo..hi``, ``unit`` (the key's unit), and
+    ``identifiable``: False where the experiments are known not to pin it (docs/identification.md),
+    so a fit never reports it as determined."""
 
     name: str
     lo: float
     hi: float
     unit: str
+    identifiable: bool = True
 
     def normalise(self, value: float) -> float:
         """``value`` in the normalised box (``lo`` -> 0, ``hi`` -> 1)."""
@@ -130,9 +133,20 @@ def _field_meta(name: str) -> tuple[Any, dataclasses.Field[Any], int | None]:
 def parse_parameter(name: str, spec: Mapping[str, Any]) -> Parameter:
     """One ``[parameters]`` entry, checked against the arm configuration's key, unit and range."""
     _cls, f, _index = _field_meta(name)
-    if not isinstance(spec, Mapping) or set(spec) != {"lo", "hi", "unit"}:
-        raise ConfigError(f"parameters.{name!r}: expected {{ lo = ..., hi = ..., unit = ... }}, got {spec!r}")
+    if not isinstance(spec, Mapping) or not {"lo", "hi", "unit"} <= set(spec) <= {
+        "lo",
+        "hi",
+        "unit",
+        "identifiable",
+    }:
+        raise ConfigError(
+            f"parameters.{name!r}: expected {{ lo = ..., hi = ..., unit = ... [, identifiable = false] }}, "
+            f"got {spec!r}"
+        )
     lo, hi, unit = spec["lo"], spec["hi"], spec["unit"]
+    identifiable = spec.get("identifiable", True)
+    if not isinstance(identifiable, bool):
+        raise ConfigError(f"parameters.{name!r}: identifiable must be true or false, got {identifiable!r}")
     if unit != f.metadata["unit"]:
         raise ConfigError(
             f"parameters.{name!r}: unit must be {f.metadata['unit']!r} (the arm key's), got {unit!r}"
@@ -148,7 +162,7 @@ def parse_parameter(name: str, spec: Mapping[str, Any]) -> Parameter:
             )
     if not lo < hi:
         raise ConfigError(f"parameters.{name!r}: lo must be below hi, got lo = {lo}, hi = {hi}")
-    return Parameter(name, float(lo), float(hi), unit)
+    return Parameter(name, float(lo), float(hi), unit, identifiable)
 
 
 def load_identification_config(path: str | Path | None = None) -> IdentificationConfig:

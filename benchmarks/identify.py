@@ -14,7 +14,8 @@ Figures: ``rmse_default_deg``, ``rmse_fitted_deg`` (held-out joint-angle RMSE, p
 ``fitted``, ``uncertainty``, ``determined``, ``error_rel``: target ``|error_rel| <= 0.1`` where
 determined), ``transfer_ratio_fitted`` (target <= 1.2), ``transfer_ratio_default``, ``wall_s``.
 ``server_logs_accepted``: how many of the server's own episode logs (``--log-dir``) ``identify``
-reads as valid input. ``--quick``: five parameters, short patterns, one CMA-ES start, few tuning
+reads as valid input. ``--params PATTERN...`` picks the parameters (default: five with ``--quick``, else all declared).
+``--quick``: five parameters, short patterns, one CMA-ES start, few tuning
 iterations (<= 3 min).
 """
 
@@ -74,6 +75,9 @@ def main() -> None:
     parser.add_argument(
         "--workers", type=int, default=None, help="replay processes (default 1 quick, else all)"
     )
+    parser.add_argument(
+        "--params", nargs="+", default=None, metavar="PATTERN", help="parameters perturbed and fitted (globs)"
+    )
     args = parser.parse_args()
     start_time = time.perf_counter()
     config = load_identification_config()
@@ -86,7 +90,7 @@ def main() -> None:
             fit=dataclasses.replace(config.fit, starts=1, generations=6, popsize=8, polish_iterations=12),
         )
     workers = args.workers or (1 if args.quick else os.cpu_count() or 1)
-    parameters = select(config.parameters, QUICK_PARAMS if args.quick else None)
+    parameters = select(config.parameters, args.params or (QUICK_PARAMS if args.quick else None))
     default = load_arm_config()
     twin = perturbed(default, parameters, TWIN_SEED)
     iterations = 16 if args.quick else load_control_config().tuning.iterations

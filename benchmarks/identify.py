@@ -14,9 +14,9 @@ Figures: ``rmse_default_deg``, ``rmse_fitted_deg`` (held-out joint-angle RMSE, p
 ``fitted``, ``uncertainty``, ``determined``, ``error_rel``: target ``|error_rel| <= 0.1`` where
 determined), ``transfer_ratio_fitted`` (target <= 1.2), ``transfer_ratio_default``, ``wall_s``.
 ``server_logs_accepted``: how many of the server's own episode logs (``--log-dir``) ``identify``
-reads as valid input. ``--params PATTERN...`` picks the parameters (default: five with ``--quick``, else all declared).
-``--quick``: five parameters, short patterns, one CMA-ES start, few tuning
-iterations (<= 3 min).
+reads as valid input. ``--params PATTERN...`` picks the parameters (default: five with
+``--quick``, else all declared). ``--quick``: five parameters, short patterns, one CMA-ES start,
+few tuning iterations (<= 3 min).
 """
 
 from __future__ import annotations

@@ -193,3 +193,16 @@ def test_parameters_declared_not_identifiable_are_never_determined(twin_logs, tm
     )
     result = identify([logs], tmp_path, load_arm_config(), bare, PARAMS[:1])
     assert not result["params"][PARAMS[0]]["determined"]
+
+
+def test_a_spawn_pool_gives_the_same_fit_as_one_process(twin_logs) -> None:
+    from pamarm.learning.identification import fit
+
+    logs, _twin = twin_logs
+    cfg = small_config()
+    episodes = [read_episode(logs / f"episode-{n}.parquet", 0.01, 50) for n in ("steps", "ballistic")]
+    settings = dataclasses.replace(cfg.fit, generations=2, popsize=4, polish_iterations=2)
+    params = select(cfg.parameters, PARAMS)
+    local, pooled = (fit(episodes, load_arm_config(), params, settings, workers=w) for w in (1, 2))
+    np.testing.assert_array_equal(local.fitted, pooled.fitted)
+    assert local.loss_fitted == pooled.loss_fitted and local.evaluations == pooled.evaluations

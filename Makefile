@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 # every optional group, so that the tests exercise the code that needs them
-EXTRAS := dev,bench,server,gym,ray
+EXTRAS := dev,bench,server,gym,ray,sysid
 
 .PHONY: install reproduce test lint format bench clean
 

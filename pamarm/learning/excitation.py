@@ -1,4 +1,4 @@
-"""Open-loop excitation patterns for system identification (normalised desired pressures).
+"""Open-loop excitation patterns for system identification (normalized desired pressures).
 
 Every pattern is an (n, 8) array ``u`` in ``[0, 1]`` per muscle (0 = ``p_min``, 1 = ``p_max``);
 :func:`pressures` turns it into bar. Per DoF the agonist gets ``c + d`` and the antagonist ``c - d``:
@@ -28,7 +28,7 @@ def _periods(seconds: float, dt: float) -> int:
 
 
 def _muscles(c: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """(n, 8) normalised pressures from co-contraction ``c`` and difference ``d`` (n, 4)."""
+    """(n, 8) normalized pressures from co-contraction ``c`` and difference ``d`` (n, 4)."""
     u = np.empty((c.shape[0], 2 * N_DOF))
     u[:, 0::2] = c + d
     u[:, 1::2] = c - d
@@ -43,7 +43,7 @@ def _chirp(n: int, dt: float, f0: float, f1: float, amplitude: float) -> np.ndar
 
 
 def pattern(name: str, cfg: ExciteConfig, dt: float, seed: int) -> np.ndarray:
-    """(n, 8) normalised desired pressures of pattern ``name`` at control period ``dt`` (s).
+    """(n, 8) normalized desired pressures of pattern ``name`` at control period ``dt`` (s).
 
     Raises:
         ValueError: ``name`` is not one of :data:`OPEN_LOOP`.
@@ -76,5 +76,5 @@ def pattern(name: str, cfg: ExciteConfig, dt: float, seed: int) -> np.ndarray:
 
 
 def pressures(u: np.ndarray, p_min: np.ndarray, p_max: np.ndarray) -> np.ndarray:
-    """Desired pressures (n, 8) bar from normalised ``u`` (n, 8) and the limits (8,) bar."""
+    """Desired pressures (n, 8) bar from normalized ``u`` (n, 8) and the limits (8,) bar."""
     return p_min + u * (p_max - p_min)

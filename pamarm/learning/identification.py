@@ -11,7 +11,7 @@ Loss of a candidate (mean over the fitted episodes):
 ``L = w_q mean(((q_sim - q) / s_q)^2) + w_p mean(((p_sim - p) / s_p)^2)``, with ``s_q`` =
 ``q_scale_deg``, ``s_p`` = ``p_scale_bar`` and the weights of ``[fit]`` in
 ``pamarm/configs/identification.toml``. A replay that fails (the simulation diverges) scores
-:data:`FAILED_LOSS`. The fit is CMA-ES (``cma``) in the normalised box of the chosen parameters,
+:data:`FAILED_LOSS`. The fit is CMA-ES (``cma``) in the normalized box of the chosen parameters,
 multi-start (``[fit] starts``, seeded), candidates x episodes spread over worker processes (spawn);
 the best point is then polished by bounded least squares (``scipy.optimize.least_squares``, ``[fit]
 polish_iterations``), since CMA-ES alone converges slowly on the steep valleys of this loss.
@@ -177,7 +177,7 @@ def replay(arm: ArmConfig, episode: Episode) -> tuple[np.ndarray, np.ndarray] | 
 
 
 def residuals(arm: ArmConfig, episode: Episode, fit: FitConfig) -> tuple[np.ndarray, np.ndarray] | None:
-    """Normalised residuals ``((q_sim - q) / s_q, (p_sim - p) / s_p)``, rows 1..n-1, flattened."""
+    """Normalized residuals ``((q_sim - q) / s_q, (p_sim - p) / s_p)``, rows 1..n-1, flattened."""
     out = replay(arm, episode)
     if out is None:
         return None
@@ -220,7 +220,7 @@ class _Problem:
         self.fit = fit
 
     def config(self, x: np.ndarray) -> ArmConfig:
-        """The start configuration with the parameters at normalised ``x`` (clipped to the box)."""
+        """The start configuration with the parameters at normalized ``x`` (clipped to the box)."""
         x = np.clip(np.asarray(x, dtype=float), 0.0, 1.0)
         return with_values(
             self.start, self.names, [p.physical(v) for p, v in zip(self.parameters, x, strict=True)]
@@ -272,7 +272,7 @@ class _Evaluator:
         return [out[i * n : (i + 1) * n] for i in range(len(xs))]
 
     def losses(self, xs: Sequence[np.ndarray]) -> np.ndarray:
-        """Mean loss over the episodes of each candidate ``xs[i]`` (normalised coordinates)."""
+        """Mean loss over the episodes of each candidate ``xs[i]`` (normalized coordinates)."""
         per = self._map(self.problem.loss, _worker_loss, xs)
         return np.array([float(np.mean(row)) for row in per])
 
@@ -351,17 +351,17 @@ def correlation_inflation(e: np.ndarray, channels: int) -> float:
 
 
 def _uncertainty(evaluator: _Evaluator, x: np.ndarray, step: float) -> np.ndarray:
-    """1-sigma marginal deviation per parameter in normalised units (module docstring); inf if singular."""
+    """1-sigma marginal deviation per parameter in normalized units (module docstring); inf if singular."""
     n = x.size
     points, spread = _central_points(x, step)
     rows = evaluator.residuals([x, *points])
     if any(r is None for r in rows):
         return np.full(n, np.inf)
-    centre, *around = [tuple(np.concatenate([r[g] for r in row]) for g in range(2)) for row in rows]  # type: ignore[union-attr]
+    center, *around = [tuple(np.concatenate([r[g] for r in row]) for g in range(2)) for row in rows]  # type: ignore[union-attr]
     info = np.zeros((n, n))
     for g, channels in enumerate((N_DOF, N_MUSCLES)):
-        variance = float(np.mean(centre[g] ** 2)) * correlation_inflation(centre[g], channels)
-        if centre[g].size == 0 or variance == 0.0:
+        variance = float(np.mean(center[g] ** 2)) * correlation_inflation(center[g], channels)
+        if center[g].size == 0 or variance == 0.0:
             continue
         jac = np.stack([(around[2 * i][g] - around[2 * i + 1][g]) / spread[i] for i in range(n)], axis=1)
         info += jac.T @ jac / variance
@@ -418,7 +418,7 @@ def fit(
     try:
         import cma
     except ImportError as err:
-        raise ImportError(f"cma is needed for the fit: pip install 'pamarm[bench]' ({err})") from err
+        raise ImportError(f"cma is needed for the fit: pip install 'pamarm[sysid]' ({err})") from err
 
     if not episodes:
         raise ValueError("no episode to fit: every log was held out (see --holdout)")
@@ -426,7 +426,7 @@ def fit(
         raise ValueError("no parameter to fit (see --params)")
     workers = (os.cpu_count() or 1) if workers is None else workers
     problem = _Problem(start, parameters, episodes, settings)
-    x_start = np.clip([p.normalise(get_value(start, p.name)) for p in parameters], 0.0, 1.0)
+    x_start = np.clip([p.normalize(get_value(start, p.name)) for p in parameters], 0.0, 1.0)
     rng = np.random.default_rng(settings.seed)
     x0s = [x_start] + [rng.uniform(0.1, 0.9, x_start.size) for _ in range(settings.starts - 1)]
     evaluator = _Evaluator(problem, workers)

@@ -3,7 +3,7 @@
 ``pamarm/configs/identification.toml`` declares which constants of the arm model may be fitted,
 each by a dotted name (``muscle.k``, ``muscle.neutral_contraction[2]``: section, key and, for a
 vector, a 0-based index) with bounds ``lo..hi`` in the key's unit; the unit is checked against the
-arm configuration's declaration. Fits run in a normalised box: each parameter's ``lo..hi`` maps
+arm configuration's declaration. Fits run in a normalized box: each parameter's ``lo..hi`` maps
 to ``0..1``. Reasons for the choice and which constants the data cannot pin: docs/identification.md.
 """
 
@@ -38,18 +38,18 @@ class Parameter:
     unit: str
     identifiable: bool = True
 
-    def normalise(self, value: float) -> float:
-        """``value`` in the normalised box (``lo`` -> 0, ``hi`` -> 1)."""
+    def normalize(self, value: float) -> float:
+        """``value`` in the normalized box (``lo`` -> 0, ``hi`` -> 1)."""
         return (value - self.lo) / (self.hi - self.lo)
 
     def physical(self, x: float) -> float:
-        """The physical value of the normalised coordinate ``x``."""
+        """The physical value of the normalized coordinate ``x``."""
         return self.lo + x * (self.hi - self.lo)
 
 
 @dataclass(frozen=True)
 class ExciteConfig:
-    """The identification experiments of ``pamarm excite`` (normalised pressures: 0 = p_min, 1 = p_max)."""
+    """The identification experiments of ``pamarm excite`` (normalized pressures: 0 = p_min, 1 = p_max)."""
 
     experiments: tuple[str, ...] = param(
         ("steps", "chirp", "cocontraction", "ballistic", "hitting", "chirp_holdout"), source="design"
@@ -75,7 +75,7 @@ class ExciteConfig:
 
 @dataclass(frozen=True)
 class FitConfig:
-    """Settings of the fit of ``pamarm identify`` (CMA-ES in the normalised box)."""
+    """Settings of the fit of ``pamarm identify`` (CMA-ES in the normalized box)."""
 
     holdout: tuple[str, ...] = param(("hitting", "chirp_holdout"), source="design")
     starts: int = param(3, unit="1", lo=1, hi=100, source="design")

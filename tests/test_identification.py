@@ -16,6 +16,7 @@ from pamarm.experiments.excite import excite
 from pamarm.experiments.identify import identify
 from pamarm.learning.identification import LogRefusedError, perturbed, read_episode
 from pamarm.learning.identification_config import (
+    field_range_of,
     get_value,
     load_identification_config,
     matches,
@@ -144,8 +145,10 @@ def test_parameter_names_globs_and_bounds() -> None:
         with_values(arm, ["muscle.k"], [-1.0])
     default = load_arm_config()
     for p in cfg.parameters:
-        value = get_value(default, p.name)
-        assert p.lo <= 0.6 * value and 1.4 * value <= p.hi, p.name
+        # the box holds a twin perturbed by 40 % either way, except where the arm's own range is
+        # narrower (the braid angle: below 18 deg a joint can be flung through its stop)
+        value, (key_lo, key_hi) = get_value(default, p.name), field_range_of(p.name)
+        assert p.lo <= max(0.6 * value, key_lo) and min(1.4 * value, key_hi) <= p.hi, p.name
 
 
 def test_declared_parameters_are_checked(tmp_path: Path) -> None:

@@ -144,12 +144,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_out_option(parser, "runs/excite")
     add_robot_options(parser, control=True, seed_help="seed of the experiments' patterns and noise streams")
     parser.add_argument(
-        "--robot",
-        default=None,
-        metavar="ADDRESS",
-        help="drive the arm served at ADDRESS (default: in-process)",
-    )
-    parser.add_argument(
         "--experiments",
         nargs="+",
         choices=EXPERIMENTS,
@@ -168,11 +162,4 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> dict[str, Any]:
     out = prepare_out(args.out, args.command, args.force)
     settings = load_identification_config(args.identification_config).excite
-    control = control_config(args)
-    if args.robot is None:
-        robot = robot_factory(args)()
-        return excite(robot, out, settings, control, args.experiments, args.seed)
-    from pamarm.robot.remote import RemoteArm
-
-    with RemoteArm(args.robot, timeout_s=5.0) as robot:
-        return excite(robot, out, settings, control, args.experiments, args.seed)
+    return excite(robot_factory(args)(), out, settings, control_config(args), args.experiments, args.seed)

@@ -130,6 +130,12 @@ def _field_meta(name: str) -> tuple[Any, dataclasses.Field[Any], int | None]:
     return cls, f, index
 
 
+def field_range_of(name: str) -> tuple[float, float]:
+    """The allowed range ``(lo, hi)`` of the arm key a parameter ``name`` addresses, in its unit."""
+    _cls, f, _index = _field_meta(name)
+    return f.metadata["lo"], f.metadata["hi"]
+
+
 def parse_parameter(name: str, spec: Mapping[str, Any]) -> Parameter:
     """One ``[parameters]`` entry, checked against the arm configuration's key, unit and range."""
     _cls, f, _index = _field_meta(name)
@@ -151,7 +157,7 @@ def parse_parameter(name: str, spec: Mapping[str, Any]) -> Parameter:
         raise ConfigError(
             f"parameters.{name!r}: unit must be {f.metadata['unit']!r} (the arm key's), got {unit!r}"
         )
-    key_lo, key_hi = f.metadata["lo"], f.metadata["hi"]
+    key_lo, key_hi = field_range_of(name)
     for bound in (lo, hi):
         if isinstance(bound, bool) or not isinstance(bound, int | float) or not np.isfinite(bound):
             raise ConfigError(f"parameters.{name!r}: lo and hi must be finite numbers, got {spec!r}")

@@ -1,30 +1,22 @@
 """The benchmarks' quick modes run and print their figures (full runs are not tests)."""
 
-import json
 import math
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from quick_benchmark import quick
 
 ROOT = Path(__file__).resolve().parent.parent
-BENCHMARKS = ROOT / "benchmarks"
 
 
-def _quick(script: str, *args: str) -> dict:
-    out = subprocess.run(
-        [sys.executable, str(BENCHMARKS / script), "--quick", "--json", *args],
-        capture_output=True,
-        text=True,
-        check=True,
-        timeout=300,
-    )
-    return json.loads(out.stdout.strip().splitlines()[-1])
+def quick_result(script: str, *args: str) -> dict:
+    return quick(script, *args)[0]
 
 
 def test_sim_speed_quick_figures_are_consistent() -> None:
-    result = _quick("sim_speed.py")
+    result = quick_result("sim_speed.py")
     episode, bare = result["episode_s"], result["bare_episode_s"]
     assert 0.0 < bare < episode < 5.0  # the arm costs more than bare mj_step, and runs faster than real time
     assert result["ratio"] == pytest.approx(episode / bare)
@@ -35,7 +27,7 @@ def test_sim_speed_quick_figures_are_consistent() -> None:
 
 
 def test_end_to_end_quick_times_add_up(tmp_path: Path) -> None:
-    result = _quick("end_to_end.py", "--out", str(tmp_path))
+    result = quick_result("end_to_end.py", "--out", str(tmp_path))
     for name in ("ours", "stock"):
         run = result[name]
         parts = run["other_experiments_s"] + run["tune_s"]
@@ -56,7 +48,7 @@ def test_tuning_floor_starts_at_bo_and_never_ends_above_it(tmp_path: Path) -> No
         timeout=300,
         cwd=ROOT,
     )
-    result = _quick("tuning_floor.py", "--run", str(run), "--out", str(tmp_path))
+    result = quick_result("tuning_floor.py", "--run", str(run), "--out", str(tmp_path))
     assert list(result["dofs"]) == ["DoF4"] and result["budget"] == 8
     dof = result["dofs"]["DoF4"]
     assert 0.0 < dof["rmse_floor_deg"] <= dof["rmse_bo_deg"]
@@ -72,7 +64,7 @@ def _positive(x: float) -> bool:
 
 
 def test_bo_overhead_quick_figures_are_in_range() -> None:
-    result = _quick("bo_overhead.py")
+    result = quick_result("bo_overhead.py")
     assert result["quick"] is True
     (row,) = result["timing_d7"]
     assert row["n"] == 20
@@ -95,7 +87,7 @@ def test_bo_overhead_quick_figures_are_in_range() -> None:
 
 
 def test_tuners_quick_figures_are_in_range(tmp_path: Path) -> None:
-    result = _quick("tuners.py", "--out", str(tmp_path))
+    result = quick_result("tuners.py", "--out", str(tmp_path))
     assert result["budget"] == 6 and result["seeds"] == 2
     tuners = {"bo", "random", "cma", "tpe"}
     reach = result["trials_to_reach_random_final"]["DoF4"]

@@ -1,16 +1,12 @@
 """The identification benchmark's quick mode: the twin is recovered, prediction and transfer improve."""
 
-import json
 import math
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
+from quick_benchmark import quick
 
 pytest.importorskip("zmq")
 
-SCRIPT = Path(__file__).resolve().parent.parent / "benchmarks" / "identify.py"
 KEYS = {
     "rmse_default_deg",
     "rmse_fitted_deg",
@@ -23,14 +19,7 @@ KEYS = {
 
 
 def test_quick_identification_benchmark() -> None:
-    out = subprocess.run(
-        [sys.executable, str(SCRIPT), "--quick", "--json"],
-        capture_output=True,
-        text=True,
-        check=True,
-        timeout=600,
-    )
-    result = json.loads(out.stdout.strip().splitlines()[-1])
+    result, _ = quick("identify.py", timeout=600)
     assert set(result) >= KEYS
     assert result["rmse_reduction"] >= 3.0
     assert result["rmse_reduction"] == pytest.approx(result["rmse_default_deg"] / result["rmse_fitted_deg"])

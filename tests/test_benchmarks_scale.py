@@ -1,27 +1,15 @@
 """benchmarks/scale.py --quick: its figures are consistent with each other and the backends agree."""
 
-import json
 import math
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
+from quick_benchmark import quick
 
 pytest.importorskip("ray")
 
-SCRIPT = Path(__file__).resolve().parent.parent / "benchmarks" / "scale.py"
-
 
 def test_quick_scale_benchmark_reports_consistent_figures() -> None:
-    out = subprocess.run(
-        [sys.executable, str(SCRIPT), "--quick", "--json"],
-        capture_output=True,
-        text=True,
-        check=True,
-        timeout=300,
-    )
-    result = json.loads(out.stdout.strip().splitlines()[-1])
+    result, _ = quick("scale.py", timeout=300)
     rates = ("process_rollouts_per_s", "ray_rollouts_per_s_1", "ray_rollouts_per_s_2")
     for key in rates:
         assert math.isfinite(result[key]) and result[key] > 0.0, key

@@ -1,16 +1,12 @@
 """The robot-server benchmark's quick mode runs and prints every figure (its targets are not tests)."""
 
-import json
 import math
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
+from quick_benchmark import quick
 
 pytest.importorskip("zmq")
 
-SCRIPT = Path(__file__).resolve().parent.parent / "benchmarks" / "server.py"
 KEYS = {
     "raw_rtt_p50_ms",
     "inprocess_step_ms",
@@ -25,14 +21,7 @@ KEYS = {
 
 
 def test_quick_server_benchmark_prints_its_figures() -> None:
-    out = subprocess.run(
-        [sys.executable, str(SCRIPT), "--quick", "--json"],
-        capture_output=True,
-        text=True,
-        check=True,
-        timeout=300,
-    )
-    result = json.loads(out.stdout.strip().splitlines()[-1])
+    result, _ = quick("server.py", timeout=300)
     assert set(result) >= KEYS
     assert all(math.isfinite(result[k]) and result[k] > 0 for k in KEYS - {"jitter_p99_ms"})
     assert result["rtt_p50_ms"] > result["raw_rtt_p50_ms"]

@@ -140,6 +140,17 @@ def excite(
     return {"logs": logs, "episodes": episodes}
 
 
+def add_identification_config_option(parser: argparse.ArgumentParser) -> None:
+    """Add ``--identification-config`` (``excite`` and ``identify``)."""
+    parser.add_argument(
+        "--identification-config",
+        type=config_file(load_identification_config),
+        default=None,
+        metavar="TOML",
+        help="identification configuration (default: the packaged pamarm/configs/identification.toml)",
+    )
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_out_option(parser, "runs/excite")
     add_robot_options(parser, control=True, seed_help="seed of the experiments' patterns and noise streams")
@@ -150,13 +161,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="experiments to run (default: [excite])",
     )
-    parser.add_argument(
-        "--identification-config",
-        type=config_file(load_identification_config),
-        default=None,
-        metavar="TOML",
-        help="identification configuration (default: the packaged pamarm/configs/identification.toml)",
-    )
+    add_identification_config_option(parser)
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:

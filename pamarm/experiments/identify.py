@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from pamarm.experiments.common import add_number, add_out_option, bounded_int, config_file, prepare_out
+from pamarm.experiments.excite import add_identification_config_option
 from pamarm.learning.identification import Episode, FitResult, fit, prediction_error, read_episode, replay
 from pamarm.learning.identification_config import (
     IdentificationConfig,
@@ -185,13 +186,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="PATTERN",
         help="experiments not fitted (default [fit] holdout)",
     )
-    parser.add_argument(
-        "--identification-config",
-        type=config_file(load_identification_config),
-        default=None,
-        metavar="TOML",
-        help="identification configuration (default: the packaged pamarm/configs/identification.toml)",
-    )
+    add_identification_config_option(parser)
     add_number(parser, "--workers", bounded_int(1, 256), 1, "worker processes for the replays")
 
 

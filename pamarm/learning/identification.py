@@ -19,7 +19,7 @@ polish_iterations``), since CMA-ES alone converges slowly on the steep valleys o
 Uncertainty: the curvature of the loss at the optimum, as the Gauss-Newton Fisher information of
 the angle and pressure residuals (central differences, each residual group's variance estimated
 at the optimum): ``cov = (sum_g J_g^T J_g / (s2_g f_g))^-1``, reported as the 1-sigma marginal
-standard deviation per parameter. Neighbouring samples' errors are correlated; ``f_g`` =
+standard deviation per parameter. Neighboring samples' errors are correlated; ``f_g`` =
 ``(1 + rho) / (1 - rho)`` (lag-1 autocorrelation ``rho`` of the group's residuals, an AR(1)
 effective sample size) widens the deviation accordingly. A parameter traded off against another
 shows a large marginal deviation (not determined).

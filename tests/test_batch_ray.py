@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import builtins
 import functools
 import json
 import os
@@ -98,15 +97,8 @@ class _Patched:
         return self._replaced.get(name, getattr(self._module, name))
 
 
-def test_ray_backend_without_ray_names_the_extra(monkeypatch: pytest.MonkeyPatch) -> None:
-    real_import = builtins.__import__
-
-    def no_ray(name: str, *args, **kwargs):  # type: ignore[no-untyped-def]
-        if name == "ray" or name.startswith("ray."):
-            raise ImportError("No module named 'ray'")
-        return real_import(name, *args, **kwargs)
-
-    monkeypatch.setattr(builtins, "__import__", no_ray)
+@pytest.mark.usefixtures("without_ray")
+def test_ray_backend_without_ray_names_the_extra() -> None:
     with pytest.raises(ImportError, match=r"pip install 'pamarm\[ray\]'"):
         BatchRollout(functools.partial(SimulatedArm, None), _reference(), workers=2, backend="ray")
 

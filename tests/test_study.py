@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import builtins
 import json
 import sqlite3
 from collections.abc import Iterator
@@ -99,17 +98,10 @@ def test_the_command_line_refuses_bad_seeds_and_a_ray_address_without_ray(
     assert not (tmp_path / "b").exists()
 
 
+@pytest.mark.usefixtures("without_ray")
 def test_the_ray_backend_without_ray_is_a_usage_error_naming_the_extra(
-    capsys: pytest.CaptureFixture[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:
-    real_import = builtins.__import__
-
-    def no_ray(name: str, *args, **kwargs):  # type: ignore[no-untyped-def]
-        if name == "ray" or name.startswith("ray."):
-            raise ImportError("No module named 'ray'")
-        return real_import(name, *args, **kwargs)
-
-    monkeypatch.setattr(builtins, "__import__", no_ray)
     argv = ["study", "--seeds", "0", "--backend", "ray", "--out", str(tmp_path / "c")]
     assert cli.main(argv) == cli.EXIT_USAGE
     assert "pip install 'pamarm[ray]'" in capsys.readouterr().err

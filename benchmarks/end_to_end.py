@@ -10,7 +10,8 @@ optimizer proposes a point once its initial design is done:
 * ``stock``: the same class, same Sobol design, same GP specification and output warp, but every
   model-based proposal made by the stock loop of ``bo_overhead.py`` (``fit_gpytorch_mll`` from
   scratch, ``optimize_acqf`` with 10 restarts and 512 raw samples) — the optimizer before its
-  speed work. It is passed to :func:`pamarm.report.reproduce` as Algorithm 1's ``optimizer_factory``.
+  speed work. It is passed to :func:`pamarm.experiments.reproduce.reproduce` as Algorithm 1's
+  ``optimizer_factory``.
 
 Printed per run: total wall time, and the tuning's split into simulation (rollouts and losses),
 optimizer (time in ``ask``) and figures; the other experiments' time is reported as one figure.
@@ -33,9 +34,9 @@ import numpy as np
 import torch
 from bo_overhead import stock_ask
 
+from pamarm.experiments.reproduce import reproduce
 from pamarm.learning.bo import BayesianOptimizer
 from pamarm.learning.gp import to_unit
-from pamarm.report import reproduce
 
 OPTIMIZERS = ("ours", "stock")
 

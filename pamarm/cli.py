@@ -35,7 +35,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "tune": ("pamarm.experiments.tuning", "Bayesian-optimization tuning, Algorithm 1 (alg:bo)"),
     "study": ("pamarm.experiments.study", "Algorithm 1 over many seeds: tab:perfcomp as median and IQR"),
     "reweight": ("pamarm.experiments.reweight", "recompute a run's best parameters under new loss weights"),
-    "reproduce": ("pamarm.report", "every experiment of the paper into one report directory"),
+    "reproduce": ("pamarm.experiments.reproduce", "every experiment of the paper into one report directory"),
     "render": ("pamarm.experiments.render", "video and fig:video stills of the hitting motion"),
     "view": ("pamarm.experiments.view", "MuJoCo's interactive viewer running the hitting motion"),
     "serve": ("pamarm.experiments.serve", "serve the arm to other processes: lockstep or realtime"),

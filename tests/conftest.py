@@ -1,18 +1,17 @@
 """Fixtures shared by the test modules."""
 
-import builtins
+import sys
 
 import pytest
 
 
 @pytest.fixture
 def without_ray(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Make ``import ray`` fail for the test, as on a machine without the ``ray`` extra."""
-    real_import = builtins.__import__
+    """Make ``import ray`` fail for the test, as on a machine without the ``ray`` extra.
 
-    def no_ray(name: str, *args, **kwargs):  # type: ignore[no-untyped-def]
-        if name == "ray" or name.startswith("ray."):
-            raise ImportError("No module named 'ray'")
-        return real_import(name, *args, **kwargs)
-
-    monkeypatch.setattr(builtins, "__import__", no_ray)
+    A ``None`` entry in ``sys.modules`` makes both the import statement and
+    ``importlib.import_module`` raise ``ImportError``.
+    """
+    for name in [m for m in sys.modules if m == "ray" or m.startswith("ray.")]:
+        monkeypatch.delitem(sys.modules, name)
+    monkeypatch.setitem(sys.modules, "ray", None)

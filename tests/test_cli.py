@@ -341,3 +341,12 @@ def test_the_robot_factory_is_picklable_and_make_robot_is_seeded(tmp_path: Path)
 
     assert np.array_equal(pressures("5"), pressures("5"))
     assert not np.array_equal(pressures("5"), pressures("6"))
+
+
+def test_require_names_the_extra_that_installs_a_missing_module() -> None:
+    from pamarm.errors import MissingDependencyError, require
+
+    assert require("json", "server").dumps([1]) == "[1]"
+    missing = r"no_such_module_xyz is not installed .*pip install 'pamarm\[gym\]'"
+    with pytest.raises(MissingDependencyError, match=missing):
+        require("no_such_module_xyz.sub", "gym")

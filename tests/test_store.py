@@ -20,9 +20,8 @@ from pamarm.learning.store import (
     StoreError,
     Trial,
     TrialStore,
-    code_version,
-    config_differences,
 )
+from pamarm.provenance import code_version, config_differences
 
 CONFIG = {"control": {"weights": {"w_pos": 1.0, "w_vel": 0.01}}, "iterations": 3, "seed": 7, "include": None}
 

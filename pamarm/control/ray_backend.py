@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from pamarm.control.trace import Trace
+from pamarm.errors import require
 
 IN_FLIGHT = 2
 """Rollouts queued per actor at once (one running, one waiting: no idle round trip)."""
@@ -36,16 +37,11 @@ MAX_RESTARTS = 3
 """How often Ray restarts an actor whose process died."""
 MAX_TASK_RETRIES = 3
 """How often a rollout held by a dead actor is retried on its restart."""
-INSTALL_HINT = "the Ray backend needs Ray: pip install 'pamarm[ray]'"
 
 
 def import_ray() -> ModuleType:
-    """The ``ray`` module; ``ImportError`` naming the extra to install if it is missing."""
-    try:
-        import ray
-    except ImportError as err:
-        raise ImportError(INSTALL_HINT) from err
-    return ray
+    """The ``ray`` module; :class:`pamarm.errors.MissingDependencyError` naming the extra if it is missing."""
+    return require("ray", "ray")
 
 
 def connect(address: str | None, num_cpus: int) -> bool:

@@ -15,10 +15,9 @@ extra (``pip install 'pamarm[gym]'``).
 
 from __future__ import annotations
 
-try:
-    import gymnasium
-except ImportError as err:  # pragma: no cover - depends on the installation
-    raise ImportError("pamarm.envs needs Gymnasium: pip install 'pamarm[gym]'") from err
+from pamarm.errors import require
+
+gymnasium = require("gymnasium", "gym")
 
 ENV_IDS = ("pamarm/HitTracking-v0", "pamarm/HitTrackingResidual-v0")
 """The registered environment ids."""

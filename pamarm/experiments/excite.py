@@ -35,7 +35,7 @@ from pamarm.experiments.common import (
 from pamarm.learning.excitation import OPEN_LOOP, pattern, pressures
 from pamarm.learning.identification import UNITS
 from pamarm.learning.identification_config import ExciteConfig, load_identification_config
-from pamarm.learning.store import code_version
+from pamarm.provenance import code_version
 from pamarm.robot.interface import Observation, Robot
 from pamarm.robot.log import EpisodeLog
 

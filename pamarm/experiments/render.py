@@ -32,6 +32,7 @@ from pamarm.control.controller import PIDFF
 from pamarm.control.params import ControlConfig, HittingConfig, load_control_config
 from pamarm.control.rollout import ClosedLoop
 from pamarm.control.trace import Status
+from pamarm.errors import require
 from pamarm.experiments.common import SEED_RANGE, add_number, bounded_int
 from pamarm.robot.arm_config import ArmConfig, load_arm_config
 from pamarm.robot.interface import N_DOF
@@ -72,15 +73,6 @@ class Setup:
     theta: np.ndarray
     seed: int
     label: str
-
-
-def _gym_import(name: str) -> Any:
-    import importlib
-
-    try:
-        return importlib.import_module(name)
-    except ImportError as err:
-        raise ImportError(f"pamarm render needs {name.split('.')[0]}: pip install 'pamarm[gym]'") from err
 
 
 def load_setup(run_dir: str | Path | None, params: str = "manual", seed: int | None = None) -> Setup:
@@ -150,8 +142,8 @@ def frame_at(motion: Motion, t: float) -> int:
 
 def write_video(motion: Motion, renderer: Any, path: Path, fps: int = DEFAULT_FPS) -> int:
     """Encode the motion at real-time speed, one frame every ``1 / fps`` s of simulated time; frame count."""
-    imageio = _gym_import("imageio.v2")
-    _gym_import("imageio_ffmpeg")
+    imageio = require("imageio.v2", "gym")
+    require("imageio_ffmpeg", "gym")
     dt = float(motion.t[1] - motion.t[0])
     stride = max(1, round(1.0 / (fps * dt)))
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from pamarm.errors import require
 from pamarm.learning.identification_config import FitConfig, Parameter, get_value, with_values
 from pamarm.robot.arm_config import ArmConfig
 from pamarm.robot.interface import N_DOF, N_MUSCLES
@@ -415,10 +416,7 @@ def fit(
         workers: worker processes (1: in this process; None: every core).
         progress: tqdm bar on stderr (start, generation, best loss).
     """
-    try:
-        import cma
-    except ImportError as err:
-        raise ImportError(f"cma is needed for the fit: pip install 'pamarm[sysid]' ({err})") from err
+    cma = require("cma", "sysid")
 
     if not episodes:
         raise ValueError("no episode to fit: every log was held out (see --holdout)")

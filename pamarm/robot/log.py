@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from pamarm.errors import require
 from pamarm.robot.interface import N_DOF, N_MUSCLES, Observation
 
 METADATA_KEY = b"pamarm"
@@ -37,16 +38,6 @@ FAULTS = ("watchdog", "joint_limit", "released", "shutdown", "backend")
 
 class LogError(ValueError):
     """An episode log that is missing or cannot be read."""
-
-
-def require(module: str) -> Any:
-    """Import an optional dependency of the ``server`` extra, naming the extra if it is missing."""
-    import importlib
-
-    try:
-        return importlib.import_module(module)
-    except ImportError as err:
-        raise ImportError(f"{module} is needed here: pip install 'pamarm[server]' ({err})") from err
 
 
 _SLICES = {
@@ -99,8 +90,8 @@ class EpisodeLog:
 
     def write(self, path: Path, ended: str) -> Path:
         """Write the episode to ``path`` (a temporary file renamed into place); ``ended``: why it ended."""
-        pa = require("pyarrow")
-        pq = require("pyarrow.parquet")
+        pa = require("pyarrow", "server")
+        pq = require("pyarrow.parquet", "server")
         table = self._table[: len(self._faults)]
         columns: dict[str, Any] = {"t": table[:, 0], "t_wall": table[:, 1]}
         for name, where in _COLUMNS.items():
@@ -125,8 +116,8 @@ def load(path: str | Path) -> tuple[Any, dict[str, Any]]:
     Raises:
         LogError: the file is missing, not Parquet, or not a pamarm episode log.
     """
-    pq = require("pyarrow.parquet")
-    require("pandas")
+    pq = require("pyarrow.parquet", "server")
+    require("pandas", "server")
     path = Path(path)
     if not path.is_file():
         raise LogError(f"episode log {str(path)!r} does not exist")

@@ -18,9 +18,9 @@ from typing import Any
 
 import numpy as np
 
+from pamarm.errors import require
 from pamarm.robot import protocol as wire
 from pamarm.robot.interface import N_MUSCLES, Observation, RobotFault
-from pamarm.robot.log import require
 from pamarm.robot.protocol import ErrorCode, Kind
 
 MAX_SEED = 2**63 - 1
@@ -55,7 +55,7 @@ class RemoteArm:
     def __init__(self, address: str, timeout_s: float = 1.0) -> None:
         if not (isinstance(timeout_s, int | float) and 0.0 < timeout_s < float("inf")):
             raise ValueError(f"timeout_s must be a finite number of seconds > 0, got {timeout_s!r}")
-        zmq = require("zmq")
+        zmq = require("zmq", "server")
         self.address = address
         self.timeout_s = float(timeout_s)
         self._zmq = zmq

@@ -40,11 +40,12 @@ from typing import Any
 
 import numpy as np
 
-from pamarm.learning.store import code_version
+from pamarm.errors import require
+from pamarm.provenance import code_version
 from pamarm.robot import protocol as wire
 from pamarm.robot.backend import Backend
 from pamarm.robot.interface import Observation, check_pressures
-from pamarm.robot.log import EpisodeLog, require
+from pamarm.robot.log import EpisodeLog
 from pamarm.robot.protocol import ErrorCode, Kind, ProtocolError
 
 log = logging.getLogger(__name__)
@@ -173,7 +174,7 @@ class RobotServer:
         self._missed = 0
         self._next_tick = 0.0
         self._obs_out = wire.ObservationBuffer()
-        zmq = require("zmq")
+        zmq = require("zmq", "server")
         self._zmq = zmq
         self._context = zmq.Context()
         self._socket = self._context.socket(zmq.ROUTER)

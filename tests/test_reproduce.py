@@ -6,8 +6,8 @@ from typing import ClassVar
 import numpy as np
 
 from pamarm.experiments import paper
+from pamarm.experiments.reproduce import reproduce
 from pamarm.learning.bo import BayesianOptimizer
-from pamarm.report import reproduce
 
 
 class CountingOptimizer(BayesianOptimizer):

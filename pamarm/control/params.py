@@ -19,7 +19,8 @@ from typing import Any
 import numpy as np
 
 from pamarm.config import ConfigError, load, param
-from pamarm.control.controller import THETA_NAMES
+from pamarm.control.controller import KP, KPOS, THETA_NAMES
+from pamarm.control.ilc import LearningLaw
 from pamarm.control.safety import SafetyConfig
 from pamarm.control.trajectories import Reference, hitting, sine, truncated_ramp
 
@@ -279,6 +280,60 @@ class TuningConfig:
     )
 
 
+_ILC = "choice: sweep on the default simulated arm under theta_man (docs/ilc.md)"
+
+
+@dataclass(frozen=True)
+class IlcConfig:
+    """Iterative learning control of the hit (``pamarm ilc``, :mod:`pamarm.control.ilc`, ``docs/ilc.md``).
+
+    The learning gain of DoF ``i`` is ``k_L = learning_rate × (kp_i + kpos_i)`` (1/rad): a fraction of
+    the inverse static gain of the closed loop from the learned feedforward to the joint, so a tuned
+    ``θ_opt`` gets its own gain.
+    """
+
+    learning_rate: tuple[float, ...] = param(
+        (0.5, 0.5, 0.5, 0.5), unit="1", lo=0.0, hi=2.0, source=_ILC + "; k_L = rate (kp + kpos)", length=4
+    )
+    derivative_gain: tuple[float, ...] = param(
+        (0.0, 0.0, 0.0, 0.0), unit="s/rad", lo=0.0, hi=1.0, source=_ILC, length=4
+    )
+    lead_s: tuple[float, ...] = param(
+        (0.10, 0.12, 0.08, 0.04),
+        unit="s",
+        lo=0.0,
+        hi=0.5,
+        source=_ILC + "; the closed loop's phase lag",
+        length=4,
+    )
+    cutoff_hz: tuple[float, ...] = param(
+        (12.0, 8.0, 12.0, 5.0),
+        unit="Hz",
+        lo=0.1,
+        hi=49.0,
+        source=_ILC + "; Q-filter, below the Nyquist 50 Hz",
+        length=4,
+    )
+    order: int = param(2, unit="1", lo=1, hi=8, source="choice: Butterworth order of each Q-filter pass")
+    excess_penalty: float = param(
+        0.5, unit="1", lo=0.0, hi=10.0, source="choice: unlearning rate of the command beyond [-1, 1] (eq:la)"
+    )
+    iterations: int = param(30, unit="1", lo=1, hi=100_000, source="issue 20: 30 iterations (Hofer et al.)")
+
+    def law(self, theta: np.ndarray, dt: float) -> LearningLaw:
+        """The :class:`~pamarm.control.ilc.LearningLaw` on top of ``theta`` (4, 7), control period ``dt``."""
+        theta = np.asarray(theta, dtype=float)
+        return LearningLaw(
+            gain=np.asarray(self.learning_rate) * (theta[:, KP] + theta[:, KPOS]),
+            derivative_gain=np.asarray(self.derivative_gain),
+            lead=np.round(np.asarray(self.lead_s) / dt),
+            cutoff_hz=np.asarray(self.cutoff_hz),
+            order=self.order,
+            excess_penalty=self.excess_penalty,
+            dt=dt,
+        )
+
+
 @dataclass(frozen=True)
 class ControlConfig:
     """Everything the control layer and the tuning loop read from ``pamarm/configs/control.toml``."""
@@ -290,6 +345,7 @@ class ControlConfig:
     slow_tracking: SlowTrackingConfig = dataclasses.field(default_factory=SlowTrackingConfig)
     safety: SafetyConfig = dataclasses.field(default_factory=SafetyConfig)
     tuning: TuningConfig = dataclasses.field(default_factory=TuningConfig)
+    ilc: IlcConfig = dataclasses.field(default_factory=IlcConfig)
 
 
 def load_control_config(path: str | Path | None = None) -> ControlConfig:

@@ -2,7 +2,9 @@
 
 Each control tick ``k`` (time ``t_k = k * dt``): the safety monitor checks the latest
 observation; the controller maps it and the reference sample ``k`` to ``u_raw``; ``u_raw`` is
-clipped to [-1, 1] (``u``); the co-contraction map turns ``u`` and ``p0`` into ``p_des``;
+clipped to [-1, 1] (``u``) after a learned feedforward ``f[k]`` (iterative learning control,
+:mod:`pamarm.control.ilc`; zero without one) is added to it; the co-contraction map turns ``u``
+and ``p0`` into ``p_des``;
 ``robot.step(p_des)`` applies it for one period. Row ``k`` of the trace holds what was known
 and sent at ``t_k``: the observation (``q``, ``dq``, measured ``p``), reference sample ``k``,
 ``u_raw``, ``u`` and ``p_des``. The observation after the last step is neither checked nor
@@ -42,6 +44,8 @@ class ClosedLoop:
         reference: desired trajectory (N samples).
         cocontraction: ``adapted`` (``eq:dpcorr``) or ``symmetric`` (``eq:dp``).
         monitor: safety monitor; ``None`` uses ``SafetyMonitor()`` with its defaults.
+        feedforward: (N, 4) learned feedforward ``f`` added to the controller's ``u_raw`` at tick
+            ``k`` before the clip (dimensionless, as ``u``); None adds nothing.
     """
 
     def __init__(
@@ -51,6 +55,7 @@ class ClosedLoop:
         reference: Reference,
         cocontraction: CoContraction = adapted,
         monitor: SafetyMonitor | None = None,
+        feedforward: np.ndarray | None = None,
     ) -> None:
         if abs(robot.dt - reference.dt) > 1e-9:
             raise ValueError(f"robot.dt = {robot.dt} s differs from the reference's dt = {reference.dt} s")
@@ -64,6 +69,13 @@ class ClosedLoop:
         self.cocontraction = cocontraction
         self.monitor = SafetyMonitor() if monitor is None else monitor
         self.n = reference.t.size
+        if feedforward is not None:
+            feedforward = np.asarray(feedforward, dtype=float)
+            if feedforward.shape != (self.n, N_DOF) or not np.isfinite(feedforward).all():
+                raise ValueError(
+                    f"feedforward must be a finite ({self.n}, {N_DOF}) array, got shape {feedforward.shape}"
+                )
+        self.feedforward = feedforward
         self.k = 0
         self.obs: Observation | None = None
 
@@ -92,12 +104,16 @@ class ClosedLoop:
         return reason
 
     def control(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(u_raw (4,), u (4,), p_des (8,) bar)`` of tick ``k``; advances the controller's integral."""
+        """``(u_raw (4,), u (4,), p_des (8,) bar)`` of tick ``k``; advances the controller's integral.
+
+        ``u_raw`` is the controller's output plus the learned feedforward ``f[k]`` (if any)."""
         obs = self._current()
         if self.controller is None:
             raise RuntimeError("this ClosedLoop has no controller")
         ref, k = self.reference, self.k
         u_raw = self.controller(obs.q, obs.dq, ref.q[k], ref.dq[k], ref.ddq[k])
+        if self.feedforward is not None:
+            u_raw = u_raw + self.feedforward[k]
         u = sat(u_raw, -1.0, 1.0)
         return u_raw, u, self.cocontraction(u, self.controller.p0, self.robot.p_min, self.robot.p_max)
 
@@ -116,6 +132,7 @@ def rollout(
     cocontraction: CoContraction = adapted,
     monitor: SafetyMonitor | None = None,
     seed: int | None = None,
+    feedforward: np.ndarray | None = None,
 ) -> Trace:
     """Track ``reference`` with ``controller`` on ``robot``; one tick per reference sample.
 
@@ -131,11 +148,12 @@ def rollout(
         cocontraction: ``adapted`` (``eq:dpcorr``, default) or ``symmetric`` (``eq:dp``).
         monitor: safety monitor; ``None`` uses ``SafetyMonitor()`` with its defaults.
         seed: noise seed of the robot for this rollout; None continues its noise streams.
+        feedforward: (N, 4) learned feedforward added to ``u_raw`` (:class:`ClosedLoop`); None: none.
 
     Returns:
         A :class:`Trace` of N rows, or fewer with status ``ABORTED`` if the monitor fired.
     """
-    loop = ClosedLoop(robot, controller, reference, cocontraction, monitor)
+    loop = ClosedLoop(robot, controller, reference, cocontraction, monitor, feedforward)
     n = loop.n
     rows = {name: np.full((n, N_DOF), np.nan) for name in ("q", "dq", "u_raw", "u")}
     rows |= {name: np.full((n, N_MUSCLES), np.nan) for name in ("p_des", "p")}

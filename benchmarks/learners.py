@@ -1,0 +1,377 @@
+"""Learners side by side on the hit: Algorithm 1 (BO), CMA-ES, random search and ILC; rollouts as currency.
+
+The same default simulated arm, the same hitting reference, the same seeds. BO, CMA-ES and random
+search run Algorithm 1 as ``pamarm tune`` does (:func:`~pamarm.learning.tuning.tune`: one DoF at a
+time, ``N_it`` trials each on its seven parameters inside ``θ_lim``, the others on ``θ_man`` or
+their ``θ_opt``), only the optimizer differs; ILC (:mod:`pamarm.learning.ilc`) learns a
+feedforward on top of ``θ_man``, all four DoFs per rollout. The RMSE of DoF ``i`` after ``R``
+rollouts is, for Algorithm 1, DoF ``i``'s RMSE in the best trial (by Algorithm 1's loss) of DoF
+``i``'s optimization among the first ``R`` rollouts, or ``θ_man``'s before DoF ``i``'s turn; for
+ILC, the RMSE of rollout ``R`` (the feedforward in use). ``θ_man``'s RMSE and the noise floor (the
+arm holding still at zero for the hit's duration under ``θ_man``) are measured per seed with the
+seed's own noise.
+
+Per learner and DoF: median and IQR over seeds of the RMSE after 30, 100 and 800 rollouts (or the
+budget), rollouts to reach half ``θ_man``'s RMSE (median over the seeds that reach it, and how
+many do), aborts, wall time per seed. The targets of issue 20 are evaluated on ILC's curves. One
+figure: RMSE against rollouts per DoF, every learner on one axis. Finished (learner, seed) jobs
+are cached as ``CACHE/<learner>-b<budget>-s<seed>.npz`` so that an interrupted run loses nothing
+(``--rerun LEARNER`` drops a learner's cache).
+
+    python benchmarks/learners.py [--quick] [--seeds 5] [--learners bo cmaes random ilc] [--workers 2]
+        [--out docs/results] [--cache DIR] [--rerun ...] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import math
+import multiprocessing as mp
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import cma
+import numpy as np
+from tqdm import tqdm
+
+from pamarm.control.params import load_control_config
+from pamarm.control.trajectories import Reference
+from pamarm.experiments.ilc import make_ilc_problem
+from pamarm.experiments.tuning import make_problem
+from pamarm.learning.ilc import feedforward_rollout, learn_feedforward, rmse_matrix
+from pamarm.learning.imputation import impute_failed
+from pamarm.learning.seeding import derived_seed
+from pamarm.learning.tuning import tune
+from pamarm.plots import DOF_LABELS, new_figure, save
+from pamarm.robot.arm_config import load_arm_config
+from pamarm.robot.interface import N_DOF
+from pamarm.robot.sim import SimulatedArm
+
+LEARNERS = ("bo", "cmaes", "random", "ilc")
+CHECKPOINTS = (30, 100, 800)
+BASELINE_STREAM = 5
+"""``derived_seed`` tag of the per-seed ``θ_man`` and noise-floor rollouts."""
+
+
+class RandomSearch:
+    """Uniform random points in the box ``bounds`` (D, 2) (the ``Optimizer`` protocol)."""
+
+    def __init__(self, bounds: np.ndarray, seed: int) -> None:
+        self.bounds, self.rng = np.asarray(bounds, dtype=float), np.random.default_rng(seed)
+
+    def ask(self) -> np.ndarray:
+        lo, hi = self.bounds.T
+        return lo + self.rng.uniform(size=lo.size) * (hi - lo)
+
+    def tell(self, x: np.ndarray, y: float | None, failed: bool = False) -> None:
+        """Random search learns nothing."""
+
+
+class CmaEs:
+    """CMA-ES (``cma``) in the unit cube of ``bounds`` (D, 2), ``sigma0 = 0.3``, asked one point at a time.
+
+    A failed trial is told the worst finite loss so far (:func:`impute_failed`, BO's rule).
+    """
+
+    def __init__(self, bounds: np.ndarray, seed: int) -> None:
+        self.bounds = np.asarray(bounds, dtype=float)
+        dim = self.bounds.shape[0]
+        self.es = cma.CMAEvolutionStrategy(
+            np.full(dim, 0.5), 0.3, {"bounds": [0.0, 1.0], "seed": seed + 1, "verbose": -9}
+        )
+        self.pending: list[np.ndarray] = []
+        self.asked: list[np.ndarray] = []
+        self.ys: list[float] = []
+        self.seen: list[float] = []
+
+    def ask(self) -> np.ndarray:
+        if not self.pending:
+            self.pending = list(np.array(self.es.ask()))
+        unit = self.pending.pop(0)
+        self.asked.append(unit)
+        lo, hi = self.bounds.T
+        return lo + unit * (hi - lo)
+
+    def tell(self, x: np.ndarray, y: float | None, failed: bool = False) -> None:
+        self.seen.append(math.nan if failed or y is None else float(y))
+        self.ys.append(float(impute_failed(np.array(self.seen), fallback=1.0)[-1]))
+        if len(self.asked) == self.es.popsize and not self.pending:
+            self.es.tell(self.asked, self.ys)
+            self.asked, self.ys = [], []
+
+
+OPTIMIZERS = {"cmaes": CmaEs, "random": RandomSearch, "bo": None}
+
+
+def hold_still(reference: Reference, q: np.ndarray) -> Reference:
+    """Constant angles ``q`` (4,) rad on ``reference``'s time grid (the noise-floor motion)."""
+    hold = np.tile(q, (reference.t.size, 1))
+    zero = np.zeros_like(hold)
+    return Reference(t=reference.t, q=hold, dq=zero, ddq=zero)
+
+
+def baselines(seed: int, cache: Path) -> Path:
+    """Cache ``θ_man``'s RMSE on the hit and its noise floor, (4,) deg each, with seed ``seed``'s noise.
+
+    The noise floor is the RMSE of the arm holding still under ``θ_man`` at the hit's start pose
+    for the hit's duration (there the muscles carry the arm as during the hit; sensor noise,
+    quantization, valve and friction effects remain).
+    """
+    path = cache / f"baseline-s{seed}.npz"
+    if path.is_file():
+        return path
+    control, arm = load_control_config(), load_arm_config()
+    robot = SimulatedArm(arm)
+    noise = derived_seed(seed, BASELINE_STREAM)
+    rmse = []
+    hit = make_ilc_problem(control, arm, control.manual.array(), 1, seed).reference
+    for reference in (hit, hold_still(hit, np.deg2rad(control.hitting.start_deg))):
+        problem = make_ilc_problem(control, arm, control.manual.array(), 1, seed, reference)
+        trace = feedforward_rollout(robot, problem, None, noise)
+        rmse.append(np.rad2deg(np.sqrt(np.mean((trace.q_des - trace.q) ** 2, axis=0))))
+    _save(path, baseline=rmse[0], floor=rmse[1])
+    return path
+
+
+def _save(path: Path, **arrays: Any) -> None:
+    """Write ``arrays`` to ``path`` (.npz) atomically."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez(tmp, **arrays)
+    tmp.replace(path)
+
+
+def algorithm1_curve(rmse: np.ndarray, dof: np.ndarray, loss: np.ndarray) -> np.ndarray:
+    """(R, 4) RMSE per DoF after each rollout of an Algorithm 1 run (module docstring), deg.
+
+    Args:
+        rmse: (R, 4) every trial's RMSE per DoF, deg.
+        dof: (R,) the DoF each trial tuned.
+        loss: (R,) each trial's loss, NaN for a failed one.
+    """
+    curve = rmse.copy()
+    for i in range(N_DOF):
+        own = np.flatnonzero(dof == i)
+        if not own.size:
+            continue
+        best = None
+        for k in range(own[0], rmse.shape[0]):
+            if dof[k] == i and np.isfinite(loss[k]) and (best is None or loss[k] < loss[best]):
+                best = k
+            if best is not None:
+                curve[k, i] = rmse[best, i]
+    return curve
+
+
+def run_job(job: tuple[str, int], budget: int, cache: Path) -> Path:
+    """Run one (learner, seed) job with ``budget`` rollouts and cache every trial's RMSE; the cache file."""
+    name, seed = job
+    path = cache / f"{name}-b{budget}-s{seed}.npz"
+    if path.is_file():
+        return path
+    control, arm = load_control_config(), load_arm_config()
+    start = time.perf_counter()
+    factory = functools.partial(SimulatedArm, arm)
+    if name == "ilc":
+        problem = make_ilc_problem(control, arm, control.manual.array(), budget, seed)
+        trials = learn_feedforward(factory, problem)
+        rmse = rmse_matrix(trials)
+        dof, loss = np.full(budget, -1), np.full(budget, np.nan)
+        aborts = sum(t.status == "aborted" for t in trials)
+    else:
+        problem = make_problem(control, arm, budget // N_DOF, seed, OPTIMIZERS[name])
+        result = tune(factory, problem)
+        rmse = np.array([np.rad2deg(np.sqrt(t.losses.pos)) for t in result.trials])
+        dof = np.array([t.dof for t in result.trials])
+        loss = np.array([np.nan if t.loss is None else t.loss for t in result.trials])
+        aborts = sum(t.status == "aborted" for t in result.trials)
+    _save(path, rmse=rmse, dof=dof, loss=loss, aborts=aborts, wall_s=time.perf_counter() - start)
+    return path
+
+
+def _rollouts_to_half(curve: np.ndarray, baseline: np.ndarray) -> list[int | None]:
+    """Per DoF, the 1-based rollout after which ``curve`` (R, 4) is at or below half ``baseline`` (4,)."""
+    out: list[int | None] = []
+    for dof in range(N_DOF):
+        hit = np.flatnonzero(curve[:, dof] <= 0.5 * baseline[dof])
+        out.append(int(hit[0]) + 1 if hit.size else None)
+    return out
+
+
+def summarize(runs: dict[str, list[dict[str, Any]]], budget: int) -> dict[str, Any]:
+    """The table (per learner, per DoF) and the issue's targets from the cached jobs."""
+    checkpoints = sorted({min(c, budget) for c in CHECKPOINTS})
+    table: dict[str, Any] = {}
+    for name, jobs in runs.items():
+        curves = np.array([j["curve"] for j in jobs])  # (seeds, budget, 4)
+        halves = [_rollouts_to_half(j["curve"], j["baseline"]) for j in jobs]
+        entry: dict[str, Any] = {"seeds": len(jobs)}
+        for c in checkpoints:
+            q25, q50, q75 = np.percentile(curves[:, c - 1], [25, 50, 75], axis=0)
+            entry[f"rmse_after_{c}_deg"] = {"median": q50.tolist(), "iqr": (q75 - q25).tolist()}
+        reached = [[h[d] for h in halves if h[d] is not None] for d in range(N_DOF)]
+        entry["rollouts_to_half_manual"] = {
+            "median": [float(np.median(r)) if r else None for r in reached],
+            "seeds_reaching": [len(r) for r in reached],
+        }
+        entry["aborts"] = int(sum(int(j["aborts"]) for j in jobs))
+        entry["wall_s_per_seed"] = float(np.median([float(j["wall_s"]) for j in jobs]))
+        table[name] = entry
+    any_jobs = next(iter(runs.values()))
+    manual = np.median([j["baseline"] for j in any_jobs], axis=0)
+    floor = np.median([j["floor"] for j in any_jobs], axis=0)
+    out: dict[str, Any] = {
+        "budget": budget,
+        "checkpoints": checkpoints,
+        "rmse_manual_deg": manual.tolist(),
+        "noise_floor_deg": floor.tolist(),
+        "learners": table,
+    }
+    if "ilc" in runs:
+        out["targets"] = ilc_targets(runs, manual, floor, budget)
+    return out
+
+
+def ilc_targets(
+    runs: dict[str, list[dict[str, Any]]], manual: np.ndarray, floor: np.ndarray, budget: int
+) -> dict:  # type: ignore[type-arg]
+    """Issue 20's targets on the ILC curves (medians over seeds)."""
+    ilc = np.array([j["curve"] for j in runs["ilc"]])  # (seeds, budget, 4)
+    at = min(30, budget)
+    at30 = np.median(ilc[:, at - 1], axis=0)
+    targets: dict[str, Any] = {
+        "ratio_30_to_manual": (at30 / manual).tolist(),
+        "ratio_30_to_manual_dof1_3_le_0.4": bool((at30[:3] / manual[:3] <= 0.4).all()),
+        "dof4_30_over_noise_floor": float(at30[3] / floor[3]),
+        "dof4_within_1.5_noise_floor": bool(at30[3] <= 1.5 * floor[3]),
+        "aborts": int(sum(int(j["aborts"]) for j in runs["ilc"])),
+    }
+    if budget >= 100:
+        growth = np.median(ilc[:, 29:100].max(axis=1) / ilc[:, 29], axis=0)
+        targets["growth_30_100"] = growth.tolist()
+        targets["growth_le_1.2"] = bool((growth <= 1.2).all())
+    if "bo" in runs:
+        bo = np.median(np.array([j["curve"] for j in runs["bo"]])[:, -1], axis=0)
+        targets["ilc_30_beats_bo_final_dofs"] = int((at30 < bo).sum())
+        targets["ilc_30_beats_bo_final_on_3_of_4"] = bool((at30 < bo).sum() >= 3)
+    return targets
+
+
+def plot(runs: dict[str, list[dict[str, Any]]], out: Path) -> Path:
+    fig, axes = new_figure(1, N_DOF, width=17.0, height=4.0, squeeze=False)
+    for dof, ax in enumerate(axes[0]):
+        for name, jobs in runs.items():
+            c = np.array([j["curve"][:, dof] for j in jobs])
+            x = np.arange(1, c.shape[1] + 1)
+            q25, q50, q75 = np.percentile(c, [25, 50, 75], axis=0)
+            ax.plot(x, q50, label=name)
+            ax.fill_between(x, q25, q75, alpha=0.2)
+        ax.set(xlabel="rollouts", ylabel="RMSE (deg)", xscale="log", yscale="log", title=DOF_LABELS[dof])
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0][0].legend()
+    fig.suptitle("Learners side by side on the hit: RMSE after R rollouts (median, IQR over seeds)")
+    return save(fig, out, "learners")
+
+
+def markdown(result: dict[str, Any]) -> str:
+    """The table as markdown: one row per learner and DoF."""
+    cps = result["checkpoints"]
+    head = [
+        "learner",
+        "DoF",
+        *(f"RMSE after {c} [deg] (IQR)" for c in cps),
+        "rollouts to ½ θ_man",
+        "aborts",
+        "wall s/seed",
+    ]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for name, e in result["learners"].items():
+        for d in range(N_DOF):
+            cells = [name, DOF_LABELS[d]]
+            for c in cps:
+                r = e[f"rmse_after_{c}_deg"]
+                cells.append(f"{r['median'][d]:.2f} ({r['iqr'][d]:.2f})")
+            half = e["rollouts_to_half_manual"]
+            m = half["median"][d]
+            cells.append(
+                "never" if m is None else f"{m:.0f} ({half['seeds_reaching'][d]}/{e['seeds']} seeds)"
+            )
+            cells += [str(e["aborts"]), f"{e['wall_s_per_seed']:.0f}"]
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def run_benchmark(
+    learners: list[str], seeds: int, budget: int, cache: Path, out: Path, workers: int, progress: bool = True
+) -> dict[str, Any]:
+    """Run (or load from ``cache``) every (learner, seed) job and write the figure and table into ``out``."""
+    jobs = [(name, s) for name in learners for s in range(seeds)]
+    jobs.sort(key=lambda j: (j[0] == "bo" and j[1] > 0, j[0] != "bo"))  # one long job first, the rest last
+    start = time.perf_counter()
+    floors = [baselines(s, cache) for s in range(seeds)]
+    one = functools.partial(run_job, budget=budget, cache=cache)
+    with tqdm(total=len(jobs), desc="learners", file=sys.stderr, disable=not progress) as bar:
+        if workers == 1:
+            paths = []
+            for job in jobs:
+                paths.append(one(job))
+                bar.update()
+        else:
+            with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+                paths = []
+                for path in pool.map(one, jobs):
+                    paths.append(path)
+                    bar.update()
+    runs: dict[str, list[dict[str, Any]]] = {name: [] for name in learners}
+    for (name, seed), path in zip(jobs, paths, strict=True):
+        with np.load(path) as data, np.load(floors[seed]) as base:
+            job = {k: data[k] for k in data.files} | {k: base[k] for k in base.files}
+        job["curve"] = (
+            job["rmse"] if name == "ilc" else algorithm1_curve(job["rmse"], job["dof"], job["loss"])
+        )
+        runs[name].append(job)
+    result = summarize(runs, budget)
+    result["seeds"] = seeds
+    result["figure"] = str(plot(runs, out))
+    out.mkdir(parents=True, exist_ok=True)
+    table = out / "learners.md"
+    table.write_text(markdown(result))
+    result["table"] = str(table)
+    result["wall_s"] = time.perf_counter() - start
+    return result
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="tiny run: 2 seeds, 12 rollouts per learner")
+    parser.add_argument("--seeds", type=int, default=5, help="seeds per learner (default 5)")
+    parser.add_argument(
+        "--learners", nargs="+", choices=LEARNERS, default=list(LEARNERS), help="learners to run"
+    )
+    parser.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    parser.add_argument(
+        "--out", type=Path, default=Path("results/benchmarks"), help="figure and table folder"
+    )
+    parser.add_argument("--cache", type=Path, default=None, help="finished jobs (default OUT/learners-cache)")
+    parser.add_argument("--rerun", nargs="*", choices=LEARNERS, default=[], help="drop these learners' cache")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    args = parser.parse_args()
+    n_it = load_control_config().tuning.iterations
+    budget = N_DOF * n_it
+    if args.quick:
+        args.seeds, budget = 2, 12
+    cache = args.cache or args.out / "learners-cache"
+    for name in args.rerun:
+        for path in cache.glob(f"{name}-b{budget}-s*.npz"):
+            path.unlink()
+    result = run_benchmark(args.learners, args.seeds, budget, cache, args.out, args.workers)
+    print(json.dumps(result) if args.json else json.dumps(result, indent=1))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,156 @@
+"""Iterative learning control (ILC) of a repeated motion on lifted trajectories (``docs/ilc.md``).
+
+A trial ``j`` runs the whole reference once; its signals are *lifted* into vectors of the N ticks
+per DoF. The learned feedforward ``f_j`` (N, 4), dimensionless like the controller's ``u``, is added
+to the PID + feedforward output (``eq:compfb``, ``eq:compff``) before the clip to [-1, 1]
+(:class:`~pamarm.control.rollout.ClosedLoop`). After trial ``j`` the law is
+
+    f_{j+1} = clip( Q [ f_j + L e_j - ρ x_j ] ),
+
+* ``e_j = q_des - q`` (N, 4) rad and ``ė_j = q̇_des - q̇`` rad/s, the trial's tracking errors;
+* ``L`` the PD-type learning operator with a lead of ``λ`` ticks per DoF,
+  ``(L e)[k] = k_L e[k + λ] + k_D ė[k + λ]`` (the last sample repeated past the end), ``k_L`` in
+  1/rad and ``k_D`` in s/rad;
+* ``x_j = u_raw - sat(u_raw, -1, 1)`` the trial's command excess beyond the limits, whose mean
+  modulus is ``eq:la``: the term ``-ρ x_j`` is the gradient of ``(ρ/2) Σ x²`` and unlearns what
+  the saturation discarded (no feedforward windup);
+* ``Q`` a zero-phase Butterworth low-pass (forward and backward pass), the Q-filter that keeps the
+  high-frequency error, where the lead no longer matches the plant's phase, from being learned:
+  it trades a small steady-state error for the absence of slow growth over many trials;
+* ``clip`` keeps the controller's own feedforward plus ``f`` inside [-1, 1] tick by tick.
+
+Lifted analysis: with ``P`` the (N, N) lifted map from ``f`` to ``q`` (the closed loop along the
+reference, per DoF), ``e_j = r - P f_j - d`` and, ignoring clip and excess, ``f_{j+1} = Q(I - L P)
+f_j + Q L (r - d)``; the trials converge monotonically in the 2-norm when
+``‖Q (I - L P)‖₂ < 1`` (:func:`contraction`), at that rate or faster.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import butter, sosfiltfilt
+
+from pamarm.control.cocontraction import sat
+from pamarm.robot.interface import N_DOF
+
+
+@dataclass(frozen=True, eq=False)  # holds arrays
+class LearningLaw:
+    """The gains of the ILC law (module docstring), per DoF.
+
+    Attributes:
+        gain: (4,) ``k_L``, 1/rad: feedforward learned per rad of error.
+        derivative_gain: (4,) ``k_D``, s/rad: feedforward learned per rad/s of velocity error.
+        lead: (4,) ``λ``, control ticks (integers >= 0) by which the error leads the learned input.
+        cutoff_hz: (4,) Q-filter cutoff per DoF, Hz; ``None``: no Q-filter (``Q = I``).
+        order: Butterworth order of each pass of the Q-filter (the zero-phase filter has twice it).
+        excess_penalty: ``ρ``, 1: unlearning rate of the command excess beyond [-1, 1].
+        dt: control period, s.
+    """
+
+    gain: np.ndarray
+    derivative_gain: np.ndarray
+    lead: np.ndarray
+    cutoff_hz: np.ndarray | None
+    order: int
+    excess_penalty: float
+    dt: float
+
+    def __post_init__(self) -> None:
+        for name in ("gain", "derivative_gain", "lead"):
+            value = np.array(getattr(self, name), dtype=float)
+            if value.shape != (N_DOF,) or not (np.isfinite(value) & (value >= 0.0)).all():
+                raise ValueError(f"{name} must be ({N_DOF},) finite values >= 0, got {value.tolist()}")
+            object.__setattr__(self, name, value)
+        if not np.array_equal(self.lead, np.round(self.lead)):
+            raise ValueError(f"lead must be whole control ticks, got {self.lead.tolist()}")
+        object.__setattr__(self, "lead", self.lead.astype(int))
+        if not (np.isfinite(self.dt) and self.dt > 0.0):
+            raise ValueError(f"dt must be a positive control period in s, got {self.dt}")
+        if self.cutoff_hz is not None:
+            cutoff = np.array(self.cutoff_hz, dtype=float)
+            if cutoff.shape != (N_DOF,) or not ((cutoff > 0.0) & (cutoff < 0.5 / self.dt)).all():
+                raise ValueError(
+                    f"cutoff_hz must be ({N_DOF},) values in (0, {0.5 / self.dt:g}) Hz (Nyquist), "
+                    f"got {cutoff.tolist()}"
+                )
+            object.__setattr__(self, "cutoff_hz", cutoff)
+        if not (isinstance(self.order, int) and 1 <= self.order <= 8):
+            raise ValueError(f"order must be an integer in [1, 8], got {self.order!r}")
+        if not (np.isfinite(self.excess_penalty) and self.excess_penalty >= 0.0):
+            raise ValueError(f"excess_penalty must be finite and >= 0, got {self.excess_penalty}")
+
+
+def advance(x: np.ndarray, ticks: np.ndarray) -> np.ndarray:
+    """``x`` (N, 4) advanced by ``ticks`` (4,) per column: ``y[k] = x[min(k + λ, N - 1)]``."""
+    n = x.shape[0]
+    rows = np.minimum(np.arange(n)[:, None] + np.asarray(ticks, dtype=int)[None, :], n - 1)
+    return np.take_along_axis(x, rows, axis=0)
+
+
+def q_filter(x: np.ndarray, cutoff_hz: np.ndarray | None, order: int, dt: float) -> np.ndarray:
+    """Zero-phase Butterworth low-pass of ``x`` (N, 4) along time (the Q-filter); identity if no cutoff.
+
+    Column ``i`` is filtered forward and backward (``sosfiltfilt``, odd extension at the ends) by the
+    Butterworth ``B_i`` of ``order`` at ``cutoff_hz[i]`` Hz: magnitude ``|B_i(ω)|²``, phase zero.
+    """
+    x = np.array(x, dtype=float)
+    if cutoff_hz is None:
+        return x
+    for i, cutoff in enumerate(cutoff_hz):
+        x[:, i] = sosfiltfilt(butter(order, cutoff, fs=1.0 / dt, output="sos"), x[:, i])
+    return x
+
+
+def excess(u_raw: np.ndarray) -> np.ndarray:
+    """Command excess ``u_raw - sat(u_raw, -1, 1)`` (N, 4): what the clip discards (``eq:la``'s integrand)."""
+    return u_raw - sat(u_raw, -1.0, 1.0)
+
+
+def learn(
+    law: LearningLaw,
+    f: np.ndarray,
+    e: np.ndarray,
+    de: np.ndarray,
+    u_raw: np.ndarray,
+    u_ff: np.ndarray,
+) -> np.ndarray:
+    """One ILC update (module docstring): the next trial's feedforward ``f_{j+1}``, (N, 4).
+
+    Args:
+        law: the gains.
+        f: (N, 4) this trial's learned feedforward ``f_j``.
+        e, de: (N, 4) this trial's errors ``q_des - q`` (rad) and ``q̇_des - q̇`` (rad/s).
+        u_raw: (N, 4) this trial's command before the clip (controller output plus ``f_j``).
+        u_ff: (N, 4) the controller's own feedforward along the reference (``eq:compff``); the
+            result keeps ``u_ff + f_{j+1}`` inside [-1, 1].
+    """
+    step = law.gain * advance(e, law.lead) + law.derivative_gain * advance(de, law.lead)
+    raw = q_filter(f + step - law.excess_penalty * excess(u_raw), law.cutoff_hz, law.order, law.dt)
+    return sat(raw, -1.0 - u_ff, 1.0 - u_ff)
+
+
+def lifted(operator: Callable[[np.ndarray], np.ndarray], n: int) -> np.ndarray:
+    """The (n, n) matrix of a linear map of (n,) signals: column ``i`` is the impulse response at ``i``."""
+    return np.column_stack([operator(np.eye(n)[:, i]) for i in range(n)])
+
+
+def toeplitz_lower(impulse_response: np.ndarray) -> np.ndarray:
+    """The lifted (N, N) lower-triangular Toeplitz matrix of a causal LTI system's (N,) impulse response."""
+    h = np.asarray(impulse_response, dtype=float)
+    n = h.size
+    idx = np.arange(n)[:, None] - np.arange(n)[None, :]
+    return np.where(idx >= 0, h[np.clip(idx, 0, n - 1)], 0.0)
+
+
+def contraction(plant: np.ndarray, learning: np.ndarray, q: np.ndarray | None = None) -> float:
+    """``‖Q (I - L P)‖₂`` of lifted (N, N) plant ``P``, learning ``L`` and Q-filter ``Q`` (None: ``I``).
+
+    Below 1 the trials' feedforward converges monotonically in the 2-norm at this rate per trial.
+    """
+    n = plant.shape[0]
+    m = np.eye(n) - learning @ plant
+    return float(np.linalg.norm(m if q is None else q @ m, 2))

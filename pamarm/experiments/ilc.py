@@ -1,0 +1,370 @@
+"""``pamarm ilc``: iterative learning control of the hit on top of ``θ_man`` or a tuned ``θ_opt``.
+
+Learns a feedforward for the hitting reference (:mod:`pamarm.learning.ilc`, the law of
+:mod:`pamarm.control.ilc` with the ``[ilc]`` table of ``pamarm/configs/control.toml``), one rollout
+per iteration, all four DoFs at once, each trial committed to ``OUT/trials.sqlite``. Run again on
+the same ``--out``, it resumes the stored run (the same result as an uninterrupted one; a larger
+``--iterations`` continues it). Afterwards it rolls out the hit without and with the learned
+feedforward (the same evaluation noise seed) and writes into ``OUT``:
+
+* ``feedforward.npz``: ``t`` (N,) s, ``f`` (N, 4) the learned feedforward (dimensionless, added to
+  ``u_raw``), ``theta`` (4, 7) the parameters it was learned on;
+* ``trace_initial.npz``, ``trace_final.npz``: the evaluation rollouts;
+* ``rmse.png``: RMSE per iteration and DoF; ``hit.png``: the hit tracked before and after;
+  ``saturation.png``: the command ``u_raw`` during the hit against its limits ±1;
+* ``result.json``: the result dict (:func:`result_dict`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pamarm.config import from_dict, to_dict
+from pamarm.control.params import ControlConfig, load_control_config
+from pamarm.control.trace import Trace
+from pamarm.control.trajectories import Reference
+from pamarm.experiments.common import (
+    add_number,
+    add_out_option,
+    add_robot_options,
+    arm_config,
+    bounded_int,
+    control_config,
+    prepare_out,
+    robot_factory,
+)
+from pamarm.experiments.tuning import sim_factory
+from pamarm.learning.ilc import (
+    IlcProblem,
+    IlcStore,
+    Iteration,
+    feedforward_rollout,
+    learn_feedforward,
+    rmse_matrix,
+)
+from pamarm.learning.losses import rmse_deg
+from pamarm.learning.store import DB_NAME, StoreError
+from pamarm.learning.tuning import RobotFactory
+from pamarm.plots import DOF_LABELS, new_figure, save
+from pamarm.robot.arm_config import ArmConfig, load_arm_config
+from pamarm.robot.interface import N_DOF
+
+log = logging.getLogger(__name__)
+
+DEFAULT_SEED = 0
+ITERATIONS_OPTION = bounded_int(1, 100_000)
+CONTROL_SECTIONS = ("hitting", "safety", "ilc")
+"""The parts of the control configuration an ILC run reads (recorded in the store)."""
+FEEDFORWARD = "feedforward.npz"
+TRACE_INITIAL, TRACE_FINAL = "trace_initial", "trace_final"
+
+
+def make_ilc_problem(
+    control: ControlConfig,
+    arm: ArmConfig,
+    theta: np.ndarray,
+    iterations: int,
+    seed: int,
+    reference: Reference | None = None,
+) -> IlcProblem:
+    """The ILC run's inputs: the hitting reference (or ``reference``) at the arm's control period."""
+    dt = arm.physics.control_period
+    return IlcProblem(
+        reference=control.hitting.reference(dt) if reference is None else reference,
+        theta=theta,
+        law=control.ilc.law(theta, dt),
+        iterations=iterations,
+        seed=seed,
+        monitor=control.safety.monitor(),
+    )
+
+
+def theta_of_run(run_dir: Path) -> np.ndarray:
+    """``θ_opt`` (4, 7) of a finished ``pamarm tune`` run (its ``result.json``)."""
+    result = Path(run_dir) / "result.json"
+    if not result.is_file():
+        raise FileNotFoundError(f"--theta-from {run_dir}: no result.json (not a finished pamarm tune run)")
+    data = json.loads(result.read_text())
+    if "theta_opt" not in data:
+        raise ValueError(f"--theta-from {run_dir}: result.json holds no theta_opt (not a pamarm tune run)")
+    return np.array(data["theta_opt"], dtype=float)
+
+
+def run_config(control: ControlConfig, arm: ArmConfig, theta: np.ndarray, seed: int) -> dict[str, Any]:
+    """What determines the trials, stored in (and compared against) the run's database.
+
+    The iteration budget is not part of it: trials are a prefix of any longer run.
+    """
+    return {
+        "robot": "SimulatedArm",
+        "command": "ilc",
+        "control": {name: to_dict(getattr(control, name)) for name in CONTROL_SECTIONS},
+        "arm": to_dict(arm),
+        "theta": np.asarray(theta, dtype=float).tolist(),
+        "seed": seed,
+    }
+
+
+def stored_control(config: dict[str, Any]) -> ControlConfig:
+    """The control configuration recorded in an ILC run's ``config`` (unrecorded sections: defaults)."""
+    return from_dict(ControlConfig, config["control"])
+
+
+def load_feedforward(run_dir: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """``(f (N, 4), theta (4, 7))`` of a finished ILC run."""
+    path = Path(run_dir) / FEEDFORWARD
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} is missing: the ILC run has not finished")
+    with np.load(path) as data:
+        return data["f"].copy(), data["theta"].copy()
+
+
+def run_ilc(
+    out_dir: str | Path,
+    iterations: int | None = None,
+    seed: int | None = None,
+    *,
+    theta: np.ndarray | None = None,
+    theta_source: str = "theta_man",
+    control: ControlConfig | None = None,
+    arm: ArmConfig | None = None,
+    robot_factory: RobotFactory | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Run (or resume, when ``out_dir`` holds one) an ILC run and write its outputs (module docstring).
+
+    Args:
+        out_dir: the run directory.
+        iterations: trials (default ``control.ilc.iterations``).
+        seed: run seed (default 0; a resumed run keeps its own).
+        theta: (4, 7) parameters to learn on (default ``θ_man``); ``theta_source`` says where they came from.
+        control, arm: configurations (default the packaged ``control.toml`` and ``arm.toml``); with a
+            served arm, ``arm`` is its configuration (the run records it).
+        robot_factory: the robot (default a ``SimulatedArm`` with ``arm``).
+        progress: tqdm progress bar on stderr.
+
+    Returns:
+        The result dict (:func:`result_dict`).
+    """
+    total_start = time.perf_counter()
+    control = load_control_config() if control is None else control
+    arm = load_arm_config() if arm is None else arm
+    theta = control.manual.array() if theta is None else np.asarray(theta, dtype=float)
+    iterations = control.ilc.iterations if iterations is None else iterations
+    out = Path(out_dir)
+    if (out / DB_NAME).exists():
+        store = IlcStore.open(out)
+        try:
+            seed = store.seed if seed is None else seed
+            store.check_compatible(run_config(control, arm, theta, seed))
+            stored = len(store.iterations())
+            if stored > iterations:
+                raise StoreError(f"{out} holds {stored} iterations, more than --iterations {iterations}")
+        except BaseException:
+            store.close()
+            raise
+        log.info("resuming %s: %d iteration(s) stored", out, stored)
+    else:
+        seed, stored = DEFAULT_SEED if seed is None else seed, 0
+        config = run_config(control, arm, theta, seed)
+        make_ilc_problem(control, arm, theta, iterations, seed)  # validates before anything is written
+        store = IlcStore.create(out, config, seed)
+    with store:
+        problem = make_ilc_problem(control, arm, theta, iterations, seed)
+        factory = sim_factory(arm) if robot_factory is None else robot_factory
+        start = time.perf_counter()
+        trials = learn_feedforward(factory, problem, store, progress=progress)
+        learning_s = time.perf_counter() - start
+        f = trials[-1].feedforward
+        np.savez(out / FEEDFORWARD, t=problem.reference.t, f=f, theta=problem.theta)
+        robot = factory()
+        start = time.perf_counter()
+        initial = feedforward_rollout(robot, problem, None, problem.evaluation_seed)
+        final = feedforward_rollout(robot, problem, f, problem.evaluation_seed)
+        store.save_trace(TRACE_INITIAL, initial)
+        store.save_trace(TRACE_FINAL, final)
+        evaluation_s = time.perf_counter() - start
+        start = time.perf_counter()
+        files = {
+            "rmse": plot_rmse(rmse_matrix(trials), out),
+            "hit": plot_hit(initial, final, control, out),
+            "saturation": plot_saturation(initial, final, control, out),
+            "feedforward": out / FEEDFORWARD,
+        }
+        figures_s = time.perf_counter() - start
+        time_s = {
+            "learning": learning_s,
+            "evaluation": evaluation_s,
+            "figures": figures_s,
+            "total": time.perf_counter() - total_start,
+        }
+        result = result_dict(trials, initial, final, control, theta_source, problem, out, time_s, files)
+        result["resumed_iterations"] = stored
+        (out / "result.json").write_text(json.dumps(result, indent=1))
+        return result
+
+
+def hit_window(control: ControlConfig) -> tuple[float, float]:
+    """``(start, end)`` s of the hit and the settling after it: ``t_hit`` to ``t_return``."""
+    return control.hitting.t_hit, control.hitting.t_return
+
+
+def saturation_fraction(trace: Trace, window: tuple[float, float]) -> np.ndarray:
+    """(4,) fraction of the ticks in ``window`` (s) where ``|u_raw| > 1`` (the command is clipped)."""
+    inside = (trace.t >= window[0]) & (trace.t < window[1])
+    return (np.abs(trace.u_raw[inside]) > 1.0).mean(axis=0)
+
+
+def result_dict(
+    trials: list[Iteration],
+    initial: Trace,
+    final: Trace,
+    control: ControlConfig,
+    theta_source: str,
+    problem: IlcProblem,
+    run_dir: Path,
+    time_s: dict[str, float],
+    files: dict[str, Path],
+) -> dict[str, Any]:
+    """The JSON result of ``pamarm ilc``.
+
+    Keys: ``rmse_initial_deg`` and ``rmse_final_deg`` (4 each: the first and the last iteration's
+    rollout), ``rmse_per_iteration_deg`` (iterations x 4), ``aborts``, ``rollouts`` (on the arm:
+    iterations and the two evaluation rollouts of this invocation), ``feedforward`` (the .npz),
+    ``evaluation`` (RMSE without and with the learned feedforward at the evaluation seed, and the
+    fraction of the hit where the command saturates), ``iterations``, ``seed``, ``theta``,
+    ``theta_source``, ``run_dir``, ``time_s``, ``files`` (and, from :func:`run_ilc`,
+    ``resumed_iterations``).
+    """
+    rmse = rmse_matrix(trials)
+    window = hit_window(control)
+    return {
+        "rmse_initial_deg": rmse[0].tolist(),
+        "rmse_final_deg": rmse[-1].tolist(),
+        "rmse_per_iteration_deg": rmse.tolist(),
+        "aborts": sum(t.status == "aborted" for t in trials),
+        "rollouts": len(trials) + 2,
+        "feedforward": str(run_dir / FEEDFORWARD),
+        "evaluation": {
+            "seed": problem.evaluation_seed,
+            "rmse_without_deg": rmse_deg(initial).tolist(),
+            "rmse_with_deg": rmse_deg(final).tolist(),
+            "hit_saturated_fraction_without": saturation_fraction(initial, window).tolist(),
+            "hit_saturated_fraction_with": saturation_fraction(final, window).tolist(),
+        },
+        "iterations": len(trials),
+        "seed": problem.seed,
+        "theta": problem.theta.tolist(),
+        "theta_source": theta_source,
+        "run_dir": str(run_dir),
+        "time_s": time_s,
+        "files": {name: str(path) for name, path in files.items()},
+    }
+
+
+# --------------------------------------------------------------------------- figures
+
+
+def plot_rmse(rmse: np.ndarray, out_dir: Path, name: str = "rmse") -> Path:
+    """RMSE (deg) per iteration (1..n) and DoF, log y."""
+    fig, ax = new_figure(width=7.0, height=4.3)
+    x = np.arange(1, rmse.shape[0] + 1)
+    for dof in range(N_DOF):
+        ax.plot(x, rmse[:, dof], marker="." if rmse.shape[0] <= 50 else None, label=DOF_LABELS[dof])
+    ax.set(xlabel="iteration (rollout)", ylabel="RMSE (deg)", yscale="log", title="ILC: RMSE per iteration")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    return save(fig, out_dir, name)
+
+
+def plot_hit(initial: Trace, final: Trace, control: ControlConfig, out_dir: Path, name: str = "hit") -> Path:
+    """Desired and tracked joint angles (deg) around the hit, without and with the learned feedforward."""
+    lo, hi = control.hitting.t_start, control.hitting.t_return + control.hitting.return_duration
+    fig, axes = new_figure(1, N_DOF, width=16.0, height=4.0)
+    for dof, ax in enumerate(axes):
+        for trace, label, style in ((initial, "θ alone", "-"), (final, "θ + ILC", "-")):
+            m = (trace.t >= lo) & (trace.t <= hi)
+            ax.plot(trace.t[m], np.rad2deg(trace.q[m, dof]), style, lw=1.0, label=label)
+        m = (initial.t >= lo) & (initial.t <= hi)
+        ax.plot(initial.t[m], np.rad2deg(initial.q_des[m, dof]), "k--", lw=1.0, label=r"$q^{des}$")
+        ax.set(title=DOF_LABELS[dof], xlabel="time (s)")
+        ax.grid(True, alpha=0.3)
+    axes[0].set_ylabel("joint angle (deg)")
+    axes[0].legend()
+    fig.suptitle("The hit tracked before and after iterative learning control")
+    return save(fig, out_dir, name)
+
+
+def plot_saturation(
+    initial: Trace, final: Trace, control: ControlConfig, out_dir: Path, name: str = "saturation"
+) -> Path:
+    """The command ``u_raw`` during the hit, before and after, against the limits ±1 (what the clip keeps)."""
+    lo, hi = hit_window(control)
+    fig, axes = new_figure(1, N_DOF, width=16.0, height=3.8)
+    for dof, ax in enumerate(axes):
+        for trace, label in ((initial, "θ alone"), (final, "θ + ILC")):
+            m = (trace.t >= lo - 0.1) & (trace.t <= hi)
+            frac = saturation_fraction(trace, (lo, hi))[dof]
+            ax.plot(trace.t[m], trace.u_raw[m, dof], lw=1.0, label=f"{label} ({100 * frac:.0f}% clipped)")
+        ax.axhspan(1.0, ax.get_ylim()[1], color="r", alpha=0.08)
+        ax.axhspan(ax.get_ylim()[0], -1.0, color="r", alpha=0.08)
+        ax.set(title=DOF_LABELS[dof], xlabel="time (s)")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[0].set_ylabel(r"$u_{raw}$ (clipped to ±1)")
+    fig.suptitle("Command saturation during the hit (shaded: beyond the limits, eq:la)")
+    return save(fig, out_dir, name)
+
+
+# --------------------------------------------------------------------------- command line
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_number(
+        parser,
+        "--iterations",
+        ITERATIONS_OPTION,
+        None,
+        f"ILC iterations, one rollout each (default [ilc] iterations = {ControlConfig().ilc.iterations}; "
+        "a resumed run continues to this many)",
+    )
+    add_out_option(parser, None, "runs/ilc-<timestamp>")
+    parser.add_argument(
+        "--theta-from",
+        type=Path,
+        default=None,
+        metavar="RUN_DIR",
+        help="learn on top of the θ_opt of this finished pamarm tune run (default: θ_man)",
+    )
+    add_robot_options(
+        parser,
+        control=True,
+        seed=None,
+        seed_help=f"run seed (default {DEFAULT_SEED}; a resumed run keeps its own)",
+    )
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    control, arm, robot = control_config(args), arm_config(args), robot_factory(args)
+    theta, source = None, "theta_man"
+    if args.theta_from is not None:
+        theta, source = theta_of_run(args.theta_from), f"theta_opt of {args.theta_from}"
+    out = args.out or Path("runs") / time.strftime("ilc-%Y%m%d-%H%M%S")
+    out = prepare_out(out, args.command, args.force)
+    return run_ilc(
+        out,
+        args.iterations,
+        args.seed,
+        theta=theta,
+        theta_source=source,
+        control=control,
+        arm=arm,
+        robot_factory=robot,
+    )

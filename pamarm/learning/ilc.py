@@ -1,0 +1,286 @@
+"""Iterative learning control of the hitting motion: the trials on a robot, and their store.
+
+Trial ``j`` (0-based) rolls out the reference under fixed parameters ``θ`` (``θ_man`` or a tuned
+``θ_opt``) plus the learned feedforward ``f_j`` (``f_0 = 0``) through
+:func:`~pamarm.control.rollout.rollout`, all four DoFs at once, with robot noise seed
+``derived_seed(seed, ILC_STREAM, j)``; the law of :mod:`pamarm.control.ilc` turns its errors into
+``f_{j+1}``. A trial the safety monitor aborts is not learned from: ``f_{j+1} = f_j / 2``, a step
+back towards the PID + feedforward alone (``θ`` runs the hit without aborting).
+
+Store: :class:`IlcStore`, a :class:`~pamarm.learning.store.TrialStore` (run configuration, seed,
+code version, one writer, traces beside it) whose table ``iterations`` holds one row per trial,
+committed before the next starts, with the feedforward ``f_{j+1}`` it learned (float64 bytes), so
+a resumed run continues from the last stored row bit for bit.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from pamarm.control.controller import PIDFF, check_theta, control_law
+from pamarm.control.ilc import LearningLaw, learn
+from pamarm.control.rollout import rollout
+from pamarm.control.safety import SafetyMonitor
+from pamarm.control.trace import Status, Trace
+from pamarm.control.trajectories import Reference
+from pamarm.learning.losses import Losses, losses
+from pamarm.learning.seeding import derived_seed
+from pamarm.learning.store import StoreError, TrialStore
+from pamarm.robot.interface import N_DOF, Robot
+
+ILC_STREAM, ILC_EVALUATION_STREAM = 3, 4
+"""Stream tags of :func:`~pamarm.learning.seeding.derived_seed` (0-2 are Algorithm 1's)."""
+
+_TABLE = """
+CREATE TABLE IF NOT EXISTS iterations (
+    iteration INTEGER PRIMARY KEY,  -- 0-based trial
+    pos TEXT NOT NULL,              -- JSON (4,): L_pos (rad^2), L_vel ((rad/s)^2), L_act (1) per DoF
+    vel TEXT NOT NULL,
+    act TEXT NOT NULL,
+    status TEXT NOT NULL CHECK (status IN ('ok', 'aborted')),
+    reason TEXT NOT NULL,
+    robot_seed INTEGER NOT NULL,
+    wall_s REAL NOT NULL,           -- rollout + update, s
+    feedforward BLOB NOT NULL       -- float64 (N, 4): f_{j+1}, learned from this trial
+);
+"""
+
+
+@dataclass(frozen=True, eq=False)  # holds arrays
+class IlcProblem:
+    """The inputs of an ILC run.
+
+    Attributes:
+        reference: the hitting reference, N samples at the robot's ``dt``.
+        theta: (4, 7) the PID + feedforward parameters the feedforward is learned on top of.
+        law: the learning law (:class:`~pamarm.control.ilc.LearningLaw`).
+        iterations: trials, >= 1.
+        seed: run seed, >= 0.
+        monitor: the rollouts' safety monitor; None uses ``SafetyMonitor()``'s defaults.
+    """
+
+    reference: Reference
+    theta: np.ndarray
+    law: LearningLaw
+    iterations: int
+    seed: int
+    monitor: SafetyMonitor | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "theta", check_theta(self.theta))
+        if not (isinstance(self.iterations, int) and self.iterations >= 1):
+            raise ValueError(f"iterations must be an integer >= 1, got {self.iterations!r}")
+        if not (isinstance(self.seed, int) and self.seed >= 0):
+            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+
+    def robot_seed(self, iteration: int) -> int:
+        """Noise seed of trial ``iteration``."""
+        return derived_seed(self.seed, ILC_STREAM, iteration)
+
+    @property
+    def evaluation_seed(self) -> int:
+        """Noise seed of the before/after rollouts of the hit."""
+        return derived_seed(self.seed, ILC_EVALUATION_STREAM)
+
+    def controller_feedforward(self) -> np.ndarray:
+        """(N, 4) the controller's own feedforward along the reference (``eq:compff``), dimensionless."""
+        ref = self.reference
+        zero = np.zeros_like(ref.q)
+        return control_law(self.theta, zero, zero, zero, ref.q, ref.dq, ref.ddq)
+
+
+@dataclass(frozen=True, eq=False)  # holds arrays
+class Iteration:
+    """One ILC trial.
+
+    Attributes:
+        iteration: 0-based trial.
+        losses: per-DoF ``L_pos``, ``L_vel``, ``L_act`` of its rollout (NaN if it produced no sample).
+        status, reason: how the rollout ended.
+        robot_seed: its noise seed.
+        wall_s: rollout and update, s.
+        feedforward: (N, 4) ``f_{j+1}``, the feedforward learned from it.
+    """
+
+    iteration: int
+    losses: Losses
+    status: Status
+    reason: str
+    robot_seed: int
+    wall_s: float
+    feedforward: np.ndarray
+
+    @property
+    def rmse_deg(self) -> np.ndarray:
+        """(4,) RMSE per DoF, deg."""
+        return np.rad2deg(np.sqrt(self.losses.pos))
+
+
+def feedforward_rollout(robot: Robot, problem: IlcProblem, f: np.ndarray | None, seed: int) -> Trace:
+    """The reference under ``problem.theta`` plus feedforward ``f`` (N, 4) (None: none), noise ``seed``."""
+    controller = PIDFF(problem.theta, problem.reference.dt)
+    return rollout(robot, controller, problem.reference, monitor=problem.monitor, seed=seed, feedforward=f)
+
+
+def run_iteration(robot: Robot, problem: IlcProblem, f: np.ndarray, iteration: int) -> Iteration:
+    """Trial ``iteration`` with feedforward ``f`` (N, 4), and the feedforward it learns."""
+    start = time.perf_counter()
+    seed = problem.robot_seed(iteration)
+    trace = feedforward_rollout(robot, problem, f, seed)
+    if trace.aborted:
+        learned = 0.5 * f
+    else:
+        learned = learn(
+            problem.law,
+            f,
+            trace.q_des - trace.q,
+            trace.dq_des - trace.dq,
+            trace.u_raw,
+            problem.controller_feedforward(),
+        )
+    per_dof = losses(trace) if trace.t.size else Losses(*(np.full(N_DOF, np.nan),) * 3)
+    return Iteration(
+        iteration=iteration,
+        losses=per_dof,
+        status=trace.status,
+        reason=trace.reason,
+        robot_seed=seed,
+        wall_s=time.perf_counter() - start,
+        feedforward=learned,
+    )
+
+
+def learn_feedforward(
+    robot_factory: Callable[[], Robot],
+    problem: IlcProblem,
+    store: IlcStore | None = None,
+    progress: bool = False,
+    on_iteration: Callable[[Iteration], None] | None = None,
+) -> list[Iteration]:
+    """Run (or resume from ``store``) the ILC trials of ``problem``; every trial, in order.
+
+    Args:
+        robot_factory: builds the one robot every trial runs on (seeded per trial by reset).
+        problem: the run's inputs.
+        store: where each trial is committed before the next starts; its stored trials are resumed
+            (they must be the first of this run's, with this run's noise seeds). None: in memory.
+        progress: a tqdm bar on stderr (trial, RMSE per DoF).
+        on_iteration: called with each new trial after it is stored.
+    """
+    done = store.iterations() if store is not None else []
+    for k, it in enumerate(done):
+        if it.iteration != k or it.robot_seed != problem.robot_seed(k) or k >= problem.iterations:
+            raise StoreError(
+                f"stored ILC trial #{k} (iteration {it.iteration}, robot seed {it.robot_seed}) is not trial "
+                f"{k} of this run of {problem.iterations} (robot seed {problem.robot_seed(k)})"
+            )
+    n = problem.reference.t.size
+    f = done[-1].feedforward if done else np.zeros((n, N_DOF))
+    if f.shape != (n, N_DOF):
+        raise StoreError(f"the stored feedforward has shape {f.shape}, the reference needs ({n}, {N_DOF})")
+    robot = robot_factory()
+    trials = list(done)
+    bar = tqdm(
+        total=problem.iterations,
+        initial=len(done),
+        desc="ilc",
+        unit="trial",
+        file=sys.stderr,
+        disable=not progress,
+    )
+    with bar:
+        for iteration in range(len(done), problem.iterations):
+            trial = run_iteration(robot, problem, f, iteration)
+            if store is not None:
+                store.add_iteration(trial)
+            if on_iteration is not None:
+                on_iteration(trial)
+            trials.append(trial)
+            f = trial.feedforward
+            bar.set_postfix_str("RMSE " + " ".join(f"{r:.2f}" for r in trial.rmse_deg) + " deg")
+            bar.update()
+    return trials
+
+
+def rmse_matrix(trials: Sequence[Iteration]) -> np.ndarray:
+    """(iterations, 4) RMSE per trial and DoF, deg."""
+    return np.array([t.rmse_deg for t in trials]).reshape(-1, N_DOF)
+
+
+class IlcStore(TrialStore):
+    """The trials of one ILC run in ``run_dir/trials.sqlite`` (module docstring): :meth:`create`, open."""
+
+    @classmethod
+    def create(cls, run_dir: str | Path, config: dict[str, Any], seed: int) -> IlcStore:  # type: ignore[override]
+        store = super().create(run_dir, config, seed)
+        store._add_table()
+        return store  # type: ignore[return-value]
+
+    @classmethod
+    def open(cls, run_dir: str | Path, read_only: bool = False) -> IlcStore:  # type: ignore[override]
+        store = super().open(run_dir, read_only)
+        if not read_only:
+            store._add_table()  # a run killed between creating the database and this table
+        return store  # type: ignore[return-value]
+
+    def _add_table(self) -> None:
+        with self._db:
+            self._db.executescript(_TABLE)
+
+    def add_iteration(self, trial: Iteration) -> None:
+        """Append ``trial`` and commit it (durable when this returns)."""
+        f = np.ascontiguousarray(trial.feedforward, dtype="<f8")
+        with self._db:
+            self._db.execute(
+                "INSERT INTO iterations VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (
+                    trial.iteration,
+                    *(
+                        json.dumps([float(v) for v in x])
+                        for x in (trial.losses.pos, trial.losses.vel, trial.losses.act)
+                    ),
+                    str(trial.status),
+                    trial.reason,
+                    trial.robot_seed,
+                    trial.wall_s,
+                    f.tobytes(),
+                ),
+            )
+
+    def iterations(self) -> list[Iteration]:
+        """Every stored trial, by iteration."""
+        try:
+            rows = self._db.execute("SELECT * FROM iterations ORDER BY iteration").fetchall()
+        except sqlite3.OperationalError:  # a reader of a run whose table was never made
+            return []
+        except sqlite3.DatabaseError as err:
+            raise StoreError(f"{self.run_dir}: the iterations table is damaged: {err}") from err
+        out = []
+        for row in rows:
+            f = np.frombuffer(row["feedforward"], dtype="<f8")
+            if f.size % N_DOF:
+                raise StoreError(f"{self.run_dir}: iteration {row['iteration']}'s feedforward is truncated")
+            out.append(
+                Iteration(
+                    iteration=row["iteration"],
+                    losses=Losses(
+                        *(np.array(json.loads(row[k]), dtype=float) for k in ("pos", "vel", "act"))
+                    ),
+                    status=Status(row["status"]),
+                    reason=row["reason"],
+                    robot_seed=row["robot_seed"],
+                    wall_s=row["wall_s"],
+                    feedforward=f.reshape(-1, N_DOF).copy(),
+                )
+            )
+        return out

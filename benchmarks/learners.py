@@ -4,11 +4,9 @@ The same default simulated arm, the same hitting reference, the same seeds. BO, 
 search run Algorithm 1 as ``pamarm tune`` does (:func:`~pamarm.learning.tuning.tune`: one DoF at a
 time, ``N_it`` trials each on its seven parameters inside ``θ_lim``, the others on ``θ_man`` or
 their ``θ_opt``), only the optimizer differs; ILC (:mod:`pamarm.learning.ilc`) learns a
-feedforward on top of ``θ_man``, all four DoFs per rollout. The RMSE of DoF ``i`` after ``R``
-rollouts is, for Algorithm 1, DoF ``i``'s RMSE in the best trial (by Algorithm 1's loss) of DoF
-``i``'s optimization among the first ``R`` rollouts, or ``θ_man``'s before DoF ``i``'s turn; for
-ILC, the RMSE of rollout ``R`` (the feedforward in use). ``θ_man``'s RMSE and the noise floor (the
-arm holding still at zero for the hit's duration under ``θ_man``) are measured per seed with the
+feedforward on top of ``θ_man``, all four DoFs per rollout. The RMSE per DoF after ``R`` rollouts
+is that of :mod:`pamarm.learning.comparison`. ``θ_man``'s RMSE and the noise floor (the arm holding
+still at the hit's start pose for the hit's duration under ``θ_man``) are measured per seed with the
 seed's own noise.
 
 Per learner and DoF: median and IQR over seeds of the RMSE after 30, 100 and 800 rollouts (or the
@@ -41,13 +39,14 @@ from tqdm import tqdm
 
 from pamarm.control.params import load_control_config
 from pamarm.control.trajectories import Reference
-from pamarm.experiments.ilc import make_ilc_problem
+from pamarm.experiments.ilc import make_ilc_problem, plot_learners
 from pamarm.experiments.tuning import make_problem
+from pamarm.learning.comparison import algorithm1_curve, rollouts_to_reach, trial_arrays
 from pamarm.learning.ilc import feedforward_rollout, learn_feedforward, rmse_matrix
 from pamarm.learning.imputation import impute_failed
 from pamarm.learning.seeding import derived_seed
 from pamarm.learning.tuning import tune
-from pamarm.plots import DOF_LABELS, new_figure, save
+from pamarm.plots import DOF_LABELS
 from pamarm.robot.arm_config import load_arm_config
 from pamarm.robot.interface import N_DOF
 from pamarm.robot.sim import SimulatedArm
@@ -146,28 +145,6 @@ def _save(path: Path, **arrays: Any) -> None:
     tmp.replace(path)
 
 
-def algorithm1_curve(rmse: np.ndarray, dof: np.ndarray, loss: np.ndarray) -> np.ndarray:
-    """(R, 4) RMSE per DoF after each rollout of an Algorithm 1 run (module docstring), deg.
-
-    Args:
-        rmse: (R, 4) every trial's RMSE per DoF, deg.
-        dof: (R,) the DoF each trial tuned.
-        loss: (R,) each trial's loss, NaN for a failed one.
-    """
-    curve = rmse.copy()
-    for i in range(N_DOF):
-        own = np.flatnonzero(dof == i)
-        if not own.size:
-            continue
-        best = None
-        for k in range(own[0], rmse.shape[0]):
-            if dof[k] == i and np.isfinite(loss[k]) and (best is None or loss[k] < loss[best]):
-                best = k
-            if best is not None:
-                curve[k, i] = rmse[best, i]
-    return curve
-
-
 def run_job(job: tuple[str, int], budget: int, cache: Path) -> Path:
     """Run one (learner, seed) job with ``budget`` rollouts and cache every trial's RMSE; the cache file."""
     name, seed = job
@@ -186,21 +163,10 @@ def run_job(job: tuple[str, int], budget: int, cache: Path) -> Path:
     else:
         problem = make_problem(control, arm, budget // N_DOF, seed, OPTIMIZERS[name])
         result = tune(factory, problem)
-        rmse = np.array([np.rad2deg(np.sqrt(t.losses.pos)) for t in result.trials])
-        dof = np.array([t.dof for t in result.trials])
-        loss = np.array([np.nan if t.loss is None else t.loss for t in result.trials])
+        rmse, dof, loss = trial_arrays(result.trials)
         aborts = sum(t.status == "aborted" for t in result.trials)
     _save(path, rmse=rmse, dof=dof, loss=loss, aborts=aborts, wall_s=time.perf_counter() - start)
     return path
-
-
-def _rollouts_to_half(curve: np.ndarray, baseline: np.ndarray) -> list[int | None]:
-    """Per DoF, the 1-based rollout after which ``curve`` (R, 4) is at or below half ``baseline`` (4,)."""
-    out: list[int | None] = []
-    for dof in range(N_DOF):
-        hit = np.flatnonzero(curve[:, dof] <= 0.5 * baseline[dof])
-        out.append(int(hit[0]) + 1 if hit.size else None)
-    return out
 
 
 def summarize(runs: dict[str, list[dict[str, Any]]], budget: int) -> dict[str, Any]:
@@ -209,7 +175,7 @@ def summarize(runs: dict[str, list[dict[str, Any]]], budget: int) -> dict[str, A
     table: dict[str, Any] = {}
     for name, jobs in runs.items():
         curves = np.array([j["curve"] for j in jobs])  # (seeds, budget, 4)
-        halves = [_rollouts_to_half(j["curve"], j["baseline"]) for j in jobs]
+        halves = [rollouts_to_reach(j["curve"], 0.5 * j["baseline"]) for j in jobs]
         entry: dict[str, Any] = {"seeds": len(jobs)}
         for c in checkpoints:
             q25, q50, q75 = np.percentile(curves[:, c - 1], [25, 50, 75], axis=0)
@@ -262,22 +228,6 @@ def ilc_targets(
     return targets
 
 
-def plot(runs: dict[str, list[dict[str, Any]]], out: Path) -> Path:
-    fig, axes = new_figure(1, N_DOF, width=17.0, height=4.0, squeeze=False)
-    for dof, ax in enumerate(axes[0]):
-        for name, jobs in runs.items():
-            c = np.array([j["curve"][:, dof] for j in jobs])
-            x = np.arange(1, c.shape[1] + 1)
-            q25, q50, q75 = np.percentile(c, [25, 50, 75], axis=0)
-            ax.plot(x, q50, label=name)
-            ax.fill_between(x, q25, q75, alpha=0.2)
-        ax.set(xlabel="rollouts", ylabel="RMSE (deg)", xscale="log", yscale="log", title=DOF_LABELS[dof])
-        ax.grid(True, which="both", alpha=0.3)
-    axes[0][0].legend()
-    fig.suptitle("Learners side by side on the hit: RMSE after R rollouts (median, IQR over seeds)")
-    return save(fig, out, "learners")
-
-
 def markdown(result: dict[str, Any]) -> str:
     """The table as markdown: one row per learner and DoF."""
     cps = result["checkpoints"]
@@ -311,7 +261,8 @@ def run_benchmark(
 ) -> dict[str, Any]:
     """Run (or load from ``cache``) every (learner, seed) job and write the figure and table into ``out``."""
     jobs = [(name, s) for name in learners for s in range(seeds)]
-    jobs.sort(key=lambda j: (j[0] == "bo" and j[1] > 0, j[0] != "bo"))  # one long job first, the rest last
+    # long jobs on all workers but one first, the short ones on that worker, the remaining long ones last
+    jobs.sort(key=lambda j: (j[0] == "bo" and j[1] >= workers - 1, j[0] != "bo"))
     start = time.perf_counter()
     floors = [baselines(s, cache) for s in range(seeds)]
     one = functools.partial(run_job, budget=budget, cache=cache)
@@ -337,7 +288,8 @@ def run_benchmark(
         runs[name].append(job)
     result = summarize(runs, budget)
     result["seeds"] = seeds
-    result["figure"] = str(plot(runs, out))
+    curves = {name: np.array([j["curve"] for j in jobs]) for name, jobs in runs.items()}
+    result["figure"] = str(plot_learners(curves, out))
     out.mkdir(parents=True, exist_ok=True)
     table = out / "learners.md"
     table.write_text(markdown(result))

@@ -31,7 +31,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import butter, sosfiltfilt
+from scipy.signal import butter, sosfilt
 
 from pamarm.control.cocontraction import sat
 from pamarm.robot.interface import N_DOF
@@ -94,14 +94,18 @@ def advance(x: np.ndarray, ticks: np.ndarray) -> np.ndarray:
 def q_filter(x: np.ndarray, cutoff_hz: np.ndarray | None, order: int, dt: float) -> np.ndarray:
     """Zero-phase Butterworth low-pass of ``x`` (N, 4) along time (the Q-filter); identity if no cutoff.
 
-    Column ``i`` is filtered forward and backward (``sosfiltfilt``, odd extension at the ends) by the
-    Butterworth ``B_i`` of ``order`` at ``cutoff_hz[i]`` Hz: magnitude ``|B_i(ω)|²``, phase zero.
+    Column ``i`` runs forward, then backward, through the causal Butterworth ``B_i`` of ``order`` at
+    ``cutoff_hz[i]`` Hz, each pass from rest: in lifted form ``Q_i = J B_i J B_i`` (``B_i`` the
+    lower-triangular Toeplitz matrix of its impulse response, ``J`` the time reversal), so
+    ``‖Q_i‖₂ <= ‖B_i‖₂² <= max_ω |B_i(ω)|² = 1``: the filter never amplifies a trial's update, and
+    away from the ends its response is ``|B_i(ω)|²`` with zero phase.
     """
     x = np.array(x, dtype=float)
     if cutoff_hz is None:
         return x
     for i, cutoff in enumerate(cutoff_hz):
-        x[:, i] = sosfiltfilt(butter(order, cutoff, fs=1.0 / dt, output="sos"), x[:, i])
+        sos = butter(order, cutoff, fs=1.0 / dt, output="sos")
+        x[:, i] = sosfilt(sos, sosfilt(sos, x[:, i])[::-1])[::-1]
     return x
 
 

@@ -323,6 +323,27 @@ def plot_saturation(
     return save(fig, out_dir, name)
 
 
+def plot_learners(curves: dict[str, np.ndarray], out_dir: Path, name: str = "learners") -> Path:
+    """RMSE (deg) against rollouts per DoF, every learner on one axis: median and IQR over seeds.
+
+    ``curves`` maps a learner to its (seeds, R, 4) RMSE after each rollout
+    (:mod:`pamarm.learning.comparison`); one seed draws a line without a band.
+    """
+    fig, axes = new_figure(1, N_DOF, width=17.0, height=4.0)
+    for dof, ax in enumerate(axes):
+        for learner, c in curves.items():
+            x = np.arange(1, c.shape[1] + 1)
+            q25, q50, q75 = np.percentile(c[:, :, dof], [25, 50, 75], axis=0)
+            ax.plot(x, q50, label=learner)
+            if c.shape[0] > 1:
+                ax.fill_between(x, q25, q75, alpha=0.2)
+        ax.set(xlabel="rollouts", ylabel="RMSE (deg)", xscale="log", yscale="log", title=DOF_LABELS[dof])
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].legend()
+    fig.suptitle("Learners side by side on the hit: RMSE after R rollouts (median and IQR over seeds)")
+    return save(fig, out_dir, name)
+
+
 # --------------------------------------------------------------------------- command line
 
 

@@ -1,8 +1,9 @@
 """``pamarm render``: the hitting motion as a video and as the paper's four stills (``fig:video``).
 
-Rolls out ``θ_man`` or a tuning run's ``θ_opt`` on the hitting trajectory (the run's stored arm
-and control configuration and its evaluation noise seed, so the motion is that of the run's
-``trace_<params>.npz``), draws the arm's true pose at every control tick with
+Rolls out ``θ_man``, a tuning run's ``θ_opt`` or an ILC run's ``θ`` plus its learned feedforward
+(``pamarm ilc``) on the hitting trajectory (the run's stored arm and control configuration and its
+evaluation noise seed, so the motion is that of the run's ``trace_optimized.npz`` or
+``trace_final.npz``), draws the arm's true pose at every control tick with
 :class:`~pamarm.robot.render.ArmRenderer` (desired pose as a green ghost, time in the corner)
 and writes
 
@@ -40,7 +41,9 @@ from pamarm.robot.sim import SimulatedArm
 
 log = logging.getLogger(__name__)
 
-PARAMS = ("manual", "optimized")
+PARAMS = ("manual", "optimized", "learned")
+"""``θ_man``, a tuning run's ``θ_opt``, an ILC run's ``θ`` plus its learned feedforward."""
+TITLES = {"manual": "θ_man", "optimized": "θ_opt", "learned": "θ + learned feedforward (ILC)"}
 DEFAULT_FPS = 50
 PHASES = ("zero position", "start position", "hitting motion", "back to zero")
 """The panels of ``fig:video`` (a)-(d)."""
@@ -66,36 +69,58 @@ class Motion:
 
 @dataclass(frozen=True)
 class Setup:
-    """What to roll out: configurations, parameters ``theta`` (4, 7) and the noise seed."""
+    """What to roll out: configurations, parameters ``theta`` (4, 7), the learned feedforward
+    ``feedforward`` (N, 4) of an ILC run (None: none) and the noise seed."""
 
     arm: ArmConfig
     control: ControlConfig
     theta: np.ndarray
     seed: int
     label: str
+    feedforward: np.ndarray | None = None
+
+
+def _run_config(run: Path) -> dict[str, Any]:
+    """The stored configuration of the run in ``run`` (a tuning or an ILC run)."""
+    from pamarm.learning.store import TrialStore
+
+    if not run.is_dir():
+        raise FileNotFoundError(f"RUN_DIR {run} is not a directory")
+    with TrialStore.open(run, read_only=True) as store:
+        return store.config
+
+
+def default_params(run_dir: str | Path | None) -> str:
+    """The default ``--params``: ``learned`` (ILC run), ``optimized`` (tuning run), ``manual`` (no run)."""
+    if run_dir is None:
+        return "manual"
+    return "learned" if _run_config(Path(run_dir)).get("command") == "ilc" else "optimized"
 
 
 def load_setup(run_dir: str | Path | None, params: str = "manual", seed: int | None = None) -> Setup:
-    """The run's configurations and ``θ_man`` or ``θ_opt`` (``result.json``); the default
-    configurations and ``θ_man`` without a run. ``seed`` None: the run's evaluation seed (0 without a run)."""
+    """The run's configurations and ``θ_man``, ``θ_opt`` (a tuning run's ``result.json``) or ``θ`` plus
+    the learned feedforward (an ILC run's ``feedforward.npz``); the default configurations and
+    ``θ_man`` without a run. ``seed`` None: the run's evaluation seed (0 without a run)."""
     if params not in PARAMS:
         raise ValueError(f"params must be one of {PARAMS}, got {params!r}")
     if run_dir is None:
-        if params == "optimized":
-            raise ValueError("--params optimized needs a RUN_DIR of pamarm tune")
+        if params != "manual":
+            raise ValueError(
+                f"--params {params} needs a RUN_DIR of pamarm {'tune' if params == 'optimized' else 'ilc'}"
+            )
         control = load_control_config()
         return Setup(
             load_arm_config(), control, control.manual.array(), 0 if seed is None else seed, "manual"
         )
+    run = Path(run_dir)
+    config = _run_config(run)
+    if config.get("command") == "ilc":
+        return _ilc_setup(run, config, params, seed)
+    if params == "learned":
+        raise ValueError(f"--params learned needs a RUN_DIR of pamarm ilc; {run} is a pamarm tune run")
     from pamarm.experiments.tuning import stored_control
-    from pamarm.learning.store import TrialStore
     from pamarm.learning.tuning import EVALUATION_STREAM, derived_seed
 
-    run = Path(run_dir)
-    if not run.is_dir():
-        raise FileNotFoundError(f"RUN_DIR {run} is not a directory")
-    with TrialStore.open(run, read_only=True) as store:
-        config = store.config
     control = stored_control(config)
     arm = from_dict(ArmConfig, config["arm"])
     if params == "manual":
@@ -109,11 +134,33 @@ def load_setup(run_dir: str | Path | None, params: str = "manual", seed: int | N
     return Setup(arm, control, theta, run_seed, params)
 
 
+def _ilc_setup(run: Path, config: dict[str, Any], params: str, seed: int | None) -> Setup:
+    """An ILC run's ``θ`` plus its learned feedforward (``learned``), or ``θ_man`` (``manual``)."""
+    from pamarm.experiments.ilc import load_feedforward, stored_control
+    from pamarm.learning.ilc import ILC_EVALUATION_STREAM, derived_seed
+
+    if params == "optimized":
+        raise ValueError(f"--params optimized needs a RUN_DIR of pamarm tune; {run} is a pamarm ilc run")
+    control = stored_control(config)
+    arm = from_dict(ArmConfig, config["arm"])
+    run_seed = derived_seed(int(config["seed"]), ILC_EVALUATION_STREAM) if seed is None else seed
+    if params == "manual":
+        return Setup(arm, control, control.manual.array(), run_seed, params)
+    f, theta = load_feedforward(run)
+    return Setup(arm, control, theta, run_seed, params, f)
+
+
 def hit_motion(setup: Setup) -> Motion:
     """Roll out ``setup.theta`` along the hitting motion, keeping the true joint angles per tick."""
     arm = SimulatedArm(setup.arm)
     reference = setup.control.hitting.reference(arm.dt)
-    loop = ClosedLoop(arm, PIDFF(setup.theta, arm.dt), reference, monitor=setup.control.safety.monitor())
+    loop = ClosedLoop(
+        arm,
+        PIDFF(setup.theta, arm.dt),
+        reference,
+        monitor=setup.control.safety.monitor(),
+        feedforward=setup.feedforward,
+    )
     loop.reset(seed=setup.seed)
     q = np.full((loop.n, N_DOF), np.nan)
     status, reason, n = Status.OK, "", loop.n
@@ -207,7 +254,7 @@ def render(
             renderer,
             setup.control.hitting,
             out.with_suffix(".png"),
-            f"Hitting motion, θ_{setup.label[:3]}",
+            f"Hitting motion, {TITLES[setup.label]}",
         )
     return {
         "video": out,
@@ -229,13 +276,14 @@ def add_motion_arguments(parser: argparse.ArgumentParser) -> None:
         nargs="?",
         type=Path,
         default=None,
-        help="a pamarm tune run (default: θ_man, default configuration)",
+        help="a pamarm tune or pamarm ilc run (default: θ_man, default configuration)",
     )
     parser.add_argument(
         "--params",
         choices=PARAMS,
         default=None,
-        help="θ_man or the run's θ_opt (default: optimized with RUN_DIR, else manual)",
+        help="θ_man, a tune run's θ_opt or an ilc run's θ + learned feedforward (default: learned with "
+        "an ilc RUN_DIR, optimized with a tune RUN_DIR, else manual)",
     )
     add_number(
         parser,
@@ -260,6 +308,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    params = args.params or ("optimized" if args.run_dir is not None else "manual")
+    params = args.params or default_params(args.run_dir)
     out = args.out or (args.run_dir or Path(".")) / f"hit_{params}.mp4"
     return render(args.run_dir, params, out, args.fps, (args.width, args.height), args.seed)

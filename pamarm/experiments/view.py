@@ -14,7 +14,7 @@ import time
 from typing import Any
 
 from pamarm.experiments.common import add_number, bounded_int
-from pamarm.experiments.render import add_motion_arguments, hit_motion, load_setup
+from pamarm.experiments.render import add_motion_arguments, default_params, hit_motion, load_setup
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -34,7 +34,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         raise SystemExit(1)
     if args.repeat < 0:
         raise ValueError(f"--repeat must be >= 0 (0 = until the window is closed), got {args.repeat}")
-    params = args.params or ("optimized" if args.run_dir is not None else "manual")
+    params = args.params or default_params(args.run_dir)
     setup = load_setup(args.run_dir, params, args.seed)
     motion = hit_motion(setup)
     viewer = ArmViewer()

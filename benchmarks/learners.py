@@ -300,7 +300,9 @@ def run_benchmark(
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="tiny run: 2 seeds, 12 rollouts per learner")
+    parser.add_argument(
+        "--quick", action="store_true", help="tiny run: 2 seeds, 8 rollouts per learner, one process"
+    )
     parser.add_argument("--seeds", type=int, default=5, help="seeds per learner (default 5)")
     parser.add_argument(
         "--learners", nargs="+", choices=LEARNERS, default=list(LEARNERS), help="learners to run"
@@ -316,7 +318,7 @@ def main() -> None:
     n_it = load_control_config().tuning.iterations
     budget = N_DOF * n_it
     if args.quick:
-        args.seeds, budget = 2, 12
+        args.seeds, budget, args.workers = 2, 8, 1
     cache = args.cache or args.out / "learners-cache"
     for name in args.rerun:
         for path in cache.glob(f"{name}-b{budget}-s*.npz"):

@@ -10,15 +10,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from quick_benchmark import quick
+from toy_robot import ToyArm
 
 from pamarm.cli import main
 from pamarm.config import to_dict
 from pamarm.control.ilc import LearningLaw, advance, contraction, learn, lifted, q_filter, toeplitz_lower
 from pamarm.control.params import ControlConfig, IlcConfig
 from pamarm.control.trajectories import Reference
+from pamarm.experiments.render import default_params, hit_motion, load_setup
 from pamarm.learning.ilc import IlcProblem, IlcStore, learn_feedforward, rmse_matrix
 from pamarm.learning.store import StoreError
-from tests.toy_robot import ToyArm
 
 DT = 0.01
 N = 200
@@ -209,3 +211,27 @@ def test_ilc_command_writes_its_result_and_resumes(tmp_path: Path, capsys) -> No
     assert extended["rmse_per_iteration_deg"][:2] == result["rmse_per_iteration_deg"]
     assert main(["ilc", "--iterations", "0", "--out", str(out)]) == 2
     assert "--iterations" in capsys.readouterr().err
+    # pamarm render shows the learned hit: the run's θ, its feedforward and its evaluation seed
+    setup = load_setup(out, default_params(out))
+    assert setup.label == "learned" and setup.seed == extended["evaluation"]["seed"]
+    with np.load(extended["feedforward"]) as data:
+        np.testing.assert_array_equal(setup.feedforward, data["f"])
+    motion = hit_motion(setup)
+    rmse = np.rad2deg(np.sqrt(np.mean((motion.q_des - motion.q) ** 2, axis=0)))
+    np.testing.assert_allclose(rmse, extended["evaluation"]["rmse_with_deg"], rtol=0.2, atol=0.05)
+    with pytest.raises(ValueError, match="optimized needs a RUN_DIR of pamarm tune"):
+        load_setup(out, "optimized")
+
+
+def test_learners_benchmark_quick_compares_every_learner_on_the_same_rollouts(tmp_path: Path) -> None:
+    result, _ = quick("learners.py", "--out", str(tmp_path))
+    assert result["budget"] == 8 and result["checkpoints"] == [8] and result["seeds"] == 2
+    assert set(result["learners"]) == {"bo", "cmaes", "random", "ilc"}
+    for entry in result["learners"].values():
+        median, iqr = entry["rmse_after_8_deg"]["median"], entry["rmse_after_8_deg"]["iqr"]
+        assert len(median) == 4 and all(0.0 < m < 90.0 for m in median) and min(iqr) >= 0.0
+    ilc = result["learners"]["ilc"]["rmse_after_8_deg"]["median"]
+    manual = result["rmse_manual_deg"]
+    assert ilc[1] < manual[1]  # eight ILC trials already beat θ_man on DoF2
+    assert result["targets"]["ratio_30_to_manual"] == pytest.approx(np.array(ilc) / np.array(manual))
+    assert Path(result["figure"]).is_file() and Path(result["table"]).read_text().count("| ilc |") == 4

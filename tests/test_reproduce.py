@@ -22,14 +22,20 @@ class CountingOptimizer(BayesianOptimizer):
 
 def test_reproduce_writes_a_report_with_every_experiment(tmp_path: Path) -> None:
     result = reproduce(
-        tmp_path, iterations=2, progress=False, optimizer_factory=CountingOptimizer, video_size=(96, 72)
+        tmp_path,
+        iterations=2,
+        progress=False,
+        optimizer_factory=CountingOptimizer,
+        video_size=(96, 72),
+        ilc_iterations=2,
     )
     assert result["report"] == tmp_path / "report.md"
-    experiments = {"step_response", "ballistic", "static", "track", "sweep_p0", "tune", "video"}
+    experiments = {"step_response", "ballistic", "static", "track", "sweep_p0", "tune", "learners", "video"}
     assert set(result["time_s"]) == experiments
     report = (tmp_path / "report.md").read_text()
     for section in ("Pressure step", "Ballistic", "Static", "Slow tracking", "Co-contraction", "Algorithm 1"):
         assert section in report
+    assert "## Beyond the paper: learners side by side" in report and "ILC on θ_man after 2 [deg]" in report
     assert "## The hit (fig:video)" in report and (tmp_path / "video" / "hit_optimized.mp4").is_file()
     for line in report.splitlines():
         if line.startswith("!["):

@@ -1,17 +1,18 @@
 """``pamarm reproduce``: every experiment of the paper into one report directory.
 
 Runs, in order, the step response, the ballistic experiment, the static behavior, slow
-tracking, the co-contraction sweep and Algorithm 1 (with Pareto analysis), each into its own
-sub-folder, and writes ``report.md``: the figures, each measured number beside the paper's
-(:mod:`pamarm.experiments.paper`), the choices made where the paper is silent, and where the
-time went. Run again on the same folder, it resumes the tuning run it finds there (an
-interrupted reproduce loses no trial).
+tracking, the co-contraction sweep, Algorithm 1 (with Pareto analysis) and, beyond the paper,
+iterative learning control beside it, each into its own sub-folder, and writes ``report.md``:
+the figures, each measured number beside the paper's (:mod:`pamarm.experiments.paper`), the
+choices made where the paper is silent, and where the time went. Run again on the same folder,
+it resumes the tuning and ILC runs it finds there (an interrupted reproduce loses no trial).
 """
 
 from __future__ import annotations
 
 import argparse
 import functools
+import json
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -239,6 +240,94 @@ def tuning_section(out: Path, tu: Result, hitting: Reference) -> list[str]:
     ]
 
 
+def learners_section(out: Path, le: Result) -> list[str]:
+    """Beyond the paper: Algorithm 1 and ILC side by side on this run's rollouts (table, figure)."""
+    rows = [
+        [
+            label,
+            le["rmse_manual_deg"][j],
+            le["rmse_bo_deg"][j],
+            le["rmse_ilc_deg"][j],
+            le["rmse_bo_ilc_deg"][j],
+            le["hit_saturated_fraction_ilc"][j],
+        ]
+        for j, label in enumerate(DOF_LABELS)
+    ]
+    r, n = le["bo_rollouts"], le["ilc_iterations"]
+    return [
+        "## Beyond the paper: learners side by side",
+        "",
+        f"Rollouts on the arm as the currency: Algorithm 1 (BO, the run above, {r} rollouts), iterative "
+        f"learning control of a feedforward on top of θ_man ({n} rollouts, `pamarm ilc`, `docs/ilc.md`) "
+        f"and on top of that run's θ_opt ({r} + {n} rollouts). Each RMSE is that of the learner's last "
+        "rollout (BO: its best trial per DoF). One seed; the full comparison over seeds with CMA-ES and "
+        "random search is `docs/results/learners.md` (`benchmarks/learners.py`).",
+        "",
+        *_table(
+            [
+                "DoF",
+                "θ_man RMSE [deg]",
+                f"BO after {r} [deg]",
+                f"ILC on θ_man after {n} [deg]",
+                f"BO then ILC after {r} + {n} [deg]",
+                "hit clipped, ILC on θ_man [fraction]",
+            ],
+            rows,
+        ),
+        "",
+        _image(out, le["figure"], "RMSE against rollouts per DoF"),
+        "",
+    ]
+
+
+def run_learners(
+    out: Path,
+    tune_dir: Path,
+    iterations: int,
+    seed: int,
+    control: ControlConfig,
+    arm: ArmConfig,
+    robot_factory: RobotFactory | None,
+    progress: bool,
+) -> Result:
+    """ILC on ``θ_man`` and on the tuning run's ``θ_opt`` (``iterations`` each, resumable in ``out``),
+    beside the tuning run's own trials: the dict :func:`learners_section` reads."""
+    from pamarm.experiments.ilc import plot_learners, run_ilc
+    from pamarm.learning.comparison import algorithm1_curve, trial_arrays
+    from pamarm.learning.store import TrialStore
+
+    with TrialStore.open(tune_dir, read_only=True) as store:
+        trials = store.trials()
+    theta_opt = np.array(json.loads((tune_dir / "result.json").read_text())["theta_opt"])
+    bo = algorithm1_curve(*trial_arrays(trials))
+    options = {
+        "seed": seed,
+        "control": control,
+        "arm": arm,
+        "robot_factory": robot_factory,
+        "progress": progress,
+    }
+    ilc = run_ilc(out / "on_manual", iterations, **options)
+    after = run_ilc(out / "on_optimized", iterations, theta=theta_opt, theta_source="theta_opt", **options)
+    ilc_curve = np.array(ilc["rmse_per_iteration_deg"])
+    curves = {
+        "BO (Algorithm 1)": bo[None],
+        "ILC on θ_man": ilc_curve[None],
+        "BO, then ILC on θ_opt": np.concatenate([bo, np.array(after["rmse_per_iteration_deg"])])[None],
+    }
+    return {
+        "rmse_manual_deg": ilc_curve[0].tolist(),
+        "rmse_bo_deg": bo[-1].tolist(),
+        "rmse_ilc_deg": ilc["rmse_final_deg"],
+        "rmse_bo_ilc_deg": after["rmse_final_deg"],
+        "hit_saturated_fraction_ilc": ilc["evaluation"]["hit_saturated_fraction_with"],
+        "bo_rollouts": len(trials),
+        "ilc_iterations": iterations,
+        "figure": plot_learners(curves, out),
+        "aborts": ilc["aborts"] + after["aborts"],
+    }
+
+
 def choices_section() -> list[str]:
     """The choices made where the paper is silent."""
     return ["## Choices where the paper is silent", "", CHOICES]
@@ -271,8 +360,8 @@ def write_report(
     """Write ``out/report.md`` from the experiments' results.
 
     ``results`` maps ``step_response``, ``ballistic``, ``static``, ``track``, ``sweep_p0`` and
-    ``tune`` to each one's result dict, and ``video`` to the paths of :func:`render_run` (absent:
-    not rendered), as :func:`reproduce` collects them.
+    ``tune`` to each one's result dict, ``learners`` to :func:`run_learners`' and ``video`` to the
+    paths of :func:`render_run` (each absent: not run), as :func:`reproduce` collects them.
 
     ``times`` is the wall time per experiment (s); ``hitting`` the hitting reference Algorithm 1
     tracked (its peak rates are tabulated).
@@ -288,6 +377,7 @@ def write_report(
         *tracking_section(out, results["track"]),
         *sweep_section(out, results["sweep_p0"]),
         *tuning_section(out, results["tune"], hitting),
+        *(learners_section(out, results["learners"]) if "learners" in results else []),
         *video_section(out, results.get("video")),
         *choices_section(),
         *times_section(times, results["tune"]["time_s"]),
@@ -311,6 +401,7 @@ def reproduce(
     robot_factory: RobotFactory | None = None,
     video_size: tuple[int, int] | None = VIDEO_SIZE,
     progress: bool = True,
+    ilc_iterations: int | None = None,
 ) -> dict[str, Any]:
     """Run every experiment into ``out`` (one sub-folder each) and write ``out/report.md``.
 
@@ -325,6 +416,8 @@ def reproduce(
         video_size: ``(width, height)`` in pixels of the video and still of the tuned hit (rendered
             on the simulated arm with the run's configuration); None renders none.
         progress: the tuning's progress bar on stderr.
+        ilc_iterations: rollouts of each ILC run beside Algorithm 1 (default ``control.ilc.iterations``);
+            0 runs none.
 
     Returns:
         ``report`` (path), ``time_s`` (wall time per experiment, s) and ``total_s``.
@@ -365,6 +458,13 @@ def reproduce(
         robot_factory=robot_factory,
     )
     times["tune"] = time.perf_counter() - start
+    ilc_iterations = control.ilc.iterations if ilc_iterations is None else ilc_iterations
+    if ilc_iterations:
+        start = time.perf_counter()
+        results["learners"] = run_learners(
+            out / "learners", tune_dir, ilc_iterations, seed, control, arm, robot_factory, progress
+        )
+        times["learners"] = time.perf_counter() - start
     if video_size is not None:
         start = time.perf_counter()
         results["video"] = render_run(tune_dir, out / "video", size=video_size)

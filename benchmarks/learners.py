@@ -145,10 +145,15 @@ def _save(path: Path, **arrays: Any) -> None:
     tmp.replace(path)
 
 
-def run_job(job: tuple[str, int], budget: int, cache: Path) -> Path:
-    """Run one (learner, seed) job with ``budget`` rollouts and cache every trial's RMSE; the cache file."""
-    name, seed = job
-    path = cache / f"{name}-b{budget}-s{seed}.npz"
+def job_path(cache: Path, name: str, budget: int, seed: int) -> Path:
+    """Where the (learner, budget, seed) job's trials are cached."""
+    return cache / f"{name}-b{budget}-s{seed}.npz"
+
+
+def run_job(job: tuple[str, int, int], cache: Path) -> Path:
+    """Run one (learner, seed, budget) job and cache every trial's RMSE; the cache file."""
+    name, seed, budget = job
+    path = job_path(cache, name, budget, seed)
     if path.is_file():
         return path
     control, arm = load_control_config(), load_arm_config()
@@ -169,15 +174,54 @@ def run_job(job: tuple[str, int], budget: int, cache: Path) -> Path:
     return path
 
 
-def summarize(runs: dict[str, list[dict[str, Any]]], budget: int) -> dict[str, Any]:
+def import_tune_run(run_dir: Path, cache: Path) -> Path:
+    """Cache a finished ``pamarm tune`` run on the default configuration as the BO job of its seed.
+
+    Refused unless its stored configuration is the one this benchmark's BO job would run (default
+    control and arm configuration, BO's settings) and every trial used the noise seed the job
+    would use: the run then is that job (up to the code version, recorded as ``source``).
+    """
+    from pamarm.experiments.tuning import run_config
+    from pamarm.learning.store import TrialStore
+
+    with TrialStore.open(run_dir, read_only=True) as store:
+        config, trials, version = store.config, store.trials(), store.code_version
+    control, arm = load_control_config(), load_arm_config()
+    store_check = run_config(control, arm, config["iterations"], config["seed"])
+    if config != json.loads(json.dumps(store_check)):
+        raise SystemExit(f"--import-bo {run_dir}: not a pamarm tune run of the default configuration")
+    problem = make_problem(control, arm, config["iterations"], config["seed"])
+    if len(trials) != N_DOF * problem.iterations or any(
+        t.robot_seed != problem.robot_seed(t.dof, t.iteration) for t in trials
+    ):
+        raise SystemExit(f"--import-bo {run_dir}: unfinished, or its trials' noise seeds differ")
+    rmse, dof, loss = trial_arrays(trials)
+    path = job_path(cache, "bo", len(trials), problem.seed)
+    _save(
+        path,
+        rmse=rmse,
+        dof=dof,
+        loss=loss,
+        aborts=sum(t.status == "aborted" for t in trials),
+        wall_s=sum(t.wall_s + t.ask_s for t in trials),
+        source=f"{run_dir} (code {version.get('git_commit', version)})",
+    )
+    return path
+
+
+def summarize(runs: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
     """The table (per learner, per DoF) and the issue's targets from the cached jobs."""
-    checkpoints = sorted({min(c, budget) for c in CHECKPOINTS})
+    longest = max(len(j["curve"]) for jobs in runs.values() for j in jobs)
+    checkpoints = sorted({min(c, longest) for c in CHECKPOINTS})
     table: dict[str, Any] = {}
     for name, jobs in runs.items():
         curves = np.array([j["curve"] for j in jobs])  # (seeds, budget, 4)
         halves = [rollouts_to_reach(j["curve"], 0.5 * j["baseline"]) for j in jobs]
-        entry: dict[str, Any] = {"seeds": len(jobs)}
+        entry: dict[str, Any] = {"seeds": len(jobs), "rollouts": curves.shape[1]}
         for c in checkpoints:
+            if c > curves.shape[1]:
+                entry[f"rmse_after_{c}_deg"] = None
+                continue
             q25, q50, q75 = np.percentile(curves[:, c - 1], [25, 50, 75], axis=0)
             entry[f"rmse_after_{c}_deg"] = {"median": q50.tolist(), "iqr": (q75 - q25).tolist()}
         reached = [[h[d] for h in halves if h[d] is not None] for d in range(N_DOF)]
@@ -187,27 +231,26 @@ def summarize(runs: dict[str, list[dict[str, Any]]], budget: int) -> dict[str, A
         }
         entry["aborts"] = int(sum(int(j["aborts"]) for j in jobs))
         entry["wall_s_per_seed"] = float(np.median([float(j["wall_s"]) for j in jobs]))
+        entry["sources"] = [str(j["source"]) for j in jobs if "source" in j]
         table[name] = entry
-    any_jobs = next(iter(runs.values()))
-    manual = np.median([j["baseline"] for j in any_jobs], axis=0)
-    floor = np.median([j["floor"] for j in any_jobs], axis=0)
+    every = [j for jobs in runs.values() for j in jobs]
+    manual = np.median([j["baseline"] for j in every], axis=0)
+    floor = np.median([j["floor"] for j in every], axis=0)
     out: dict[str, Any] = {
-        "budget": budget,
         "checkpoints": checkpoints,
         "rmse_manual_deg": manual.tolist(),
         "noise_floor_deg": floor.tolist(),
         "learners": table,
     }
     if "ilc" in runs:
-        out["targets"] = ilc_targets(runs, manual, floor, budget)
+        out["targets"] = ilc_targets(runs, manual, floor)
     return out
 
 
-def ilc_targets(
-    runs: dict[str, list[dict[str, Any]]], manual: np.ndarray, floor: np.ndarray, budget: int
-) -> dict:  # type: ignore[type-arg]
+def ilc_targets(runs: dict[str, list[dict[str, Any]]], manual: np.ndarray, floor: np.ndarray) -> dict:  # type: ignore[type-arg]
     """Issue 20's targets on the ILC curves (medians over seeds)."""
     ilc = np.array([j["curve"] for j in runs["ilc"]])  # (seeds, budget, 4)
+    budget = ilc.shape[1]
     at = min(30, budget)
     at30 = np.median(ilc[:, at - 1], axis=0)
     targets: dict[str, Any] = {
@@ -222,7 +265,7 @@ def ilc_targets(
         targets["growth_30_100"] = growth.tolist()
         targets["growth_le_1.2"] = bool((growth <= 1.2).all())
     if "bo" in runs:
-        bo = np.median(np.array([j["curve"] for j in runs["bo"]])[:, -1], axis=0)
+        bo = np.median([j["curve"][-1] for j in runs["bo"]], axis=0)  # after its whole budget
         targets["ilc_30_beats_bo_final_dofs"] = int((at30 < bo).sum())
         targets["ilc_30_beats_bo_final_on_3_of_4"] = bool((at30 < bo).sum() >= 3)
     return targets
@@ -238,6 +281,7 @@ def markdown(result: dict[str, Any]) -> str:
         "rollouts to ½ θ_man",
         "aborts",
         "wall s/seed",
+        "seeds",
     ]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for name, e in result["learners"].items():
@@ -245,27 +289,40 @@ def markdown(result: dict[str, Any]) -> str:
             cells = [name, DOF_LABELS[d]]
             for c in cps:
                 r = e[f"rmse_after_{c}_deg"]
-                cells.append(f"{r['median'][d]:.2f} ({r['iqr'][d]:.2f})")
+                cells.append("—" if r is None else f"{r['median'][d]:.2f} ({r['iqr'][d]:.2f})")
             half = e["rollouts_to_half_manual"]
             m = half["median"][d]
             cells.append(
                 "never" if m is None else f"{m:.0f} ({half['seeds_reaching'][d]}/{e['seeds']} seeds)"
             )
-            cells += [str(e["aborts"]), f"{e['wall_s_per_seed']:.0f}"]
+            cells += [str(e["aborts"]), f"{e['wall_s_per_seed']:.0f}", str(e["seeds"])]
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
 def run_benchmark(
-    learners: list[str], seeds: int, budget: int, cache: Path, out: Path, workers: int, progress: bool = True
+    learners: list[str],
+    seeds: int,
+    budgets: dict[str, int],
+    cache: Path,
+    out: Path,
+    workers: int,
+    progress: bool = True,
+    cached_only: bool = False,
 ) -> dict[str, Any]:
-    """Run (or load from ``cache``) every (learner, seed) job and write the figure and table into ``out``."""
-    jobs = [(name, s) for name in learners for s in range(seeds)]
+    """Run (or load from ``cache``) every (learner, seed) job and write the figure and table into ``out``.
+
+    ``cached_only``: run nothing, summarize the jobs already in ``cache`` (each learner's ``seeds``
+    then says how many it has).
+    """
+    jobs = [(name, s, budgets[name]) for name in learners for s in range(seeds)]
+    if cached_only:
+        jobs = [(name, s, b) for name, s, b in jobs if job_path(cache, name, b, s).is_file()]
     # long jobs on all workers but one first, the short ones on that worker, the remaining long ones last
     jobs.sort(key=lambda j: (j[0] == "bo" and j[1] >= workers - 1, j[0] != "bo"))
     start = time.perf_counter()
     floors = [baselines(s, cache) for s in range(seeds)]
-    one = functools.partial(run_job, budget=budget, cache=cache)
+    one = functools.partial(run_job, cache=cache)
     with tqdm(total=len(jobs), desc="learners", file=sys.stderr, disable=not progress) as bar:
         if workers == 1:
             paths = []
@@ -278,21 +335,23 @@ def run_benchmark(
                 for path in pool.map(one, jobs):
                     paths.append(path)
                     bar.update()
-    runs: dict[str, list[dict[str, Any]]] = {name: [] for name in learners}
-    for (name, seed), path in zip(jobs, paths, strict=True):
+    runs: dict[str, list[dict[str, Any]]] = {name: [] for name in learners if any(j[0] == name for j in jobs)}
+    for (name, seed, _), path in zip(jobs, paths, strict=True):
         with np.load(path) as data, np.load(floors[seed]) as base:
             job = {k: data[k] for k in data.files} | {k: base[k] for k in base.files}
         job["curve"] = (
             job["rmse"] if name == "ilc" else algorithm1_curve(job["rmse"], job["dof"], job["loss"])
         )
         runs[name].append(job)
-    result = summarize(runs, budget)
+    result = summarize(runs)
     result["seeds"] = seeds
     curves = {name: np.array([j["curve"] for j in jobs]) for name, jobs in runs.items()}
     result["figure"] = str(plot_learners(curves, out))
     out.mkdir(parents=True, exist_ok=True)
     table = out / "learners.md"
-    table.write_text(markdown(result))
+    command = " ".join(["python", "benchmarks/learners.py", *sys.argv[1:]])
+    targets = json.dumps(result.get("targets"))
+    table.write_text(f"Made by `{command}`.\n\n{markdown(result)}\nTargets (issue 20): `{targets}`\n")
     result["table"] = str(table)
     result["wall_s"] = time.perf_counter() - start
     return result
@@ -314,16 +373,41 @@ def main() -> None:
     parser.add_argument("--cache", type=Path, default=None, help="finished jobs (default OUT/learners-cache)")
     parser.add_argument("--rerun", nargs="*", choices=LEARNERS, default=[], help="drop these learners' cache")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    args = parser.parse_args()
+    parser.add_argument(
+        "--cached-only", action="store_true", help="run nothing: summarize the jobs already cached"
+    )
     n_it = load_control_config().tuning.iterations
-    budget = N_DOF * n_it
+    parser.add_argument(
+        "--budget",
+        type=int,
+        default=N_DOF * n_it,
+        help=f"rollouts of BO, CMA-ES and random search, a multiple of 4 (default 4 N_it = {N_DOF * n_it})",
+    )
+    parser.add_argument(
+        "--ilc-budget", type=int, default=N_DOF * n_it, help=f"ILC rollouts (default {N_DOF * n_it})"
+    )
+    parser.add_argument(
+        "--import-bo",
+        type=Path,
+        nargs="*",
+        default=[],
+        metavar="RUN_DIR",
+        help="cache finished `pamarm tune` runs of the default configuration as the BO jobs of their seeds",
+    )
+    args = parser.parse_args()
+    budgets = {name: args.budget for name in LEARNERS} | {"ilc": args.ilc_budget}
     if args.quick:
-        args.seeds, budget, args.workers = 2, 8, 1
+        args.seeds, args.workers = 2, 1
+        budgets = dict.fromkeys(LEARNERS, 8)
     cache = args.cache or args.out / "learners-cache"
     for name in args.rerun:
-        for path in cache.glob(f"{name}-b{budget}-s*.npz"):
+        for path in cache.glob(f"{name}-b{budgets[name]}-s*.npz"):
             path.unlink()
-    result = run_benchmark(args.learners, args.seeds, budget, cache, args.out, args.workers)
+    for run_dir in args.import_bo:
+        import_tune_run(run_dir, cache)
+    result = run_benchmark(
+        args.learners, args.seeds, budgets, cache, args.out, args.workers, cached_only=args.cached_only
+    )
     print(json.dumps(result) if args.json else json.dumps(result, indent=1))
 
 

@@ -225,11 +225,12 @@ def test_ilc_command_writes_its_result_and_resumes(tmp_path: Path, capsys) -> No
 
 def test_learners_benchmark_quick_compares_every_learner_on_the_same_rollouts(tmp_path: Path) -> None:
     result, _ = quick("learners.py", "--out", str(tmp_path))
-    assert result["budget"] == 8 and result["checkpoints"] == [8] and result["seeds"] == 2
+    assert result["checkpoints"] == [8] and result["seeds"] == 2
     assert set(result["learners"]) == {"bo", "cmaes", "random", "ilc"}
     for entry in result["learners"].values():
         median, iqr = entry["rmse_after_8_deg"]["median"], entry["rmse_after_8_deg"]["iqr"]
         assert len(median) == 4 and all(0.0 < m < 90.0 for m in median) and min(iqr) >= 0.0
+        assert entry["rollouts"] == 8 and entry["seeds"] == 2
     ilc = result["learners"]["ilc"]["rmse_after_8_deg"]["median"]
     manual = result["rmse_manual_deg"]
     assert ilc[1] < manual[1]  # eight ILC trials already beat θ_man on DoF2

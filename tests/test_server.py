@@ -181,6 +181,24 @@ def test_tune_with_robot_address_ends_as_tune_in_process(
     assert "exclude each other" in capsys.readouterr().err and not (tmp_path / "both").exists()
 
 
+def test_ilc_with_robot_address_ends_as_ilc_in_process(
+    lockstep: Server, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from pamarm.cli import main
+    from pamarm.experiments.common import REMOTE_TIMEOUT_S
+
+    command = ["ilc", "--iterations", "2", "--seed", str(SERVER_SEED), "--json"]
+    assert main([*command, "--out", str(tmp_path / "in_process")]) == 0
+    in_process = json.loads(capsys.readouterr().out)
+    try:
+        assert main([*command, "--out", str(tmp_path / "served"), "--robot", lockstep.address]) == 0
+    finally:
+        connect(lockstep.address, REMOTE_TIMEOUT_S).close()  # release the arm for the other tests
+    served = json.loads(capsys.readouterr().out)
+    for key in ("rmse_per_iteration_deg", "evaluation", "aborts"):
+        assert served[key] == in_process[key], key
+
+
 # --------------------------------------------------------------------------- bad requests, refusals
 
 

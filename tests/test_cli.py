@@ -25,7 +25,7 @@ from pamarm.learning.store import TrialStore
 REPO = Path(__file__).resolve().parents[1]
 ARM_TOML, CONTROL_TOML = Path(str(DEFAULTS / "arm.toml")), Path(str(DEFAULTS / "control.toml"))
 
-OUT_COMMANDS = ("step-response", "ballistic", "static", "track", "sweep-p0", "tune", "reproduce")
+OUT_COMMANDS = ("step-response", "ballistic", "static", "track", "sweep-p0", "tune", "ilc", "reproduce")
 
 
 def run_cli(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
@@ -275,6 +275,7 @@ ROBOT_COMMANDS = {
     "track": True,
     "sweep-p0": True,
     "tune": True,
+    "ilc": True,
     "reproduce": True,
 }
 """Every command that builds a robot, and whether it reads the control configuration."""

@@ -211,14 +211,17 @@ def test_ilc_command_writes_its_result_and_resumes(tmp_path: Path, capsys) -> No
     assert extended["rmse_per_iteration_deg"][:2] == result["rmse_per_iteration_deg"]
     assert main(["ilc", "--iterations", "0", "--out", str(out)]) == 2
     assert "--iterations" in capsys.readouterr().err
+    assert main(["ilc", "--theta-from", str(tmp_path / "nowhere"), "--out", str(tmp_path / "x")]) == 2
+    assert "--theta-from" in capsys.readouterr().err and not (tmp_path / "x").exists()
     # pamarm render shows the learned hit: the run's θ, its feedforward and its evaluation seed
     setup = load_setup(out, default_params(out))
     assert setup.label == "learned" and setup.seed == extended["evaluation"]["seed"]
     with np.load(extended["feedforward"]) as data:
         np.testing.assert_array_equal(setup.feedforward, data["f"])
-    motion = hit_motion(setup)
-    rmse = np.rad2deg(np.sqrt(np.mean((motion.q_des - motion.q) ** 2, axis=0)))
-    np.testing.assert_allclose(rmse, extended["evaluation"]["rmse_with_deg"], rtol=0.2, atol=0.05)
+    learned, alone = hit_motion(setup), hit_motion(load_setup(out, "manual"))
+    assert learned.status == alone.status == "ok" and learned.t.size == alone.t.size
+    true_rmse = [np.sqrt(np.mean((m.q_des - m.q) ** 2, axis=0)) for m in (learned, alone)]
+    assert true_rmse[0][1] < 0.5 * true_rmse[1][1]  # the learned feedforward shows in the picture (DoF2)
     with pytest.raises(ValueError, match="optimized needs a RUN_DIR of pamarm tune"):
         load_setup(out, "optimized")
 

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from pamarm.config import from_dict, to_dict
+from pamarm.control.controller import check_theta
 from pamarm.control.params import ControlConfig, load_control_config
 from pamarm.control.trace import Trace
 from pamarm.control.trajectories import Reference
@@ -95,6 +96,15 @@ def theta_of_run(run_dir: Path) -> np.ndarray:
     if "theta_opt" not in data:
         raise ValueError(f"--theta-from {run_dir}: result.json holds no theta_opt (not a pamarm tune run)")
     return np.array(data["theta_opt"], dtype=float)
+
+
+def tune_run(text: str) -> Path:
+    """An argparse ``type`` for ``--theta-from``: a finished ``pamarm tune`` run whose ``θ_opt`` is valid."""
+    try:
+        check_theta(theta_of_run(Path(text)))
+    except (OSError, ValueError) as err:
+        raise argparse.ArgumentTypeError(str(err).removeprefix(f"--theta-from {text}: ")) from None
+    return Path(text)
 
 
 def run_config(control: ControlConfig, arm: ArmConfig, theta: np.ndarray, seed: int) -> dict[str, Any]:
@@ -313,8 +323,11 @@ def plot_saturation(
             m = (trace.t >= lo - 0.1) & (trace.t <= hi)
             frac = saturation_fraction(trace, (lo, hi))[dof]
             ax.plot(trace.t[m], trace.u_raw[m, dof], lw=1.0, label=f"{label} ({100 * frac:.0f}% clipped)")
-        ax.axhspan(1.0, ax.get_ylim()[1], color="r", alpha=0.08)
-        ax.axhspan(ax.get_ylim()[0], -1.0, color="r", alpha=0.08)
+        lo, hi = ax.get_ylim()
+        lo, hi = min(lo, -1.2), max(hi, 1.2)
+        ax.axhspan(1.0, hi, color="r", alpha=0.08)
+        ax.axhspan(lo, -1.0, color="r", alpha=0.08)
+        ax.set_ylim(lo, hi)
         ax.set(title=DOF_LABELS[dof], xlabel="time (s)")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8)
@@ -359,7 +372,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_out_option(parser, None, "runs/ilc-<timestamp>")
     parser.add_argument(
         "--theta-from",
-        type=Path,
+        type=tune_run,
         default=None,
         metavar="RUN_DIR",
         help="learn on top of the θ_opt of this finished pamarm tune run (default: θ_man)",

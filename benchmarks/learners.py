@@ -175,11 +175,12 @@ def run_job(job: tuple[str, int, int], cache: Path) -> Path:
 
 
 def import_tune_run(run_dir: Path, cache: Path) -> Path:
-    """Cache a finished ``pamarm tune`` run on the default configuration as the BO job of its seed.
+    """Cache a ``pamarm tune`` run on the default configuration as the BO job of its seed.
 
     Refused unless its stored configuration is the one this benchmark's BO job would run (default
     control and arm configuration, BO's settings) and every trial used the noise seed the job
-    would use: the run then is that job (up to the code version, recorded as ``source``).
+    would use: the run then is that job (up to the code version, recorded as ``source``). An
+    unfinished run is cached with the trials it has (its curve is shorter than the budget).
     """
     from pamarm.experiments.tuning import run_config
     from pamarm.learning.store import TrialStore
@@ -187,16 +188,14 @@ def import_tune_run(run_dir: Path, cache: Path) -> Path:
     with TrialStore.open(run_dir, read_only=True) as store:
         config, trials, version = store.config, store.trials(), store.code_version
     control, arm = load_control_config(), load_arm_config()
-    store_check = run_config(control, arm, config["iterations"], config["seed"])
-    if config != json.loads(json.dumps(store_check)):
+    expected = json.loads(json.dumps(run_config(control, arm, config["iterations"], config["seed"])))
+    if config != expected:
         raise SystemExit(f"--import-bo {run_dir}: not a pamarm tune run of the default configuration")
     problem = make_problem(control, arm, config["iterations"], config["seed"])
-    if len(trials) != N_DOF * problem.iterations or any(
-        t.robot_seed != problem.robot_seed(t.dof, t.iteration) for t in trials
-    ):
-        raise SystemExit(f"--import-bo {run_dir}: unfinished, or its trials' noise seeds differ")
+    if not trials or any(t.robot_seed != problem.robot_seed(t.dof, t.iteration) for t in trials):
+        raise SystemExit(f"--import-bo {run_dir}: no trials, or their noise seeds differ from the BO job's")
     rmse, dof, loss = trial_arrays(trials)
-    path = job_path(cache, "bo", len(trials), problem.seed)
+    path = job_path(cache, "bo", N_DOF * problem.iterations, problem.seed)
     _save(
         path,
         rmse=rmse,
@@ -204,30 +203,36 @@ def import_tune_run(run_dir: Path, cache: Path) -> Path:
         loss=loss,
         aborts=sum(t.status == "aborted" for t in trials),
         wall_s=sum(t.wall_s + t.ask_s for t in trials),
-        source=f"{run_dir} (code {version.get('git_commit', version)})",
+        source=f"{run_dir}: {len(trials)} trials, code {version.get('git_commit', version)}",
     )
     return path
 
 
 def summarize(runs: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
-    """The table (per learner, per DoF) and the issue's targets from the cached jobs."""
+    """The table (per learner, per DoF) and the issue's targets from the cached jobs.
+
+    A checkpoint of a learner summarizes the seeds whose runs reached it (an imported, unfinished
+    tuning run reaches fewer); ``seeds_at`` says how many.
+    """
     longest = max(len(j["curve"]) for jobs in runs.values() for j in jobs)
     checkpoints = sorted({min(c, longest) for c in CHECKPOINTS})
     table: dict[str, Any] = {}
     for name, jobs in runs.items():
-        curves = np.array([j["curve"] for j in jobs])  # (seeds, budget, 4)
-        halves = [rollouts_to_reach(j["curve"], 0.5 * j["baseline"]) for j in jobs]
-        entry: dict[str, Any] = {"seeds": len(jobs), "rollouts": curves.shape[1]}
+        curves = [j["curve"] for j in jobs]  # (R_seed, 4) each
+        entry: dict[str, Any] = {"seeds": len(jobs), "rollouts": [len(c) for c in curves], "seeds_at": {}}
         for c in checkpoints:
-            if c > curves.shape[1]:
+            reached = np.array([curve[c - 1] for curve in curves if len(curve) >= c])
+            entry["seeds_at"][c] = len(reached)
+            if not len(reached):
                 entry[f"rmse_after_{c}_deg"] = None
                 continue
-            q25, q50, q75 = np.percentile(curves[:, c - 1], [25, 50, 75], axis=0)
+            q25, q50, q75 = np.percentile(reached, [25, 50, 75], axis=0)
             entry[f"rmse_after_{c}_deg"] = {"median": q50.tolist(), "iqr": (q75 - q25).tolist()}
-        reached = [[h[d] for h in halves if h[d] is not None] for d in range(N_DOF)]
+        halves = [rollouts_to_reach(j["curve"], 0.5 * j["baseline"]) for j in jobs]
+        reached_half = [[h[d] for h in halves if h[d] is not None] for d in range(N_DOF)]
         entry["rollouts_to_half_manual"] = {
-            "median": [float(np.median(r)) if r else None for r in reached],
-            "seeds_reaching": [len(r) for r in reached],
+            "median": [float(np.median(r)) if r else None for r in reached_half],
+            "seeds_reaching": [len(r) for r in reached_half],
         }
         entry["aborts"] = int(sum(int(j["aborts"]) for j in jobs))
         entry["wall_s_per_seed"] = float(np.median([float(j["wall_s"]) for j in jobs]))
@@ -265,7 +270,9 @@ def ilc_targets(runs: dict[str, list[dict[str, Any]]], manual: np.ndarray, floor
         targets["growth_30_100"] = growth.tolist()
         targets["growth_le_1.2"] = bool((growth <= 1.2).all())
     if "bo" in runs:
-        bo = np.median([j["curve"][-1] for j in runs["bo"]], axis=0)  # after its whole budget
+        full = max(len(j["curve"]) for j in runs["bo"])
+        bo = np.median([j["curve"][-1] for j in runs["bo"] if len(j["curve"]) == full], axis=0)
+        targets["bo_rollouts"] = full
         targets["ilc_30_beats_bo_final_dofs"] = int((at30 < bo).sum())
         targets["ilc_30_beats_bo_final_on_3_of_4"] = bool((at30 < bo).sum() >= 3)
     return targets
@@ -277,7 +284,7 @@ def markdown(result: dict[str, Any]) -> str:
     head = [
         "learner",
         "DoF",
-        *(f"RMSE after {c} [deg] (IQR)" for c in cps),
+        *(f"RMSE after {c} [deg] (IQR; seeds)" for c in cps),
         "rollouts to ½ θ_man",
         "aborts",
         "wall s/seed",
@@ -289,7 +296,9 @@ def markdown(result: dict[str, Any]) -> str:
             cells = [name, DOF_LABELS[d]]
             for c in cps:
                 r = e[f"rmse_after_{c}_deg"]
-                cells.append("—" if r is None else f"{r['median'][d]:.2f} ({r['iqr'][d]:.2f})")
+                cells.append(
+                    "—" if r is None else f"{r['median'][d]:.2f} ({r['iqr'][d]:.2f}; {e['seeds_at'][c]})"
+                )
             half = e["rollouts_to_half_manual"]
             m = half["median"][d]
             cells.append(
@@ -324,7 +333,7 @@ def run_benchmark(
     floors = [baselines(s, cache) for s in range(seeds)]
     one = functools.partial(run_job, cache=cache)
     with tqdm(total=len(jobs), desc="learners", file=sys.stderr, disable=not progress) as bar:
-        if workers == 1:
+        if workers == 1 or cached_only:
             paths = []
             for job in jobs:
                 paths.append(one(job))
@@ -345,7 +354,10 @@ def run_benchmark(
         runs[name].append(job)
     result = summarize(runs)
     result["seeds"] = seeds
-    curves = {name: np.array([j["curve"] for j in jobs]) for name, jobs in runs.items()}
+    curves = {}
+    for name, jobs in runs.items():  # the figure draws the rollouts that every seed of a learner reached
+        shortest = min(len(j["curve"]) for j in jobs)
+        curves[name] = np.array([j["curve"][:shortest] for j in jobs])
     result["figure"] = str(plot_learners(curves, out))
     out.mkdir(parents=True, exist_ok=True)
     table = out / "learners.md"

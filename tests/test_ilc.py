@@ -233,7 +233,7 @@ def test_learners_benchmark_quick_compares_every_learner_on_the_same_rollouts(tm
     for entry in result["learners"].values():
         median, iqr = entry["rmse_after_8_deg"]["median"], entry["rmse_after_8_deg"]["iqr"]
         assert len(median) == 4 and all(0.0 < m < 90.0 for m in median) and min(iqr) >= 0.0
-        assert entry["rollouts"] == 8 and entry["seeds"] == 2
+        assert entry["rollouts"] == [8, 8] and entry["seeds"] == 2 and entry["seeds_at"] == {"8": 2}
     ilc = result["learners"]["ilc"]["rmse_after_8_deg"]["median"]
     manual = result["rmse_manual_deg"]
     assert ilc[1] < manual[1]  # eight ILC trials already beat θ_man on DoF2

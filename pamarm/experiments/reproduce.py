@@ -127,20 +127,35 @@ def step_section(out: Path, st: Result) -> list[str]:
 
 
 def ballistic_section(out: Path, ba: Result) -> list[str]:
-    """``ssec:maxvelacc``: peak tool and joint rates against ``fig:highvelacc``."""
+    """``ssec:maxvelacc``: peak tool and joint rates, true and measured, against ``fig:highvelacc``."""
     speed, accel = ba["joint_speed_peak_degps"], ba["joint_accel_peak_degps2"]
+    speed_m, accel_m = ba["joint_speed_peak_measured_degps"], ba["joint_accel_peak_measured_degps2"]
     rows = [
-        ["tool peak speed [m/s]", ba["ee_speed_peak_mps"], str(paper.TOOL_SPEED_PEAK)],
-        ["tool peak acceleration [m/s²]", ba["ee_accel_peak_mps2"], str(paper.TOOL_ACCEL_PEAK)],
-        [f"{DOF_LABELS[1]} peak speed [deg/s]", speed[1], f"slower than {DOF_LABELS[2]}"],
-        [f"{DOF_LABELS[2]} peak speed [deg/s]", speed[2], str(paper.DOF3_SPEED_PEAK)],
-        [f"{DOF_LABELS[2]} peak acceleration [deg/s²]", accel[2], str(paper.DOF3_ACCEL_PEAK)],
-        ["largest joint angle [deg]", max(ba["max_abs_q_deg"]), "inside ±85"],
+        [
+            "tool peak speed [m/s]",
+            ba["ee_speed_peak_mps"],
+            ba["ee_speed_peak_measured_mps"],
+            str(paper.TOOL_SPEED_PEAK),
+        ],
+        [
+            "tool peak acceleration [m/s²]",
+            ba["ee_accel_peak_mps2"],
+            ba["ee_accel_peak_measured_mps2"],
+            str(paper.TOOL_ACCEL_PEAK),
+        ],
+        [f"{DOF_LABELS[1]} peak speed [deg/s]", speed[1], speed_m[1], f"slower than {DOF_LABELS[2]}"],
+        [f"{DOF_LABELS[2]} peak speed [deg/s]", speed[2], speed_m[2], str(paper.DOF3_SPEED_PEAK)],
+        [f"{DOF_LABELS[2]} peak acceleration [deg/s²]", accel[2], accel_m[2], str(paper.DOF3_ACCEL_PEAK)],
+        ["largest joint angle [deg]", max(ba["max_abs_q_deg"]), "", "inside ±85"],
     ]
     return [
         "## Ballistic movements (ssec:maxvelacc, fig:highvelacc)",
         "",
-        *_table(["quantity", "measured", "paper"], rows, 1),
+        f"True: the simulated state at {ba['sample_rate_hz']:.0f} Hz. Measured: the reported encoder angles "
+        f"at {ba['measured_sample_rate_hz']:.0f} Hz, differentiated by central differences, as a log of the "
+        "real arm gives them (docs/calibration.md, Measured peaks).",
+        "",
+        *_table(["quantity", "true", "measured", "paper"], rows, 1),
         "",
         _image(out, ba["figure"], "ballistic"),
         "",

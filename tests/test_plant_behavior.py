@@ -13,7 +13,7 @@ HARD_LIMIT_DEG = 85.0
 
 def test_pressure_step_reaches_3_bar_within_a_quarter_second() -> None:
     resp = step_response(SimulatedArm(), muscle=4, target=3.0)
-    assert 0.20 <= resp.settling_time_5pct_s <= 0.30  # paper fig:step: within ~0.25 s
+    assert 0.15 <= resp.settling_time_5pct_s <= 0.25  # paper ssec:software: "within a maximum of 0.25 s"
     assert resp.overshoot_frac <= 0.10
 
 
@@ -22,14 +22,53 @@ def ballistic_summary() -> dict:
     return ballistic(SimulatedArm()).summary()
 
 
-def test_ballistic_peaks_match_the_paper(ballistic_summary: dict) -> None:
+def test_ballistic_peaks_on_the_measured_path(ballistic_summary: dict) -> None:
+    """The bands that hold on the measured path (docs/calibration.md, Measured peaks), fig:highvelacc."""
     s = ballistic_summary
-    assert 9.0 <= s["ee_speed_peak_mps"] <= 14.0  # paper ~12 m/s
-    assert 150.0 <= s["ee_accel_peak_mps2"] <= 250.0  # paper ~200 m/s^2
-    assert 1000.0 <= s["joint_speed_peak_degps"][2] <= 1600.0  # paper ~1400 deg/s
-    assert 20000.0 <= s["joint_accel_peak_degps2"][2] <= 36000.0  # paper ~28000 deg/s^2
-    assert s["joint_speed_peak_degps"][2] > s["joint_speed_peak_degps"][1]  # DoF3 faster than DoF2
+    assert 25000.0 <= s["joint_accel_peak_measured_degps2"][2] <= 31000.0  # paper ~28000 deg/s^2
+    speed = s["joint_speed_peak_measured_degps"]
+    assert speed[2] > speed[1]  # DoF3 faster than DoF2
     assert not s["hit_joint_limit"]
+
+
+def test_ballistic_true_state_peaks_stay_near_the_paper(ballistic_summary: dict) -> None:
+    """The looser bands of the true state at the physics rate (docs/calibration.md, Measured peaks)."""
+    s = ballistic_summary
+    assert 9.0 <= s["ee_speed_peak_mps"] <= 14.0
+    assert 150.0 <= s["ee_accel_peak_mps2"] <= 250.0
+    assert 1000.0 <= s["joint_speed_peak_degps"][2] <= 1600.0
+    assert 20000.0 <= s["joint_accel_peak_degps2"][2] <= 36000.0
+
+
+KNOWN_MISS = pytest.mark.xfail(
+    strict=True,
+    reason="known miss of the default arm on the measured path "
+    "(docs/calibration.md, Recalibration attempts on the measured path)",
+)
+
+
+@KNOWN_MISS
+def test_dof3_measured_speed_matches_the_paper(ballistic_summary: dict) -> None:
+    assert 1300.0 <= ballistic_summary["joint_speed_peak_measured_degps"][2] <= 1500.0  # paper ~1400 deg/s
+
+
+@KNOWN_MISS
+def test_tool_measured_speed_matches_the_paper(ballistic_summary: dict) -> None:
+    assert 11.0 <= ballistic_summary["ee_speed_peak_measured_mps"] <= 13.0  # paper ~12 m/s
+
+
+@KNOWN_MISS
+def test_tool_measured_acceleration_matches_the_paper(ballistic_summary: dict) -> None:
+    assert 180.0 <= ballistic_summary["ee_accel_peak_measured_mps2"] <= 220.0  # paper ~200 m/s^2
+
+
+def test_measured_path_reads_the_peaks_below_the_true_state(ballistic_summary: dict) -> None:
+    """Differencing 100 Hz encoder samples smooths the peaks (docs/calibration.md, Measured peaks)."""
+    s = ballistic_summary
+    assert s["measured_sample_rate_hz"] == pytest.approx(100.0)
+    assert s["joint_speed_peak_measured_degps"][2] < s["joint_speed_peak_degps"][2]
+    assert s["joint_accel_peak_measured_degps2"][2] < s["joint_accel_peak_degps2"][2]
+    assert s["ee_accel_peak_measured_mps2"] < s["ee_accel_peak_mps2"]
 
 
 def test_no_pressure_pattern_reaches_the_hard_limits() -> None:

@@ -1,5 +1,6 @@
 """`pamarm reproduce` end to end with a tiny tuning budget: every section lands in report.md."""
 
+import json
 from pathlib import Path
 from typing import ClassVar
 
@@ -38,5 +39,9 @@ def test_reproduce_writes_a_report_with_every_experiment(tmp_path: Path) -> None
     for published in (paper.STEP_TIME_S, paper.TOOL_SPEED_PEAK, paper.DOF3_ACCEL_PEAK):
         assert str(published) in report
     assert "12.08 → 3.29" in report and "| DoF4 |" in report
+    assert "## Saturation on the hit" in report and (tmp_path / "saturation.png").is_file()
+    tune = json.loads((tmp_path / "tune" / "result.json").read_text())
+    for key in ("saturation_manual", "saturation_optimized"):
+        assert len(tune[key]) == 4 and all(0.0 <= f <= 1.0 for f in tune[key])
     # One optimizer per DoF for the trials, and one for the run's recorded settings.
     assert len(CountingOptimizer.built) == 5 and len(set(CountingOptimizer.built[1:])) == 4

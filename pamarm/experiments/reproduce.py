@@ -20,9 +20,10 @@ from typing import Any
 import numpy as np
 
 from pamarm.control.params import ControlConfig, load_control_config
+from pamarm.control.trace import Trace
 from pamarm.control.trajectories import Reference, peak_rates_deg
 from pamarm.experiments import paper
-from pamarm.experiments.ballistic import run_ballistic
+from pamarm.experiments.ballistic import SWITCHED_DOFS, run_ballistic
 from pamarm.experiments.common import (
     add_number,
     add_out_option,
@@ -37,7 +38,14 @@ from pamarm.experiments.slow_tracking import run_track
 from pamarm.experiments.static import run_static
 from pamarm.experiments.step_response import run_step_response
 from pamarm.experiments.sweep_p0 import run_sweep_p0
-from pamarm.experiments.tuning import DEFAULT_SEED, ITERATIONS_OPTION, run_tuning
+from pamarm.experiments.tuning import (
+    DEFAULT_SEED,
+    ITERATIONS_OPTION,
+    TRACE_MANUAL,
+    TRACE_OPTIMIZED,
+    run_tuning,
+)
+from pamarm.experiments.tuning_figures import plot_saturation
 from pamarm.learning.tuning import OptimizerFactory, RobotFactory
 from pamarm.plots import DOF_LABELS
 from pamarm.robot.arm_config import ArmConfig, load_arm_config
@@ -254,6 +262,47 @@ def tuning_section(out: Path, tu: Result, hitting: Reference) -> list[str]:
     ]
 
 
+def saturation_section(out: Path, tu: Result, ba: Result, hitting: Reference) -> list[str]:
+    """The hit against the arm's authority: per DoF the fraction of the hit with ``|u_raw| >= 1`` under
+    θ_man and θ_opt, ``u_raw`` over the hit, and the reference's peak rates beside the ballistic limits."""
+    run_dir = Path(tu["run_dir"])
+    manual, optimized = (Trace.load(run_dir / f"{name}.npz") for name in (TRACE_MANUAL, TRACE_OPTIMIZED))
+    hit = (tu["hit_window_s"][0], tu["hit_window_s"][1])
+    figure = plot_saturation(manual, optimized, hit, out)
+    hit_speed, hit_accel = peak_rates_deg(hitting)
+    speed, accel = ba["joint_speed_peak_measured_degps"], ba["joint_accel_peak_measured_degps2"]
+    limit_speed = [speed[j] if j in SWITCHED_DOFS else "—" for j in range(len(DOF_LABELS))]
+    limit_accel = [accel[j] if j in SWITCHED_DOFS else "—" for j in range(len(DOF_LABELS))]
+    return [
+        "## Saturation on the hit",
+        "",
+        f"Fraction of the hit ({hit[0]:g}–{hit[1]:g} s) with |u_raw| ≥ 1, where the co-contraction map "
+        "(eq:dpcorr) is saturated and the muscles cannot follow the reference whatever the gains:",
+        "",
+        *_table(
+            ["parameters", *DOF_LABELS],
+            [["θ_man", *tu["saturation_manual"]], ["θ_opt", *tu["saturation_optimized"]]],
+        ),
+        "",
+        "The hitting reference's peak rates beside the arm's ballistic limits (min/max switching of DoF2 and "
+        "DoF3, measured path; DoF1 and DoF4 are not switched there):",
+        "",
+        *_table(
+            ["", *DOF_LABELS],
+            [
+                ["reference peak speed [deg/s]", *hit_speed],
+                ["ballistic peak speed [deg/s]", *limit_speed],
+                ["reference peak acceleration [deg/s²]", *hit_accel],
+                ["ballistic peak acceleration [deg/s²]", *limit_accel],
+            ],
+            0,
+        ),
+        "",
+        _image(out, figure, "u_raw over the hit"),
+        "",
+    ]
+
+
 def choices_section() -> list[str]:
     """The choices made where the paper is silent."""
     return ["## Choices where the paper is silent", "", CHOICES]
@@ -303,6 +352,7 @@ def write_report(
         *tracking_section(out, results["track"]),
         *sweep_section(out, results["sweep_p0"]),
         *tuning_section(out, results["tune"], hitting),
+        *saturation_section(out, results["tune"], results["ballistic"], hitting),
         *video_section(out, results.get("video")),
         *choices_section(),
         *times_section(times, results["tune"]["time_s"]),

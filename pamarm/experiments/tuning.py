@@ -218,7 +218,8 @@ def run_tuning(
             "figures": figures_s,
             "total": time.perf_counter() - total_start,
         }
-        out = result_dict(result, manual, optimized, store.run_dir, time_s, files)
+        hit = (control.hitting.t_hit, control.hitting.t_hit + control.hitting.hit_duration)
+        out = result_dict(result, manual, optimized, store.run_dir, time_s, files, hit)
         (store.run_dir / "result.json").write_text(json.dumps(out, indent=1))
         return out
 

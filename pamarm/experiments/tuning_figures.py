@@ -1,4 +1,4 @@
-"""Figures of a tuning run: ``fig:mintrace``, ``fig:botrack`` and ``fig:pareto``."""
+"""Figures of a tuning run: ``fig:mintrace``, ``fig:botrack``, ``fig:pareto`` and the hit's ``u_raw``."""
 
 from __future__ import annotations
 
@@ -79,4 +79,34 @@ def plot_pareto(trials: Sequence[Trial], out_dir: str | Path, name: str = "paret
     if scatter is not None:
         fig.colorbar(scatter, ax=axes[-1], label=r"$p_0$")
     fig.suptitle("Objective space: co-contraction near the Pareto front")
+    return save(fig, out_dir, name)
+
+
+SATURATION_MARGIN_S = (0.2, 0.3)
+"""The saturation figure shows the hit with this much before and after it, s."""
+
+
+def plot_saturation(
+    manual: Trace, optimized: Trace, hit: tuple[float, float], out_dir: str | Path, name: str = "saturation"
+) -> Path:
+    """``u_raw`` (before the clip to [-1, 1]) per DoF over the hit ``hit`` (s, shaded), manual vs optimized.
+
+    Where ``|u_raw| >= 1`` the co-contraction map (``eq:dpcorr``) is saturated: the muscles cannot
+    follow the reference there, whatever the gains.
+    """
+    lo, hi = hit[0] - SATURATION_MARGIN_S[0], hit[1] + SATURATION_MARGIN_S[1]
+    fig, axes = new_figure(1, N_DOF, width=16.0, height=4.0)
+    for dof, ax in enumerate(axes):
+        for trace, label in ((manual, r"$\theta_{man}$"), (optimized, r"$\theta_{opt}$")):
+            keep = (trace.t >= lo) & (trace.t <= hi)
+            ax.plot(trace.t[keep], trace.u_raw[keep, dof], lw=1.0, label=label)
+        ax.axvspan(*hit, color="0.9", zorder=0, label="hit")
+        for level in (-1.0, 1.0):
+            ax.axhline(level, color="k", ls="--", lw=0.8)
+        ax.set_title(DOF_LABELS[dof])
+        ax.set_xlabel("time (s)")
+        ax.grid(True, alpha=0.3)
+    axes[0].set_ylabel(r"$u_{raw}$")
+    axes[0].legend()
+    fig.suptitle("Controller output before clipping over the hit (dashed: the saturation limits)")
     return save(fig, out_dir, name)

@@ -24,6 +24,18 @@ def _nan_to_none(values: np.ndarray) -> list[float | None]:
     return [float(v) if np.isfinite(v) else None for v in np.asarray(values, dtype=float)]
 
 
+def hit_saturation(trace: Trace, hit: tuple[float, float]) -> list[float | None]:
+    """Per DoF, the fraction of the hit's samples (``hit[0] <= t <= hit[1]``, s) with ``|u_raw| >= 1``.
+
+    ``u_raw`` is the controller output before the clip to [-1, 1] (``eq:dpcorr``): where it is
+    saturated the muscles cannot follow the reference. None per DoF when the rollout ended before the hit.
+    """
+    during = (trace.t >= hit[0]) & (trace.t <= hit[1])
+    if not during.any():
+        return [None] * N_DOF
+    return (np.abs(trace.u_raw[during]) >= 1.0).mean(axis=0).tolist()
+
+
 def result_dict(
     result: TuningResult,
     manual: Trace,
@@ -31,15 +43,17 @@ def result_dict(
     run_dir: Path,
     time_s: Mapping[str, float],
     files: Mapping[str, Path],
+    hit: tuple[float, float],
 ) -> dict[str, Any]:
-    """The JSON result of ``pamarm tune``.
+    """The JSON result of ``pamarm tune``; ``hit`` is the fast hit's time window (s).
 
     Keys: ``rmse_manual_deg``, ``rmse_optimized_deg``, ``best_loss`` (4 each), ``iterations``,
     ``run_dir``; and ``rmse_paper_deg``, ``rollout_status``, ``theta_names``, ``theta_opt``
     (4 x 7), ``best_iteration``, ``tenfold_iteration`` (0-based, None if never),
     ``p0_band`` / ``p0_band_paper`` (``[lo, hi]`` per DoF), ``n_failed``, ``resumed_trials``,
     ``time_s`` (this invocation: simulation, optimizer, figures, total), ``ask_s`` (per DoF:
-    the optimizer time of the last iteration and the largest), ``files``.
+    the optimizer time of the last iteration and the largest), ``files``, ``saturation_manual`` /
+    ``saturation_optimized`` (per DoF, :func:`hit_saturation` of each rollout) and ``hit_window_s``.
     """
     by_dof = [[t for t in result.trials if t.dof == dof] for dof in range(N_DOF)]
     return {
@@ -67,4 +81,7 @@ def result_dict(
             "max": [max((t.ask_s for t in own), default=None) for own in by_dof],
         },
         "files": {name: str(path) for name, path in files.items()},
+        "saturation_manual": hit_saturation(manual, hit),
+        "saturation_optimized": hit_saturation(optimized, hit),
+        "hit_window_s": list(hit),
     }

@@ -161,7 +161,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     except RUNTIME_ERRORS as err:
         _report(prog, err)
         return EXIT_RUNTIME
+    finally:
+        _close_robot_connections()
     return 0
+
+
+def _close_robot_connections() -> None:
+    """Release every robot-server connection the command opened (``BYE``), however it ended."""
+    remote = sys.modules.get("pamarm.robot.remote")
+    if remote is not None:
+        remote.close_connections()
 
 
 if __name__ == "__main__":

@@ -28,13 +28,14 @@ from pamarm.control.params import ControlConfig, load_control_config
 from pamarm.control.ray_backend import import_ray
 from pamarm.errors import UsageError
 from pamarm.robot.arm_config import ArmConfig, load_arm_config
-from pamarm.robot.interface import Robot
+from pamarm.robot.interface import SEED_MAX, Robot
+from pamarm.robot.protocol import check_endpoint
 from pamarm.robot.sim import SimulatedArm
 
 RUN_MARKER = ".pamarm-run"
 """File naming the command that made an output folder (one line, e.g. ``step-response``)."""
-SEED_RANGE = (0, 2**32 - 1)
-"""Allowed ``--seed`` values (inclusive)."""
+SEED_RANGE = (0, SEED_MAX)
+"""Allowed ``--seed`` values (inclusive): every robot's range (:data:`pamarm.robot.interface.SEED_MAX`)."""
 REMOTE_TIMEOUT_S = 10.0
 """How long a command waits for each reply of a ``--robot`` server before it gives up, s."""
 
@@ -108,6 +109,14 @@ def output_path(text: str) -> Path:
     return Path(text)
 
 
+def robot_address(text: str) -> str:
+    """An argparse ``type`` for ``--robot``: a robot-server endpoint (``tcp://HOST:PORT``, ``ipc://PATH``)."""
+    try:
+        return check_endpoint(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+
+
 def add_robot_options(
     parser: argparse.ArgumentParser,
     *,
@@ -123,9 +132,11 @@ def add_robot_options(
         parser.add_argument(
             "--robot",
             metavar="ADDRESS",
+            type=robot_address,
             default=None,
-            help="drive the arm served by `pamarm serve` at ADDRESS (e.g. tcp://127.0.0.1:5555) instead of "
-            "the in-process simulated arm; the arm's configuration is the server's",
+            help="drive the arm served by `pamarm serve` at ADDRESS (tcp://HOST:PORT, e.g. "
+            "tcp://127.0.0.1:5555, or ipc://PATH on this host) instead of the in-process simulated arm; "
+            "the arm's configuration is the server's",
         )
 
 

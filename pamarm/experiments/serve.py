@@ -1,11 +1,13 @@
 """``pamarm serve``: the arm behind a robot server (:mod:`pamarm.robot.server`).
 
-Serves the simulated arm (``--robot sim``, ``--arm-config``, ``--seed``) on ``--address``
-(loopback unless ``--allow-remote``), in ``--mode lockstep`` (one period per command) or
-``--mode realtime`` (the 10 ms period against the wall clock, with the watchdog), writing
-episode logs into ``--log-dir``. SIGINT/SIGTERM vent the arm, write the open log and end the
-command with exit status 0. Any command's ``--robot ADDRESS`` (or
-``pamarm.robot.remote.RemoteArm(ADDRESS)``) then drives this arm.
+Serves the simulated arm (``--backend sim``, ``--arm-config``, ``--seed``) on ``--address``
+(``tcp://`` loopback unless ``--allow-remote``, or ``ipc://PATH`` on the same host), in
+``--mode lockstep`` (one period per command) or ``--mode realtime`` (the 10 ms period against
+the wall clock, with the watchdog's grace ``--watchdog-s``), streaming episode logs into
+``--log-dir``. The address, the log folder and the settings are checked before the server
+binds (exit 2 when they are unusable, 1 when the address is taken). SIGINT/SIGTERM vent the
+arm, write the open log and end the command with exit status 0. Any command's
+``--robot ADDRESS`` (or ``pamarm.robot.remote.RemoteArm(ADDRESS)``) then drives this arm.
 """
 
 from __future__ import annotations
@@ -15,30 +17,50 @@ import signal
 from pathlib import Path
 from typing import Any
 
+from pamarm.errors import UsageError
 from pamarm.experiments.common import add_number, add_robot_options, bounded_float, bounded_int
 from pamarm.robot.backend import SimBackend
-from pamarm.robot.server import DEFAULT_ADDRESS, MODES, RobotServer, ServerConfig
+from pamarm.robot.server import (
+    DEFAULT_ADDRESS,
+    DEFAULT_GRACE_S,
+    MODES,
+    RobotServer,
+    ServerConfig,
+    check_address,
+    check_log_dir,
+)
 
-BACKENDS = ("sim",)
+SERVED_BACKENDS = ("sim",)
+"""What ``pamarm serve --backend`` can serve (not the process/Ray backends of ``--backend`` elsewhere)."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--robot", choices=BACKENDS, default="sim", help="backend to serve (default sim)")
+    parser.add_argument(
+        "--backend", choices=SERVED_BACKENDS, default="sim", help="the arm to serve (default sim)"
+    )
     add_robot_options(
         parser, control=False, seed_help="initial seed of the sim's noise streams", remote=False
     )
     parser.add_argument(
-        "--address", default=DEFAULT_ADDRESS, help=f"ZeroMQ endpoint to bind (default {DEFAULT_ADDRESS})"
+        "--address",
+        default=DEFAULT_ADDRESS,
+        help=f"endpoint to bind: tcp://HOST:PORT, or ipc://PATH for clients on this host (faster) "
+        f"(default {DEFAULT_ADDRESS})",
     )
     parser.add_argument("--allow-remote", action="store_true", help="allow binding a non-loopback address")
     parser.add_argument("--mode", choices=MODES, default="lockstep", help="lockstep (default) or realtime")
-    parser.add_argument("--log-dir", type=Path, default=None, help="folder for one Parquet log per episode")
+    parser.add_argument(
+        "--log-dir",
+        type=Path,
+        default=None,
+        help="folder for one log per episode (created; streamed while the episode runs)",
+    )
     add_number(
         parser,
         "--rt-priority",
         bounded_int(1, 99),
         None,
-        "realtime: SCHED_FIFO priority (needs CAP_SYS_NICE; default: normal scheduling)",
+        "realtime only: SCHED_FIFO priority (needs CAP_SYS_NICE; default: normal scheduling)",
     )
     defaults = ServerConfig()
     add_number(
@@ -46,7 +68,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--watchdog-s",
         bounded_float(0.001, 10.0, "s"),
         None,
-        "realtime: vent after this long without a valid command (default one control period)",
+        f"realtime: the watchdog's grace, how long the last command is held when no new one arrives "
+        f"before the arm is vented (default {DEFAULT_GRACE_S} s)",
     )
     add_number(
         parser,
@@ -65,6 +88,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
+    try:
+        check_address(args.address, args.allow_remote)
+    except ValueError as err:
+        raise UsageError(f"--address: {err}") from None
+    if args.mode == "lockstep":
+        for flag, value in (("--watchdog-s", args.watchdog_s), ("--rt-priority", args.rt_priority)):
+            if value is not None:
+                raise UsageError(
+                    f"{flag} {value} applies to --mode realtime only (in lockstep nothing moves between "
+                    "commands); drop it or add --mode realtime"
+                )
+    if args.log_dir is not None:
+        try:
+            check_log_dir(args.log_dir)
+        except ValueError as err:
+            raise UsageError(f"--log-dir: {err}") from None
     config = ServerConfig(
         address=args.address,
         mode=args.mode,
@@ -75,7 +114,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         allow_remote=args.allow_remote,
         rt_priority=args.rt_priority,
     )
-    server = RobotServer(SimBackend(args.arm_config, seed=args.seed), config)
+    backend = SimBackend(args.arm_config, seed=args.seed)
+    try:
+        server = RobotServer(backend, config)
+    except ValueError as err:
+        raise UsageError(
+            f"--limit-margin-deg: {err}" if "limit_margin_deg" in str(err) else str(err)
+        ) from None
     stopped_by: list[str] = []
 
     def stop(signum: int, _frame: object) -> None:

@@ -7,6 +7,7 @@ angles in rad, time in s.
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -14,6 +15,11 @@ import numpy as np
 
 N_DOF = 4
 N_MUSCLES = 2 * N_DOF
+SEED_MAX = 2**32 - 1
+"""Largest seed every robot, the command line and the seed derivation accept (seeds are ints in
+``[0, SEED_MAX]``): the largest that every consumer takes as is, numpy's ``SeedSequence`` and
+``default_rng`` (any int >= 0), the legacy ``RandomState`` seeding behind the ``cma`` and Optuna
+samplers (< 2**32), torch (< 2**64) and the robot server's int64 wire field."""
 
 
 class RobotFault(RuntimeError):  # noqa: N818 (the name is part of the Robot contract)
@@ -78,6 +84,37 @@ class Robot(Protocol):
     def vent(self) -> Observation:
         """Safe state: command every muscle to its minimum pressure for one period."""
         ...
+
+
+def check_seed(seed: object) -> int | None:
+    """``seed`` as an int in ``[0, SEED_MAX]`` or None; ValueError for anything else (booleans included)."""
+    if seed is None:
+        return None
+    integer = isinstance(seed, numbers.Integral) and not isinstance(seed, (bool, np.bool_))
+    if not (integer and 0 <= seed <= SEED_MAX):
+        raise ValueError(f"seed must be an int in [0, {SEED_MAX}] or None, got {seed!r}")
+    return int(seed)
+
+
+def check_q0(q0: object, q_min: np.ndarray, q_max: np.ndarray) -> np.ndarray:
+    """``q0`` as (4,) finite joint angles inside ``[q_min, q_max]``, rad (zeros for None).
+
+    Raises:
+        ValueError: wrong shape, non-finite or outside the limits.
+    """
+    if q0 is None:
+        return np.zeros(N_DOF)
+    try:
+        q = np.asarray(q0, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"q0 must be 4 finite joint angles in rad, got {q0!r}") from None
+    if q.shape != (N_DOF,) or not np.all(np.isfinite(q)):
+        raise ValueError(f"q0 must be 4 finite joint angles in rad, got {q0!r}")
+    if np.any(q < q_min) or np.any(q > q_max):
+        raise ValueError(
+            f"q0 must lie inside the joint limits [{q_min[0]:.4f}, {q_max[0]:.4f}] rad, got {q.tolist()}"
+        )
+    return q
 
 
 def pressure_array(p_des: object, n: int = N_MUSCLES) -> np.ndarray:

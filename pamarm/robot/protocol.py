@@ -1,11 +1,13 @@
-"""The robot server's wire format, version 1 (see ``docs/robot-server.md``).
+"""The robot server's wire format, version 2 (see ``docs/robot-server.md``).
 
 Every message is one ZeroMQ frame: a 16-byte little-endian header followed by a payload.
 
 Header (``<4sBBHQ``): magic ``b"PAMA"``, protocol version (u8), message type (u8), code (u16:
-request flags, or the error code of an ``ERROR`` reply), sequence number (u64; a reply repeats
-its request's). Payloads are little-endian float64 arrays, except ``RESET``'s leading int64
-seed and the UTF-8 text of ``TEXT`` and ``ERROR``. Nothing is pickled.
+request flags, the error code of an ``ERROR`` reply, the server's mode in ``INFO`` (0 lockstep,
+1 realtime), the episode's late periods so far in ``OBS`` / ``OBSN`` (saturating at 65535)),
+sequence number (u64; a reply repeats its request's, error replies included). Payloads are
+little-endian float64 arrays, except ``RESET``'s leading int64 seed and the UTF-8 text of ``TEXT``
+and ``ERROR``. Nothing is pickled.
 
 Requests and their replies:
 
@@ -17,6 +19,8 @@ HELLO      none                                      INFO: dt, p_min (8), p_max 
 RESET      int64 seed, then q0 (4) if flag HAS_Q0;   OBS
            the seed counts only with flag HAS_SEED
 STEP       p_des (8), bar                            OBS
+BURST      n commands p_des (n, 8), bar, 1 <= n <=   OBSN: n observations (n, 33), one per
+           BURST_MAX, applied one per period         period of the burst
 VENT       none                                      OBS
 BYE        none                                      INFO (the arm is released)
 DESCRIBE   none                                      TEXT: UTF-8 JSON of the backend's
@@ -24,10 +28,14 @@ DESCRIBE   none                                      TEXT: UTF-8 JSON of the bac
 =========  ========================================  =====================================
 
 ``OBS`` carries ``t, q (4), dq (4), p (8), p_des (8), clipped (8, 0.0 or 1.0)`` — 33 float64.
+Version 2 added ``BURST`` / ``OBSN``, the codes of ``INFO`` and ``OBS``, and the sequence
+number of a version-mismatch error.
 """
 
 from __future__ import annotations
 
+import ipaddress
+import re
 import struct
 from enum import IntEnum
 
@@ -36,7 +44,7 @@ import numpy as np
 from pamarm.robot.interface import N_DOF, N_MUSCLES, Observation
 
 MAGIC = b"PAMA"
-VERSION = 1
+VERSION = 2
 HEADER = struct.Struct("<4sBBHQ")
 HEADER_SIZE = HEADER.size
 F64 = np.dtype("<f8")
@@ -44,8 +52,63 @@ F64 = np.dtype("<f8")
 HAS_SEED, HAS_Q0 = 1, 2
 """Flags of a ``RESET`` request's code."""
 
+REALTIME = 1
+"""The code of an ``INFO`` reply from a realtime server (0: lockstep)."""
+LATE_MAX = 0xFFFF
+"""The late-period count of an ``OBS`` reply's code saturates here."""
+BURST_MAX = 10_000
+"""Most commands in one ``BURST`` (100 s at the 10 ms period)."""
+
 INFO_SIZE = 1 + 2 * N_MUSCLES + 2 * N_DOF
 OBS_SIZE = 1 + 2 * N_DOF + 3 * N_MUSCLES
+
+
+SCHEMES = ("tcp://", "ipc://")
+"""Endpoint schemes: ``tcp://HOST:PORT`` (any host, or loopback), ``ipc://PATH`` (same host, faster)."""
+_HOSTNAME = re.compile(
+    r"^(?=.{1,253}$)[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?(\.[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?)*$"
+)
+
+
+def check_endpoint(address: object) -> str:
+    """``address`` if it is a robot-server endpoint, ``tcp://HOST:PORT`` or ``ipc://PATH``.
+
+    HOST is an IPv4 address, an IPv6 address in brackets (``[::1]``) or a host name; PORT an
+    integer in [1, 65535].
+
+    Raises:
+        ValueError: anything else, naming what was given and what is expected.
+    """
+    expected = "tcp://HOST:PORT (e.g. tcp://127.0.0.1:5555) or ipc://PATH"
+    if not isinstance(address, str) or not address.startswith(SCHEMES):
+        raise ValueError(f"address must be {expected}, got {address!r}")
+    rest = address.split("://", 1)[1]
+    if address.startswith("ipc://"):
+        if not rest or "\0" in rest:
+            raise ValueError(f"address must be {expected}, got {address!r} (no path)")
+        return address
+    host, colon, port = rest.rpartition(":")
+    if not colon or not host:
+        raise ValueError(f"address must be {expected}, got {address!r} (no {'host' if colon else 'port'})")
+    if not port.isdigit() or not 0 < int(port) < 65536:
+        raise ValueError(f"address port must be an integer in [1, 65535], got {port!r} in {address!r}")
+    if host.startswith("["):
+        if not host.endswith("]"):
+            raise ValueError(f"address {address!r}: an IPv6 host goes in brackets, e.g. tcp://[::1]:5555")
+        try:
+            ipaddress.IPv6Address(host[1:-1])
+        except ValueError:
+            raise ValueError(f"address {address!r}: {host[1:-1]!r} is not an IPv6 address") from None
+    elif not _HOSTNAME.match(host):
+        raise ValueError(f"address {address!r}: {host!r} is not a host name or IPv4 address")
+    return address
+
+
+def endpoint_host(address: str) -> str:
+    """The host of a ``tcp://`` endpoint (brackets removed); ``""`` for ``ipc://``."""
+    if address.startswith("ipc://"):
+        return ""
+    return address.split("://", 1)[1].rpartition(":")[0].strip("[]")
 
 
 class Kind(IntEnum):
@@ -57,9 +120,11 @@ class Kind(IntEnum):
     VENT = 4
     BYE = 5
     DESCRIBE = 6
+    BURST = 7
     INFO = 16
     OBS = 17
     TEXT = 18
+    OBSN = 19
     ERROR = 32
 
 
@@ -81,11 +146,13 @@ class ErrorCode(IntEnum):
 
 
 class ProtocolError(ValueError):
-    """A message that does not follow this format; ``code`` says which :class:`ErrorCode`."""
+    """A message that does not follow this format; ``code`` says which :class:`ErrorCode`, ``seq``
+    the offending message's sequence number (0 when its header could not be read)."""
 
-    def __init__(self, code: ErrorCode, message: str) -> None:
+    def __init__(self, code: ErrorCode, message: str, seq: int = 0) -> None:
         super().__init__(message)
         self.code = code
+        self.seq = seq
 
 
 def header(kind: Kind, seq: int, code: int = 0) -> bytes:
@@ -105,12 +172,14 @@ def parse(message: bytes) -> tuple[Kind, int, int, memoryview]:
         raise ProtocolError(ErrorCode.MALFORMED, f"bad magic {magic!r}, expected {MAGIC!r}")
     if version != VERSION:
         raise ProtocolError(
-            ErrorCode.VERSION, f"protocol version {version} is not supported; this server speaks {VERSION}"
+            ErrorCode.VERSION,
+            f"protocol version {version} is not supported; this server speaks {VERSION}",
+            seq,
         )
     try:
         kind = Kind(kind)
     except ValueError:
-        raise ProtocolError(ErrorCode.MALFORMED, f"unknown message type {kind}") from None
+        raise ProtocolError(ErrorCode.MALFORMED, f"unknown message type {kind}", seq) from None
     return kind, code, seq, memoryview(message)[HEADER_SIZE:]
 
 
@@ -153,11 +222,34 @@ def decode_reset(code: int, payload: memoryview) -> tuple[int | None, np.ndarray
 
 
 def encode_info(
-    seq: int, dt: float, p_min: np.ndarray, p_max: np.ndarray, q_min: np.ndarray, q_max: np.ndarray
+    seq: int,
+    dt: float,
+    p_min: np.ndarray,
+    p_max: np.ndarray,
+    q_min: np.ndarray,
+    q_max: np.ndarray,
+    realtime: bool = False,
 ) -> bytes:
-    """An ``INFO`` reply: the robot's period (s), pressure limits (bar) and joint limits (rad)."""
+    """An ``INFO`` reply: the robot's period (s), pressure limits (bar), joint limits (rad), mode."""
     body = np.concatenate([[dt], p_min, p_max, q_min, q_max]).astype(F64)
-    return header(Kind.INFO, seq) + body.tobytes()
+    return header(Kind.INFO, seq, REALTIME if realtime else 0) + body.tobytes()
+
+
+def encode_burst(seq: int, commands: np.ndarray) -> bytes:
+    """A ``BURST`` request; ``commands`` (n, 8) bar (not validated: the server does)."""
+    return header(Kind.BURST, seq) + np.ascontiguousarray(commands, dtype=F64).tobytes()
+
+
+def decode_burst(payload: memoryview, n_muscles: int) -> np.ndarray:
+    """The (n, n_muscles) commands of a ``BURST`` request; :class:`ProtocolError` for a bad length."""
+    row = 8 * n_muscles
+    if len(payload) % row or not 1 <= len(payload) // row <= BURST_MAX:
+        raise ProtocolError(
+            ErrorCode.MALFORMED,
+            f"BURST payload must be 1 to {BURST_MAX} commands of {n_muscles} float64 ({row} bytes each), "
+            f"got {len(payload)} bytes",
+        )
+    return np.frombuffer(payload, dtype=F64).reshape(-1, n_muscles)
 
 
 def decode_info(payload: memoryview) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -174,22 +266,47 @@ class ObservationBuffer:
         self.frame = bytearray(HEADER_SIZE + 8 * OBS_SIZE)
         self._values = np.frombuffer(self.frame, dtype=F64, offset=HEADER_SIZE)
 
-    def encode(self, seq: int, obs: Observation) -> bytearray:
-        """The frame holding ``obs`` as the reply to request ``seq`` (valid until the next call)."""
-        HEADER.pack_into(self.frame, 0, MAGIC, VERSION, Kind.OBS, 0, seq)
-        v, d, m = self._values, N_DOF, N_MUSCLES
-        v[0] = obs.t
-        v[1 : 1 + d] = obs.q
-        v[1 + d : 1 + 2 * d] = obs.dq
-        v[1 + 2 * d : 1 + 2 * d + m] = obs.p
-        v[1 + 2 * d + m : 1 + 2 * d + 2 * m] = obs.p_des
-        v[1 + 2 * d + 2 * m :] = obs.clipped
+    def encode(self, seq: int, obs: Observation, late: int = 0) -> bytearray:
+        """The frame holding ``obs`` as the reply to request ``seq`` (valid until the next call);
+        ``late``: the episode's late periods so far."""
+        HEADER.pack_into(self.frame, 0, MAGIC, VERSION, Kind.OBS, min(late, LATE_MAX), seq)
+        pack_observation(self._values, obs)
         return self.frame
+
+
+def pack_observation(v: np.ndarray, obs: Observation) -> None:
+    """Write ``obs`` into the (33,) float64 row ``v`` in the ``OBS`` order."""
+    d, m = N_DOF, N_MUSCLES
+    v[0] = obs.t
+    v[1 : 1 + d] = obs.q
+    v[1 + d : 1 + 2 * d] = obs.dq
+    v[1 + 2 * d : 1 + 2 * d + m] = obs.p
+    v[1 + 2 * d + m : 1 + 2 * d + 2 * m] = obs.p_des
+    v[1 + 2 * d + 2 * m :] = obs.clipped
+
+
+def encode_observations(seq: int, rows: np.ndarray, late: int = 0) -> bytes:
+    """An ``OBSN`` reply: (n, 33) observation rows (:func:`pack_observation`), the late periods so far."""
+    return header(Kind.OBSN, seq, min(late, LATE_MAX)) + np.ascontiguousarray(rows, dtype=F64).tobytes()
+
+
+def decode_observations(payload: memoryview) -> list[Observation]:
+    """The observations of an ``OBSN`` reply, in order."""
+    if len(payload) % (8 * OBS_SIZE):
+        raise ProtocolError(
+            ErrorCode.MALFORMED, f"OBSN payload must be rows of {OBS_SIZE} float64, got {len(payload)} bytes"
+        )
+    rows = np.frombuffer(payload, dtype=F64).reshape(-1, OBS_SIZE)
+    return [_observation(row.copy()) for row in rows]
 
 
 def decode_observation(payload: memoryview) -> Observation:
     """The :class:`Observation` of an ``OBS`` reply (arrays own their memory)."""
-    v = floats(payload, OBS_SIZE, "OBS").copy()
+    return _observation(floats(payload, OBS_SIZE, "OBS").copy())
+
+
+def _observation(v: np.ndarray) -> Observation:
+    """The :class:`Observation` viewing the (33,) row ``v``."""
     d, m = N_DOF, N_MUSCLES
     return Observation(
         t=float(v[0]),

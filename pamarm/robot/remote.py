@@ -1,7 +1,10 @@
 """``RemoteArm``: a :class:`~pamarm.robot.interface.Robot` whose arm is behind a robot server.
 
 The client speaks :mod:`pamarm.robot.protocol` over a ZeroMQ DEALER socket to the server's
-ROUTER (``pamarm serve``). Every call waits at most ``timeout_s`` for its reply and raises
+ROUTER (``pamarm serve``), over ``tcp://HOST:PORT`` or, on the same host, the faster
+``ipc://PATH``. It accepts exactly the inputs the in-process
+:class:`~pamarm.robot.sim.SimulatedArm` accepts and raises the same errors for the others
+(checked here, before anything is sent). Every call waits at most ``timeout_s`` for its reply and raises
 :class:`ConnectionError` when none comes (server dead or unreachable): it never hangs. Error
 replies become exceptions: a bad value :class:`ValueError` (as the in-process arm raises), a
 refusal because another client holds the arm :class:`ConnectionRefusedError`, a fault (the arm
@@ -11,6 +14,7 @@ was vented by the watchdog, a joint limit or the backend) or a protocol mismatch
 
 from __future__ import annotations
 
+import atexit
 import json
 import os
 import time
@@ -20,11 +24,20 @@ import numpy as np
 
 from pamarm.errors import require
 from pamarm.robot import protocol as wire
-from pamarm.robot.interface import N_MUSCLES, Observation, RobotFault
+from pamarm.robot.interface import (
+    N_MUSCLES,
+    Observation,
+    RobotFault,
+    check_q0,
+    check_seed,
+    non_finite_error,
+    pressure_array,
+)
 from pamarm.robot.protocol import ErrorCode, Kind
 
-MAX_SEED = 2**63 - 1
 _CONNECTIONS: dict[tuple[int, str], RemoteArm] = {}
+CLOSE_TIMEOUT_S = 1.0
+"""Longest wait for the server's answer to ``BYE``, s (a dead server must not hold up an exit)."""
 
 
 class RemoteError(RobotFault):
@@ -39,15 +52,24 @@ class RemoteArm:
     """The arm served at ``address`` (implements :class:`~pamarm.robot.interface.Robot`).
 
     Construction asks the server for the arm's period and limits (and takes the arm: a second
-    client is refused while this one holds it). :meth:`close` (or leaving a ``with`` block)
-    releases it.
+    client is refused while this one holds it). :meth:`close` (or leaving a ``with`` block, also
+    on an exception or Ctrl-C) releases it; a process that dies without closing is noticed by
+    the server when its connection drops.
+
+    Attributes:
+        realtime: the server runs in realtime mode.
+        late_steps: realtime: steps this client sent more than one period after the previous
+            reply (its own work per period was too slow for the server's clock).
+        server_late_periods: the server's count of late periods in the current episode (periods
+            that held the last command because no new one had arrived), from its last reply.
 
     Args:
-        address: the server's ZeroMQ endpoint, e.g. ``tcp://127.0.0.1:5555``.
+        address: the server's ZeroMQ endpoint, ``tcp://HOST:PORT`` or ``ipc://PATH``.
         timeout_s: longest wait for any reply, s (> 0). In realtime mode a step's reply comes
             at the server's next tick, up to one period later.
 
     Raises:
+        ValueError: ``address`` is not an endpoint.
         ConnectionError: no reply within ``timeout_s``; ``ConnectionRefusedError`` when another
             client holds the arm.
     """
@@ -55,6 +77,7 @@ class RemoteArm:
     def __init__(self, address: str, timeout_s: float = 1.0) -> None:
         if not (isinstance(timeout_s, int | float) and 0.0 < timeout_s < float("inf")):
             raise ValueError(f"timeout_s must be a finite number of seconds > 0, got {timeout_s!r}")
+        wire.check_endpoint(address)
         zmq = require("zmq", "server")
         self.address = address
         self.timeout_s = float(timeout_s)
@@ -62,8 +85,17 @@ class RemoteArm:
         self._context = zmq.Context.instance()
         self._socket = self._context.socket(zmq.DEALER)
         self._socket.setsockopt(zmq.LINGER, 0)
-        self._socket.connect(address)
+        self._socket.setsockopt(zmq.IPV6, 1)
+        try:
+            self._socket.connect(address)
+        except zmq.ZMQError as err:
+            self._socket.close()
+            raise ValueError(f"address {address!r}: cannot connect there: {err}") from None
         self._seq = 0
+        self._code = 0
+        self.late_steps = 0
+        self.server_late_periods = 0
+        self._replied = 0.0
         self._step_frame = bytearray(wire.HEADER_SIZE + 8 * N_MUSCLES)
         self._step_values = np.frombuffer(self._step_frame, dtype=wire.F64, offset=wire.HEADER_SIZE)
         try:
@@ -72,33 +104,64 @@ class RemoteArm:
             self._socket.close()
             raise
         self.dt, self.p_min, self.p_max, self.q_min, self.q_max = wire.decode_info(payload)
+        self.realtime = bool(self._code & wire.REALTIME)
 
     def reset(self, seed: int | None = None, q0: np.ndarray | None = None) -> Observation:
         """Return the arm to rest (at ``q0`` (4,) rad if given), every muscle at ``p_min``.
 
-        ``seed`` given: the server's arm restarts its noise streams from it; ``None``: they continue.
+        ``seed`` given (an int in ``[0, SEED_MAX]``): the server's arm restarts its noise streams
+        from it; ``None``: they continue.
+
+        Raises:
+            ValueError: a bad ``seed`` or ``q0`` (the in-process arm's errors); nothing is sent.
         """
-        if seed is not None and not (isinstance(seed, int | np.integer) and 0 <= seed <= MAX_SEED):
-            raise ValueError(f"seed must be an integer in [0, {MAX_SEED}] or None, got {seed!r}")
-        if q0 is not None:
-            q0 = np.asarray(q0, dtype=float)
-            if q0.shape != self.q_min.shape:
-                raise ValueError(f"q0 must have shape {self.q_min.shape} (rad), got shape {q0.shape}")
-        frame = wire.encode_reset(self._next_seq(), None if seed is None else int(seed), q0)
-        return wire.decode_observation(self._request(frame, Kind.OBS))
+        seed = check_seed(seed)
+        q = None if q0 is None else check_q0(q0, self.q_min, self.q_max)
+        frame = wire.encode_reset(self._next_seq(), seed, q)
+        obs = wire.decode_observation(self._request(frame, Kind.OBS))
+        self.server_late_periods = 0
+        return obs
 
     def step(self, p_des: np.ndarray) -> Observation:
-        """Apply (8,) desired pressures (bar) for one control period; the server clips and flags them."""
-        values = np.asarray(p_des, dtype=wire.F64)
-        if values.shape == self._step_values.shape:
-            wire.HEADER.pack_into(
-                self._step_frame, 0, wire.MAGIC, wire.VERSION, Kind.STEP, 0, self._next_seq()
+        """Apply (8,) desired pressures (bar) for one control period; the server clips and flags them.
+
+        Raises:
+            ValueError: ``p_des`` is not 8 finite real numbers (the in-process arm's errors).
+        """
+        values = pressure_array(p_des)
+        if not np.isfinite(values).all():
+            raise non_finite_error(values)
+        if self.realtime and self._replied and time.perf_counter() - self._replied > self.dt:
+            self.late_steps += 1
+        wire.HEADER.pack_into(self._step_frame, 0, wire.MAGIC, wire.VERSION, Kind.STEP, 0, self._next_seq())
+        self._step_values[:] = values
+        obs = wire.decode_observation(self._request(self._step_frame, Kind.OBS))
+        self.server_late_periods = self._code
+        return obs
+
+    def burst(self, commands: np.ndarray) -> list[Observation]:
+        """Apply (n, 8) desired pressures (bar), one per control period, in one request (open loop).
+
+        The server runs the whole block (in realtime mode one command per tick, never late) and
+        answers with the n observations, in order. ``1 <= n <= BURST_MAX``.
+
+        Raises:
+            ValueError: ``commands`` is not an (n, 8) array of finite real numbers.
+        """
+        p = np.asarray(commands)
+        if p.ndim != 2 or not 1 <= p.shape[0] <= wire.BURST_MAX:
+            raise ValueError(
+                f"commands must have shape (n, {N_MUSCLES}) with 1 <= n <= {wire.BURST_MAX} (bar), "
+                f"got shape {p.shape}"
             )
-            self._step_values[:] = values
-            frame: bytes | bytearray = self._step_frame
-        else:
-            frame = wire.encode_step(self._next_seq(), values.ravel())
-        return wire.decode_observation(self._request(frame, Kind.OBS))
+        rows = [pressure_array(row) for row in p]
+        values = np.stack(rows)
+        if not np.isfinite(values).all():
+            raise non_finite_error(values[np.flatnonzero(~np.isfinite(values).all(axis=1))[0]])
+        timeout = self.timeout_s + (len(values) * self.dt if self.realtime else 0.0)
+        payload = self._request(wire.encode_burst(self._next_seq(), values), Kind.OBSN, timeout)
+        self.server_late_periods = self._code
+        return wire.decode_observations(payload)
 
     def vent(self) -> Observation:
         """Safe state: every muscle commanded to its minimum pressure for one period."""
@@ -120,7 +183,8 @@ class RemoteArm:
         if self._socket.closed:
             return
         try:
-            self._request(wire.header(Kind.BYE, self._next_seq()), Kind.INFO)
+            bye = wire.header(Kind.BYE, self._next_seq())
+            self._request(bye, Kind.INFO, min(self.timeout_s, CLOSE_TIMEOUT_S))
         except (ConnectionError, RemoteError):
             pass
         finally:
@@ -141,12 +205,15 @@ class RemoteArm:
         self._seq = (self._seq + 1) % 2**64
         return self._seq
 
-    def _request(self, frame: bytes | bytearray, expected: Kind) -> memoryview:
-        """Send ``frame``, wait for the reply with its sequence number; the reply's payload."""
+    def _request(
+        self, frame: bytes | bytearray, expected: Kind, timeout_s: float | None = None
+    ) -> memoryview:
+        """Send ``frame``, wait for the reply with its sequence number; the reply's payload (its
+        header's code in ``_code``)."""
         if self._socket.closed:
             raise ConnectionError(f"the connection to the robot server at {self.address} is closed")
         zmq, seq = self._zmq, self._seq
-        deadline = time.perf_counter() + self.timeout_s
+        deadline = time.perf_counter() + (self.timeout_s if timeout_s is None else timeout_s)
         try:
             self._socket.send(frame, zmq.NOBLOCK)
         except zmq.Again:
@@ -161,6 +228,8 @@ class RemoteArm:
                 raise RemoteError(err.code, f"unreadable reply from {self.address}: {err}") from None
             if reply_seq == seq:
                 break
+        self._replied = time.perf_counter()
+        self._code = code
         if kind == Kind.ERROR:
             text = bytes(payload).decode("utf-8", errors="replace")
             if code == ErrorCode.BAD_VALUE:
@@ -189,5 +258,18 @@ def connect(address: str, timeout_s: float = 1.0) -> RemoteArm:
     key = (os.getpid(), address)
     arm = _CONNECTIONS.get(key)
     if arm is None or arm.closed:
+        if not _CONNECTIONS:
+            atexit.register(close_connections)
         arm = _CONNECTIONS[key] = RemoteArm(address, timeout_s=timeout_s)
     return arm
+
+
+def close_connections() -> None:
+    """Close (``BYE``) every connection :func:`connect` opened in this process.
+
+    ``pamarm`` calls it when a command ends, however it ends; it also runs at interpreter exit.
+    """
+    for key, arm in list(_CONNECTIONS.items()):
+        if key[0] == os.getpid():
+            arm.close()
+        del _CONNECTIONS[key]

@@ -1,42 +1,53 @@
 """The robot server: one :class:`~pamarm.robot.backend.Backend` behind a ZeroMQ socket.
 
-One client at a time holds the arm; another is refused until the holder closes (``BYE``) or
-has been silent for ``lease_s`` (in realtime mode the silent holder is then released, its
-episode closed; in lockstep mode, where nothing moves between requests, only when another
-client asks). Messages follow :mod:`pamarm.robot.protocol`. Two modes:
+One client at a time holds the arm; another is refused until the holder closes (``BYE``), its
+connection drops (noticed through the socket monitor at once, and through ZeroMQ heartbeats for
+a peer that vanished without closing) or it has been silent for ``lease_s`` (in realtime mode the
+silent holder is then released; in lockstep mode, where nothing moves between requests, only
+when another client asks). Messages follow :mod:`pamarm.robot.protocol`. Two modes:
 
 * ``lockstep`` (simulation): every ``STEP`` advances the backend by exactly one period and is
-  answered at once; the backend never moves between requests, so a remote rollout equals an
-  in-process one bit for bit.
+  answered at once (a ``BURST`` by its length); the backend never moves between requests, so a
+  remote rollout equals an in-process one bit for bit.
 * ``realtime``: the server ticks every ``dt`` against the wall clock (sleep, then spin the last
   ``spin_s`` on ``time.perf_counter``). At each tick it applies the command that arrived during
-  the period and answers it with the resulting observation. If no valid command arrived for
-  ``watchdog_s`` (default one period) during an episode, the **watchdog** vents the arm (every
-  muscle at ``p_min``) and latches a fault: the next ``STEP`` gets a ``FAULT`` error, a ``RESET``
-  clears it. A client that closes, dies or falls silent is vented the same way.
+  the period (or the next one of a ``BURST``) and answers with the resulting observation. A
+  period without a new command is *late*: the last command is held, the period is counted (the
+  log's ``late`` column, the ``OBS`` reply's code, the episode's ``late_periods``), and only when
+  the late periods in a row exceed the **grace** ``watchdog_s`` (default
+  :data:`DEFAULT_GRACE_S`) does the watchdog vent the arm (every muscle at ``p_min``) and latch
+  a fault; the next command is refused until the client resets the arm. Before the first
+  command of an episode the arm rests at ``p_min`` and nothing is late. A client whose
+  connection drops is vented at once.
 
 Safety in both modes: requests that do not parse, carry NaN/inf or the wrong number of values
 get an ``ERROR`` reply naming the problem and change nothing; pressures outside the limits are
 clipped and flagged; a joint within ``limit_margin_deg`` of its hard limit vents the arm and
 latches a ``joint_limit`` fault; an exception from the backend is reported (``BACKEND``) and
 vents. ``stop()`` (SIGINT/SIGTERM in ``pamarm serve``) vents, writes the open episode's log and
-returns. Episode logs: :mod:`pamarm.robot.log`, one file per episode (reset to reset).
+returns. Episode logs: :mod:`pamarm.robot.log`, streamed by a writer thread, one file per
+episode (reset to reset) named ``episode-UTC-PID-ID-NNNNN`` so servers sharing a folder never
+collide.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import datetime
+import errno
+import fcntl
 import gc
 import ipaddress
 import json
 import logging
 import math
 import os
+import tempfile
 import time
+import uuid
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 
@@ -45,18 +56,27 @@ from pamarm.provenance import code_version
 from pamarm.robot import protocol as wire
 from pamarm.robot.backend import Backend
 from pamarm.robot.interface import Observation, check_pressures
-from pamarm.robot.log import EpisodeLog
+from pamarm.robot.log import FAULTS, EpisodeStream, LogWriter
 from pamarm.robot.protocol import ErrorCode, Kind, ProtocolError
 
 log = logging.getLogger(__name__)
 
 MODES = ("lockstep", "realtime")
 DEFAULT_ADDRESS = "tcp://127.0.0.1:5555"
+DEFAULT_GRACE_S = 0.05
+"""Realtime: how long the last command is held when no new one arrives before the vent, s."""
 LOOPBACK_NAMES = ("localhost",)
 IDLE_POLL_MS = 20
-"""Lockstep: how often the loop wakes without traffic to check for a stop request, ms."""
+"""Lockstep: how often the loop wakes without traffic (stop request, dropped connections), ms."""
 DRAIN_MAX = 64
 """Most requests handled in one go, so a flood of messages cannot hold up a realtime tick."""
+HEARTBEAT_IVL_MS, HEARTBEAT_TIMEOUT_MS = 250, 1000
+"""ZeroMQ heartbeats: a peer that answers no ping for the timeout is disconnected (a host that
+vanished without closing its socket; a killed process closes it and is noticed at once)."""
+
+
+class AddressInUseError(OSError):
+    """The endpoint is held by another server."""
 
 
 @dataclass(frozen=True)
@@ -64,16 +84,17 @@ class ServerConfig:
     """Settings of :class:`RobotServer`.
 
     Attributes:
-        address: ZeroMQ endpoint to bind, ``tcp://HOST:PORT`` or ``ipc://PATH``.
+        address: ZeroMQ endpoint to bind, ``tcp://HOST:PORT`` or ``ipc://PATH`` (same host, faster).
         mode: ``"lockstep"`` or ``"realtime"``.
-        watchdog_s: realtime: longest time without a valid command before the vent, s;
-            None = one control period.
-        limit_margin_deg: a joint this close to its hard limit vents the arm, deg (>= 0).
-        lease_s: a client silent this long loses the arm to the next one, s (> 0).
+        watchdog_s: realtime only: the grace, the longest run of late periods (no new command)
+            before the vent, s; None = :data:`DEFAULT_GRACE_S`.
+        limit_margin_deg: a joint this close to its hard limit vents the arm, deg (>= 0, and
+            less than the distance from the rest posture 0 to the nearest limit).
+        lease_s: a connected client silent this long loses the arm to the next one, s (> 0).
         spin_s: realtime: the last part of each period waited by spinning instead of sleeping, s.
-        log_dir: folder for the episode logs; None writes none.
+        log_dir: folder for the episode logs (created; must be writable); None writes none.
         allow_remote: allow binding a non-loopback address.
-        rt_priority: realtime: run the serving process under ``SCHED_FIFO`` at this priority
+        rt_priority: realtime only: run the serving process under ``SCHED_FIFO`` at this priority
             (1..99; needs ``CAP_SYS_NICE``); None keeps the normal scheduler.
     """
 
@@ -102,19 +123,27 @@ class ServerConfig:
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name} must be finite and > 0 s, got {value!r}")
+        if self.mode == "lockstep":
+            for name, flag in (("watchdog_s", "--watchdog-s"), ("rt_priority", "--rt-priority")):
+                if getattr(self, name) is not None:
+                    raise ValueError(
+                        f"{name} ({flag}) applies to mode 'realtime' only; in lockstep nothing moves "
+                        "between commands"
+                    )
         check_address(self.address, self.allow_remote)
+
+    @property
+    def grace_s(self) -> float:
+        """The realtime watchdog's grace, s."""
+        return DEFAULT_GRACE_S if self.watchdog_s is None else float(self.watchdog_s)
 
 
 def check_address(address: str, allow_remote: bool) -> None:
     """Refuse an endpoint that is not ``tcp://HOST:PORT`` / ``ipc://PATH``, or not loopback unless allowed."""
-    if address.startswith("ipc://") and len(address) > len("ipc://"):
+    wire.check_endpoint(address)
+    host = wire.endpoint_host(address)
+    if not host:
         return
-    if not address.startswith("tcp://") or ":" not in address[len("tcp://") :]:
-        raise ValueError(f"address must be tcp://HOST:PORT or ipc://PATH, got {address!r}")
-    host, _, port = address[len("tcp://") :].rpartition(":")
-    if not port.isdigit() or not 0 < int(port) < 65536:
-        raise ValueError(f"address port must be an integer in [1, 65535], got {port!r} in {address!r}")
-    host = host.strip("[]")
     try:
         loopback = ipaddress.ip_address(host).is_loopback
     except ValueError:
@@ -126,16 +155,62 @@ def check_address(address: str, allow_remote: bool) -> None:
         )
 
 
+def check_log_dir(directory: Path) -> Path:
+    """Create ``directory`` if needed and check that files can be created in it (ValueError otherwise)."""
+    directory = Path(directory)
+    if directory.exists() and not directory.is_dir():
+        raise ValueError(f"log_dir {str(directory)!r} is not a folder")
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=directory):
+            pass
+    except OSError as err:
+        raise ValueError(
+            f"log_dir {str(directory)!r}: cannot write episode logs there: {err.strerror or err}"
+        ) from None
+    return directory
+
+
+def _lock_ipc(address: str) -> BinaryIO | None:
+    """Hold ``PATH.lock`` of an ``ipc://PATH`` endpoint for this server's life (None for TCP).
+
+    A live server holding the lock refuses the endpoint; a socket file left by a killed server
+    (whose lock the kernel released) is taken over.
+    """
+    if not address.startswith("ipc://") or address.startswith("ipc://@"):
+        return None
+    path = Path(address[len("ipc://") :])
+    try:
+        handle = open(path.with_name(path.name + ".lock"), "ab")  # noqa: SIM115 (held until shutdown)
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        handle.close()
+        raise AddressInUseError(
+            errno.EADDRINUSE,
+            f"address {address!r}: another robot server is serving there (stop it or choose another path)",
+        ) from None
+    except OSError as err:
+        raise AddressInUseError(err.errno, f"address {address!r}: cannot use that path: {err}") from None
+    return handle
+
+
 @dataclass
 class _Pending:
-    """A command waiting for the next realtime tick."""
+    """A command (or a burst of them) waiting for the realtime ticks."""
 
     identity: bytes
     seq: int
     p_req: np.ndarray | None
+    """(n, 8) requested pressures (None for a VENT)."""
     p_cmd: np.ndarray
+    """(n, 8) pressures to apply."""
     clipped: np.ndarray
+    """(n, 8) bool."""
     vent: bool
+    burst: bool
+    done: int = 0
+    rows: np.ndarray | None = None
+    """(n, 33) observations of a burst so far."""
 
 
 class RobotServer:
@@ -144,6 +219,11 @@ class RobotServer:
     Args:
         backend: the arm.
         config: the server's settings.
+
+    Raises:
+        ValueError: settings that do not fit the backend, or an unusable ``log_dir`` (checked
+            before binding).
+        AddressInUseError: another server holds the endpoint.
     """
 
     def __init__(self, backend: Backend, config: ServerConfig) -> None:
@@ -152,64 +232,93 @@ class RobotServer:
         self.backend = backend
         self.config = config
         self.dt = float(backend.dt)
-        self.watchdog_s = self.dt if config.watchdog_s is None else float(config.watchdog_s)
-        self._watchdog_periods = max(1, round(self.watchdog_s / self.dt))
+        self.grace_s = config.grace_s
+        self._grace_periods = round(self.grace_s / self.dt)
+        room = math.degrees(min(-float(backend.q_min.max()), float(backend.q_max.min())))
+        if config.limit_margin_deg >= room:
+            raise ValueError(
+                f"limit_margin_deg must be less than {room:.1f} deg (the distance from the rest posture to "
+                f"the nearest joint limit), got {config.limit_margin_deg}: the arm would vent at rest"
+            )
         margin = math.radians(config.limit_margin_deg)
         self._q_bounds = list(
             zip((backend.q_min + margin).tolist(), (backend.q_max - margin).tolist(), strict=True)
         )
+        log_dir = None if config.log_dir is None else check_log_dir(config.log_dir)
         self._vent_obs_clipped = np.zeros(backend.p_min.shape, dtype=bool)
         self._code_version = code_version()
-        self._started = datetime.datetime.now(datetime.UTC).strftime("%Y%m%dT%H%M%S")
+        started = datetime.datetime.now(datetime.UTC).strftime("%Y%m%dT%H%M%S")
+        self.server_id = f"{started}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
         self._stop = False
         self.owner: bytes | None = None
+        self._owner_fd = -1
         self._last_seen = 0.0
         self.fault = ""
         self._fault_message = ""
-        self.episode: EpisodeLog | None = None
+        self.episode: EpisodeStream | None = None
         self.episodes = 0
-        self.logs: list[Path] = []
+        self.totals = {"late_periods": 0, "worst_late_streak": 0, "overruns": 0}
+        self.vents = dict.fromkeys(FAULTS, 0)
         self._pending: _Pending | None = None
         self._held = backend.p_min.copy()
-        self._missed = 0
+        self._armed = False
+        self._streak = 0
+        self._late = 0
+        self._worst = 0
+        self._overruns = 0
         self._next_tick = 0.0
         self._obs_out = wire.ObservationBuffer()
         zmq = require("zmq", "server")
         self._zmq = zmq
+        self._ipc_lock = _lock_ipc(config.address)
         self._context = zmq.Context()
         self._socket = self._context.socket(zmq.ROUTER)
-        self._socket.setsockopt(zmq.LINGER, 0)
+        for option, value in (
+            (zmq.LINGER, 0),
+            (zmq.IPV6, 1),
+            (zmq.HEARTBEAT_IVL, HEARTBEAT_IVL_MS),
+            (zmq.HEARTBEAT_TIMEOUT, HEARTBEAT_TIMEOUT_MS),
+        ):
+            self._socket.setsockopt(option, value)
         try:
             self._socket.bind(config.address)
         except zmq.ZMQError as err:
             self._socket.close()
             self._context.term()
-            raise ValueError(
-                f"address {config.address!r}: cannot bind the robot server there ({err}; "
-                "is another one running?)"
+            if self._ipc_lock is not None:
+                self._ipc_lock.close()
+            hint = "; is another one running?" if err.errno == errno.EADDRINUSE else ""
+            raise AddressInUseError(
+                err.errno, f"address {config.address!r}: cannot bind the robot server there ({err}{hint})"
             ) from err
+        self._monitor = self._socket.get_monitor_socket(zmq.EVENT_DISCONNECTED)
+        self._writer = None if log_dir is None else LogWriter(log_dir)
 
     def stop(self) -> None:
         """Ask the serve loop to vent, write the open log and return (safe from a signal handler)."""
         self._stop = True
 
     def serve(self) -> dict[str, Any]:
-        """Serve until :meth:`stop`; returns ``{"episodes", "logs", "mode", "address"}``."""
+        """Serve until :meth:`stop`; returns what happened (episodes, logs, late periods, vents, ...)."""
         log.info(
             "serving %s backend on %s (%s mode)", self.backend.name, self.config.address, self.config.mode
         )
+        logs: list[Path] = []
         try:
             if self.config.mode == "realtime":
                 self._serve_realtime()
             else:
                 self._serve_lockstep()
         finally:
-            self._shutdown()
+            logs = self._shutdown()
         return {
             "episodes": self.episodes,
-            "logs": [str(p) for p in self.logs],
+            "logs": [str(p) for p in logs],
             "mode": self.config.mode,
             "address": self.config.address,
+            **self.totals,
+            "vents": {k: v for k, v in self.vents.items() if v},
+            "log_rows_dropped": 0 if self._writer is None else self._writer.rows_dropped,
         }
 
     # ------------------------------------------------------------------ loops
@@ -218,6 +327,10 @@ class RobotServer:
         while not self._stop:
             if self._socket.poll(IDLE_POLL_MS):
                 self._drain()
+            else:
+                self._check_disconnects()
+                if self.episode is not None and self.episode.due(time.perf_counter()):
+                    self.episode.flush()
 
     def _serve_realtime(self) -> None:
         if self.config.rt_priority is not None:
@@ -242,9 +355,12 @@ class RobotServer:
             self._next_tick += self.dt
             late = time.perf_counter() - self._next_tick
             if late > 0.0:
+                self._overruns += 1
+                self.totals["overruns"] += 1
                 log.warning("realtime overrun: %.1f ms behind the clock, re-phasing", 1e3 * late)
                 self._next_tick = time.perf_counter() + self.dt
             self._check_lease()
+            self._check_disconnects()
 
     def _receive_until(self, deadline: float) -> None:
         """Handle requests until ``deadline`` (perf_counter s): sleep in poll, spin the last ``spin_s``."""
@@ -259,33 +375,56 @@ class RobotServer:
 
     def _drain(self) -> None:
         zmq = self._zmq
+        self._check_disconnects()  # a dropped owner is released before anyone else is heard
         for _ in range(DRAIN_MAX):
             try:
-                parts = self._socket.recv_multipart(zmq.NOBLOCK)
+                parts = self._socket.recv_multipart(zmq.NOBLOCK, copy=False)
             except zmq.Again:
                 return
             reply = self._handle(parts)
             if reply is not None:
                 self._socket.send_multipart([parts[0], reply])
 
+    def _check_disconnects(self) -> None:
+        """Release the owner at once when the monitor reports its connection closed."""
+        zmq = self._zmq
+        while True:
+            try:
+                event = self._monitor.recv_multipart(zmq.NOBLOCK)
+            except zmq.Again:
+                return
+            fd = int.from_bytes(event[0][2:6], "little")
+            if self.owner is not None and fd == self._owner_fd:
+                log.info("the client's connection dropped: arm vented and released")
+                self._release("disconnected")
+
     # ------------------------------------------------------------------ requests
 
-    def _handle(self, parts: list[bytes]) -> bytes | bytearray | None:
-        identity, seq = parts[0], 0
+    def _handle(self, parts: list[Any]) -> bytes | bytearray | None:
+        identity, seq = parts[0].bytes, 0
         if len(parts) != 2:
             return wire.encode_error(
                 0, ErrorCode.MALFORMED, f"expected one frame per message, got {len(parts) - 1}"
             )
         try:
-            kind, code, seq, payload = wire.parse(parts[1])
-            if kind not in (Kind.HELLO, Kind.RESET, Kind.STEP, Kind.VENT, Kind.BYE, Kind.DESCRIBE):
+            kind, code, seq, payload = wire.parse(parts[1].buffer)
+            if kind not in (
+                Kind.HELLO,
+                Kind.RESET,
+                Kind.STEP,
+                Kind.BURST,
+                Kind.VENT,
+                Kind.BYE,
+                Kind.DESCRIBE,
+            ):
                 raise ProtocolError(ErrorCode.MALFORMED, f"{kind.name} is a reply, not a request")
             busy = self._busy(identity)
             if busy:
                 return wire.encode_error(seq, ErrorCode.BUSY, busy)
             if self.owner != identity:
-                self._close_episode("released")
+                self._release("released")
                 self.owner = identity
+                self._owner_fd = parts[1].get(self._zmq.SRCFD)
                 log.info("a client took the arm")
             self._last_seen = time.perf_counter()
             if kind == Kind.HELLO:
@@ -300,7 +439,7 @@ class RobotServer:
                 return self._reset(seq, code, payload)
             return self._command(identity, seq, kind, payload)
         except ProtocolError as err:
-            return wire.encode_error(seq, err.code, str(err))
+            return wire.encode_error(err.seq or seq, err.code, str(err))
 
     def _busy(self, identity: bytes) -> str:
         if self.owner is None or self.owner == identity:
@@ -310,12 +449,14 @@ class RobotServer:
             return ""
         return (
             f"the arm is held by another client (heard from {silent:.2f} s ago); it is released when that "
-            f"client closes or stays silent for {self.config.lease_s} s"
+            f"client closes, its connection drops, or it stays silent for {self.config.lease_s} s"
         )
 
     def _info(self, seq: int) -> bytes:
         b = self.backend
-        return wire.encode_info(seq, b.dt, b.p_min, b.p_max, b.q_min, b.q_max)
+        return wire.encode_info(
+            seq, b.dt, b.p_min, b.p_max, b.q_min, b.q_max, realtime=self.config.mode == "realtime"
+        )
 
     def _reset(self, seq: int, code: int, payload: memoryview) -> bytes | bytearray:
         seed, q0 = wire.decode_reset(code, payload)
@@ -328,14 +469,15 @@ class RobotServer:
                 f"q0 must be 4 finite joint angles inside [{b.q_min.tolist()}, {b.q_max.tolist()}] rad, "
                 f"got {q0.tolist()}",
             )
+        self._abandon_pending("the arm was reset")
         self._close_episode("reset")
         try:
             obs = b.reset(seed=seed, q0=q0)
         except Exception as err:  # whatever the driver raises is reported, never fatal to the server
             return self._backend_failed(seq, "reset", err)
         self.fault, self._fault_message = "", ""
-        self._pending, self._missed = None, 0
         self._held = b.p_min.copy()
+        self._armed, self._streak, self._late, self._worst, self._overruns = False, 0, 0, 0, 0
         self._open_episode(seed, q0)
         self._record(None, obs, vented=False, fault="")
         self._next_tick = time.perf_counter() + self.dt
@@ -345,58 +487,84 @@ class RobotServer:
         self, identity: bytes, seq: int, kind: Kind, payload: memoryview
     ) -> bytes | bytearray | None:
         b = self.backend
+        n = b.p_min.size
         if kind == Kind.VENT:
             wire.floats(payload, 0, "VENT")
-            p_req, p_cmd, clipped = None, b.p_min, self._vent_obs_clipped
+            p_req, p_cmd, clipped = None, b.p_min[None], self._vent_obs_clipped[None]
+        elif kind == Kind.BURST:
+            p_req = wire.decode_burst(payload, n)
+            p_cmd, clipped = self._checked(p_req)
         else:
-            n = b.p_min.size
-            if len(payload) % 8 or len(payload) != 8 * n:
-                if len(payload) % 8 == 0:
-                    raise ProtocolError(
-                        ErrorCode.BAD_VALUE,
-                        f"p_des must have shape ({n},) (one pressure per muscle, bar), "
-                        f"got {len(payload) // 8} values",
-                    )
-                wire.floats(payload, n, "STEP")
-            p_req = np.frombuffer(payload, dtype=wire.F64)
-            try:
-                p_cmd, clipped = check_pressures(p_req, b.p_min, b.p_max)
-            except ValueError as err:
-                raise ProtocolError(ErrorCode.BAD_VALUE, str(err)) from None
+            if len(payload) % 8 == 0 and len(payload) != 8 * n:
+                raise ProtocolError(
+                    ErrorCode.BAD_VALUE,
+                    f"p_des must have shape ({n},) (one pressure per muscle, bar), "
+                    f"got {len(payload) // 8} values",
+                )
+            p_req = wire.floats(payload, n, "STEP")[None]
+            p_cmd, clipped = self._checked(p_req)
         if self.episode is None:
-            raise ProtocolError(ErrorCode.FAULT, "no episode is running: send RESET first")
+            raise ProtocolError(ErrorCode.FAULT, "no episode is running: reset the arm first (RESET)")
         if self.fault:
-            raise ProtocolError(ErrorCode.FAULT, f"{self._fault_message}; send RESET to continue")
-        if self.config.mode == "lockstep":
-            try:
-                obs = b.vent() if kind == Kind.VENT else b.step(p_cmd)
-            except Exception as err:  # reported, never fatal to the server
-                return self._backend_failed(seq, "step", err)
-            obs.clipped = clipped
-            return self._observed(seq, p_req, obs, vented=kind == Kind.VENT)
-        if self._pending is not None:
-            old = self._pending
-            self._socket.send_multipart(
-                [
-                    old.identity,
-                    wire.encode_error(old.seq, ErrorCode.BAD_VALUE, "superseded by a later command"),
-                ]
+            raise ProtocolError(
+                ErrorCode.FAULT, f"{self._fault_message}; reset the arm (RemoteArm.reset) to continue"
             )
+        self._armed = True
+        if self.config.mode == "lockstep":
+            return self._lockstep(seq, kind, p_req, p_cmd, clipped)
+        self._abandon_pending("superseded by a later command")
         self._pending = _Pending(
-            identity, seq, None if p_req is None else p_req.copy(), p_cmd, clipped, kind == Kind.VENT
+            identity,
+            seq,
+            None if p_req is None else p_req.copy(),
+            p_cmd,
+            clipped,
+            kind == Kind.VENT,
+            kind == Kind.BURST,
+            rows=np.empty((len(p_cmd), wire.OBS_SIZE)) if kind == Kind.BURST else None,
         )
         return None
 
-    def _observed(
-        self, seq: int, p_req: np.ndarray | None, obs: Observation, vented: bool, wall: float | None = None
+    def _checked(self, p_req: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(n, 8) requests clipped to the limits, and the clipped mask; BAD_VALUE for a non-finite one."""
+        if not np.isfinite(p_req).all():
+            k = int(np.flatnonzero(~np.isfinite(p_req).all(axis=1))[0])
+            try:
+                check_pressures(p_req[k], self.backend.p_min, self.backend.p_max)
+            except ValueError as err:
+                where = f"command {k}: " if len(p_req) > 1 else ""
+                raise ProtocolError(ErrorCode.BAD_VALUE, where + str(err)) from None
+        p_cmd = np.clip(p_req, self.backend.p_min, self.backend.p_max)
+        return p_cmd, p_cmd != p_req
+
+    def _lockstep(
+        self, seq: int, kind: Kind, p_req: np.ndarray | None, p_cmd: np.ndarray, clipped: np.ndarray
     ) -> bytes | bytearray:
-        """Record a commanded period's observation, check the joint margin, build the reply."""
-        self._record(p_req, obs, vented=vented, fault="", wall=wall)
+        b = self.backend
+        rows = np.empty((len(p_cmd), wire.OBS_SIZE)) if kind == Kind.BURST else None
+        for k in range(len(p_cmd)):
+            try:
+                obs = b.vent() if kind == Kind.VENT else b.step(p_cmd[k])
+            except Exception as err:  # reported, never fatal to the server
+                return self._backend_failed(seq, "step", err)
+            obs.clipped = clipped[k]
+            message = self._observed(None if p_req is None else p_req[k], obs, kind == Kind.VENT)
+            if message:
+                return wire.encode_error(seq, ErrorCode.FAULT, message)
+            if rows is None:
+                return self._obs_out.encode(seq, obs)
+            wire.pack_observation(rows[k], obs)
+        return wire.encode_observations(seq, rows)
+
+    def _observed(
+        self, p_req: np.ndarray | None, obs: Observation, vented: bool, wall: float | None = None
+    ) -> str:
+        """Record a commanded period and check the joint margin (venting inside it); the fault or ``""``."""
+        self._record(p_req, obs, vented=vented, fault="", wall=wall, commanded=True)
         message = self._near_limit(obs)
         if message:
             self._vent_now("joint_limit", message)
-            return wire.encode_error(seq, ErrorCode.FAULT, message)
-        return self._obs_out.encode(seq, obs)
+        return message
 
     def _near_limit(self, obs: Observation) -> str:
         """Why ``obs`` is inside the joint-limit margin, or ``""``."""
@@ -412,51 +580,86 @@ class RobotServer:
             f"[{lo:.1f}, {hi:.1f}] deg: vented"
         )
 
+    def _abandon_pending(self, why: str) -> None:
+        old, self._pending = self._pending, None
+        if old is not None:
+            self._socket.send_multipart([old.identity, wire.encode_error(old.seq, ErrorCode.BAD_VALUE, why)])
+
     # ------------------------------------------------------------------ realtime tick
 
     def _tick(self, now: float) -> None:
-        pending, self._pending = self._pending, None
+        pending = self._pending
         running = self.episode is not None and not self.fault
-        fault = ""
+        fault, late = "", False
         if pending is not None:
-            p_req, p_cmd, vented = pending.p_req, pending.p_cmd, pending.vent
-            self._held, self._missed = p_cmd, 0
-        elif running:
-            self._missed += 1
-            p_req, p_cmd, vented = None, self._held, False
-            if self._missed >= self._watchdog_periods:
+            k = pending.done
+            p_req = None if pending.p_req is None else pending.p_req[k]
+            p_cmd, vented = pending.p_cmd[k], pending.vent
+            self._held, self._streak = p_cmd, 0
+        elif running and self._armed:
+            self._streak += 1
+            self._late += 1
+            self._worst = max(self._worst, self._streak)
+            self.totals["late_periods"] += 1
+            self.totals["worst_late_streak"] = max(self.totals["worst_late_streak"], self._streak)
+            p_req, p_cmd, vented, late = None, self._held, False, True
+            if self._streak > self._grace_periods:
                 fault, vented, p_cmd = "watchdog", True, self.backend.p_min
-                self._latch(
-                    "watchdog",
-                    f"watchdog: no valid command for {self._missed} period(s) of {self.dt} s: vented",
-                )
-        else:
+                self._latch("watchdog", self._watchdog_message())
+        elif running:
+            return  # reset, no command yet: the arm rests at p_min
+        else:  # no episode, or a latched fault: keep the arm vented
             p_req, p_cmd, vented = None, self.backend.p_min, True
         try:
             obs = self.backend.vent() if vented else self.backend.step(p_cmd)
         except Exception as err:  # reported to the waiting client, never fatal
+            self._pending = None
+            reply = self._backend_failed(pending.seq if pending else 0, "step", err)
             if pending is not None:
-                self._socket.send_multipart(
-                    [pending.identity, self._backend_failed(pending.seq, "step", err)]
-                )
-            else:
-                self._backend_failed(0, "step", err)
+                self._socket.send_multipart([pending.identity, reply])
             return
-        obs.clipped = pending.clipped if pending is not None else self._vent_obs_clipped
-        if pending is not None:
-            reply = self._observed(pending.seq, p_req, obs, vented, wall=now)
-            self._socket.send_multipart([pending.identity, reply])
+        if pending is None:
+            obs.clipped = self._vent_obs_clipped
+            self._record(None, obs, vented=vented, fault=fault, wall=now, late=late)
+            message = self._near_limit(obs) if running and not fault else ""
+            if message:
+                self._vent_now("joint_limit", message)
             return
-        self._record(None, obs, vented=vented, fault=fault, wall=now)
-        message = self._near_limit(obs) if running and not fault else ""
+        obs.clipped = pending.clipped[k]
+        message = self._observed(p_req, obs, vented, wall=now)
+        pending.done = k + 1
         if message:
-            self._vent_now("joint_limit", message)
+            self._pending = None
+            self._socket.send_multipart(
+                [pending.identity, wire.encode_error(pending.seq, ErrorCode.FAULT, message)]
+            )
+        elif pending.rows is None:
+            self._pending = None
+            self._socket.send_multipart(
+                [pending.identity, self._obs_out.encode(pending.seq, obs, self._late)]
+            )
+        else:
+            wire.pack_observation(pending.rows[k], obs)
+            if pending.done == len(pending.p_cmd):
+                self._pending = None
+                reply = wire.encode_observations(pending.seq, pending.rows, self._late)
+                self._socket.send_multipart([pending.identity, reply])
+
+    def _watchdog_message(self) -> str:
+        ms = 1e3 * self.dt
+        return (
+            f"watchdog: no new command for {self._streak} periods ({self._streak * ms:.0f} ms), longer than "
+            f"the grace of {1e3 * self.grace_s:.0f} ms: the arm was vented. The client did not keep up with "
+            f"the {ms:.0f} ms period: give the server a longer grace (pamarm serve --watchdog-s), make the "
+            "client's work per period lighter, or run the server with --rt-priority"
+        )
 
     # ------------------------------------------------------------------ faults, episodes
 
     def _latch(self, fault: str, message: str) -> None:
         if not self.fault:
             log.warning("%s", message)
+            self.vents[fault] += 1
         self.fault, self._fault_message = fault, message
 
     def _vent_now(self, fault: str, message: str) -> None:
@@ -464,6 +667,9 @@ class RobotServer:
         self._latch(fault, message)
         if self.config.mode == "realtime":
             return
+        self._vent_and_record(fault)
+
+    def _vent_and_record(self, fault: str) -> None:
         try:
             obs = self.backend.vent()
         except Exception as err:  # the vent itself failed: nothing more the server can do than report it
@@ -480,18 +686,17 @@ class RobotServer:
         return wire.encode_error(seq, ErrorCode.BACKEND, message)
 
     def _release(self, why: str) -> None:
-        """The owner is gone: vent (realtime), close its episode, free the arm."""
-        if self.config.mode == "realtime" and self.episode is not None and not self.fault:
+        """The owner is gone (``why``: released or disconnected): vent if the arm may be moving, close
+        its episode, free the arm."""
+        if self.owner is None:
+            return
+        moving = self.config.mode == "realtime" or why == "disconnected"
+        if moving and self.episode is not None and self._armed and not self.fault:
             self._latch(why, f"the client {why} the arm: vented")
-            try:
-                obs = self.backend.vent()
-                obs.clipped = self._vent_obs_clipped
-                self._record(None, obs, vented=True, fault=why)
-            except Exception as err:  # reported in the log only: no client is left to tell
-                log.error("vent failed: %s: %s", type(err).__name__, err)
+            self._vent_and_record(why)
         self._pending = None
         self._close_episode(why)
-        self.owner = None
+        self.owner, self._owner_fd = None, -1
 
     def _check_lease(self) -> None:
         if self.owner is not None and time.perf_counter() - self._last_seen > self.config.lease_s:
@@ -499,49 +704,60 @@ class RobotServer:
             self._release("released")
 
     def _open_episode(self, seed: int | None, q0: np.ndarray | None) -> None:
-        self.episode = EpisodeLog(
-            {
-                **self.backend.describe(),
-                "seed": seed,
-                "q0": None if q0 is None else q0.tolist(),
-                "mode": self.config.mode,
-                "dt": self.dt,
-                "episode": self.episodes,
-                "started_utc": datetime.datetime.now(datetime.UTC).isoformat(),
-                "code_version": self._code_version,
-                "server": {
-                    k: str(v) if isinstance(v, Path) else v
-                    for k, v in dataclasses.asdict(self.config).items()
-                }
-                | {"watchdog_s": self.watchdog_s},
+        metadata = {
+            **self.backend.describe(),
+            "seed": seed,
+            "q0": None if q0 is None else q0.tolist(),
+            "mode": self.config.mode,
+            "dt": self.dt,
+            "episode": self.episodes,
+            "server_id": self.server_id,
+            "started_utc": datetime.datetime.now(datetime.UTC).isoformat(),
+            "code_version": self._code_version,
+            "server": {
+                k: str(v) if isinstance(v, Path) else v for k, v in dataclasses.asdict(self.config).items()
             }
-        )
+            | {"watchdog_s": self.grace_s},
+        }
+        if self._writer is not None:
+            name = f"episode-{self.server_id}-{self.episodes:05d}"
+            self.episode = self._writer.episode(name, metadata)
+        else:
+            self.episode = EpisodeStream(None, "", metadata)
         self.episodes += 1
 
     def _record(
-        self, p_req: np.ndarray | None, obs: Observation, vented: bool, fault: str, wall: float | None = None
+        self,
+        p_req: np.ndarray | None,
+        obs: Observation,
+        vented: bool,
+        fault: str,
+        wall: float | None = None,
+        late: bool = False,
+        commanded: bool = False,
     ) -> None:
-        if self.episode is not None and self.config.log_dir is not None:
-            self.episode.record(time.perf_counter() if wall is None else wall, p_req, obs, vented, fault)
+        if self.episode is not None and self._writer is not None:
+            wall = time.perf_counter() if wall is None else wall
+            self.episode.record(wall, p_req, obs, vented, fault, late=late, commanded=commanded)
 
     def _close_episode(self, ended: str) -> None:
         episode, self.episode = self.episode, None
-        if episode is None or self.config.log_dir is None:
+        if episode is None or self._writer is None:
             return
-        directory = Path(self.config.log_dir)
-        directory.mkdir(parents=True, exist_ok=True)
-        path = directory / f"episode-{self._started}-{episode.metadata['episode']:05d}.parquet"
-        self.logs.append(episode.write(path, ended))
-        log.debug("wrote %s (%d periods, ended: %s)", path, len(episode), ended)
+        episode.close(
+            ended,
+            {"late_periods": self._late, "worst_late_streak": self._worst, "overruns": self._overruns},
+        )
 
-    def _shutdown(self) -> None:
-        """Vent, write the open episode's log, close the socket."""
-        try:
-            obs = self.backend.vent()
-            obs.clipped = self._vent_obs_clipped
-            self._record(None, obs, vented=True, fault="shutdown")
-        except Exception as err:  # shutting down anyway; the log says what happened
-            log.error("vent at shutdown failed: %s: %s", type(err).__name__, err)
+    def _shutdown(self) -> list[Path]:
+        """Vent, write the open episode's log, close the sockets; the logs written."""
+        self._vent_and_record("shutdown")
         self._close_episode("shutdown")
+        logs = [] if self._writer is None else self._writer.close()
+        self._monitor.close()
+        self._socket.disable_monitor()
         self._socket.close()
         self._context.term()
+        if self._ipc_lock is not None:
+            self._ipc_lock.close()
+        return logs

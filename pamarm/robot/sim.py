@@ -27,7 +27,6 @@ kernel, ``mj_step2``, divergence watch, encoders, observation) runs in one compi
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass
 
 import mujoco
@@ -36,7 +35,16 @@ import numpy as np
 from pamarm.config import ConfigError, validate
 from pamarm.robot import kernel
 from pamarm.robot.arm_config import ArmConfig, load_arm_config
-from pamarm.robot.interface import N_DOF, N_MUSCLES, Observation, RobotFault, non_finite_error, pressure_array
+from pamarm.robot.interface import (
+    N_DOF,
+    N_MUSCLES,
+    Observation,
+    RobotFault,
+    check_q0,
+    check_seed,
+    non_finite_error,
+    pressure_array,
+)
 from pamarm.robot.model import load_model
 from pamarm.robot.mujoco_c import pointers
 from pamarm.robot.muscle import BAR, braid_constants
@@ -247,20 +255,10 @@ class SimulatedArm:
         Raises:
             ValueError: a bad ``seed`` or ``q0``; nothing is changed then.
         """
-        if seed is not None and (
-            isinstance(seed, (bool, np.bool_)) or not isinstance(seed, numbers.Integral) or seed < 0
-        ):
-            raise ValueError(f"seed must be an int >= 0 or None, got {seed!r}")
-        q = np.zeros(N_DOF) if q0 is None else np.asarray(q0, dtype=float)
-        if q.shape != (N_DOF,) or not np.all(np.isfinite(q)):
-            raise ValueError(f"q0 must be 4 finite joint angles in rad, got {q0!r}")
-        if np.any(q < self.q_min) or np.any(q > self.q_max):
-            raise ValueError(
-                f"q0 must lie inside the joint limits [{self.q_min[0]:.4f}, {self.q_max[0]:.4f}] rad, "
-                f"got {q.tolist()}"
-            )
+        seed = check_seed(seed)
+        q = check_q0(q0, self.q_min, self.q_max)
         if seed is not None:
-            self._rng = np.random.default_rng(int(seed))
+            self._rng = np.random.default_rng(seed)
             self._noise, self._noise_row = np.zeros((0, N_MUSCLES)), 0
         mujoco.mj_resetData(self.model, self.data)
         self.data.qpos[:] = q

@@ -30,13 +30,11 @@ from pamarm.robot.arm_config import ArmConfig, load_arm_config  # noqa: E402
 from pamarm.robot.backend import build_simulated_arm  # noqa: E402
 from pamarm.robot.log import load  # noqa: E402
 from pamarm.robot.remote import RemoteArm, RemoteError, connect  # noqa: E402
-from pamarm.robot.server import ServerConfig, check_address  # noqa: E402
+from pamarm.robot.server import DEFAULT_GRACE_S, AddressInUseError, ServerConfig, check_address  # noqa: E402
 
 STARTUP_S = 90.0
 """Longest wait for a server process to answer its first request (imports on a loaded machine)."""
 SERVER_SEED = 4
-WATCHDOG_S = 0.03
-"""The realtime tests' watchdog: three periods, so a loaded test machine does not trip it mid-motion."""
 
 
 def free_port() -> int:
@@ -63,10 +61,10 @@ class Server:
 
 
 @contextlib.contextmanager
-def serving(tmp_path: Path, *args: str) -> Iterator[Server]:
+def serving(tmp_path: Path, *args: str, log_dir: Path | None = None) -> Iterator[Server]:
     """A ``pamarm serve`` process on a free loopback port; killed on exit if still running."""
     address = f"tcp://127.0.0.1:{free_port()}"
-    log_dir = tmp_path / "logs"
+    log_dir = tmp_path / "logs" if log_dir is None else log_dir
     command = [sys.executable, "-m", "pamarm.cli", "serve", "--json", "--address", address]
     command += ["--log-dir", str(log_dir), "--seed", str(SERVER_SEED), *args]
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -259,7 +257,10 @@ def test_a_second_client_is_refused_while_one_holds_the_arm(lockstep: Server) ->
 
 
 def test_step_before_reset_is_refused(lockstep: Server) -> None:
-    with RemoteArm(lockstep.address, timeout_s=10) as remote, pytest.raises(RemoteError, match="RESET first"):
+    with (
+        RemoteArm(lockstep.address, timeout_s=10) as remote,
+        pytest.raises(RemoteError, match="reset the arm first"),
+    ):
         remote.step(remote.p_min)
 
 
@@ -293,30 +294,36 @@ def test_an_address_in_use_is_refused_naming_it(lockstep: Server) -> None:
     from pamarm.robot.backend import SimBackend
     from pamarm.robot.server import RobotServer
 
-    with pytest.raises(ValueError, match="cannot bind the robot server there"):
+    with pytest.raises(AddressInUseError, match="cannot bind the robot server there"):
         RobotServer(SimBackend(), ServerConfig(address=lockstep.address))
 
 
-def test_the_default_watchdog_is_one_control_period() -> None:
+def test_the_default_watchdog_grace_is_fifty_milliseconds() -> None:
     from pamarm.robot.backend import SimBackend
     from pamarm.robot.server import RobotServer
 
     address = f"tcp://127.0.0.1:{free_port()}"
     server = RobotServer(SimBackend(), ServerConfig(address=address, mode="realtime"))
-    assert server.watchdog_s == server.dt == 0.01
+    assert server.grace_s == DEFAULT_GRACE_S == 0.05 and server.dt == 0.01
     server.stop()
-    assert server.serve() == {"episodes": 0, "logs": [], "mode": "realtime", "address": address}
+    result = server.serve()
+    assert result["episodes"] == 0 and result["logs"] == [] and result["late_periods"] == 0
 
 
 def test_server_settings_are_checked() -> None:
     for bad in ({"mode": "bursting"}, {"lease_s": 0.0}, {"watchdog_s": float("nan")}, {"rt_priority": 0}):
         with pytest.raises(ValueError, match=next(iter(bad))):
-            ServerConfig(**bad)
+            ServerConfig(**bad, **({} if "mode" in bad else {"mode": "realtime"}))
+    for lockstep_only in ({"watchdog_s": 0.1}, {"rt_priority": 10}):
+        with pytest.raises(ValueError, match="'realtime' only"):
+            ServerConfig(**lockstep_only)
 
 
 def test_only_loopback_addresses_bind_unless_allowed() -> None:
     for ok in ("tcp://127.0.0.1:5555", "tcp://localhost:1", "tcp://[::1]:80", "ipc:///tmp/arm"):
         check_address(ok, allow_remote=False)
+    with pytest.raises(ValueError, match="--allow-remote"):
+        check_address("tcp://[2001:db8::1]:5555", allow_remote=False)
     with pytest.raises(ValueError, match="--allow-remote"):
         ServerConfig(address="tcp://0.0.0.0:5555")
     ServerConfig(address="tcp://0.0.0.0:5555", allow_remote=True)
@@ -338,10 +345,10 @@ def test_a_joint_inside_the_limit_margin_is_vented(tmp_path: Path) -> None:
             with pytest.raises(RemoteError, match=r"DoF1 .* within 83\.0 deg of its hard limit"):
                 for _ in range(300):
                     remote.step(push)
-            with pytest.raises(RemoteError, match="send RESET"):
+            with pytest.raises(RemoteError, match="reset the arm"):
                 remote.step(push)
             assert remote.reset(seed=0).t == 0.0
-        path = server.wait_for_logs(2)[0]
+        path = server.wait_for_logs(1)[0]  # the last reset has no step: not written
     frame, _ = load(path)
     vent = frame.index[frame["fault"] == "joint_limit"]
     assert len(vent) == 1 and frame["vented"][vent[0]]
@@ -351,7 +358,8 @@ def test_a_joint_inside_the_limit_margin_is_vented(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(("signum", "mode"), [(signal.SIGTERM, "realtime"), (signal.SIGINT, "lockstep")])
 def test_a_signal_vents_writes_the_log_and_exits_zero(tmp_path: Path, signum: int, mode: str) -> None:
-    with serving(tmp_path, "--mode", mode, "--watchdog-s", "10") as server:
+    grace = ("--watchdog-s", "10") if mode == "realtime" else ()
+    with serving(tmp_path, "--mode", mode, *grace) as server:
         remote = RemoteArm(server.address, timeout_s=10)
         remote.reset(seed=0)
         for _ in range(5):
@@ -363,8 +371,10 @@ def test_a_signal_vents_writes_the_log_and_exits_zero(tmp_path: Path, signum: in
         (path,) = server.logs()
     frame, metadata = load(path)
     assert metadata["ended"] == "shutdown" and metadata["mode"] == mode
-    assert len(frame) == 7 and frame["fault"].iloc[-1] == "shutdown" and frame["vented"].iloc[-1]
+    assert frame["p_req_DoF1_agonist"].notna().sum() == 5  # the five steps, then held (late) periods
+    assert frame["fault"].iloc[-1] == "shutdown" and frame["vented"].iloc[-1]
     assert not frame["vented"].iloc[:-1].any()
+    assert len(frame) == 7 if mode == "lockstep" else len(frame) == 7 + frame["late"].sum()
 
 
 # --------------------------------------------------------------------------- realtime watchdog
@@ -392,19 +402,20 @@ arm = RemoteArm(address, timeout_s=30)
 arm.reset(seed=2)
 rollout(arm, PIDFF(control.manual.array(), arm.dt), control.hitting.reference(arm.dt), monitor=Announce())
 """
+GRACE_S = 0.2
+"""The realtime fixture's grace: long enough that a loaded test machine does not trip it mid-motion,
+longer than the release of a dropped connection must take (DEFAULT_GRACE_S + 0.1 s)."""
 
 
 @pytest.fixture(scope="module")
 def realtime(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    args = ("--mode", "realtime", "--watchdog-s", str(WATCHDOG_S), "--lease-s", "0.5")
+    args = ("--mode", "realtime", "--watchdog-s", str(GRACE_S), "--lease-s", "0.5")
     with serving(tmp_path_factory.mktemp("realtime"), *args) as server:
         yield server
 
 
-@pytest.mark.parametrize("behavior", ["kill", "sleep"])
-def test_a_client_that_dies_or_stops_sending_is_vented_by_the_watchdog(
-    realtime: Server, behavior: str
-) -> None:
+def run_client(realtime: Server, behavior: str) -> tuple[object, dict]:
+    """Run CLIENT mid-motion, then kill it or let it sleep; the rollout episode's log."""
     before = len(realtime.logs())
     client = subprocess.Popen(
         [sys.executable, "-c", CLIENT, realtime.address, behavior],
@@ -417,36 +428,61 @@ def test_a_client_that_dies_or_stops_sending_is_vented_by_the_watchdog(
         assert line.strip() == "mid-motion", client.communicate(timeout=30)
         if behavior == "kill":
             client.send_signal(signal.SIGKILL)
-        path = realtime.wait_for_logs(before + 2)[-1]  # the pre-seeding reset, then the rollout
+        path = realtime.wait_for_logs(before + 1)[-1]  # the rollout's episode (the seeding reset has no step)
     finally:
         client.kill()
         client.communicate(timeout=30)
-    frame, metadata = load(path)
-    assert metadata["mode"] == "realtime" and metadata["ended"] == "released"
+    return load(path)
+
+
+def test_a_killed_client_is_vented_and_released_within_the_grace_plus_a_tenth(realtime: Server) -> None:
+    frame, metadata = run_client(realtime, "kill")
+    assert metadata["mode"] == "realtime" and metadata["ended"] == "disconnected"
+    last = frame.index[frame["p_req_DoF1_agonist"].notna()][-1]
+    assert last >= 100  # the client ran mid-motion before it died
+    assert frame["fault"].iloc[-1] == "disconnected" and frame["vented"].iloc[-1]
+    released_after = frame["t_wall"].iloc[-1] - frame["t_wall"][last]
+    assert released_after < DEFAULT_GRACE_S + 0.1, released_after
+    assert not frame["vented"][: len(frame) - 1].any()  # the drop, not the watchdog, ended it
+    with RemoteArm(realtime.address, timeout_s=10) as next_client:  # the arm is free again
+        next_client.reset(seed=0)
+
+
+def test_a_silent_client_is_held_for_the_grace_then_vented_and_counted(realtime: Server) -> None:
+    frame, metadata = run_client(realtime, "sleep")
+    assert metadata["ended"] == "released"
     commanded = frame.index[frame["p_req_DoF1_agonist"].notna()]
     last = commanded[-1]
-    assert last >= 100  # the client ran mid-motion before it went quiet
     vent = frame.index[frame["fault"] == "watchdog"]
     assert len(vent) == 1
-    dt = metadata["dt"]
-    periods = round(WATCHDOG_S / dt)
-    assert vent[0] == last + periods  # held for the watchdog's periods, vented at its deadline
-    assert frame["t"][vent[0]] - frame["t"][last] == pytest.approx(periods * dt)
-    assert frame["t_wall"][vent[0]] - frame["t_wall"][last] < WATCHDOG_S + dt + 0.05  # loaded machine
+    dt, grace = metadata["dt"], round(GRACE_S / metadata["dt"])
+    assert vent[0] == last + grace + 1  # the last command held for the grace, vented at the next period
+    assert frame["late"][last + 1 : vent[0] + 1].all()
+    assert metadata["late_periods"] == int(frame["late"].sum()) >= grace + 1
+    assert metadata["worst_late_streak"] >= grace + 1
+    assert frame["t"][vent[0]] - frame["t"][last] == pytest.approx((grace + 1) * dt)
     assert frame["vented"][vent[0] :].all() and not frame["vented"][: vent[0]].any()
-    p_des = frame[[c for c in frame if c.startswith("p_des_")]].to_numpy()
-    assert (p_des[vent[0] :] == np.array(metadata["arm_config"]["pneumatics"]["p_min"])).all()
+    held = frame[[c for c in frame if c.startswith("p_des_")]].to_numpy()
+    assert (held[last + 1 : vent[0]] == held[last]).all()
+    assert (held[vent[0] :] == np.array(metadata["arm_config"]["pneumatics"]["p_min"])).all()
 
 
-def test_realtime_step_after_the_watchdog_reports_the_fault(realtime: Server) -> None:
+def test_a_late_period_within_the_grace_is_held_and_counted_not_vented(realtime: Server) -> None:
     with RemoteArm(realtime.address, timeout_s=10) as remote:
         remote.reset(seed=0)
         remote.step(remote.p_min)
-        time.sleep(WATCHDOG_S + 0.05)
-        with pytest.raises(RemoteError, match="watchdog"):
+        time.sleep(GRACE_S / 2)  # a late client, inside the grace
+        remote.step(remote.p_min)
+        assert remote.server_late_periods >= 1 and remote.realtime
+        assert remote.late_steps >= 1  # the client knows it was late, too
+        time.sleep(GRACE_S + 0.1)
+        with pytest.raises(RemoteError, match=r"watchdog: .*--watchdog-s.*--rt-priority"):
             remote.step(remote.p_min)
         remote.reset(seed=0)
+        assert remote.server_late_periods == 0
         start = time.perf_counter()
         for _ in range(5):
             remote.step(remote.p_min)
         assert time.perf_counter() - start > 4 * remote.dt  # the server's clock paces the steps
+        observations = remote.burst(np.tile(remote.p_min, (5, 1)))
+        assert [round(o.t / remote.dt) for o in observations] == list(range(6, 11))

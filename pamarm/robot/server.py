@@ -70,6 +70,8 @@ IDLE_POLL_MS = 20
 """Lockstep: how often the loop wakes without traffic (stop request, dropped connections), ms."""
 DRAIN_MAX = 64
 """Most requests handled in one go, so a flood of messages cannot hold up a realtime tick."""
+OVERRUN_WARN_S = 5.0
+"""Realtime: at most one overrun warning this often, s (every overrun is counted)."""
 HEARTBEAT_IVL_MS, HEARTBEAT_TIMEOUT_MS = 250, 1000
 """ZeroMQ heartbeats: a peer that answers no ping for the timeout is disconnected (a host that
 vanished without closing its socket; a killed process closes it and is noticed at once)."""
@@ -267,6 +269,7 @@ class RobotServer:
         self._worst = 0
         self._overruns = 0
         self._next_tick = 0.0
+        self._warned = -math.inf
         self._obs_out = wire.ObservationBuffer()
         zmq = require("zmq", "server")
         self._zmq = zmq
@@ -291,7 +294,8 @@ class RobotServer:
             raise AddressInUseError(
                 err.errno, f"address {config.address!r}: cannot bind the robot server there ({err}{hint})"
             ) from err
-        self._monitor = self._socket.get_monitor_socket(zmq.EVENT_DISCONNECTED)
+        self._monitor = self._socket.get_monitor_socket(zmq.EVENT_ACCEPTED | zmq.EVENT_DISCONNECTED)
+        self._open_fds: set[int] = set()
         self._writer = None if log_dir is None else LogWriter(log_dir)
 
     def stop(self) -> None:
@@ -357,8 +361,15 @@ class RobotServer:
             if late > 0.0:
                 self._overruns += 1
                 self.totals["overruns"] += 1
-                log.warning("realtime overrun: %.1f ms behind the clock, re-phasing", 1e3 * late)
                 self._next_tick = time.perf_counter() + self.dt
+                if self._next_tick - self._warned > OVERRUN_WARN_S:
+                    self._warned = self._next_tick
+                    log.warning(
+                        "realtime overrun: %.1f ms behind the clock, re-phasing (%d overruns so far; "
+                        "a loaded host: try --rt-priority)",
+                        1e3 * late,
+                        self.totals["overruns"],
+                    )
             self._check_lease()
             self._check_disconnects()
 
@@ -386,17 +397,26 @@ class RobotServer:
                 self._socket.send_multipart([parts[0], reply])
 
     def _check_disconnects(self) -> None:
-        """Release the owner at once when the monitor reports its connection closed."""
+        """Release the owner at once when the monitor reports its connection closed.
+
+        Events come in the order the I/O thread saw them, and a file descriptor is reused only
+        after its connection closed, so the owner's connection is open exactly when its last
+        event is an accept: all pending events are applied before the owner's is looked at.
+        """
         zmq = self._zmq
         while True:
             try:
                 event = self._monitor.recv_multipart(zmq.NOBLOCK)
             except zmq.Again:
-                return
-            fd = int.from_bytes(event[0][2:6], "little")
-            if self.owner is not None and fd == self._owner_fd:
-                log.info("the client's connection dropped: arm vented and released")
-                self._release("disconnected")
+                break
+            kind, fd = int.from_bytes(event[0][:2], "little"), int.from_bytes(event[0][2:6], "little")
+            if kind == zmq.EVENT_ACCEPTED:
+                self._open_fds.add(fd)
+            else:
+                self._open_fds.discard(fd)
+        if self.owner is not None and self._owner_fd not in self._open_fds:
+            log.info("the client's connection dropped: arm vented and released")
+            self._release("disconnected")
 
     # ------------------------------------------------------------------ requests
 
@@ -425,6 +445,7 @@ class RobotServer:
                 self._release("released")
                 self.owner = identity
                 self._owner_fd = parts[1].get(self._zmq.SRCFD)
+                self._open_fds.add(self._owner_fd)  # its accept may still be on its way
                 log.info("a client took the arm")
             self._last_seen = time.perf_counter()
             if kind == Kind.HELLO:

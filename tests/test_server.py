@@ -17,6 +17,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
 
 zmq = pytest.importorskip("zmq")
 pytest.importorskip("pyarrow")
@@ -486,3 +489,242 @@ def test_a_late_period_within_the_grace_is_held_and_counted_not_vented(realtime:
         assert time.perf_counter() - start > 4 * remote.dt  # the server's clock paces the steps
         observations = remote.burst(np.tile(remote.p_min, (5, 1)))
         assert [round(o.t / remote.dt) for o in observations] == list(range(6, 11))
+
+
+# --------------------------------------------------------------------------- connection lifetime
+
+
+def test_twenty_back_to_back_command_runs_are_all_accepted(
+    lockstep: Server, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from pamarm.cli import main
+
+    for k in range(20):  # every command closes its connection (BYE) when it ends
+        out = tmp_path / f"run{k}"
+        assert main(["step-response", "--robot", lockstep.address, "--out", str(out), "--json"]) == 0, k
+    capsys.readouterr()
+    with RemoteArm(lockstep.address, timeout_s=10) as remote:  # and the arm is free afterwards
+        remote.reset(seed=0)
+
+
+def test_a_command_interrupted_by_ctrl_c_releases_the_arm(lockstep: Server, tmp_path: Path) -> None:
+    from pamarm.cli import main
+    from pamarm.experiments import step_response
+
+    def interrupted(*_args: object, **_kwargs: object) -> None:
+        raise KeyboardInterrupt
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(step_response, "run_step_response", interrupted)
+        assert main(["step-response", "--robot", lockstep.address, "--out", str(tmp_path / "x")]) == 130
+    with RemoteArm(lockstep.address, timeout_s=10) as remote:
+        remote.reset(seed=0)
+
+
+# --------------------------------------------------------------------------- logs that survive
+
+
+def test_two_servers_sharing_a_log_folder_keep_every_episode(tmp_path: Path) -> None:
+    shared = tmp_path / "shared-logs"
+    with serving(tmp_path / "a", log_dir=shared) as a, serving(tmp_path / "b", log_dir=shared) as b:
+        for server, steps in ((a, 101), (b, 38), (a, 7)):
+            with RemoteArm(server.address, timeout_s=10) as remote:
+                remote.reset(seed=0)
+                for _ in range(steps):
+                    remote.step(remote.p_min)
+        paths = a.wait_for_logs(3)
+    rows = sorted(len(load(p)[0]) for p in paths)
+    assert rows == [8, 39, 102]  # every episode, the reset's row and its steps
+    assert len({load(p)[1]["server_id"] for p in paths}) == 2
+
+
+def test_a_killed_server_leaves_a_log_that_pamarm_log_reads(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from pamarm.cli import main
+    from pamarm.robot.log import FLUSH_S
+
+    with serving(tmp_path) as server:
+        remote = RemoteArm(server.address, timeout_s=10)
+        remote.reset(seed=0)
+        for _ in range(150):
+            remote.step(remote.p_min)
+        time.sleep(FLUSH_S + 0.5)  # everything older than a second reaches the disk
+        remote.step(remote.p_min)  # the last second: may be lost
+        server.process.send_signal(signal.SIGKILL)
+        server.process.wait(timeout=10)
+        remote.close()
+        (stream,) = server.log_dir.glob("*.arrows")
+    frame, metadata = load(stream)
+    assert metadata["ended"] is None and len(frame) >= 151
+    assert main(["log", str(stream), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["periods"] == len(frame) and summary["ended"].startswith("incomplete")
+
+
+@pytest.mark.parametrize(
+    ("option", "message"),
+    [
+        (("--log-dir", "FILE"), "not a folder"),
+        (("--log-dir", "/proc/nope"), "cannot write"),
+        (("--limit-margin-deg", "90"), "less than 85.0 deg"),
+        (("--watchdog-s", "0.1"), "--mode realtime only"),
+        (("--address", "tcp://nope"), "--address"),
+        (("--address", "udp://127.0.0.1:5"), "--address"),
+    ],
+)
+def test_unusable_serve_options_are_usage_errors_before_binding(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], option: tuple[str, str], message: str
+) -> None:
+    from pamarm.cli import main
+
+    (tmp_path / "FILE").write_text("")
+    port = free_port()
+    values = [str(tmp_path / "FILE") if v == "FILE" else v for v in option]
+    address = [] if option[0] == "--address" else ["--address", f"tcp://127.0.0.1:{port}"]
+    assert main(["serve", *address, *values]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1, err
+    with socket.socket() as s:  # nothing was bound
+        s.bind(("127.0.0.1", port))
+
+
+@pytest.mark.parametrize("address", ["tcp://nope", "http://x", "", "tcp://127.0.0.1:0"])
+@pytest.mark.parametrize("command", ["tune", "ballistic"])
+def test_a_malformed_robot_address_is_a_one_line_usage_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], command: str, address: str
+) -> None:
+    from pamarm.cli import main
+
+    assert main([command, "--robot", address, "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--robot" in err and ("tcp://HOST:PORT" in err or "port" in err)
+    assert len(err.splitlines()) == 1 and "Traceback" not in err and not (tmp_path / "out").exists()
+
+
+# --------------------------------------------------------------------------- endpoints
+
+
+def test_one_ipc_endpoint_one_server_and_a_stale_one_is_reclaimed(tmp_path: Path) -> None:
+    import threading
+
+    from pamarm.robot.backend import SimBackend
+    from pamarm.robot.server import RobotServer
+
+    path = tmp_path / "arm.sock"
+    stale = socket.socket(socket.AF_UNIX)
+    stale.bind(str(path))  # a socket file nobody serves, as a killed server leaves it
+    stale.close()
+    address = f"ipc://{path}"
+    backend = SimBackend()
+    server = RobotServer(backend, ServerConfig(address=address))
+    thread = threading.Thread(target=server.serve)
+    thread.start()
+    try:
+        with pytest.raises(AddressInUseError, match="another robot server is serving there"):
+            RobotServer(backend, ServerConfig(address=address))
+        local = local_arm()
+        with RemoteArm(address, timeout_s=10) as remote:
+            assert_same_observation(remote.reset(seed=SERVER_SEED), local.reset(seed=SERVER_SEED))
+            assert_same_observation(remote.step(remote.p_max), local.step(local.p_max))
+    finally:
+        server.stop()
+        thread.join(timeout=30)
+
+
+def test_an_ipv6_loopback_address_serves(tmp_path: Path) -> None:
+    address = f"tcp://[::1]:{free_port()}"
+    command = [sys.executable, "-m", "pamarm.cli", "serve", "--address", address]
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        with RemoteArm(address, timeout_s=STARTUP_S) as remote:
+            assert remote.reset(seed=0).t == 0.0
+    finally:
+        process.terminate()
+        process.communicate(timeout=30)
+
+
+# --------------------------------------------------------------------------- protocol details, bursts
+
+
+def test_a_version_mismatch_is_answered_with_the_request_sequence_number(lockstep: Server) -> None:
+    sock = raw_client(lockstep.address)
+    try:
+        sock.send(wire.HEADER.pack(wire.MAGIC, 1, wire.Kind.HELLO, 0, 4242))
+        assert sock.poll(10_000)
+        kind, code, seq, _ = wire.parse(sock.recv())
+        assert (kind, code, seq) == (wire.Kind.ERROR, wire.ErrorCode.VERSION, 4242)
+        exchange(sock, wire.header(wire.Kind.BYE, 1))
+    finally:
+        sock.close()
+
+
+def test_a_burst_equals_its_steps_on_the_in_process_arm(lockstep: Server) -> None:
+    local, rng = local_arm(), np.random.default_rng(1)
+    commands = rng.uniform(-0.5, 4.0, (60, 8))
+    with RemoteArm(lockstep.address, timeout_s=10) as remote:
+        remote.reset(seed=3)
+        local.reset(seed=3)
+        observations = remote.burst(commands)
+        assert len(observations) == 60
+        for obs, p in zip(observations, commands, strict=True):
+            assert_same_observation(obs, local.step(p))
+        with pytest.raises(ValueError, match="finite"):
+            remote.burst(np.where(np.arange(8) == 2, np.inf, commands[:3]))
+        with pytest.raises(ValueError, match=r"shape \(n, 8\)"):
+            remote.burst(commands[0])
+        assert_same_observation(remote.step(commands[0]), local.step(commands[0]))  # nothing applied
+
+
+# --------------------------------------------------------------------------- the same inputs as in process
+
+p_inputs = st.one_of(
+    hnp.arrays(np.float64, st.sampled_from([(8,), (7,), (2, 4), (9,), ()]), elements=st.floats(-2, 5)),
+    hnp.arrays(np.float64, (8,), elements=st.floats(allow_nan=True, allow_infinity=True)),
+    hnp.arrays(st.sampled_from([np.int64, np.bool_, np.complex128, np.float32]), (8,)),
+    st.lists(st.one_of(st.floats(-1, 4), st.integers(-3, 5), st.booleans()), min_size=7, max_size=9),
+    st.sampled_from(["abcdefgh", None, [[1.0] * 8]]),
+)
+seeds = st.one_of(
+    st.none(),
+    st.integers(-3, 3),
+    st.integers(2**32 - 3, 2**32 + 3),
+    st.integers(2**63 - 1, 2**64),
+    st.sampled_from([True, 1.0, "3", np.int64(5), np.uint32(7)]),
+)
+q0s = st.one_of(
+    st.none(),
+    hnp.arrays(np.float64, st.sampled_from([(4,), (3,), (1, 4)]), elements=st.floats(-1.6, 1.6)),
+    st.lists(st.floats(allow_nan=True), min_size=4, max_size=4),
+)
+
+
+@functools.cache
+def shared_local_arm():
+    return local_arm()
+
+
+def outcome(call):
+    try:
+        return call()
+    except (ValueError, TypeError) as err:
+        return type(err), str(err)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=seeds, q0=q0s, commands=st.lists(p_inputs, min_size=1, max_size=3))
+def test_remote_and_in_process_arms_accept_the_same_inputs(lockstep: Server, seed, q0, commands) -> None:
+    local = shared_local_arm()
+    with RemoteArm(lockstep.address, timeout_s=10) as remote:
+        assert_same_observation(remote.reset(seed=0), local.reset(seed=0))
+        a, b = outcome(lambda: remote.reset(seed=seed, q0=q0)), outcome(lambda: local.reset(seed=seed, q0=q0))
+        if isinstance(a, tuple):
+            assert a == b
+            return
+        assert_same_observation(a, b)
+        for p in commands:
+            a, b = outcome(lambda p=p: remote.step(p)), outcome(lambda p=p: local.step(p))
+            if isinstance(a, tuple):
+                assert a == b
+            else:
+                assert_same_observation(a, b)

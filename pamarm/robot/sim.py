@@ -337,6 +337,7 @@ class SimulatedArm:
             log,
         )
         if code == kernel.BAD_COMMAND:
+            self._noise_row = row  # a refused command changes nothing, the noise stream included
             raise non_finite_error(p)
         if code == kernel.DIVERGED:
             self._fault = self._divergence_message()

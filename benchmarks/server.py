@@ -1,17 +1,29 @@
-"""Robot-server speed: round trips, overhead over the transport, realtime jitter, episode rate.
+"""Robot-server speed: round trips, overhead over the transport, realtime jitter, episode rate, soak.
 
-Every figure comes from the same run, over loopback TCP (127.0.0.1):
+Every figure comes from the same run, over loopback TCP (127.0.0.1) and the same-host fast path
+(``ipc://``, a Unix socket):
 
-* ``raw_rtt_p50_ms``: a bare pyzmq DEALER/ROUTER echo (another process) of frames of the
-  protocol's sizes (an 80-byte STEP, a 280-byte OBS reply): the transport's floor;
-* ``inprocess_step_ms``: one control period of the in-process :class:`SimulatedArm` (mean);
+* ``raw_rtt_p50_ms`` / ``raw_ipc_rtt_p50_ms``: a bare pyzmq DEALER/ROUTER echo (another process)
+  of frames of the protocol's sizes (an 80-byte STEP, a 280-byte OBS reply): the transport's floor;
+* ``inprocess_step_ms``: one control period of the in-process :class:`SimulatedArm` (median);
 * ``rtt_p50_ms``, ``rtt_p99_ms``: ``RemoteArm.step`` against ``pamarm serve --mode lockstep``
-  (target p99 <= 1 ms);
-* ``rtt_overhead`` = ``rtt_p50_ms / (raw_rtt_p50_ms + inprocess_step_ms)`` (target <= 1.5);
+  over TCP (target p99 <= 1 ms); ``ipc_rtt_p50_ms`` the same over ``ipc://``;
+* ``rtt_overhead`` = ``rtt_p50_ms / (raw_rtt_p50_ms + inprocess_step_ms)`` (TCP; target <= 1.5),
+  ``ipc_rtt_overhead`` the same over ``ipc://``;
 * ``jitter_p99_ms``: realtime mode, p99 of ``|period - dt|`` over the wall-clock times of the
   server's ticks in the episode log (target <= 1 ms on an idle machine);
-* ``lockstep_episodes_per_s``, ``inprocess_episodes_per_s``: hitting-motion rollouts under
-  ``θ_man`` through the server and in process; ``lockstep_ratio`` their quotient (target >= 0.3).
+* ``inprocess_episodes_per_s``: hitting-motion rollouts under ``θ_man`` in process;
+  ``lockstep_ratio`` the same through the server on the fast path (``ipc://``) over it (target
+  >= 0.5), ``lockstep_ratio_tcp`` over TCP;
+* ``burst_ratio``: an episode's commands replayed open loop, ``RemoteArm.burst`` (one request)
+  over ``ipc://`` against ``SimulatedArm.step`` in a loop.
+
+``--soak SECONDS`` adds the realtime soak: the hitting motion under ``θ_man`` through
+``RemoteArm`` against ``pamarm serve --mode realtime`` (default grace) for SECONDS of wall
+clock, with a second process spinning to load the other core; it reports ``soak_episodes``
+(started), ``soak_completed`` (ended without a vent), ``soak_vents`` (watchdog, joint limit,
+backend, dropped connection), ``soak_late_periods`` / ``soak_periods``, ``soak_worst_late_streak``
+(periods in a row), ``soak_overruns`` (server ticks behind the clock) and ``soak_client_late_steps``.
 
 ``load_average_1min`` says how busy the machine was; ``--rt-priority N`` adds
 ``jitter_p99_ms_rt_priority``, the same measurement with the server under ``SCHED_FIFO``
@@ -39,7 +51,7 @@ from pamarm.robot import protocol as wire
 from pamarm.robot.arm_config import load_arm_config
 from pamarm.robot.backend import build_simulated_arm
 from pamarm.robot.log import load
-from pamarm.robot.remote import RemoteArm
+from pamarm.robot.remote import RemoteArm, RemoteError
 
 STARTUP_S = 120.0
 ECHO = """
@@ -61,11 +73,14 @@ def free_address() -> str:
         return f"tcp://127.0.0.1:{s.getsockname()[1]}"
 
 
-def raw_rtt_ms(n: int) -> np.ndarray:
-    """Round trips of a bare echo with the STEP / OBS frame sizes, ms."""
+def ipc_address(folder: str) -> str:
+    return f"ipc://{folder}/arm-{os.getpid()}-{time.monotonic_ns()}.sock"
+
+
+def raw_rtt_ms(n: int, address: str) -> np.ndarray:
+    """Round trips of a bare echo at ``address`` with the STEP / OBS frame sizes, ms."""
     import zmq
 
-    address = free_address()
     reply_size = wire.HEADER_SIZE + 8 * wire.OBS_SIZE
     echo = subprocess.Popen([sys.executable, "-c", ECHO, address, str(reply_size)])
     sock = zmq.Context.instance().socket(zmq.DEALER)
@@ -93,22 +108,25 @@ def raw_rtt_ms(n: int) -> np.ndarray:
             echo.wait()
 
 
-def start_server(*args: str) -> tuple[str, subprocess.Popen]:
-    address = free_address()
-    command = [sys.executable, "-m", "pamarm.cli", "serve", "--address", address, *args]
-    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+def start_server(*args: str, address: str | None = None) -> tuple[str, subprocess.Popen]:
+    address = free_address() if address is None else address
+    command = [sys.executable, "-m", "pamarm.cli", "serve", "--json", "--address", address, *args]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     with RemoteArm(address, timeout_s=STARTUP_S):
         pass
     return address, process
 
 
-def stop_server(process: subprocess.Popen) -> None:
+def stop_server(process: subprocess.Popen) -> dict:
+    """Stop a server (SIGTERM: it vents and writes its logs); its JSON summary ({} if none)."""
     process.terminate()
     try:
-        process.wait(timeout=30)
+        out, _ = process.communicate(timeout=60)
     except subprocess.TimeoutExpired:
         process.kill()
-        process.wait()
+        out, _ = process.communicate()
+    lines = (out or "").strip().splitlines()
+    return json.loads(lines[-1]) if lines else {}
 
 
 def step_times_ms(robot, n: int) -> np.ndarray:
@@ -132,6 +150,94 @@ def episodes_per_s(robot, n: int) -> float:
         robot.reset(seed=k)
         rollout(robot, PIDFF(control.manual.array(), robot.dt), reference, monitor=control.safety.monitor())
     return n / (time.perf_counter() - start)
+
+
+def hitting_commands(robot) -> np.ndarray:
+    """The (N, 8) desired pressures of one hitting-motion rollout under ``θ_man``."""
+    control = load_control_config()
+    robot.reset(seed=0)
+    trace = rollout(
+        robot,
+        PIDFF(control.manual.array(), robot.dt),
+        control.hitting.reference(robot.dt),
+        monitor=control.safety.monitor(),
+    )
+    return trace.p_des[np.isfinite(trace.p_des).all(axis=1)]
+
+
+def replays_per_s(replay, robot, commands: np.ndarray, n: int) -> float:
+    """Open-loop replays of ``commands`` per second, ``replay(robot, commands)`` after a reset."""
+    start = time.perf_counter()
+    for k in range(n):
+        robot.reset(seed=k)
+        replay(robot, commands)
+    return n / (time.perf_counter() - start)
+
+
+def step_replay(robot, commands: np.ndarray) -> None:
+    for p in commands:
+        robot.step(p)
+
+
+def burst_replay(robot: RemoteArm, commands: np.ndarray) -> None:
+    robot.burst(commands)
+
+
+SPIN = """
+import sys, time
+end = time.monotonic() + float(sys.argv[1])
+while time.monotonic() < end:
+    pass
+"""
+
+
+def soak(seconds: float) -> dict:
+    """The realtime soak (module docstring): hitting motions for ``seconds`` against a realtime server
+    with a spinning process beside it."""
+    control = load_control_config()
+    loader = subprocess.Popen([sys.executable, "-c", SPIN, str(seconds + 60)])
+    episodes = completed = client_late = 0
+    faults: dict[str, int] = {}
+    try:
+        with tempfile.TemporaryDirectory() as log_dir:
+            address, process = start_server("--mode", "realtime", "--log-dir", log_dir)
+            try:
+                with RemoteArm(address, timeout_s=10) as remote:
+                    reference = control.hitting.reference(remote.dt)
+                    end = time.monotonic() + seconds
+                    while time.monotonic() < end:
+                        episodes += 1
+                        controller = PIDFF(control.manual.array(), remote.dt)
+                        try:
+                            rollout(
+                                remote, controller, reference, monitor=control.safety.monitor(), seed=episodes
+                            )
+                            completed += 1
+                        except RemoteError as err:
+                            cause = str(err).split(":")[0]
+                            faults[cause] = faults.get(cause, 0) + 1
+                    client_late = remote.late_steps
+            finally:
+                summary = stop_server(process)
+            periods = sum(len(load(p)[0]) - 1 for p in Path(log_dir).glob("*.parquet"))
+    finally:
+        loader.kill()
+        loader.wait()
+    vents = {k: v for k, v in summary.get("vents", {}).items() if k not in ("released", "shutdown")}
+    return {
+        "soak_s": seconds,
+        "soak_episodes": episodes,
+        "soak_completed": completed,
+        "soak_vents": sum(vents.values()),
+        "soak_vent_causes": vents,
+        "soak_client_errors": faults,
+        "soak_late_periods": summary.get("late_periods"),
+        "soak_periods": periods,
+        "soak_worst_late_streak": summary.get("worst_late_streak"),
+        "soak_overruns": summary.get("overruns"),
+        "soak_client_late_steps": client_late,
+        "soak_log_rows_dropped": summary.get("log_rows_dropped"),
+    }
 
 
 def jitter_ms(periods: int, rt_priority: int | None) -> np.ndarray:
@@ -165,44 +271,68 @@ def main() -> None:
         default=None,
         help="SCHED_FIFO priority of the realtime server (default none)",
     )
+    parser.add_argument(
+        "--soak", type=float, default=None, metavar="SECONDS", help="add the realtime soak of this length"
+    )
     args = parser.parse_args()
     n_steps, n_episodes, n_periods = (200, 1, 100) if args.quick else (3000, 5, 1000)
+    load_before = os.getloadavg()[0]
 
-    raw = raw_rtt_ms(n_steps)
     arm = build_simulated_arm(load_arm_config(), 0)
     step_times_ms(arm, 50)
-    inprocess = float(step_times_ms(arm, n_steps).mean())
+    inprocess = float(np.median(step_times_ms(arm, n_steps)))
     inprocess_eps = episodes_per_s(arm, n_episodes)
-    address, process = start_server("--mode", "lockstep")
-    try:
-        with RemoteArm(address, timeout_s=10) as remote:
-            step_times_ms(remote, 50)
-            rtt = step_times_ms(remote, n_steps)
-            lockstep_eps = episodes_per_s(remote, n_episodes)
-    finally:
-        stop_server(process)
+    commands = hitting_commands(arm)
+    inprocess_replays = replays_per_s(step_replay, arm, commands, n_episodes)
+    figures: dict[str, dict] = {}
+    with tempfile.TemporaryDirectory() as folder:
+        for name, address in (("tcp", free_address()), ("ipc", ipc_address(folder))):
+            raw = raw_rtt_ms(n_steps, address)
+            address, process = start_server("--mode", "lockstep", address=address)
+            try:
+                with RemoteArm(address, timeout_s=10) as remote:
+                    step_times_ms(remote, 50)
+                    rtt = step_times_ms(remote, n_steps)
+                    eps = episodes_per_s(remote, n_episodes)
+                    bursts = replays_per_s(burst_replay, remote, commands, n_episodes)
+            finally:
+                stop_server(process)
+            figures[name] = {"raw": float(np.median(raw)), "rtt": rtt, "eps": eps, "bursts": bursts}
     jitter = jitter_ms(n_periods, None)
     jitter_rt = None if args.rt_priority is None else jitter_ms(n_periods, args.rt_priority)
 
-    raw_p50, rtt_p50 = float(np.median(raw)), float(np.median(rtt))
+    tcp, ipc = figures["tcp"], figures["ipc"]
+    rtt_p50, ipc_p50 = float(np.median(tcp["rtt"])), float(np.median(ipc["rtt"]))
     result = {
-        "raw_rtt_p50_ms": raw_p50,
+        "raw_rtt_p50_ms": tcp["raw"],
+        "raw_ipc_rtt_p50_ms": ipc["raw"],
         "inprocess_step_ms": inprocess,
         "rtt_p50_ms": rtt_p50,
-        "rtt_p99_ms": float(np.percentile(rtt, 99)),
-        "rtt_overhead": rtt_p50 / (raw_p50 + inprocess),
+        "rtt_p99_ms": float(np.percentile(tcp["rtt"], 99)),
+        "rtt_overhead": rtt_p50 / (tcp["raw"] + inprocess),
+        "ipc_rtt_p50_ms": ipc_p50,
+        "ipc_rtt_p99_ms": float(np.percentile(ipc["rtt"], 99)),
+        "ipc_rtt_overhead": ipc_p50 / (ipc["raw"] + inprocess),
         "jitter_p99_ms": float(np.percentile(jitter, 99)),
         "jitter_max_ms": float(jitter.max()),
         "jitter_p99_ms_rt_priority": None if jitter_rt is None else float(np.percentile(jitter_rt, 99)),
-        "lockstep_episodes_per_s": lockstep_eps,
         "inprocess_episodes_per_s": inprocess_eps,
-        "lockstep_ratio": lockstep_eps / inprocess_eps,
+        "lockstep_episodes_per_s": ipc["eps"],
+        "lockstep_ratio": ipc["eps"] / inprocess_eps,
+        "lockstep_episodes_per_s_tcp": tcp["eps"],
+        "lockstep_ratio_tcp": tcp["eps"] / inprocess_eps,
+        "inprocess_replays_per_s": inprocess_replays,
+        "burst_replays_per_s": ipc["bursts"],
+        "burst_ratio": ipc["bursts"] / inprocess_replays,
         "steps": n_steps,
         "episodes": n_episodes,
         "realtime_periods": n_periods,
         "rt_priority": args.rt_priority,
+        "load_average_1min_start": load_before,
         "load_average_1min": os.getloadavg()[0],
     }
+    if args.soak is not None:
+        result |= soak(args.soak) | {"soak_load_average_1min": os.getloadavg()[0]}
     if args.json:
         print(json.dumps(result))
     else:

@@ -76,3 +76,98 @@ def test_missing_or_foreign_files_are_refused_clearly(
         main(["log", str(tmp_path / "nope.parquet")]) == 1
     )  # a runtime error (pamarm.errors: ValueError, OSError)
     assert "does not exist" in capsys.readouterr().err
+
+
+def rewrite(episode: Path, out: Path, change) -> Path:
+    """``episode`` with its Arrow table changed by ``change(table) -> table``, written to ``out``."""
+    import pyarrow.parquet as pq
+
+    pq.write_table(change(pq.read_table(episode)), out)
+    return out
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (lambda t: t.drop(["q_DoF1"]), "missing column(s) q_DoF1"),
+        (
+            lambda t: t.set_column(t.column_names.index("p_DoF2_agonist"), "p_DoF2_agonist", t["fault"]),
+            "column p_DoF2_agonist must be of type float",
+        ),
+        (
+            lambda t: t.replace_schema_metadata({b"pamarm": json.dumps([1, 2]).encode()}),
+            "must be a JSON object, got a list",
+        ),
+    ],
+)
+def test_a_damaged_log_is_refused_in_one_line(
+    episode: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], change, message: str
+) -> None:
+    damaged = rewrite(episode, tmp_path / "damaged.parquet", change)
+    with pytest.raises(LogError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        load(damaged)
+    assert main(["log", str(damaged)]) == 1
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_log_json_is_valid_json_when_values_are_not_finite(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    log = EpisodeLog({"backend": "sim", "mode": "lockstep"})
+    log.record(0.0, None, observation(0.0, 0.0), vented=False, fault="")
+    log.record(0.01, np.full(8, 1.0), observation(np.nan, np.nan), vented=False, fault="")
+    path = log.write(tmp_path / "nan.parquet", ended="released")
+    assert main(["log", str(path), "--json"]) == 0
+    out = capsys.readouterr().out
+    summary = json.loads(out, parse_constant=lambda name: pytest.fail(f"{name} is not JSON"))
+    assert summary["duration_s"] is None and summary["periods"] == 2
+
+
+def test_a_folder_is_named_as_a_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["log", str(tmp_path)]) == 1
+    assert "is a folder" in capsys.readouterr().err
+
+
+def test_a_log_is_never_replaced(episode: Path) -> None:
+    log = EpisodeLog({"backend": "sim"})
+    log.record(0.0, None, observation(0.0, 0.0), vented=False, fault="")
+    with pytest.raises(FileExistsError):
+        log.write(episode, ended="released")
+    assert load(episode)[1]["seed"] == 3
+
+
+def test_the_streaming_writer_keeps_blocks_and_drops_episodes_without_a_step(tmp_path: Path) -> None:
+    from pamarm.robot.log import BLOCK_ROWS, LogWriter
+
+    writer = LogWriter(tmp_path)
+    empty = writer.episode("episode-empty", {"backend": "sim"})
+    empty.record(0.0, None, observation(0.0, 0.0), vented=False, fault="")
+    empty.close("reset", {})
+    full = writer.episode("episode-full", {"backend": "sim"})
+    full.record(0.0, None, observation(0.0, 0.0), vented=False, fault="")
+    for k in range(1, 2 * BLOCK_ROWS + 5):
+        late = k % 7 == 0
+        full.record(
+            0.01 * k, None if late else np.full(8, 1.0), observation(0.01 * k, 0.0), False, "", late, not late
+        )
+    full.close("released", {"late_periods": 3})
+    (path,) = writer.close()
+    frame, metadata = load(path)
+    assert path.name == "episode-full.parquet" and sorted(p.name for p in tmp_path.iterdir()) == [path.name]
+    assert len(frame) == 2 * BLOCK_ROWS + 5 and metadata["periods"] == len(frame)
+    assert metadata["ended"] == "released" and metadata["late_periods"] == 3 and metadata["rows_dropped"] == 0
+    assert frame["late"].sum() == sum(1 for k in range(1, 2 * BLOCK_ROWS + 5) if k % 7 == 0)
+    assert np.allclose(frame["t"], 0.01 * np.arange(len(frame)))
+
+
+def test_a_full_writer_queue_drops_and_counts_rows_never_waits(tmp_path: Path) -> None:
+    from pamarm.robot.log import BLOCK_ROWS, LogWriter
+
+    writer = LogWriter(tmp_path, max_blocks=0)
+    stream = writer.episode("episode-x", {"backend": "sim"})
+    for k in range(BLOCK_ROWS):
+        stream.record(0.01 * k, np.full(8, 1.0), observation(0.01 * k, 0.0), False, "", commanded=True)
+    assert stream.rows_dropped == BLOCK_ROWS and writer.rows_dropped == BLOCK_ROWS
+    stream.close("released", {})
+    writer.close()

@@ -86,6 +86,8 @@ class RemoteArm:
         self._socket = self._context.socket(zmq.DEALER)
         self._socket.setsockopt(zmq.LINGER, 0)
         self._socket.setsockopt(zmq.IPV6, 1)
+        self._wait_ms = max(1, round(1e3 * self.timeout_s))
+        self._socket.setsockopt(zmq.RCVTIMEO, self._wait_ms)
         try:
             self._socket.connect(address)
         except zmq.ZMQError as err:
@@ -218,16 +220,26 @@ class RemoteArm:
             self._socket.send(frame, zmq.NOBLOCK)
         except zmq.Again:
             raise ConnectionError(self._no_reply()) from None
-        while True:
-            wait_ms = 1e3 * (deadline - time.perf_counter())
-            if wait_ms <= 0 or not self._socket.poll(max(1, int(wait_ms))):
-                raise ConnectionError(self._no_reply())
+        wait_ms = self._wait_ms if timeout_s is None else max(1, round(1e3 * timeout_s))
+        while True:  # a blocking receive with RCVTIMEO: no poll call per request
+            if wait_ms != self._wait_ms:
+                self._socket.setsockopt(zmq.RCVTIMEO, wait_ms)
             try:
-                kind, code, reply_seq, payload = wire.parse(self._socket.recv())
+                message = self._socket.recv()
+            except zmq.Again:
+                raise ConnectionError(self._no_reply()) from None
+            finally:
+                if wait_ms != self._wait_ms:
+                    self._socket.setsockopt(zmq.RCVTIMEO, self._wait_ms)
+            try:
+                kind, code, reply_seq, payload = wire.parse(message)
             except wire.ProtocolError as err:
                 raise RemoteError(err.code, f"unreadable reply from {self.address}: {err}") from None
             if reply_seq == seq:
                 break
+            wait_ms = int(1e3 * (deadline - time.perf_counter()))  # a stale reply: wait the rest
+            if wait_ms <= 0:
+                raise ConnectionError(self._no_reply())
         self._replied = time.perf_counter()
         self._code = code
         if kind == Kind.ERROR:

@@ -328,13 +328,19 @@ class RobotServer:
     # ------------------------------------------------------------------ loops
 
     def _serve_lockstep(self) -> None:
+        zmq, sock = self._zmq, self._socket
+        sock.setsockopt(zmq.RCVTIMEO, IDLE_POLL_MS)  # a blocking receive wakes up this often when idle
         while not self._stop:
-            if self._socket.poll(IDLE_POLL_MS):
-                self._drain()
-            else:
+            try:
+                parts = sock.recv_multipart(copy=False)
+            except zmq.Again:
                 self._check_disconnects()
                 if self.episode is not None and self.episode.due(time.perf_counter()):
                     self.episode.flush()
+                continue
+            reply = self._handle(parts)
+            if reply is not None:
+                sock.send_multipart([parts[0], reply])
 
     def _serve_realtime(self) -> None:
         if self.config.rt_priority is not None:
@@ -386,7 +392,6 @@ class RobotServer:
 
     def _drain(self) -> None:
         zmq = self._zmq
-        self._check_disconnects()  # a dropped owner is released before anyone else is heard
         for _ in range(DRAIN_MAX):
             try:
                 parts = self._socket.recv_multipart(zmq.NOBLOCK, copy=False)
@@ -442,6 +447,7 @@ class RobotServer:
             if busy:
                 return wire.encode_error(seq, ErrorCode.BUSY, busy)
             if self.owner != identity:
+                self._check_disconnects()  # every connection event up to this client's first message
                 self._release("released")
                 self.owner = identity
                 self._owner_fd = parts[1].get(self._zmq.SRCFD)
@@ -555,7 +561,7 @@ class RobotServer:
             except ValueError as err:
                 where = f"command {k}: " if len(p_req) > 1 else ""
                 raise ProtocolError(ErrorCode.BAD_VALUE, where + str(err)) from None
-        p_cmd = np.clip(p_req, self.backend.p_min, self.backend.p_max)
+        p_cmd = np.minimum(np.maximum(p_req, self.backend.p_min), self.backend.p_max)
         return p_cmd, p_cmd != p_req
 
     def _lockstep(

@@ -18,7 +18,7 @@ Every figure comes from the same run, over loopback TCP (127.0.0.1) and the same
 * ``burst_ratio``: an episode's commands replayed open loop, ``RemoteArm.burst`` (one request)
   over ``ipc://`` against ``SimulatedArm.step`` in a loop.
 
-``--soak SECONDS`` adds the realtime soak: the hitting motion under ``θ_man`` through
+``--soak SECONDS`` runs only the realtime soak: the hitting motion under ``θ_man`` through
 ``RemoteArm`` against ``pamarm serve --mode realtime`` (default grace) for SECONDS of wall
 clock, with a second process spinning to load the other core; it reports ``soak_episodes``
 (started), ``soak_completed`` (ended without a vent), ``soak_vents`` (watchdog, joint limit,
@@ -272,9 +272,17 @@ def main() -> None:
         help="SCHED_FIFO priority of the realtime server (default none)",
     )
     parser.add_argument(
-        "--soak", type=float, default=None, metavar="SECONDS", help="add the realtime soak of this length"
+        "--soak", type=float, default=None, metavar="SECONDS", help="run only the realtime soak, this long"
     )
     args = parser.parse_args()
+    if args.soak is not None:
+        load_before = os.getloadavg()[0]
+        result = soak(args.soak) | {
+            "load_average_1min_start": load_before,
+            "load_average_1min": os.getloadavg()[0],
+        }
+        print(json.dumps(result) if args.json else "\n".join(f"{k}: {v}" for k, v in result.items()))
+        return
     n_steps, n_episodes, n_periods = (200, 1, 100) if args.quick else (3000, 5, 1000)
     load_before = os.getloadavg()[0]
 
@@ -331,8 +339,6 @@ def main() -> None:
         "load_average_1min_start": load_before,
         "load_average_1min": os.getloadavg()[0],
     }
-    if args.soak is not None:
-        result |= soak(args.soak) | {"soak_load_average_1min": os.getloadavg()[0]}
     if args.json:
         print(json.dumps(result))
     else:

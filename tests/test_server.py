@@ -728,3 +728,19 @@ def test_remote_and_in_process_arms_accept_the_same_inputs(lockstep: Server, see
                 assert a == b
             else:
                 assert_same_observation(a, b)
+
+
+def test_one_seed_range_for_every_robot_the_command_line_and_the_seed_derivation() -> None:
+    from pamarm.experiments.common import SEED_RANGE
+    from pamarm.learning.seeding import derived_seed
+    from pamarm.robot.interface import SEED_MAX
+
+    assert SEED_RANGE == (0, SEED_MAX) == (0, 2**32 - 1)
+    arm = shared_local_arm()
+    arm.reset(seed=SEED_MAX)
+    assert 0 <= derived_seed(SEED_MAX, 1) <= SEED_MAX
+    for too_large in (SEED_MAX + 1, 2**63 - 1):
+        with pytest.raises(ValueError, match=f"seed must be an int in \\[0, {SEED_MAX}\\]"):
+            arm.reset(seed=too_large)
+        with pytest.raises(ValueError, match="seed must be an int in"):
+            derived_seed(too_large, 1)

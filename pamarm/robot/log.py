@@ -166,6 +166,20 @@ class EpisodeLog:
         return _write_parquet_exclusive(_with_metadata(table, meta), Path(path))
 
 
+def _warm_up() -> None:
+    """Write a one-row episode to memory as a stream and as Parquet: pyarrow (and the pandas it
+    imports lazily on a first table) is loaded now, never by the writer thread while a realtime
+    loop runs (an import there holds the interpreter lock for a second on a loaded machine)."""
+    pa = require("pyarrow", "server")
+    pq = require("pyarrow.parquet", "server")
+    require("pyarrow.ipc", "server")
+    require("pandas", "server")
+    table = _arrow_table(np.zeros((1, _ROW)), np.zeros(1, dtype=np.int8))
+    with pa.ipc.new_stream(pa.BufferOutputStream(), table.schema) as stream:
+        stream.write_table(table)
+    pq.write_table(table, pa.BufferOutputStream())
+
+
 class LogWriter:
     """Writes the server's episodes into ``directory`` on a background thread (module docstring).
 
@@ -178,8 +192,7 @@ class LogWriter:
     """
 
     def __init__(self, directory: Path, max_blocks: int = QUEUE_BLOCKS) -> None:
-        require("pyarrow.parquet", "server")  # imported here, never on the realtime loop
-        require("pyarrow.ipc", "server")
+        _warm_up()
         self.directory = Path(directory)
         self.max_blocks = max_blocks
         self.logs: list[Path] = []
@@ -236,7 +249,7 @@ class LogWriter:
     def _open(self, name: str, metadata: dict[str, Any]) -> tuple[Any, Any, Path]:
         pa = require("pyarrow", "server")
         path = self.directory / (name + STREAM_SUFFIX)
-        sink = open(path, "xb")  # noqa: SIM115 (closed in _finish)
+        sink = open(path, "xb", buffering=0)  # noqa: SIM115 (closed in _finish); unbuffered: blocks reach the OS
         schema = _arrow_table(np.empty((0, _ROW)), []).schema
         schema = schema.with_metadata({METADATA_KEY: json.dumps({**metadata, "ended": None}).encode()})
         return pa.ipc.new_stream(sink, schema), sink, path

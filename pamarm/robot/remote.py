@@ -270,8 +270,6 @@ def connect(address: str, timeout_s: float = 1.0) -> RemoteArm:
     key = (os.getpid(), address)
     arm = _CONNECTIONS.get(key)
     if arm is None or arm.closed:
-        if not _CONNECTIONS:
-            atexit.register(close_connections)
         arm = _CONNECTIONS[key] = RemoteArm(address, timeout_s=timeout_s)
     return arm
 
@@ -285,3 +283,6 @@ def close_connections() -> None:
         if key[0] == os.getpid():
             arm.close()
         del _CONNECTIONS[key]
+
+
+atexit.register(close_connections)

@@ -17,6 +17,11 @@ KEYS = {
     "lockstep_episodes_per_s",
     "inprocess_episodes_per_s",
     "lockstep_ratio",
+    "raw_ipc_rtt_p50_ms",
+    "ipc_rtt_p50_ms",
+    "ipc_rtt_overhead",
+    "lockstep_ratio_tcp",
+    "burst_ratio",
 }
 
 
@@ -27,4 +32,7 @@ def test_quick_server_benchmark_prints_its_figures() -> None:
     assert result["rtt_p50_ms"] > result["raw_rtt_p50_ms"]
     assert result["rtt_overhead"] == pytest.approx(
         result["rtt_p50_ms"] / (result["raw_rtt_p50_ms"] + result["inprocess_step_ms"])
+    )
+    assert result["lockstep_ratio"] == pytest.approx(
+        result["lockstep_episodes_per_s"] / result["inprocess_episodes_per_s"]
     )

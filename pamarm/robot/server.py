@@ -55,7 +55,7 @@ from pamarm.errors import require
 from pamarm.provenance import code_version
 from pamarm.robot import protocol as wire
 from pamarm.robot.backend import Backend
-from pamarm.robot.interface import Observation, check_pressures
+from pamarm.robot.interface import Observation, check_pressures, check_q0, check_seed
 from pamarm.robot.log import FAULTS, EpisodeStream, LogWriter
 from pamarm.robot.protocol import ErrorCode, Kind, ProtocolError
 
@@ -487,15 +487,16 @@ class RobotServer:
 
     def _reset(self, seq: int, code: int, payload: memoryview) -> bytes | bytearray:
         seed, q0 = wire.decode_reset(code, payload)
-        if seed is not None and seed < 0:
-            raise ProtocolError(ErrorCode.BAD_VALUE, f"seed must be an integer >= 0, got {seed}")
+        try:
+            check_seed(seed)
+        except ValueError as err:
+            raise ProtocolError(ErrorCode.BAD_VALUE, str(err)) from None
         b = self.backend
-        if q0 is not None and not (np.isfinite(q0).all() and (q0 >= b.q_min).all() and (q0 <= b.q_max).all()):
-            raise ProtocolError(
-                ErrorCode.BAD_VALUE,
-                f"q0 must be 4 finite joint angles inside [{b.q_min.tolist()}, {b.q_max.tolist()}] rad, "
-                f"got {q0.tolist()}",
-            )
+        if q0 is not None:
+            try:
+                check_q0(q0, b.q_min, b.q_max)
+            except ValueError as err:
+                raise ProtocolError(ErrorCode.BAD_VALUE, str(err)) from None
         self._abandon_pending("the arm was reset")
         self._close_episode("reset")
         try:

@@ -18,7 +18,8 @@ Every figure comes from the same run, over loopback TCP (127.0.0.1) and the same
 * ``burst_ratio``: an episode's commands replayed open loop, ``RemoteArm.burst`` (one request)
   over ``ipc://`` against ``SimulatedArm.step`` in a loop.
 
-``--soak SECONDS`` runs only the realtime soak: the hitting motion under ``θ_man`` through
+``--soak SECONDS`` runs only the realtime soak (with ``--rt-priority N`` the server and the
+client run under ``SCHED_FIFO``): the hitting motion under ``θ_man`` through
 ``RemoteArm`` against ``pamarm serve --mode realtime`` (default grace) for SECONDS of wall
 clock, with a second process spinning to load the other core; it reports ``soak_episodes``
 (started), ``soak_completed`` (ended without a vent), ``soak_vents`` (watchdog, joint limit,
@@ -191,16 +192,19 @@ while time.monotonic() < end:
 """
 
 
-def soak(seconds: float) -> dict:
+def soak(seconds: float, rt_priority: int | None) -> dict:
     """The realtime soak (module docstring): hitting motions for ``seconds`` against a realtime server
-    with a spinning process beside it."""
+    with a spinning process beside it; ``rt_priority``: server and client under ``SCHED_FIFO``."""
     control = load_control_config()
+    priority = () if rt_priority is None else ("--rt-priority", str(rt_priority))
+    if rt_priority is not None:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
     loader = subprocess.Popen([sys.executable, "-c", SPIN, str(seconds + 60)])
     episodes = completed = client_late = 0
     faults: dict[str, int] = {}
     try:
         with tempfile.TemporaryDirectory() as log_dir:
-            address, process = start_server("--mode", "realtime", "--log-dir", log_dir)
+            address, process = start_server("--mode", "realtime", "--log-dir", log_dir, *priority)
             try:
                 with RemoteArm(address, timeout_s=10) as remote:
                     reference = control.hitting.reference(remote.dt)
@@ -277,7 +281,8 @@ def main() -> None:
     args = parser.parse_args()
     if args.soak is not None:
         load_before = os.getloadavg()[0]
-        result = soak(args.soak) | {
+        result = soak(args.soak, args.rt_priority) | {
+            "rt_priority": args.rt_priority,
             "load_average_1min_start": load_before,
             "load_average_1min": os.getloadavg()[0],
         }

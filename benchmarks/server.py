@@ -197,9 +197,9 @@ def soak(seconds: float, rt_priority: int | None) -> dict:
     with a spinning process beside it; ``rt_priority``: server and client under ``SCHED_FIFO``."""
     control = load_control_config()
     priority = () if rt_priority is None else ("--rt-priority", str(rt_priority))
+    loader = subprocess.Popen([sys.executable, "-c", SPIN, str(seconds + 60)])  # normal scheduling
     if rt_priority is not None:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
-    loader = subprocess.Popen([sys.executable, "-c", SPIN, str(seconds + 60)])
     episodes = completed = client_late = 0
     faults: dict[str, int] = {}
     try:

@@ -129,14 +129,6 @@ def test_a_folder_is_named_as_a_folder(tmp_path: Path, capsys: pytest.CaptureFix
     assert "is a folder" in capsys.readouterr().err
 
 
-def test_a_log_is_never_replaced(episode: Path) -> None:
-    log = EpisodeLog({"backend": "sim"})
-    log.record(0.0, None, observation(0.0, 0.0), vented=False, fault="")
-    with pytest.raises(FileExistsError):
-        log.write(episode, ended="released")
-    assert load(episode)[1]["seed"] == 3
-
-
 def test_the_streaming_writer_keeps_blocks_and_drops_episodes_without_a_step(tmp_path: Path) -> None:
     from pamarm.robot.log import BLOCK_ROWS, LogWriter
 

@@ -130,8 +130,8 @@ def _write_parquet_exclusive(table: Any, path: Path) -> Path:
 class EpisodeLog:
     """Rows of one episode, packed into a growing float64 table, written as Parquet by :meth:`write`.
 
-    For logs written at the end of an experiment (``pamarm excite``); the server streams its
-    episodes with :class:`LogWriter`.
+    For logs written at the end of an experiment (``pamarm excite``, whose rerun replaces its own
+    files); the server streams its episodes with :class:`LogWriter` and never replaces a file.
 
     Args:
         metadata: JSON-able metadata stored with the file.
@@ -160,10 +160,15 @@ class EpisodeLog:
         self._faults.append(fault)
 
     def write(self, path: Path, ended: str) -> Path:
-        """Write the episode to ``path`` (which must not exist); ``ended``: why it ended."""
+        """Write the episode to ``path`` (a temporary file renamed into place); ``ended``: why it ended."""
+        pq = require("pyarrow.parquet", "server")
         table = _arrow_table(self._table[: len(self._faults)], self._faults)
         meta = {**self.metadata, "ended": ended, "periods": len(self._faults)}
-        return _write_parquet_exclusive(_with_metadata(table, meta), Path(path))
+        path = Path(path)
+        tmp = path.with_name(path.name + ".tmp")
+        pq.write_table(_with_metadata(table, meta), tmp)
+        tmp.replace(path)
+        return path
 
 
 def _warm_up() -> None:

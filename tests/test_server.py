@@ -459,11 +459,12 @@ def test_a_silent_client_is_held_for_the_grace_then_vented_and_counted(realtime:
     vent = frame.index[frame["fault"] == "watchdog"]
     assert len(vent) == 1
     dt, grace = metadata["dt"], round(GRACE_S / metadata["dt"])
-    assert vent[0] == last + grace + 1  # the last command held for the grace, vented at the next period
+    assert vent[0] <= last + grace + 1  # held for the grace (fewer rows if the server's ticks ran late)
+    assert frame["t_wall"][vent[0]] - frame["t_wall"][last] >= GRACE_S
     assert frame["late"][last + 1 : vent[0] + 1].all()
     assert metadata["late_periods"] == int(frame["late"].sum()) >= grace + 1
     assert metadata["worst_late_streak"] >= grace + 1
-    assert frame["t"][vent[0]] - frame["t"][last] == pytest.approx((grace + 1) * dt)
+    assert frame["t"][vent[0]] - frame["t"][last] == pytest.approx((vent[0] - last) * dt)
     assert frame["vented"][vent[0] :].all() and not frame["vented"][: vent[0]].any()
     held = frame[[c for c in frame if c.startswith("p_des_")]].to_numpy()
     assert (held[last + 1 : vent[0]] == held[last]).all()
@@ -740,7 +741,7 @@ def test_one_seed_range_for_every_robot_the_command_line_and_the_seed_derivation
     arm.reset(seed=SEED_MAX)
     assert 0 <= derived_seed(SEED_MAX, 1) <= SEED_MAX
     for too_large in (SEED_MAX + 1, 2**63 - 1):
-        with pytest.raises(ValueError, match=f"seed must be an int in \\[0, {SEED_MAX}\\]"):
+        with pytest.raises(ValueError, match=f"seed must be an int >= 0 and <= {SEED_MAX}"):
             arm.reset(seed=too_large)
-        with pytest.raises(ValueError, match="seed must be an int in"):
+        with pytest.raises(ValueError, match="seed must be an int >= 0"):
             derived_seed(too_large, 1)

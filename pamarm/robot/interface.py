@@ -92,7 +92,7 @@ def check_seed(seed: object) -> int | None:
         return None
     integer = isinstance(seed, numbers.Integral) and not isinstance(seed, (bool, np.bool_))
     if not (integer and 0 <= seed <= SEED_MAX):
-        raise ValueError(f"seed must be an int in [0, {SEED_MAX}] or None, got {seed!r}")
+        raise ValueError(f"seed must be an int >= 0 and <= {SEED_MAX} (SEED_MAX) or None, got {seed!r}")
     return int(seed)
 
 

@@ -15,10 +15,11 @@ when another client asks). Messages follow :mod:`pamarm.robot.protocol`. Two mod
   period without a new command is *late*: the last command is held, the period is counted (the
   log's ``late`` column, the ``OBS`` reply's code, the episode's ``late_periods``), and only when
   the late periods in a row exceed the **grace** ``watchdog_s`` (default
-  :data:`DEFAULT_GRACE_S`) does the watchdog vent the arm (every muscle at ``p_min``) and latch
-  a fault; the next command is refused until the client resets the arm. Before the first
-  command of an episode the arm rests at ``p_min`` and nothing is late. A client whose
-  connection drops is vented at once.
+  :data:`DEFAULT_GRACE_S`), or the wall clock since the last command does (when the server's
+  own ticks ran late and fewer periods were ticked), does the watchdog vent the arm (every
+  muscle at ``p_min``) and latch a fault; the next command is refused until the client resets
+  the arm. Before the first command of an episode the arm rests at ``p_min`` and nothing is
+  late. A client whose connection drops is vented at once.
 
 Safety in both modes: requests that do not parse, carry NaN/inf or the wrong number of values
 get an ``ERROR`` reply naming the problem and change nothing; pressures outside the limits are
@@ -265,6 +266,7 @@ class RobotServer:
         self._held = backend.p_min.copy()
         self._armed = False
         self._streak = 0
+        self._commanded_at = 0.0
         self._late = 0
         self._worst = 0
         self._overruns = 0
@@ -623,7 +625,7 @@ class RobotServer:
             k = pending.done
             p_req = None if pending.p_req is None else pending.p_req[k]
             p_cmd, vented = pending.p_cmd[k], pending.vent
-            self._held, self._streak = p_cmd, 0
+            self._held, self._streak, self._commanded_at = p_cmd, 0, now
         elif running and self._armed:
             self._streak += 1
             self._late += 1
@@ -631,9 +633,9 @@ class RobotServer:
             self.totals["late_periods"] += 1
             self.totals["worst_late_streak"] = max(self.totals["worst_late_streak"], self._streak)
             p_req, p_cmd, vented, late = None, self._held, False, True
-            if self._streak > self._grace_periods:
+            if self._streak > self._grace_periods or now - self._commanded_at > self.grace_s + self.dt:
                 fault, vented, p_cmd = "watchdog", True, self.backend.p_min
-                self._latch("watchdog", self._watchdog_message())
+                self._latch("watchdog", self._watchdog_message(now - self._commanded_at))
         elif running:
             return  # reset, no command yet: the arm rests at p_min
         else:  # no episode, or a latched fault: keep the arm vented
@@ -673,10 +675,10 @@ class RobotServer:
                 reply = wire.encode_observations(pending.seq, pending.rows, self._late)
                 self._socket.send_multipart([pending.identity, reply])
 
-    def _watchdog_message(self) -> str:
+    def _watchdog_message(self, silent_s: float) -> str:
         ms = 1e3 * self.dt
         return (
-            f"watchdog: no new command for {self._streak} periods ({self._streak * ms:.0f} ms), longer than "
+            f"watchdog: no new command for {self._streak} periods ({1e3 * silent_s:.0f} ms), longer than "
             f"the grace of {1e3 * self.grace_s:.0f} ms: the arm was vented. The client did not keep up with "
             f"the {ms:.0f} ms period: give the server a longer grace (pamarm serve --watchdog-s), make the "
             "client's work per period lighter, or run the server with --rt-priority"

@@ -25,9 +25,9 @@ import numpy as np
 
 from pamarm.control.batch import BatchRollout
 from pamarm.control.params import load_control_config
-from pamarm.control.ray_backend import connect, import_ray
 from pamarm.control.trace import Trace
 from pamarm.control.trajectories import Reference
+from pamarm.parallel import connect, import_ray
 from pamarm.robot.sim import SimulatedArm
 
 WORKERS = 2

@@ -35,11 +35,9 @@ import argparse
 import functools
 import json
 import math
-import multiprocessing as mp
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -50,13 +48,13 @@ from tqdm import tqdm
 
 from pamarm.control.batch import BatchRollout
 from pamarm.control.params import load_control_config
-from pamarm.control.ray_backend import connect, import_ray, map_tasks
 from pamarm.experiments.common import add_backend_options
 from pamarm.learning.analysis import tenfold_iteration
 from pamarm.learning.bo import BayesianOptimizer
 from pamarm.learning.imputation import impute_failed
 from pamarm.learning.losses import losses, tuning_loss
 from pamarm.learning.seeding import derived_seed
+from pamarm.parallel import connect, import_ray, parallel_map
 from pamarm.plots import DOF_LABELS, new_figure, save
 from pamarm.robot.sim import SimulatedArm
 
@@ -237,11 +235,7 @@ def main() -> None:
     one_job = functools.partial(run_job, setting=setting, workers=1)
     with tqdm(total=len(jobs), desc="tuners", file=sys.stderr) as bar:
         # One-at-a-time tuners: one job per worker process or Ray task, rollouts in the job's process.
-        if args.backend == "ray":
-            done = map_tasks(one_job, sequential, cpus)
-        else:
-            with ProcessPoolExecutor(args.workers, mp_context=mp.get_context("fork")) as pool:
-                done = list(pool.map(one_job, sequential))
+        done = parallel_map(one_job, sequential, cpus, args.backend, start_method="fork")
         for (name, dof, s), (curve, seconds) in zip(sequential, done, strict=True):
             curves[name][s, dof], times[name] = curve, times[name] + seconds
             bar.update()

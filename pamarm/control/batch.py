@@ -1,24 +1,19 @@
-"""Many independent rollouts at once, spread over worker processes.
+"""Many independent rollouts at once, spread over worker processes or Ray actors.
 
 Tuners that propose several parameter sets at a time (random search, CMA-ES populations)
 hand them to :class:`BatchRollout`, which runs one :func:`~pamarm.control.rollout.rollout`
-per parameter set on a robot per worker process. Each rollout is seeded
-(``rollout(..., seed=...)`` restarts the robot's noise streams), so the traces do not depend
-on how jobs are spread over the workers: ``workers=1`` (in-process) and ``workers=n`` give
-bit-identical results.
-
-Worker processes are started with ``spawn`` by default: a fresh interpreter that inherits no
-threads or locks of the parent (``fork`` after torch or numba started threads can deadlock),
-available on every platform. Everything handed to the workers must therefore be picklable.
+per parameter set on a robot per worker (:class:`pamarm.parallel.WorkerPool`: one robot per
+worker process or Ray actor, built once). Each rollout is seeded (``rollout(..., seed=...)``
+restarts the robot's noise streams), so the traces do not depend on how jobs are spread over
+the workers: ``workers=1`` (in-process), ``workers=n`` and the Ray backend give bit-identical
+results. Everything handed to the workers must be picklable (``spawn`` by default).
 """
 
 from __future__ import annotations
 
 import functools
-import multiprocessing as mp
-import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from typing import Any
 
 import numpy as np
 
@@ -27,10 +22,8 @@ from pamarm.control.controller import PIDFF
 from pamarm.control.rollout import SafetyMonitor, rollout
 from pamarm.control.trace import Trace
 from pamarm.control.trajectories import Reference
+from pamarm.parallel import RayActors, WorkerPool
 from pamarm.robot.interface import Robot
-
-BACKENDS = ("process", "ray")
-"""Where :class:`BatchRollout` runs its rollouts."""
 
 
 class _Worker:
@@ -55,15 +48,9 @@ class _Worker:
         )
 
 
-_PROCESS_WORKER: list[_Worker] = []  # the worker of this process, in a pool's child process
-
-
-def _init_process(*args: object) -> None:
-    _PROCESS_WORKER.append(_Worker(*args))  # type: ignore[arg-type]
-
-
-def _run_in_process(theta: np.ndarray, seed: int) -> Trace:
-    return _PROCESS_WORKER[0].run(theta, seed)
+def _run(worker: _Worker, job: tuple[np.ndarray, int]) -> Trace:
+    theta, seed = job
+    return worker.run(theta, seed)
 
 
 class BatchRollout:
@@ -93,52 +80,26 @@ class BatchRollout:
         backend: str = "process",
         ray_address: str | None = None,
     ) -> None:
-        self.workers = (os.cpu_count() or 1) if workers is None else workers
-        if self.workers < 1:
-            raise ValueError(f"workers must be >= 1, got {workers}")
-        if start_method not in mp.get_all_start_methods():
-            methods = mp.get_all_start_methods()
-            raise ValueError(f"start_method must be one of {methods} on this platform, got {start_method!r}")
-        if backend not in BACKENDS:
-            raise ValueError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
-        init_args = (robot_factory, reference, cocontraction, monitor_factory)
-        self._pool: ProcessPoolExecutor | None = None
-        self._local: _Worker | None = None
-        self._ray = None
-        if backend == "ray":
-            from pamarm.control.ray_backend import RayRollouts
+        setup = functools.partial(_Worker, robot_factory, reference, cocontraction, monitor_factory)
+        self._pool = WorkerPool(setup, workers, backend, start_method, ray_address)
+        self.workers = self._pool.workers
 
-            self._ray = RayRollouts(functools.partial(_Worker, *init_args), self.workers, ray_address)
-        elif self.workers == 1:
-            self._local = _Worker(*init_args)
-        else:
-            self._pool = ProcessPoolExecutor(
-                self.workers,
-                mp_context=mp.get_context(start_method),
-                initializer=_init_process,
-                initargs=init_args,
-            )
+    @property
+    def _ray(self) -> RayActors | None:
+        """The Ray actors (backend ``"ray"``), else None."""
+        return self._pool.ray
 
     def run(self, thetas: np.ndarray | Sequence[np.ndarray], seeds: Sequence[int]) -> list[Trace]:
         """One trace per parameter set ``thetas[k]`` (4, 7), rolled out with noise seed ``seeds[k]``."""
         thetas = [np.asarray(t, dtype=float) for t in thetas]
         if len(thetas) != len(seeds):
             raise ValueError(f"got {len(thetas)} parameter sets but {len(seeds)} seeds")
-        if self._ray is not None:
-            return self._ray.run(thetas, seeds)
-        if self._local is not None:
-            return [self._local.run(t, s) for t, s in zip(thetas, seeds, strict=True)]
-        if self._pool is None:
-            raise RuntimeError("BatchRollout was closed")
-        return list(self._pool.map(_run_in_process, thetas, seeds))
+        jobs: list[Any] = [(t, int(s)) for t, s in zip(thetas, seeds, strict=True)]
+        return self._pool.map(_run, jobs)
 
     def close(self) -> None:
         """Shut the worker processes (or Ray actors) down."""
-        if self._ray is not None:
-            self._ray.close()
-        if self._pool is not None:
-            self._pool.shutdown()
-            self._pool = None
+        self._pool.close()
 
     def __enter__(self) -> BatchRollout:
         return self

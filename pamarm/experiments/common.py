@@ -23,10 +23,9 @@ from pathlib import Path
 from typing import Any
 
 from pamarm.config import ConfigError, from_dict
-from pamarm.control.batch import BACKENDS
 from pamarm.control.params import ControlConfig, load_control_config
-from pamarm.control.ray_backend import import_ray
 from pamarm.errors import UsageError
+from pamarm.parallel import BACKENDS, import_ray
 from pamarm.robot.arm_config import ArmConfig, load_arm_config
 from pamarm.robot.interface import Robot
 from pamarm.robot.sim import SimulatedArm

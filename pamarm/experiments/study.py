@@ -26,10 +26,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing as mp
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -51,6 +49,7 @@ from pamarm.experiments.tuning import ITERATIONS_OPTION, run_config, run_tuning
 from pamarm.learning.store import DB_NAME, TrialStore
 from pamarm.learning.study import TENFOLD_WITHIN, iqr, median, tenfold_iterations, tenfold_within, trace_band
 from pamarm.learning.tuning import min_trace
+from pamarm.parallel import parallel_map
 from pamarm.plots import DOF_LABELS, new_figure, save
 from pamarm.robot.arm_config import ArmConfig, load_arm_config
 from pamarm.robot.interface import N_DOF
@@ -141,18 +140,7 @@ def finished(run: SeedRun) -> bool:
 
 def run_seeds(runs: Sequence[SeedRun], backend: str, workers: int, ray_address: str | None) -> None:
     """Run every seed of ``runs``: in this process (one process worker), on a spawned pool, or on Ray."""
-    if not runs:
-        return
-    if backend == "ray":
-        from pamarm.control.ray_backend import map_tasks
-
-        map_tasks(_call, runs, workers, ray_address)
-    elif workers == 1:
-        for run in runs:
-            run()
-    else:
-        with ProcessPoolExecutor(min(workers, len(runs)), mp_context=mp.get_context("spawn")) as pool:
-            list(pool.map(_call, runs))
+    parallel_map(_call, runs, workers, backend, ray_address=ray_address)
 
 
 # --------------------------------------------------------------------------- aggregation

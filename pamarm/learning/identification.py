@@ -28,11 +28,10 @@ shows a large marginal deviation (not determined).
 from __future__ import annotations
 
 import dataclasses
-import multiprocessing as mp
+import functools
 import os
 import sys
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -42,6 +41,7 @@ from tqdm import tqdm
 
 from pamarm.errors import require
 from pamarm.learning.identification_config import FitConfig, Parameter, get_value, with_values
+from pamarm.parallel import WorkerPool
 from pamarm.robot.arm_config import ArmConfig
 from pamarm.robot.interface import N_DOF, N_MUSCLES
 from pamarm.robot.log import DOFS, MUSCLES, load
@@ -234,52 +234,38 @@ class _Problem:
         return residuals(self.config(x), self.episodes[k], self.fit)
 
 
-_WORKER: list[_Problem] = []  # the problem of this process, in a pool's child process
+def _loss(problem: _Problem, job: tuple[np.ndarray, int]) -> float:
+    return problem.loss(*job)
 
 
-def _init_worker(*args: Any) -> None:
-    _WORKER.append(_Problem(*args))
-
-
-def _worker_loss(x: np.ndarray, k: int) -> float:
-    return _WORKER[0].loss(x, k)
-
-
-def _worker_residuals(x: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray] | None:
-    return _WORKER[0].residuals(x, k)
+def _residuals(problem: _Problem, job: tuple[np.ndarray, int]) -> tuple[np.ndarray, np.ndarray] | None:
+    return problem.residuals(*job)
 
 
 class _Evaluator:
-    """Evaluates candidates x episodes in this process (``workers == 1``) or a spawn pool."""
+    """Evaluates candidates x episodes on a :class:`~pamarm.parallel.WorkerPool` (1: this process)."""
 
     def __init__(self, problem: _Problem, workers: int) -> None:
         self.problem = problem
         self.evaluations = 0
-        self._pool: ProcessPoolExecutor | None = None
-        if workers > 1:
-            init = (problem.start, problem.parameters, problem.episodes, problem.fit)
-            self._pool = ProcessPoolExecutor(
-                workers, mp_context=mp.get_context("spawn"), initializer=_init_worker, initargs=init
-            )
+        setup = functools.partial(_Problem, problem.start, problem.parameters, problem.episodes, problem.fit)
+        self._pool = WorkerPool(setup, workers)
 
-    def _map(self, local: Any, remote: Any, xs: Sequence[np.ndarray]) -> list[Any]:
+    def _map(self, fn: Any, xs: Sequence[np.ndarray]) -> list[Any]:
         n = len(self.problem.episodes)
         jobs = [(np.asarray(x, dtype=float), k) for x in xs for k in range(n)]
         self.evaluations += len(jobs)
-        if self._pool is None:
-            out = [local(x, k) for x, k in jobs]
-        else:
-            out = list(self._pool.map(remote, *zip(*jobs, strict=True)))
+        out = self._pool.map(fn, jobs)
         return [out[i * n : (i + 1) * n] for i in range(len(xs))]
 
     def losses(self, xs: Sequence[np.ndarray]) -> np.ndarray:
         """Mean loss over the episodes of each candidate ``xs[i]`` (normalized coordinates)."""
-        per = self._map(self.problem.loss, _worker_loss, xs)
+        per = self._map(_loss, xs)
         return np.array([float(np.mean(row)) for row in per])
 
     def residuals(self, xs: Sequence[np.ndarray]) -> list[list[tuple[np.ndarray, np.ndarray]] | None]:
         """Per candidate, each episode's ``(e_q, e_p)`` residuals (None if any replay failed)."""
-        rows = self._map(self.problem.residuals, _worker_residuals, xs)
+        rows = self._map(_residuals, xs)
         return [None if any(r is None for r in row) else row for row in rows]
 
     def weighted(self, rows: list[tuple[np.ndarray, np.ndarray]] | None) -> np.ndarray:
@@ -301,9 +287,7 @@ class _Evaluator:
         )
 
     def close(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown()
-            self._pool = None
+        self._pool.close()
 
 
 @dataclass(frozen=True)

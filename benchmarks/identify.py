@@ -11,11 +11,13 @@ it was tuned on: ``transfer_ratio = RMSE on the twin / RMSE on the model`` (mean
 
 Figures: ``rmse_default_deg``, ``rmse_fitted_deg`` (held-out joint-angle RMSE, pooled),
 ``rmse_reduction`` (target >= 5, ``--quick`` >= 3), ``params`` (per parameter ``twin``, ``start``,
-``fitted``, ``uncertainty``, ``determined``, ``error_rel``: target ``|error_rel| <= 0.1`` where
-determined), ``transfer_ratio_fitted`` (target <= 1.2), ``transfer_ratio_default``, ``wall_s``.
+``fitted``, ``uncertainty``, ``spread``, ``interval``, ``covers_twin``, ``determined``, ``error_rel``:
+target ``|error_rel| <= 0.1`` where determined; ``determined_cover_twin``: every determined
+parameter's interval holds the twin's value), ``reproduced`` (starts that reached the best
+optimum), ``transfer_ratio_fitted`` (target <= 1.2), ``transfer_ratio_default``, ``wall_s``.
 ``server_logs_accepted``: how many of the server's own episode logs (``--log-dir``) ``identify``
 reads as valid input. ``--params PATTERN...`` picks the parameters (default: five with
-``--quick``, else all declared). ``--quick``: five parameters, short patterns, one CMA-ES start,
+``--quick``, else all declared). ``--quick``: five parameters, short patterns, two CMA-ES starts,
 few tuning iterations (<= 3 min).
 """
 
@@ -36,13 +38,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from server import start_server, stop_server  # the robot-server benchmark's helpers
 
+from pamarm.config import to_toml
 from pamarm.control.params import load_control_config
 from pamarm.experiments.excite import excite
 from pamarm.experiments.identify import identify
 from pamarm.experiments.tuning import make_problem, sim_factory
 from pamarm.learning.identification import perturbed, read_episode
 from pamarm.learning.identification_config import (
-    arm_config_toml,
     get_value,
     load_identification_config,
     select,
@@ -87,7 +89,7 @@ def main() -> None:
             excite=dataclasses.replace(
                 config.excite, step_count=6, chirp_s=2.5, sweep_s=2.0, ballistic_switches=3
             ),
-            fit=dataclasses.replace(config.fit, starts=1, generations=6, popsize=8, polish_iterations=12),
+            fit=dataclasses.replace(config.fit, starts=2, generations=6, popsize=8, polish_iterations=12),
         )
     workers = args.workers or (1 if args.quick else os.cpu_count() or 1)
     parameters = select(config.parameters, args.params or (QUICK_PARAMS if args.quick else None))
@@ -97,7 +99,7 @@ def main() -> None:
 
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
-        (root / "twin.toml").write_text(arm_config_toml(twin, "the hidden twin of benchmarks/identify.py"))
+        (root / "twin.toml").write_text(to_toml(twin, "the hidden twin of benchmarks/identify.py"))
         address, server = start_server(
             "--arm-config", str(root / "twin.toml"), "--log-dir", str(root / "server")
         )
@@ -124,6 +126,9 @@ def main() -> None:
             "start": row["start"],
             "fitted": row["fitted"],
             "uncertainty": row["uncertainty"],
+            "spread": row["spread"],
+            "interval": row["interval"],
+            "covers_twin": row["interval"][0] <= truth <= row["interval"][1],
             "determined": row["determined"],
             "error_rel": row["fitted"] / truth - 1.0,
         }
@@ -136,6 +141,10 @@ def main() -> None:
         "determined_within_10pct": all(
             abs(p["error_rel"]) <= 0.1 for p in params.values() if p["determined"]
         ),
+        "determined_cover_twin": all(p["covers_twin"] for p in params.values() if p["determined"]),
+        "reproduced": result["reproduced"],
+        "optimum_losses": result["optimum_losses"],
+        "warnings": result["warnings"],
         "transfer_ratio_fitted": ratio_fitted,
         "transfer_ratio_default": ratio_default,
         "server_logs_accepted": len(accepted),

@@ -14,7 +14,7 @@ import importlib.resources
 import tomllib
 import types
 import typing
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -149,10 +149,11 @@ def to_dict(obj: Any) -> dict[str, Any]:
     return plain(dataclasses.asdict(obj))
 
 
-def load(cls: type[T], path: str | Path | None, default: str) -> T:
-    """Load the TOML file ``path`` (``None``: the packaged default ``default``) into ``cls``.
+def read(path: str | Path | None, default: str, parse: Callable[[dict[str, Any]], T]) -> T:
+    """``parse`` the table of the TOML file ``path`` (``None``: the packaged default ``default``).
 
-    Errors name the file and the key.
+    The one reader of every configuration file. Errors name the file and (``parse``'s
+    :class:`ConfigError`) the key.
     """
     resource = DEFAULTS / default if path is None else Path(path)
     try:
@@ -169,6 +170,46 @@ def load(cls: type[T], path: str | Path | None, default: str) -> T:
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{resource}: not valid TOML: {err}") from err
     try:
-        return from_dict(cls, data)
+        return parse(data)
     except ConfigError as err:
         raise ConfigError(f"{resource}: {err}") from err
+
+
+def load(cls: type[T], path: str | Path | None, default: str) -> T:
+    """Load the TOML file ``path`` (``None``: the packaged default ``default``) into ``cls``.
+
+    Errors name the file and the key.
+    """
+    return read(path, default, lambda data: from_dict(cls, data))
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(value)
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"cannot write {value!r} as TOML")
+
+
+def to_toml(obj: Any, header: str = "") -> str:
+    """The dataclass tree ``obj`` as TOML text that :func:`load` reads back; ``header`` as comments.
+
+    The one writer of configuration files: keys of the top level first, each nested dataclass a
+    ``[table]`` (``[a.b]`` deeper down).
+    """
+    lines = [f"# {line}" for line in header.splitlines()]
+
+    def table(data: Mapping[str, Any], name: str) -> None:
+        if name:
+            lines.extend(["", f"[{name}]"])
+        lines.extend(f"{k} = {_toml_value(v)}" for k, v in data.items() if not isinstance(v, dict))
+        for k, v in data.items():
+            if isinstance(v, dict):
+                table(v, f"{name}.{k}" if name else k)
+
+    table(to_dict(obj), "")
+    return "\n".join(lines) + "\n"

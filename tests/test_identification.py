@@ -10,13 +10,13 @@ import pyarrow.parquet as pq
 import pytest
 
 from pamarm.cli import main
-from pamarm.config import ConfigError
+from pamarm.config import ConfigError, field_range
 from pamarm.control.params import load_control_config
 from pamarm.experiments.excite import excite
 from pamarm.experiments.identify import identify
 from pamarm.learning.identification import LogRefusedError, perturbed, read_episode
 from pamarm.learning.identification_config import (
-    field_range_of,
+    arm_key,
     get_value,
     load_identification_config,
     matches,
@@ -36,7 +36,7 @@ def small_config():
     excite_cfg = dataclasses.replace(
         cfg.excite, step_count=4, step_hold_s=0.3, chirp_s=1.5, sweep_s=1.0, ballistic_switches=2
     )
-    fit_cfg = dataclasses.replace(cfg.fit, starts=1, generations=3, popsize=6, polish_iterations=8)
+    fit_cfg = dataclasses.replace(cfg.fit, starts=2, generations=3, popsize=6, polish_iterations=8)
     return dataclasses.replace(cfg, excite=excite_cfg, fit=fit_cfg)
 
 
@@ -147,7 +147,8 @@ def test_parameter_names_globs_and_bounds() -> None:
     for p in cfg.parameters:
         # the box holds a twin perturbed by 40 % either way, except where the arm's own range is
         # narrower (the braid angle: below 18 deg a joint can be flung through its stop)
-        value, (key_lo, key_hi) = get_value(default, p.name), field_range_of(p.name)
+        cls, key, _index = arm_key(p.name)
+        value, (key_lo, key_hi) = get_value(default, p.name), field_range(cls, key.name)
         assert p.lo <= max(0.6 * value, key_lo) and min(1.4 * value, key_hi) <= p.hi, p.name
 
 

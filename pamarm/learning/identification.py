@@ -41,8 +41,10 @@ from tqdm import tqdm
 
 from pamarm.errors import require
 from pamarm.learning.identification_config import FitConfig, Parameter, get_value, with_values
+from pamarm.learning.seeding import derived_seed
 from pamarm.parallel import WorkerPool
 from pamarm.robot.arm_config import ArmConfig
+from pamarm.robot.backend import config_hash
 from pamarm.robot.interface import N_DOF, N_MUSCLES
 from pamarm.robot.log import DOFS, MUSCLES, load
 from pamarm.robot.sim import SimulatedArm
@@ -51,6 +53,16 @@ FAILED_LOSS = 1e6
 """Loss of a candidate whose replay failed."""
 UNITS = {"t": "s", "q": "rad", "dq": "rad/s", "p": "bar", "p_des": "bar"}
 """Units of an episode log's columns; a log whose metadata ``units`` says otherwise is refused."""
+LOG_COLUMNS: dict[str, tuple[str, ...]] = {
+    "t": ("t",),
+    "q": tuple(f"q_{d}" for d in DOFS),
+    "p": tuple(f"p_{m}" for m in MUSCLES),
+    "p_des": tuple(f"p_des_{m}" for m in MUSCLES),
+}
+"""The columns an episode log must hold, by group: time (1), angles (4), pressures (8), desired (8)."""
+_GROUP_SIZES = [len(group) for group in LOG_COLUMNS.values()]
+NOISE_STREAM = 1
+"""Key of the noise seeds of the uncertainty's replicates (``derived_seed(seed, NOISE_STREAM, b)``)."""
 MAX_ABS_P_BAR = 10.0
 """Largest plausible logged pressure, bar (a larger one means another unit, e.g. kPa)."""
 
@@ -63,7 +75,8 @@ class LogRefusedError(ValueError):
 class Episode:
     """One logged episode: ``q0`` (4,) rad, ``q`` (n, 4) rad, ``p`` and ``p_des`` (n, 8) bar.
 
-    ``name`` is the experiment (metadata ``excitation``, else the file's stem).
+    ``name`` is the experiment (metadata ``excitation``, else the file's stem); ``arm`` the
+    identity of the arm it was recorded on (:func:`arm_identity`; None: unknown).
     """
 
     path: str
@@ -72,6 +85,7 @@ class Episode:
     q: np.ndarray
     p: np.ndarray
     p_des: np.ndarray
+    arm: str | None = None
 
     @property
     def periods(self) -> int:
@@ -90,7 +104,11 @@ def read_episode(path: str | Path, dt: float, min_periods: int) -> Episode:
         frame, metadata = load(path)
     except ValueError as err:
         raise LogRefusedError(str(err)) from err
-    columns = ["t", *(f"q_{d}" for d in DOFS), *(f"p_{m}" for m in MUSCLES), *(f"p_des_{m}" for m in MUSCLES)]
+    if not isinstance(metadata, dict):
+        raise LogRefusedError(
+            f"episode log {where!r}: metadata must be a JSON object, got {type(metadata).__name__}"
+        )
+    columns = [c for group in LOG_COLUMNS.values() for c in group]
     missing = [c for c in columns if c not in frame.columns]
     if missing:
         raise LogRefusedError(f"episode log {where!r}: missing column(s) {missing}")
@@ -110,7 +128,11 @@ def read_episode(path: str | Path, dt: float, min_periods: int) -> Episode:
         raise LogRefusedError(
             f"episode log {where!r}: {len(frame)} control periods, too short to fit (at least {min_periods})"
         )
-    data = frame[columns].to_numpy(dtype=float)
+    try:
+        data = frame[columns].to_numpy(dtype=float)
+    except (TypeError, ValueError):
+        wrong = [c for c in columns if not np.issubdtype(frame[c].dtype, np.number)]
+        raise LogRefusedError(f"episode log {where!r}: non-numeric column(s) {wrong}") from None
     bad = ~np.isfinite(data)
     if bad.any():
         row, col = np.argwhere(bad)[0]
@@ -118,7 +140,8 @@ def read_episode(path: str | Path, dt: float, min_periods: int) -> Episode:
             f"episode log {where!r}: {int(bad.sum())} non-finite sample(s), the first in column "
             f"{columns[col]!r} at row {row}"
         )
-    t, q, p, p_des = data[:, 0], data[:, 1:5], data[:, 5:13], data[:, 13:21]
+    t, q, p, p_des = np.split(data, np.cumsum(_GROUP_SIZES)[:-1], axis=1)
+    t = t[:, 0]
     steps = np.diff(t)
     if steps.size and abs(float(np.median(steps)) - dt) > 0.01 * dt:
         raise LogRefusedError(
@@ -147,7 +170,19 @@ def read_episode(path: str | Path, dt: float, min_periods: int) -> Episode:
                 f"episode log {where!r}: metadata q0 must be 4 angles in rad, got {metadata['q0']!r}"
             )
     name = str(metadata.get("excitation") or Path(path).stem)
-    return Episode(where, name, q0, q, p, p_des)
+    return Episode(where, name, q0, q, p, p_des, arm_identity(metadata))
+
+
+def arm_identity(metadata: dict[str, Any]) -> str | None:
+    """The arm a log was recorded on: metadata ``arm_config_hash``, else the hash of ``arm_config``.
+
+    None when the log names neither (an arm of unknown configuration).
+    """
+    identity = metadata.get("arm_config_hash")
+    if isinstance(identity, str) and identity:
+        return identity
+    config = metadata.get("arm_config")
+    return config_hash(config) if isinstance(config, dict) else None
 
 
 def replay_config(arm: ArmConfig) -> ArmConfig:
@@ -155,17 +190,21 @@ def replay_config(arm: ArmConfig) -> ArmConfig:
     return dataclasses.replace(arm, nonideal=dataclasses.replace(arm.nonideal, pressure_noise=False))
 
 
-def replay(arm: ArmConfig, episode: Episode) -> tuple[np.ndarray, np.ndarray] | None:
+def replay(
+    arm: ArmConfig, episode: Episode, noise_seed: int | None = None
+) -> tuple[np.ndarray, np.ndarray] | None:
     """``(q (n, 4) rad, p (n, 8) bar)`` observed when ``episode.p_des`` drives the arm ``arm``.
 
-    None when the simulation fails or leaves finite values.
+    ``noise_seed`` None: without pressure-sensor noise (deterministic); else with ``arm``'s own
+    noise, seeded (what a logged episode of this arm would be). None when the simulation fails or
+    leaves finite values.
     """
-    robot = SimulatedArm(replay_config(arm))
+    robot = SimulatedArm(replay_config(arm) if noise_seed is None else arm)
     n = episode.periods
     q, p = np.empty((n, N_DOF)), np.empty((n, N_MUSCLES))
     q0 = np.clip(episode.q0, robot.q_min, robot.q_max)
     try:
-        obs = robot.reset(seed=0, q0=q0)
+        obs = robot.reset(seed=0 if noise_seed is None else noise_seed, q0=q0)
         q[0], p[0] = obs.q, obs.p
         for k in range(1, n):
             obs = robot.step(episode.p_des[k])
@@ -233,6 +272,16 @@ class _Problem:
     def residuals(self, x: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray] | None:
         return residuals(self.config(x), self.episodes[k], self.fit)
 
+    def noise(self, x: np.ndarray, k: int, seed: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """The residuals ``(e_q, e_p)`` at ``x`` of a log made by the arm at ``x`` itself, with its
+        sensor noise (seed ``seed``): ``(replay - noisy replay) / scale``, rows 1..n-1, flattened."""
+        arm, episode = self.config(x), self.episodes[k]
+        clean, noisy = replay(arm, episode), replay(arm, episode, noise_seed=seed)
+        if clean is None or noisy is None:
+            return None
+        scales = (np.radians(self.fit.q_scale_deg), self.fit.p_scale_bar)
+        return tuple((c[1:] - d[1:]).ravel() / s for c, d, s in zip(clean, noisy, scales, strict=True))  # type: ignore[return-value]
+
 
 def _loss(problem: _Problem, job: tuple[np.ndarray, int]) -> float:
     return problem.loss(*job)
@@ -240,6 +289,10 @@ def _loss(problem: _Problem, job: tuple[np.ndarray, int]) -> float:
 
 def _residuals(problem: _Problem, job: tuple[np.ndarray, int]) -> tuple[np.ndarray, np.ndarray] | None:
     return problem.residuals(*job)
+
+
+def _noise(problem: _Problem, job: tuple[np.ndarray, int, int]) -> tuple[np.ndarray, np.ndarray] | None:
+    return problem.noise(*job)
 
 
 class _Evaluator:
@@ -251,12 +304,16 @@ class _Evaluator:
         setup = functools.partial(_Problem, problem.start, problem.parameters, problem.episodes, problem.fit)
         self._pool = WorkerPool(setup, workers)
 
-    def _map(self, fn: Any, xs: Sequence[np.ndarray]) -> list[Any]:
+    def _map(self, fn: Any, xs: Sequence[np.ndarray], seeds: Sequence[int] | None = None) -> list[Any]:
+        """``fn`` per candidate ``xs[i]`` (or, with ``seeds``, per noise seed at ``xs[0]``) and episode."""
         n = len(self.problem.episodes)
-        jobs = [(np.asarray(x, dtype=float), k) for x in xs for k in range(n)]
+        if seeds is None:
+            jobs: list[Any] = [(np.asarray(x, dtype=float), k) for x in xs for k in range(n)]
+        else:
+            jobs = [(np.asarray(xs[0], dtype=float), k, seed) for seed in seeds for k in range(n)]
         self.evaluations += len(jobs)
         out = self._pool.map(fn, jobs)
-        return [out[i * n : (i + 1) * n] for i in range(len(xs))]
+        return [out[i * n : (i + 1) * n] for i in range(len(jobs) // n)]
 
     def losses(self, xs: Sequence[np.ndarray]) -> np.ndarray:
         """Mean loss over the episodes of each candidate ``xs[i]`` (normalized coordinates)."""
@@ -266,6 +323,11 @@ class _Evaluator:
     def residuals(self, xs: Sequence[np.ndarray]) -> list[list[tuple[np.ndarray, np.ndarray]] | None]:
         """Per candidate, each episode's ``(e_q, e_p)`` residuals (None if any replay failed)."""
         rows = self._map(_residuals, xs)
+        return [None if any(r is None for r in row) else row for row in rows]
+
+    def noise(self, x: np.ndarray, seeds: Sequence[int]) -> list[list[tuple[np.ndarray, np.ndarray]] | None]:
+        """Per noise seed, each episode's residuals at ``x`` of a log of the arm at ``x`` itself."""
+        rows = self._map(_noise, [x], seeds)
         return [None if any(r is None for r in row) else row for row in rows]
 
     def weighted(self, rows: list[tuple[np.ndarray, np.ndarray]] | None) -> np.ndarray:
@@ -294,18 +356,27 @@ class _Evaluator:
 class FitResult:
     """Outcome of :func:`fit`. Per parameter (same order as ``parameters``), physical units:
     ``start``, ``fitted`` and ``uncertainty`` (1-sigma, curvature at the optimum) (n,);
-    ``determined`` (n,) bool (uncertainty below ``determined_rel`` of the value and declared
-    identifiable); ``loss_start`` / ``loss_fitted`` on the fitted episodes;
-    ``start_losses`` the best loss of each CMA-ES start; ``config`` the fitted arm."""
+    ``spread`` (n,): the largest distance from ``fitted`` of an equally good optimum of another
+    start (0 if none); ``interval`` (n, 2): the range of the equally good optima, widened by two
+    curvature sigmas; ``determined`` (n,) bool (:func:`determined`); ``loss_start`` /
+    ``loss_fitted`` on the fitted episodes; ``start_losses`` the best loss of each start before
+    polishing, ``optima`` (starts, n) and ``optimum_losses`` (starts,) each start's polished
+    optimum; ``reproduced``: how many starts reached an equally good optimum (the best's included);
+    ``config`` the fitted arm."""
 
     parameters: tuple[Parameter, ...]
     start: np.ndarray
     fitted: np.ndarray
     uncertainty: np.ndarray
+    spread: np.ndarray
+    interval: np.ndarray
     determined: np.ndarray
     loss_start: float
     loss_fitted: float
     start_losses: list[float]
+    optima: np.ndarray
+    optimum_losses: np.ndarray
+    reproduced: int
     evaluations: int
     config: ArmConfig
 
@@ -335,13 +406,28 @@ def correlation_inflation(e: np.ndarray, channels: int) -> float:
     return (1.0 + rho) / (1.0 - rho)
 
 
-def _uncertainty(evaluator: _Evaluator, x: np.ndarray, step: float) -> np.ndarray:
-    """1-sigma marginal deviation per parameter in normalized units (module docstring); inf if singular."""
+def _uncertainty(evaluator: _Evaluator, x: np.ndarray, settings: FitConfig) -> tuple[np.ndarray, np.ndarray]:
+    """``(curvature, noise)``: 1-sigma deviations per parameter in normalized units (module
+    docstring), inf where singular or where a replay failed."""
     n = x.size
-    points, spread = _central_points(x, step)
+    points, spread = _central_points(x, settings.fd_step)
     rows = evaluator.residuals([x, *points])
     if any(r is None for r in rows):
-        return np.full(n, np.inf)
+        return np.full(n, np.inf), np.full(n, np.inf)
+    weighted = [evaluator.weighted(row) for row in rows[1:]]
+    jac = np.stack([(weighted[2 * i] - weighted[2 * i + 1]) / spread[i] for i in range(n)], axis=1)
+    seeds = [derived_seed(settings.seed, NOISE_STREAM, b) for b in range(settings.noise_replicates)]
+    steps = [
+        np.full(n, np.inf) if row is None else np.linalg.lstsq(jac, -evaluator.weighted(row), rcond=None)[0]
+        for row in evaluator.noise(x, seeds)
+    ]
+    noise = np.sqrt(np.mean(np.square(steps), axis=0)) if steps else np.zeros(n)
+    return _curvature(rows, spread), noise
+
+
+def _curvature(rows: list[Any], spread: np.ndarray) -> np.ndarray:
+    """Gauss-Newton 1-sigma deviations from the residual rows at the center and at ``x +- step``."""
+    n = spread.size
     center, *around = [tuple(np.concatenate([r[g] for r in row]) for g in range(2)) for row in rows]  # type: ignore[union-attr]
     info = np.zeros((n, n))
     for g, channels in enumerate((N_DOF, N_MUSCLES)):
@@ -382,6 +468,70 @@ def _polish(
     return (np.asarray(solution.x), polished) if polished < loss else (x, loss)
 
 
+def _cma_search(
+    cma: Any, evaluator: _Evaluator, x0: np.ndarray, settings: FitConfig, s: int, bar: tqdm
+) -> tuple[np.ndarray, float]:
+    """CMA-ES from ``x0`` in the normalized box: its best point and loss (start ``s``, seeded)."""
+    es = cma.CMAEvolutionStrategy(
+        list(x0),
+        settings.sigma0,
+        {
+            "bounds": [0.0, 1.0],
+            "popsize": settings.popsize,
+            "seed": settings.seed * 1000 + s + 1,
+            "maxiter": settings.generations,
+            "verbose": -9,
+            "tolfun": 1e-12,
+            "tolx": 1e-7,
+        },
+    )
+    generation = 0
+    while not es.stop():
+        xs = es.ask()
+        es.tell(xs, evaluator.losses(xs).tolist())
+        generation += 1
+        bar.set_postfix_str(f"start {s + 1}/{settings.starts} best {es.result.fbest:.4g}")
+        bar.update()
+    bar.update(settings.generations - generation)
+    return np.clip(np.asarray(es.result.xbest), 0.0, 1.0), float(es.result.fbest)
+
+
+def _scalar_search(evaluator: _Evaluator, settings: FitConfig, s: int, bar: tqdm) -> tuple[np.ndarray, float]:
+    """Bounded scalar minimization (Brent) of a one-parameter fit over the ``s``-th of ``starts``
+    equal brackets of the normalized box: its best point (1,) and loss."""
+    from scipy.optimize import minimize_scalar
+
+    lo, hi = s / settings.starts, (s + 1) / settings.starts
+    found = minimize_scalar(
+        lambda z: float(evaluator.losses([np.array([z])])[0]),
+        bounds=(lo, hi),
+        method="bounded",
+        options={"xatol": 1e-7, "maxiter": settings.generations * settings.popsize},
+    )
+    bar.set_postfix_str(f"bracket {s + 1}/{settings.starts} best {found.fun:.4g}")
+    bar.update(settings.generations)
+    return np.array([float(found.x)]), float(found.fun)
+
+
+def determined(
+    fitted: np.ndarray,
+    uncertainty: np.ndarray,
+    spread: np.ndarray,
+    reproduced: int,
+    identifiable: np.ndarray,
+    rel: float,
+) -> np.ndarray:
+    """(n,) bool: a value the data determine to ``rel`` of itself.
+
+    All of: declared identifiable; the curvature's 1-sigma ``uncertainty`` below ``rel |fitted|``;
+    every equally good optimum of another start within ``rel |fitted|`` (``spread``); and the
+    optimum reached by at least two starts (``reproduced >= 2``), since one local optimum cannot
+    show that no other, equally good value exists.
+    """
+    bound = rel * np.abs(fitted)
+    return identifiable & (uncertainty <= bound) & (spread <= bound) & (reproduced >= 2)
+
+
 def fit(
     episodes: Sequence[Episode],
     start: ArmConfig,
@@ -390,7 +540,11 @@ def fit(
     workers: int | None = 1,
     progress: bool = False,
 ) -> FitResult:
-    """Fit ``parameters`` of ``start`` to ``episodes`` with multi-start CMA-ES (module docstring).
+    """Fit ``parameters`` of ``start`` to ``episodes`` from ``settings.starts`` starts (module docstring).
+
+    Several parameters: CMA-ES per start; one parameter: bounded scalar minimization per bracket
+    of the box. Each start's optimum is then polished by least squares; the best is the fit, and
+    the others show whether it is unique (:func:`determined`).
 
     Args:
         episodes: the episodes fitted (held-out ones excluded by the caller).
@@ -400,12 +554,11 @@ def fit(
         workers: worker processes (1: in this process; None: every core).
         progress: tqdm bar on stderr (start, generation, best loss).
     """
-    cma = require("cma", "sysid")
-
     if not episodes:
         raise ValueError("no episode to fit: every log was held out (see --holdout)")
     if not parameters:
         raise ValueError("no parameter to fit (see --params)")
+    cma = require("cma", "sysid") if len(parameters) > 1 else None
     workers = (os.cpu_count() or 1) if workers is None else workers
     problem = _Problem(start, parameters, episodes, settings)
     x_start = np.clip([p.normalize(get_value(start, p.name)) for p in parameters], 0.0, 1.0)
@@ -421,54 +574,52 @@ def fit(
     )
     try:
         (loss_start,) = evaluator.losses([x_start])
-        best_x, best_loss, start_losses = x_start, float(loss_start), []
-        for s, x0 in enumerate(x0s):
-            es = cma.CMAEvolutionStrategy(
-                list(x0),
-                settings.sigma0,
-                {
-                    "bounds": [0.0, 1.0],
-                    "popsize": settings.popsize,
-                    "seed": settings.seed * 1000 + s + 1,
-                    "maxiter": settings.generations,
-                    "verbose": -9,
-                    "tolfun": 1e-12,
-                    "tolx": 1e-7,
-                },
-            )
-            generation = 0
-            while not es.stop():
-                xs = es.ask()
-                es.tell(xs, evaluator.losses(xs).tolist())
-                generation += 1
-                bar.set_postfix_str(
-                    f"start {s + 1}/{settings.starts} best {min(best_loss, es.result.fbest):.4g}"
-                )
-                bar.update()
-            bar.update(settings.generations - generation)
-            start_losses.append(float(es.result.fbest))
-            if es.result.fbest < best_loss:
-                best_x, best_loss = np.clip(np.asarray(es.result.xbest), 0.0, 1.0), float(es.result.fbest)
+        searched = [
+            _scalar_search(evaluator, settings, s, bar)
+            if cma is None
+            else _cma_search(cma, evaluator, x0, settings, s, bar)
+            for s, x0 in enumerate(x0s)
+        ]
+        start_losses = [loss for _x, loss in searched]
+        optima = [(x_start, float(loss_start)), *searched]  # the start itself may be the best fit
         if settings.polish_iterations > 0:
-            best_x, best_loss = _polish(evaluator, best_x, best_loss, settings)
-            bar.set_postfix_str(f"polished: best {best_loss:.4g}")
-        sigma = _uncertainty(evaluator, best_x, settings.fd_step)
+            optima = [optima[0], *(_polish(evaluator, x, loss, settings) for x, loss in searched)]
+            bar.set_postfix_str(f"polished: best {min(loss for _x, loss in optima):.4g}")
+        best_x, best_loss = min(optima, key=lambda o: o[1])
+        curvature, noise = _uncertainty(evaluator, best_x, settings)
     finally:
         bar.close()
         evaluator.close()
     span = np.array([p.hi - p.lo for p in parameters])
+    physical = np.array([[p.physical(v) for p, v in zip(parameters, x, strict=True)] for x, _ in optima[1:]])
+    losses = np.array([loss for _x, loss in optima[1:]])
     fitted = np.array([p.physical(v) for p, v in zip(parameters, best_x, strict=True)])
-    uncertainty = sigma * span
+    uncertainty = np.maximum(curvature, noise) * span
+    equal = physical[losses <= settings.optimum_loss_ratio * best_loss]
+    spread = np.max(np.abs(equal - fitted), axis=0, initial=0.0)
+    reproduced = len(equal)
+    interval = np.stack(
+        [
+            np.minimum(equal.min(axis=0, initial=np.inf), fitted - 2 * uncertainty),
+            np.maximum(equal.max(axis=0, initial=-np.inf), fitted + 2 * uncertainty),
+        ],
+        axis=1,
+    )
+    identifiable = np.array([p.identifiable for p in parameters])
     return FitResult(
         parameters=tuple(parameters),
         start=np.array([get_value(start, p.name) for p in parameters]),
         fitted=fitted,
         uncertainty=uncertainty,
-        determined=(uncertainty <= settings.determined_rel * np.abs(fitted))
-        & np.array([p.identifiable for p in parameters]),
+        spread=spread,
+        interval=interval,
+        determined=determined(fitted, uncertainty, spread, reproduced, identifiable, settings.determined_rel),
         loss_start=float(loss_start),
-        loss_fitted=best_loss,
+        loss_fitted=float(best_loss),
         start_losses=start_losses,
+        optima=physical,
+        optimum_losses=losses,
+        reproduced=reproduced,
         evaluations=evaluator.evaluations,
         config=problem.config(best_x),
     )

@@ -12,7 +12,6 @@ from __future__ import annotations
 import dataclasses
 import fnmatch
 import re
-import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from pamarm.config import DEFAULTS, ConfigError, from_dict, param, to_dict
+from pamarm.config import ConfigError, field_range, from_dict, param, read, to_dict
 from pamarm.robot.arm_config import ArmConfig
 
 _NAME = re.compile(r"^(?P<section>[a-z_]+)\.(?P<key>[a-z_0-9]+)(\[(?P<index>\d+)\])?$")
@@ -91,6 +90,8 @@ class FitConfig:
     polish_iterations: int = param(20, unit="1", lo=0, hi=10_000, source="design")
     fd_step: float = param(0.01, unit="1", lo=1e-6, hi=0.2, source="design")
     determined_rel: float = param(0.05, unit="1", lo=0.0, hi=10.0, source="design")
+    optimum_loss_ratio: float = param(2.0, unit="1", lo=1.0, hi=1e6, source="design")
+    noise_replicates: int = param(8, unit="1", lo=0, hi=10_000, source="design")
 
 
 @dataclass(frozen=True)
@@ -108,8 +109,8 @@ class _Sections:
     fit: FitConfig = field(default_factory=FitConfig)
 
 
-def _field_meta(name: str) -> tuple[Any, dataclasses.Field[Any], int | None]:
-    """The arm-configuration section class, field and index addressed by ``name``."""
+def arm_key(name: str) -> tuple[type, dataclasses.Field[Any], int | None]:
+    """The arm-configuration section class, field and index (None: a scalar) addressed by ``name``."""
     match = _NAME.match(name)
     if match is None:
         raise ConfigError(f"parameter {name!r}: expected SECTION.KEY or SECTION.KEY[i], e.g. muscle.k")
@@ -130,15 +131,9 @@ def _field_meta(name: str) -> tuple[Any, dataclasses.Field[Any], int | None]:
     return cls, f, index
 
 
-def field_range_of(name: str) -> tuple[float, float]:
-    """The allowed range ``(lo, hi)`` of the arm key a parameter ``name`` addresses, in its unit."""
-    _cls, f, _index = _field_meta(name)
-    return f.metadata["lo"], f.metadata["hi"]
-
-
 def parse_parameter(name: str, spec: Mapping[str, Any]) -> Parameter:
     """One ``[parameters]`` entry, checked against the arm configuration's key, unit and range."""
-    _cls, f, _index = _field_meta(name)
+    cls, f, _index = arm_key(name)
     if not isinstance(spec, Mapping) or not {"lo", "hi", "unit"} <= set(spec) <= {
         "lo",
         "hi",
@@ -157,7 +152,7 @@ def parse_parameter(name: str, spec: Mapping[str, Any]) -> Parameter:
         raise ConfigError(
             f"parameters.{name!r}: unit must be {f.metadata['unit']!r} (the arm key's), got {unit!r}"
         )
-    key_lo, key_hi = field_range_of(name)
+    key_lo, key_hi = field_range(cls, f.name)
     for bound in (lo, hi):
         if isinstance(bound, bool) or not isinstance(bound, int | float) or not np.isfinite(bound):
             raise ConfigError(f"parameters.{name!r}: lo and hi must be finite numbers, got {spec!r}")
@@ -171,25 +166,18 @@ def parse_parameter(name: str, spec: Mapping[str, Any]) -> Parameter:
     return Parameter(name, float(lo), float(hi), unit, identifiable)
 
 
+def _parse(data: dict[str, Any]) -> IdentificationConfig:
+    specs = data.pop("parameters", {})
+    if not isinstance(specs, Mapping):
+        raise ConfigError(f"parameters: expected a table, got {specs!r}")
+    sections = from_dict(_Sections, data)
+    parameters = tuple(parse_parameter(name, spec) for name, spec in specs.items())
+    return IdentificationConfig(parameters, sections.excite, sections.fit)
+
+
 def load_identification_config(path: str | Path | None = None) -> IdentificationConfig:
     """Load ``pamarm/configs/identification.toml`` (or ``path``); errors name the file and the key."""
-    resource = DEFAULTS / "identification.toml" if path is None else Path(path)
-    try:
-        with resource.open("rb") as fh:
-            data = tomllib.load(fh)
-    except OSError as err:
-        raise ConfigError(f"{resource}: cannot read the configuration file: {err.strerror or err}") from err
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{resource}: not valid TOML: {err}") from err
-    try:
-        specs = data.pop("parameters", {})
-        if not isinstance(specs, Mapping):
-            raise ConfigError(f"parameters: expected a table, got {specs!r}")
-        sections = from_dict(_Sections, data)
-        parameters = tuple(parse_parameter(name, spec) for name, spec in specs.items())
-    except ConfigError as err:
-        raise ConfigError(f"{resource}: {err}") from err
-    return IdentificationConfig(parameters, sections.excite, sections.fit)
+    return read(path, "identification.toml", _parse)
 
 
 def matches(name: str, pattern: str) -> bool:
@@ -216,7 +204,7 @@ def select(parameters: Sequence[Parameter], patterns: Sequence[str] | None) -> t
 
 def get_value(arm: ArmConfig, name: str) -> float:
     """The value of the constant ``name`` in ``arm``."""
-    _cls, f, index = _field_meta(name)
+    _cls, f, index = arm_key(name)
     value = getattr(getattr(arm, name.split(".")[0]), f.name)
     return float(value if index is None else value[index])
 
@@ -225,31 +213,10 @@ def with_values(arm: ArmConfig, names: Sequence[str], values: Sequence[float]) -
     """``arm`` with the constants ``names`` set to ``values`` (validated by ``from_dict``)."""
     data = to_dict(arm)
     for name, value in zip(names, values, strict=True):
-        _cls, f, index = _field_meta(name)
+        _cls, f, index = arm_key(name)
         table = data[name.split(".")[0]]
         if index is None:
             table[f.name] = float(value)
         else:
             table[f.name][index] = float(value)
     return from_dict(ArmConfig, data)
-
-
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int | float):
-        return repr(value)
-    if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(value, list):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise TypeError(f"cannot write {value!r} as TOML")
-
-
-def arm_config_toml(arm: ArmConfig, header: str = "") -> str:
-    """The whole arm configuration as TOML text (loadable by ``load_arm_config``), ``header`` as comments."""
-    lines = [f"# {line}" for line in header.splitlines()]
-    for section, table in to_dict(arm).items():
-        lines += ["", f"[{section}]"]
-        lines += [f"{key} = {_toml_value(value)}" for key, value in table.items()]
-    return "\n".join(lines) + "\n"

@@ -357,8 +357,8 @@ class FitResult:
     """Outcome of :func:`fit`. Per parameter (same order as ``parameters``), physical units:
     ``start``, ``fitted`` and ``uncertainty`` (1-sigma, curvature at the optimum) (n,);
     ``spread`` (n,): the largest distance from ``fitted`` of an equally good optimum of another
-    start (0 if none); ``interval`` (n, 2): the range of the equally good optima, widened by two
-    curvature sigmas; ``determined`` (n,) bool (:func:`determined`); ``loss_start`` /
+    start (0 if none); ``interval`` (n, 2): the range of ``fitted`` and the equally good optima,
+    widened by two sigmas; ``determined`` (n,) bool (:func:`determined`); ``loss_start`` /
     ``loss_fitted`` on the fitted episodes; ``start_losses`` the best loss of each start before
     polishing, ``optima`` (starts, n) and ``optimum_losses`` (starts,) each start's polished
     optimum; ``reproduced``: how many starts reached an equally good optimum (the best's included);
@@ -514,22 +514,17 @@ def _scalar_search(evaluator: _Evaluator, settings: FitConfig, s: int, bar: tqdm
 
 
 def determined(
-    fitted: np.ndarray,
-    uncertainty: np.ndarray,
-    spread: np.ndarray,
-    reproduced: int,
-    identifiable: np.ndarray,
-    rel: float,
+    fitted: np.ndarray, interval: np.ndarray, reproduced: int, identifiable: np.ndarray, rel: float
 ) -> np.ndarray:
-    """(n,) bool: a value the data determine to ``rel`` of itself.
+    """(n,) bool: values the data determine to ``rel`` of themselves.
 
-    All of: declared identifiable; the curvature's 1-sigma ``uncertainty`` below ``rel |fitted|``;
-    every equally good optimum of another start within ``rel |fitted|`` (``spread``); and the
-    optimum reached by at least two starts (``reproduced >= 2``), since one local optimum cannot
-    show that no other, equally good value exists.
+    All of: declared identifiable; the whole ``interval`` (n, 2) within ``fitted (1 +- rel)``;
+    and the best optimum reached by at least two starts (``reproduced >= 2``), since one local
+    optimum cannot show that no other, equally good value exists.
     """
     bound = rel * np.abs(fitted)
-    return identifiable & (uncertainty <= bound) & (spread <= bound) & (reproduced >= 2)
+    inside = (interval[:, 0] >= fitted - bound) & (interval[:, 1] <= fitted + bound)
+    return identifiable & inside & (reproduced >= 2)
 
 
 def fit(
@@ -595,16 +590,10 @@ def fit(
     losses = np.array([loss for _x, loss in optima[1:]])
     fitted = np.array([p.physical(v) for p, v in zip(parameters, best_x, strict=True)])
     uncertainty = np.maximum(curvature, noise) * span
-    equal = physical[losses <= settings.optimum_loss_ratio * best_loss]
-    spread = np.max(np.abs(equal - fitted), axis=0, initial=0.0)
-    reproduced = len(equal)
-    interval = np.stack(
-        [
-            np.minimum(equal.min(axis=0, initial=np.inf), fitted - 2 * uncertainty),
-            np.maximum(equal.max(axis=0, initial=-np.inf), fitted + 2 * uncertainty),
-        ],
-        axis=1,
-    )
+    equal = np.vstack([fitted, physical[losses <= settings.optimum_loss_ratio * best_loss]])
+    spread = np.max(np.abs(equal - fitted), axis=0)
+    reproduced = len(equal) - 1
+    interval = np.stack([equal.min(axis=0) - 2 * uncertainty, equal.max(axis=0) + 2 * uncertainty], axis=1)
     identifiable = np.array([p.identifiable for p in parameters])
     return FitResult(
         parameters=tuple(parameters),
@@ -613,7 +602,7 @@ def fit(
         uncertainty=uncertainty,
         spread=spread,
         interval=interval,
-        determined=determined(fitted, uncertainty, spread, reproduced, identifiable, settings.determined_rel),
+        determined=determined(fitted, interval, reproduced, identifiable, settings.determined_rel),
         loss_start=float(loss_start),
         loss_fitted=float(best_loss),
         start_losses=start_losses,

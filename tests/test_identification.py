@@ -10,11 +10,11 @@ import pyarrow.parquet as pq
 import pytest
 
 from pamarm.cli import main
-from pamarm.config import ConfigError, field_range
+from pamarm.config import ConfigError, field_range, to_toml
 from pamarm.control.params import load_control_config
 from pamarm.experiments.excite import excite
 from pamarm.experiments.identify import identify
-from pamarm.learning.identification import LogRefusedError, perturbed, read_episode
+from pamarm.learning.identification import LogRefusedError, determined, fit, perturbed, read_episode
 from pamarm.learning.identification_config import (
     arm_key,
     get_value,
@@ -64,6 +64,7 @@ def test_twin_is_recovered_and_prediction_improves(twin_logs, tmp_path: Path) ->
         assert row["determined"]
         assert abs(row["fitted"] / get_value(twin, name) - 1.0) < 0.10
         assert 0.0 < row["uncertainty"] < 0.05 * abs(row["fitted"])
+        assert row["interval"][0] <= get_value(twin, name) <= row["interval"][1]
     fitted = load_arm_config(tmp_path / "fitted.toml")
     assert get_value(fitted, PARAMS[0]) == pytest.approx(result["params"][PARAMS[0]]["fitted"])
     assert fitted.sensors == default.sensors and fitted.nonideal == default.nonideal
@@ -200,8 +201,6 @@ def test_parameters_declared_not_identifiable_are_never_determined(twin_logs, tm
 
 
 def test_a_spawn_pool_gives_the_same_fit_as_one_process(twin_logs) -> None:
-    from pamarm.learning.identification import fit
-
     logs, _twin = twin_logs
     cfg = small_config()
     episodes = [read_episode(logs / f"episode-{n}.parquet", 0.01, 50) for n in ("steps", "ballistic")]
@@ -210,3 +209,94 @@ def test_a_spawn_pool_gives_the_same_fit_as_one_process(twin_logs) -> None:
     local, pooled = (fit(episodes, load_arm_config(), params, settings, workers=w) for w in (1, 2))
     np.testing.assert_array_equal(local.fitted, pooled.fitted)
     assert local.loss_fitted == pooled.loss_fitted and local.evaluations == pooled.evaluations
+
+
+def test_a_ridge_is_not_determined_though_the_curvature_is_sharp(tmp_path: Path) -> None:
+    # Small pressure errors never saturate the valve command, so the data show only the product of
+    # conductance and loop gain: two starts find equally good optima apart along that ridge.
+    cfg = load_identification_config()
+    excite_cfg = dataclasses.replace(cfg.excite, chirp_s=1.5, cocontraction=0.1, chirp_amplitude=0.05)
+    params = select(cfg.parameters, ["pneumatics.sonic_conductance", "pneumatics.loop_kp"])
+    twin = perturbed(load_arm_config(), params, seed=3)
+    excite(SimulatedArm(twin), tmp_path, excite_cfg, load_control_config(), ["chirp"], seed=0)
+    episodes = [read_episode(tmp_path / "episode-chirp.parquet", 0.01, 50)]
+    settings = dataclasses.replace(cfg.fit, starts=2, generations=3, popsize=6, polish_iterations=8)
+    result = fit(episodes, load_arm_config(), params, settings)
+    assert result.reproduced == 2
+    assert (result.uncertainty < 0.05 * np.abs(result.fitted)).all()  # the curvature alone: "determined"
+    assert not result.determined.any()
+    assert (result.spread > 0.02 * np.abs(result.fitted)).all()
+    truth = np.array([get_value(twin, p.name) for p in params])
+    assert (np.abs(result.fitted / truth - 1.0) > 0.05).any()  # and indeed the fit is off the twin
+
+
+def test_determined_needs_a_reproduced_optimum_and_the_interval_inside_the_tolerance() -> None:
+    fitted = np.array([1.0, 2.0, 4.0])
+    interval = np.array([[0.99, 1.01], [1.80, 2.02], [3.9, 4.1]])
+    identifiable = np.array([True, True, False])
+    assert determined(fitted, interval, 2, identifiable, 0.05).tolist() == [True, False, False]
+    assert not determined(fitted, interval, 1, identifiable, 0.05).any()
+
+
+def test_a_one_parameter_fit_is_a_scalar_search(twin_logs, tmp_path: Path, capsys) -> None:
+    import json
+
+    logs, twin = twin_logs
+    name = PARAMS[0]
+    assert main(["--json", "identify", str(logs), "--params", name, "--out", str(tmp_path / "one")]) == 0
+    result = json.loads(capsys.readouterr().out)
+    row = result["params"][name]
+    assert abs(row["fitted"] / get_value(twin, name) - 1.0) < 0.10
+    assert result["reproduced"] >= 2 and row["determined"]
+
+
+def test_usage_errors_exit_2(twin_logs, tmp_path: Path, capsys) -> None:
+    logs, _twin = twin_logs
+    assert main(["identify", str(logs), "--params", "nomatch.*", "--out", str(tmp_path / "a")]) == 2
+    assert "nomatch.*" in capsys.readouterr().err
+    assert main(["excite", "--experiments", "steps", "steps", "--out", str(tmp_path / "b")]) == 2
+    assert "each experiment once" in capsys.readouterr().err
+    assert not (tmp_path / "b").exists()
+
+
+def test_logs_of_different_arms_are_refused_unless_asked_and_no_holdout_is_warned(
+    twin_logs, tmp_path: Path, capsys
+) -> None:
+    import json
+
+    logs, _twin = twin_logs
+    src = logs / "episode-ballistic.parquet"
+    meta = json.loads(pq.read_table(src).schema.metadata[METADATA_KEY])
+    assert meta["arm_config_hash"]  # excite records the arm it ran on
+    other = _rewrite(
+        src, tmp_path / "other.parquet", metadata=json.dumps({**meta, "arm_config_hash": "f" * 64}).encode()
+    )
+    steps = logs / "episode-steps.parquet"
+    assert (
+        main(["identify", str(steps), str(other), "--params", PARAMS[0], "--out", str(tmp_path / "a")]) == 2
+    )
+    err = capsys.readouterr().err
+    assert "2 different arms" in err and "--mixed-arms" in err and "other.parquet" in err
+    cfg = small_config()
+    tiny = dataclasses.replace(
+        cfg, fit=dataclasses.replace(cfg.fit, generations=1, popsize=4, polish_iterations=0)
+    )
+    result = identify([steps, other], tmp_path, load_arm_config(), tiny, PARAMS, holdout=[], mixed_arms=True)
+    assert len(result["warnings"]) >= 2
+    assert any("different arms" in w for w in result["warnings"])
+    assert any("no episode is held out" in w for w in result["warnings"])
+    assert result["heldout"] == {} and result["rmse_start_deg"] is None and result["rmse_reduction"] is None
+
+    def no_constant(text: str) -> None:
+        raise ValueError(text)
+
+    json.loads((tmp_path / "result.json").read_text(), parse_constant=no_constant)  # no NaN: valid JSON
+
+
+def test_one_writer_round_trips_the_arm_configuration(tmp_path: Path) -> None:
+    arm = with_values(load_arm_config(), ["muscle.k", "muscle.neutral_contraction[2]"], [0.91, 0.071])
+    (tmp_path / "arm.toml").write_text(to_toml(arm, "a header\nof two lines"))
+    assert load_arm_config(tmp_path / "arm.toml") == arm
+    assert (tmp_path / "arm.toml").read_text().startswith("# a header\n# of two lines\n")
+    with pytest.raises(ConfigError, match="a folder"):
+        load_identification_config(tmp_path)

@@ -24,6 +24,7 @@ from pamarm.config import to_dict
 from pamarm.control.controller import PIDFF
 from pamarm.control.params import ControlConfig
 from pamarm.control.rollout import rollout
+from pamarm.errors import UsageError
 from pamarm.experiments.common import (
     add_out_option,
     add_robot_options,
@@ -36,6 +37,7 @@ from pamarm.learning.excitation import OPEN_LOOP, pattern, pressures
 from pamarm.learning.identification import UNITS
 from pamarm.learning.identification_config import ExciteConfig, load_identification_config
 from pamarm.provenance import code_version
+from pamarm.robot.backend import config_hash
 from pamarm.robot.interface import Observation, Robot
 from pamarm.robot.log import EpisodeLog
 
@@ -71,7 +73,10 @@ def _describe(robot: Robot) -> dict[str, Any]:
     if describe is not None:
         return dict(describe())
     config = getattr(robot, "config", None)
-    return {"backend": type(robot).__name__} | ({} if config is None else {"arm_config": to_dict(config)})
+    if config is None:
+        return {"backend": type(robot).__name__}
+    table = to_dict(config)
+    return {"backend": type(robot).__name__, "arm_config": table, "arm_config_hash": config_hash(table)}
 
 
 def _open_loop(recorder: _Recorder, p_des: np.ndarray, seed: int, max_abs_q: float) -> str:
@@ -102,6 +107,9 @@ def excite(
     unknown = [n for n in names if n not in EXPERIMENTS]
     if unknown:
         raise ValueError(f"unknown experiment(s) {unknown}; allowed {list(EXPERIMENTS)}")
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        raise ValueError(f"experiment(s) {repeated} listed more than once in {names} (each is one log)")
     out_dir.mkdir(parents=True, exist_ok=True)
     described = _describe(robot)
     logs, episodes = [], {}
@@ -165,6 +173,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
+    if args.experiments is not None and len(set(args.experiments)) < len(args.experiments):
+        raise UsageError(f"--experiments: each experiment once (one log each), got {args.experiments}")
     out = prepare_out(args.out, args.command, args.force)
     settings = load_identification_config(args.identification_config).excite
     return excite(robot_factory(args)(), out, settings, control_config(args), args.experiments, args.seed)

@@ -11,18 +11,22 @@ Loss of a candidate (mean over the fitted episodes):
 ``L = w_q mean(((q_sim - q) / s_q)^2) + w_p mean(((p_sim - p) / s_p)^2)``, with ``s_q`` =
 ``q_scale_deg``, ``s_p`` = ``p_scale_bar`` and the weights of ``[fit]`` in
 ``pamarm/configs/identification.toml``. A replay that fails (the simulation diverges) scores
-:data:`FAILED_LOSS`. The fit is CMA-ES (``cma``) in the normalized box of the chosen parameters,
-multi-start (``[fit] starts``, seeded), candidates x episodes spread over worker processes (spawn);
-the best point is then polished by bounded least squares (``scipy.optimize.least_squares``, ``[fit]
+:data:`FAILED_LOSS`. The fit is CMA-ES (``cma``) in the normalized box of the chosen parameters
+(one parameter: bounded scalar minimization), multi-start (``[fit] starts``, seeded), candidates x
+episodes spread over a :class:`~pamarm.parallel.WorkerPool` (spawned processes); each start's best
+point is then polished by bounded least squares (``scipy.optimize.least_squares``, ``[fit]
 polish_iterations``), since CMA-ES alone converges slowly on the steep valleys of this loss.
 
-Uncertainty: the curvature of the loss at the optimum, as the Gauss-Newton Fisher information of
-the angle and pressure residuals (central differences, each residual group's variance estimated
-at the optimum): ``cov = (sum_g J_g^T J_g / (s2_g f_g))^-1``, reported as the 1-sigma marginal
-standard deviation per parameter. Neighboring samples' errors are correlated; ``f_g`` =
-``(1 + rho) / (1 - rho)`` (lag-1 autocorrelation ``rho`` of the group's residuals, an AR(1)
-effective sample size) widens the deviation accordingly. A parameter traded off against another
-shows a large marginal deviation (not determined).
+Uncertainty: the larger of (a) the curvature of the loss at the optimum, the Gauss-Newton Fisher
+information of the angle and pressure residuals (central differences, each residual group's
+variance estimated at the optimum): ``cov = (sum_g J_g^T J_g / (s2_g f_g))^-1``, 1-sigma marginal
+deviation per parameter, ``f_g = (1 + rho) / (1 - rho)`` (lag-1 autocorrelation ``rho`` of the
+group's residuals, an AR(1) effective sample size); and (b) the sensor noise: the RMS of the
+first-order refits ``-J^+ r_b`` to ``[fit] noise_replicates`` logs of the fitted arm itself replayed
+with its pressure-sensor noise (a linearized parametric bootstrap). Neither sees another, equally
+good local optimum; the other starts do: :func:`determined` asks for the best optimum reached
+twice and for the interval spanned by the equally good optima (+- 2 sigma) inside ``[fit]
+determined_rel``.
 """
 
 from __future__ import annotations

@@ -7,8 +7,9 @@ Reads the episode logs (files, or folders of ``*.parquet``: ``pamarm excite`` ou
 starting from ``--arm-config`` (default the packaged arm), and writes into ``--out``:
 
 * ``fitted.toml``: the whole fitted arm configuration (``pamarm --arm-config fitted.toml`` loads it);
-* ``result.json``: per parameter start, fitted, change, 1-sigma uncertainty (curvature of the loss
-  at the optimum), determined; losses; held-out prediction errors before and after;
+* ``result.json``: per parameter start, fitted, change, 1-sigma uncertainty (curvature and sensor
+  noise), spread and interval of the equally good optima, determined; losses; held-out prediction
+  errors before and after; warnings (strict JSON: null where a figure cannot be computed);
 * ``overlay.png``: logged vs simulated (start and fitted) joint angles and pressures of the first
   held-out episode (the first fitted one if none is held out).
 """

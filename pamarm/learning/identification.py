@@ -359,7 +359,7 @@ class _Evaluator:
 @dataclass(frozen=True)
 class FitResult:
     """Outcome of :func:`fit`. Per parameter (same order as ``parameters``), physical units:
-    ``start``, ``fitted`` and ``uncertainty`` (1-sigma, curvature at the optimum) (n,);
+    ``start``, ``fitted`` and ``uncertainty`` (1-sigma: the larger of curvature and sensor noise) (n,);
     ``spread`` (n,): the largest distance from ``fitted`` of an equally good optimum of another
     start (0 if none); ``interval`` (n, 2): the range of ``fitted`` and the equally good optima,
     widened by two sigmas; ``determined`` (n,) bool (:func:`determined`); ``loss_start`` /

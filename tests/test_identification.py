@@ -241,9 +241,15 @@ def test_determined_needs_a_reproduced_optimum_and_the_interval_inside_the_toler
 def test_a_one_parameter_fit_is_a_scalar_search(twin_logs, tmp_path: Path, capsys) -> None:
     import json
 
+    from pamarm.config import DEFAULTS
+
     logs, twin = twin_logs
     name = PARAMS[0]
-    assert main(["--json", "identify", str(logs), "--params", name, "--out", str(tmp_path / "one")]) == 0
+    text = (DEFAULTS / "identification.toml").read_text()
+    small = text.replace("polish_iterations = 20", "polish_iterations = 8")
+    (tmp_path / "small.toml").write_text(small.replace("noise_replicates = 8", "noise_replicates = 2"))
+    argv = ["--json", "identify", str(logs), "--params", name, "--out", str(tmp_path / "one")]
+    assert main([*argv, "--identification-config", str(tmp_path / "small.toml")]) == 0
     result = json.loads(capsys.readouterr().out)
     row = result["params"][name]
     assert abs(row["fitted"] / get_value(twin, name) - 1.0) < 0.10

@@ -42,6 +42,7 @@ from pamarm.experiments.common import (
     robot_factory,
 )
 from pamarm.experiments.tuning import sim_factory
+from pamarm.experiments.tuning_summary import hit_saturation
 from pamarm.learning.ilc import (
     IlcProblem,
     IlcStore,
@@ -226,12 +227,6 @@ def hit_window(control: ControlConfig) -> tuple[float, float]:
     return control.hitting.t_hit, control.hitting.t_return
 
 
-def saturation_fraction(trace: Trace, window: tuple[float, float]) -> np.ndarray:
-    """(4,) fraction of the ticks in ``window`` (s) where ``|u_raw| > 1`` (the command is clipped)."""
-    inside = (trace.t >= window[0]) & (trace.t < window[1])
-    return (np.abs(trace.u_raw[inside]) > 1.0).mean(axis=0)
-
-
 def result_dict(
     trials: list[Iteration],
     initial: Trace,
@@ -266,8 +261,8 @@ def result_dict(
             "seed": problem.evaluation_seed,
             "rmse_without_deg": rmse_deg(initial).tolist(),
             "rmse_with_deg": rmse_deg(final).tolist(),
-            "hit_saturated_fraction_without": saturation_fraction(initial, window).tolist(),
-            "hit_saturated_fraction_with": saturation_fraction(final, window).tolist(),
+            "hit_saturated_fraction_without": hit_saturation(initial, window),
+            "hit_saturated_fraction_with": hit_saturation(final, window),
         },
         "iterations": len(trials),
         "seed": problem.seed,
@@ -321,7 +316,7 @@ def plot_saturation(
     for dof, ax in enumerate(axes):
         for trace, label in ((initial, "θ alone"), (final, "θ + ILC")):
             m = (trace.t >= lo - 0.1) & (trace.t <= hi)
-            frac = saturation_fraction(trace, (lo, hi))[dof]
+            frac = hit_saturation(trace, (lo, hi))[dof] or 0.0
             ax.plot(trace.t[m], trace.u_raw[m, dof], lw=1.0, label=f"{label} ({100 * frac:.0f}% clipped)")
         bottom, top = ax.get_ylim()
         bottom, top = min(bottom, -1.2), max(top, 1.2)

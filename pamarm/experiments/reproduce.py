@@ -21,9 +21,10 @@ from typing import Any
 import numpy as np
 
 from pamarm.control.params import ControlConfig, load_control_config
+from pamarm.control.trace import Trace
 from pamarm.control.trajectories import Reference, peak_rates_deg
 from pamarm.experiments import paper
-from pamarm.experiments.ballistic import run_ballistic
+from pamarm.experiments.ballistic import SWITCHED_DOFS, run_ballistic
 from pamarm.experiments.common import (
     add_number,
     add_out_option,
@@ -38,7 +39,14 @@ from pamarm.experiments.slow_tracking import run_track
 from pamarm.experiments.static import run_static
 from pamarm.experiments.step_response import run_step_response
 from pamarm.experiments.sweep_p0 import run_sweep_p0
-from pamarm.experiments.tuning import DEFAULT_SEED, ITERATIONS_OPTION, run_tuning
+from pamarm.experiments.tuning import (
+    DEFAULT_SEED,
+    ITERATIONS_OPTION,
+    TRACE_MANUAL,
+    TRACE_OPTIMIZED,
+    run_tuning,
+)
+from pamarm.experiments.tuning_figures import plot_saturation
 from pamarm.learning.tuning import OptimizerFactory, RobotFactory
 from pamarm.plots import DOF_LABELS
 from pamarm.robot.arm_config import ArmConfig, load_arm_config
@@ -128,20 +136,35 @@ def step_section(out: Path, st: Result) -> list[str]:
 
 
 def ballistic_section(out: Path, ba: Result) -> list[str]:
-    """``ssec:maxvelacc``: peak tool and joint rates against ``fig:highvelacc``."""
+    """``ssec:maxvelacc``: peak tool and joint rates, true and measured, against ``fig:highvelacc``."""
     speed, accel = ba["joint_speed_peak_degps"], ba["joint_accel_peak_degps2"]
+    speed_m, accel_m = ba["joint_speed_peak_measured_degps"], ba["joint_accel_peak_measured_degps2"]
     rows = [
-        ["tool peak speed [m/s]", ba["ee_speed_peak_mps"], str(paper.TOOL_SPEED_PEAK)],
-        ["tool peak acceleration [m/s²]", ba["ee_accel_peak_mps2"], str(paper.TOOL_ACCEL_PEAK)],
-        [f"{DOF_LABELS[1]} peak speed [deg/s]", speed[1], f"slower than {DOF_LABELS[2]}"],
-        [f"{DOF_LABELS[2]} peak speed [deg/s]", speed[2], str(paper.DOF3_SPEED_PEAK)],
-        [f"{DOF_LABELS[2]} peak acceleration [deg/s²]", accel[2], str(paper.DOF3_ACCEL_PEAK)],
-        ["largest joint angle [deg]", max(ba["max_abs_q_deg"]), "inside ±85"],
+        [
+            "tool peak speed [m/s]",
+            ba["ee_speed_peak_mps"],
+            ba["ee_speed_peak_measured_mps"],
+            str(paper.TOOL_SPEED_PEAK),
+        ],
+        [
+            "tool peak acceleration [m/s²]",
+            ba["ee_accel_peak_mps2"],
+            ba["ee_accel_peak_measured_mps2"],
+            str(paper.TOOL_ACCEL_PEAK),
+        ],
+        [f"{DOF_LABELS[1]} peak speed [deg/s]", speed[1], speed_m[1], f"slower than {DOF_LABELS[2]}"],
+        [f"{DOF_LABELS[2]} peak speed [deg/s]", speed[2], speed_m[2], str(paper.DOF3_SPEED_PEAK)],
+        [f"{DOF_LABELS[2]} peak acceleration [deg/s²]", accel[2], accel_m[2], str(paper.DOF3_ACCEL_PEAK)],
+        ["largest joint angle [deg]", max(ba["max_abs_q_deg"]), "", "inside ±85"],
     ]
     return [
         "## Ballistic movements (ssec:maxvelacc, fig:highvelacc)",
         "",
-        *_table(["quantity", "measured", "paper"], rows, 1),
+        f"True: the simulated state at {ba['sample_rate_hz']:.0f} Hz. Measured: the reported encoder angles "
+        f"at {ba['measured_sample_rate_hz']:.0f} Hz, differentiated by central differences, as a log of the "
+        "real arm gives them (docs/calibration.md, Measured peaks).",
+        "",
+        *_table(["quantity", "true", "measured", "paper"], rows, 1),
         "",
         _image(out, ba["figure"], "ballistic"),
         "",
@@ -236,6 +259,47 @@ def tuning_section(out: Path, tu: Result, hitting: Reference) -> list[str]:
         ),
         "",
         *(_image(out, figures[k], k) for k in ("mintrace", "botrack", "pareto") if k in figures),
+        "",
+    ]
+
+
+def saturation_section(out: Path, tu: Result, ba: Result, hitting: Reference) -> list[str]:
+    """The hit against the arm's authority: per DoF the fraction of the hit with ``|u_raw| >= 1`` under
+    θ_man and θ_opt, ``u_raw`` over the hit, and the reference's peak rates beside the ballistic limits."""
+    run_dir = Path(tu["run_dir"])
+    manual, optimized = (Trace.load(run_dir / f"{name}.npz") for name in (TRACE_MANUAL, TRACE_OPTIMIZED))
+    hit = (tu["hit_window_s"][0], tu["hit_window_s"][1])
+    figure = plot_saturation(manual, optimized, hit, out)
+    hit_speed, hit_accel = peak_rates_deg(hitting)
+    speed, accel = ba["joint_speed_peak_measured_degps"], ba["joint_accel_peak_measured_degps2"]
+    limit_speed = [speed[j] if j in SWITCHED_DOFS else "—" for j in range(len(DOF_LABELS))]
+    limit_accel = [accel[j] if j in SWITCHED_DOFS else "—" for j in range(len(DOF_LABELS))]
+    return [
+        "## Saturation on the hit",
+        "",
+        f"Fraction of the hit ({hit[0]:g}–{hit[1]:g} s) with |u_raw| ≥ 1, where the co-contraction map "
+        "(eq:dpcorr) is saturated and the muscles cannot follow the reference whatever the gains:",
+        "",
+        *_table(
+            ["parameters", *DOF_LABELS],
+            [["θ_man", *tu["saturation_manual"]], ["θ_opt", *tu["saturation_optimized"]]],
+        ),
+        "",
+        "The hitting reference's peak rates beside the arm's ballistic limits (min/max switching of DoF2 and "
+        "DoF3, measured path; DoF1 and DoF4 are not switched there):",
+        "",
+        *_table(
+            ["", *DOF_LABELS],
+            [
+                ["reference peak speed [deg/s]", *hit_speed],
+                ["ballistic peak speed [deg/s]", *limit_speed],
+                ["reference peak acceleration [deg/s²]", *hit_accel],
+                ["ballistic peak acceleration [deg/s²]", *limit_accel],
+            ],
+            0,
+        ),
+        "",
+        _image(out, figure, "u_raw over the hit"),
         "",
     ]
 
@@ -377,6 +441,7 @@ def write_report(
         *tracking_section(out, results["track"]),
         *sweep_section(out, results["sweep_p0"]),
         *tuning_section(out, results["tune"], hitting),
+        *saturation_section(out, results["tune"], results["ballistic"], hitting),
         *(learners_section(out, results["learners"]) if "learners" in results else []),
         *video_section(out, results.get("video")),
         *choices_section(),

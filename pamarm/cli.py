@@ -14,6 +14,7 @@ import importlib
 import importlib.metadata
 import json
 import logging
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -126,6 +127,26 @@ def _report(prog: str, err: BaseException) -> None:
     print(f"{prog}: error: {message}", file=sys.stderr)
 
 
+def gl_environment_error() -> str | None:
+    """Why MuJoCo refuses to import under this process's ``MUJOCO_GL``; None if it imports.
+
+    MuJoCo checks ``MUJOCO_GL`` when it is imported, so an invalid value would end every command
+    in a traceback before its options are read.
+    """
+    if not os.environ.get("MUJOCO_GL"):
+        return None
+    try:
+        import mujoco  # noqa: F401
+    except RuntimeError as err:
+        if "MUJOCO_GL" not in str(err):
+            raise
+        return (
+            f"MUJOCO_GL={os.environ['MUJOCO_GL']!r} is not an OpenGL back end MuJoCo knows: "
+            "set it to egl, osmesa or glfw, or unset it to choose automatically"
+        )
+    return None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line ``argv`` (default ``sys.argv[1:]``); the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -138,6 +159,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"(see pamarm {command} --help)",
             file=sys.stderr,
         )
+        return EXIT_USAGE
+    gl_error = gl_environment_error()
+    if gl_error is not None:
+        print(f"{prog}: error: {gl_error}", file=sys.stderr)
         return EXIT_USAGE
     try:
         try:

@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,8 +33,8 @@ from pamarm.control.controller import PIDFF
 from pamarm.control.params import ControlConfig, HittingConfig, load_control_config
 from pamarm.control.rollout import ClosedLoop
 from pamarm.control.trace import Status
-from pamarm.errors import require
-from pamarm.experiments.common import SEED_RANGE, add_number, bounded_int
+from pamarm.errors import UsageError, require
+from pamarm.experiments.common import SEED_RANGE, Bounded, add_number, bounded_int
 from pamarm.robot.arm_config import ArmConfig, load_arm_config
 from pamarm.robot.interface import N_DOF
 from pamarm.robot.sim import SimulatedArm
@@ -42,6 +43,11 @@ log = logging.getLogger(__name__)
 
 PARAMS = ("manual", "optimized")
 DEFAULT_FPS = 50
+DEFAULT_SIZE = (640, 480)
+"""Frame width and height of ``pamarm render``, pixels."""
+VIDEO_BLOCK = 8
+"""Video frames are a whole number of these pixels wide and high: imageio-ffmpeg's H.264 writer
+(``macro_block_size``) would rescale any other size."""
 PHASES = ("zero position", "start position", "hitting motion", "back to zero")
 """The panels of ``fig:video`` (a)-(d)."""
 
@@ -109,6 +115,52 @@ def load_setup(run_dir: str | Path | None, params: str = "manual", seed: int | N
     return Setup(arm, control, theta, run_seed, params)
 
 
+@dataclass(frozen=True)
+class FrameSize(Bounded):
+    """An argparse ``type``: pixels in ``[lo, hi]`` that are a multiple of ``multiple``."""
+
+    multiple: int = VIDEO_BLOCK
+
+    @property
+    def range_text(self) -> str:
+        return f"{super().range_text}, a multiple of {self.multiple}"
+
+    def __call__(self, text: str) -> Any:
+        value = super().__call__(text)
+        if value % self.multiple:
+            raise argparse.ArgumentTypeError(
+                f"allowed {self.range_text} (the video's block size), got {text!r}"
+            )
+        return value
+
+
+def check_video_out(out: Path, replace: bool) -> None:
+    """Refuse ``out`` (the video) and its still ``out.png`` before anything is rendered.
+
+    Creates ``out``'s folder if needed.
+
+    Raises:
+        UsageError: ``out`` is not an ``.mp4`` name, its folder cannot be created or written, or
+            the video or the still exists and ``replace`` is false.
+    """
+    if out.suffix != ".mp4":
+        raise UsageError(f"--out must name an .mp4 file, got {out}")
+    for path in (out, out.with_suffix(".png")):
+        if path.is_dir():
+            raise UsageError(f"--out {out}: {path} is a folder")
+        if path.exists() and not replace:
+            raise UsageError(f"--out {out}: {path} exists; give --force to replace it or choose another file")
+    folder = next(p for p in (out.parent, *out.parent.parents) if p.exists())
+    if not folder.is_dir():
+        raise UsageError(f"--out {out}: {folder} is a file, not a folder")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out.parent):
+            pass
+    except OSError as err:
+        raise UsageError(f"--out {out}: cannot write there: {err.strerror or err}") from None
+
+
 def hit_motion(setup: Setup) -> Motion:
     """Roll out ``setup.theta`` along the hitting motion, keeping the true joint angles per tick."""
     arm = SimulatedArm(setup.arm)
@@ -174,10 +226,12 @@ def render_run(
     out_dir: str | Path,
     params: str = "optimized",
     fps: int = DEFAULT_FPS,
-    size: tuple[int, int] = (640, 480),
+    size: tuple[int, int] = DEFAULT_SIZE,
 ) -> dict[str, Path]:
-    """Video and still of ``run_dir``'s ``params`` into ``out_dir``: ``{"video": .mp4, "still": .png}``."""
-    result = render(run_dir, params, Path(out_dir) / f"hit_{params}.mp4", fps, size)
+    """Video and still of ``run_dir``'s ``params`` into ``out_dir``: ``{"video": .mp4, "still": .png}``.
+
+    ``out_dir`` is the caller's own folder: a video and still already there are replaced."""
+    result = render(run_dir, params, Path(out_dir) / f"hit_{params}.mp4", fps, size, replace=True)
     return {"video": result["video"], "still": result["still"]}
 
 
@@ -186,16 +240,21 @@ def render(
     params: str,
     out: Path,
     fps: int = DEFAULT_FPS,
-    size: tuple[int, int] = (640, 480),
+    size: tuple[int, int] = DEFAULT_SIZE,
     seed: int | None = None,
+    replace: bool = False,
 ) -> dict[str, Any]:
-    """Roll out, write ``out`` (.mp4) and its still (.png); the result dict of ``pamarm render``."""
+    """Roll out, write ``out`` (.mp4) and its still (.png); the result dict of ``pamarm render``.
+
+    ``size`` is (width, height) in pixels, each a multiple of :data:`VIDEO_BLOCK`. An existing
+    video or still is replaced only if ``replace`` (:func:`check_video_out`, before rendering)."""
     from pamarm.robot.render import ArmRenderer
 
-    if out.suffix != ".mp4":
-        raise ValueError(f"--out must name an .mp4 file, got {out}")
     if not (isinstance(fps, int) and 1 <= fps <= 100):
         raise ValueError(f"--fps must be an integer in [1, 100] frames per second, got {fps}")
+    if any(not isinstance(n, int) or n % VIDEO_BLOCK for n in size):
+        raise ValueError(f"width and height must be multiples of {VIDEO_BLOCK} pixels, got {size}")
+    check_video_out(out, replace)
     setup = load_setup(run_dir, params, seed)
     motion = hit_motion(setup)
     if motion.status is Status.ABORTED:
@@ -252,14 +311,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--out",
         type=Path,
         default=None,
-        help="video file (default RUN_DIR/hit_<params>.mp4 or ./hit_manual.mp4); the still beside it as .png",
+        metavar="FILE.mp4",
+        help="video file (default RUN_DIR/hit_<params>.mp4 or ./hit_manual.mp4, replaced if there); the "
+        "still beside it as FILE.png; an existing FILE.mp4 or FILE.png is refused unless --force",
     )
+    parser.add_argument("--force", action="store_true", help="replace an existing --out video and still")
     add_number(parser, "--fps", bounded_int(1, 100), DEFAULT_FPS, "video frames per simulated second")
-    add_number(parser, "--width", bounded_int(16, 4096), 640, "frame width, pixels")
-    add_number(parser, "--height", bounded_int(16, 4096), 480, "frame height, pixels")
+    width, height = DEFAULT_SIZE
+    add_number(parser, "--width", FrameSize(int, 16, 4096, "pixels"), width, "frame width")
+    add_number(parser, "--height", FrameSize(int, 16, 4096, "pixels"), height, "frame height")
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
     params = args.params or ("optimized" if args.run_dir is not None else "manual")
     out = args.out or (args.run_dir or Path(".")) / f"hit_{params}.mp4"
-    return render(args.run_dir, params, out, args.fps, (args.width, args.height), args.seed)
+    return render(
+        args.run_dir,
+        params,
+        out,
+        args.fps,
+        (args.width, args.height),
+        args.seed,
+        replace=args.force or args.out is None,
+    )

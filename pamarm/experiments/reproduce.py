@@ -1,19 +1,27 @@
 """``pamarm reproduce``: every experiment of the paper into one report directory.
 
-Runs, in order, the step response, the ballistic experiment, the static behavior, slow
-tracking, the co-contraction sweep and Algorithm 1 (with Pareto analysis), each into its own
-sub-folder, and writes ``report.md``: the figures, each measured number beside the paper's
-(:mod:`pamarm.experiments.paper`), the choices made where the paper is silent, and where the
-time went. Run again on the same folder, it resumes the tuning run it finds there (an
-interrupted reproduce loses no trial).
+Runs the step response, the ballistic experiment, the static behavior, slow tracking, the
+co-contraction sweep and Algorithm 1 (with Pareto analysis), each into its own sub-folder, then
+renders the tuned hit, and writes ``report.md``: the figures, each measured number beside the
+paper's (:mod:`pamarm.experiments.paper`), the choices made where the paper is silent, and where
+the time went. Run again on the same folder, it resumes the tuning run it finds there (an
+interrupted reproduce loses no trial); a run there with other settings is refused before
+anything is simulated.
+
+Both cores: Algorithm 1 keeps its order (DoF by DoF, each on the previous DoFs' ``θ_opt``) in
+this process, while the experiments that do not depend on it run one after another in a second
+process beside it. On a served arm (``--robot``) everything runs in turn: one robot does one
+experiment at a time.
 """
 
 from __future__ import annotations
 
 import argparse
 import functools
+import multiprocessing
 import time
 from collections.abc import Callable, Mapping
+from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -21,8 +29,9 @@ import numpy as np
 
 from pamarm.control.params import ControlConfig, load_control_config
 from pamarm.control.trajectories import Reference, peak_rates_deg
+from pamarm.errors import UsageError
 from pamarm.experiments import paper
-from pamarm.experiments.ballistic import run_ballistic
+from pamarm.experiments.ballistic import HOLD_S, run_ballistic
 from pamarm.experiments.common import (
     add_number,
     add_out_option,
@@ -37,10 +46,12 @@ from pamarm.experiments.slow_tracking import run_track
 from pamarm.experiments.static import run_static
 from pamarm.experiments.step_response import run_step_response
 from pamarm.experiments.sweep_p0 import run_sweep_p0
-from pamarm.experiments.tuning import DEFAULT_SEED, ITERATIONS_OPTION, run_tuning
+from pamarm.experiments.tuning import DEFAULT_SEED, ITERATIONS_OPTION, run_config, run_tuning
+from pamarm.learning.store import DB_NAME, StoreError, TrialStore
 from pamarm.learning.tuning import OptimizerFactory, RobotFactory
 from pamarm.plots import DOF_LABELS
 from pamarm.robot.arm_config import ArmConfig, load_arm_config
+from pamarm.robot.interface import N_DOF
 from pamarm.robot.sim import SimulatedArm
 
 Result = dict[str, Any]
@@ -48,7 +59,7 @@ Result = dict[str, Any]
 VIDEO_SIZE = (480, 360)
 """Pixels of the video and still in the report (software rendering: a few seconds per 100 frames)."""
 
-CHOICES = """\
+CHOICES = f"""\
 - **Plant.** A MuJoCo model of the Igus arm (geometry and masses after the public pamy1 model) driven
   by Tondu-Lopez muscles fitted to a measured Festo map, braid-geometry chamber volume, ISO 6358
   valves under a 1 kHz proportional pressure loop, one shared supply, compliant tendons that go
@@ -59,7 +70,7 @@ CHOICES = """\
   as the ±5 % settling time (the time after which the pressure stays within 5 % of the target).
   The 10-90 % rise time is reported beside it.
 - **Ballistic protocol.** The paper does not give the switching times: both pairs switch at once,
-  holding each extreme for 1.5 s; peaks are read from the true state at the physics rate (1 kHz).
+  holding each extreme for {HOLD_S:g} s; peaks are read from the true state at the physics rate (1 kHz).
 - **`eq:dpcorr` with `p0 = 0`** has no control authority (`c = 0`); the slow-tracking experiment's
   "p0 = 0" is read as `eq:dp` with zero offset (minimal co-contraction).
 - **`u`** is clipped to [-1, 1] before the co-contraction map; `L_act` (`eq:la`) penalizes the
@@ -126,8 +137,9 @@ def step_section(out: Path, st: Result) -> list[str]:
     ]
 
 
-def ballistic_section(out: Path, ba: Result) -> list[str]:
-    """``ssec:maxvelacc``: peak tool and joint rates against ``fig:highvelacc``."""
+def ballistic_section(out: Path, ba: Result, joint_limit_deg: float) -> list[str]:
+    """``ssec:maxvelacc``: peak tool and joint rates against ``fig:highvelacc``; the largest angle
+    against the mechanical stops at ``±joint_limit_deg``."""
     speed, accel = ba["joint_speed_peak_degps"], ba["joint_accel_peak_degps2"]
     rows = [
         ["tool peak speed [m/s]", ba["ee_speed_peak_mps"], str(paper.TOOL_SPEED_PEAK)],
@@ -135,7 +147,7 @@ def ballistic_section(out: Path, ba: Result) -> list[str]:
         [f"{DOF_LABELS[1]} peak speed [deg/s]", speed[1], f"slower than {DOF_LABELS[2]}"],
         [f"{DOF_LABELS[2]} peak speed [deg/s]", speed[2], str(paper.DOF3_SPEED_PEAK)],
         [f"{DOF_LABELS[2]} peak acceleration [deg/s²]", accel[2], str(paper.DOF3_ACCEL_PEAK)],
-        ["largest joint angle [deg]", max(ba["max_abs_q_deg"]), "inside ±85"],
+        ["largest joint angle [deg]", max(ba["max_abs_q_deg"]), f"inside ±{joint_limit_deg:g}"],
     ]
     return [
         "## Ballistic movements (ssec:maxvelacc, fig:highvelacc)",
@@ -183,7 +195,7 @@ def sweep_section(out: Path, sw: Result) -> list[str]:
     return [
         "## Co-contraction sweep on the hitting motion (eq:dpcorr)",
         "",
-        f"Interior minimum on {sw['n_interior']} of 4 DoFs, at p0 = {_fmt(sw['argmin_p0'])}.",
+        f"Interior minimum on {sw['n_interior']} of {N_DOF} DoFs, at p0 = {_fmt(sw['argmin_p0'])}.",
         "",
         *_table(["p0", *(f"RMSE {d} [deg]" for d in DOF_LABELS)], rows),
         "",
@@ -259,14 +271,34 @@ def video_section(out: Path, video: Result | None) -> list[str]:
     ]
 
 
-def times_section(times: Mapping[str, float], tune_times: Mapping[str, float]) -> list[str]:
-    """Wall time per experiment, and the tuning's own split."""
-    rows = [[name, t] for name, t in times.items()] + [[f"tune: {k}", v] for k, v in tune_times.items()]
-    return ["## Where the time went", "", *_table(["part", "wall time [s]"], rows, 1), ""]
+def times_section(
+    times: Mapping[str, float], tune_times: Mapping[str, float], wall_s: float, beside: tuple[str, ...]
+) -> list[str]:
+    """Wall time per experiment, the tuning's own split, and the whole run's wall time ``wall_s`` (s);
+    the experiments named in ``beside`` ran in a second process during the tuning."""
+    rows = [[f"{name} (beside the tuning)" if name in beside else name, t] for name, t in times.items()]
+    rows += [[f"tune: {k}", v] for k, v in tune_times.items()] + [["whole run (wall)", wall_s]]
+    note = (
+        [
+            f"{', '.join(beside)} ran one after another in a second process while the tuning ran, so "
+            "their times overlap the tuning's and the whole run took less than the sum of the parts.",
+            "",
+        ]
+        if beside
+        else []
+    )
+    return ["## Where the time went", "", *_table(["part", "wall time [s]"], rows, 1), "", *note]
 
 
 def write_report(
-    out: Path, results: Mapping[str, Result], times: Mapping[str, float], hitting: Reference
+    out: Path,
+    results: Mapping[str, Result],
+    times: Mapping[str, float],
+    *,
+    arm: ArmConfig,
+    hitting: Reference,
+    wall_s: float,
+    beside: tuple[str, ...] = (),
 ) -> Path:
     """Write ``out/report.md`` from the experiments' results.
 
@@ -274,8 +306,9 @@ def write_report(
     ``tune`` to each one's result dict, and ``video`` to the paths of :func:`render_run` (absent:
     not rendered), as :func:`reproduce` collects them.
 
-    ``times`` is the wall time per experiment (s); ``hitting`` the hitting reference Algorithm 1
-    tracked (its peak rates are tabulated).
+    ``times`` is the wall time per experiment (s), ``wall_s`` the whole run's (s), ``beside`` the
+    experiments that ran beside the tuning; ``hitting`` the hitting reference Algorithm 1 tracked
+    (its peak rates are tabulated), ``arm`` the arm's configuration (its joint limits).
     """
     lines = [
         "# pamarm: the paper's experiments on the simulated arm",
@@ -283,14 +316,14 @@ def write_report(
         "Every number below was measured by `pamarm reproduce` in this run.",
         "",
         *step_section(out, results["step_response"]),
-        *ballistic_section(out, results["ballistic"]),
+        *ballistic_section(out, results["ballistic"], arm.physics.joint_limit_deg),
         *static_section(out, results["static"]),
         *tracking_section(out, results["track"]),
         *sweep_section(out, results["sweep_p0"]),
         *tuning_section(out, results["tune"], hitting),
         *video_section(out, results.get("video")),
         *choices_section(),
-        *times_section(times, results["tune"]["time_s"]),
+        *times_section(times, results["tune"]["time_s"], wall_s, beside),
     ]
     path = out / "report.md"
     path.write_text("\n".join(lines))
@@ -298,6 +331,39 @@ def write_report(
 
 
 # --------------------------------------------------------------------------- the pipeline
+
+
+def _timed(
+    experiment: Callable[..., Result],
+    make_robot: Callable[[], Any],
+    out_dir: Path,
+    seed: int,
+    options: Mapping[str, Any],
+) -> tuple[Result, float]:
+    """``experiment`` on a new robot into ``out_dir``, and its wall time (s)."""
+    start = time.perf_counter()
+    result = experiment(make_robot(), out_dir=out_dir, seed=seed, **options)
+    return result, time.perf_counter() - start
+
+
+def check_tuning_folder(tune_dir: Path, config: Callable[[], Mapping[str, Any]]) -> Path | None:
+    """The tuning run in ``tune_dir`` to resume (None: there is none), checked against ``config()``
+    (the settings of the run to make, :func:`~pamarm.experiments.tuning.run_config`).
+
+    Raises:
+        UsageError: ``tune_dir`` holds a run made with other settings.
+    """
+    if not (tune_dir / DB_NAME).exists():
+        return None
+    try:
+        with TrialStore.open(tune_dir, read_only=True) as store:
+            store.check_compatible(config())
+    except StoreError as err:
+        raise UsageError(
+            f"--out {tune_dir.parent}: its tuning run cannot be resumed with these settings ({err}); "
+            "choose another folder, or give the settings it was made with"
+        ) from None
+    return tune_dir
 
 
 def reproduce(
@@ -314,6 +380,9 @@ def reproduce(
 ) -> dict[str, Any]:
     """Run every experiment into ``out`` (one sub-folder each) and write ``out/report.md``.
 
+    On the simulated arm (``robot_factory`` None) the experiments other than the tuning run in a
+    second process beside it (module docstring); their results are the same as in turn.
+
     Args:
         out: report folder (created); a tuning run already in ``out/tune`` is resumed.
         iterations: Algorithm 1's ``N_it`` per DoF, >= 1 (default ``control.tuning.iterations``).
@@ -327,17 +396,24 @@ def reproduce(
         progress: the tuning's progress bar on stderr.
 
     Returns:
-        ``report`` (path), ``time_s`` (wall time per experiment, s) and ``total_s``.
+        ``report`` (path), ``time_s`` (wall time per experiment, s) and ``total_s`` (the whole
+        run's wall time, s).
+
+    Raises:
+        UsageError: ``out/tune`` holds a tuning run made with other settings (nothing is run).
     """
+    wall_start = time.perf_counter()
     arm = load_arm_config() if arm is None else arm
     control = load_control_config() if control is None else control
     iterations = control.tuning.iterations if iterations is None else iterations
     if not (isinstance(iterations, int) and iterations >= 1):
         raise ValueError(f"iterations must be an integer >= 1, got {iterations!r}")
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     tune_dir = out / "tune"
-    resume = tune_dir if (tune_dir / "trials.sqlite").exists() else None  # an interrupted reproduce
+    resume = check_tuning_folder(
+        tune_dir, functools.partial(run_config, control, arm, iterations, seed, optimizer_factory)
+    )
+    out.mkdir(parents=True, exist_ok=True)
     robot_experiments: dict[str, tuple[Callable[..., Result], dict[str, Any]]] = {
         "step_response": (run_step_response, {}),
         "ballistic": (run_ballistic, {}),
@@ -346,32 +422,52 @@ def reproduce(
         "sweep_p0": (run_sweep_p0, {"control": control}),
     }
     make_robot = functools.partial(SimulatedArm, arm) if robot_factory is None else robot_factory
-    times: dict[str, float] = {}
-    results: dict[str, Result] = {}
-    for name, (experiment, options) in robot_experiments.items():
-        start = time.perf_counter()
-        results[name] = experiment(make_robot(), out_dir=out / name, seed=seed, **options)
-        times[name] = time.perf_counter() - start
-    start = time.perf_counter()
-    results["tune"] = run_tuning(
-        tune_dir,
-        iterations=iterations,
-        seed=seed,
-        resume=resume,
-        control=control,
-        arm=arm,
-        progress=progress,
-        optimizer_factory=optimizer_factory,
-        robot_factory=robot_factory,
+    jobs = {
+        name: functools.partial(_timed, experiment, make_robot, out / name, seed, options)
+        for name, (experiment, options) in robot_experiments.items()
+    }
+    timed: dict[str, tuple[Result, float]] = {}
+    # A served arm does one experiment at a time; the simulated arm is a new one per process.
+    pool = (
+        ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+        if robot_factory is None
+        else None
     )
-    times["tune"] = time.perf_counter() - start
+    try:
+        beside: dict[str, Future[tuple[Result, float]]] = {}
+        for name, job in jobs.items():
+            if pool is None:
+                timed[name] = job()
+            else:
+                beside[name] = pool.submit(job)
+        start = time.perf_counter()
+        tune = run_tuning(
+            tune_dir,
+            iterations=iterations,
+            seed=seed,
+            resume=resume,
+            control=control,
+            arm=arm,
+            progress=progress,
+            optimizer_factory=optimizer_factory,
+            robot_factory=robot_factory,
+        )
+        tune_s = time.perf_counter() - start
+        timed.update({name: future.result() for name, future in beside.items()})
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
+    results = {name: result for name, (result, _) in timed.items()}
+    times = {name: seconds for name, (_, seconds) in timed.items()}
+    results["tune"], times["tune"] = tune, tune_s
     if video_size is not None:
         start = time.perf_counter()
         results["video"] = render_run(tune_dir, out / "video", size=video_size)
         times["video"] = time.perf_counter() - start
     hitting = control.hitting.reference(arm.physics.control_period)
-    report = write_report(out, results, times, hitting)
-    return {"report": report, "time_s": times, "total_s": sum(times.values())}
+    wall_s = time.perf_counter() - wall_start
+    report = write_report(out, results, times, arm=arm, hitting=hitting, wall_s=wall_s, beside=tuple(beside))
+    return {"report": report, "time_s": times, "total_s": wall_s}
 
 
 # --------------------------------------------------------------------------- command line

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from pamarm.config import field_range
+from pamarm.errors import UsageError
 from pamarm.experiments import paper
 from pamarm.experiments.common import (
     add_common,
@@ -35,7 +35,7 @@ from pamarm.experiments.common import (
 )
 from pamarm.experiments.simulation import physics_logging
 from pamarm.plots import DOF_LABELS, new_figure, save
-from pamarm.robot.arm_config import PneumaticsConfig
+from pamarm.robot.arm_config import load_arm_config
 from pamarm.robot.interface import N_MUSCLES, Robot
 
 SETTLE_S = 0.5  # s at minimum pressure before the step
@@ -191,12 +191,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         4,
         "muscle index: 2j is the agonist, 2j + 1 the antagonist of DoF(j+1); 4 is DoF3's agonist",
     )
-    lo, hi = field_range(PneumaticsConfig, "p_max")
+    pneumatics = load_arm_config().pneumatics
     add_number(
-        parser, "--target", bounded_float(lo, hi, "bar"), 3.0, "step target, within the muscle's p_min..p_max"
+        parser,
+        "--target",
+        bounded_float(min(pneumatics.p_min), max(pneumatics.p_max), "bar"),
+        paper.STEP_TARGET_BAR,
+        "step target, above the muscle's p_min and at most its p_max (the default arm's pressures)",
     )
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
+    robot = make_robot(args)
+    lo, hi = float(robot.p_min[args.muscle]), float(robot.p_max[args.muscle])
+    if not lo < args.target <= hi:
+        raise UsageError(
+            f"--target: allowed ({lo:g}, {hi:g}] bar for muscle {args.muscle} (its p_min, p_max), "
+            f"got {args.target:g}"
+        )
     out = prepare_out(args.out, args.command, args.force)
-    return run_step_response(make_robot(args), out_dir=out, muscle=args.muscle, target=args.target)
+    return run_step_response(robot, out_dir=out, muscle=args.muscle, target=args.target)

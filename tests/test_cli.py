@@ -21,6 +21,7 @@ from pamarm import cli
 from pamarm.config import DEFAULTS
 from pamarm.experiments.common import RUN_MARKER, Bounded, make_robot, robot_factory
 from pamarm.learning.store import TrialStore
+from pamarm.robot.sim import SimulatedArm
 
 REPO = Path(__file__).resolve().parents[1]
 ARM_TOML, CONTROL_TOML = Path(str(DEFAULTS / "arm.toml")), Path(str(DEFAULTS / "control.toml"))
@@ -39,6 +40,11 @@ def assert_one_line_error(err: str, *fragments: str) -> None:
     assert len(err.strip().splitlines()) == 1, err
     for fragment in fragments:
         assert fragment in err, (fragment, err)
+
+
+def refuse_to_simulate(*_args: object, **_kwargs: object) -> None:
+    """A ``SimulatedArm.step`` for tests of refusals: nothing may be simulated."""
+    raise AssertionError("simulated before refusing")
 
 
 def tree(root: Path) -> dict[str, bytes]:
@@ -95,14 +101,14 @@ def test_an_unknown_option_before_the_command_is_a_one_line_usage_error(
 
 @pytest.mark.parametrize("command", OUT_COMMANDS)
 def test_a_non_empty_foreign_folder_is_refused_before_anything_runs(
-    capsys: pytest.CaptureFixture[str], tmp_path: Path, command: str
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, tmp_path: Path, command: str
 ) -> None:
+    monkeypatch.setattr(SimulatedArm, "step", refuse_to_simulate)
     out = tmp_path / "d"
     out.mkdir()
     (out / "result.json").write_text("notes\n")
     (out / "perfcomp.md").write_text("my table\n")
     before = tree(tmp_path)
-    start = time.perf_counter()
     code, _, err = run_cli(
         capsys,
         command,
@@ -114,7 +120,6 @@ def test_a_non_empty_foreign_folder_is_refused_before_anything_runs(
     assert code == 2
     assert_one_line_error(err, f"--out {out}", "not empty", "--force")
     assert tree(tmp_path) == before  # nothing written, not even the marker
-    assert time.perf_counter() - start < 30.0  # refused before simulating
 
 
 def test_a_run_of_the_same_command_may_be_rerun_and_another_command_is_refused(
@@ -177,6 +182,15 @@ BAD_INPUTS = [
     (["reproduce", "--iterations", "0"], 2, ["--iterations", "'0'"]),
     (["step-response", "--muscle", "8"], 2, ["--muscle", "[0, 7]"]),
     (["step-response", "--target", "-3"], 2, ["--target", "bar"]),
+    (["step-response", "--target", "0.5"], 2, ["--target", "[0.7, 3] bar", "'0.5'"]),
+    (["step-response", "--target", "3.5"], 2, ["--target", "[0.7, 3] bar", "'3.5'"]),
+    (["step-response", "--target", "0.8"], 2, ["--target", "(0.84, 3] bar for muscle 4", "0.8"]),
+    (["render", "--out", "{afile}/x.mp4"], 2, ["--out", "afile is a file, not a folder"]),
+    (["render", "--out", "/proc/pamarm-test.mp4"], 2, ["--out /proc/pamarm-test.mp4", "cannot write there"]),
+    (["render", "--out", "{adir}/x.avi"], 2, ["--out", ".mp4", "x.avi"]),
+    (["render", "--out", "{adir}"], 2, ["--out", ".mp4", "adir"]),
+    (["render", "--width", "17"], 2, ["--width", "[16, 4096] pixels, a multiple of 8", "'17'"]),
+    (["render", "--height", "4100"], 2, ["--height", "a multiple of 8", "'4100'"]),
     (["reweight", "{adir}", "--w-pos", "1e308"], 2, ["--w-pos", "'1e308'"]),
     (["reweight", "{adir}"], 1, ["adir", "no trials.sqlite"]),
     (["tune", "--resume", "{adir}"], 1, ["adir", "not a tuning run"]),
@@ -218,6 +232,22 @@ def test_a_value_error_while_running_is_one_line_with_status_1(
     code, _, err = run_cli(capsys, "reweight", str(tmp_path), "--w-pos", "1e9")
     assert code == 1
     assert_one_line_error(err, "pamarm reweight: error: every reweighted loss overflows: w_pos")
+
+
+@pytest.mark.parametrize("command", ["render", "step-response"])
+def test_an_unknown_mujoco_gl_is_a_one_line_usage_error(command: str, tmp_path: Path) -> None:
+    """MuJoCo refuses to be imported under it: the command line says so before any import."""
+    done = subprocess.run(
+        [sys.executable, "-m", "pamarm.cli", command, "--out", str(tmp_path / "x")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "MUJOCO_GL": "bogus"},
+        check=False,
+    )
+    assert done.returncode == 2 and not done.stdout
+    assert_one_line_error(done.stderr, "MUJOCO_GL='bogus'", "egl, osmesa or glfw")
+    assert not (tmp_path / "x").exists()
 
 
 def test_a_keyboard_interrupt_is_status_130_without_traceback(

@@ -2,15 +2,18 @@
 
 import subprocess
 import sys
+from pathlib import Path
 
 import imageio.v2 as imageio
 import numpy as np
 import pytest
 
 from pamarm.control.params import load_control_config
+from pamarm.errors import UsageError
 from pamarm.experiments.render import frame_at, hit_motion, load_setup, phase_times, render
 from pamarm.robot.kinematics import forward
 from pamarm.robot.render import ArmRenderer, CameraView
+from pamarm.robot.sim import SimulatedArm
 
 
 @pytest.fixture(scope="module")
@@ -85,7 +88,21 @@ def test_render_writes_a_real_time_video_and_the_four_panel_still(tmp_path) -> N
     assert meta["fps"] == 10 and len(frames) == result["frames"] and frames[0].shape == (120, 160, 3)
     assert result["still"] == tmp_path / "hit.png" and result["still"].stat().st_size > 10_000
     with pytest.raises(ValueError, match="optimized needs a RUN_DIR"):
-        render(None, "optimized", out)
+        render(None, "optimized", out, replace=True)
+
+
+def test_render_refuses_to_replace_a_video_or_its_still_before_rolling_out(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``--out RUN/mintrace.mp4`` would write ``RUN/mintrace.png``: a file of the run."""
+    (tmp_path / "mintrace.png").write_bytes(b"the run's figure")
+    monkeypatch.setattr(SimulatedArm, "step", lambda *_a, **_k: pytest.fail("rolled out before refusing"))
+    with pytest.raises(UsageError, match=r"mintrace\.png exists; give --force"):
+        render(None, "manual", tmp_path / "mintrace.mp4")
+    with pytest.raises(ValueError, match="multiples of 8"):
+        render(None, "manual", tmp_path / "x.mp4", size=(170, 120))
+    assert (tmp_path / "mintrace.png").read_bytes() == b"the run's figure"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mintrace.png"]
 
 
 def test_view_without_a_display_exits_with_status_1() -> None:

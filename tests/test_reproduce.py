@@ -4,7 +4,9 @@ from pathlib import Path
 from typing import ClassVar
 
 import numpy as np
+import pytest
 
+from pamarm.errors import UsageError
 from pamarm.experiments import paper
 from pamarm.experiments.reproduce import reproduce
 from pamarm.learning.bo import BayesianOptimizer
@@ -18,6 +20,10 @@ class CountingOptimizer(BayesianOptimizer):
     def __init__(self, bounds: np.ndarray, seed: int) -> None:
         CountingOptimizer.built.append(seed)
         super().__init__(bounds, seed=seed)
+
+
+def tree(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
 
 
 def test_reproduce_writes_a_report_with_every_experiment(tmp_path: Path) -> None:
@@ -40,3 +46,11 @@ def test_reproduce_writes_a_report_with_every_experiment(tmp_path: Path) -> None
     assert "12.08 → 3.29" in report and "| DoF4 |" in report
     # One optimizer per DoF for the trials, and one for the run's recorded settings.
     assert len(CountingOptimizer.built) == 5 and len(set(CountingOptimizer.built[1:])) == 4
+    # The other experiments ran beside the tuning; the report says so and gives the whole wall time.
+    assert "| step_response (beside the tuning) |" in report and "| whole run (wall) |" in report
+    assert "inside ±85" in report and "holding each extreme for 1.5 s" in report
+    # A rerun with other settings is refused before anything is simulated or written.
+    before = tree(tmp_path)
+    with pytest.raises(UsageError, match="iterations"):
+        reproduce(tmp_path, iterations=3, progress=False, video_size=None)
+    assert tree(tmp_path) == before

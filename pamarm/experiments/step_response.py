@@ -28,6 +28,7 @@ from pamarm.experiments import paper
 from pamarm.experiments.common import (
     add_common,
     add_number,
+    arm_config,
     bounded_float,
     bounded_int,
     make_robot,
@@ -202,12 +203,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    robot = make_robot(args)
-    lo, hi = float(robot.p_min[args.muscle]), float(robot.p_max[args.muscle])
+    pneumatics = arm_config(args).pneumatics
+    lo, hi = pneumatics.p_min[args.muscle], pneumatics.p_max[args.muscle]
     if not lo < args.target <= hi:
         raise UsageError(
             f"--target: allowed ({lo:g}, {hi:g}] bar for muscle {args.muscle} (its p_min, p_max), "
             f"got {args.target:g}"
         )
     out = prepare_out(args.out, args.command, args.force)
-    return run_step_response(robot, out_dir=out, muscle=args.muscle, target=args.target)
+    return run_step_response(make_robot(args), out_dir=out, muscle=args.muscle, target=args.target)

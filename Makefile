@@ -5,15 +5,19 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 # every optional group, so that the tests exercise the code that needs them
 EXTRAS := dev,bench,server,gym,ray,sysid
+# the tested version of every package (pyproject.toml keeps ranges); `make constraints` rewrites it
+CONSTRAINTS := constraints.txt
+# pytest workers: the suite is sized for two cores
+WORKERS ?= 2
 
-.PHONY: install reproduce test lint format bench clean
+.PHONY: install reproduce test lint format bench constraints clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml $(CONSTRAINTS)
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	# torch first and pinned: an unpinned torch pulls a multi-GB CUDA build.
-	$(BIN)/pip install --quiet torch==2.13.0
-	$(BIN)/pip install --quiet -e '.[$(EXTRAS)]'
+	# torch first, at its tested version: an unconstrained torch pulls a multi-GB CUDA build.
+	$(BIN)/pip install --quiet -c $(CONSTRAINTS) torch
+	$(BIN)/pip install --quiet -c $(CONSTRAINTS) -e '.[$(EXTRAS)]'
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -24,7 +28,7 @@ reproduce: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
-	$(BIN)/pytest
+	$(BIN)/pytest -n $(WORKERS)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
@@ -33,6 +37,12 @@ lint: $(STAMP)
 format: $(STAMP)
 	$(BIN)/ruff format .
 	$(BIN)/ruff check --fix .
+
+# The installed versions (less pamarm itself, local build tags such as +cpu dropped) as the
+# tested set: run after installing or upgrading a package into .venv, and commit the file.
+constraints:
+	{ echo "# Tested versions: make and .ci/run install with pip -c $(CONSTRAINTS). Regenerate: make constraints"; \
+	  $(BIN)/pip freeze --exclude-editable --exclude pamarm | sed -E 's/\+[A-Za-z0-9.]+$$//'; } > $(CONSTRAINTS)
 
 clean:
 	rm -rf $(VENV) results

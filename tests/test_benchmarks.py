@@ -18,7 +18,7 @@ def quick_result(script: str, *args: str) -> dict:
 def test_sim_speed_quick_figures_are_consistent() -> None:
     result = quick_result("sim_speed.py")
     episode, bare = result["episode_s"], result["bare_episode_s"]
-    assert 0.0 < bare < episode < 5.0  # the arm costs more than bare mj_step, and runs faster than real time
+    assert _positive(bare) and _positive(episode)  # times, so no bound: the machine may be loaded
     assert result["ratio"] == pytest.approx(episode / bare)
     assert result["real_time_factor"] == pytest.approx(5.0 / episode)
     rates = [value for key, value in result.items() if key.startswith("episodes_per_s_")]

@@ -31,7 +31,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "min/max pressure switching of DoF2, DoF3 (fig:highvelacc)",
     ),
     "static": ("pamarm.experiments.static", "static angle vs pressure difference and hysteresis"),
-    "track": ("pamarm.experiments.slow_tracking", "slow tracking with the manual PID (fig:tracking)"),
+    "track": ("pamarm.experiments.track", "slow tracking with the manual PID (fig:tracking)"),
     "sweep-p0": ("pamarm.experiments.sweep_p0", "hitting-motion RMSE vs co-contraction p0"),
     "tune": ("pamarm.experiments.tuning", "Bayesian-optimization tuning, Algorithm 1 (alg:bo)"),
     "study": ("pamarm.experiments.study", "Algorithm 1 over many seeds: tab:perfcomp as median and IQR"),

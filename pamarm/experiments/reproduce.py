@@ -42,7 +42,7 @@ from pamarm.experiments.common import (
     robot_factory,
 )
 from pamarm.experiments.render import render_run
-from pamarm.experiments.slow_tracking import run_track
+from pamarm.experiments.track import run_track
 from pamarm.experiments.static import run_static
 from pamarm.experiments.step_response import run_step_response
 from pamarm.experiments.sweep_p0 import run_sweep_p0

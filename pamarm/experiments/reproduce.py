@@ -42,10 +42,10 @@ from pamarm.experiments.common import (
     robot_factory,
 )
 from pamarm.experiments.render import render_run
-from pamarm.experiments.track import run_track
 from pamarm.experiments.static import run_static
 from pamarm.experiments.step_response import run_step_response
 from pamarm.experiments.sweep_p0 import run_sweep_p0
+from pamarm.experiments.track import run_track
 from pamarm.experiments.tuning import DEFAULT_SEED, ITERATIONS_OPTION, run_config, run_tuning
 from pamarm.learning.store import DB_NAME, StoreError, TrialStore
 from pamarm.learning.tuning import OptimizerFactory, RobotFactory

@@ -1,4 +1,4 @@
-"""``pamarm track``: slow references tracked with the hand-tuned PID (paper ``ssec:pidtracking``, ``fig:tracking``).
+"""``pamarm track``: slow references with the hand-tuned PID (paper ``ssec:pidtracking``, ``fig:tracking``).
 
 All four DoFs track together: sines (0.05 and 0.1 Hz, ``fig:tracking`` a, b) and truncated
 ramps with a DoF4 rectangle (20 s and 10 s, c, d), with the slow-tracking PID of

@@ -8,7 +8,6 @@ import mujoco
 import numpy as np
 
 ARM_XML = Path(__file__).with_name("arm.xml")
-JOINTS = ("dof1", "dof2", "dof3", "dof4")
 
 
 def load_model(timestep: float = 0.001, joint_limit_deg: float = 85.0) -> mujoco.MjModel:

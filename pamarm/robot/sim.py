@@ -230,11 +230,6 @@ class SimulatedArm:
         """(4,) true joint angles, rad."""
         return self.data.qpos.copy()
 
-    @property
-    def dq_true(self) -> np.ndarray:
-        """(4,) true joint velocities, rad/s."""
-        return self.data.qvel.copy()
-
     def reset(self, seed: int | None = None, q0: np.ndarray | None = None) -> Observation:
         """Put the arm at rest at ``q0`` (rad, default zero) with every muscle at ``p_min``.
 

@@ -17,11 +17,14 @@ experiment at a time.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
 import multiprocessing
+import signal
+import threading
 import time
-from collections.abc import Callable, Mapping
-from concurrent.futures import Future, ProcessPoolExecutor
+from collections.abc import Callable, Iterator, Mapping
+from multiprocessing.pool import AsyncResult
 from pathlib import Path
 from typing import Any
 
@@ -346,6 +349,20 @@ def _timed(
     return result, time.perf_counter() - start
 
 
+@contextlib.contextmanager
+def _interrupts_ignored() -> Iterator[None]:
+    """Ignore Ctrl-C while processes are started: they inherit it from the start (imports included)
+    and leave Ctrl-C to this process, which stops them; a no-op outside the main thread."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def check_tuning_folder(tune_dir: Path, config: Callable[[], Mapping[str, Any]]) -> Path | None:
     """The tuning run in ``tune_dir`` to resume (None: there is none), checked against ``config()``
     (the settings of the run to make, :func:`~pamarm.experiments.tuning.run_config`).
@@ -428,18 +445,15 @@ def reproduce(
     }
     timed: dict[str, tuple[Result, float]] = {}
     # A served arm does one experiment at a time; the simulated arm is a new one per process.
-    pool = (
-        ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
-        if robot_factory is None
-        else None
-    )
+    with _interrupts_ignored():
+        pool = multiprocessing.get_context("spawn").Pool(1) if robot_factory is None else None
     try:
-        beside: dict[str, Future[tuple[Result, float]]] = {}
+        beside: dict[str, AsyncResult[tuple[Result, float]]] = {}
         for name, job in jobs.items():
             if pool is None:
                 timed[name] = job()
             else:
-                beside[name] = pool.submit(job)
+                beside[name] = pool.apply_async(job)
         start = time.perf_counter()
         tune = run_tuning(
             tune_dir,
@@ -453,10 +467,11 @@ def reproduce(
             robot_factory=robot_factory,
         )
         tune_s = time.perf_counter() - start
-        timed.update({name: future.result() for name, future in beside.items()})
+        timed.update({name: pending.get() for name, pending in beside.items()})
     finally:
         if pool is not None:
-            pool.shutdown(cancel_futures=True)
+            pool.terminate()  # done, or stopped by an error or Ctrl-C in this process
+            pool.join()
     results = {name: result for name, (result, _) in timed.items()}
     times = {name: seconds for name, (_, seconds) in timed.items()}
     results["tune"], times["tune"] = tune, tune_s
@@ -486,7 +501,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    control, arm, robot = control_config(args), arm_config(args), robot_factory(args)
+    control, arm = control_config(args), arm_config(args)
+    # In-process: reproduce's own simulated arm of configuration `arm`, one per process.
+    robot = None if args.robot is None else robot_factory(args)
     out = prepare_out(args.out, args.command, args.force)
     return reproduce(
         out, iterations=args.iterations, seed=args.seed, arm=arm, control=control, robot_factory=robot

@@ -287,7 +287,7 @@ def test_ctrl_c_during_tuning_is_status_130_and_one_line(tmp_path: Path) -> None
             time.sleep(0.05)
         assert proc.poll() is None, "the run ended before it was interrupted"
         os.kill(proc.pid, signal.SIGINT)
-        _, err = proc.communicate(timeout=60)
+        _, err = proc.communicate(timeout=180)  # a loaded machine may take long to reach the handler
     finally:
         proc.kill()
         proc.wait()

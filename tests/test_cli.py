@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from file_tree import tree
 
 from pamarm import cli
 from pamarm.config import DEFAULTS
@@ -45,10 +46,6 @@ def assert_one_line_error(err: str, *fragments: str) -> None:
 def refuse_to_simulate(*_args: object, **_kwargs: object) -> None:
     """A ``SimulatedArm.step`` for tests of refusals: nothing may be simulated."""
     raise AssertionError("simulated before refusing")
-
-
-def tree(root: Path) -> dict[str, bytes]:
-    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
 
 
 # --------------------------------------------------------------------------- global options
@@ -134,7 +131,7 @@ def test_a_run_of_the_same_command_may_be_rerun_and_another_command_is_refused(
     assert_one_line_error(err, "a run of `pamarm step-response`")
 
 
-def test_force_writes_into_a_foreign_folder_and_keeps_other_files(
+def test_force_writes_into_a_foreign_folder_and_keeps_othertree(
     capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:
     (tmp_path / "notes.txt").write_text("mine\n")

@@ -10,6 +10,7 @@ import tempfile
 from pathlib import Path
 
 import pytest
+from file_tree import tree
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
@@ -40,10 +41,6 @@ def _too_long(text: str, cheap_up_to: float) -> bool:
         return False
 
 
-def _files(root: Path) -> dict[str, bytes]:
-    return {str(p.relative_to(root)): p.read_bytes() for p in root.rglob("*") if p.is_file()}
-
-
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(case=st.sampled_from(sorted(CASES)), value=st.one_of(NUMBERS, SMALL))
 def test_numeric_options_end_in_success_or_a_clean_error(
@@ -53,7 +50,7 @@ def test_numeric_options_end_in_success_or_a_clean_error(
     assume(not _too_long(value, cheap_up_to))
     root = Path(tempfile.mkdtemp(dir=tmp_path))
     (root / "neighbor.txt").write_text("untouched\n")
-    before = _files(root)
+    before = tree(root)
     out = root / "out"
     code = cli.main([command, *fixed, f"{option}={value}", "--out", str(out)])
     err = capsys.readouterr().err
@@ -62,6 +59,6 @@ def test_numeric_options_end_in_success_or_a_clean_error(
     if code != 0:
         assert len(err.strip().splitlines()) == 1, err
         assert err.startswith(f"pamarm {command}: error: "), err
-    after = _files(root)
+    after = tree(root)
     outside = {k: v for k, v in after.items() if not k.startswith("out/")}
     assert outside == before

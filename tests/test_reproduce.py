@@ -11,6 +11,7 @@ from typing import ClassVar
 
 import numpy as np
 import pytest
+from file_tree import tree
 
 from pamarm.errors import UsageError
 from pamarm.experiments import paper
@@ -27,10 +28,6 @@ class CountingOptimizer(BayesianOptimizer):
     def __init__(self, bounds: np.ndarray, seed: int) -> None:
         CountingOptimizer.built.append(seed)
         super().__init__(bounds, seed=seed)
-
-
-def tree(root: Path) -> dict[str, bytes]:
-    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
 
 
 def test_reproduce_writes_a_report_with_every_experiment(tmp_path: Path) -> None:

@@ -3,7 +3,8 @@
 Test files are named ``test_<module or command>.py`` after what they test (``test_sim.py`` for
 ``pamarm/robot/sim.py``, ``test_track.py`` for ``pamarm track``), with ``_<aspect>`` for a second
 file on the same thing (``test_sim_limits.py``, ``test_batch_ray.py``); ``test_benchmarks_<script>.py``
-runs ``benchmarks/<script>.py --quick``. Every file can run beside the others (``pytest -n 2``):
+runs ``benchmarks/<script>.py --quick``; ``toy_robot.py``, ``quick_benchmark.py`` and ``file_tree.py``
+are helpers the tests import. Every file can run beside the others (``pytest -n 2``):
 temporary folders, free loopback ports, a Ray instance of its own.
 """
 

@@ -283,8 +283,8 @@ def times_section(
     rows += [[f"tune: {k}", v] for k, v in tune_times.items()] + [["whole run (wall)", wall_s]]
     note = (
         [
-            f"{', '.join(beside)} ran one after another in a second process while the tuning ran, so "
-            "their times overlap the tuning's and the whole run took less than the sum of the parts.",
+            f"{', '.join(beside)} ran one after another in a second process while the tuning ran: "
+            "their times overlap the tuning's, so the whole run's wall time is measured, not summed.",
             "",
         ]
         if beside

@@ -27,6 +27,7 @@ from pamarm.robot.mujoco_c import register_steps
 from pamarm.robot.muscle import BAR
 from pamarm.robot.pneumatics import (
     P_ATM,
+    P_FLOOR,
     R_AIR,
     iso6358_mass_flow,
     pressure_rate,
@@ -173,7 +174,7 @@ def muscle_step(qpos, qvel, qfrc, frictionloss, noise, state, plant) -> None:  #
         m_in = iso6358_mass_flow(c * x, b, state.supply, p[m]) if x > 0.0 else 0.0
         m_out = iso6358_mass_flow(-c * x, b, p[m], P_ATM) if x < 0.0 else 0.0
         p[m] += dt * pressure_rate(p[m], vol, dvol, m_in - m_out, plant.polytropic_n, plant.temperature)
-        p[m] = max(p[m], 0.5e5)
+        p[m] = max(p[m], P_FLOOR)
         drawn += m_in
     if plant.shared_supply:
         m_reg = iso6358_mass_flow(

@@ -28,6 +28,15 @@ from numba import njit
 R_AIR = 287.05  # J/(kg K), specific gas constant of dry air
 RHO0 = 1.185  # kg/m^3, ISO 6358 reference density (ANR, 20 C, 1 atm)
 P_ATM = 1.01325e5  # Pa
+P_FLOOR = 0.5e5
+"""Pa absolute, the lowest chamber pressure the explicit pressure step may produce.
+
+Venting alone stops at ``P_ATM``, but a closed valve and a fast-growing chamber volume (the
+``dV/dt`` term of :func:`pressure_rate`) can carry one explicit Euler step below it; the floor keeps
+the pressure positive, which the polytropic law and the mass flow need. It guards the
+integration and is not physics: a chamber at half an atmosphere would mean the physics step is
+too coarse for the volume change.
+"""
 
 
 @njit(cache=True, error_model="numpy")

@@ -9,7 +9,11 @@ feedforward controller under ``θ_man``)::
 
     env = gym.make("pamarm/HitTracking-v0")
 
-or, without the import, ``gym.make("pamarm.envs:pamarm/HitTracking-v0")``. Needs the ``gym``
+or, without the import, ``gym.make("pamarm.envs:pamarm/HitTracking-v0")``. N arms in one process,
+stepped in compiled code (:mod:`pamarm.envs.vector`)::
+
+    envs = gym.make_vec("pamarm/HitTracking-v0", num_envs=64, vectorization_mode="vector_entry_point")
+ Needs the ``gym``
 extra (``pip install 'pamarm[gym]'``).
 """
 
@@ -22,13 +26,17 @@ gymnasium = require("gymnasium", "gym")
 ENV_IDS = ("pamarm/HitTracking-v0", "pamarm/HitTrackingResidual-v0")
 """The registered environment ids."""
 _ENTRY_POINTS = ("pamarm.envs.hit_tracking:HitTrackingEnv", "pamarm.envs.hit_tracking:HitTrackingResidualEnv")
+_VECTOR_ENTRY_POINTS = (
+    "pamarm.envs.vector:HitTrackingVectorEnv",
+    "pamarm.envs.vector:HitTrackingResidualVectorEnv",
+)
 
 
 def register_envs() -> None:
     """Register :data:`ENV_IDS` with Gymnasium's registry (again is a no-op)."""
-    for env_id, entry_point in zip(ENV_IDS, _ENTRY_POINTS, strict=True):
+    for env_id, entry_point, vector in zip(ENV_IDS, _ENTRY_POINTS, _VECTOR_ENTRY_POINTS, strict=True):
         if env_id not in gymnasium.registry:
-            gymnasium.register(id=env_id, entry_point=entry_point)
+            gymnasium.register(id=env_id, entry_point=entry_point, vector_entry_point=vector)
 
 
 register_envs()

@@ -2,9 +2,11 @@
 
 One step is one control period (``dt`` = 10 ms on the default arm) of the simulated arm along
 the reference (default: the hitting motion of ``fig:botrack``, 5 s). The ticks are those of
-:class:`~pamarm.control.rollout.ClosedLoop`, the body of :func:`~pamarm.control.rollout.rollout`:
-the safety monitor checks every observation, the robot is stepped with the pressures the
-action gives.
+:class:`~pamarm.control.rollout.ClosedLoop`, the body of :func:`~pamarm.control.rollout.rollout`
+(the safety monitor checks every observation, the robot is stepped with the pressures the action
+gives), run in compiled code by :class:`~pamarm.control.compiled_loop.ClosedLoops`: a single
+environment is its one-arm case and :mod:`pamarm.envs.vector` its N-arm case, so arm ``i`` of a
+vector environment is this environment.
 
 Observation (float64, physical units as the robot reports them): ``q`` (4, rad), ``dq``
 (4, rad/s), measured ``p`` (8, bar), then the reference angles ``q_des`` (4 x (1 + preview),
@@ -22,12 +24,18 @@ configuration. The episode's return is minus the sum of the per-sample losses wh
 
 Episode: from rest at ``q_des(0)`` to the reference's last sample (``N - 1`` steps,
 ``truncated``); it ``terminates`` early when the safety monitor aborts (``info["reason"]``),
-after venting the robot.
+after venting the robot (or the simulation diverged: ``info["reason"]`` says so).
+
+Domain randomization (``arm_randomization=``, :mod:`pamarm.envs.randomization`): every reset
+draws the arm's fittable constants from boxes, from a generator seeded by ``reset(seed=s)``
+(``default_rng((RANDOMIZATION_STREAM, s))``; never seeded: as ``s = 0``) and continued by unseeded
+resets.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -35,28 +43,137 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from pamarm.control.cocontraction import adapted, sat
-from pamarm.control.controller import PIDFF
+from pamarm.control.compiled_loop import SAFE, ClosedLoops
 from pamarm.control.params import ControlConfig, load_control_config
-from pamarm.control.rollout import ClosedLoop
 from pamarm.control.trajectories import Reference
-from pamarm.robot.arm_config import ArmConfig
+from pamarm.learning.identification_config import Parameter
+from pamarm.robot.arm_config import ArmConfig, load_arm_config
 from pamarm.robot.interface import N_DOF, N_MUSCLES
+from pamarm.robot.render import check_size
 from pamarm.robot.sim import SimulatedArm
+from pamarm.envs.randomization import ArmRandomization
+
+RANDOMIZATION_STREAM = 1
+"""First word of the seed of the randomization generator (the noise stream uses the bare seed)."""
+
+Randomization = bool | str | Path | Mapping[str, tuple[float, float]] | Sequence[Parameter] | None
+"""What ``arm_randomization=`` accepts: None/False (off), True (the boxes of identification.toml),
+a path to such a TOML file, ``{name: (lo, hi)}`` or :class:`Parameter` records."""
+
+RENDER_MODES = ("human", "rgb_array")
 
 
-def make_arm(config: ArmConfig | str | Path | None) -> SimulatedArm:
-    """The simulated arm an environment drives (its noise is seeded through ``reset(seed=...)``)."""
-    return SimulatedArm(config)
+def check_options(preview: Any, preview_stride: Any, render_mode: Any, width: Any, height: Any) -> None:
+    """Refuse bad construction options (``ValueError`` naming the option, its range and the value)."""
+    if not (isinstance(preview, int) and not isinstance(preview, bool) and preview >= 0):
+        raise ValueError(f"preview must be an integer >= 0 (samples), got {preview!r}")
+    if not (isinstance(preview_stride, int) and not isinstance(preview_stride, bool) and preview_stride >= 1):
+        raise ValueError(f"preview_stride must be an integer >= 1 (ticks), got {preview_stride!r}")
+    if render_mode is not None and render_mode not in RENDER_MODES:
+        raise ValueError(f"render_mode must be None or one of {list(RENDER_MODES)}, got {render_mode!r}")
+    check_size(width, height)
 
 
-def _excess(x: np.ndarray) -> float:
-    """``Σ max(|x| - 1, 0)``: how far a command lies beyond [-1, 1] (``eq:la``)."""
-    return float(np.maximum(np.abs(x) - 1.0, 0.0).sum()) if np.abs(x).max() > 1.0 else 0.0
+def preview_table(reference: Reference, preview: int, preview_stride: int) -> np.ndarray:
+    """(N, 8 (1 + preview)) reference angles then velocities at ticks ``k, k + s, ..., k + preview s``
+    (clamped to the last sample), rad and rad/s, sample by sample, DoF1..DoF4 within a sample.
+
+    Raises:
+        ValueError: ``preview`` beyond the reference's ``N - 1`` samples ahead (nothing to show).
+    """
+    n = reference.t.size
+    if preview > n - 1:
+        raise ValueError(
+            f"preview must lie in [0, {n - 1}] (samples ahead within the reference's {n}), got {preview}"
+        )
+    ahead = np.minimum(np.arange(n)[:, None] + np.arange(preview + 1) * preview_stride, n - 1)
+    return np.concatenate([reference.q[ahead].reshape(n, -1), reference.dq[ahead].reshape(n, -1)], axis=1)
 
 
 def _control(config: ControlConfig | str | Path | None) -> ControlConfig:
     return config if isinstance(config, ControlConfig) else load_control_config(config)
+
+
+def _residual_scale(value: Any) -> float:
+    if not (isinstance(value, int | float) and not isinstance(value, bool) and 0.0 < value <= 1.0):
+        raise ValueError(f"residual_scale must lie in (0, 1] (fraction of p_max - p_min), got {value!r}")
+    return float(value)
+
+
+def hit_tracking_loops(
+    n_arms: int,
+    *,
+    residual: bool,
+    reference: Reference | None = None,
+    arm_config: ArmConfig | str | Path | None = None,
+    control_config: ControlConfig | str | Path | None = None,
+    preview: int = 5,
+    preview_stride: int = 5,
+    theta: np.ndarray | None = None,
+    residual_scale: float = 0.1,
+    parallel: bool = True,
+) -> tuple[ClosedLoops, ArmConfig]:
+    """The ``n_arms`` closed loops of the task (one arm each, built from ``arm_config``) and the arm
+    configuration they start from; arguments as :class:`HitTrackingEnv` / :class:`HitTrackingResidualEnv`."""
+    control = _control(control_config)
+    base = arm_config if isinstance(arm_config, ArmConfig) else load_arm_config(arm_config)
+    arms = [SimulatedArm(base) for _ in range(n_arms)]
+    reference = control.hitting.reference(arms[0].dt) if reference is None else reference
+    features = preview_table(reference, preview, preview_stride)
+    controller = (control.manual.array() if theta is None else theta) if residual else None
+    loops = ClosedLoops(
+        arms,
+        reference,
+        control.safety.monitor(),
+        control.weights,
+        features,
+        theta=controller,
+        residual_scale=_residual_scale(residual_scale),
+        parallel=parallel,
+    )
+    return loops, base
+
+
+def spaces_of(loops: ClosedLoops) -> tuple[spaces.Box, spaces.Box]:
+    """The action (8,) float32 in [-1, 1] and observation (16 + features,) float64 boxes of one arm."""
+    action = spaces.Box(-1.0, 1.0, shape=(N_MUSCLES,), dtype=np.float32)
+    observation = spaces.Box(-np.inf, np.inf, shape=(loops.observations.shape[1],), dtype=np.float64)
+    return action, observation
+
+
+def check_actions(actions: Any, shape: tuple[int, ...]) -> np.ndarray:
+    """``actions`` as float64 of ``shape`` (last axis: the 8 muscles), finite; else ``ValueError``."""
+    try:
+        a = np.asarray(actions, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"action must be {N_MUSCLES} numbers in [-1, 1] per arm, got {actions!r}") from err
+    if a.shape != shape:
+        raise ValueError(f"action must have shape {shape} (one entry per muscle), got shape {a.shape}")
+    if not np.isfinite(a).all():
+        bad = np.flatnonzero(~np.isfinite(a.reshape(-1, N_MUSCLES)).any(axis=0))
+        raise ValueError(f"action must be finite in [-1, 1]; non-finite at muscle(s) {bad.tolist()}")
+    return a
+
+
+class ArmResets:
+    """Resets of the arms of a :class:`ClosedLoops`: seeds, randomization generators, start checks."""
+
+    def __init__(self, loops: ClosedLoops, base: ArmConfig, arm_randomization: Randomization) -> None:
+        self.loops = loops
+        self.base = base
+        self.randomization = ArmRandomization.of(arm_randomization) if arm_randomization else None
+        if self.randomization is not None:
+            self.randomization.check(base)
+        self._rngs = [np.random.default_rng((RANDOMIZATION_STREAM, 0)) for _ in loops.arms]
+
+    def reset(self, i: int, seed: int | None) -> None:
+        """Reset arm ``i`` (seed ``seed`` or continue its streams); a refused start raises ``RuntimeError``."""
+        if seed is not None:
+            self._rngs[i] = np.random.default_rng((RANDOMIZATION_STREAM, int(seed)))
+        if self.randomization is not None:
+            self.randomization.draw(self.base, self._rngs[i], self.loops.arms[i].configure)
+        if self.loops.reset(i, seed) != SAFE:
+            raise RuntimeError(f"the safety monitor refuses the start state: {self.loops.reason(i)}")
 
 
 class HitTrackingEnv(gymnasium.Env):
@@ -72,13 +189,15 @@ class HitTrackingEnv(gymnasium.Env):
         arm_config: :class:`ArmConfig`, TOML path or None (``pamarm/configs/arm.toml``).
         control_config: :class:`ControlConfig`, TOML path or None (``pamarm/configs/control.toml``):
             weights, safety monitor, hitting motion, ``θ_man``.
-        preview: number of reference samples ahead in the observation, >= 0.
+        preview: number of reference samples ahead in the observation, in [0, N - 1].
         preview_stride: ticks between preview samples, >= 1.
         render_mode: None, ``"rgb_array"`` or ``"human"``.
-        width, height: size of ``rgb_array`` frames, pixels.
+        width, height: size of ``rgb_array`` frames, integers in [16, 4096] pixels.
+        arm_randomization: domain randomization at every reset (:data:`Randomization`); None: off.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": 100}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": list(RENDER_MODES), "render_fps": 100}
+    residual: ClassVar[bool] = False
 
     def __init__(
         self,
@@ -90,81 +209,64 @@ class HitTrackingEnv(gymnasium.Env):
         render_mode: str | None = None,
         width: int = 640,
         height: int = 480,
+        arm_randomization: Randomization = None,
+        **task: Any,
     ) -> None:
-        if not (isinstance(preview, int) and preview >= 0):
-            raise ValueError(f"preview must be an integer >= 0 (samples), got {preview!r}")
-        if not (isinstance(preview_stride, int) and preview_stride >= 1):
-            raise ValueError(f"preview_stride must be an integer >= 1 (ticks), got {preview_stride!r}")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}"
-            )
-        control = _control(control_config)
-        self.robot = make_arm(arm_config)
-        self.reference = control.hitting.reference(self.robot.dt) if reference is None else reference
-        self.weights = control.weights
-        self.loop = ClosedLoop(
-            self.robot, self._controller(control), self.reference, adapted, control.safety.monitor()
+        check_options(preview, preview_stride, render_mode, width, height)
+        self.loops, base = hit_tracking_loops(
+            1,
+            residual=self.residual,
+            reference=reference,
+            arm_config=arm_config,
+            control_config=control_config,
+            preview=preview,
+            preview_stride=preview_stride,
+            **task,
         )
+        self._resets = ArmResets(self.loops, base, arm_randomization)
+        self.robot = self.loops.arms[0]
+        self.reference = self.loops.reference
         self.metadata = {**type(self).metadata, "render_fps": round(1.0 / self.robot.dt)}  # type: ignore[misc]
         self.render_mode = render_mode
         self._size = (width, height)
         self._renderer: Any = None
         self._viewer: Any = None
         self._last_frame_time = 0.0
-        n = self.reference.t.size
-        ahead = np.minimum(np.arange(n)[:, None] + np.arange(preview + 1) * preview_stride, n - 1)
-        self._preview = np.concatenate(
-            [self.reference.q[ahead].reshape(n, -1), self.reference.dq[ahead].reshape(n, -1)], axis=1
-        )
-        self._p_span = self.robot.p_max - self.robot.p_min
         self._done = True
-        n_obs = 4 * N_DOF + 2 * N_DOF * (preview + 1)
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(N_MUSCLES,), dtype=np.float32)
-        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(n_obs,), dtype=np.float64)
-
-    def _controller(self, control: ControlConfig) -> PIDFF | None:
-        """The controller whose command the action corrects; None: the action is the command."""
-        return None
+        self.action_space, self.observation_space = spaces_of(self.loops)
 
     # ------------------------------------------------------------------ Gymnasium API
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict]:
-        """Rest at the reference's first pose; ``seed`` restarts the arm's noise streams."""
+        """Rest at the reference's first pose; ``seed`` restarts the arm's noise streams (and the
+        randomization's generator)."""
         super().reset(seed=seed)
-        obs = self.loop.reset(seed=seed)
-        reason = self.loop.check()
-        if reason:
-            raise RuntimeError(f"the safety monitor refuses the start state: {reason}")
+        self._resets.reset(0, seed)
         self._done = False
         if self.render_mode == "human":
             self.render()
-        return self._observation(obs), {"t": obs.t}
+        return self.loops.observations[0].copy(), {"t": float(self.robot.data.time)}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Apply ``action`` for one control period; see the module docstring for the reward."""
         if self._done:
             raise RuntimeError("the episode is over (or never started): call reset() first")
-        a = self._check_action(action)
-        p_des, excess, info = self._command(a)
-        obs = self.loop.apply(p_des)
-        k = self.loop.k
-        e = self.reference.q[k] - obs.q
-        de = self.reference.dq[k] - obs.dq
-        w = self.weights
-        reward = -float(w.w_pos * (e @ e) + w.w_vel * (de @ de) + w.w_act * excess)
-        reason = self.loop.check()
-        terminated = bool(reason)
-        truncated = not terminated and k == self.loop.n - 1
+        a = check_actions(action, (N_MUSCLES,))
+        self.loops.step(a[None])
+        loop = self.loops.loops[0]
+        terminated, truncated = bool(loop["terminated"]), bool(loop["truncated"])
         self._done = terminated or truncated
-        info |= {"t": obs.t, "p_des": p_des}
-        if reason:
-            info["reason"] = reason
+        info: dict[str, Any] = {"t": float(self.robot.data.time), "p_des": loop["p_des"].copy()}
+        if self.residual:
+            info |= {"u_raw": loop["u_raw"].copy(), "p_pid": loop["p_pid"].copy()}
+        if terminated:
+            info["reason"] = self.loops.reason(0)
+            info["t"] -= self.robot.dt  # the observation's time, before the vent
         if self.render_mode == "human":
             self.render()
-        return self._observation(obs), reward, terminated, truncated, info
+        return self.loops.observations[0].copy(), -float(loop["loss"]), terminated, truncated, info
 
     def render(self) -> np.ndarray | None:
         """``rgb_array``: the arm's true pose, the desired one as a ghost and the time, (H, W, 3) uint8;
@@ -172,7 +274,8 @@ class HitTrackingEnv(gymnasium.Env):
         if self.render_mode is None:
             gymnasium.logger.warn("render() without a render_mode: pass render_mode='rgb_array' or 'human'")
             return None
-        q, q_des = self.robot.q_true, self.reference.q[min(self.loop.k, self.loop.n - 1)]
+        k = int(self.loops.loops[0]["k"])
+        q, q_des = self.robot.q_true, self.reference.q[min(k, self.loops.n - 1)]
         if self.render_mode == "rgb_array":
             if self._renderer is None:
                 from pamarm.robot.render import ArmRenderer
@@ -196,33 +299,6 @@ class HitTrackingEnv(gymnasium.Env):
                 view.close()
         self._renderer = self._viewer = None
 
-    # ------------------------------------------------------------------ parts
-
-    def _check_action(self, action: np.ndarray) -> np.ndarray:
-        try:
-            a = np.asarray(action, dtype=float)
-        except (TypeError, ValueError) as err:
-            raise ValueError(f"action must be {N_MUSCLES} numbers in [-1, 1], got {action!r}") from err
-        if a.shape != (N_MUSCLES,):
-            raise ValueError(
-                f"action must have shape ({N_MUSCLES},) (one entry per muscle), got shape {a.shape}"
-            )
-        if not np.isfinite(a).all():
-            bad = np.flatnonzero(~np.isfinite(a))
-            raise ValueError(
-                f"action must be finite in [-1, 1]; non-finite at muscle(s) {bad.tolist()}: {a[bad]}"
-            )
-        return a
-
-    def _command(self, a: np.ndarray) -> tuple[np.ndarray, float, dict[str, Any]]:
-        """``(p_des (8,) bar, command excess over its bounds, info)`` for action ``a``."""
-        excess = _excess(a)
-        p_des = self.robot.p_min + 0.5 * (sat(a, -1.0, 1.0) + 1.0) * self._p_span
-        return p_des, excess, {}
-
-    def _observation(self, obs: Any) -> np.ndarray:
-        return np.concatenate([obs.q, obs.dq, obs.p, self._preview[self.loop.k]])
-
 
 class HitTrackingResidualEnv(HitTrackingEnv):
     """The same task; the action corrects the PID + feedforward command under ``theta``.
@@ -239,22 +315,7 @@ class HitTrackingResidualEnv(HitTrackingEnv):
         **kwargs: those of :class:`HitTrackingEnv`.
     """
 
+    residual: ClassVar[bool] = True
+
     def __init__(self, theta: np.ndarray | None = None, residual_scale: float = 0.1, **kwargs: Any) -> None:
-        if not (isinstance(residual_scale, int | float) and 0.0 < residual_scale <= 1.0):
-            raise ValueError(
-                f"residual_scale must lie in (0, 1] (fraction of p_max - p_min), got {residual_scale!r}"
-            )
-        self._theta = theta
-        self.residual_scale = float(residual_scale)
-        super().__init__(**kwargs)
-
-    def _controller(self, control: ControlConfig) -> PIDFF:
-        theta = control.manual.array() if self._theta is None else self._theta
-        return PIDFF(theta, self.robot.dt)
-
-    def _command(self, a: np.ndarray) -> tuple[np.ndarray, float, dict[str, Any]]:
-        u_raw, _, p_pid = self.loop.control()
-        excess = _excess(a) + _excess(u_raw)
-        correction = self.residual_scale * self._p_span * sat(a, -1.0, 1.0)
-        p_des = np.minimum(np.maximum(p_pid + correction, self.robot.p_min), self.robot.p_max)
-        return p_des, excess, {"u_raw": u_raw, "p_pid": p_pid}
+        super().__init__(theta=theta, residual_scale=residual_scale, **kwargs)

@@ -105,6 +105,17 @@ def _ghost_geoms(model: mujoco.MjModel, data: mujoco.MjData, scene: mujoco.MjvSc
         scene.ngeom += 1
 
 
+SIZE_RANGE = (16, 4096)
+"""Smallest and largest image width and height, pixels."""
+
+
+def check_size(width: int, height: int) -> None:
+    """Refuse an image size that is not two integers in :data:`SIZE_RANGE` (``ValueError``)."""
+    lo, hi = SIZE_RANGE
+    if not (isinstance(width, int) and isinstance(height, int) and lo <= width <= hi and lo <= height <= hi):
+        raise ValueError(f"width and height must be integers in [{lo}, {hi}] pixels, got {width!r} x {height!r}")
+
+
 class ArmRenderer:
     """Offscreen pictures of the arm, (height, width, 3) uint8 RGB.
 
@@ -119,15 +130,7 @@ class ArmRenderer:
         height: int = 480,
         view: CameraView | None = None,
     ) -> None:
-        if not (
-            isinstance(width, int)
-            and isinstance(height, int)
-            and 16 <= width <= 4096
-            and 16 <= height <= 4096
-        ):
-            raise ValueError(
-                f"width and height must be integers in [16, 4096] pixels, got {width} x {height}"
-            )
+        check_size(width, height)
         self.model = _display_model()
         self.model.vis.global_.offwidth = max(width, self.model.vis.global_.offwidth)
         self.model.vis.global_.offheight = max(height, self.model.vis.global_.offheight)

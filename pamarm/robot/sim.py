@@ -90,21 +90,7 @@ class SimulatedArm:
     def __init__(self, config: ArmConfig | str | None = None, *, log_physics: bool = False) -> None:
         cfg = config if isinstance(config, ArmConfig) else load_arm_config(config)
         validate(cfg)  # a configuration built in code gets the same range checks as a file
-        self.config = cfg
-        pn, tr, ph, ni = cfg.pneumatics, cfg.transmission, cfg.physics, cfg.nonideal
-        self.p_min = np.array(pn.p_min, dtype=float)
-        self.p_max = np.array(pn.p_max, dtype=float)
-        bad = np.flatnonzero(self.p_min >= self.p_max)
-        if bad.size:
-            raise ConfigError(
-                f"pneumatics.p_min must be below pneumatics.p_max for every muscle; muscles {bad.tolist()} "
-                f"have p_min {self.p_min[bad].tolist()} >= p_max {self.p_max[bad].tolist()} bar"
-            )
-        if pn.supply_pressure <= float(self.p_max.max()):
-            raise ConfigError(
-                f"pneumatics.supply_pressure ({pn.supply_pressure} bar) must exceed the largest p_max "
-                f"({self.p_max.max()} bar)"
-            )
+        ph, ni = cfg.physics, cfg.nonideal
         n_sub = ph.control_period / ph.timestep
         if abs(n_sub - round(n_sub)) > 1e-9:
             raise ConfigError(
@@ -116,18 +102,10 @@ class SimulatedArm:
         limit = math.radians(ph.joint_limit_deg)
         self.q_min = np.full(N_DOF, -limit)
         self.q_max = np.full(N_DOF, limit)
-
         self.model = load_model(ph.timestep, ph.joint_limit_deg)
-        self.model.dof_armature[:] = ph.armature
-        self.model.dof_damping[:] = tr.joint_damping if ni.joint_friction else 0.0
-        self.model.jnt_solref[:] = [ph.stop_time_constant, ph.stop_damping_ratio]
-        self.model.jnt_solimp[:, :2] = ph.stop_impedance
         self.data = mujoco.MjData(self.model)
-        check_stability(cfg, self.model, self.data)
         self._pointers = pointers(self.model, self.data)
-
-        self._plant = self._plant_record(cfg)
-        self._supply_set = float(self._plant[0]["supply_set"])
+        self.configure(cfg)
         delay = cfg.sensors.feedback_delay_cycles if ni.feedback_delay else 0
         self._history = np.zeros((delay + 2, N_DOF))
 
@@ -142,6 +120,59 @@ class SimulatedArm:
         self._log_rows = 0
         self._no_log = np.zeros(0, kernel.LOG)
         self.reset(seed=0)
+
+    def configure(self, config: ArmConfig) -> None:
+        """Take the constants of ``config`` (muscle, pneumatics, transmission, sensor noise, stops)
+        without building a new MuJoCo model: what a fit or a domain randomization changes.
+
+        Takes effect from the next :meth:`reset`. The constants that shape the model or the
+        state (``physics.timestep``, ``physics.control_period``, ``physics.joint_limit_deg``, the
+        feedback delay) must equal those the arm was built with.
+
+        Raises:
+            ConfigError: as the constructor, or a structural constant that differs.
+        """
+        validate(config)
+        pn, tr, ph, ni = config.pneumatics, config.transmission, config.physics, config.nonideal
+        if hasattr(self, "config"):
+            old = self.config
+            for name, new_value, old_value in (
+                ("physics.timestep", ph.timestep, old.physics.timestep),
+                ("physics.control_period", ph.control_period, old.physics.control_period),
+                ("physics.joint_limit_deg", ph.joint_limit_deg, old.physics.joint_limit_deg),
+                (
+                    "sensors.feedback_delay_cycles",
+                    config.sensors.feedback_delay_cycles if ni.feedback_delay else 0,
+                    old.sensors.feedback_delay_cycles if old.nonideal.feedback_delay else 0,
+                ),
+            ):
+                if new_value != old_value:
+                    raise ConfigError(
+                        f"{name} ({new_value}) must equal the arm's ({old_value}) to reconfigure it; "
+                        "build a new SimulatedArm instead"
+                    )
+        p_min = np.array(pn.p_min, dtype=float)
+        p_max = np.array(pn.p_max, dtype=float)
+        bad = np.flatnonzero(p_min >= p_max)
+        if bad.size:
+            raise ConfigError(
+                f"pneumatics.p_min must be below pneumatics.p_max for every muscle; muscles {bad.tolist()} "
+                f"have p_min {p_min[bad].tolist()} >= p_max {p_max[bad].tolist()} bar"
+            )
+        if pn.supply_pressure <= float(p_max.max()):
+            raise ConfigError(
+                f"pneumatics.supply_pressure ({pn.supply_pressure} bar) must exceed the largest p_max "
+                f"({p_max.max()} bar)"
+            )
+        self.model.dof_armature[:] = ph.armature
+        self.model.dof_damping[:] = tr.joint_damping if ni.joint_friction else 0.0
+        self.model.jnt_solref[:] = [ph.stop_time_constant, ph.stop_damping_ratio]
+        self.model.jnt_solimp[:, :2] = ph.stop_impedance
+        check_stability(config, self.model, self.data)
+        self.config = config
+        self.p_min, self.p_max = p_min, p_max
+        self._plant = self._plant_record(config)
+        self._supply_set = float(self._plant[0]["supply_set"])
 
     @staticmethod
     def _plant_record(cfg: ArmConfig) -> np.ndarray:

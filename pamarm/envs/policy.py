@@ -1,0 +1,173 @@
+"""Trained residual policies: saving, loading, and evaluating them on simulated, served or other arms.
+
+A policy folder holds ``policy.zip`` (a Stable-Baselines3 model), ``normalization.npz`` (the
+running mean and variance of the observations that ``VecNormalize`` kept during training, and
+its clip) and ``policy.json`` (the environment id and the options it was trained with). Actions
+are the deterministic ones (the Gaussian's mean), clipped to [-1, 1] by the environment.
+
+:func:`evaluate` runs a policy on the native vector environment, one arm per noise seed;
+:func:`residual_rollout` runs it on any :class:`~pamarm.robot.interface.Robot` (a served arm
+through :class:`~pamarm.robot.remote.RemoteArm`) with the ticks of
+:class:`~pamarm.control.rollout.ClosedLoop` and returns a :class:`~pamarm.control.trace.Trace`;
+on a :class:`~pamarm.robot.sim.SimulatedArm` both give the same episode.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from pamarm.control.cocontraction import adapted, sat
+from pamarm.control.controller import PIDFF
+from pamarm.control.params import ControlConfig
+from pamarm.control.rollout import ClosedLoop
+from pamarm.control.trace import Status, Trace
+from pamarm.control.trajectories import Reference
+from pamarm.envs.hit_tracking import preview_table
+from pamarm.robot.interface import N_DOF, N_MUSCLES, Robot
+
+POLICY_FILE, NORMALIZATION_FILE, META_FILE = "policy.zip", "normalization.npz", "policy.json"
+
+Act = Callable[[np.ndarray], np.ndarray]
+"""``act(observations (N, n_obs)) -> actions (N, 8)``."""
+
+
+@dataclass(frozen=True)
+class Normalization:
+    """``clip((obs - mean) / sqrt(var + epsilon), -clip, clip)`` (``VecNormalize``'s observation map)."""
+
+    mean: np.ndarray
+    var: np.ndarray
+    clip: float
+    epsilon: float
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        return np.clip((obs - self.mean) / np.sqrt(self.var + self.epsilon), -self.clip, self.clip)
+
+
+@dataclass(frozen=True)
+class Policy:
+    """A loaded policy: the SB3 model, its observation normalization, the training options."""
+
+    model: Any
+    normalization: Normalization
+    env_id: str
+    env_options: dict[str, Any]
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Deterministic actions (N, 8) for observations (N, n_obs)."""
+        return self.model.predict(self.normalization(obs).astype(np.float32), deterministic=True)[0]
+
+
+def save_policy(folder: Path, model: Any, normalize: Any, env_id: str, env_options: dict[str, Any]) -> Path:
+    """Write ``model`` (SB3), the observation statistics of ``normalize`` (a ``VecNormalize``) and
+    the options (JSON-serializable) into ``folder``."""
+    folder.mkdir(parents=True, exist_ok=True)
+    model.save(folder / POLICY_FILE)
+    rms = normalize.obs_rms
+    np.savez(folder / NORMALIZATION_FILE, mean=rms.mean, var=rms.var, clip=normalize.clip_obs, epsilon=normalize.epsilon)
+    (folder / META_FILE).write_text(json.dumps({"env_id": env_id, "env_options": env_options}, indent=2))
+    return folder
+
+
+def load_policy(folder: str | Path) -> Policy:
+    """The policy saved in ``folder`` by :func:`save_policy` (``FileNotFoundError`` naming what is missing)."""
+    from stable_baselines3 import PPO
+
+    folder = Path(folder)
+    for name in (POLICY_FILE, NORMALIZATION_FILE, META_FILE):
+        if not (folder / name).is_file():
+            raise FileNotFoundError(f"{folder} is not a policy folder: {name} is missing")
+    meta = json.loads((folder / META_FILE).read_text())
+    with np.load(folder / NORMALIZATION_FILE) as z:
+        norm = Normalization(z["mean"], z["var"], float(z["clip"]), float(z["epsilon"]))
+    model = PPO.load(folder / POLICY_FILE, device="cpu")
+    return Policy(model, norm, meta["env_id"], meta["env_options"])
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """One episode per noise seed: ``rmse_deg`` (S, 4) per DoF, ``returns`` (S,), ``aborted`` (S,) bool."""
+
+    seeds: tuple[int, ...]
+    rmse_deg: np.ndarray
+    returns: np.ndarray
+    aborted: np.ndarray
+
+
+def evaluate(act: Act, env_id: str, seeds: Sequence[int], **env_options: Any) -> Evaluation:
+    """Run ``act`` for one episode on each noise seed (arm ``i`` seeded ``seeds[i]``) of the native
+    vector env ``env_id`` with ``env_options``; RMSE of the observed ``q`` against ``q_des`` over
+    the episode's ticks (as :func:`pamarm.learning.losses.rmse_deg` of a rollout's trace)."""
+    env = gym.make_vec(
+        env_id, num_envs=len(seeds), vectorization_mode="vector_entry_point", parallel=False, **env_options
+    )
+    obs, _ = env.reset(seed=[int(s) for s in seeds])
+    first = 4 * N_DOF
+    errors, returns = [obs[:, first : first + N_DOF] - obs[:, :N_DOF]], np.zeros(len(seeds))
+    running, aborted = np.ones(len(seeds), dtype=bool), np.zeros(len(seeds), dtype=bool)
+    counts = np.ones(len(seeds))
+    while running.any():
+        obs, reward, terminated, truncated, _ = env.step(act(obs))
+        returns += np.where(running, reward, 0.0)
+        errors.append(np.where(running[:, None], obs[:, first : first + N_DOF] - obs[:, :N_DOF], 0.0))
+        counts += running
+        aborted |= running & terminated
+        running &= ~(terminated | truncated)
+    env.close()
+    squared = (np.array(errors) ** 2).sum(axis=0) / counts[:, None]
+    return Evaluation(tuple(int(s) for s in seeds), np.rad2deg(np.sqrt(squared)), returns, aborted)
+
+
+def residual_rollout(
+    robot: Robot,
+    act: Act,
+    theta: np.ndarray,
+    reference: Reference,
+    control: ControlConfig,
+    preview: int,
+    preview_stride: int,
+    residual_scale: float,
+    seed: int | None,
+) -> Trace:
+    """The residual policy ``act`` on ``robot`` along ``reference``: the ticks of :class:`ClosedLoop`
+    under ``theta`` (4, 7), the action correcting the PID pressures as
+    :class:`~pamarm.envs.hit_tracking.HitTrackingResidualEnv` does; the trace's ``u_raw``/``u``
+    are the controller's, ``p_des`` what was sent."""
+    loop = ClosedLoop(robot, PIDFF(theta, robot.dt), reference, adapted, control.safety.monitor())
+    features = preview_table(reference, preview, preview_stride)
+    span = robot.p_max - robot.p_min
+    n = loop.n
+    rows = {name: np.full((n, N_DOF), np.nan) for name in ("q", "dq", "u_raw", "u")}
+    rows |= {name: np.full((n, N_MUSCLES), np.nan) for name in ("p_des", "p")}
+    status, reason = Status.OK, ""
+    obs = loop.reset(seed=seed)
+    for k in range(n):
+        reason = loop.check()
+        if reason:
+            status, n = Status.ABORTED, k
+            break
+        u_raw, u, p_pid = loop.control()
+        a = np.asarray(act(np.concatenate([obs.q, obs.dq, obs.p, features[k]])[None]), dtype=float)[0]
+        correction = residual_scale * span * sat(a, -1.0, 1.0)
+        p_des = np.minimum(np.maximum(p_pid + correction, robot.p_min), robot.p_max)
+        rows["q"][k], rows["dq"][k], rows["p"][k] = obs.q, obs.dq, obs.p
+        rows["u_raw"][k], rows["u"][k], rows["p_des"][k] = u_raw, u, p_des
+        if k == loop.n - 1:
+            break
+        obs = loop.apply(p_des)
+    return Trace(
+        t=reference.t[:n].copy(),
+        q_des=reference.q[:n].copy(),
+        dq_des=reference.dq[:n].copy(),
+        ddq_des=reference.ddq[:n].copy(),
+        **{name: value[:n] for name, value in rows.items()},
+        status=status,
+        reason=reason,
+    )

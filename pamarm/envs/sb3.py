@@ -1,0 +1,85 @@
+"""Stable-Baselines3's ``VecEnv`` over a native vector environment (:mod:`pamarm.envs.vector`).
+
+SB3 resets an environment within the step that ends its episode and hands the last observation
+over as ``infos[i]["terminal_observation"]``, with ``infos[i]["TimeLimit.truncated"]`` for a
+time-limit end; that is Gymnasium's ``SAME_STEP`` autoreset, which :class:`SB3VecEnv` asks for::
+
+    from pamarm.envs.sb3 import SB3VecEnv
+    venv = SB3VecEnv.make("pamarm/HitTrackingResidual-v0", n_envs=16)
+    model = PPO("MlpPolicy", VecNormalize(venv), ...)
+
+``seed(s)`` (SB3's convention) gives arm ``i`` the seed ``s + i`` at the next reset.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
+
+from pamarm.envs.vector import HitTrackingVectorEnv
+
+
+class SB3VecEnv(VecEnv):
+    """``env`` (a native vector env in ``SAME_STEP`` autoreset mode) as an SB3 ``VecEnv``."""
+
+    def __init__(self, env: HitTrackingVectorEnv) -> None:
+        if env.autoreset_mode != AutoresetMode.SAME_STEP:
+            raise ValueError(f"SB3VecEnv needs autoreset_mode SAME_STEP, got {env.autoreset_mode}")
+        self.env = env
+        self._actions = np.zeros((env.num_envs, *env.single_action_space.shape), dtype=np.float32)
+        super().__init__(env.num_envs, env.single_observation_space, env.single_action_space)
+
+    @classmethod
+    def make(cls, env_id: str, n_envs: int, **kwargs: Any) -> SB3VecEnv:
+        """``gym.make_vec(env_id, n_envs, vector_entry_point, autoreset SAME_STEP, **kwargs)`` for SB3."""
+        env = gym.make_vec(
+            env_id,
+            num_envs=n_envs,
+            vectorization_mode="vector_entry_point",
+            autoreset_mode=AutoresetMode.SAME_STEP,
+            **kwargs,
+        )
+        return cls(env.unwrapped)  # type: ignore[arg-type]
+
+    def reset(self) -> np.ndarray:
+        seeds = None if all(s is None for s in self._seeds) else list(self._seeds)
+        obs, _ = self.env.reset(seed=seeds)
+        self._reset_seeds()
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = actions
+
+    def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
+        obs, rewards, terminated, truncated, info = self.env.step(self._actions)
+        dones = terminated | truncated
+        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        for i in np.flatnonzero(dones):
+            infos[i]["terminal_observation"] = info["final_obs"][i]
+            infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+            if terminated[i]:
+                infos[i]["reason"] = info["reason"][i]
+        return obs, rewards.astype(np.float32), dones, infos
+
+    def close(self) -> None:
+        self.env.close()
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        return [getattr(self.env, attr_name)] * len(self._get_indices(indices))
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        raise AttributeError(f"SB3VecEnv's arms share one vector env: cannot set {attr_name!r} per arm")
+
+    def env_method(self, method_name: str, *args: Any, indices: VecEnvIndices = None, **kwargs: Any) -> list[Any]:
+        raise AttributeError(f"SB3VecEnv's arms are not separate envs: no per-arm {method_name!r}")
+
+    def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
+        return [False] * len(self._get_indices(indices))
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        return [self.env.render()]

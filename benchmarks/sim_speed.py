@@ -1,9 +1,13 @@
 """Simulation speed.
 
-1. A 5 s episode at 100 Hz control with every non-ideality on, against bare ``mj_step`` of
-   the same model for the same number of physics steps, measured in the same run. Targets:
-   ratio <= 1.6 (the whole control period runs compiled) and an episode in <= 50 ms on one
-   core (100x real time).
+1. A 5 s episode at 100 Hz control with every non-ideality on (``SimulatedArm.step`` per
+   period from Python), against bare ``mj_step`` of the same model for the same number of
+   physics steps, measured in the same run, interleaved, median of ``--repeats``. Targets:
+   ratio <= 1.3 (issue 22; the whole control period runs compiled, Python is entered once per
+   period) and an episode in <= 50 ms on one core (100x real time). Times are the CPU time of
+   the measuring thread (``time.thread_time``: on a shared machine other processes' load
+   inflates wall time, not this); ``episode_wall_s`` / ``bare_episode_wall_s`` / ``ratio_wall``
+   are the same from wall-clock time.
 2. Throughput of many independent closed-loop rollouts of the hitting trajectory (random
    parameters inside the bounds, as random search or a CMA-ES population would propose)
    through :class:`pamarm.control.batch.BatchRollout`, on one worker and on every core.
@@ -30,22 +34,22 @@ from pamarm.robot.sim import SimulatedArm
 EPISODE_S = 5.0
 
 
-def time_episode(arm: SimulatedArm, commands: np.ndarray) -> float:
-    """Wall time (s) of one episode driven by ``commands`` (N, 8) bar."""
+def time_episode(arm: SimulatedArm, commands: np.ndarray) -> tuple[float, float]:
+    """(CPU, wall) time (s) of one episode driven by ``commands`` (N, 8) bar."""
     arm.reset()
-    start = time.perf_counter()
+    cpu, wall = time.thread_time(), time.perf_counter()
     for p in commands:
         arm.step(p)
-    return time.perf_counter() - start
+    return time.thread_time() - cpu, time.perf_counter() - wall
 
 
-def time_bare(model: mujoco.MjModel, n_steps: int) -> float:
-    """Wall time (s) of ``n_steps`` bare ``mj_step`` calls on a fresh ``MjData``."""
+def time_bare(model: mujoco.MjModel, n_steps: int) -> tuple[float, float]:
+    """(CPU, wall) time (s) of ``n_steps`` bare ``mj_step`` calls on a fresh ``MjData``."""
     data = mujoco.MjData(model)
-    start = time.perf_counter()
+    cpu, wall = time.thread_time(), time.perf_counter()
     for _ in range(n_steps):
         mujoco.mj_step(model, data)
-    return time.perf_counter() - start
+    return time.thread_time() - cpu, time.perf_counter() - wall
 
 
 def measure(repeats: int = 7, seed: int = 0) -> dict[str, float]:
@@ -60,8 +64,16 @@ def measure(repeats: int = 7, seed: int = 0) -> dict[str, float]:
     for _ in range(repeats):
         episode.append(time_episode(arm, commands))
         bare.append(time_bare(arm.model, n_control * arm.n_substeps))
-    e, b = float(np.median(episode)), float(np.median(bare))
-    return {"episode_s": e, "bare_episode_s": b, "ratio": e / b, "real_time_factor": EPISODE_S / e}
+    (e, e_wall), (b, b_wall) = np.median(episode, axis=0), np.median(bare, axis=0)
+    return {
+        "episode_s": float(e),
+        "bare_episode_s": float(b),
+        "ratio": float(e / b),
+        "real_time_factor": float(EPISODE_S / e),
+        "episode_wall_s": float(e_wall),
+        "bare_episode_wall_s": float(b_wall),
+        "ratio_wall": float(e_wall / b_wall),
+    }
 
 
 def throughput(n_episodes: int = 32, seed: int = 0) -> dict[str, float]:
@@ -103,7 +115,7 @@ def main() -> None:
         print(
             f"5 s episode: {result['episode_s'] * 1e3:.1f} ms ({result['real_time_factor']:.0f}x real time); "
             f"bare mj_step: {result['bare_episode_s'] * 1e3:.1f} ms; "
-            f"ratio {result['ratio']:.2f} (target <= 1.6)"
+            f"ratio {result['ratio']:.2f} (target <= 1.3; wall clock {result['ratio_wall']:.2f})"
         )
         print(
             f"throughput: {result['episodes_per_s_1_core']:.1f} episodes/s on 1 core, "

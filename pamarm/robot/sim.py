@@ -339,26 +339,20 @@ class SimulatedArm:
         if self._fault:
             raise RobotFault(self._fault)
         p = pressure_array(p_des)
-        n = self.n_substeps
+        rows = self.n_substeps + 1
         row = self._noise_row
-        if row + n + 1 > self._noise.shape[0]:
+        if row + rows > self._noise.shape[0]:
             self._draw_noise()
             row = 0
-        self._noise_row = row + n + 1
-        q, dq, p_meas, p_applied = np.empty(N_DOF), np.empty(N_DOF), np.empty(N_MUSCLES), np.empty(N_MUSCLES)
+        self._noise_row = row + rows
+        out = np.empty(N_DOF + N_DOF + N_MUSCLES + N_MUSCLES)  # one allocation: q, dq, p, p_applied
+        q, dq, p_meas, p_applied = out[:4], out[4:8], out[8:16], out[16:]
         clipped = np.empty(N_MUSCLES, dtype=bool)
-        if self.log_physics:
-            if self._log_rows + n > self._log.shape[0]:
-                self._log = np.concatenate(
-                    [self._log[: self._log_rows], np.zeros(max(self._log_rows, 64 * n), kernel.LOG)]
-                )
-            log = self._log[self._log_rows : self._log_rows + n]
-        else:
-            log = self._no_log
+        log = self._log_rows_for(rows - 1) if self.log_physics else self._no_log
         code = kernel.control_period(
             *self._mujoco,
             p,
-            self._noise[row : row + n + 1],
+            self._noise[row : row + rows],
             self._state,
             self._plant,
             self._history,
@@ -369,16 +363,24 @@ class SimulatedArm:
             clipped,
             log,
         )
-        if code == kernel.BAD_COMMAND:
-            raise non_finite_error(p)
-        if code == kernel.DIVERGED:
+        if code != kernel.OK:
+            if code == kernel.BAD_COMMAND:
+                raise non_finite_error(p)
             self._fault = self._divergence_message()
             raise RobotFault(self._fault)
         if self.log_physics:
-            h = self.model.opt.timestep
+            n, h = rows - 1, self.model.opt.timestep
             log["t"] = (self.data.time - n * h) + h * np.arange(1, n + 1)
             self._log_rows += n
-        return Observation(t=float(self.data.time), q=q, dq=dq, p=p_meas, p_des=p_applied, clipped=clipped)
+        return Observation(t=self.data.time, q=q, dq=dq, p=p_meas, p_des=p_applied, clipped=clipped)
+
+    def _log_rows_for(self, n: int) -> np.ndarray:
+        """The next ``n`` rows of the physics-rate log (grown as needed)."""
+        if self._log_rows + n > self._log.shape[0]:
+            self._log = np.concatenate(
+                [self._log[: self._log_rows], np.zeros(max(self._log_rows, 64 * n), kernel.LOG)]
+            )
+        return self._log[self._log_rows : self._log_rows + n]
 
     def vent(self) -> Observation:
         """Safe state: every muscle commanded to its minimum pressure for one control period."""

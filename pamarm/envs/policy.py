@@ -135,11 +135,12 @@ def residual_rollout(
     preview_stride: int,
     residual_scale: float,
     seed: int | None,
-) -> Trace:
+) -> tuple[Trace, np.ndarray]:
     """The residual policy ``act`` on ``robot`` along ``reference``: the ticks of :class:`ClosedLoop`
     under ``theta`` (4, 7), the action correcting the PID pressures as
     :class:`~pamarm.envs.hit_tracking.HitTrackingResidualEnv` does; the trace's ``u_raw``/``u``
-    are the controller's, ``p_des`` what was sent."""
+    are the controller's, ``p_des`` what was sent. Also (n, 4) the pose to draw per tick: the true
+    joint angles where the robot tells them (``q_true`` of a simulated arm), else the measured."""
     loop = ClosedLoop(robot, PIDFF(theta, robot.dt), reference, adapted, control.safety.monitor())
     features = preview_table(reference, preview, preview_stride)
     span = robot.p_max - robot.p_min
@@ -147,8 +148,10 @@ def residual_rollout(
     rows = {name: np.full((n, N_DOF), np.nan) for name in ("q", "dq", "u_raw", "u")}
     rows |= {name: np.full((n, N_MUSCLES), np.nan) for name in ("p_des", "p")}
     status, reason = Status.OK, ""
+    shown = np.full((n, N_DOF), np.nan)
     obs = loop.reset(seed=seed)
     for k in range(n):
+        shown[k] = getattr(robot, "q_true", obs.q)
         reason = loop.check()
         if reason:
             status, n = Status.ABORTED, k
@@ -162,7 +165,7 @@ def residual_rollout(
         if k == loop.n - 1:
             break
         obs = loop.apply(p_des)
-    return Trace(
+    trace = Trace(
         t=reference.t[:n].copy(),
         q_des=reference.q[:n].copy(),
         dq_des=reference.dq[:n].copy(),
@@ -171,3 +174,4 @@ def residual_rollout(
         status=status,
         reason=reason,
     )
+    return trace, shown[: max(n, 1)]

@@ -36,6 +36,8 @@ RUN_MARKER = ".pamarm-run"
 SEED_RANGE = (0, 2**32 - 1)
 """Allowed ``--seed`` values (inclusive)."""
 REMOTE_TIMEOUT_S = 10.0
+POLICY_MOTION = "motion_policy.npz"
+"""File of an ``rl-eval`` run with the pose per tick of the policy's episode (what ``render`` shows)."""
 """How long a command waits for each reply of a ``--robot`` server before it gives up, s."""
 
 

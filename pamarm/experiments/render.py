@@ -33,14 +33,14 @@ from pamarm.control.params import ControlConfig, HittingConfig, load_control_con
 from pamarm.control.rollout import ClosedLoop
 from pamarm.control.trace import Status
 from pamarm.errors import require
-from pamarm.experiments.common import SEED_RANGE, add_number, bounded_int
+from pamarm.experiments.common import POLICY_MOTION, SEED_RANGE, add_number, bounded_int
 from pamarm.robot.arm_config import ArmConfig, load_arm_config
 from pamarm.robot.interface import N_DOF
 from pamarm.robot.sim import SimulatedArm
 
 log = logging.getLogger(__name__)
 
-PARAMS = ("manual", "optimized")
+PARAMS = ("manual", "optimized", "policy")
 DEFAULT_FPS = 50
 PHASES = ("zero position", "start position", "hitting motion", "back to zero")
 """The panels of ``fig:video`` (a)-(d)."""
@@ -78,8 +78,8 @@ class Setup:
 def load_setup(run_dir: str | Path | None, params: str = "manual", seed: int | None = None) -> Setup:
     """The run's configurations and ``θ_man`` or ``θ_opt`` (``result.json``); the default
     configurations and ``θ_man`` without a run. ``seed`` None: the run's evaluation seed (0 without a run)."""
-    if params not in PARAMS:
-        raise ValueError(f"params must be one of {PARAMS}, got {params!r}")
+    if params not in PARAMS or params == "policy":
+        raise ValueError(f"params must be one of {PARAMS[:2]} here (policy: render an rl-eval run), got {params!r}")
     if run_dir is None:
         if params == "optimized":
             raise ValueError("--params optimized needs a RUN_DIR of pamarm tune")
@@ -128,6 +128,17 @@ def hit_motion(setup: Setup) -> Motion:
     return Motion(
         t=reference.t[:n].copy(), q=q[:n], q_des=reference.q[:n].copy(), status=status, reason=reason
     )
+
+
+def policy_motion(run_dir: str | Path | None) -> tuple[Setup, Motion]:
+    """The motion an ``rl-eval`` run stored (``POLICY_MOTION``) and a setup naming it (default control)."""
+    path = Path(run_dir or ".") / POLICY_MOTION
+    if not path.is_file():
+        raise FileNotFoundError(f"--params policy needs the RUN_DIR of pamarm rl-eval ({path} is missing)")
+    with np.load(path) as z:
+        motion = Motion(t=z["t"], q=z["q"], q_des=z["q_des"], status=Status(str(z["status"])), reason=str(z["reason"]))
+    control = load_control_config()
+    return Setup(load_arm_config(), control, control.manual.array(), 0, "policy"), motion
 
 
 def phase_times(hitting: HittingConfig) -> tuple[float, ...]:
@@ -196,8 +207,11 @@ def render(
         raise ValueError(f"--out must name an .mp4 file, got {out}")
     if not (isinstance(fps, int) and 1 <= fps <= 100):
         raise ValueError(f"--fps must be an integer in [1, 100] frames per second, got {fps}")
-    setup = load_setup(run_dir, params, seed)
-    motion = hit_motion(setup)
+    if params == "policy":
+        setup, motion = policy_motion(run_dir)
+    else:
+        setup = load_setup(run_dir, params, seed)
+        motion = hit_motion(setup)
     if motion.status is Status.ABORTED:
         log.warning("the rollout was aborted: %s", motion.reason)
     with ArmRenderer(*size) as renderer:
@@ -207,7 +221,7 @@ def render(
             renderer,
             setup.control.hitting,
             out.with_suffix(".png"),
-            f"Hitting motion, θ_{setup.label[:3]}",
+            "Hitting motion, residual policy" if setup.label == "policy" else f"Hitting motion, θ_{setup.label[:3]}",
         )
     return {
         "video": out,
@@ -235,7 +249,8 @@ def add_motion_arguments(parser: argparse.ArgumentParser) -> None:
         "--params",
         choices=PARAMS,
         default=None,
-        help="θ_man or the run's θ_opt (default: optimized with RUN_DIR, else manual)",
+        help="θ_man, the run's θ_opt, or the policy episode of a pamarm rl-eval run (default: policy for an "
+        "rl-eval run, optimized with another RUN_DIR, else manual)",
     )
     add_number(
         parser,
@@ -260,6 +275,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    params = args.params or ("optimized" if args.run_dir is not None else "manual")
+    stored = args.run_dir is not None and (args.run_dir / POLICY_MOTION).is_file()
+    params = args.params or ("policy" if stored else "optimized" if args.run_dir is not None else "manual")
     out = args.out or (args.run_dir or Path(".")) / f"hit_{params}.mp4"
     return render(args.run_dir, params, out, args.fps, (args.width, args.height), args.seed)

@@ -44,7 +44,7 @@ import mujoco
 import numpy as np
 
 import pamarm.envs
-from pamarm.config import from_dict, to_dict
+from pamarm.config import to_dict
 from pamarm.control.params import load_control_config
 from pamarm.envs.policy import evaluate, load_policy, save_policy
 from pamarm.learning.identification import perturbed
@@ -121,7 +121,8 @@ def speeds(episodes: int, arms: int, ticks: int) -> dict[str, float]:
 
     try:
         rates = _best_rates(
-            {"single": single_episode, "async": async_block, "vector": native_block, "bare": bare_block}, episodes
+            {"single": single_episode, "async": async_block, "vector": native_block, "bare": bare_block},
+            episodes,
         )
     finally:
         asynchronous.close()
@@ -191,7 +192,10 @@ def train_run(job: dict[str, Any]) -> dict[str, Any]:
 
     class Evaluate(BaseCallback):
         def _on_step(self) -> bool:
-            if self.num_timesteps // job["eval_every"] > (self.num_timesteps - job["envs"]) // job["eval_every"]:
+            if (
+                self.num_timesteps // job["eval_every"]
+                > (self.num_timesteps - job["envs"]) // job["eval_every"]
+            ):
                 point()
             return True
 
@@ -230,8 +234,12 @@ def report(out: Path, run: Path | None, seeds: list[int]) -> dict[str, Any]:
             name = f"{config}_seed{seed}"
             policy = load_policy(out / "policies" / name)
             for where, opts in arms.items():
-                per_seed[where].append(evaluate(policy.act, RESIDUAL, EVAL_SEEDS, **opts).rmse_deg.mean(axis=0))
-            curves.setdefault(config, []).append(json.loads((out / "policies" / f"{name}_curve.json").read_text()))
+                per_seed[where].append(
+                    evaluate(policy.act, RESIDUAL, EVAL_SEEDS, **opts).rmse_deg.mean(axis=0)
+                )
+            curves.setdefault(config, []).append(
+                json.loads((out / "policies" / f"{name}_curve.json").read_text())
+            )
         rows[f"PPO {config}"] = {where: np.median(v, axis=0).tolist() for where, v in per_seed.items()}
         rows[f"PPO {config}"]["per_seed"] = {w: np.array(v).tolist() for w, v in per_seed.items()}
     summary = {"rmse_deg": rows, "eval_seeds": list(EVAL_SEEDS), "seeds": seeds, "twin": to_dict(twin)}
@@ -242,7 +250,9 @@ def report(out: Path, run: Path | None, seeds: list[int]) -> dict[str, Any]:
         if "θ_opt" in rows:
             summary[f"sum_vs_opt_{config}"] = [float(ppo.sum()), float(np.sum(rows["θ_opt"]["default arm"]))]
     summary["figure"] = str(plot_curves(curves, rows, out))
-    summary["train"] = {c: [{"steps": cv["steps"][-1], "wall_s": cv["wall_s"][-1]} for cv in curves[c]] for c in curves}
+    summary["train"] = {
+        c: [{"steps": cv["steps"][-1], "wall_s": cv["wall_s"][-1]} for cv in curves[c]] for c in curves
+    }
     (out / "rl_train.json").write_text(json.dumps(summary, indent=2, ensure_ascii=False))
     (out / "rl_table.md").write_text(table(rows, summary))
     return summary
@@ -259,7 +269,9 @@ def table(rows: dict[str, dict[str, Any]], summary: dict[str, Any]) -> str:
     for name, row in rows.items():
         for where in ("default arm", "perturbed twin"):
             values = row[where]
-            lines.append(f"| {name} | {where} | " + " | ".join(f"{v:.2f}" for v in values) + f" | {sum(values):.2f} |")
+            lines.append(
+                f"| {name} | {where} | " + " | ".join(f"{v:.2f}" for v in values) + f" | {sum(values):.2f} |"
+            )
     return "\n".join(lines) + "\n"
 
 
@@ -277,7 +289,9 @@ def plot_curves(curves: dict[str, list[dict[str, Any]]], rows: dict[str, dict[st
         for dof in range(N_DOF):
             ax = axes[dof + 1]
             ax.plot(steps, np.median(rmse[:, :, dof], axis=0), color=color, label=f"PPO {config}")
-            ax.fill_between(steps, rmse[:, :, dof].min(axis=0), rmse[:, :, dof].max(axis=0), color=color, alpha=0.2)
+            ax.fill_between(
+                steps, rmse[:, :, dof].min(axis=0), rmse[:, :, dof].max(axis=0), color=color, alpha=0.2
+            )
     for dof in range(N_DOF):
         ax = axes[dof + 1]
         ax.axhline(rows["θ_man"]["default arm"][dof], color="k", ls="--", label="θ_man")
@@ -293,7 +307,7 @@ def plot_curves(curves: dict[str, list[dict[str, Any]]], rows: dict[str, dict[st
 
 
 def train(args: argparse.Namespace) -> dict[str, Any]:
-    """Every run of ``--seeds`` x :data:`CONFIGS` (one process each, ``--workers`` at a time), then the report."""
+    """Every run of ``--seeds`` x :data:`CONFIGS` (a process each, ``--workers`` at once), then the report."""
     jobs = [
         {
             "name": f"{config}_seed{seed}",
@@ -311,7 +325,10 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     start = time.perf_counter()
     with multiprocessing.get_context("spawn").Pool(min(args.workers, len(jobs))) as pool:
         for result in pool.imap_unordered(train_run, jobs):
-            print(f"{result['name']}: {result['steps'][-1]} steps in {result['wall_s'][-1]:.0f} s", file=sys.stderr)
+            print(
+                f"{result['name']}: {result['steps'][-1]} steps in {result['wall_s'][-1]:.0f} s",
+                file=sys.stderr,
+            )
     summary = report(args.out, args.run, args.seeds)
     summary["train_wall_s"] = time.perf_counter() - start
     summary["budget_steps_per_run"] = args.steps

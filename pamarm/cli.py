@@ -42,7 +42,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "log": ("pamarm.experiments.log", "summarize one episode log of pamarm serve"),
     "excite": ("pamarm.experiments.excite", "identification experiments on a robot, logged as episode logs"),
     "identify": ("pamarm.experiments.identify", "fit the arm model to episode logs (system identification)"),
-    "rl-eval": ("pamarm.experiments.rl_eval", "a trained residual policy on an in-process, served or other arm"),
+    "rl-eval": (
+        "pamarm.experiments.rl_eval",
+        "a trained residual policy on an in-process, served or other arm",
+    ),
 }
 
 EXIT_RUNTIME, EXIT_USAGE, EXIT_INTERRUPTED = 1, 2, 130

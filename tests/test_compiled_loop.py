@@ -26,8 +26,21 @@ def _verdicts(q: np.ndarray, q_des: np.ndarray, p: np.ndarray) -> tuple[list[str
         obs = Observation(t=k * DT, q=q[k], dq=np.zeros(4), p=p[k], p_des=p[k], clipped=np.zeros(8, bool))
         reasons.append(monitor.check(obs, q_des[k]))
         verdicts.append(
-            monitor_check(q[k], obs.dq, p[k], q_des[k], window_q, window_e, energies, loop, lo, hi,
-                          per_window, monitor.growth, monitor.floor)
+            monitor_check(
+                q[k],
+                obs.dq,
+                p[k],
+                q_des[k],
+                window_q,
+                window_e,
+                energies,
+                loop,
+                lo,
+                hi,
+                per_window,
+                monitor.growth,
+                monitor.floor,
+            )
         )
     return reasons, verdicts
 
@@ -36,7 +49,9 @@ def _verdicts(q: np.ndarray, q_des: np.ndarray, p: np.ndarray) -> tuple[list[str
     ("growth", "expected", "words"),
     [(1.0, SAFE, ""), (1.25, GROWING, "oscillation growing"), (4.0, MARGIN, "beyond the safety margin")],
 )
-def test_the_compiled_monitor_fires_on_the_tick_and_rule_of_the_safety_monitor(growth, expected, words) -> None:
+def test_the_compiled_monitor_fires_on_the_tick_and_rule_of_the_safety_monitor(
+    growth, expected, words
+) -> None:
     t = np.arange(400) * DT
     amplitude = np.deg2rad(5.0) * growth ** (t / 0.2)  # a 5 Hz oscillation growing by `growth` per window
     q = np.zeros((t.size, 4))

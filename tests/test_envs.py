@@ -167,3 +167,18 @@ def test_environments_run_in_an_async_vector_env() -> None:
         assert not np.array_equal(obs[0, 8:16], obs[1, 8:16])
     finally:
         envs.close()
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        ({"width": 17.5}, "width and height"),
+        ({"height": 10}, r"\[16, 4096\]"),
+        ({"preview": 10**7}, r"preview must lie in \[0, 500\]"),
+        ({"preview": -1}, "preview must be an integer"),
+        ({"preview_stride": 0}, "preview_stride"),
+    ],
+)
+def test_construction_options_are_checked_before_anything_is_built(options: dict, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        gym.make(DIRECT, **options)

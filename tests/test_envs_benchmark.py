@@ -1,15 +1,19 @@
-"""The reinforcement-learning benchmark's quick mode runs and prints its figures."""
+"""The reinforcement-learning benchmark's quick mode runs and prints its speed figures from one run."""
 
 from pathlib import Path
 
+import pytest
 from quick_benchmark import quick
 
 
-def test_rl_benchmark_quick_prints_speeds_rmses_and_its_learning_curve(tmp_path: Path) -> None:
-    result, stderr = quick("rl.py", "--out", str(tmp_path))
-    for key in ("env_steps_per_s", "vector_env_steps_per_s", "rollout_steps_per_s"):
+def test_rl_benchmark_quick_prints_speeds_and_their_ratios(tmp_path: Path) -> None:
+    result, _ = quick("rl.py", "--out", str(tmp_path))
+    for key in ("single_env_steps_per_s", "async_vector_steps_per_s", "vector_steps_per_s"):
         assert result[key] > 0.0
-    for key in ("rmse_rl_deg", "rmse_manual_deg", "rmse_bo_deg"):
-        assert len(result[key]) == 4 and all(0.0 < v < 90.0 for v in result[key])
-    assert "short tune run" in result["theta_opt_from"] and "short tune run" in stderr
-    assert Path(result["figure"]).is_file()
+    assert result["bare_physics_periods_per_s"] > 0.0 and result["arms"] == 64
+    assert result["vector_vs_single"] == pytest.approx(
+        result["vector_steps_per_s"] / result["single_env_steps_per_s"]
+    )
+    assert result["vector_vs_bare"] == pytest.approx(
+        result["vector_steps_per_s"] / result["bare_physics_periods_per_s"]
+    )

@@ -88,7 +88,7 @@ def test_vector_env_follows_gymnasium_conventions() -> None:
     obs, _ = envs.reset(seed=3)
     assert obs in envs.observation_space
     for _ in range(5):
-        obs, reward, terminated, truncated, info = envs.step(np.zeros((4, 8), dtype=np.float32))
+        obs, reward, terminated, _, info = envs.step(np.zeros((4, 8), dtype=np.float32))
     assert reward.shape == terminated.shape == (4,) and info["p_des"].shape == (4, 8) and info["_p_des"].all()
     mask = np.array([False, True, False, False])
     again, _ = envs.reset(options={"reset_mask": mask})
@@ -147,7 +147,31 @@ def test_sb3_adapter_hands_over_terminal_observations_and_time_limits() -> None:
     obs = venv.reset()
     assert obs.shape == (2, venv.observation_space.shape[0])
     for _ in range(60):
-        obs, rewards, dones, infos = venv.step(np.zeros((2, 8), dtype=np.float32))
+        obs, _, dones, infos = venv.step(np.zeros((2, 8), dtype=np.float32))
     assert dones.all() and all(info["TimeLimit.truncated"] for info in infos)
     assert all(info["terminal_observation"].shape == obs.shape[1:] for info in infos)
     np.testing.assert_array_equal(obs[:, 4:8], 0.0)  # reset: at rest again
+
+
+def test_a_policy_on_the_closed_loop_of_any_robot_is_its_episode_in_the_env() -> None:
+    from pamarm.control.params import load_control_config
+    from pamarm.envs.policy import residual_rollout
+    from pamarm.robot.sim import SimulatedArm
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        return np.tanh(10.0 * obs[:, 16:24] - obs[:, :8]).astype(np.float32)
+
+    reference = sine(1.0, np.full(4, 0.2), np.zeros(4), 0.3, dt=0.01)
+    control = load_control_config()
+    env = gym.make(RESIDUAL, reference=reference)
+    obs, _ = env.reset(seed=9)
+    observations = [obs]
+    for _ in range(reference.t.size - 1):
+        obs = env.step(act(obs[None])[0])[0]
+        observations.append(obs)
+    trace, shown = residual_rollout(
+        SimulatedArm(), act, control.manual.array(), reference, control, 5, 5, 0.1, seed=9
+    )
+    np.testing.assert_array_equal(trace.q, np.array(observations)[:, :4])
+    np.testing.assert_array_equal(trace.p, np.array(observations)[:, 8:16])
+    assert shown.shape == trace.q.shape and not np.array_equal(shown, trace.q)  # true pose, not the encoders'

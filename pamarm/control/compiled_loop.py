@@ -116,7 +116,9 @@ def _addresses(arm: SimulatedArm) -> np.ndarray:
     views = (data.qpos, data.qvel, data.qacc, data.qfrc_applied, model.dof_frictionloss, model.jnt_margin)
     for view in views:
         if not view.flags["C_CONTIGUOUS"] or view.dtype != np.float64 or view.size != N_DOF:
-            raise RuntimeError("MuJoCo's qpos/qvel/qacc/qfrc_applied/dof_frictionloss/jnt_margin layout changed")
+            raise RuntimeError(
+                "MuJoCo's qpos/qvel/qacc/qfrc_applied/dof_frictionloss/jnt_margin layout changed"
+            )
     warning = data.warning.lastinfo
     if data.warning.number.ctypes.data - warning.ctypes.data != 4 or warning.strides != (8,):
         raise RuntimeError("MuJoCo's mjWarningStat layout changed (expected {int lastinfo; int number})")
@@ -362,7 +364,19 @@ def _tick(  # type: ignore[no-untyped-def]
         de2 += de * de
     loop.loss = weights[0] * e2 + weights[1] * de2 + weights[2] * x
     verdict = monitor_check(
-        loop.q, loop.dq, loop.p, q_des, window_q[i], window_e[i], energies[i], loop, lo, hi, per_window, growth, floor
+        loop.q,
+        loop.dq,
+        loop.p,
+        q_des,
+        window_q[i],
+        window_e[i],
+        energies[i],
+        loop,
+        lo,
+        hi,
+        per_window,
+        growth,
+        floor,
     )
     _write_observation(loop, features, observations[i])
     loop.terminated = verdict != SAFE
@@ -392,11 +406,25 @@ def _step_parallel(*args) -> None:  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, error_model="numpy")
-def _start(i, loops, window_q, window_e, energies, lo, hi, per_window, growth, floor, ref_q, features, observations):  # type: ignore[no-untyped-def]
+def _start(
+    i, loops, window_q, window_e, energies, lo, hi, per_window, growth, floor, ref_q, features, observations
+):  # type: ignore[no-untyped-def]
     """The monitor's verdict on arm ``i``'s first observation (tick 0), and its observation row."""
     loop = loops[i]
     verdict = monitor_check(
-        loop.q, loop.dq, loop.p, ref_q[0], window_q[i], window_e[i], energies[i], loop, lo, hi, per_window, growth, floor
+        loop.q,
+        loop.dq,
+        loop.p,
+        ref_q[0],
+        window_q[i],
+        window_e[i],
+        energies[i],
+        loop,
+        lo,
+        hi,
+        per_window,
+        growth,
+        floor,
     )
     _write_observation(loop, features, observations[i])
     return verdict
@@ -440,8 +468,14 @@ class ClosedLoops:
             raise ValueError("ClosedLoops needs at least one arm")
         first = arms[0]
         for arm in arms:
-            if (arm.dt, arm.n_substeps, arm._history.shape) != (first.dt, first.n_substeps, first._history.shape):
-                raise ValueError("every arm of ClosedLoops needs the same control period, physics step and delay")
+            if (arm.dt, arm.n_substeps, arm._history.shape) != (
+                first.dt,
+                first.n_substeps,
+                first._history.shape,
+            ):
+                raise ValueError(
+                    "every arm of ClosedLoops needs the same control period, physics step and delay"
+                )
             if abs(arm.dt - reference.dt) > 1e-9:
                 raise ValueError(f"robot.dt = {arm.dt} s differs from the reference's dt = {reference.dt} s")
         n = len(arms)
@@ -450,7 +484,9 @@ class ClosedLoops:
         self.n = reference.t.size
         self.features = np.ascontiguousarray(features, dtype=float)
         if self.features.shape[0] != self.n:
-            raise ValueError(f"features need one row per reference sample ({self.n}), got {self.features.shape}")
+            raise ValueError(
+                f"features need one row per reference sample ({self.n}), got {self.features.shape}"
+            )
         if theta is None:
             self.theta, self.residual_scale = np.zeros((n, N_DOF, 7)), 0.0
         else:
@@ -480,7 +516,9 @@ class ClosedLoops:
         self._log = np.zeros(0, kernel.LOG)
         self._n_warnings = len(first.data.warning.number)
         self._step = _step_parallel if parallel and n > 1 else _step_serial
-        self._ref = tuple(np.ascontiguousarray(x, dtype=float) for x in (reference.q, reference.dq, reference.ddq))
+        self._ref = tuple(
+            np.ascontiguousarray(x, dtype=float) for x in (reference.q, reference.dq, reference.ddq)
+        )
 
     def reset(self, i: int, seed: int | None = None) -> int:
         """Reset arm ``i`` to rest at ``reference.q[0]``: controller integral, monitor, tick 0.
@@ -510,8 +548,19 @@ class ClosedLoops:
         m = self.monitor
         return int(
             _start(
-                i, self.loops, self._window_q, self._window_e, self._energies, lo, hi, w, m.growth, m.floor,
-                self._ref[0], self.features, self.observations,
+                i,
+                self.loops,
+                self._window_q,
+                self._window_e,
+                self._energies,
+                lo,
+                hi,
+                w,
+                m.growth,
+                m.floor,
+                self._ref[0],
+                self.features,
+                self.observations,
             )
         )
 
@@ -562,10 +611,12 @@ class ClosedLoops:
         loop["noise_row"], loop["noise_end"] = 0, left + self._block
 
     def reason(self, i: int) -> str:
-        """Why arm ``i`` stopped, in the words of :class:`SafetyMonitor` (or the arm's fault); "" if it runs."""
+        """Why arm ``i`` stopped, in :class:`SafetyMonitor`'s words (or the arm's fault); "" if it runs."""
         loop = self.loops[i]
         verdict, j = int(loop["verdict"]), int(loop["verdict_dof"])
-        t = float(self.arms[i].data.time) - (self.arms[i].dt if loop["terminated"] and verdict != FAULT else 0.0)
+        t = float(self.arms[i].data.time) - (
+            self.arms[i].dt if loop["terminated"] and verdict != FAULT else 0.0
+        )
         if verdict == SAFE:
             return ""
         if verdict == FAULT:
@@ -574,7 +625,9 @@ class ClosedLoops:
             for name in ("q", "dq", "p"):
                 bad = np.flatnonzero(~np.isfinite(loop[name]))
                 if bad.size:
-                    where = f"muscle(s) {bad.tolist()}" if name == "p" else ", ".join(f"DoF{b + 1}" for b in bad)
+                    where = (
+                        f"muscle(s) {bad.tolist()}" if name == "p" else ", ".join(f"DoF{b + 1}" for b in bad)
+                    )
                     return f"t={t:.3f} s: non-finite {name} at {where}"
         if verdict == MARGIN:
             return (

@@ -46,12 +46,12 @@ from gymnasium import spaces
 from pamarm.control.compiled_loop import SAFE, ClosedLoops
 from pamarm.control.params import ControlConfig, load_control_config
 from pamarm.control.trajectories import Reference
+from pamarm.envs.randomization import ArmRandomization
 from pamarm.learning.identification_config import Parameter
 from pamarm.robot.arm_config import ArmConfig, load_arm_config
-from pamarm.robot.interface import N_DOF, N_MUSCLES
+from pamarm.robot.interface import N_MUSCLES
 from pamarm.robot.render import check_size
 from pamarm.robot.sim import SimulatedArm
-from pamarm.envs.randomization import ArmRandomization
 
 RANDOMIZATION_STREAM = 1
 """First word of the seed of the randomization generator (the noise stream uses the bare seed)."""
@@ -167,7 +167,7 @@ class ArmResets:
         self._rngs = [np.random.default_rng((RANDOMIZATION_STREAM, 0)) for _ in loops.arms]
 
     def reset(self, i: int, seed: int | None) -> None:
-        """Reset arm ``i`` (seed ``seed`` or continue its streams); a refused start raises ``RuntimeError``."""
+        """Reset arm ``i`` (seed ``seed`` or continue its streams); a refused start: ``RuntimeError``."""
         if seed is not None:
             self._rngs[i] = np.random.default_rng((RANDOMIZATION_STREAM, int(seed)))
         if self.randomization is not None:

@@ -71,13 +71,19 @@ def save_policy(folder: Path, model: Any, normalize: Any, env_id: str, env_optio
     folder.mkdir(parents=True, exist_ok=True)
     model.save(folder / POLICY_FILE)
     rms = normalize.obs_rms
-    np.savez(folder / NORMALIZATION_FILE, mean=rms.mean, var=rms.var, clip=normalize.clip_obs, epsilon=normalize.epsilon)
+    np.savez(
+        folder / NORMALIZATION_FILE,
+        mean=rms.mean,
+        var=rms.var,
+        clip=normalize.clip_obs,
+        epsilon=normalize.epsilon,
+    )
     (folder / META_FILE).write_text(json.dumps({"env_id": env_id, "env_options": env_options}, indent=2))
     return folder
 
 
 def load_policy(folder: str | Path) -> Policy:
-    """The policy saved in ``folder`` by :func:`save_policy` (``FileNotFoundError`` naming what is missing)."""
+    """The policy :func:`save_policy` wrote into ``folder`` (``FileNotFoundError`` naming what is missing)."""
     from stable_baselines3 import PPO
 
     folder = Path(folder)

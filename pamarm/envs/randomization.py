@@ -36,7 +36,9 @@ class ArmRandomization:
     parameters: tuple[Parameter, ...]
 
     @classmethod
-    def of(cls, spec: bool | str | Path | Mapping[str, tuple[float, float]] | Sequence[Parameter]) -> ArmRandomization:
+    def of(
+        cls, spec: bool | str | Path | Mapping[str, tuple[float, float]] | Sequence[Parameter]
+    ) -> ArmRandomization:
         """From ``True`` (the boxes of ``identification.toml``), a path to such a file, a mapping
         ``name -> (lo, hi)`` or :class:`Parameter` records."""
         if spec is True:
@@ -59,7 +61,9 @@ class ArmRandomization:
         for p in self.parameters:
             get_value(base, p.name)
 
-    def draw(self, base: ArmConfig, rng: np.random.Generator, configure: Callable[[ArmConfig], None]) -> ArmConfig:
+    def draw(
+        self, base: ArmConfig, rng: np.random.Generator, configure: Callable[[ArmConfig], None]
+    ) -> ArmConfig:
         """``base`` with every constant drawn uniformly in its box, handed to ``configure`` (an
         arm's :meth:`~pamarm.robot.sim.SimulatedArm.configure`), drawn again while it refuses it."""
         names = [p.name for p in self.parameters]

@@ -160,7 +160,9 @@ class HitTrackingVectorEnv(VectorEnv):
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """One control period of every arm (``actions`` (N, 8) in [-1, 1]); module docstring."""
         if not self._started.all():
-            raise RuntimeError(f"arms {np.flatnonzero(~self._started).tolist()} were never reset: call reset()")
+            raise RuntimeError(
+                f"arms {np.flatnonzero(~self._started).tolist()} were never reset: call reset()"
+            )
         a = check_actions(actions, (self.num_envs, N_MUSCLES))
         loops = self.loops.loops
         restart = np.flatnonzero(self._pending)
@@ -168,7 +170,8 @@ class HitTrackingVectorEnv(VectorEnv):
             idle = np.flatnonzero(~loops["active"])
             if idle.size:
                 raise RuntimeError(
-                    f"arms {idle.tolist()} finished their episode: reset them with options={{'reset_mask': ...}}"
+                    f"arms {idle.tolist()} finished their episode: reset them with "
+                    "options={'reset_mask': ...}"
                 )
         self.loops.step(a)
         for i in restart:  # NEXT_STEP: these arms start again instead of stepping (reward 0, not done)
@@ -216,7 +219,9 @@ class HitTrackingVectorEnv(VectorEnv):
             from pamarm.robot.render import ArmRenderer
 
             self._renderer = ArmRenderer(*self._size)
-        return self._renderer.render(arm.q_true, self.reference.q[min(k, self.loops.n - 1)], float(arm.data.time))
+        return self._renderer.render(
+            arm.q_true, self.reference.q[min(k, self.loops.n - 1)], float(arm.data.time)
+        )
 
     def close_extras(self, **kwargs: Any) -> None:
         if self._renderer is not None:
@@ -230,6 +235,7 @@ class HitTrackingResidualVectorEnv(HitTrackingVectorEnv):
 
     residual: ClassVar[bool] = True
 
-    def __init__(self, num_envs: int, *, theta: np.ndarray | None = None, residual_scale: float = 0.1, **kwargs: Any) -> None:
+    def __init__(
+        self, num_envs: int, *, theta: np.ndarray | None = None, residual_scale: float = 0.1, **kwargs: Any
+    ) -> None:
         super().__init__(num_envs, theta=theta, residual_scale=residual_scale, **kwargs)
-

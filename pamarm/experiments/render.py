@@ -79,7 +79,9 @@ def load_setup(run_dir: str | Path | None, params: str = "manual", seed: int | N
     """The run's configurations and ``θ_man`` or ``θ_opt`` (``result.json``); the default
     configurations and ``θ_man`` without a run. ``seed`` None: the run's evaluation seed (0 without a run)."""
     if params not in PARAMS or params == "policy":
-        raise ValueError(f"params must be one of {PARAMS[:2]} here (policy: render an rl-eval run), got {params!r}")
+        raise ValueError(
+            f"params must be one of {PARAMS[:2]} here (policy: render an rl-eval run), got {params!r}"
+        )
     if run_dir is None:
         if params == "optimized":
             raise ValueError("--params optimized needs a RUN_DIR of pamarm tune")
@@ -136,7 +138,9 @@ def policy_motion(run_dir: str | Path | None) -> tuple[Setup, Motion]:
     if not path.is_file():
         raise FileNotFoundError(f"--params policy needs the RUN_DIR of pamarm rl-eval ({path} is missing)")
     with np.load(path) as z:
-        motion = Motion(t=z["t"], q=z["q"], q_des=z["q_des"], status=Status(str(z["status"])), reason=str(z["reason"]))
+        motion = Motion(
+            t=z["t"], q=z["q"], q_des=z["q_des"], status=Status(str(z["status"])), reason=str(z["reason"])
+        )
     control = load_control_config()
     return Setup(load_arm_config(), control, control.manual.array(), 0, "policy"), motion
 
@@ -221,7 +225,9 @@ def render(
             renderer,
             setup.control.hitting,
             out.with_suffix(".png"),
-            "Hitting motion, residual policy" if setup.label == "policy" else f"Hitting motion, θ_{setup.label[:3]}",
+            "Hitting motion, residual policy"
+            if setup.label == "policy"
+            else f"Hitting motion, θ_{setup.label[:3]}",
         )
     return {
         "video": out,

@@ -28,6 +28,7 @@ from pamarm.errors import UsageError, require
 from pamarm.experiments.common import POLICY_MOTION, add_common, control_config, make_robot, prepare_out
 from pamarm.learning.losses import rmse_deg
 
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("policy", type=Path, help="a policy folder (benchmarks/rl.py --train: policies/NAME)")
     add_common(parser, "runs/rl-eval", control=True)
@@ -57,7 +58,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         options.get("residual_scale", 0.1),
         args.seed,
     )
-    manual = rollout(robot, PIDFF(theta, robot.dt), reference, monitor=control.safety.monitor(), seed=args.seed)
+    manual = rollout(
+        robot, PIDFF(theta, robot.dt), reference, monitor=control.safety.monitor(), seed=args.seed
+    )
     trace.save(out / "trace_policy.npz")
     manual.save(out / "trace_manual.npz")
     n = shown.shape[0]

@@ -113,7 +113,9 @@ def check_size(width: int, height: int) -> None:
     """Refuse an image size that is not two integers in :data:`SIZE_RANGE` (``ValueError``)."""
     lo, hi = SIZE_RANGE
     if not (isinstance(width, int) and isinstance(height, int) and lo <= width <= hi and lo <= height <= hi):
-        raise ValueError(f"width and height must be integers in [{lo}, {hi}] pixels, got {width!r} x {height!r}")
+        raise ValueError(
+            f"width and height must be integers in [{lo}, {hi}] pixels, got {width!r} x {height!r}"
+        )
 
 
 class ArmRenderer:

@@ -109,6 +109,26 @@ class ClosedLoop:
         return self.obs
 
 
+def trace_rows(n: int) -> dict[str, np.ndarray]:
+    """NaN-filled rows of a :class:`Trace` for ``n`` ticks: ``q``, ``dq``, ``u_raw``, ``u`` (n, 4),
+    ``p_des``, ``p`` (n, 8)."""
+    rows = {name: np.full((n, N_DOF), np.nan) for name in ("q", "dq", "u_raw", "u")}
+    return rows | {name: np.full((n, N_MUSCLES), np.nan) for name in ("p_des", "p")}
+
+
+def trace_of(reference: Reference, rows: dict[str, np.ndarray], n: int, status: Status, reason: str) -> Trace:
+    """The :class:`Trace` of the first ``n`` ticks of ``rows`` (:func:`trace_rows`) along ``reference``."""
+    return Trace(
+        t=reference.t[:n].copy(),
+        q_des=reference.q[:n].copy(),
+        dq_des=reference.dq[:n].copy(),
+        ddq_des=reference.ddq[:n].copy(),
+        **{name: value[:n] for name, value in rows.items()},
+        status=status,
+        reason=reason,
+    )
+
+
 def rollout(
     robot: Robot,
     controller: PIDFF,
@@ -137,8 +157,7 @@ def rollout(
     """
     loop = ClosedLoop(robot, controller, reference, cocontraction, monitor)
     n = loop.n
-    rows = {name: np.full((n, N_DOF), np.nan) for name in ("q", "dq", "u_raw", "u")}
-    rows |= {name: np.full((n, N_MUSCLES), np.nan) for name in ("p_des", "p")}
+    rows = trace_rows(n)
     status, reason = Status.OK, ""
 
     obs = loop.reset(seed=seed)
@@ -152,12 +171,4 @@ def rollout(
         rows["u_raw"][k], rows["u"][k], rows["p_des"][k] = u_raw, u, p_des
         obs = loop.apply(p_des)
 
-    return Trace(
-        t=reference.t[:n].copy(),
-        q_des=reference.q[:n].copy(),
-        dq_des=reference.dq[:n].copy(),
-        ddq_des=reference.ddq[:n].copy(),
-        **{name: value[:n] for name, value in rows.items()},
-        status=status,
-        reason=reason,
-    )
+    return trace_of(reference, rows, n, status, reason)

@@ -26,11 +26,11 @@ import numpy as np
 from pamarm.control.cocontraction import adapted, sat
 from pamarm.control.controller import PIDFF
 from pamarm.control.params import ControlConfig
-from pamarm.control.rollout import ClosedLoop
+from pamarm.control.rollout import ClosedLoop, trace_of, trace_rows
 from pamarm.control.trace import Status, Trace
 from pamarm.control.trajectories import Reference
 from pamarm.envs.hit_tracking import preview_table
-from pamarm.robot.interface import N_DOF, N_MUSCLES, Robot
+from pamarm.robot.interface import N_DOF, Robot
 
 POLICY_FILE, NORMALIZATION_FILE, META_FILE = "policy.zip", "normalization.npz", "policy.json"
 
@@ -151,8 +151,7 @@ def residual_rollout(
     features = preview_table(reference, preview, preview_stride)
     span = robot.p_max - robot.p_min
     n = loop.n
-    rows = {name: np.full((n, N_DOF), np.nan) for name in ("q", "dq", "u_raw", "u")}
-    rows |= {name: np.full((n, N_MUSCLES), np.nan) for name in ("p_des", "p")}
+    rows = trace_rows(n)
     status, reason = Status.OK, ""
     shown = np.full((n, N_DOF), np.nan)
     obs = loop.reset(seed=seed)
@@ -171,13 +170,5 @@ def residual_rollout(
         if k == loop.n - 1:
             break
         obs = loop.apply(p_des)
-    trace = Trace(
-        t=reference.t[:n].copy(),
-        q_des=reference.q[:n].copy(),
-        dq_des=reference.dq[:n].copy(),
-        ddq_des=reference.ddq[:n].copy(),
-        **{name: value[:n] for name, value in rows.items()},
-        status=status,
-        reason=reason,
-    )
+    trace = trace_of(reference, rows, n, status, reason)
     return trace, shown[: max(n, 1)]

@@ -8,7 +8,8 @@ measurements after a warm-up each), in environment steps (control periods) per s
 * ``vector_steps_per_s``: the native vector env of ``--arms`` (64) arms
   (``gym.make_vec(..., vectorization_mode="vector_entry_point")``, compiled, every core);
 * ``bare_physics_periods_per_s``: bare ``mj_step`` of the same MuJoCo model from Python on one
-  core, counted in control periods (``n_substeps`` steps each);
+  core, counted in control periods (``n_substeps`` steps each; as many periods per measurement
+  as the vector env steps, so that both blocks last about as long under load);
 * ``vector_vs_single`` (target >= 2.5) and ``vector_vs_bare`` (target >= 0.5), their quotients.
 
 Training (``--train``): Stable-Baselines3 PPO on the residual env through the native vector env
@@ -111,7 +112,7 @@ def speeds(episodes: int, arms: int, ticks: int) -> dict[str, float]:
 
     arm = SimulatedArm()
     model, data = arm.model, mujoco.MjData(arm.model)
-    periods = ticks * 4
+    periods = ticks * arms  # as many control periods as the vector block steps: blocks of like length
 
     def bare_block() -> int:
         mujoco.mj_resetData(model, data)

@@ -34,14 +34,14 @@ from pamarm.control.params import ControlConfig, HittingConfig, load_control_con
 from pamarm.control.rollout import ClosedLoop
 from pamarm.control.trace import Status
 from pamarm.errors import UsageError, require
-from pamarm.experiments.common import SEED_RANGE, Bounded, add_number, bounded_int
+from pamarm.experiments.common import POLICY_MOTION, SEED_RANGE, Bounded, add_number, bounded_int
 from pamarm.robot.arm_config import ArmConfig, load_arm_config
 from pamarm.robot.interface import N_DOF
 from pamarm.robot.sim import SimulatedArm
 
 log = logging.getLogger(__name__)
 
-PARAMS = ("manual", "optimized")
+PARAMS = ("manual", "optimized", "policy")
 DEFAULT_FPS = 50
 DEFAULT_SIZE = (640, 480)
 """Frame width and height of ``pamarm render``, pixels."""
@@ -84,8 +84,10 @@ class Setup:
 def load_setup(run_dir: str | Path | None, params: str = "manual", seed: int | None = None) -> Setup:
     """The run's configurations and ``θ_man`` or ``θ_opt`` (``result.json``); the default
     configurations and ``θ_man`` without a run. ``seed`` None: the run's evaluation seed (0 without a run)."""
-    if params not in PARAMS:
-        raise ValueError(f"params must be one of {PARAMS}, got {params!r}")
+    if params not in PARAMS or params == "policy":
+        raise ValueError(
+            f"params must be one of {PARAMS[:2]} here (policy: render an rl-eval run), got {params!r}"
+        )
     if run_dir is None:
         if params == "optimized":
             raise ValueError("--params optimized needs a RUN_DIR of pamarm tune")
@@ -182,6 +184,19 @@ def hit_motion(setup: Setup) -> Motion:
     )
 
 
+def policy_motion(run_dir: str | Path | None) -> tuple[Setup, Motion]:
+    """The motion an ``rl-eval`` run stored (``POLICY_MOTION``) and a setup naming it (default control)."""
+    path = Path(run_dir or ".") / POLICY_MOTION
+    if not path.is_file():
+        raise FileNotFoundError(f"--params policy needs the RUN_DIR of pamarm rl-eval ({path} is missing)")
+    with np.load(path) as z:
+        motion = Motion(
+            t=z["t"], q=z["q"], q_des=z["q_des"], status=Status(str(z["status"])), reason=str(z["reason"])
+        )
+    control = load_control_config()
+    return Setup(load_arm_config(), control, control.manual.array(), 0, "policy"), motion
+
+
 def phase_times(hitting: HittingConfig) -> tuple[float, ...]:
     """Times (s) of the four ``fig:video`` panels: rest, start pose, end of the hit, end."""
     return (hitting.t_rest, hitting.t_start, hitting.t_hit + hitting.hit_duration, hitting.duration)
@@ -255,8 +270,11 @@ def render(
     if any(not isinstance(n, int) or n % VIDEO_BLOCK for n in size):
         raise ValueError(f"width and height must be multiples of {VIDEO_BLOCK} pixels, got {size}")
     check_video_out(out, replace)
-    setup = load_setup(run_dir, params, seed)
-    motion = hit_motion(setup)
+    if params == "policy":
+        setup, motion = policy_motion(run_dir)
+    else:
+        setup = load_setup(run_dir, params, seed)
+        motion = hit_motion(setup)
     if motion.status is Status.ABORTED:
         log.warning("the rollout was aborted: %s", motion.reason)
     with ArmRenderer(*size) as renderer:
@@ -266,7 +284,9 @@ def render(
             renderer,
             setup.control.hitting,
             out.with_suffix(".png"),
-            f"Hitting motion, θ_{setup.label[:3]}",
+            "Hitting motion, residual policy"
+            if setup.label == "policy"
+            else f"Hitting motion, θ_{setup.label[:3]}",
         )
     return {
         "video": out,
@@ -294,7 +314,8 @@ def add_motion_arguments(parser: argparse.ArgumentParser) -> None:
         "--params",
         choices=PARAMS,
         default=None,
-        help="θ_man or the run's θ_opt (default: optimized with RUN_DIR, else manual)",
+        help="θ_man, the run's θ_opt, or the policy episode of a pamarm rl-eval run (default: policy for an "
+        "rl-eval run, optimized with another RUN_DIR, else manual)",
     )
     add_number(
         parser,
@@ -323,7 +344,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    params = args.params or ("optimized" if args.run_dir is not None else "manual")
+    stored = args.run_dir is not None and (args.run_dir / POLICY_MOTION).is_file()
+    params = args.params or ("policy" if stored else "optimized" if args.run_dir is not None else "manual")
     out = args.out or (args.run_dir or Path(".")) / f"hit_{params}.mp4"
     return render(
         args.run_dir,

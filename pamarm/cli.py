@@ -14,6 +14,7 @@ import importlib
 import importlib.metadata
 import json
 import logging
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -30,7 +31,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "min/max pressure switching of DoF2, DoF3 (fig:highvelacc)",
     ),
     "static": ("pamarm.experiments.static", "static angle vs pressure difference and hysteresis"),
-    "track": ("pamarm.experiments.slow_tracking", "slow tracking with the manual PID (fig:tracking)"),
+    "track": ("pamarm.experiments.track", "slow tracking with the manual PID (fig:tracking)"),
     "sweep-p0": ("pamarm.experiments.sweep_p0", "hitting-motion RMSE vs co-contraction p0"),
     "tune": ("pamarm.experiments.tuning", "Bayesian-optimization tuning, Algorithm 1 (alg:bo)"),
     "ilc": ("pamarm.experiments.ilc", "iterative learning control of the hit on top of θ_man or θ_opt"),
@@ -43,6 +44,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "log": ("pamarm.experiments.log", "summarize one episode log of pamarm serve"),
     "excite": ("pamarm.experiments.excite", "identification experiments on a robot, logged as episode logs"),
     "identify": ("pamarm.experiments.identify", "fit the arm model to episode logs (system identification)"),
+    "rl-eval": (
+        "pamarm.experiments.rl_eval",
+        "a trained residual policy on an in-process, served or other arm",
+    ),
 }
 
 EXIT_RUNTIME, EXIT_USAGE, EXIT_INTERRUPTED = 1, 2, 130
@@ -127,6 +132,26 @@ def _report(prog: str, err: BaseException) -> None:
     print(f"{prog}: error: {message}", file=sys.stderr)
 
 
+def gl_environment_error() -> str | None:
+    """Why MuJoCo refuses to import under this process's ``MUJOCO_GL``; None if it imports.
+
+    MuJoCo checks ``MUJOCO_GL`` when it is imported, so an invalid value would end every command
+    in a traceback before its options are read.
+    """
+    if not os.environ.get("MUJOCO_GL"):
+        return None
+    try:
+        import mujoco  # noqa: F401
+    except RuntimeError as err:
+        if "MUJOCO_GL" not in str(err):
+            raise
+        return (
+            f"MUJOCO_GL={os.environ['MUJOCO_GL']!r} is not an OpenGL back end MuJoCo knows: "
+            "set it to egl, osmesa or glfw, or unset it to choose automatically"
+        )
+    return None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line ``argv`` (default ``sys.argv[1:]``); the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -139,6 +164,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"(see pamarm {command} --help)",
             file=sys.stderr,
         )
+        return EXIT_USAGE
+    gl_error = gl_environment_error()
+    if gl_error is not None:
+        print(f"{prog}: error: {gl_error}", file=sys.stderr)
         return EXIT_USAGE
     try:
         try:

@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -33,18 +34,28 @@ from pamarm.control.controller import PIDFF
 from pamarm.control.params import ControlConfig, HittingConfig, load_control_config
 from pamarm.control.rollout import ClosedLoop
 from pamarm.control.trace import Status
-from pamarm.errors import require
-from pamarm.experiments.common import SEED_RANGE, add_number, bounded_int
+from pamarm.errors import UsageError, require
+from pamarm.experiments.common import POLICY_MOTION, SEED_RANGE, Bounded, add_number, bounded_int
 from pamarm.robot.arm_config import ArmConfig, load_arm_config
 from pamarm.robot.interface import N_DOF
 from pamarm.robot.sim import SimulatedArm
 
 log = logging.getLogger(__name__)
 
-PARAMS = ("manual", "optimized", "learned")
-"""``θ_man``, a tuning run's ``θ_opt``, an ILC run's ``θ`` plus its learned feedforward."""
-TITLES = {"manual": "θ_man", "optimized": "θ_opt", "learned": "θ + learned feedforward (ILC)"}
+PARAMS = ("manual", "optimized", "learned", "policy")
+"""θ_man, a tuning run's θ_opt, an ILC run's θ plus its learned feedforward, an rl-eval run's policy."""
+TITLES = {
+    "manual": "θ_man",
+    "optimized": "θ_opt",
+    "learned": "θ + learned feedforward (ILC)",
+    "policy": "residual policy",
+}
 DEFAULT_FPS = 50
+DEFAULT_SIZE = (640, 480)
+"""Frame width and height of ``pamarm render``, pixels."""
+VIDEO_BLOCK = 8
+"""Video frames are a whole number of these pixels wide and high: imageio-ffmpeg's H.264 writer
+(``macro_block_size``) would rescale any other size."""
 PHASES = ("zero position", "start position", "hitting motion", "back to zero")
 """The panels of ``fig:video`` (a)-(d)."""
 
@@ -91,9 +102,11 @@ def _run_config(run: Path) -> dict[str, Any]:
 
 
 def default_params(run_dir: str | Path | None) -> str:
-    """The default ``--params``: ``learned`` (ILC run), ``optimized`` (tuning run), ``manual`` (no run)."""
+    """The default ``--params``: policy (rl-eval run), learned (ILC run), optimized (tune run), manual."""
     if run_dir is None:
         return "manual"
+    if (Path(run_dir) / POLICY_MOTION).is_file():
+        return "policy"
     return "learned" if _run_config(Path(run_dir)).get("command") == "ilc" else "optimized"
 
 
@@ -101,8 +114,10 @@ def load_setup(run_dir: str | Path | None, params: str = "manual", seed: int | N
     """The run's configurations and ``θ_man``, ``θ_opt`` (a tuning run's ``result.json``) or ``θ`` plus
     the learned feedforward (an ILC run's ``feedforward.npz``); the default configurations and
     ``θ_man`` without a run. ``seed`` None: the run's evaluation seed (0 without a run)."""
-    if params not in PARAMS:
-        raise ValueError(f"params must be one of {PARAMS}, got {params!r}")
+    if params not in PARAMS or params == "policy":
+        raise ValueError(
+            f"params must be one of {PARAMS[:3]} here (policy: render an rl-eval run), got {params!r}"
+        )
     if run_dir is None:
         if params != "manual":
             raise ValueError(
@@ -150,6 +165,52 @@ def _ilc_setup(run: Path, config: dict[str, Any], params: str, seed: int | None)
     return Setup(arm, control, theta, run_seed, params, f)
 
 
+@dataclass(frozen=True)
+class FrameSize(Bounded):
+    """An argparse ``type``: pixels in ``[lo, hi]`` that are a multiple of ``multiple``."""
+
+    multiple: int = VIDEO_BLOCK
+
+    @property
+    def range_text(self) -> str:
+        return f"{super().range_text}, a multiple of {self.multiple}"
+
+    def __call__(self, text: str) -> Any:
+        value = super().__call__(text)
+        if value % self.multiple:
+            raise argparse.ArgumentTypeError(
+                f"allowed {self.range_text} (the video's block size), got {text!r}"
+            )
+        return value
+
+
+def check_video_out(out: Path, replace: bool) -> None:
+    """Refuse ``out`` (the video) and its still ``out.png`` before anything is rendered.
+
+    Creates ``out``'s folder if needed.
+
+    Raises:
+        UsageError: ``out`` is not an ``.mp4`` name, its folder cannot be created or written, or
+            the video or the still exists and ``replace`` is false.
+    """
+    if out.suffix != ".mp4":
+        raise UsageError(f"--out must name an .mp4 file, got {out}")
+    for path in (out, out.with_suffix(".png")):
+        if path.is_dir():
+            raise UsageError(f"--out {out}: {path} is a folder")
+        if path.exists() and not replace:
+            raise UsageError(f"--out {out}: {path} exists; give --force to replace it or choose another file")
+    folder = next(p for p in (out.parent, *out.parent.parents) if p.exists())
+    if not folder.is_dir():
+        raise UsageError(f"--out {out}: {folder} is a file, not a folder")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out.parent):
+            pass
+    except OSError as err:
+        raise UsageError(f"--out {out}: cannot write there: {err.strerror or err}") from None
+
+
 def hit_motion(setup: Setup) -> Motion:
     """Roll out ``setup.theta`` along the hitting motion, keeping the true joint angles per tick."""
     arm = SimulatedArm(setup.arm)
@@ -175,6 +236,19 @@ def hit_motion(setup: Setup) -> Motion:
     return Motion(
         t=reference.t[:n].copy(), q=q[:n], q_des=reference.q[:n].copy(), status=status, reason=reason
     )
+
+
+def policy_motion(run_dir: str | Path | None) -> tuple[Setup, Motion]:
+    """The motion an ``rl-eval`` run stored (``POLICY_MOTION``) and a setup naming it (default control)."""
+    path = Path(run_dir or ".") / POLICY_MOTION
+    if not path.is_file():
+        raise FileNotFoundError(f"--params policy needs the RUN_DIR of pamarm rl-eval ({path} is missing)")
+    with np.load(path) as z:
+        motion = Motion(
+            t=z["t"], q=z["q"], q_des=z["q_des"], status=Status(str(z["status"])), reason=str(z["reason"])
+        )
+    control = load_control_config()
+    return Setup(load_arm_config(), control, control.manual.array(), 0, "policy"), motion
 
 
 def phase_times(hitting: HittingConfig) -> tuple[float, ...]:
@@ -221,10 +295,12 @@ def render_run(
     out_dir: str | Path,
     params: str = "optimized",
     fps: int = DEFAULT_FPS,
-    size: tuple[int, int] = (640, 480),
+    size: tuple[int, int] = DEFAULT_SIZE,
 ) -> dict[str, Path]:
-    """Video and still of ``run_dir``'s ``params`` into ``out_dir``: ``{"video": .mp4, "still": .png}``."""
-    result = render(run_dir, params, Path(out_dir) / f"hit_{params}.mp4", fps, size)
+    """Video and still of ``run_dir``'s ``params`` into ``out_dir``: ``{"video": .mp4, "still": .png}``.
+
+    ``out_dir`` is the caller's own folder: a video and still already there are replaced."""
+    result = render(run_dir, params, Path(out_dir) / f"hit_{params}.mp4", fps, size, replace=True)
     return {"video": result["video"], "still": result["still"]}
 
 
@@ -233,18 +309,26 @@ def render(
     params: str,
     out: Path,
     fps: int = DEFAULT_FPS,
-    size: tuple[int, int] = (640, 480),
+    size: tuple[int, int] = DEFAULT_SIZE,
     seed: int | None = None,
+    replace: bool = False,
 ) -> dict[str, Any]:
-    """Roll out, write ``out`` (.mp4) and its still (.png); the result dict of ``pamarm render``."""
+    """Roll out, write ``out`` (.mp4) and its still (.png); the result dict of ``pamarm render``.
+
+    ``size`` is (width, height) in pixels, each a multiple of :data:`VIDEO_BLOCK`. An existing
+    video or still is replaced only if ``replace`` (:func:`check_video_out`, before rendering)."""
     from pamarm.robot.render import ArmRenderer
 
-    if out.suffix != ".mp4":
-        raise ValueError(f"--out must name an .mp4 file, got {out}")
     if not (isinstance(fps, int) and 1 <= fps <= 100):
         raise ValueError(f"--fps must be an integer in [1, 100] frames per second, got {fps}")
-    setup = load_setup(run_dir, params, seed)
-    motion = hit_motion(setup)
+    if any(not isinstance(n, int) or n % VIDEO_BLOCK for n in size):
+        raise ValueError(f"width and height must be multiples of {VIDEO_BLOCK} pixels, got {size}")
+    check_video_out(out, replace)
+    if params == "policy":
+        setup, motion = policy_motion(run_dir)
+    else:
+        setup = load_setup(run_dir, params, seed)
+        motion = hit_motion(setup)
     if motion.status is Status.ABORTED:
         log.warning("the rollout was aborted: %s", motion.reason)
     with ArmRenderer(*size) as renderer:
@@ -282,8 +366,9 @@ def add_motion_arguments(parser: argparse.ArgumentParser) -> None:
         "--params",
         choices=PARAMS,
         default=None,
-        help="θ_man, a tune run's θ_opt or an ilc run's θ + learned feedforward (default: learned with "
-        "an ilc RUN_DIR, optimized with a tune RUN_DIR, else manual)",
+        help="θ_man, a tune run's θ_opt, an ilc run's θ + learned feedforward, or the policy episode of a "
+        "pamarm rl-eval run (default: policy for an rl-eval run, learned for an ilc run, optimized for a "
+        "tune run, else manual)",
     )
     add_number(
         parser,
@@ -300,14 +385,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--out",
         type=Path,
         default=None,
-        help="video file (default RUN_DIR/hit_<params>.mp4 or ./hit_manual.mp4); the still beside it as .png",
+        metavar="FILE.mp4",
+        help="video file (default RUN_DIR/hit_<params>.mp4 or ./hit_manual.mp4, replaced if there); the "
+        "still beside it as FILE.png; an existing FILE.mp4 or FILE.png is refused unless --force",
     )
+    parser.add_argument("--force", action="store_true", help="replace an existing --out video and still")
     add_number(parser, "--fps", bounded_int(1, 100), DEFAULT_FPS, "video frames per simulated second")
-    add_number(parser, "--width", bounded_int(16, 4096), 640, "frame width, pixels")
-    add_number(parser, "--height", bounded_int(16, 4096), 480, "frame height, pixels")
+    width, height = DEFAULT_SIZE
+    add_number(parser, "--width", FrameSize(int, 16, 4096, "pixels"), width, "frame width")
+    add_number(parser, "--height", FrameSize(int, 16, 4096, "pixels"), height, "frame height")
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
     params = args.params or default_params(args.run_dir)
     out = args.out or (args.run_dir or Path(".")) / f"hit_{params}.mp4"
-    return render(args.run_dir, params, out, args.fps, (args.width, args.height), args.seed)
+    return render(
+        args.run_dir,
+        params,
+        out,
+        args.fps,
+        (args.width, args.height),
+        args.seed,
+        replace=args.force or args.out is None,
+    )

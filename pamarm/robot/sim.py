@@ -98,21 +98,7 @@ class SimulatedArm:
     def __init__(self, config: ArmConfig | str | None = None, *, log_physics: bool = False) -> None:
         cfg = config if isinstance(config, ArmConfig) else load_arm_config(config)
         validate(cfg)  # a configuration built in code gets the same range checks as a file
-        self.config = cfg
-        pn, tr, ph, ni = cfg.pneumatics, cfg.transmission, cfg.physics, cfg.nonideal
-        self.p_min = np.array(pn.p_min, dtype=float)
-        self.p_max = np.array(pn.p_max, dtype=float)
-        bad = np.flatnonzero(self.p_min >= self.p_max)
-        if bad.size:
-            raise ConfigError(
-                f"pneumatics.p_min must be below pneumatics.p_max for every muscle; muscles {bad.tolist()} "
-                f"have p_min {self.p_min[bad].tolist()} >= p_max {self.p_max[bad].tolist()} bar"
-            )
-        if pn.supply_pressure <= float(self.p_max.max()):
-            raise ConfigError(
-                f"pneumatics.supply_pressure ({pn.supply_pressure} bar) must exceed the largest p_max "
-                f"({self.p_max.max()} bar)"
-            )
+        ph, ni = cfg.physics, cfg.nonideal
         n_sub = ph.control_period / ph.timestep
         if abs(n_sub - round(n_sub)) > 1e-9:
             raise ConfigError(
@@ -124,18 +110,10 @@ class SimulatedArm:
         limit = math.radians(ph.joint_limit_deg)
         self.q_min = np.full(N_DOF, -limit)
         self.q_max = np.full(N_DOF, limit)
-
         self.model = load_model(ph.timestep, ph.joint_limit_deg)
-        self.model.dof_armature[:] = ph.armature
-        self.model.dof_damping[:] = tr.joint_damping if ni.joint_friction else 0.0
-        self.model.jnt_solref[:] = [ph.stop_time_constant, ph.stop_damping_ratio]
-        self.model.jnt_solimp[:, :2] = ph.stop_impedance
         self.data = mujoco.MjData(self.model)
-        check_stability(cfg, self.model, self.data)
         self._pointers = pointers(self.model, self.data)
-
-        self._plant = self._plant_record(cfg)
-        self._supply_set = float(self._plant[0]["supply_set"])
+        self.configure(cfg)
         delay = cfg.sensors.feedback_delay_cycles if ni.feedback_delay else 0
         self._history = np.zeros((delay + 2, N_DOF))
 
@@ -150,6 +128,59 @@ class SimulatedArm:
         self._log_rows = 0
         self._no_log = np.zeros(0, kernel.LOG)
         self.reset(seed=0)
+
+    def configure(self, config: ArmConfig) -> None:
+        """Take the constants of ``config`` (muscle, pneumatics, transmission, sensor noise, stops)
+        without building a new MuJoCo model: what a fit or a domain randomization changes.
+
+        Takes effect from the next :meth:`reset`. The constants that shape the model or the
+        state (``physics.timestep``, ``physics.control_period``, ``physics.joint_limit_deg``, the
+        feedback delay) must equal those the arm was built with.
+
+        Raises:
+            ConfigError: as the constructor, or a structural constant that differs.
+        """
+        validate(config)
+        pn, tr, ph, ni = config.pneumatics, config.transmission, config.physics, config.nonideal
+        if hasattr(self, "config"):
+            old = self.config
+            for name, new_value, old_value in (
+                ("physics.timestep", ph.timestep, old.physics.timestep),
+                ("physics.control_period", ph.control_period, old.physics.control_period),
+                ("physics.joint_limit_deg", ph.joint_limit_deg, old.physics.joint_limit_deg),
+                (
+                    "sensors.feedback_delay_cycles",
+                    config.sensors.feedback_delay_cycles if ni.feedback_delay else 0,
+                    old.sensors.feedback_delay_cycles if old.nonideal.feedback_delay else 0,
+                ),
+            ):
+                if new_value != old_value:
+                    raise ConfigError(
+                        f"{name} ({new_value}) must equal the arm's ({old_value}) to reconfigure it; "
+                        "build a new SimulatedArm instead"
+                    )
+        p_min = np.array(pn.p_min, dtype=float)
+        p_max = np.array(pn.p_max, dtype=float)
+        bad = np.flatnonzero(p_min >= p_max)
+        if bad.size:
+            raise ConfigError(
+                f"pneumatics.p_min must be below pneumatics.p_max for every muscle; muscles {bad.tolist()} "
+                f"have p_min {p_min[bad].tolist()} >= p_max {p_max[bad].tolist()} bar"
+            )
+        if pn.supply_pressure <= float(p_max.max()):
+            raise ConfigError(
+                f"pneumatics.supply_pressure ({pn.supply_pressure} bar) must exceed the largest p_max "
+                f"({p_max.max()} bar)"
+            )
+        self.model.dof_armature[:] = ph.armature
+        self.model.dof_damping[:] = tr.joint_damping if ni.joint_friction else 0.0
+        self.model.jnt_solref[:] = [ph.stop_time_constant, ph.stop_damping_ratio]
+        self.model.jnt_solimp[:, :2] = ph.stop_impedance
+        check_stability(config, self.model, self.data)
+        self.config = config
+        self.p_min, self.p_max = p_min, p_max
+        self._plant = self._plant_record(config)
+        self._supply_set = float(self._plant[0]["supply_set"])
 
     @staticmethod
     def _plant_record(cfg: ArmConfig) -> np.ndarray:
@@ -238,11 +269,6 @@ class SimulatedArm:
         """(4,) true joint angles, rad."""
         return self.data.qpos.copy()
 
-    @property
-    def dq_true(self) -> np.ndarray:
-        """(4,) true joint velocities, rad/s."""
-        return self.data.qvel.copy()
-
     def reset(self, seed: int | None = None, q0: np.ndarray | None = None) -> Observation:
         """Put the arm at rest at ``q0`` (rad, default zero) with every muscle at ``p_min``.
 
@@ -306,26 +332,20 @@ class SimulatedArm:
         if self._fault:
             raise RobotFault(self._fault)
         p = pressure_array(p_des)
-        n = self.n_substeps
+        rows = self.n_substeps + 1
         row = self._noise_row
-        if row + n + 1 > self._noise.shape[0]:
+        if row + rows > self._noise.shape[0]:
             self._draw_noise()
             row = 0
-        self._noise_row = row + n + 1
-        q, dq, p_meas, p_applied = np.empty(N_DOF), np.empty(N_DOF), np.empty(N_MUSCLES), np.empty(N_MUSCLES)
+        self._noise_row = row + rows
+        out = np.empty(N_DOF + N_DOF + N_MUSCLES + N_MUSCLES)  # one allocation: q, dq, p, p_applied
+        q, dq, p_meas, p_applied = out[:4], out[4:8], out[8:16], out[16:]
         clipped = np.empty(N_MUSCLES, dtype=bool)
-        if self.log_physics:
-            if self._log_rows + n > self._log.shape[0]:
-                self._log = np.concatenate(
-                    [self._log[: self._log_rows], np.zeros(max(self._log_rows, 64 * n), kernel.LOG)]
-                )
-            log = self._log[self._log_rows : self._log_rows + n]
-        else:
-            log = self._no_log
+        log = self._log_rows_for(rows - 1) if self.log_physics else self._no_log
         code = kernel.control_period(
             *self._mujoco,
             p,
-            self._noise[row : row + n + 1],
+            self._noise[row : row + rows],
             self._state,
             self._plant,
             self._history,
@@ -336,17 +356,25 @@ class SimulatedArm:
             clipped,
             log,
         )
-        if code == kernel.BAD_COMMAND:
-            self._noise_row = row  # a refused command changes nothing, the noise stream included
-            raise non_finite_error(p)
-        if code == kernel.DIVERGED:
+        if code != kernel.OK:
+            if code == kernel.BAD_COMMAND:
+                self._noise_row = row  # a refused command changes nothing, the noise stream included
+                raise non_finite_error(p)
             self._fault = self._divergence_message()
             raise RobotFault(self._fault)
         if self.log_physics:
-            h = self.model.opt.timestep
+            n, h = rows - 1, self.model.opt.timestep
             log["t"] = (self.data.time - n * h) + h * np.arange(1, n + 1)
             self._log_rows += n
-        return Observation(t=float(self.data.time), q=q, dq=dq, p=p_meas, p_des=p_applied, clipped=clipped)
+        return Observation(t=self.data.time, q=q, dq=dq, p=p_meas, p_des=p_applied, clipped=clipped)
+
+    def _log_rows_for(self, n: int) -> np.ndarray:
+        """The next ``n`` rows of the physics-rate log (grown as needed)."""
+        if self._log_rows + n > self._log.shape[0]:
+            self._log = np.concatenate(
+                [self._log[: self._log_rows], np.zeros(max(self._log_rows, 64 * n), kernel.LOG)]
+            )
+        return self._log[self._log_rows : self._log_rows + n]
 
     def vent(self) -> Observation:
         """Safe state: every muscle commanded to its minimum pressure for one control period."""

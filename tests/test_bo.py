@@ -8,7 +8,6 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 import torch
-from botorch.exceptions.errors import ModelFittingError
 
 import pamarm.learning.bo as bo_module
 import pamarm.learning.gp as gp_module
@@ -104,10 +103,10 @@ def test_a_failed_gp_fit_is_logged_and_counted(monkeypatch, caplog) -> None:
     opt = BayesianOptimizer(BOX3, seed=6, n_initial=4)
     _fill(opt, quadratic, 4)
 
-    def failing_fit(*args, **kwargs):
-        raise ModelFittingError("all attempts failed")
+    def not_positive_definite(*args, **kwargs):
+        raise torch.linalg.LinAlgError("the kernel matrix is not positive definite")
 
-    monkeypatch.setattr(gp_module, "fit_gpytorch_mll", failing_fit)
+    monkeypatch.setattr(gp_module, "map_loss", not_positive_definite)
     with caplog.at_level(logging.WARNING, logger="pamarm.learning.bo"):
         x = opt.ask()
     assert _inside(x, BOX3) and opt.fit_failures == 1

@@ -1,6 +1,9 @@
 """Acquisition function and its optimization on the unit cube (paper section ``ssec:bo``).
 
-* :func:`log_expected_improvement`: the paper's expected improvement, computed in log space.
+* :func:`log_expected_improvement`: the paper's expected improvement, computed in log space, on a
+  BoTorch model (the reference), and :class:`PosteriorLogEI`, the same function on an
+  :class:`~pamarm.learning.gp.ExactPosterior` (what the optimizer maximizes: identical values,
+  a fraction of the cost, see :mod:`pamarm.learning.gp`).
 * :func:`initial_conditions`: deterministic, cheap start points for the acquisition optimizer.
 * :func:`optimize_acquisition`: multi-start L-BFGS-B from those start points.
 """
@@ -9,13 +12,23 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections.abc import Callable
 
 import torch
 from botorch.acquisition import LogExpectedImprovement
+from botorch.acquisition.analytic import _log_ei_helper, _scaled_improvement
 from botorch.exceptions.warnings import OptimizationWarning
 from botorch.generation.gen import gen_candidates_scipy
 from botorch.models.model import Model
 from torch.quasirandom import SobolEngine
+
+from pamarm.learning.gp import ExactPosterior
+
+Acquisition = Callable[[torch.Tensor], torch.Tensor]
+"""An acquisition function: points (b, 1, D) -> values (b,), differentiable (as BoTorch's)."""
+
+MIN_ACQUISITION_VARIANCE = 1e-12
+"""Variance floor of BoTorch's analytic acquisition functions (``_mean_and_sigma``'s ``min_var``)."""
 
 PERTURBATION_SCALES = (0.01, 0.05, 0.2)
 """Standard deviations (unit-cube units) of the Gaussian perturbations of the best points."""
@@ -30,11 +43,29 @@ def log_expected_improvement(model: Model, best_z: float) -> LogExpectedImprovem
     and its gradient underflow to exactly 0 in float64 (``phi(t) ~ exp(-t^2/2)``), leaving the
     gradient-based optimizer flat plateaus, while LogEI stays finite with informative gradients.
     """
-    return LogExpectedImprovement(model, best_f=best_z, maximize=False)
+    return LogExpectedImprovement(model, best_f=torch.tensor(best_z, dtype=torch.float64), maximize=False)
+
+
+class PosteriorLogEI:
+    """:func:`log_expected_improvement` evaluated on ``posterior``: ``log(s h(t))``, ``t = (z* - mu) / s``.
+
+    BoTorch's own LogEI arithmetic (``_scaled_improvement``, ``_log_ei_helper``) on the mean and
+    standard deviation of an :class:`~pamarm.learning.gp.ExactPosterior`; called on points (b, 1, D),
+    returns (b,), differentiable.
+    """
+
+    def __init__(self, posterior: ExactPosterior, best_z: float) -> None:
+        self.posterior = posterior
+        self.best_z = torch.tensor(best_z, dtype=torch.float64)
+
+    def __call__(self, u: torch.Tensor) -> torch.Tensor:
+        mean, variance = self.posterior.mean_and_variance(u.squeeze(-2))
+        sigma = variance.clamp_min(MIN_ACQUISITION_VARIANCE).sqrt()
+        return _log_ei_helper(_scaled_improvement(mean, sigma, self.best_z, maximize=False)) + sigma.log()
 
 
 def initial_conditions(
-    acqf: LogExpectedImprovement,
+    acqf: Acquisition,
     best_u: torch.Tensor,
     *,
     n_raw: int,
@@ -70,7 +101,7 @@ def initial_conditions(
 
 
 def optimize_acquisition(
-    acqf: LogExpectedImprovement, starts: torch.Tensor, *, maxiter: int
+    acqf: Acquisition, starts: torch.Tensor, *, maxiter: int
 ) -> tuple[torch.Tensor, float]:
     """Maximize ``acqf`` over the unit cube from ``starts`` (b, 1, D) by L-BFGS-B (``maxiter`` each).
 

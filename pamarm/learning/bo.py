@@ -49,17 +49,15 @@ from typing import Protocol
 
 import numpy as np
 import torch
-from botorch.models import SingleTaskGP
 from torch.quasirandom import SobolEngine
 
-from pamarm.learning.acquisition import initial_conditions, log_expected_improvement, optimize_acquisition
+from pamarm.learning.acquisition import PosteriorLogEI, initial_conditions, optimize_acquisition
 from pamarm.learning.gp import (
+    ExactPosterior,
     Hyperparameters,
     OutputWarp,
-    build_gp,
-    fit_gp,
+    fit_hyperparameters,
     from_unit,
-    hyperparameters,
     to_unit,
     warp_targets,
 )
@@ -297,33 +295,32 @@ class BayesianOptimizer:
         z = warp_targets(y, self.output_warp)
         return torch.from_numpy(u), torch.from_numpy(z).unsqueeze(-1)
 
-    def _fitted_gp(self, n: int, u: torch.Tensor, z: torch.Tensor) -> SingleTaskGP:
-        """GP on the first ``n`` trials ``(u, z)``; hyperparameters as in the module docstring."""
-        model = build_gp(u, z)
-        seed = derived_seed(self.seed, n, 1)
+    def _hyperparameters(self, n: int, u: torch.Tensor, z: torch.Tensor) -> Hyperparameters:
+        """GP hyperparameters on the first ``n`` trials ``(u, z)``, as in the module docstring."""
         checkpoint = n - (n - self.n_initial) % self.refit_every
         if self._n_finite(checkpoint) < 2:  # no usable checkpoint yet
-            return self._fit(model, n, seed=seed)
+            return self._fit(n, u, z)
         if checkpoint == n:
-            model = self._fit(model, n, seed=seed)
-            self._checkpoint_fits.setdefault(n, hyperparameters(model))
-            return model
+            return self._checkpoint_fits.setdefault(n, self._fit(n, u, z))
         if checkpoint not in self._checkpoint_fits:  # e.g. rebuilt from a history
-            self._fitted_gp(checkpoint, *self._training_data(checkpoint))
-        init = self._checkpoint_fits[checkpoint]
-        return self._fit(model, n, init=init, maxiter=self.warm_maxiter, seed=seed)
+            self._hyperparameters(checkpoint, *self._training_data(checkpoint))
+        return self._fit(n, u, z, init=self._checkpoint_fits[checkpoint], maxiter=self.warm_maxiter)
 
     def _fit(
         self,
-        model: SingleTaskGP,
         n: int,
+        u: torch.Tensor,
+        z: torch.Tensor,
         *,
-        seed: int,
         init: Hyperparameters | None = None,
         maxiter: int | None = None,
-    ) -> SingleTaskGP:
-        """:func:`fit_gp` of ``model`` on the first ``n`` trials; a failed fit is logged and counted."""
-        model, ok = fit_gp(model, init=init, maxiter=maxiter, seed=seed)
+    ) -> Hyperparameters:
+        """:func:`fit_hyperparameters` on the first ``n`` trials from ``init`` (default: the prior modes).
+
+        A failed fit is logged and counted, and keeps its starting hyperparameters.
+        """
+        start = Hyperparameters.prior_modes(self.dim) if init is None else init
+        fitted, ok = fit_hyperparameters(u, z, start, maxiter=maxiter)
         if not ok:
             self.fit_failures += 1
             log.warning(
@@ -331,13 +328,25 @@ class BayesianOptimizer:
                 n,
                 self.seed,
             )
-        return model
+        return fitted
+
+    def posterior(self, n: int | None = None) -> ExactPosterior:
+        """The GP posterior ``ask`` uses on the first ``n`` told trials (default all; needs two finite).
+
+        Its :meth:`~pamarm.learning.gp.ExactPosterior.model` is the same model as BoTorch's
+        ``SingleTaskGP`` (the reference).
+        """
+        n = len(self._y) if n is None else n
+        if self._n_finite(n) < 2:
+            raise ValueError(f"the GP needs two trials with a finite value among the first {n}")
+        u, z = self._training_data(n)
+        return ExactPosterior(u, z, self._hyperparameters(n, u, z))
 
     def _model_point(self, n: int) -> np.ndarray:
         """Maximiser (D,) in the unit cube of LogEI under the GP on the first ``n`` trials."""
-        u, z = self._training_data(n)
-        model = self._fitted_gp(n, u, z)
-        acqf = log_expected_improvement(model, float(z.min()))
+        posterior = self.posterior(n)
+        u, z = posterior.train_u, posterior.train_z
+        acqf = PosteriorLogEI(posterior, float(z.min()))
         best_u = u[torch.argsort(z[:, 0], stable=True)[:N_BEST_CENTERS]]
         starts = initial_conditions(
             acqf,

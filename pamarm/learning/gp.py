@@ -1,15 +1,25 @@
 """Gaussian-process surrogate for Bayesian optimization (paper section ``ssec:bo``).
 
-Three small pieces, used by :mod:`pamarm.learning.bo`:
+The pieces used by :mod:`pamarm.learning.bo`:
 
 * :func:`to_unit` / :func:`from_unit`: the affine map between the search box and the unit cube,
   ``u = (x - lo) / (hi - lo)``, using the FIXED bounds of the problem (never the data), so that a
   point keeps its coordinates however the data set grows.
 * :func:`warp_targets`: a monotone output warp applied before standardization (see its docstring
   for the rule and the benchmark that chose it).
-* :func:`build_gp` / :func:`fit_gp`: a BoTorch ``SingleTaskGP`` with constant mean, the paper's
-  Matérn-5/2 ARD kernel and learned Gaussian noise, fitted by maximizing the marginal likelihood
-  plus log-priors (MAP) with L-BFGS-B.
+* :func:`build_gp`: a BoTorch ``SingleTaskGP`` with constant mean, the paper's Matérn-5/2 ARD
+  kernel and learned Gaussian noise: the model, and the reference for the two pieces below.
+* :func:`fit_hyperparameters`: its MAP hyperparameters (marginal likelihood plus log-priors,
+  :func:`map_loss`) by L-BFGS-B, as BoTorch's ``fit_gpytorch_mll`` computes them.
+* :class:`ExactPosterior`: its posterior with fixed hyperparameters, as BoTorch's ``posterior``.
+
+Why not call BoTorch's fit and posterior directly: at the sizes of a tuning run (n <= 200 in
+D = 7) one Cholesky factor of the kernel matrix costs ~0.2 ms, but one GPyTorch evaluation of the
+marginal likelihood with its gradient, or of a posterior, costs 5-10 ms of module dispatch and
+lazy-tensor bookkeeping; a proposal makes a few hundred of them. :func:`map_loss` and
+:class:`ExactPosterior` compute the same numbers from one factor in a handful of dense torch
+operations (``tests/test_bo.py`` checks loss, gradient, posterior and LogEI against BoTorch's
+model to numerical precision at fixed hyperparameters, and the fit against ``fit_gpytorch_mll``).
 
 The model (paper eqs. for ``mu`` and ``sigma^2``) is
 
@@ -21,21 +31,20 @@ on unit-cube inputs ``u`` and standardized warped targets ``z``.
 
 from __future__ import annotations
 
+import functools
 import math
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 import torch
-from botorch.exceptions.errors import ModelFittingError
-from botorch.fit import fit_gpytorch_mll
 from botorch.models import SingleTaskGP
 from botorch.models.transforms.outcome import Standardize
-from botorch.utils.sampling import manual_seed
 from gpytorch.constraints import GreaterThan
 from gpytorch.kernels import MaternKernel, ScaleKernel
 from gpytorch.likelihoods import GaussianLikelihood
-from gpytorch.mlls import ExactMarginalLogLikelihood
 from gpytorch.priors import LogNormalPrior
+from scipy.optimize import minimize
 from scipy.special import ndtri
 from scipy.stats import rankdata
 
@@ -48,8 +57,11 @@ NOISE_FLOOR = 1e-6
 LENGTHSCALE_FLOOR = 2.5e-2
 """Lower bound on the unit-cube lengthscales (as BoTorch's default model)."""
 
-Hyperparameters = dict[str, torch.Tensor]
-"""Raw (unconstrained) GP hyperparameters by parameter name; used to warm-start a fit."""
+OUTPUTSCALE_FLOOR = 1e-4
+"""Lower bound on the signal variance of the standardized targets."""
+
+MIN_VARIANCE = 1e-10
+"""Floor of a posterior variance in float64 (GPyTorch's ``settings.min_variance``)."""
 
 
 def to_unit(x: np.ndarray, bounds: np.ndarray) -> np.ndarray:
@@ -98,32 +110,42 @@ def warp_targets(y: np.ndarray, method: OutputWarp = "auto") -> np.ndarray:
     raise ValueError(f"unknown output warp {method!r}; expected one of 'auto', 'none', 'log', 'copula'")
 
 
+def gp_priors(dim: int) -> tuple[LogNormalPrior, LogNormalPrior, LogNormalPrior]:
+    """The model's priors ``(lengthscale, signal variance, noise variance)`` in ``dim`` input dimensions.
+
+    All weak, on standardized targets and unit-cube inputs: lengthscales
+    ``LogNormal(sqrt(2) + log(D)/2, sqrt(3))``, the dimension-scaled prior of Hvarfner et al. (2024)
+    that BoTorch uses by default; signal variance ``LogNormal(0, 1)``; noise variance ``LogNormal(-4, 1)``.
+    """
+    return (
+        LogNormalPrior(loc=math.sqrt(2.0) + 0.5 * math.log(dim), scale=math.sqrt(3.0)),
+        LogNormalPrior(loc=0.0, scale=1.0),
+        LogNormalPrior(loc=-4.0, scale=1.0),
+    )
+
+
 def build_gp(train_u: torch.Tensor, train_z: torch.Tensor) -> SingleTaskGP:
     """GP on unit-cube inputs ``train_u`` (n, D) and warped targets ``train_z`` (n, 1), float64.
 
     Kernel ``ScaleKernel(MaternKernel(nu=2.5, ard_num_dims=D))``; targets standardized by BoTorch's
-    ``Standardize`` (posteriors come back on the warped scale). Priors (all weak, on standardized
-    targets and unit-cube inputs): lengthscales ``LogNormal(sqrt(2) + log(D)/2, sqrt(3))``, the
-    dimension-scaled prior of Hvarfner et al. (2024) that BoTorch uses by default, floored at
-    :data:`LENGTHSCALE_FLOOR`; signal variance ``LogNormal(0, 1)``; noise variance
-    ``LogNormal(-4, 1)`` floored at :data:`NOISE_FLOOR`. Every hyperparameter starts at its
-    prior's mode.
+    ``Standardize`` (posteriors come back on the warped scale). Priors :func:`gp_priors`; the
+    lengthscales are floored at :data:`LENGTHSCALE_FLOOR`, the signal variance at
+    :data:`OUTPUTSCALE_FLOOR`, the noise variance at :data:`NOISE_FLOOR`. Every hyperparameter
+    starts at its prior's mode. This BoTorch model is the reference that :class:`ExactPosterior`
+    and :func:`map_loss` reproduce (``tests/test_bo.py`` compares them to numerical precision).
     """
-    dim = train_u.shape[-1]
-    ls_prior = LogNormalPrior(loc=math.sqrt(2.0) + 0.5 * math.log(dim), scale=math.sqrt(3.0))
-    os_prior = LogNormalPrior(loc=0.0, scale=1.0)
-    noise_prior = LogNormalPrior(loc=-4.0, scale=1.0)
+    ls_prior, os_prior, noise_prior = gp_priors(train_u.shape[-1])
     kernel = ScaleKernel(
         MaternKernel(
             nu=2.5,
-            ard_num_dims=dim,
+            ard_num_dims=train_u.shape[-1],
             lengthscale_prior=ls_prior,
             lengthscale_constraint=GreaterThan(
                 LENGTHSCALE_FLOOR, transform=None, initial_value=ls_prior.mode
             ),
         ),
         outputscale_prior=os_prior,
-        outputscale_constraint=GreaterThan(1e-4, transform=None, initial_value=os_prior.mode),
+        outputscale_constraint=GreaterThan(OUTPUTSCALE_FLOOR, transform=None, initial_value=os_prior.mode),
     )
     likelihood = GaussianLikelihood(
         noise_prior=noise_prior,
@@ -134,32 +156,188 @@ def build_gp(train_u: torch.Tensor, train_z: torch.Tensor) -> SingleTaskGP:
     )
 
 
-def hyperparameters(model: SingleTaskGP) -> Hyperparameters:
-    """A detached copy of the model's raw hyperparameters (a warm start for :func:`fit_gp`)."""
-    return {name: p.detach().clone() for name, p in model.named_parameters()}
+@dataclass(frozen=True, eq=False)  # holds an array
+class Hyperparameters:
+    """The model's hyperparameters (module docstring): constant mean ``c``, noise variance ``s_n``,
+    signal variance ``s_f`` and lengthscales ``l`` (D,), all on standardized targets and unit-cube inputs.
 
-
-def fit_gp(
-    model: SingleTaskGP, *, init: Hyperparameters | None = None, maxiter: int | None = None, seed: int = 0
-) -> tuple[SingleTaskGP, bool]:
-    """Fit ``model`` in place by MAP (marginal likelihood plus log-priors); ``(model in eval mode, ok)``.
-
-    ``init`` warm-starts the raw hyperparameters (else they stay at the prior modes); ``maxiter``
-    caps the L-BFGS-B iterations (``None``: run to convergence). Deterministic: BoTorch's retry
-    after a failed attempt resamples hyperparameters from the priors, which here draws from a torch
-    RNG seeded with ``seed`` and restored afterwards. If every attempt fails (``ok`` False), the
-    model keeps the starting hyperparameters rather than raising; the caller reports it.
+    As a vector (:meth:`vector`): ``[c, s_n, s_f, l_1 .. l_D]``, the parameters of :func:`map_loss`.
     """
-    if init is not None:
+
+    constant: float
+    noise: float
+    outputscale: float
+    lengthscale: np.ndarray
+
+    @classmethod
+    def prior_modes(cls, dim: int) -> Hyperparameters:
+        """Every hyperparameter at its prior's mode (``c = 0``), as :func:`build_gp` starts."""
+        ls_prior, os_prior, noise_prior = gp_priors(dim)
+        mode = float(ls_prior.mode)
+        return cls(0.0, float(noise_prior.mode), float(os_prior.mode), np.full(dim, mode))
+
+    @classmethod
+    def from_vector(cls, theta: np.ndarray) -> Hyperparameters:
+        """From ``[c, s_n, s_f, l_1 .. l_D]``."""
+        theta = np.asarray(theta, dtype=np.float64)
+        return cls(float(theta[0]), float(theta[1]), float(theta[2]), theta[3:].copy())
+
+    @classmethod
+    def of_model(cls, model: SingleTaskGP) -> Hyperparameters:
+        """The hyperparameters of a BoTorch model made by :func:`build_gp`."""
+        return cls(
+            float(model.mean_module.constant.detach()),
+            float(model.likelihood.noise),
+            float(model.covar_module.outputscale),
+            model.covar_module.base_kernel.lengthscale.detach().reshape(-1).numpy().copy(),
+        )
+
+    def vector(self) -> np.ndarray:
+        """``[c, s_n, s_f, l_1 .. l_D]`` (D + 3,)."""
+        return np.concatenate([[self.constant, self.noise, self.outputscale], self.lengthscale])
+
+    def set_on(self, model: SingleTaskGP) -> SingleTaskGP:
+        """Write these hyperparameters into ``model`` (made by :func:`build_gp`); returns it in eval mode."""
+        def f64(value: float | np.ndarray) -> torch.Tensor:  # a Python float would pass through float32
+            return torch.as_tensor(value, dtype=torch.float64)
+
         with torch.no_grad():
-            for name, p in model.named_parameters():
-                p.copy_(init[name])
-    mll = ExactMarginalLogLikelihood(model.likelihood, model)
-    options = {} if maxiter is None else {"options": {"maxiter": maxiter}}
-    ok = True
-    with manual_seed(seed):
+            model.mean_module.constant = f64(self.constant)
+            model.likelihood.noise = f64(self.noise)
+            model.covar_module.outputscale = f64(self.outputscale)
+            model.covar_module.base_kernel.lengthscale = f64(self.lengthscale)
+        return model.eval()
+
+
+def matern52(a: torch.Tensor, b: torch.Tensor, lengthscale: torch.Tensor) -> torch.Tensor:
+    """Matérn-5/2 ARD correlation ``(1 + sqrt(5) r + 5/3 r^2) exp(-sqrt(5) r)`` of points ``a``, ``b``.
+
+    ``a`` (..., m, D), ``b`` (n, D), ``r^2 = sum_d (a_d - b_d)^2 / l_d^2`` with ``lengthscale`` ``l``
+    (D,); returns (..., m, n). As in GPyTorch, ``r^2`` is expanded as ``|a|^2 + |b|^2 - 2 a.b`` about
+    the mean of ``b`` (matrix products, cheap to differentiate) and ``r`` is floored at ``1e-15``.
+    """
+    center = b.mean(-2)
+    a_s, b_s = (a - center) / lengthscale, (b - center) / lengthscale
+    r2 = a_s.square().sum(-1, keepdim=True) + b_s.square().sum(-1) - 2.0 * a_s @ b_s.T
+    s5r = math.sqrt(5.0) * r2.clamp_min(1e-30).sqrt()
+    return (1.0 + s5r + s5r.square() / 3.0) * torch.exp(-s5r)
+
+
+def standardize(train_z: torch.Tensor) -> tuple[torch.Tensor, float, float]:
+    """``(z_s (n,), mean, std)``: ``train_z`` (n, 1) standardized by BoTorch's ``Standardize``."""
+    transform = Standardize(m=1)
+    z_s, _ = transform(train_z)
+    return z_s[:, 0], float(transform.means), float(transform.stdvs)
+
+
+@functools.cache
+def _loss_priors(dim: int) -> tuple[LogNormalPrior, LogNormalPrior, LogNormalPrior]:
+    """:func:`gp_priors` built once per dimension, for their log-densities in :func:`map_loss`."""
+    return gp_priors(dim)
+
+
+def map_loss(theta: torch.Tensor, train_u: torch.Tensor, train_zs: torch.Tensor) -> torch.Tensor:
+    """Negative log posterior density per observation of ``theta`` ``[c, s_n, s_f, l (D)]``.
+
+    ``-(log N(z_s | c, s_f K_l + s_n I) + log p(l) + log p(s_f) + log p(s_n)) / n`` on unit-cube
+    inputs ``train_u`` (n, D) and standardized targets ``train_zs`` (n,): the loss BoTorch's
+    ``fit_gpytorch_mll`` minimizes for :func:`build_gp`'s model (GPyTorch's
+    ``ExactMarginalLogLikelihood`` plus the priors of :func:`gp_priors`, divided by ``n``), computed
+    directly (one Cholesky factor). Raises ``torch.linalg.LinAlgError`` if the kernel matrix is not
+    positive definite.
+    """
+    n, dim = train_u.shape
+    c, noise, outputscale, lengthscale = theta[0], theta[1], theta[2], theta[3:]
+    cov = outputscale * matern52(train_u, train_u, lengthscale)
+    chol = torch.linalg.cholesky(cov + noise * torch.eye(n, dtype=cov.dtype))
+    w = torch.linalg.solve_triangular(chol, (train_zs - c).unsqueeze(-1), upper=False)
+    log_likelihood = -0.5 * (w.square().sum() + 2.0 * chol.diagonal().log().sum() + n * math.log(2 * math.pi))
+    ls_prior, os_prior, noise_prior = _loss_priors(dim)
+    log_prior = (
+        ls_prior.log_prob(lengthscale).sum() + os_prior.log_prob(outputscale) + noise_prior.log_prob(noise)
+    )
+    return -(log_likelihood + log_prior) / n
+
+
+def _floors(dim: int) -> list[tuple[float | None, None]]:
+    """L-BFGS-B bounds of ``[c, s_n, s_f, l (D)]``: the constraints of :func:`build_gp`."""
+    return [(None, None), (NOISE_FLOOR, None), (OUTPUTSCALE_FLOOR, None)] + [(LENGTHSCALE_FLOOR, None)] * dim
+
+
+def fit_hyperparameters(
+    train_u: torch.Tensor, train_z: torch.Tensor, init: Hyperparameters, *, maxiter: int | None = None
+) -> tuple[Hyperparameters, bool]:
+    """MAP hyperparameters of :func:`build_gp`'s model on ``(train_u (n, D), train_z (n, 1))``: ``(fit, ok)``.
+
+    Minimizes :func:`map_loss` from ``init`` by L-BFGS-B inside the model's floors, as BoTorch's
+    ``fit_gpytorch_mll`` does (same loss, same parametrization, same solver and defaults);
+    ``maxiter`` caps the iterations (``None``: scipy's default, i.e. to convergence). A point where
+    the kernel matrix is not positive definite counts as an infinite loss (the line search backs
+    off). ``ok`` is False, and ``init`` is returned, when no finite loss was found. Deterministic.
+    """
+    train_zs, _, _ = standardize(train_z)
+
+    def loss_and_grad(x: np.ndarray) -> tuple[float, np.ndarray]:
+        theta = torch.tensor(x, dtype=torch.float64, requires_grad=True)
         try:
-            fit_gpytorch_mll(mll, optimizer_kwargs=options)
-        except ModelFittingError:
-            ok = False
-    return model.eval(), ok
+            loss = map_loss(theta, train_u, train_zs)
+        except torch.linalg.LinAlgError:
+            return math.inf, np.zeros_like(x)
+        (grad,) = torch.autograd.grad(loss, theta)
+        return float(loss.detach()), grad.numpy()
+
+    x0 = init.vector()
+    options = {} if maxiter is None else {"maxiter": maxiter}
+    result = minimize(
+        loss_and_grad, x0, jac=True, method="L-BFGS-B", bounds=_floors(x0.size - 3), options=options
+    )
+    if not (np.isfinite(result.fun) and np.isfinite(result.x).all()):
+        return init, False
+    return Hyperparameters.from_vector(result.x), True
+
+
+class ExactPosterior:
+    """The posterior of :func:`build_gp`'s model with fixed hyperparameters, on the warped-target scale.
+
+    Identical (to rounding) to BoTorch's ``SingleTaskGP.posterior`` of the same model (latent
+    function, no observation noise, un-standardized): with ``K = s_f K_l + s_n I = L L^T``,
+    ``alpha = K^-1 (z_s - c)`` and ``k_* = s_f k_l(u, U)``,
+
+        mu(u) = m_z + s_z (c + k_*^T alpha),   sigma^2(u) = s_z^2 (s_f - |L^-1 k_*|^2),
+
+    where ``m_z``, ``s_z`` are ``Standardize``'s mean and standard deviation of ``train_z``. The
+    factor is computed once; each evaluation is a few dense products, differentiable in ``u``.
+    :meth:`model` builds the BoTorch model itself (the reference).
+
+    Args:
+        train_u: (n, D) unit-cube inputs.
+        train_z: (n, 1) warped targets.
+        hyperparameters: fixed hyperparameters.
+    """
+
+    def __init__(
+        self, train_u: torch.Tensor, train_z: torch.Tensor, hyperparameters: Hyperparameters
+    ) -> None:
+        self.train_u, self.train_z, self.hyperparameters = train_u, train_z, hyperparameters
+        train_zs, self._z_mean, self._z_std = standardize(train_z)
+        hp = hyperparameters
+        self._lengthscale = torch.from_numpy(hp.lengthscale)
+        cov = hp.outputscale * matern52(train_u, train_u, self._lengthscale)
+        self._chol = torch.linalg.cholesky(cov + hp.noise * torch.eye(train_u.shape[0], dtype=cov.dtype))
+        self._alpha = torch.cholesky_solve((train_zs - hp.constant).unsqueeze(-1), self._chol)[:, 0]
+
+    def mean_and_variance(self, u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Posterior mean and variance (...,) at points ``u`` (..., D), on the warped-target scale.
+
+        The variance is floored at GPyTorch's ``min_variance`` (1e-10 in float64), as BoTorch's.
+        """
+        hp = self.hyperparameters
+        k = hp.outputscale * matern52(u, self.train_u, self._lengthscale)  # (..., n)
+        mean = hp.constant + k @ self._alpha
+        v = torch.linalg.solve_triangular(self._chol, k.unsqueeze(-1), upper=False)[..., 0]
+        variance = (hp.outputscale - v.square().sum(-1)) * self._z_std**2
+        return self._z_mean + self._z_std * mean, variance.clamp_min(MIN_VARIANCE)
+
+    def model(self) -> SingleTaskGP:
+        """BoTorch's model of the same data with these hyperparameters (eval mode): the reference."""
+        return self.hyperparameters.set_on(build_gp(self.train_u, self.train_z))

@@ -116,11 +116,17 @@ def gp_priors(dim: int) -> tuple[LogNormalPrior, LogNormalPrior, LogNormalPrior]
     All weak, on standardized targets and unit-cube inputs: lengthscales
     ``LogNormal(sqrt(2) + log(D)/2, sqrt(3))``, the dimension-scaled prior of Hvarfner et al. (2024)
     that BoTorch uses by default; signal variance ``LogNormal(0, 1)``; noise variance ``LogNormal(-4, 1)``.
+    Their parameters are float64 tensors (Python floats would make them float32, and the log-densities
+    would carry float32 rounding).
     """
+
+    def log_normal(loc: float, scale: float) -> LogNormalPrior:
+        return LogNormalPrior(torch.tensor(loc, dtype=torch.float64), torch.tensor(scale, dtype=torch.float64))
+
     return (
-        LogNormalPrior(loc=math.sqrt(2.0) + 0.5 * math.log(dim), scale=math.sqrt(3.0)),
-        LogNormalPrior(loc=0.0, scale=1.0),
-        LogNormalPrior(loc=-4.0, scale=1.0),
+        log_normal(math.sqrt(2.0) + 0.5 * math.log(dim), math.sqrt(3.0)),
+        log_normal(0.0, 1.0),
+        log_normal(-4.0, 1.0),
     )
 
 
@@ -198,6 +204,7 @@ class Hyperparameters:
 
     def set_on(self, model: SingleTaskGP) -> SingleTaskGP:
         """Write these hyperparameters into ``model`` (made by :func:`build_gp`); returns it in eval mode."""
+
         def f64(value: float | np.ndarray) -> torch.Tensor:  # a Python float would pass through float32
             return torch.as_tensor(value, dtype=torch.float64)
 
@@ -209,17 +216,22 @@ class Hyperparameters:
         return model.eval()
 
 
-def matern52(a: torch.Tensor, b: torch.Tensor, lengthscale: torch.Tensor) -> torch.Tensor:
-    """Matérn-5/2 ARD correlation ``(1 + sqrt(5) r + 5/3 r^2) exp(-sqrt(5) r)`` of points ``a``, ``b``.
+def scaled_distance(a: torch.Tensor, b: torch.Tensor, lengthscale: torch.Tensor) -> torch.Tensor:
+    """``r = sqrt(sum_d (a_d - b_d)^2 / l_d^2)`` (..., m, n) of points ``a`` (..., m, D), ``b`` (n, D).
 
-    ``a`` (..., m, D), ``b`` (n, D), ``r^2 = sum_d (a_d - b_d)^2 / l_d^2`` with ``lengthscale`` ``l``
-    (D,); returns (..., m, n). As in GPyTorch, ``r^2`` is expanded as ``|a|^2 + |b|^2 - 2 a.b`` about
-    the mean of ``b`` (matrix products, cheap to differentiate) and ``r`` is floored at ``1e-15``.
+    As in GPyTorch, ``r^2`` is expanded as ``|a|^2 + |b|^2 - 2 a.b`` about the mean of ``b`` (matrix
+    products, cheap to differentiate) and ``r`` is floored at ``1e-15`` (a zero distance has a zero
+    gradient). ``lengthscale`` ``l`` is (D,).
     """
     center = b.mean(-2)
     a_s, b_s = (a - center) / lengthscale, (b - center) / lengthscale
     r2 = a_s.square().sum(-1, keepdim=True) + b_s.square().sum(-1) - 2.0 * a_s @ b_s.T
-    s5r = math.sqrt(5.0) * r2.clamp_min(1e-30).sqrt()
+    return r2.clamp_min(1e-30).sqrt()
+
+
+def matern52(r: torch.Tensor) -> torch.Tensor:
+    """Matérn-5/2 correlation ``(1 + sqrt(5) r + 5/3 r^2) exp(-sqrt(5) r)`` of scaled distances ``r``."""
+    s5r = math.sqrt(5.0) * r
     return (1.0 + s5r + s5r.square() / 3.0) * torch.exp(-s5r)
 
 
@@ -231,32 +243,66 @@ def standardize(train_z: torch.Tensor) -> tuple[torch.Tensor, float, float]:
 
 
 @functools.cache
-def _loss_priors(dim: int) -> tuple[LogNormalPrior, LogNormalPrior, LogNormalPrior]:
-    """:func:`gp_priors` built once per dimension, for their log-densities in :func:`map_loss`."""
-    return gp_priors(dim)
+def _prior_parameters(dim: int) -> tuple[tuple[float, float], ...]:
+    """``(loc, scale)`` of the log-normal priors of :func:`gp_priors` on ``(s_n, s_f, l)``."""
+    ls_prior, os_prior, noise_prior = gp_priors(dim)
+    return tuple(
+        (float(p.base_dist.loc), float(p.base_dist.scale)) for p in (noise_prior, os_prior, ls_prior)
+    )
 
 
-def map_loss(theta: torch.Tensor, train_u: torch.Tensor, train_zs: torch.Tensor) -> torch.Tensor:
-    """Negative log posterior density per observation of ``theta`` ``[c, s_n, s_f, l (D)]``.
+def _log_normal(x: torch.Tensor, loc: float, scale: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Log-density of ``LogNormal(loc, scale)`` at ``x`` and its derivative in ``x`` (elementwise)."""
+    z = (x.log() - loc) / scale
+    value = -x.log() - math.log(scale) - 0.5 * math.log(2.0 * math.pi) - 0.5 * z.square()
+    return value, -(1.0 + z / scale) / x
 
-    ``-(log N(z_s | c, s_f K_l + s_n I) + log p(l) + log p(s_f) + log p(s_n)) / n`` on unit-cube
-    inputs ``train_u`` (n, D) and standardized targets ``train_zs`` (n,): the loss BoTorch's
+
+def map_loss(theta: np.ndarray, train_u: torch.Tensor, train_zs: torch.Tensor) -> tuple[float, np.ndarray]:
+    """Negative log posterior density per observation of ``theta`` ``[c, s_n, s_f, l (D)]``, and its gradient.
+
+    ``-(log N(z_s | c, K) + log p(l) + log p(s_f) + log p(s_n)) / n`` with ``K = s_f K_l + s_n I``, on
+    unit-cube inputs ``train_u`` (n, D) and standardized targets ``train_zs`` (n,): the loss BoTorch's
     ``fit_gpytorch_mll`` minimizes for :func:`build_gp`'s model (GPyTorch's
-    ``ExactMarginalLogLikelihood`` plus the priors of :func:`gp_priors`, divided by ``n``), computed
-    directly (one Cholesky factor). Raises ``torch.linalg.LinAlgError`` if the kernel matrix is not
-    positive definite.
+    ``ExactMarginalLogLikelihood`` plus the priors of :func:`gp_priors`, divided by ``n``). The gradient
+    is the closed form ``d log N / d theta_j = tr((alpha alpha^T - K^-1) dK/d theta_j) / 2`` with
+    ``alpha = K^-1 (z_s - c)`` (``d log N / dc = sum(alpha)``) and, for Matérn-5/2,
+    ``dK_ij/dl_d = s_f (5/3) (1 + sqrt(5) r) exp(-sqrt(5) r) (u_id - u_jd)^2 / l_d^3``: one Cholesky
+    factor and a few matrix products, no autograd graph. Raises ``torch.linalg.LinAlgError`` if
+    ``K`` is not positive definite.
     """
     n, dim = train_u.shape
-    c, noise, outputscale, lengthscale = theta[0], theta[1], theta[2], theta[3:]
-    cov = outputscale * matern52(train_u, train_u, lengthscale)
-    chol = torch.linalg.cholesky(cov + noise * torch.eye(n, dtype=cov.dtype))
-    w = torch.linalg.solve_triangular(chol, (train_zs - c).unsqueeze(-1), upper=False)
-    log_likelihood = -0.5 * (w.square().sum() + 2.0 * chol.diagonal().log().sum() + n * math.log(2 * math.pi))
-    ls_prior, os_prior, noise_prior = _loss_priors(dim)
-    log_prior = (
-        ls_prior.log_prob(lengthscale).sum() + os_prior.log_prob(outputscale) + noise_prior.log_prob(noise)
+    theta_t = torch.from_numpy(np.asarray(theta, dtype=np.float64))
+    c, noise, outputscale, lengthscale = theta_t[0], theta_t[1], theta_t[2], theta_t[3:]
+    r = scaled_distance(train_u, train_u, lengthscale)
+    corr = matern52(r)
+    chol = torch.linalg.cholesky(outputscale * corr + noise * torch.eye(n, dtype=torch.float64))
+    resid = (train_zs - c).unsqueeze(-1)
+    alpha = torch.cholesky_solve(resid, chol)
+    log_likelihood = -0.5 * (
+        (resid * alpha).sum() + 2.0 * chol.diagonal().log().sum() + n * math.log(2.0 * math.pi)
     )
-    return -(log_likelihood + log_prior) / n
+    w = alpha @ alpha.T - torch.cholesky_inverse(chol)  # d log N / dK = w / 2
+    s5r = math.sqrt(5.0) * r
+    m = w * ((5.0 / 3.0) * (1.0 + s5r) * torch.exp(-s5r))  # w_ij * (dK_ij/dr_ij) * (-1 / (s_f r_ij))
+    x = train_u - train_u.mean(0)
+    sq_diff = 2.0 * (x.square() * m.sum(1, keepdim=True)).sum(0) - 2.0 * ((m @ x) * x).sum(0)
+    grad_ll = torch.cat(
+        [
+            alpha.sum().reshape(1),
+            (0.5 * w.diagonal().sum()).reshape(1),
+            (0.5 * (w * corr).sum()).reshape(1),
+            0.5 * outputscale * sq_diff / lengthscale**3,
+        ]
+    )
+    (noise_loc, noise_scale), (os_loc, os_scale), (ls_loc, ls_scale) = _prior_parameters(dim)
+    lp_noise, d_noise = _log_normal(noise, noise_loc, noise_scale)
+    lp_os, d_os = _log_normal(outputscale, os_loc, os_scale)
+    lp_ls, d_ls = _log_normal(lengthscale, ls_loc, ls_scale)
+    log_prior = lp_noise + lp_os + lp_ls.sum()
+    grad_prior = torch.cat([torch.zeros(1, dtype=torch.float64), d_noise.reshape(1), d_os.reshape(1), d_ls])
+    loss = -(log_likelihood + log_prior) / n
+    return float(loss), (-(grad_ll + grad_prior) / n).numpy()
 
 
 def _floors(dim: int) -> list[tuple[float | None, None]]:
@@ -278,13 +324,10 @@ def fit_hyperparameters(
     train_zs, _, _ = standardize(train_z)
 
     def loss_and_grad(x: np.ndarray) -> tuple[float, np.ndarray]:
-        theta = torch.tensor(x, dtype=torch.float64, requires_grad=True)
         try:
-            loss = map_loss(theta, train_u, train_zs)
+            return map_loss(x, train_u, train_zs)
         except torch.linalg.LinAlgError:
             return math.inf, np.zeros_like(x)
-        (grad,) = torch.autograd.grad(loss, theta)
-        return float(loss.detach()), grad.numpy()
 
     x0 = init.vector()
     options = {} if maxiter is None else {"maxiter": maxiter}
@@ -322,7 +365,7 @@ class ExactPosterior:
         train_zs, self._z_mean, self._z_std = standardize(train_z)
         hp = hyperparameters
         self._lengthscale = torch.from_numpy(hp.lengthscale)
-        cov = hp.outputscale * matern52(train_u, train_u, self._lengthscale)
+        cov = hp.outputscale * matern52(scaled_distance(train_u, train_u, self._lengthscale))
         self._chol = torch.linalg.cholesky(cov + hp.noise * torch.eye(train_u.shape[0], dtype=cov.dtype))
         self._alpha = torch.cholesky_solve((train_zs - hp.constant).unsqueeze(-1), self._chol)[:, 0]
 
@@ -332,7 +375,7 @@ class ExactPosterior:
         The variance is floored at GPyTorch's ``min_variance`` (1e-10 in float64), as BoTorch's.
         """
         hp = self.hyperparameters
-        k = hp.outputscale * matern52(u, self.train_u, self._lengthscale)  # (..., n)
+        k = hp.outputscale * matern52(scaled_distance(u, self.train_u, self._lengthscale))  # (..., n)
         mean = hp.constant + k @ self._alpha
         v = torch.linalg.solve_triangular(self._chol, k.unsqueeze(-1), upper=False)[..., 0]
         variance = (hp.outputscale - v.square().sum(-1)) * self._z_std**2

@@ -1,8 +1,18 @@
 """Overhead and regret of :class:`pamarm.learning.bo.BayesianOptimizer` against a stock BoTorch loop.
 
-Usage: ``python benchmarks/bo_overhead.py [--quick] [--json] [--warps] [--seeds N] [--workers W]``
+Usage: ``python benchmarks/bo_overhead.py [--quick] [--json] [--warps] [--seeds N] [--workers W]
+[--record RUN_DIR]``
 
-* **Timing.** For ``n`` = 50, 100, 200 observations of Hartmann-6 padded with an inactive 7th
+* **Timing on a tuning run's own trials** (what ``pamarm tune`` pays). The trials of DoF1 of a stored
+  ``pamarm tune --iterations 200`` run (seed 0) are kept in ``benchmarks/data/tuning_trials.json``
+  (``--record RUN_DIR`` rewrites it from a run's ``trials.sqlite``). For ``N`` = 50, 100, 200 our
+  optimizer (the run's bounds and seed) and Optuna's ``GPSampler`` are told the first ``N - 10``
+  trials and then, 10 times in a row, propose a point and are told the run's next stored trial
+  (so the asks see ``N - 10 .. N - 1`` trials; an untimed ask first fills our checkpoint cache).
+  Printed: p50 and mean seconds per proposal and Optuna / ours. JSON: ``timing_tuning`` and the
+  headline ``ask_p50_s_tuning_n200``, ``optuna_ask_p50_s_tuning_n200``, ``optuna_vs_ours_tuning_n200``
+  (``--quick``: N = 200 only, 3 asks).
+* **Timing on Hartmann-6.** For ``n`` = 50, 100, 200 observations of Hartmann-6 padded with an inactive 7th
   input (D = 7, random inputs), both methods propose the next point on the same data, 10 times
   in a row (each proposal is followed by one more random observation, so the window of
   ``refit_every`` = 10 asks includes exactly one of our full refits; an untimed ask first fills
@@ -26,14 +36,17 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import statistics
 import time
 import warnings
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
+import optuna
 import torch
 from botorch.acquisition import LogExpectedImprovement
 from botorch.fit import fit_gpytorch_mll
@@ -42,12 +55,22 @@ from botorch.test_functions import Branin, Hartmann, Rosenbrock
 from botorch.utils.sampling import manual_seed
 from gpytorch.mlls import ExactMarginalLogLikelihood
 
+from pamarm.control.controller import THETA_NAMES
 from pamarm.control.params import load_control_config
+from pamarm.experiments.tuning import stored_control
 from pamarm.learning.bo import BayesianOptimizer
 from pamarm.learning.gp import OutputWarp, build_gp, to_unit, warp_targets
+from pamarm.learning.imputation import impute_failed
 from pamarm.learning.seeding import derived_seed
+from pamarm.learning.store import TrialStore
+from pamarm.learning.tuning import OPTIMIZER_STREAM
 
 Objective = Callable[[np.ndarray], float]
+
+TUNING_TRIALS = Path(__file__).resolve().parent / "data" / "tuning_trials.json"
+"""DoF1's trials of a stored ``pamarm tune --iterations 200`` run (``--record`` writes it)."""
+REPLAY_ASKS = 10
+"""Timed proposals per ``N`` in the replay of the tuning run's trials."""
 
 
 @dataclass(frozen=True)
@@ -168,6 +191,83 @@ def timing(ns: list[int], k: int, seed: int = 0) -> list[dict[str, float]]:
     return rows
 
 
+def record_tuning_trials(run_dir: Path, path: Path = TUNING_TRIALS, dof: int = 0) -> Path:
+    """Write DoF ``dof``'s stored trials of the tuning run in ``run_dir`` to ``path`` (JSON) and return it."""
+    with TrialStore.open(run_dir, read_only=True) as store:
+        config, seed, trials = store.config, store.seed, [t for t in store.trials() if t.dof == dof]
+    lower, upper = (a[dof] for a in stored_control(config).bounds.arrays())
+    data = {
+        "source": f"pamarm tune --iterations {config['iterations']} --seed {seed}, DoF{dof + 1}",
+        "optimizer_seed": derived_seed(seed, OPTIMIZER_STREAM, dof),
+        "bounds": np.stack([lower, upper], 1).tolist(),
+        "theta": [t.theta.tolist() for t in trials],
+        "loss": [t.loss for t in trials],
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(data) + "\n")
+    return path
+
+
+def _optuna_study(bounds: np.ndarray, seed: int) -> tuple[optuna.Study, dict]:
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    sampler = optuna.samplers.GPSampler(seed=seed)
+    dists = {
+        name: optuna.distributions.FloatDistribution(lo, hi)
+        for name, (lo, hi) in zip(THETA_NAMES, bounds, strict=True)
+    }
+    return optuna.create_study(sampler=sampler, direction="minimize"), dists
+
+
+def _optuna_add(study: optuna.Study, dists: dict, x: np.ndarray, value: float) -> None:
+    params = dict(zip(dists, map(float, x), strict=True))
+    study.add_trial(optuna.trial.create_trial(params=params, distributions=dists, value=value))
+
+
+def timing_tuning(ns: list[int], k: int = REPLAY_ASKS, path: Path = TUNING_TRIALS) -> list[dict[str, float]]:
+    """Seconds per proposal of ours and Optuna's ``GPSampler`` replaying a tuning run's trials (docstring)."""
+    torch.set_num_threads(1)
+    data = json.loads(path.read_text())
+    bounds, xs = np.array(data["bounds"]), np.array(data["theta"])
+    losses = [math.nan if v is None else v for v in data["loss"]]
+    imputed = impute_failed(np.array(losses))  # what Optuna is told for a failed trial
+    rows = []
+    for n in ns:
+        if n > len(xs):
+            raise ValueError(f"{path} holds {len(xs)} trials, fewer than N = {n}")
+        opt = BayesianOptimizer(bounds, seed=data["optimizer_seed"])
+        study, dists = _optuna_study(bounds, data["optimizer_seed"])
+
+        def tell(i: int) -> None:
+            failed = math.isnan(losses[i])
+            opt.tell(xs[i], None if failed else losses[i], failed=failed)  # noqa: B023
+            _optuna_add(study, dists, xs[i], float(imputed[i]))  # noqa: B023
+
+        for i in range(n - k):
+            tell(i)
+        opt.ask()  # untimed: fills the cache of the latest checkpoint fit, as in a running loop
+        ours, theirs = [], []
+        for i in range(n - k, n):
+            t0 = time.perf_counter()
+            opt.ask()
+            t1 = time.perf_counter()
+            trial = study.ask(dists)
+            t2 = time.perf_counter()
+            study.tell(trial, state=optuna.trial.TrialState.FAIL)  # GPSampler ignores failed trials
+            ours.append(t1 - t0)
+            theirs.append(t2 - t1)
+            tell(i)
+        row = {
+            "n": n,
+            "ours_p50_s": statistics.median(ours),
+            "optuna_p50_s": statistics.median(theirs),
+            "ours_mean_s": statistics.fmean(ours),
+            "optuna_mean_s": statistics.fmean(theirs),
+        }
+        row["optuna_vs_ours_p50"] = row["optuna_p50_s"] / row["ours_p50_s"]
+        rows.append(row)
+    return rows
+
+
 def full_run_time(budget: int, seed: int = 0) -> float:
     """Total seconds spent in ``ask`` over one ``budget``-trial run on the padded Hartmann-6 (D = 7)."""
     torch.set_num_threads(1)
@@ -195,7 +295,11 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--warps", action="store_true", help="also compare output warps (slow)")
     p.add_argument("--seeds", type=int, default=10)
     p.add_argument("--workers", type=int, default=2, help="processes for the regret runs")
+    p.add_argument("--record", type=Path, metavar="RUN_DIR", help=f"rewrite {TUNING_TRIALS.name} and exit")
     a = p.parse_args(argv)
+    if a.record is not None:
+        print(record_tuning_trials(a.record))
+        return {}
     # The stock loop's optimize_acqf warns and retries when a line search ends early; that is its
     # normal behavior, not a problem of this benchmark.
     warnings.filterwarnings("ignore", message="Optimization failed", category=RuntimeWarning)
@@ -203,6 +307,13 @@ def main(argv: list[str] | None = None) -> dict:
     seeds = range(1 if quick else a.seeds)
     results: dict = {"quick": quick}
 
+    results["timing_tuning"] = timing_tuning(
+        [200] if quick else [50, 100, 200], k=3 if quick else REPLAY_ASKS
+    )
+    last = results["timing_tuning"][-1]
+    results["ask_p50_s_tuning_n200"] = last["ours_p50_s"]
+    results["optuna_ask_p50_s_tuning_n200"] = last["optuna_p50_s"]
+    results["optuna_vs_ours_tuning_n200"] = last["optuna_vs_ours_p50"]
     results["timing_d7"] = timing([20] if quick else [50, 100, 200], k=2 if quick else 10)
     if not quick:
         n_it = load_control_config().tuning.iterations
@@ -227,7 +338,12 @@ def main(argv: list[str] | None = None) -> dict:
     if a.json:
         print(json.dumps(results))
     else:
-        print("Time to propose the next point, D = 7, one torch thread (seconds)")
+        print(f"Time to propose the next point on a tuning run's trials ({TUNING_TRIALS.name}), seconds")
+        cols = ["ours_p50_s", "optuna_p50_s", "optuna_vs_ours_p50", "ours_mean_s", "optuna_mean_s"]
+        print(f"{'n':>5} " + " ".join(f"{c:>18}" for c in cols))
+        for r in results["timing_tuning"]:
+            print(f"{r['n']:>5} " + " ".join(f"{r[c]:>18.3f}" for c in cols))
+        print("\nTime to propose the next point, Hartmann-6 padded to D = 7, one torch thread (seconds)")
         cols = ["ours_median_s", "stock_median_s", "ratio_median"]
         cols += ["ours_mean_s", "stock_mean_s", "ratio_mean"]
         print(f"{'n':>5} " + " ".join(f"{c:>14}" for c in cols))

@@ -121,7 +121,9 @@ def gp_priors(dim: int) -> tuple[LogNormalPrior, LogNormalPrior, LogNormalPrior]
     """
 
     def log_normal(loc: float, scale: float) -> LogNormalPrior:
-        return LogNormalPrior(torch.tensor(loc, dtype=torch.float64), torch.tensor(scale, dtype=torch.float64))
+        return LogNormalPrior(
+            torch.tensor(loc, dtype=torch.float64), torch.tensor(scale, dtype=torch.float64)
+        )
 
     return (
         log_normal(math.sqrt(2.0) + 0.5 * math.log(dim), math.sqrt(3.0)),
@@ -377,8 +379,9 @@ class ExactPosterior:
         hp = self.hyperparameters
         k = hp.outputscale * matern52(scaled_distance(u, self.train_u, self._lengthscale))  # (..., n)
         mean = hp.constant + k @ self._alpha
-        v = torch.linalg.solve_triangular(self._chol, k.unsqueeze(-1), upper=False)[..., 0]
-        variance = (hp.outputscale - v.square().sum(-1)) * self._z_std**2
+        flat = k.reshape(-1, k.shape[-1]).T  # (n, m): one triangular solve, no batch of factors
+        v = torch.linalg.solve_triangular(self._chol, flat, upper=False)
+        variance = (hp.outputscale - v.square().sum(0).reshape(k.shape[:-1])) * self._z_std**2
         return self._z_mean + self._z_std * mean, variance.clamp_min(MIN_VARIANCE)
 
     def model(self) -> SingleTaskGP:

@@ -37,6 +37,7 @@ from bo_overhead import stock_ask
 from pamarm.experiments.reproduce import reproduce
 from pamarm.learning.bo import BayesianOptimizer
 from pamarm.learning.gp import to_unit
+from pamarm.learning.store import RESULT_NAME
 
 OPTIMIZERS = ("ours", "stock")
 
@@ -57,7 +58,7 @@ def run_one(optimizer: str, out: Path, iterations: int) -> dict[str, Any]:
     factory = (lambda bounds, seed: StockLoopOptimizer(bounds, seed=seed)) if optimizer == "stock" else None
     result = reproduce(out, iterations=iterations, seed=0, optimizer_factory=factory, video_size=None)
     times = result["time_s"]
-    tune_s = json.loads((out / "tune" / "result.json").read_text())["time_s"]
+    tune_s = json.loads((out / "tune" / RESULT_NAME).read_text())["time_s"]
     return {
         "total_s": result["total_s"],
         "other_experiments_s": result["total_s"] - times["tune"],

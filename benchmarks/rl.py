@@ -40,6 +40,7 @@ from pamarm.control.controller import PIDFF
 from pamarm.control.params import ControlConfig
 from pamarm.control.rollout import rollout
 from pamarm.learning.losses import rmse_deg
+from pamarm.learning.store import RESULT_NAME
 from pamarm.plots import DOF_LABELS, new_figure, save
 from pamarm.robot.arm_config import ArmConfig
 from pamarm.robot.interface import N_DOF, N_MUSCLES
@@ -128,7 +129,7 @@ def theta_opt(
         source = f"--run {run}"
     with TrialStore.open(run, read_only=True) as store:
         config = store.config
-    theta = np.array(json.loads((run / "result.json").read_text())["theta_opt"], dtype=float)
+    theta = np.array(json.loads((run / RESULT_NAME).read_text())["theta_opt"], dtype=float)
     seed = derived_seed(int(config["seed"]), EVALUATION_STREAM)
     return theta, from_dict(ArmConfig, config["arm"]), stored_control(config), seed, source
 

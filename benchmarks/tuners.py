@@ -9,18 +9,17 @@ counts as failed: it never becomes a best-so-far value, and tuners that need a n
 (:func:`~pamarm.learning.imputation.impute_failed`, the rule BO uses). Trial ``k`` of a run with
 seed ``s`` rolls out with robot noise ``derived_seed(s, k)`` for every tuner.
 
-Tuners (the real libraries): this project's BO (``pamarm.learning.bo``), random search
-(uniform in the box), CMA-ES (``cma``, in the unit cube, ``sigma0 = 0.3``, default population,
-populations rolled out in parallel through :class:`~pamarm.control.batch.BatchRollout`, as is
-random search's whole budget) and TPE (``optuna.samplers.TPESampler``). BO and TPE propose one
-point at a time, so their (DoF, seed) jobs run in parallel instead. Output: best-so-far curves
+Tuners: the registry of :mod:`pamarm.learning.optimizers` (``make_optimizer(name, bounds, seed)``,
+the same tuners as ``pamarm tune --optimizer``): this project's BO, random search, CMA-ES (``cma``)
+and TPE (Optuna), each trial scored by :func:`~pamarm.learning.tuning.scalar_loss` exactly as
+``pamarm tune`` scores it. Every tuner proposes one point at a time, so the (tuner, DoF, seed)
+jobs run in parallel, one per worker process or Ray task. Output: best-so-far curves
 per DoF (median and interquartile range over seeds), and how many trials each tuner needs to
 reach the median loss that random search reaches after the full budget; per seed, the trial at
 which the best-so-far loss has fallen tenfold from its first value (the ``fig:mintrace`` claim).
 ``--tuners`` runs a subset (random search is always needed: it sets the table's target).
-``--backend ray [--ray-address HOST:PORT]`` runs the one-at-a-time jobs as Ray tasks and the
-populations on Ray actors (a local instance of ``--workers`` CPUs, or the cluster), with the same
-curves as on processes.
+``--backend ray [--ray-address HOST:PORT]`` runs the jobs as Ray tasks (a local instance of
+``--workers`` CPUs, or the cluster), with the same curves as on processes.
 
 Target: BO reaches random search's full-budget loss within 50 trials on every DoF,
 and its median at the full budget beats CMA-ES's and TPE's.
@@ -43,9 +42,7 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
-import cma
 import numpy as np
-import optuna
 from tqdm import tqdm
 
 from pamarm.control.batch import BatchRollout
@@ -53,14 +50,14 @@ from pamarm.control.params import load_control_config
 from pamarm.control.ray_backend import connect, import_ray, map_tasks
 from pamarm.experiments.common import add_backend_options
 from pamarm.learning.analysis import tenfold_iteration
-from pamarm.learning.bo import BayesianOptimizer
-from pamarm.learning.imputation import impute_failed
-from pamarm.learning.losses import losses, tuning_loss
+from pamarm.learning.losses import losses
+from pamarm.learning.optimizers import make_optimizer
 from pamarm.learning.seeding import derived_seed
+from pamarm.learning.tuning import Weights, scalar_loss
 from pamarm.plots import DOF_LABELS, new_figure, save
 from pamarm.robot.sim import SimulatedArm
 
-TUNERS = ("bo", "random", "cma", "tpe")
+TUNERS = ("bo", "random", "cmaes", "tpe")
 
 
 @dataclass(frozen=True)
@@ -71,77 +68,28 @@ class Problem:
     batch: BatchRollout
     theta_manual: np.ndarray
     bounds: np.ndarray
-    weights: tuple[float, float, float]
+    weights: Weights
 
-    def evaluate(self, thetas: np.ndarray, seeds: list[int]) -> list[float | None]:
-        full = np.repeat(self.theta_manual[None], len(thetas), axis=0)
-        full[:, self.dof] = thetas
-        out: list[float | None] = []
-        for trace in self.batch.run(full, seeds):
-            if trace.aborted or trace.t.size == 0:
-                out.append(None)
-                continue
-            value = tuning_loss(losses(trace), self.dof, *self.weights)
-            out.append(value if math.isfinite(value) else None)
-        return out
+    def evaluate(self, theta: np.ndarray, seed: int) -> float | None:
+        """The tuned DoF's loss ``L`` of ``theta`` (7,), scored as ``pamarm tune`` does (None: failed)."""
+        full = self.theta_manual.copy()
+        full[self.dof] = theta
+        (trace,) = self.batch.run(full[None], [seed])
+        if trace.t.size == 0:
+            return None
+        return scalar_loss(losses(trace), trace.status, self.dof, self.weights, None)
 
 
-def _imputed(ys: list[float | None]) -> np.ndarray:
-    """Every loss so far (budget,), failed ones imputed (:func:`impute_failed`; 1.0 while none succeeded)."""
-    return impute_failed(np.array([np.nan if y is None else y for y in ys]), fallback=1.0)
-
-
-def _seeds(seed: int, first: int, n: int) -> list[int]:
-    """Robot noise seeds of trials ``first .. first + n - 1`` of a tuner run with ``seed``."""
-    return [derived_seed(seed, k) for k in range(first, first + n)]
-
-
-def run_bo(problem: Problem, budget: int, seed: int) -> list[float | None]:
-    opt = BayesianOptimizer(problem.bounds, seed=seed)
+def run_tuner(name: str, problem: Problem, budget: int, seed: int) -> list[float | None]:
+    """``budget`` trials of the registry's optimizer ``name``; trial ``k`` has noise ``derived_seed(seed, k)``."""
+    opt = make_optimizer(name, problem.bounds, seed)
     ys: list[float | None] = []
     for k in range(budget):
         x = opt.ask()
-        (y,) = problem.evaluate(x[None], _seeds(seed, k, 1))
+        y = problem.evaluate(x, derived_seed(seed, k))
         opt.tell(x, y, failed=y is None)
         ys.append(y)
     return ys
-
-
-def run_random(problem: Problem, budget: int, seed: int) -> list[float | None]:
-    lo, hi = problem.bounds.T
-    xs = lo + np.random.default_rng(seed).uniform(size=(budget, lo.size)) * (hi - lo)
-    return problem.evaluate(xs, _seeds(seed, 0, budget))
-
-
-def run_cma(problem: Problem, budget: int, seed: int) -> list[float | None]:
-    lo, hi = problem.bounds.T
-    es = cma.CMAEvolutionStrategy(
-        np.full(lo.size, 0.5), 0.3, {"bounds": [0.0, 1.0], "seed": seed + 1, "verbose": -9}
-    )
-    ys: list[float | None] = []
-    while len(ys) < budget:
-        unit = np.array(es.ask())[: budget - len(ys)]
-        ys += problem.evaluate(lo + unit * (hi - lo), _seeds(seed, len(ys), len(unit)))
-        if len(unit) == es.popsize:
-            es.tell(list(unit), list(_imputed(ys)[-len(unit) :]))
-    return ys
-
-
-def run_tpe(problem: Problem, budget: int, seed: int) -> list[float | None]:
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study = optuna.create_study(sampler=optuna.samplers.TPESampler(seed=seed))
-    lo, hi = problem.bounds.T
-    ys: list[float | None] = []
-    for k in range(budget):
-        trial = study.ask()
-        x = np.array([trial.suggest_float(f"x{i}", lo[i], hi[i]) for i in range(lo.size)])
-        ys += problem.evaluate(x[None], _seeds(seed, k, 1))
-        study.tell(trial, float(_imputed(ys)[-1]))
-    return ys
-
-
-RUNNERS = {"bo": run_bo, "random": run_random, "cma": run_cma, "tpe": run_tpe}
-SEQUENTIAL = ("bo", "tpe")  # tuners that propose one point at a time
 
 
 def run_job(
@@ -158,7 +106,7 @@ def run_job(
     factory = functools.partial(SimulatedArm, None)
     with BatchRollout(factory, reference, workers=workers, backend=backend, ray_address=ray_address) as batch:
         start = time.perf_counter()
-        curve = best_so_far(RUNNERS[name](Problem(dof, batch, theta_manual, bounds, weights), budget, seed))
+        curve = best_so_far(run_tuner(name, Problem(dof, batch, theta_manual, bounds, weights), budget, seed))
         return curve, time.perf_counter() - start
 
 
@@ -224,31 +172,24 @@ def main() -> None:
     args.dofs = [d - 1 for d in args.dofs]  # 0-based from here on
     cfg = load_control_config()
     lower, upper = cfg.bounds.arrays()
-    weights = (cfg.weights.w_pos, cfg.weights.w_vel, cfg.weights.w_act)
+    weights = Weights.of(cfg.weights)
     reference = cfg.hitting.reference(SimulatedArm().dt)
     curves = {name: np.full((args.seeds, 4, args.budget), np.nan) for name in tuners}
     times = dict.fromkeys(tuners, 0.0)
     setting = (cfg.manual.array(), lower, upper, weights, reference, args.budget)
     jobs = [(name, dof, s) for dof in args.dofs for name in tuners for s in range(args.seeds)]
-    sequential = [j for j in jobs if j[0] in SEQUENTIAL]
-    population = [j for j in jobs if j[0] not in SEQUENTIAL]
     cpus = args.workers or os.cpu_count() or 1
     owns_ray = args.backend == "ray" and connect(args.ray_address, cpus)
     one_job = functools.partial(run_job, setting=setting, workers=1)
     with tqdm(total=len(jobs), desc="tuners", file=sys.stderr) as bar:
-        # One-at-a-time tuners: one job per worker process or Ray task, rollouts in the job's process.
+        # One job per worker process or Ray task, rollouts in the job's process.
         if args.backend == "ray":
-            done = map_tasks(one_job, sequential, cpus)
+            done = map_tasks(one_job, jobs, cpus)
         else:
             with ProcessPoolExecutor(args.workers, mp_context=mp.get_context("fork")) as pool:
-                done = list(pool.map(one_job, sequential))
-        for (name, dof, s), (curve, seconds) in zip(sequential, done, strict=True):
+                done = list(pool.map(one_job, jobs))
+        for (name, dof, s), (curve, seconds) in zip(jobs, done, strict=True):
             curves[name][s, dof], times[name] = curve, times[name] + seconds
-            bar.update()
-        # Population tuners: each population rolled out in parallel by BatchRollout.
-        for job in population:
-            curve, seconds = run_job(job, setting, args.workers, args.backend, args.ray_address)
-            curves[job[0]][job[2], job[1]], times[job[0]] = curve, times[job[0]] + seconds
             bar.update()
     if owns_ray:
         import_ray().shutdown()
@@ -263,9 +204,9 @@ def main() -> None:
     verdict: dict[str, bool] = {}
     if "bo" in tuners:
         verdict["bo_reaches_random_within_50"] = all((table[d]["bo"] or math.inf) <= 50 for d in args.dofs)
-    if {"bo", "cma", "tpe"} <= set(tuners):
+    if {"bo", "cmaes", "tpe"} <= set(tuners):
         verdict["bo_beats_cma_and_tpe"] = all(
-            medians[d]["bo"] < min(medians[d]["cma"], medians[d]["tpe"]) for d in args.dofs
+            medians[d]["bo"] < min(medians[d]["cmaes"], medians[d]["tpe"]) for d in args.dofs
         )
     tenfold = {  # per DoF, tuner and seed
         DOF_LABELS[d]: {name: [_tenfold_trial(c[:, d]) for c in curves[name]] for name in tuners}

@@ -38,6 +38,7 @@ from pamarm.control.params import ControlConfig
 from pamarm.experiments.tuning import make_problem, stored_control
 from pamarm.learning.imputation import impute_failed
 from pamarm.learning.losses import losses, rmse_deg, tuning_loss
+from pamarm.learning.seeding import derived_seed
 from pamarm.learning.store import TrialStore
 from pamarm.learning.tuning import summarize
 from pamarm.plots import DOF_LABELS, new_figure, save
@@ -78,7 +79,7 @@ def search(
         rmse_bo, loss_bo = rmse_and_loss(theta_opt[dof], theta_opt)
         scale = upper - lower
         es = cma.CMAEvolutionStrategy(
-            (theta_opt[dof] - lower) / scale, 0.1, {"bounds": [0.0, 1.0], "seed": dof + 1, "verbose": -9}
+            (theta_opt[dof] - lower) / scale, 0.1, {"bounds": [0.0, 1.0], "seed": derived_seed(seed, dof) + 1, "verbose": -9}
         )
         best = (rmse_bo, loss_bo, theta_opt[dof])  # the search starts at BO's θ_opt
         curve: list[float] = []

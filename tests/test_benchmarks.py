@@ -89,7 +89,7 @@ def test_bo_overhead_quick_figures_are_in_range() -> None:
 def test_tuners_quick_figures_are_in_range(tmp_path: Path) -> None:
     result = quick_result("tuners.py", "--out", str(tmp_path))
     assert result["budget"] == 6 and result["seeds"] == 2
-    tuners = {"bo", "random", "cma", "tpe"}
+    tuners = {"bo", "random", "cmaes", "tpe"}
     reach = result["trials_to_reach_random_final"]["DoF4"]
     assert set(reach) == tuners
     assert 1 <= reach["random"] <= 6  # random's median curve reaches its own final median
@@ -100,5 +100,5 @@ def test_tuners_quick_figures_are_in_range(tmp_path: Path) -> None:
         assert len(per_seed) == 2 and all(v is None or 1 <= v <= 6 for v in per_seed)
     assert set(result["time_s"]) == tuners and all(_positive(v) for v in result["time_s"].values())
     assert result["bo_reaches_random_within_50"] == (reach["bo"] is not None)
-    assert result["bo_beats_cma_and_tpe"] == (finals["bo"] < min(finals["cma"], finals["tpe"]))
+    assert result["bo_beats_cma_and_tpe"] == (finals["bo"] < min(finals["cmaes"], finals["tpe"]))
     assert Path(result["figure"]).is_file()

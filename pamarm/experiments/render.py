@@ -34,6 +34,7 @@ from pamarm.control.rollout import ClosedLoop
 from pamarm.control.trace import Status
 from pamarm.errors import require
 from pamarm.experiments.common import SEED_RANGE, add_number, bounded_int
+from pamarm.learning.store import RESULT_NAME
 from pamarm.robot.arm_config import ArmConfig, load_arm_config
 from pamarm.robot.interface import N_DOF
 from pamarm.robot.sim import SimulatedArm
@@ -101,7 +102,7 @@ def load_setup(run_dir: str | Path | None, params: str = "manual", seed: int | N
     if params == "manual":
         theta = control.manual.array()
     else:
-        result = run / "result.json"
+        result = run / RESULT_NAME
         if not result.is_file():
             raise FileNotFoundError(f"{result} is missing: the tuning run has not finished")
         theta = np.array(json.loads(result.read_text())["theta_opt"], dtype=float)

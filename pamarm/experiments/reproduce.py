@@ -38,6 +38,7 @@ from pamarm.experiments.static import run_static
 from pamarm.experiments.step_response import run_step_response
 from pamarm.experiments.sweep_p0 import run_sweep_p0
 from pamarm.experiments.tuning import DEFAULT_SEED, ITERATIONS_OPTION, run_tuning
+from pamarm.learning.store import DB_NAME
 from pamarm.learning.tuning import OptimizerFactory, RobotFactory
 from pamarm.plots import DOF_LABELS
 from pamarm.robot.arm_config import ArmConfig, load_arm_config
@@ -337,7 +338,7 @@ def reproduce(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     tune_dir = out / "tune"
-    resume = tune_dir if (tune_dir / "trials.sqlite").exists() else None  # an interrupted reproduce
+    resume = tune_dir if (tune_dir / DB_NAME).exists() else None  # an interrupted reproduce
     robot_experiments: dict[str, tuple[Callable[..., Result], dict[str, Any]]] = {
         "step_response": (run_step_response, {}),
         "ballistic": (run_ballistic, {}),

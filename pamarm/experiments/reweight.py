@@ -15,10 +15,11 @@ from pathlib import Path
 from typing import Any
 
 from pamarm.control.controller import THETA_NAMES
+from pamarm.errors import UsageError
 from pamarm.experiments.common import add_number, bounded_float
 from pamarm.experiments.tuning import stored_control
 from pamarm.learning.store import TrialStore
-from pamarm.learning.tuning import check_weights, reweighted, summarize
+from pamarm.learning.tuning import Weights, WeightsError, reweighted, summarize
 from pamarm.robot.interface import N_DOF
 
 MAX_WEIGHT = 1e9
@@ -39,13 +40,8 @@ def reweight(
     with TrialStore.open(run_dir, read_only=True) as store:
         config, trials = store.config, store.trials()
     control = stored_control(config)
-    stored = control.weights
-    old_w = check_weights(stored.w_pos, stored.w_vel, stored.w_act)
-    new_w = check_weights(
-        old_w[0] if w_pos is None else w_pos,
-        old_w[1] if w_vel is None else w_vel,
-        old_w[2] if w_act is None else w_act,
-    )
+    old_w = Weights.of(control.weights)
+    new_w = old_w.replaced(w_pos, w_vel, w_act)
     include = config["include"]
     manual, iterations = control.manual.array(), config["iterations"]
     old = summarize(trials, manual, iterations)
@@ -53,8 +49,8 @@ def reweight(
     succeeded = new.best_iteration >= 0
     return {
         "run_dir": str(run_dir),
-        "weights": dict(zip(("w_pos", "w_vel", "w_act"), new_w, strict=True)),
-        "stored_weights": dict(zip(("w_pos", "w_vel", "w_act"), old_w, strict=True)),
+        "weights": new_w._asdict(),
+        "stored_weights": old_w._asdict(),
         "theta_names": list(THETA_NAMES),
         "best_theta": [new.theta_opt[i].tolist() if succeeded[i] else None for i in range(N_DOF)],
         "best_loss": [float(new.best_loss[i]) if succeeded[i] else None for i in range(N_DOF)],
@@ -79,4 +75,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    return reweight(args.run_dir, args.w_pos, args.w_vel, args.w_act)
+    try:
+        return reweight(args.run_dir, args.w_pos, args.w_vel, args.w_act)
+    except WeightsError as err:  # e.g. --w-pos 0 --w-vel 0 --w-act 0: a usage error (exit 2)
+        raise UsageError(f"--w-pos/--w-vel/--w-act: {err}") from None

@@ -7,6 +7,12 @@ tasks (``--backend ray``, on a local instance or the cluster at ``--ray-address`
 study again skips the seeds that finished (their ``result.json`` exists) and resumes the others
 from their stored trials; a seed's stored configuration must equal the requested one.
 
+A study folder's table and figure cover every finished seed in it, not only this invocation's:
+a rerun with a subset of the seeds (or new ones) merges them with the seeds already stored in
+``DIR/seed_<s>``; a stored seed whose configuration differs from the requested one is refused
+(:class:`~pamarm.learning.store.StoreError`), so one ``study.md`` never mixes configurations.
+``--seeds`` takes ASCII digits only, and at most :data:`MAX_SEEDS` seeds per study.
+
 Written into ``DIR``:
 
 * ``study.md``: ``tab:perfcomp`` as median and interquartile range over the seeds per DoF (manual
@@ -18,6 +24,7 @@ Written into ``DIR``:
 
 Result: ``seeds``, ``iterations``, ``rmse_manual_deg`` (4, median), ``rmse_manual_deg_iqr``,
 ``rmse_optimized_deg_median`` (4), ``rmse_optimized_deg_iqr`` (4 ``[q25, q75]`` pairs),
+``seeds_merged`` (finished seeds already in ``DIR`` that this invocation did not name),
 ``tenfold_within_60`` (4: seeds per DoF), ``tenfold_iteration`` and ``p0_band`` (per seed, per
 DoF), ``run_dirs``, ``seeds_run`` / ``seeds_skipped`` (this invocation), ``files``, ``time_s``.
 """
@@ -27,6 +34,7 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing as mp
+import re
 import time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -48,15 +56,16 @@ from pamarm.experiments.common import (
     prepare_out,
 )
 from pamarm.experiments.tuning import ITERATIONS_OPTION, run_config, run_tuning
-from pamarm.learning.store import DB_NAME, TrialStore
+from pamarm.learning.store import DB_NAME, RESULT_NAME, TrialStore
 from pamarm.learning.study import TENFOLD_WITHIN, iqr, median, tenfold_iterations, tenfold_within, trace_band
 from pamarm.learning.tuning import min_trace
 from pamarm.plots import DOF_LABELS, new_figure, save
 from pamarm.robot.arm_config import ArmConfig, load_arm_config
 from pamarm.robot.interface import N_DOF
 
-RESULT_NAME = "result.json"
-"""A seed's run is finished when its directory holds this file (written last by ``run_tuning``)."""
+MAX_SEEDS = 1000
+"""Most seeds one study accepts (each is a full Algorithm 1 run; 1000 at 200 iterations: days of CPU)."""
+_SEED_DIR = re.compile(r"seed_([0-9]+)")
 
 
 # --------------------------------------------------------------------------- seeds
@@ -65,20 +74,27 @@ RESULT_NAME = "result.json"
 def parse_seeds(text: str) -> list[int]:
     """Seeds from ``"0-9"``, ``"0,3,5"`` or ``"0-2,7"`` (inclusive ranges), in the order given.
 
-    Raises ``ValueError`` for an empty item, a non-integer, a descending range, a seed outside
-    :data:`~pamarm.experiments.common.SEED_RANGE` or a seed listed twice.
+    Raises ``ValueError`` for an empty item, anything but ASCII digits (a full-width or superscript
+    digit is not a seed), a descending range, a seed outside
+    :data:`~pamarm.experiments.common.SEED_RANGE`, more than :data:`MAX_SEEDS` seeds in all (checked
+    before any list is built) or a seed listed twice.
     """
     lo, hi = SEED_RANGE
     seeds: list[int] = []
     for item in text.split(","):
-        ends = item.strip().split("-")
-        if len(ends) > 2 or not all(e.strip().isdigit() for e in ends):
+        ends = [e.strip() for e in item.strip().split("-")]
+        if len(ends) > 2 or not all(re.fullmatch(r"[0-9]+", e) for e in ends):
             raise ValueError(f"--seeds: expected N or N-M (integers >= 0) separated by commas, got {item!r}")
         first, last = int(ends[0]), int(ends[-1])
         if last < first:
             raise ValueError(f"--seeds: the range {item.strip()!r} runs backwards; write {last}-{first}")
         if last > hi:
             raise ValueError(f"--seeds: allowed range [{lo}, {hi}], got {last}")
+        if len(seeds) + last - first + 1 > MAX_SEEDS:
+            raise ValueError(
+                f"--seeds: at most {MAX_SEEDS} seeds per study, got {len(seeds) + last - first + 1} or more "
+                f"in {text!r}"
+            )
         seeds.extend(range(first, last + 1))
     repeated = sorted({s for s in seeds if seeds.count(s) > 1})
     if repeated:
@@ -96,6 +112,14 @@ def _seeds_option(text: str) -> list[int]:
 def seed_dir(out: Path, seed: int) -> Path:
     """The run directory of ``seed`` in the study folder ``out``."""
     return out / f"seed_{seed}"
+
+
+def stored_seeds(out: Path) -> list[int]:
+    """The seeds with a run directory (``seed_<s>`` holding a trial store) in the study folder ``out``."""
+    if not out.is_dir():
+        return []
+    found = (_SEED_DIR.fullmatch(d.name) for d in out.iterdir() if (d / DB_NAME).is_file())
+    return sorted(int(m.group(1)) for m in found if m is not None)
 
 
 # --------------------------------------------------------------------------- running the seeds
@@ -299,15 +323,20 @@ def run_study(
     iterations = control.tuning.iterations if iterations is None else iterations
     runs = [SeedRun(seed_dir(out, s), s, iterations, control, arm) for s in seeds]
     todo = [r for r in runs if not finished(r)]
+    others = [
+        SeedRun(seed_dir(out, s), s, iterations, control, arm) for s in stored_seeds(out) if s not in seeds
+    ]
+    merged = [r for r in others if finished(r)]  # finished() refuses a stored seed of another configuration
     for run in todo:
         prepare_out(run.run_dir, "tune")
     run_seeds(todo, backend, workers, ray_address)
-    summary = summarize_study([load_outcome(r) for r in runs], out)
+    summary = summarize_study([load_outcome(r) for r in sorted(runs + merged, key=lambda r: r.seed)], out)
     ran = [r.seed for r in todo]
     return {
         **summary,
         "seeds_run": ran,
         "seeds_skipped": [s for s in seeds if s not in ran],
+        "seeds_merged": [r.seed for r in merged],
         "time_s": time.perf_counter() - start,
     }
 
@@ -321,7 +350,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=_seeds_option,
         required=True,
         metavar="SEEDS",
-        help='run seeds: ranges and lists such as "0-9", "0,3,5" or "0-2,7"',
+        help=f'run seeds: ranges and lists such as "0-9", "0,3,5" or "0-2,7" (at most {MAX_SEEDS} seeds, '
+        f"each in [{SEED_RANGE[0]}, {SEED_RANGE[1]}]); the table covers every finished seed in --out",
     )
     add_number(
         parser,

@@ -11,7 +11,12 @@ on the default :class:`~pamarm.robot.sim.SimulatedArm` with ``pamarm/configs/con
 * ``pareto.png`` (``fig:pareto``): per DoF each successful trial at ``(L_pos, L_vel)``,
   colored by ``p0``, zoomed to the estimated Pareto front (``eq:pareto``), front drawn;
 * ``perfcomp.md`` (``tab:perfcomp``): RMSE manual vs optimized per DoF beside the paper's;
-* ``result.json``: the result dict (:func:`pamarm.experiments.tuning_summary.result_dict`).
+* ``result.json`` (:data:`RESULT_NAME`): the result dict
+  (:func:`pamarm.experiments.tuning_summary.result_dict`).
+
+``--optimizer`` picks the tuner by name from :mod:`pamarm.learning.optimizers` (``bo``, Algorithm 1's,
+by default; ``cmaes``, ``random``, ``tpe`` for comparison): the same store, scoring and resume; the
+run's stored configuration records the optimizer's name (and, for ``bo``, its settings).
 
 This module runs; the summary, figures and table are :mod:`.tuning_summary`, :mod:`.tuning_figures`
 and :mod:`.tuning_table`, the analysis of stored trials :mod:`pamarm.learning.analysis`.
@@ -21,6 +26,7 @@ Iteration numbers in results are 0-based (iteration ``k`` is the ``k+1``-th tria
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import functools
 import json
 import logging
@@ -32,6 +38,7 @@ from typing import Any
 from pamarm.config import from_dict, to_dict
 from pamarm.control.params import ControlConfig, load_control_config
 from pamarm.control.trace import Trace
+from pamarm.errors import UsageError
 from pamarm.experiments.common import (
     add_number,
     add_out_option,
@@ -45,13 +52,16 @@ from pamarm.experiments.common import (
 from pamarm.experiments.tuning_figures import plot_botrack, plot_mintrace, plot_pareto
 from pamarm.experiments.tuning_summary import result_dict
 from pamarm.experiments.tuning_table import write_perfcomp
+from pamarm.learning.bo import BayesianOptimizer
 from pamarm.learning.losses import rmse_deg
-from pamarm.learning.store import TrialStore
+from pamarm.learning.optimizers import OPTIMIZERS
+from pamarm.learning.store import DB_NAME, RESULT_NAME, TrialStore
 from pamarm.learning.tuning import (
     OptimizerFactory,
     RobotFactory,
     TuningProblem,
     TuningResult,
+    Weights,
     rollout_theta,
     tune,
 )
@@ -66,20 +76,16 @@ ITERATIONS_OPTION = bounded_int(1, 10_000)
 CONTROL_SECTIONS = ("manual", "bounds", "weights", "hitting", "safety")
 """The parts of the control configuration that Algorithm 1 reads (recorded in the store)."""
 TRACE_MANUAL, TRACE_OPTIMIZED = "trace_manual", "trace_optimized"
-_OPTIMIZER_SETTINGS = (
-    "n_initial",
-    "output_warp",
-    "refit_every",
-    "warm_maxiter",
-    "num_restarts",
-    "raw_samples",
-    "local_samples",
-    "acq_maxiter",
-    "num_threads",
-)
+DEFAULT_OPTIMIZER = "bo"
 
 
 # --------------------------------------------------------------------------- the run
+
+
+def optimizer_record(name: str, optimizer: object) -> dict[str, Any]:
+    """What a run stores of its optimizer: its registry name and, for BO, its settings."""
+    settings = dataclasses.asdict(optimizer.settings) if isinstance(optimizer, BayesianOptimizer) else {}
+    return {"name": name, **settings}
 
 
 def run_config(
@@ -88,10 +94,10 @@ def run_config(
     iterations: int,
     seed: int,
     optimizer_factory: OptimizerFactory | None = None,
+    optimizer: str = DEFAULT_OPTIMIZER,
 ) -> dict[str, Any]:
     """Everything that determines the trials, as stored in (and compared against) the run's database."""
-    problem = make_problem(control, arm, iterations, seed, optimizer_factory)
-    optimizer = problem.optimizer(0)
+    problem = make_problem(control, arm, iterations, seed, optimizer_factory, optimizer)
     return {
         "robot": "SimulatedArm",
         "control": {name: to_dict(getattr(control, name)) for name in CONTROL_SECTIONS},
@@ -99,7 +105,7 @@ def run_config(
         "iterations": iterations,
         "seed": seed,
         "include": None if problem.include is None else list(problem.include),
-        "optimizer": {name: getattr(optimizer, name) for name in _OPTIMIZER_SETTINGS},
+        "optimizer": optimizer_record(optimizer, problem.optimizer(0)),
     }
 
 
@@ -114,22 +120,23 @@ def make_problem(
     iterations: int,
     seed: int,
     optimizer_factory: OptimizerFactory | None = None,
+    optimizer: str = DEFAULT_OPTIMIZER,
 ) -> TuningProblem:
     """Algorithm 1's inputs for the simulated arm: hitting reference at the arm's control period.
 
-    ``optimizer_factory`` None: :class:`~pamarm.learning.bo.BayesianOptimizer` with its defaults.
+    ``optimizer_factory`` None: the registry's ``optimizer`` with its defaults.
     """
     lower, upper = control.bounds.arrays()
-    w = control.weights
     return TuningProblem(
         reference=control.hitting.reference(arm.physics.control_period),
         theta_manual=control.manual.array(),
         lower=lower,
         upper=upper,
-        weights=(w.w_pos, w.w_vel, w.w_act),
+        weights=Weights.of(control.weights),
         iterations=iterations,
         seed=seed,
         monitor=control.safety.monitor(),
+        optimizer_name=optimizer,
         optimizer_factory=optimizer_factory,
     )
 
@@ -152,6 +159,7 @@ def run_tuning(
     progress: bool = True,
     optimizer_factory: OptimizerFactory | None = None,
     robot_factory: RobotFactory | None = None,
+    optimizer: str | None = None,
 ) -> dict[str, Any]:
     """Run (or resume) Algorithm 1 on a robot and write traces, figures and tables.
 
@@ -165,6 +173,7 @@ def run_tuning(
         progress: tqdm progress bar on stderr.
         optimizer_factory: builds each DoF's optimizer as ``factory(bounds (7, 2), seed)``
             (default: :class:`~pamarm.learning.bo.BayesianOptimizer`).
+        optimizer: the registry's optimizer name (default ``"bo"``; on resume the stored one).
         robot_factory: the robot to tune on (e.g. a served arm, :func:`pamarm.robot.remote.connect`);
             default: a :class:`~pamarm.robot.sim.SimulatedArm` with configuration ``arm``. ``arm``
             is what the run records, so give the served arm's configuration with a served arm.
@@ -182,7 +191,9 @@ def run_tuning(
         try:
             iterations = store.config["iterations"] if iterations is None else iterations
             seed = store.seed if seed is None else seed
-            store.check_compatible(run_config(control, arm, iterations, seed, optimizer_factory))
+            stored_name = store.config.get("optimizer", {}).get("name", DEFAULT_OPTIMIZER)
+            optimizer = stored_name if optimizer is None else optimizer
+            store.check_compatible(run_config(control, arm, iterations, seed, optimizer_factory, optimizer))
         except BaseException:
             store.close()
             raise
@@ -190,12 +201,13 @@ def run_tuning(
     else:
         iterations = control.tuning.iterations if iterations is None else iterations
         seed = DEFAULT_SEED if seed is None else seed
+        optimizer = DEFAULT_OPTIMIZER if optimizer is None else optimizer
         out = Path("runs") / time.strftime("%Y%m%d-%H%M%S") if out_dir is None else Path(out_dir)
         # validates before anything is written
-        config = run_config(control, arm, iterations, seed, optimizer_factory)
+        config = run_config(control, arm, iterations, seed, optimizer_factory, optimizer)
         store = TrialStore.create(out, config, seed)
     with store:
-        problem = make_problem(control, arm, iterations, seed, optimizer_factory)
+        problem = make_problem(control, arm, iterations, seed, optimizer_factory, optimizer)
         factory = sim_factory(arm) if robot_factory is None else robot_factory
         result = tune(factory, problem, store, progress=progress)
         robot = factory()
@@ -219,7 +231,7 @@ def run_tuning(
             "total": time.perf_counter() - total_start,
         }
         out = result_dict(result, manual, optimized, store.run_dir, time_s, files)
-        (store.run_dir / "result.json").write_text(json.dumps(out, indent=1))
+        (store.run_dir / RESULT_NAME).write_text(json.dumps(out, indent=1))
         return out
 
 
@@ -247,6 +259,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     add_out_option(parser, None, "runs/<timestamp>")
     parser.add_argument("--resume", type=Path, default=None, metavar="RUN_DIR", help="continue this run")
+    parser.add_argument(
+        "--optimizer",
+        choices=sorted(OPTIMIZERS),
+        default=None,
+        help=f"the tuner (default {DEFAULT_OPTIMIZER}, Algorithm 1's; on --resume the stored one)",
+    )
     add_robot_options(
         parser,
         control=True,
@@ -256,6 +274,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
+    if args.resume is not None and not (args.resume / DB_NAME).is_file():
+        raise UsageError(f"--resume: {args.resume} is not a tuning run (it has no {DB_NAME})")
     control, arm, robot = control_config(args), arm_config(args), robot_factory(args)
     out = args.out
     if args.resume is None:
@@ -263,5 +283,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             Path("runs") / time.strftime("%Y%m%d-%H%M%S") if out is None else out, args.command, args.force
         )
     return run_tuning(
-        out, args.iterations, args.seed, args.resume, control=control, arm=arm, robot_factory=robot
+        out,
+        args.iterations,
+        args.seed,
+        args.resume,
+        control=control,
+        arm=arm,
+        robot_factory=robot,
+        optimizer=args.optimizer,
     )

@@ -43,9 +43,11 @@ batched L-BFGS-B (its cost is per call, nearly independent of the batch size).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 from collections.abc import Iterator
-from typing import Protocol
+from dataclasses import dataclass, fields
+from typing import Any, Protocol
 
 import numpy as np
 import torch
@@ -106,14 +108,12 @@ def _validate_bounds(bounds: np.ndarray) -> np.ndarray:
     return b
 
 
-class BayesianOptimizer:
-    """Minimize a black-box function over the box ``bounds`` (D, 2) by GP-based Bayesian optimization.
+@dataclass(frozen=True)
+class BOSettings:
+    """The settings of :class:`BayesianOptimizer` (one validated record; a tuning run stores it).
 
-    Args:
-        bounds: (D, 2) array, ``[lower, upper]`` per dimension, finite with lower < upper.
-        seed: seeds the Sobol design and all randomness of ``ask``.
-        n_initial: size of the initial design (default ``max(5, 2 D)``), including ``initial_points``.
-        initial_points: optional (k, D) caller-chosen first points, ``k <= n_initial``.
+    Attributes:
+        n_initial: size of the initial design (None: ``max(5, 2 D)``), including ``initial_points``.
         output_warp: target warp, see :func:`pamarm.learning.gp.warp_targets`.
         refit_every: checkpoint stride of full hyperparameter fits.
         warm_maxiter: L-BFGS-B iterations of a warm-started hyperparameter fit.
@@ -124,8 +124,45 @@ class BayesianOptimizer:
             20 left the median regret 2.6x above the stock loop's, 50 brings it below, for
             +25 % time per ask; ``benchmarks/bo_overhead.py``).
         num_threads: torch intra-op threads used inside ``ask``.
+    """
+
+    n_initial: int | None = None
+    output_warp: OutputWarp = "auto"
+    refit_every: int = 10
+    warm_maxiter: int = 10
+    num_restarts: int = 6
+    raw_samples: int = 256
+    local_samples: int = 128
+    acq_maxiter: int = 50
+    num_threads: int = 1
+
+    def __post_init__(self) -> None:
+        warp_targets(np.zeros(2), self.output_warp)  # raises on an unknown name
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name == "output_warp" or (f.name == "n_initial" and value is None):
+                continue
+            if not (isinstance(value, int | np.integer) and not isinstance(value, bool) and value >= 1):
+                raise ValueError(f"{f.name} must be an integer >= 1, got {value!r}")
+
+    def initial_design_size(self, dim: int) -> int:
+        """``n_initial``, or ``max(5, 2 D)`` when it is None."""
+        return max(5, 2 * dim) if self.n_initial is None else int(self.n_initial)
+
+
+class BayesianOptimizer:
+    """Minimize a black-box function over the box ``bounds`` (D, 2) by GP-based Bayesian optimization.
+
+    Args:
+        bounds: (D, 2) array, ``[lower, upper]`` per dimension, finite with lower < upper.
+        seed: seeds the Sobol design and all randomness of ``ask``.
+        n_initial: :attr:`BOSettings.n_initial` (kept positional for callers).
+        initial_points: optional (k, D) caller-chosen first points, ``k <= n_initial``.
+        settings: the other settings (default :class:`BOSettings`'s defaults); ``**changes``
+            replaces fields of it by name (e.g. ``num_restarts=2``).
 
     Attributes:
+        settings: the validated :class:`BOSettings`, ``n_initial`` resolved.
         fit_failures: how many GP fits failed (and kept their starting hyperparameters).
     """
 
@@ -136,23 +173,23 @@ class BayesianOptimizer:
         n_initial: int | None = None,
         initial_points: np.ndarray | None = None,
         *,
-        output_warp: OutputWarp = "auto",
-        refit_every: int = 10,
-        warm_maxiter: int = 10,
-        num_restarts: int = 6,
-        raw_samples: int = 256,
-        local_samples: int = 128,
-        acq_maxiter: int = 50,
-        num_threads: int = 1,
+        settings: BOSettings | None = None,
+        **changes: Any,
     ) -> None:
         self.bounds = _validate_bounds(bounds)
         self.dim = self.bounds.shape[0]
         if not isinstance(seed, int | np.integer) or seed < 0:
             raise ValueError(f"seed must be a non-negative int, got {seed!r}")
         self.seed = int(seed)
-        self.n_initial = max(5, 2 * self.dim) if n_initial is None else int(n_initial)
-        if self.n_initial < 1:
-            raise ValueError(f"n_initial must be >= 1, got {n_initial}")
+        unknown = sorted(set(changes) - {f.name for f in fields(BOSettings)})
+        if unknown:
+            raise TypeError(f"unknown BayesianOptimizer setting(s) {unknown}")
+        base = BOSettings() if settings is None else settings
+        if n_initial is not None:
+            changes["n_initial"] = n_initial
+        merged = dataclasses.replace(base, **changes)
+        self.settings = dataclasses.replace(merged, n_initial=merged.initial_design_size(self.dim))
+        self.n_initial = int(self.settings.n_initial)  # type: ignore[arg-type]
         if initial_points is None:
             self._initial_points = np.empty((0, self.dim))
         else:
@@ -164,26 +201,6 @@ class BayesianOptimizer:
             for p in pts:
                 self._check_x(p, "initial_points row")
             self._initial_points = pts
-        warp_targets(np.zeros(2), output_warp)  # raises on an unknown name
-        self.output_warp: OutputWarp = output_warp
-        for name, value in (
-            ("refit_every", refit_every),
-            ("warm_maxiter", warm_maxiter),
-            ("num_restarts", num_restarts),
-            ("raw_samples", raw_samples),
-            ("local_samples", local_samples),
-            ("acq_maxiter", acq_maxiter),
-            ("num_threads", num_threads),
-        ):
-            if value < 1:
-                raise ValueError(f"{name} must be >= 1, got {value}")
-        self.refit_every = refit_every
-        self.warm_maxiter = warm_maxiter
-        self.num_restarts = num_restarts
-        self.raw_samples = raw_samples
-        self.local_samples = local_samples
-        self.acq_maxiter = acq_maxiter
-        self.num_threads = num_threads
         self._x: list[np.ndarray] = []
         self._y: list[float] = []
         self._failed: list[bool] = []
@@ -272,7 +289,7 @@ class BayesianOptimizer:
         n = len(self._y)
         if n < self.n_initial or self._n_finite(n) < 2:
             return self._design_point(n)
-        with _torch_threads(self.num_threads):
+        with _torch_threads(self.settings.num_threads):
             u = self._model_point(n)
         return from_unit(u, self.bounds)
 
@@ -292,19 +309,19 @@ class BayesianOptimizer:
         """GP training data of the first ``n`` trials: unit-cube inputs (n, D), warped targets (n, 1)."""
         y = impute_failed(np.array(self._y[:n]))
         u = to_unit(np.array(self._x[:n]), self.bounds)
-        z = warp_targets(y, self.output_warp)
+        z = warp_targets(y, self.settings.output_warp)
         return torch.from_numpy(u), torch.from_numpy(z).unsqueeze(-1)
 
     def _hyperparameters(self, n: int, u: torch.Tensor, z: torch.Tensor) -> Hyperparameters:
         """GP hyperparameters on the first ``n`` trials ``(u, z)``, as in the module docstring."""
-        checkpoint = n - (n - self.n_initial) % self.refit_every
+        checkpoint = n - (n - self.n_initial) % self.settings.refit_every
         if self._n_finite(checkpoint) < 2:  # no usable checkpoint yet
             return self._fit(n, u, z)
         if checkpoint == n:
             return self._checkpoint_fits.setdefault(n, self._fit(n, u, z))
         if checkpoint not in self._checkpoint_fits:  # e.g. rebuilt from a history
             self._hyperparameters(checkpoint, *self._training_data(checkpoint))
-        return self._fit(n, u, z, init=self._checkpoint_fits[checkpoint], maxiter=self.warm_maxiter)
+        return self._fit(n, u, z, init=self._checkpoint_fits[checkpoint], maxiter=self.settings.warm_maxiter)
 
     def _fit(
         self,
@@ -351,10 +368,10 @@ class BayesianOptimizer:
         starts = initial_conditions(
             acqf,
             best_u,
-            n_raw=self.raw_samples,
-            n_local=self.local_samples,
-            n_restarts=self.num_restarts,
+            n_raw=self.settings.raw_samples,
+            n_local=self.settings.local_samples,
+            n_restarts=self.settings.num_restarts,
             seed=derived_seed(self.seed, n, 2),
         )
-        u_next, _ = optimize_acquisition(acqf, starts, maxiter=self.acq_maxiter)
+        u_next, _ = optimize_acquisition(acqf, starts, maxiter=self.settings.acq_maxiter)
         return u_next.numpy()

@@ -49,6 +49,9 @@ from pamarm.provenance import code_version, config_differences
 from pamarm.robot.interface import N_DOF
 
 DB_NAME = "trials.sqlite"
+"""The run directory's trial database."""
+RESULT_NAME = "result.json"
+"""A tuning run's result dict, written last by ``pamarm tune`` (a run directory holding it is finished)."""
 LOCK_NAME = "trials.lock"
 """The writer's lock file in a run directory (holds the writer's PID)."""
 SCHEMA_VERSION = 1

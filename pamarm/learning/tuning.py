@@ -32,8 +32,9 @@ Decisions:
   ``derived_seed(seed, EVALUATION_STREAM)``. Nothing reads global RNG state, so a resumed run
   repeats an uninterrupted one bit for bit.
 * **Optimizer.** ``TuningProblem.optimizer_factory(bounds (7, 2), seed)`` builds each DoF's
-  optimizer (any :class:`~pamarm.learning.bo.Optimizer`); None builds a
-  :class:`~pamarm.learning.bo.BayesianOptimizer` with ``optimizer_options``.
+  optimizer (any :class:`~pamarm.learning.bo.Optimizer`); None builds the registry's
+  ``TuningProblem.optimizer_name`` (default ``"bo"``, :func:`~pamarm.learning.optimizers.make_optimizer`)
+  with ``optimizer_options``.
 * **Resume.** Given a store with trials, each DoF's optimizer is rebuilt by telling it its
   stored trials in order (the optimizer's next ask is a pure function of seed and history),
   completed DoFs give ``θ_opt`` from their best stored trial, and the loop continues at the
@@ -48,7 +49,7 @@ import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 from tqdm import tqdm
@@ -58,8 +59,9 @@ from pamarm.control.rollout import rollout
 from pamarm.control.safety import SafetyMonitor
 from pamarm.control.trace import Status, Trace
 from pamarm.control.trajectories import Reference
-from pamarm.learning.bo import BayesianOptimizer, Optimizer
+from pamarm.learning.bo import Optimizer
 from pamarm.learning.losses import Losses, losses, tuning_loss
+from pamarm.learning.optimizers import OPTIMIZERS, make_optimizer
 from pamarm.learning.seeding import derived_seed
 from pamarm.learning.store import StoreError, Trial, TrialStore
 from pamarm.robot.interface import N_DOF, Robot
@@ -74,19 +76,47 @@ OptimizerFactory = Callable[[np.ndarray, int], Optimizer]
 OPTIMIZER_STREAM, TRIAL_STREAM, EVALUATION_STREAM = 0, 1, 2
 """Stream tags of :func:`~pamarm.learning.seeding.derived_seed`."""
 
-Weights = tuple[float, float, float]
-"""``(w_pos, w_vel, w_act)`` of the scalarized loss (``alg:bo``)."""
+
+class WeightsError(ValueError):
+    """Loss weights that cannot scalarize a loss (negative, not finite, or all zero)."""
+
+
+class LossWeightsConfig(Protocol):
+    """Anything with the three weights as attributes (e.g. the control configuration's ``[weights]``)."""
+
+    w_pos: float
+    w_vel: float
+    w_act: float
+
+
+class Weights(NamedTuple):
+    """``(w_pos, w_vel, w_act)`` of the scalarized loss ``L = Σ_k w_k L_k`` (``alg:bo``); build with
+    :func:`check_weights` or :meth:`of`. A tuple, so ``tuning_loss(losses, dof, *weights)`` works."""
+
+    w_pos: float
+    w_vel: float
+    w_act: float
+
+    @classmethod
+    def of(cls, config: LossWeightsConfig) -> Weights:
+        """The checked weights of ``config`` (e.g. ``ControlConfig().weights``)."""
+        return check_weights(config.w_pos, config.w_vel, config.w_act)
+
+    def replaced(self, w_pos: float | None, w_vel: float | None, w_act: float | None) -> Weights:
+        """These weights with the given ones (not None) replaced, checked."""
+        new = (w_pos, w_vel, w_act)
+        return check_weights(*(old if value is None else value for old, value in zip(self, new, strict=True)))
 
 
 def check_weights(w_pos: float, w_vel: float, w_act: float) -> Weights:
-    """The weights as floats; each must be finite and >= 0, and not all zero (``ValueError`` otherwise)."""
+    """The weights as floats; each must be finite and >= 0, and not all zero (:class:`WeightsError`)."""
     values = {"w_pos": w_pos, "w_vel": w_vel, "w_act": w_act}
     for name, value in values.items():
         if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0.0):
-            raise ValueError(f"{name} must be a finite weight in [0, inf), got {value!r}")
+            raise WeightsError(f"{name} must be a finite weight in [0, inf), got {value!r}")
     if all(value == 0.0 for value in values.values()):
-        raise ValueError(f"the weights must not all be zero, got {values}")
-    return float(w_pos), float(w_vel), float(w_act)
+        raise WeightsError(f"the weights must not all be zero, got {values}")
+    return Weights(float(w_pos), float(w_vel), float(w_act))
 
 
 @dataclass(frozen=True, eq=False)  # holds arrays: compare fields explicitly
@@ -102,10 +132,11 @@ class TuningProblem:
         seed: run seed, >= 0; every random stream derives from it (module docstring).
         include: DoFs whose weighted losses enter ``L``; None = the tuned DoF only.
         monitor: the rollouts' safety monitor; None uses ``SafetyMonitor()``'s defaults.
-        optimizer_options: keyword arguments of :class:`BayesianOptimizer` beyond bounds and seed
-            (used when ``optimizer_factory`` is None).
+        optimizer_name: the registry's optimizer (:data:`~pamarm.learning.optimizers.OPTIMIZERS`),
+            used when ``optimizer_factory`` is None.
+        optimizer_options: its settings beyond bounds and seed (used when ``optimizer_factory`` is None).
         optimizer_factory: ``(bounds (7, 2), seed) -> Optimizer``; None builds
-            ``BayesianOptimizer(bounds, seed=seed, **optimizer_options)``.
+            ``make_optimizer(optimizer_name, bounds, seed, **optimizer_options)``.
     """
 
     reference: Reference
@@ -117,6 +148,7 @@ class TuningProblem:
     seed: int
     include: tuple[int, ...] | None = None
     monitor: SafetyMonitor | None = None
+    optimizer_name: str = "bo"
     optimizer_options: Mapping[str, Any] = field(default_factory=dict)
     optimizer_factory: OptimizerFactory | None = None
 
@@ -135,6 +167,10 @@ class TuningProblem:
                 f"[{self.lower[i, j]}, {self.upper[i, j]}]"
             )
         object.__setattr__(self, "weights", check_weights(*self.weights))
+        if self.optimizer_name not in OPTIMIZERS:
+            raise ValueError(
+                f"unknown optimizer {self.optimizer_name!r}; expected one of {sorted(OPTIMIZERS)}"
+            )
         if not (isinstance(self.iterations, int) and self.iterations >= 1):
             raise ValueError(f"iterations must be an integer >= 1, got {self.iterations!r}")
         if not (isinstance(self.seed, int) and self.seed >= 0):
@@ -153,7 +189,7 @@ class TuningProblem:
         seed = derived_seed(self.seed, OPTIMIZER_STREAM, dof)
         if self.optimizer_factory is not None:
             return self.optimizer_factory(self.bounds(dof), seed)
-        return BayesianOptimizer(self.bounds(dof), seed=seed, **self.optimizer_options)
+        return make_optimizer(self.optimizer_name, self.bounds(dof), seed, **self.optimizer_options)
 
     def robot_seed(self, dof: int, iteration: int) -> int:
         """Noise seed of the robot of trial ``(dof, iteration)``."""
@@ -214,9 +250,8 @@ def reweighted(trials: Sequence[Trial], weights: Weights, include: Sequence[int]
     for t in trials:
         loss = scalar_loss(t.losses, t.status, t.dof, w, include)
         if loss is None and not t.failed:
-            names = dict(zip(("w_pos", "w_vel", "w_act"), w, strict=True))
             raise ValueError(
-                f"the weights {names} make the loss of trial (DoF{t.dof + 1}, iteration {t.iteration}) "
+                f"the weights {w._asdict()} make the loss of trial (DoF{t.dof + 1}, iteration {t.iteration}) "
                 "overflow to a non-finite value; choose smaller weights"
             )
         out.append(dataclasses.replace(t, loss=loss))

@@ -81,7 +81,7 @@ class Problem:
 
 
 def run_tuner(name: str, problem: Problem, budget: int, seed: int) -> list[float | None]:
-    """``budget`` trials of the registry's optimizer ``name``; trial ``k`` has noise ``derived_seed(seed, k)``."""
+    """``budget`` trials of the registry's optimizer ``name``; trial ``k`` noise: ``derived_seed(seed, k)``."""
     opt = make_optimizer(name, problem.bounds, seed)
     ys: list[float | None] = []
     for k in range(budget):

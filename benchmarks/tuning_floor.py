@@ -78,9 +78,8 @@ def search(
         rmse_manual, _ = rmse_and_loss(problem.theta_manual[dof], problem.theta_manual)
         rmse_bo, loss_bo = rmse_and_loss(theta_opt[dof], theta_opt)
         scale = upper - lower
-        es = cma.CMAEvolutionStrategy(
-            (theta_opt[dof] - lower) / scale, 0.1, {"bounds": [0.0, 1.0], "seed": derived_seed(seed, dof) + 1, "verbose": -9}
-        )
+        options = {"bounds": [0.0, 1.0], "seed": derived_seed(seed, dof) + 1, "verbose": -9}  # cma: 0 = clock
+        es = cma.CMAEvolutionStrategy((theta_opt[dof] - lower) / scale, 0.1, options)
         best = (rmse_bo, loss_bo, theta_opt[dof])  # the search starts at BO's θ_opt
         curve: list[float] = []
         history: list[float] = []  # every loss so far, NaN for a failed rollout

@@ -81,7 +81,9 @@ class Problem:
 
 
 def run_tuner(name: str, problem: Problem, budget: int, seed: int) -> list[float | None]:
-    """``budget`` trials of the registry's optimizer ``name``; trial ``k`` noise: ``derived_seed(seed, k)``."""
+    """``budget`` trials of the registry's optimizer ``name`` (trial ``k``: robot noise ``derived_seed(seed, k)``).
+
+    Returns each trial's loss (None: failed)."""
     opt = make_optimizer(name, problem.bounds, seed)
     ys: list[float | None] = []
     for k in range(budget):

@@ -81,9 +81,10 @@ class Problem:
 
 
 def run_tuner(name: str, problem: Problem, budget: int, seed: int) -> list[float | None]:
-    """``budget`` trials of the registry's optimizer ``name`` (trial ``k``: robot noise ``derived_seed(seed, k)``).
+    """Each trial's loss (None: failed) of ``budget`` trials of the registry's optimizer ``name``.
 
-    Returns each trial's loss (None: failed)."""
+    Trial ``k`` rolls out with robot noise ``derived_seed(seed, k)``.
+    """
     opt = make_optimizer(name, problem.bounds, seed)
     ys: list[float | None] = []
     for k in range(budget):

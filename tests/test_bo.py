@@ -8,11 +8,24 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 import torch
+from botorch.fit import fit_gpytorch_mll
+from gpytorch.mlls import ExactMarginalLogLikelihood
 
 import pamarm.learning.bo as bo_module
 import pamarm.learning.gp as gp_module
-from pamarm.learning.bo import BayesianOptimizer
-from pamarm.learning.gp import from_unit, to_unit, warp_targets
+from pamarm.learning.acquisition import PosteriorLogEI, log_expected_improvement
+from pamarm.learning.bo import BayesianOptimizer, BOSettings
+from pamarm.learning.gp import (
+    ExactPosterior,
+    Hyperparameters,
+    build_gp,
+    fit_hyperparameters,
+    from_unit,
+    map_loss,
+    standardize,
+    to_unit,
+    warp_targets,
+)
 
 Objective = Callable[[np.ndarray], float]
 BOX3 = np.array([[-1.0, 2.0], [0.0, 10.0], [5.0, 6.0]])
@@ -276,3 +289,87 @@ def test_beats_random_search(
     bo = [_bo_regret(f, bounds, budget, s, f_star) for s in range(3)]
     rs = [_random_regret(f, bounds, budget, s, f_star) for s in range(200)]
     assert np.median(bo) < factor * np.median(rs)
+
+
+# ------------------------------------------------------- the fast path against BoTorch's model
+
+
+def _gp_data(n: int = 40, dim: int = 4, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    u = torch.rand(n, dim, generator=g, dtype=torch.float64)
+    z = torch.sin(5.0 * u).sum(-1, keepdim=True) + 0.1 * torch.randn(n, 1, generator=g, dtype=torch.float64)
+    return u, z
+
+
+HP4 = Hyperparameters(0.3, 0.02, 1.7, np.array([0.1, 0.4, 0.9, 1.5]))
+
+
+def test_exact_posterior_and_logei_equal_botorch_at_fixed_hyperparameters() -> None:
+    u, z = _gp_data()
+    posterior = ExactPosterior(u, z, HP4)
+    model = posterior.model()
+    assert Hyperparameters.of_model(model).vector() == pytest.approx(HP4.vector(), abs=0.0)
+    x = torch.rand(64, 1, 4, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    x = torch.cat([x, u[:3].unsqueeze(-2)])  # training points too (smallest variance)
+    reference = model.posterior(x)
+    mean, variance = posterior.mean_and_variance(x.squeeze(-2))
+    np.testing.assert_allclose(mean.numpy(), reference.mean.squeeze().detach().numpy(), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(variance.numpy(), reference.variance.squeeze().detach().numpy(), rtol=1e-9)
+    best = float(z.min())
+    ours = PosteriorLogEI(posterior, best)(x)
+    theirs = log_expected_improvement(model, best)(x)
+    np.testing.assert_allclose(ours.numpy(), theirs.detach().numpy(), rtol=1e-10, atol=1e-10)
+    # ... and so are the gradients the acquisition optimizer follows
+    xa, xb = x[:8].clone().requires_grad_(True), x[:8].clone().requires_grad_(True)
+    PosteriorLogEI(posterior, best)(xa).sum().backward()
+    log_expected_improvement(model, best)(xb).sum().backward()
+    np.testing.assert_allclose(xa.grad.numpy(), xb.grad.numpy(), rtol=1e-8, atol=1e-10)
+
+
+def test_map_loss_and_gradient_equal_gpytorch_marginal_likelihood_plus_priors() -> None:
+    u, z = _gp_data(n=30)
+    model = ExactPosterior(u, z, HP4).model().train()
+    mll = ExactMarginalLogLikelihood(model.likelihood, model)
+    loss = -mll(model(*model.train_inputs), model.train_targets)
+    loss.backward()
+    raw = [
+        model.mean_module.raw_constant,
+        model.likelihood.noise_covar.raw_noise,
+        model.covar_module.raw_outputscale,
+        model.covar_module.base_kernel.raw_lengthscale,
+    ]
+    reference_grad = np.concatenate([p.grad.reshape(-1).numpy() for p in raw])  # raw = value (no transform)
+    value, grad = map_loss(HP4.vector(), u, standardize(z)[0])
+    assert value == pytest.approx(float(loss), rel=1e-12)
+    np.testing.assert_allclose(grad, reference_grad, rtol=1e-9, atol=1e-12)
+
+
+def test_fit_reaches_the_hyperparameters_of_botorchs_fit() -> None:
+    u, z = _gp_data(n=30)
+    model = build_gp(u, z)
+    fit_gpytorch_mll(ExactMarginalLogLikelihood(model.likelihood, model))
+    fitted, ok = fit_hyperparameters(u, z, Hyperparameters.prior_modes(4))
+    assert ok
+    np.testing.assert_allclose(
+        fitted.vector(), Hyperparameters.of_model(model).vector(), rtol=1e-4, atol=1e-6
+    )
+
+
+def test_ask_uses_the_posterior_of_the_told_trials() -> None:
+    opt = BayesianOptimizer(BOX3, seed=3, n_initial=4)
+    _fill(opt, quadratic, 6)
+    posterior = opt.posterior()
+    assert posterior.train_u.shape == (6, 3)
+    with pytest.raises(ValueError, match="two trials with a finite value"):
+        BayesianOptimizer(BOX3).posterior()
+
+
+def test_settings_are_one_validated_record() -> None:
+    opt = BayesianOptimizer(BOX3, seed=0, num_restarts=2)
+    assert opt.settings == BOSettings(n_initial=6, num_restarts=2)  # n_initial resolved: max(5, 2 D)
+    assert BayesianOptimizer(BOX3, settings=opt.settings).settings == opt.settings
+    for bad in ({"refit_every": 0}, {"acq_maxiter": 2.5}, {"num_threads": True}):
+        with pytest.raises(ValueError, match=f"{next(iter(bad))} must be an integer >= 1"):
+            BOSettings(**bad)
+    with pytest.raises(TypeError, match="unknown BayesianOptimizer setting"):
+        BayesianOptimizer(BOX3, num_restart=2)

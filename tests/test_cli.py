@@ -180,6 +180,15 @@ BAD_INPUTS = [
     (["reweight", "{adir}", "--w-pos", "1e308"], 2, ["--w-pos", "'1e308'"]),
     (["reweight", "{adir}"], 1, ["adir", "no trials.sqlite"]),
     (["tune", "--resume", "{adir}"], 1, ["adir", "not a tuning run"]),
+    (["tune", "--resume", "{adir}/nonexist"], 2, ["--resume", "nonexist", "does not exist"]),
+    (
+        ["reweight", "{adir}", "--w-pos", "0", "--w-vel", "0", "--w-act", "0"],
+        2,
+        ["--w-pos", "not all be zero"],
+    ),
+    (["study", "--seeds", "0-1000000"], 2, ["--seeds", "at most 1000 seeds"]),
+    (["study", "--seeds", "\uff11"], 2, ["--seeds", "expected N or N-M"]),
+    (["tune", "--optimizer", "nelder-mead"], 2, ["--optimizer", "nelder-mead"]),
     (["-v", "tune", "--iterations", "-1"], 2, ["--iterations"]),
 ]
 

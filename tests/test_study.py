@@ -79,6 +79,10 @@ def test_seed_lists_and_ranges(text: str, seeds: list[int]) -> None:
         ("5-2", "runs backwards; write 2-5"),
         ("0-2,1", "[1] listed more than once"),
         ("4294967296", "allowed range [0, 4294967295], got 4294967296"),
+        ("\uff11", "expected N or N-M"),  # a full-width digit is not a seed
+        ("1-\u00b2", "expected N or N-M"),  # nor a superscript
+        ("0-1000000", "at most 1000 seeds per study, got 1000001"),
+        ("0-600,1000-1500", "at most 1000 seeds"),
     ],
 )
 def test_bad_seed_lists_are_refused_by_name(text: str, fragment: str) -> None:
@@ -172,3 +176,11 @@ def test_a_study_refuses_a_seed_directory_of_another_run(tmp_path: Path) -> None
     run_study(tmp_path, [3], 1)
     with pytest.raises(ValueError, match="iterations"):
         run_study(tmp_path, [3], 2)
+
+
+def test_a_rerun_on_a_subset_of_the_seeds_keeps_every_finished_seed_in_the_table(tmp_path: Path) -> None:
+    first = run_study(tmp_path, [3, 4], 1)
+    again = run_study(tmp_path, [4], 1)
+    assert again["seeds"] == [3, 4] and again["seeds_run"] == [] and again["seeds_merged"] == [3]
+    assert again["rmse_optimized_deg_median"].tolist() == first["rmse_optimized_deg_median"].tolist()
+    assert "over 2 seeds (3, 4)" in (tmp_path / "study.md").read_text()

@@ -19,7 +19,7 @@ from pamarm.errors import UsageError
 from pamarm.experiments.common import add_number, bounded_float
 from pamarm.experiments.tuning import stored_control
 from pamarm.learning.store import TrialStore
-from pamarm.learning.tuning import Weights, WeightsError, reweighted, summarize
+from pamarm.learning.tuning import Weights, WeightsError, check_weights, reweighted, summarize
 from pamarm.robot.interface import N_DOF
 
 MAX_WEIGHT = 1e9
@@ -76,6 +76,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
     try:
+        if None not in (args.w_pos, args.w_vel, args.w_act):  # refused before the run is read
+            check_weights(args.w_pos, args.w_vel, args.w_act)
         return reweight(args.run_dir, args.w_pos, args.w_vel, args.w_act)
     except WeightsError as err:  # e.g. --w-pos 0 --w-vel 0 --w-act 0: a usage error (exit 2)
         raise UsageError(f"--w-pos/--w-vel/--w-act: {err}") from None

@@ -55,7 +55,7 @@ from pamarm.experiments.tuning_table import write_perfcomp
 from pamarm.learning.bo import BayesianOptimizer
 from pamarm.learning.losses import rmse_deg
 from pamarm.learning.optimizers import OPTIMIZERS
-from pamarm.learning.store import DB_NAME, RESULT_NAME, TrialStore
+from pamarm.learning.store import RESULT_NAME, TrialStore
 from pamarm.learning.tuning import (
     OptimizerFactory,
     RobotFactory,
@@ -274,8 +274,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    if args.resume is not None and not (args.resume / DB_NAME).is_file():
-        raise UsageError(f"--resume: {args.resume} is not a tuning run (it has no {DB_NAME})")
+    if args.resume is not None and not args.resume.exists():
+        raise UsageError(f"--resume: {args.resume} does not exist (give the folder of a `pamarm tune` run)")
     control, arm, robot = control_config(args), arm_config(args), robot_factory(args)
     out = args.out
     if args.resume is None:

@@ -47,7 +47,9 @@ class StockLoopOptimizer(BayesianOptimizer):
 
     def _model_point(self, n: int) -> np.ndarray:
         """Unit-cube point (D,) proposed by ``stock_ask`` on the first ``n`` trials (failed ones imputed)."""
-        x = stock_ask(self.X[:n], self.imputed_y()[:n], self.bounds, self.output_warp, seed=self.seed + n)
+        x = stock_ask(
+            self.X[:n], self.imputed_y()[:n], self.bounds, self.settings.output_warp, seed=self.seed + n
+        )
         return to_unit(x, self.bounds)
 
 

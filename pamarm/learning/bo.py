@@ -26,8 +26,11 @@ idempotent (asking twice without telling returns the same point). A new optimize
 with the same arguments and told the same history (e.g. from :attr:`X`, :attr:`y`,
 :attr:`failed`) proposes a bit-identical next point.
 
-A GP fit that fails (every attempt of BoTorch's fit raised) keeps the starting
-hyperparameters; it is logged as a warning and counted in :attr:`BayesianOptimizer.fit_failures`.
+A GP fit that fails (no point with a finite MAP loss, :func:`~pamarm.learning.gp.fit_hyperparameters`)
+keeps the starting hyperparameters; it is logged as a warning and counted in
+:attr:`BayesianOptimizer.fit_failures`. The GP's fit, posterior and LogEI are computed from one Cholesky
+factor (:mod:`pamarm.learning.gp`); :meth:`BayesianOptimizer.posterior` gives the posterior, whose
+``model()`` is the same BoTorch ``SingleTaskGP`` (the reference the tests compare against).
 
 Speed: GP hyperparameters are fitted to convergence from the prior modes only at checkpoints
 ``n = n_initial + k * refit_every`` (``n`` = number of told trials, ``k = 0, 1, ...``) and cached;

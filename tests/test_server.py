@@ -17,6 +17,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
 
 zmq = pytest.importorskip("zmq")
 pytest.importorskip("pyarrow")
@@ -30,13 +33,11 @@ from pamarm.robot.arm_config import ArmConfig, load_arm_config  # noqa: E402
 from pamarm.robot.backend import build_simulated_arm  # noqa: E402
 from pamarm.robot.log import load  # noqa: E402
 from pamarm.robot.remote import RemoteArm, RemoteError, connect  # noqa: E402
-from pamarm.robot.server import ServerConfig, check_address  # noqa: E402
+from pamarm.robot.server import DEFAULT_GRACE_S, AddressInUseError, ServerConfig, check_address  # noqa: E402
 
 STARTUP_S = 90.0
 """Longest wait for a server process to answer its first request (imports on a loaded machine)."""
 SERVER_SEED = 4
-WATCHDOG_S = 0.03
-"""The realtime tests' watchdog: three periods, so a loaded test machine does not trip it mid-motion."""
 
 
 def free_port() -> int:
@@ -63,10 +64,10 @@ class Server:
 
 
 @contextlib.contextmanager
-def serving(tmp_path: Path, *args: str) -> Iterator[Server]:
+def serving(tmp_path: Path, *args: str, log_dir: Path | None = None) -> Iterator[Server]:
     """A ``pamarm serve`` process on a free loopback port; killed on exit if still running."""
     address = f"tcp://127.0.0.1:{free_port()}"
-    log_dir = tmp_path / "logs"
+    log_dir = tmp_path / "logs" if log_dir is None else log_dir
     command = [sys.executable, "-m", "pamarm.cli", "serve", "--json", "--address", address]
     command += ["--log-dir", str(log_dir), "--seed", str(SERVER_SEED), *args]
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -259,7 +260,10 @@ def test_a_second_client_is_refused_while_one_holds_the_arm(lockstep: Server) ->
 
 
 def test_step_before_reset_is_refused(lockstep: Server) -> None:
-    with RemoteArm(lockstep.address, timeout_s=10) as remote, pytest.raises(RemoteError, match="RESET first"):
+    with (
+        RemoteArm(lockstep.address, timeout_s=10) as remote,
+        pytest.raises(RemoteError, match="reset the arm first"),
+    ):
         remote.step(remote.p_min)
 
 
@@ -293,30 +297,36 @@ def test_an_address_in_use_is_refused_naming_it(lockstep: Server) -> None:
     from pamarm.robot.backend import SimBackend
     from pamarm.robot.server import RobotServer
 
-    with pytest.raises(ValueError, match="cannot bind the robot server there"):
+    with pytest.raises(AddressInUseError, match="cannot bind the robot server there"):
         RobotServer(SimBackend(), ServerConfig(address=lockstep.address))
 
 
-def test_the_default_watchdog_is_one_control_period() -> None:
+def test_the_default_watchdog_grace_is_fifty_milliseconds() -> None:
     from pamarm.robot.backend import SimBackend
     from pamarm.robot.server import RobotServer
 
     address = f"tcp://127.0.0.1:{free_port()}"
     server = RobotServer(SimBackend(), ServerConfig(address=address, mode="realtime"))
-    assert server.watchdog_s == server.dt == 0.01
+    assert server.grace_s == DEFAULT_GRACE_S == 0.05 and server.dt == 0.01
     server.stop()
-    assert server.serve() == {"episodes": 0, "logs": [], "mode": "realtime", "address": address}
+    result = server.serve()
+    assert result["episodes"] == 0 and result["logs"] == [] and result["late_periods"] == 0
 
 
 def test_server_settings_are_checked() -> None:
     for bad in ({"mode": "bursting"}, {"lease_s": 0.0}, {"watchdog_s": float("nan")}, {"rt_priority": 0}):
         with pytest.raises(ValueError, match=next(iter(bad))):
-            ServerConfig(**bad)
+            ServerConfig(**bad, **({} if "mode" in bad else {"mode": "realtime"}))
+    for lockstep_only in ({"watchdog_s": 0.1}, {"rt_priority": 10}):
+        with pytest.raises(ValueError, match="'realtime' only"):
+            ServerConfig(**lockstep_only)
 
 
 def test_only_loopback_addresses_bind_unless_allowed() -> None:
     for ok in ("tcp://127.0.0.1:5555", "tcp://localhost:1", "tcp://[::1]:80", "ipc:///tmp/arm"):
         check_address(ok, allow_remote=False)
+    with pytest.raises(ValueError, match="--allow-remote"):
+        check_address("tcp://[2001:db8::1]:5555", allow_remote=False)
     with pytest.raises(ValueError, match="--allow-remote"):
         ServerConfig(address="tcp://0.0.0.0:5555")
     ServerConfig(address="tcp://0.0.0.0:5555", allow_remote=True)
@@ -338,10 +348,10 @@ def test_a_joint_inside_the_limit_margin_is_vented(tmp_path: Path) -> None:
             with pytest.raises(RemoteError, match=r"DoF1 .* within 83\.0 deg of its hard limit"):
                 for _ in range(300):
                     remote.step(push)
-            with pytest.raises(RemoteError, match="send RESET"):
+            with pytest.raises(RemoteError, match="reset the arm"):
                 remote.step(push)
             assert remote.reset(seed=0).t == 0.0
-        path = server.wait_for_logs(2)[0]
+        path = server.wait_for_logs(1)[0]  # the last reset has no step: not written
     frame, _ = load(path)
     vent = frame.index[frame["fault"] == "joint_limit"]
     assert len(vent) == 1 and frame["vented"][vent[0]]
@@ -351,7 +361,8 @@ def test_a_joint_inside_the_limit_margin_is_vented(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(("signum", "mode"), [(signal.SIGTERM, "realtime"), (signal.SIGINT, "lockstep")])
 def test_a_signal_vents_writes_the_log_and_exits_zero(tmp_path: Path, signum: int, mode: str) -> None:
-    with serving(tmp_path, "--mode", mode, "--watchdog-s", "10") as server:
+    grace = ("--watchdog-s", "10") if mode == "realtime" else ()
+    with serving(tmp_path, "--mode", mode, *grace) as server:
         remote = RemoteArm(server.address, timeout_s=10)
         remote.reset(seed=0)
         for _ in range(5):
@@ -363,8 +374,10 @@ def test_a_signal_vents_writes_the_log_and_exits_zero(tmp_path: Path, signum: in
         (path,) = server.logs()
     frame, metadata = load(path)
     assert metadata["ended"] == "shutdown" and metadata["mode"] == mode
-    assert len(frame) == 7 and frame["fault"].iloc[-1] == "shutdown" and frame["vented"].iloc[-1]
+    assert frame["p_req_DoF1_agonist"].notna().sum() == 5  # the five steps, then held (late) periods
+    assert frame["fault"].iloc[-1] == "shutdown" and frame["vented"].iloc[-1]
     assert not frame["vented"].iloc[:-1].any()
+    assert len(frame) == 7 if mode == "lockstep" else len(frame) == 7 + frame["late"].sum()
 
 
 # --------------------------------------------------------------------------- realtime watchdog
@@ -392,19 +405,20 @@ arm = RemoteArm(address, timeout_s=30)
 arm.reset(seed=2)
 rollout(arm, PIDFF(control.manual.array(), arm.dt), control.hitting.reference(arm.dt), monitor=Announce())
 """
+GRACE_S = 0.2
+"""The realtime fixture's grace: long enough that a loaded test machine does not trip it mid-motion,
+longer than the release of a dropped connection must take (DEFAULT_GRACE_S + 0.1 s)."""
 
 
 @pytest.fixture(scope="module")
 def realtime(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    args = ("--mode", "realtime", "--watchdog-s", str(WATCHDOG_S), "--lease-s", "0.5")
+    args = ("--mode", "realtime", "--watchdog-s", str(GRACE_S), "--lease-s", "0.5")
     with serving(tmp_path_factory.mktemp("realtime"), *args) as server:
         yield server
 
 
-@pytest.mark.parametrize("behavior", ["kill", "sleep"])
-def test_a_client_that_dies_or_stops_sending_is_vented_by_the_watchdog(
-    realtime: Server, behavior: str
-) -> None:
+def run_client(realtime: Server, behavior: str) -> tuple[object, dict]:
+    """Run CLIENT mid-motion, then kill it or let it sleep; the rollout episode's log."""
     before = len(realtime.logs())
     client = subprocess.Popen(
         [sys.executable, "-c", CLIENT, realtime.address, behavior],
@@ -417,36 +431,317 @@ def test_a_client_that_dies_or_stops_sending_is_vented_by_the_watchdog(
         assert line.strip() == "mid-motion", client.communicate(timeout=30)
         if behavior == "kill":
             client.send_signal(signal.SIGKILL)
-        path = realtime.wait_for_logs(before + 2)[-1]  # the pre-seeding reset, then the rollout
+        path = realtime.wait_for_logs(before + 1)[-1]  # the rollout's episode (the seeding reset has no step)
     finally:
         client.kill()
         client.communicate(timeout=30)
-    frame, metadata = load(path)
-    assert metadata["mode"] == "realtime" and metadata["ended"] == "released"
+    return load(path)
+
+
+def test_a_killed_client_is_vented_and_released_within_the_grace_plus_a_tenth(realtime: Server) -> None:
+    frame, metadata = run_client(realtime, "kill")
+    assert metadata["mode"] == "realtime" and metadata["ended"] == "disconnected"
+    last = frame.index[frame["p_req_DoF1_agonist"].notna()][-1]
+    assert last >= 100  # the client ran mid-motion before it died
+    assert frame["fault"].iloc[-1] == "disconnected" and frame["vented"].iloc[-1]
+    released_after = frame["t_wall"].iloc[-1] - frame["t_wall"][last]
+    assert released_after < DEFAULT_GRACE_S + 0.1, released_after
+    assert not frame["vented"][: len(frame) - 1].any()  # the drop, not the watchdog, ended it
+    with RemoteArm(realtime.address, timeout_s=10) as next_client:  # the arm is free again
+        next_client.reset(seed=0)
+
+
+def test_a_silent_client_is_held_for_the_grace_then_vented_and_counted(realtime: Server) -> None:
+    frame, metadata = run_client(realtime, "sleep")
+    assert metadata["ended"] == "released"
     commanded = frame.index[frame["p_req_DoF1_agonist"].notna()]
     last = commanded[-1]
-    assert last >= 100  # the client ran mid-motion before it went quiet
     vent = frame.index[frame["fault"] == "watchdog"]
     assert len(vent) == 1
-    dt = metadata["dt"]
-    periods = round(WATCHDOG_S / dt)
-    assert vent[0] == last + periods  # held for the watchdog's periods, vented at its deadline
-    assert frame["t"][vent[0]] - frame["t"][last] == pytest.approx(periods * dt)
-    assert frame["t_wall"][vent[0]] - frame["t_wall"][last] < WATCHDOG_S + dt + 0.05  # loaded machine
+    dt, grace = metadata["dt"], round(GRACE_S / metadata["dt"])
+    assert vent[0] <= last + grace + 1  # held for the grace (fewer rows if the server's ticks ran late)
+    assert frame["t_wall"][vent[0]] - frame["t_wall"][last] >= GRACE_S
+    assert frame["late"][last + 1 : vent[0] + 1].all()
+    assert metadata["late_periods"] == int(frame["late"].sum()) >= grace + 1
+    assert metadata["worst_late_streak"] >= grace + 1
+    assert frame["t"][vent[0]] - frame["t"][last] == pytest.approx((vent[0] - last) * dt)
     assert frame["vented"][vent[0] :].all() and not frame["vented"][: vent[0]].any()
-    p_des = frame[[c for c in frame if c.startswith("p_des_")]].to_numpy()
-    assert (p_des[vent[0] :] == np.array(metadata["arm_config"]["pneumatics"]["p_min"])).all()
+    held = frame[[c for c in frame if c.startswith("p_des_")]].to_numpy()
+    assert (held[last + 1 : vent[0]] == held[last]).all()
+    assert (held[vent[0] :] == np.array(metadata["arm_config"]["pneumatics"]["p_min"])).all()
 
 
-def test_realtime_step_after_the_watchdog_reports_the_fault(realtime: Server) -> None:
+def test_a_late_period_within_the_grace_is_held_and_counted_not_vented(realtime: Server) -> None:
     with RemoteArm(realtime.address, timeout_s=10) as remote:
         remote.reset(seed=0)
         remote.step(remote.p_min)
-        time.sleep(WATCHDOG_S + 0.05)
-        with pytest.raises(RemoteError, match="watchdog"):
+        time.sleep(GRACE_S / 2)  # a late client, inside the grace
+        remote.step(remote.p_min)
+        assert remote.server_late_periods >= 1 and remote.realtime
+        assert remote.late_steps >= 1  # the client knows it was late, too
+        time.sleep(GRACE_S + 0.1)
+        with pytest.raises(RemoteError, match=r"watchdog: .*--watchdog-s.*--rt-priority"):
             remote.step(remote.p_min)
         remote.reset(seed=0)
+        assert remote.server_late_periods == 0
         start = time.perf_counter()
         for _ in range(5):
             remote.step(remote.p_min)
         assert time.perf_counter() - start > 4 * remote.dt  # the server's clock paces the steps
+        observations = remote.burst(np.tile(remote.p_min, (5, 1)))
+        assert [round(o.t / remote.dt) for o in observations] == list(range(6, 11))
+
+
+# --------------------------------------------------------------------------- connection lifetime
+
+
+def test_twenty_back_to_back_command_runs_are_all_accepted(
+    lockstep: Server, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from pamarm.cli import main
+
+    for k in range(20):  # every command closes its connection (BYE) when it ends
+        out = tmp_path / f"run{k}"
+        assert main(["step-response", "--robot", lockstep.address, "--out", str(out), "--json"]) == 0, k
+    capsys.readouterr()
+    with RemoteArm(lockstep.address, timeout_s=10) as remote:  # and the arm is free afterwards
+        remote.reset(seed=0)
+
+
+def test_a_command_interrupted_by_ctrl_c_releases_the_arm(lockstep: Server, tmp_path: Path) -> None:
+    from pamarm.cli import main
+    from pamarm.experiments import step_response
+
+    def interrupted(*_args: object, **_kwargs: object) -> None:
+        raise KeyboardInterrupt
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(step_response, "run_step_response", interrupted)
+        assert main(["step-response", "--robot", lockstep.address, "--out", str(tmp_path / "x")]) == 130
+    with RemoteArm(lockstep.address, timeout_s=10) as remote:
+        remote.reset(seed=0)
+
+
+# --------------------------------------------------------------------------- logs that survive
+
+
+def test_two_servers_sharing_a_log_folder_keep_every_episode(tmp_path: Path) -> None:
+    shared = tmp_path / "shared-logs"
+    with serving(tmp_path / "a", log_dir=shared) as a, serving(tmp_path / "b", log_dir=shared) as b:
+        for server, steps in ((a, 101), (b, 38), (a, 7)):
+            with RemoteArm(server.address, timeout_s=10) as remote:
+                remote.reset(seed=0)
+                for _ in range(steps):
+                    remote.step(remote.p_min)
+        paths = a.wait_for_logs(3)
+    rows = sorted(len(load(p)[0]) for p in paths)
+    assert rows == [8, 39, 102]  # every episode, the reset's row and its steps
+    assert len({load(p)[1]["server_id"] for p in paths}) == 2
+
+
+def test_a_killed_server_leaves_a_log_that_pamarm_log_reads(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from pamarm.cli import main
+    from pamarm.robot.log import FLUSH_S
+
+    with serving(tmp_path) as server:
+        remote = RemoteArm(server.address, timeout_s=10)
+        remote.reset(seed=0)
+        for _ in range(150):
+            remote.step(remote.p_min)
+        time.sleep(FLUSH_S + 0.5)  # everything older than a second reaches the disk
+        remote.step(remote.p_min)  # the last second: may be lost
+        server.process.send_signal(signal.SIGKILL)
+        server.process.wait(timeout=10)
+        remote.close()
+        (stream,) = server.log_dir.glob("*.arrows")
+    frame, metadata = load(stream)
+    assert metadata["ended"] is None and len(frame) >= 151
+    assert main(["log", str(stream), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["periods"] == len(frame) and summary["ended"].startswith("incomplete")
+
+
+@pytest.mark.parametrize(
+    ("option", "message"),
+    [
+        (("--log-dir", "FILE"), "not a folder"),
+        (("--log-dir", "/proc/nope"), "cannot write"),
+        (("--limit-margin-deg", "90"), "less than 85.0 deg"),
+        (("--watchdog-s", "0.1"), "--mode realtime only"),
+        (("--address", "tcp://nope"), "--address"),
+        (("--address", "udp://127.0.0.1:5"), "--address"),
+    ],
+)
+def test_unusable_serve_options_are_usage_errors_before_binding(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], option: tuple[str, str], message: str
+) -> None:
+    from pamarm.cli import main
+
+    (tmp_path / "FILE").write_text("")
+    port = free_port()
+    values = [str(tmp_path / "FILE") if v == "FILE" else v for v in option]
+    address = [] if option[0] == "--address" else ["--address", f"tcp://127.0.0.1:{port}"]
+    assert main(["serve", *address, *values]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1, err
+    with socket.socket() as s:  # nothing was bound
+        s.bind(("127.0.0.1", port))
+
+
+@pytest.mark.parametrize("address", ["tcp://nope", "http://x", "", "tcp://127.0.0.1:0"])
+@pytest.mark.parametrize("command", ["tune", "ballistic"])
+def test_a_malformed_robot_address_is_a_one_line_usage_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], command: str, address: str
+) -> None:
+    from pamarm.cli import main
+
+    assert main([command, "--robot", address, "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--robot" in err and ("tcp://HOST:PORT" in err or "port" in err)
+    assert len(err.splitlines()) == 1 and "Traceback" not in err and not (tmp_path / "out").exists()
+
+
+# --------------------------------------------------------------------------- endpoints
+
+
+def test_one_ipc_endpoint_one_server_and_a_stale_one_is_reclaimed(tmp_path: Path) -> None:
+    import threading
+
+    from pamarm.robot.backend import SimBackend
+    from pamarm.robot.server import RobotServer
+
+    path = tmp_path / "arm.sock"
+    stale = socket.socket(socket.AF_UNIX)
+    stale.bind(str(path))  # a socket file nobody serves, as a killed server leaves it
+    stale.close()
+    address = f"ipc://{path}"
+    backend = SimBackend()
+    server = RobotServer(backend, ServerConfig(address=address))
+    thread = threading.Thread(target=server.serve)
+    thread.start()
+    try:
+        with pytest.raises(AddressInUseError, match="another robot server is serving there"):
+            RobotServer(backend, ServerConfig(address=address))
+        local = local_arm()
+        with RemoteArm(address, timeout_s=10) as remote:
+            assert_same_observation(remote.reset(seed=SERVER_SEED), local.reset(seed=SERVER_SEED))
+            assert_same_observation(remote.step(remote.p_max), local.step(local.p_max))
+    finally:
+        server.stop()
+        thread.join(timeout=30)
+
+
+def test_an_ipv6_loopback_address_serves(tmp_path: Path) -> None:
+    address = f"tcp://[::1]:{free_port()}"
+    command = [sys.executable, "-m", "pamarm.cli", "serve", "--address", address]
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        with RemoteArm(address, timeout_s=STARTUP_S) as remote:
+            assert remote.reset(seed=0).t == 0.0
+    finally:
+        process.terminate()
+        process.communicate(timeout=30)
+
+
+# --------------------------------------------------------------------------- protocol details, bursts
+
+
+def test_a_version_mismatch_is_answered_with_the_request_sequence_number(lockstep: Server) -> None:
+    sock = raw_client(lockstep.address)
+    try:
+        sock.send(wire.HEADER.pack(wire.MAGIC, 1, wire.Kind.HELLO, 0, 4242))
+        assert sock.poll(10_000)
+        kind, code, seq, _ = wire.parse(sock.recv())
+        assert (kind, code, seq) == (wire.Kind.ERROR, wire.ErrorCode.VERSION, 4242)
+        exchange(sock, wire.header(wire.Kind.BYE, 1))
+    finally:
+        sock.close()
+
+
+def test_a_burst_equals_its_steps_on_the_in_process_arm(lockstep: Server) -> None:
+    local, rng = local_arm(), np.random.default_rng(1)
+    commands = rng.uniform(-0.5, 4.0, (60, 8))
+    with RemoteArm(lockstep.address, timeout_s=10) as remote:
+        remote.reset(seed=3)
+        local.reset(seed=3)
+        observations = remote.burst(commands)
+        assert len(observations) == 60
+        for obs, p in zip(observations, commands, strict=True):
+            assert_same_observation(obs, local.step(p))
+        with pytest.raises(ValueError, match="finite"):
+            remote.burst(np.where(np.arange(8) == 2, np.inf, commands[:3]))
+        with pytest.raises(ValueError, match=r"shape \(n, 8\)"):
+            remote.burst(commands[0])
+        assert_same_observation(remote.step(commands[0]), local.step(commands[0]))  # nothing applied
+
+
+# --------------------------------------------------------------------------- the same inputs as in process
+
+p_inputs = st.one_of(
+    hnp.arrays(np.float64, st.sampled_from([(8,), (7,), (2, 4), (9,), ()]), elements=st.floats(-2, 5)),
+    hnp.arrays(np.float64, (8,), elements=st.floats(allow_nan=True, allow_infinity=True)),
+    hnp.arrays(st.sampled_from([np.int64, np.bool_, np.complex128, np.float32]), (8,)),
+    st.lists(st.one_of(st.floats(-1, 4), st.integers(-3, 5), st.booleans()), min_size=7, max_size=9),
+    st.sampled_from(["abcdefgh", None, [[1.0] * 8]]),
+)
+seeds = st.one_of(
+    st.none(),
+    st.integers(-3, 3),
+    st.integers(2**32 - 3, 2**32 + 3),
+    st.integers(2**63 - 1, 2**64),
+    st.sampled_from([True, 1.0, "3", np.int64(5), np.uint32(7)]),
+)
+q0s = st.one_of(
+    st.none(),
+    hnp.arrays(np.float64, st.sampled_from([(4,), (3,), (1, 4)]), elements=st.floats(-1.6, 1.6)),
+    st.lists(st.floats(allow_nan=True), min_size=4, max_size=4),
+)
+
+
+@functools.cache
+def shared_local_arm():
+    return local_arm()
+
+
+def outcome(call):
+    try:
+        return call()
+    except (ValueError, TypeError) as err:
+        return type(err), str(err)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=seeds, q0=q0s, commands=st.lists(p_inputs, min_size=1, max_size=3))
+def test_remote_and_in_process_arms_accept_the_same_inputs(lockstep: Server, seed, q0, commands) -> None:
+    local = shared_local_arm()
+    with RemoteArm(lockstep.address, timeout_s=10) as remote:
+        assert_same_observation(remote.reset(seed=0), local.reset(seed=0))
+        a, b = outcome(lambda: remote.reset(seed=seed, q0=q0)), outcome(lambda: local.reset(seed=seed, q0=q0))
+        if isinstance(a, tuple):
+            assert a == b
+            return
+        assert_same_observation(a, b)
+        for p in commands:
+            a, b = outcome(lambda p=p: remote.step(p)), outcome(lambda p=p: local.step(p))
+            if isinstance(a, tuple):
+                assert a == b
+            else:
+                assert_same_observation(a, b)
+
+
+def test_one_seed_range_for_every_robot_the_command_line_and_the_seed_derivation() -> None:
+    from pamarm.experiments.common import SEED_RANGE
+    from pamarm.learning.seeding import derived_seed
+    from pamarm.robot.interface import SEED_MAX
+
+    assert SEED_RANGE == (0, SEED_MAX) == (0, 2**32 - 1)
+    arm = shared_local_arm()
+    arm.reset(seed=SEED_MAX)
+    assert 0 <= derived_seed(SEED_MAX, 1) <= SEED_MAX
+    for too_large in (SEED_MAX + 1, 2**63 - 1):
+        with pytest.raises(ValueError, match=f"seed must be an int >= 0 and <= {SEED_MAX}"):
+            arm.reset(seed=too_large)
+        with pytest.raises(ValueError, match="seed must be an int >= 0"):
+            derived_seed(too_large, 1)

@@ -37,6 +37,7 @@ from bo_overhead import stock_ask
 from pamarm.experiments.reproduce import reproduce
 from pamarm.learning.bo import BayesianOptimizer
 from pamarm.learning.gp import to_unit
+from pamarm.learning.store import RESULT_NAME
 
 OPTIMIZERS = ("ours", "stock")
 
@@ -46,7 +47,9 @@ class StockLoopOptimizer(BayesianOptimizer):
 
     def _model_point(self, n: int) -> np.ndarray:
         """Unit-cube point (D,) proposed by ``stock_ask`` on the first ``n`` trials (failed ones imputed)."""
-        x = stock_ask(self.X[:n], self.imputed_y()[:n], self.bounds, self.output_warp, seed=self.seed + n)
+        x = stock_ask(
+            self.X[:n], self.imputed_y()[:n], self.bounds, self.settings.output_warp, seed=self.seed + n
+        )
         return to_unit(x, self.bounds)
 
 
@@ -57,7 +60,7 @@ def run_one(optimizer: str, out: Path, iterations: int) -> dict[str, Any]:
     factory = (lambda bounds, seed: StockLoopOptimizer(bounds, seed=seed)) if optimizer == "stock" else None
     result = reproduce(out, iterations=iterations, seed=0, optimizer_factory=factory, video_size=None)
     times = result["time_s"]
-    tune_s = json.loads((out / "tune" / "result.json").read_text())["time_s"]
+    tune_s = json.loads((out / "tune" / RESULT_NAME).read_text())["time_s"]
     return {
         "total_s": result["total_s"],
         "other_experiments_s": result["total_s"] - times["tune"],

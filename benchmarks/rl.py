@@ -50,6 +50,7 @@ from pamarm.control.params import load_control_config
 from pamarm.envs.policy import evaluate, load_policy, save_policy
 from pamarm.learning.identification import perturbed
 from pamarm.learning.identification_config import load_identification_config
+from pamarm.learning.store import RESULT_NAME
 from pamarm.plots import DOF_LABELS, new_figure, save
 from pamarm.robot.arm_config import ArmConfig, load_arm_config
 from pamarm.robot.interface import N_DOF, N_MUSCLES
@@ -220,7 +221,7 @@ def report(out: Path, run: Path | None, seeds: list[int]) -> dict[str, Any]:
     zero = lambda obs: np.zeros((obs.shape[0], N_MUSCLES), dtype=np.float32)  # noqa: E731
     baselines = {"θ_man": control.manual.array()}
     if run is not None:
-        baselines["θ_opt"] = np.array(json.loads((run / "result.json").read_text())["theta_opt"], dtype=float)
+        baselines["θ_opt"] = np.array(json.loads((run / RESULT_NAME).read_text())["theta_opt"], dtype=float)
     arms = {"default arm": {}, "perturbed twin": {"arm_config": twin}}
     rows: dict[str, dict[str, Any]] = {}
     for name, theta in baselines.items():

@@ -44,6 +44,7 @@ from pamarm.learning.identification_config import (
     load_identification_config,
     select,
 )
+from pamarm.learning.store import RESULT_NAME
 from pamarm.plots import DOF_LABELS, new_figure, save
 from pamarm.robot.arm_config import ArmConfig, load_arm_config
 from pamarm.robot.log import LogError
@@ -233,10 +234,10 @@ def identify(
         "optimum_losses": result.optimum_losses.tolist(),
         "reproduced": result.reproduced,
         "evaluations": result.evaluations,
-        "files": {"fitted": toml_path, "overlay": overlay, "result": out_dir / "result.json"},
+        "files": {"fitted": toml_path, "overlay": overlay, "result": out_dir / RESULT_NAME},
     }
     out = finite_or_none(out)
-    (out_dir / "result.json").write_text(json.dumps(out, indent=1, default=str, allow_nan=False))
+    (out_dir / RESULT_NAME).write_text(json.dumps(out, indent=1, default=str, allow_nan=False))
     return out
 
 

@@ -52,7 +52,7 @@ from pamarm.learning.ilc import (
     rmse_matrix,
 )
 from pamarm.learning.losses import rmse_deg
-from pamarm.learning.store import DB_NAME, StoreError
+from pamarm.learning.store import DB_NAME, RESULT_NAME, StoreError
 from pamarm.learning.tuning import RobotFactory
 from pamarm.plots import DOF_LABELS, new_figure, save
 from pamarm.robot.arm_config import ArmConfig, load_arm_config
@@ -90,7 +90,7 @@ def make_ilc_problem(
 
 def theta_of_run(run_dir: Path) -> np.ndarray:
     """``θ_opt`` (4, 7) of a finished ``pamarm tune`` run (its ``result.json``)."""
-    result = Path(run_dir) / "result.json"
+    result = Path(run_dir) / RESULT_NAME
     if not result.is_file():
         raise FileNotFoundError(f"--theta-from {run_dir}: no result.json (not a finished pamarm tune run)")
     data = json.loads(result.read_text())
@@ -218,7 +218,7 @@ def run_ilc(
         }
         result = result_dict(trials, initial, final, control, theta_source, problem, out, time_s, files)
         result["resumed_iterations"] = stored
-        (out / "result.json").write_text(json.dumps(result, indent=1))
+        (out / RESULT_NAME).write_text(json.dumps(result, indent=1))
         return result
 
 

@@ -61,7 +61,7 @@ from pamarm.experiments.tuning import (
     run_tuning,
 )
 from pamarm.experiments.tuning_figures import plot_saturation
-from pamarm.learning.store import DB_NAME, StoreError, TrialStore
+from pamarm.learning.store import DB_NAME, RESULT_NAME, StoreError, TrialStore
 from pamarm.learning.tuning import OptimizerFactory, RobotFactory
 from pamarm.plots import DOF_LABELS
 from pamarm.robot.arm_config import ArmConfig, load_arm_config
@@ -379,7 +379,7 @@ def run_learners(
 
     with TrialStore.open(tune_dir, read_only=True) as store:
         trials = store.trials()
-    theta_opt = np.array(json.loads((tune_dir / "result.json").read_text())["theta_opt"])
+    theta_opt = np.array(json.loads((tune_dir / RESULT_NAME).read_text())["theta_opt"])
     bo = algorithm1_curve(*trial_arrays(trials))
     options = {
         "seed": seed,

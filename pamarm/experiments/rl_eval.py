@@ -27,6 +27,7 @@ from pamarm.control.rollout import rollout
 from pamarm.errors import UsageError, require
 from pamarm.experiments.common import POLICY_MOTION, add_common, control_config, make_robot, prepare_out
 from pamarm.learning.losses import rmse_deg
+from pamarm.learning.store import RESULT_NAME
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -83,5 +84,5 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "seed": args.seed,
         "out": str(out),
     }
-    (out / "result.json").write_text(json.dumps(result, indent=1))
+    (out / RESULT_NAME).write_text(json.dumps(result, indent=1))
     return result

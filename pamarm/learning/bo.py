@@ -26,8 +26,11 @@ idempotent (asking twice without telling returns the same point). A new optimize
 with the same arguments and told the same history (e.g. from :attr:`X`, :attr:`y`,
 :attr:`failed`) proposes a bit-identical next point.
 
-A GP fit that fails (every attempt of BoTorch's fit raised) keeps the starting
-hyperparameters; it is logged as a warning and counted in :attr:`BayesianOptimizer.fit_failures`.
+A GP fit that fails (no point with a finite MAP loss, :func:`~pamarm.learning.gp.fit_hyperparameters`)
+keeps the starting hyperparameters; it is logged as a warning and counted in
+:attr:`BayesianOptimizer.fit_failures`. The GP's fit, posterior and LogEI are computed from one Cholesky
+factor (:mod:`pamarm.learning.gp`); :meth:`BayesianOptimizer.posterior` gives the posterior, whose
+``model()`` is the same BoTorch ``SingleTaskGP`` (the reference the tests compare against).
 
 Speed: GP hyperparameters are fitted to convergence from the prior modes only at checkpoints
 ``n = n_initial + k * refit_every`` (``n`` = number of told trials, ``k = 0, 1, ...``) and cached;
@@ -43,23 +46,23 @@ batched L-BFGS-B (its cost is per call, nearly independent of the batch size).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 from collections.abc import Iterator
-from typing import Protocol
+from dataclasses import dataclass, fields
+from typing import Any, Protocol
 
 import numpy as np
 import torch
-from botorch.models import SingleTaskGP
 from torch.quasirandom import SobolEngine
 
-from pamarm.learning.acquisition import initial_conditions, log_expected_improvement, optimize_acquisition
+from pamarm.learning.acquisition import PosteriorLogEI, initial_conditions, optimize_acquisition
 from pamarm.learning.gp import (
+    ExactPosterior,
     Hyperparameters,
     OutputWarp,
-    build_gp,
-    fit_gp,
+    fit_hyperparameters,
     from_unit,
-    hyperparameters,
     to_unit,
     warp_targets,
 )
@@ -108,14 +111,12 @@ def _validate_bounds(bounds: np.ndarray) -> np.ndarray:
     return b
 
 
-class BayesianOptimizer:
-    """Minimize a black-box function over the box ``bounds`` (D, 2) by GP-based Bayesian optimization.
+@dataclass(frozen=True)
+class BOSettings:
+    """The settings of :class:`BayesianOptimizer` (one validated record; a tuning run stores it).
 
-    Args:
-        bounds: (D, 2) array, ``[lower, upper]`` per dimension, finite with lower < upper.
-        seed: seeds the Sobol design and all randomness of ``ask``.
-        n_initial: size of the initial design (default ``max(5, 2 D)``), including ``initial_points``.
-        initial_points: optional (k, D) caller-chosen first points, ``k <= n_initial``.
+    Attributes:
+        n_initial: size of the initial design (None: ``max(5, 2 D)``), including ``initial_points``.
         output_warp: target warp, see :func:`pamarm.learning.gp.warp_targets`.
         refit_every: checkpoint stride of full hyperparameter fits.
         warm_maxiter: L-BFGS-B iterations of a warm-started hyperparameter fit.
@@ -126,8 +127,45 @@ class BayesianOptimizer:
             20 left the median regret 2.6x above the stock loop's, 50 brings it below, for
             +25 % time per ask; ``benchmarks/bo_overhead.py``).
         num_threads: torch intra-op threads used inside ``ask``.
+    """
+
+    n_initial: int | None = None
+    output_warp: OutputWarp = "auto"
+    refit_every: int = 10
+    warm_maxiter: int = 10
+    num_restarts: int = 6
+    raw_samples: int = 256
+    local_samples: int = 128
+    acq_maxiter: int = 50
+    num_threads: int = 1
+
+    def __post_init__(self) -> None:
+        warp_targets(np.zeros(2), self.output_warp)  # raises on an unknown name
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name == "output_warp" or (f.name == "n_initial" and value is None):
+                continue
+            if not (isinstance(value, int | np.integer) and not isinstance(value, bool) and value >= 1):
+                raise ValueError(f"{f.name} must be an integer >= 1, got {value!r}")
+
+    def initial_design_size(self, dim: int) -> int:
+        """``n_initial``, or ``max(5, 2 D)`` when it is None."""
+        return max(5, 2 * dim) if self.n_initial is None else int(self.n_initial)
+
+
+class BayesianOptimizer:
+    """Minimize a black-box function over the box ``bounds`` (D, 2) by GP-based Bayesian optimization.
+
+    Args:
+        bounds: (D, 2) array, ``[lower, upper]`` per dimension, finite with lower < upper.
+        seed: seeds the Sobol design and all randomness of ``ask``.
+        n_initial: :attr:`BOSettings.n_initial` (kept positional for callers).
+        initial_points: optional (k, D) caller-chosen first points, ``k <= n_initial``.
+        settings: the other settings (default :class:`BOSettings`'s defaults); ``**changes``
+            replaces fields of it by name (e.g. ``num_restarts=2``).
 
     Attributes:
+        settings: the validated :class:`BOSettings`, ``n_initial`` resolved.
         fit_failures: how many GP fits failed (and kept their starting hyperparameters).
     """
 
@@ -138,23 +176,23 @@ class BayesianOptimizer:
         n_initial: int | None = None,
         initial_points: np.ndarray | None = None,
         *,
-        output_warp: OutputWarp = "auto",
-        refit_every: int = 10,
-        warm_maxiter: int = 10,
-        num_restarts: int = 6,
-        raw_samples: int = 256,
-        local_samples: int = 128,
-        acq_maxiter: int = 50,
-        num_threads: int = 1,
+        settings: BOSettings | None = None,
+        **changes: Any,
     ) -> None:
         self.bounds = _validate_bounds(bounds)
         self.dim = self.bounds.shape[0]
         if not isinstance(seed, int | np.integer) or seed < 0:
             raise ValueError(f"seed must be a non-negative int, got {seed!r}")
         self.seed = int(seed)
-        self.n_initial = max(5, 2 * self.dim) if n_initial is None else int(n_initial)
-        if self.n_initial < 1:
-            raise ValueError(f"n_initial must be >= 1, got {n_initial}")
+        unknown = sorted(set(changes) - {f.name for f in fields(BOSettings)})
+        if unknown:
+            raise TypeError(f"unknown BayesianOptimizer setting(s) {unknown}")
+        base = BOSettings() if settings is None else settings
+        if n_initial is not None:
+            changes["n_initial"] = n_initial
+        merged = dataclasses.replace(base, **changes)
+        self.settings = dataclasses.replace(merged, n_initial=merged.initial_design_size(self.dim))
+        self.n_initial = int(self.settings.n_initial)  # type: ignore[arg-type]
         if initial_points is None:
             self._initial_points = np.empty((0, self.dim))
         else:
@@ -166,26 +204,6 @@ class BayesianOptimizer:
             for p in pts:
                 self._check_x(p, "initial_points row")
             self._initial_points = pts
-        warp_targets(np.zeros(2), output_warp)  # raises on an unknown name
-        self.output_warp: OutputWarp = output_warp
-        for name, value in (
-            ("refit_every", refit_every),
-            ("warm_maxiter", warm_maxiter),
-            ("num_restarts", num_restarts),
-            ("raw_samples", raw_samples),
-            ("local_samples", local_samples),
-            ("acq_maxiter", acq_maxiter),
-            ("num_threads", num_threads),
-        ):
-            if value < 1:
-                raise ValueError(f"{name} must be >= 1, got {value}")
-        self.refit_every = refit_every
-        self.warm_maxiter = warm_maxiter
-        self.num_restarts = num_restarts
-        self.raw_samples = raw_samples
-        self.local_samples = local_samples
-        self.acq_maxiter = acq_maxiter
-        self.num_threads = num_threads
         self._x: list[np.ndarray] = []
         self._y: list[float] = []
         self._failed: list[bool] = []
@@ -274,7 +292,7 @@ class BayesianOptimizer:
         n = len(self._y)
         if n < self.n_initial or self._n_finite(n) < 2:
             return self._design_point(n)
-        with _torch_threads(self.num_threads):
+        with _torch_threads(self.settings.num_threads):
             u = self._model_point(n)
         return from_unit(u, self.bounds)
 
@@ -294,36 +312,35 @@ class BayesianOptimizer:
         """GP training data of the first ``n`` trials: unit-cube inputs (n, D), warped targets (n, 1)."""
         y = impute_failed(np.array(self._y[:n]))
         u = to_unit(np.array(self._x[:n]), self.bounds)
-        z = warp_targets(y, self.output_warp)
+        z = warp_targets(y, self.settings.output_warp)
         return torch.from_numpy(u), torch.from_numpy(z).unsqueeze(-1)
 
-    def _fitted_gp(self, n: int, u: torch.Tensor, z: torch.Tensor) -> SingleTaskGP:
-        """GP on the first ``n`` trials ``(u, z)``; hyperparameters as in the module docstring."""
-        model = build_gp(u, z)
-        seed = derived_seed(self.seed, n, 1)
-        checkpoint = n - (n - self.n_initial) % self.refit_every
+    def _hyperparameters(self, n: int, u: torch.Tensor, z: torch.Tensor) -> Hyperparameters:
+        """GP hyperparameters on the first ``n`` trials ``(u, z)``, as in the module docstring."""
+        checkpoint = n - (n - self.n_initial) % self.settings.refit_every
         if self._n_finite(checkpoint) < 2:  # no usable checkpoint yet
-            return self._fit(model, n, seed=seed)
+            return self._fit(n, u, z)
         if checkpoint == n:
-            model = self._fit(model, n, seed=seed)
-            self._checkpoint_fits.setdefault(n, hyperparameters(model))
-            return model
+            return self._checkpoint_fits.setdefault(n, self._fit(n, u, z))
         if checkpoint not in self._checkpoint_fits:  # e.g. rebuilt from a history
-            self._fitted_gp(checkpoint, *self._training_data(checkpoint))
-        init = self._checkpoint_fits[checkpoint]
-        return self._fit(model, n, init=init, maxiter=self.warm_maxiter, seed=seed)
+            self._hyperparameters(checkpoint, *self._training_data(checkpoint))
+        return self._fit(n, u, z, init=self._checkpoint_fits[checkpoint], maxiter=self.settings.warm_maxiter)
 
     def _fit(
         self,
-        model: SingleTaskGP,
         n: int,
+        u: torch.Tensor,
+        z: torch.Tensor,
         *,
-        seed: int,
         init: Hyperparameters | None = None,
         maxiter: int | None = None,
-    ) -> SingleTaskGP:
-        """:func:`fit_gp` of ``model`` on the first ``n`` trials; a failed fit is logged and counted."""
-        model, ok = fit_gp(model, init=init, maxiter=maxiter, seed=seed)
+    ) -> Hyperparameters:
+        """:func:`fit_hyperparameters` on the first ``n`` trials from ``init`` (default: the prior modes).
+
+        A failed fit is logged and counted, and keeps its starting hyperparameters.
+        """
+        start = Hyperparameters.prior_modes(self.dim) if init is None else init
+        fitted, ok = fit_hyperparameters(u, z, start, maxiter=maxiter)
         if not ok:
             self.fit_failures += 1
             log.warning(
@@ -331,21 +348,33 @@ class BayesianOptimizer:
                 n,
                 self.seed,
             )
-        return model
+        return fitted
+
+    def posterior(self, n: int | None = None) -> ExactPosterior:
+        """The GP posterior ``ask`` uses on the first ``n`` told trials (default all; needs two finite).
+
+        Its :meth:`~pamarm.learning.gp.ExactPosterior.model` is the same model as BoTorch's
+        ``SingleTaskGP`` (the reference).
+        """
+        n = len(self._y) if n is None else n
+        if self._n_finite(n) < 2:
+            raise ValueError(f"the GP needs two trials with a finite value among the first {n}")
+        u, z = self._training_data(n)
+        return ExactPosterior(u, z, self._hyperparameters(n, u, z))
 
     def _model_point(self, n: int) -> np.ndarray:
         """Maximiser (D,) in the unit cube of LogEI under the GP on the first ``n`` trials."""
-        u, z = self._training_data(n)
-        model = self._fitted_gp(n, u, z)
-        acqf = log_expected_improvement(model, float(z.min()))
+        posterior = self.posterior(n)
+        u, z = posterior.train_u, posterior.train_z
+        acqf = PosteriorLogEI(posterior, float(z.min()))
         best_u = u[torch.argsort(z[:, 0], stable=True)[:N_BEST_CENTERS]]
         starts = initial_conditions(
             acqf,
             best_u,
-            n_raw=self.raw_samples,
-            n_local=self.local_samples,
-            n_restarts=self.num_restarts,
+            n_raw=self.settings.raw_samples,
+            n_local=self.settings.local_samples,
+            n_restarts=self.settings.num_restarts,
             seed=derived_seed(self.seed, n, 2),
         )
-        u_next, _ = optimize_acquisition(acqf, starts, maxiter=self.acq_maxiter)
+        u_next, _ = optimize_acquisition(acqf, starts, maxiter=self.settings.acq_maxiter)
         return u_next.numpy()

@@ -42,7 +42,7 @@ format: $(STAMP)
 # tested set: run after installing or upgrading a package into .venv, and commit the file.
 constraints:
 	{ echo "# Tested versions: make and .ci/run install with pip -c $(CONSTRAINTS). Regenerate: make constraints"; \
-	  $(BIN)/pip freeze --exclude-editable --exclude pamarm | sed -E 's/\+[A-Za-z0-9.]+$$//'; } > $(CONSTRAINTS)
+	  $(BIN)/pip list --format=freeze --exclude-editable --exclude pamarm --exclude pip | sed -E 's/\+[A-Za-z0-9.]+$$//'; } > $(CONSTRAINTS)
 
 clean:
 	rm -rf $(VENV) results

@@ -197,6 +197,12 @@ class HittingConfig:
             if x > y + 1e-12:
                 raise ConfigError(f"hitting: need {a} <= {b}, got {x} > {y}")
 
+    @property
+    def hit_window(self) -> tuple[float, float]:
+        """``(t_hit, t_return)`` s: the hit and its settling (``fig:video`` (c), "hit within 3-4 s"),
+        the window over which the hit's saturation and the learners' hit figures are reported."""
+        return self.t_hit, self.t_return
+
     def reference(self, dt: float) -> Reference:
         """The trajectory sampled every ``dt`` s (the robot's ``dt``), rad."""
         return hitting(

@@ -42,6 +42,7 @@ from pamarm.experiments.common import (
     robot_factory,
 )
 from pamarm.experiments.tuning import sim_factory
+from pamarm.experiments.tuning_figures import plot_saturation
 from pamarm.experiments.tuning_summary import hit_saturation
 from pamarm.learning.ilc import (
     IlcProblem,
@@ -206,7 +207,9 @@ def run_ilc(
         files = {
             "rmse": plot_rmse(rmse_matrix(trials), out),
             "hit": plot_hit(initial, final, control, out),
-            "saturation": plot_saturation(initial, final, control, out),
+            "saturation": plot_saturation(
+                {"θ alone": initial, "θ + ILC": final}, control.hitting.hit_window, out
+            ),
             "feedforward": out / FEEDFORWARD,
         }
         figures_s = time.perf_counter() - start
@@ -220,11 +223,6 @@ def run_ilc(
         result["resumed_iterations"] = stored
         (out / RESULT_NAME).write_text(json.dumps(result, indent=1))
         return result
-
-
-def hit_window(control: ControlConfig) -> tuple[float, float]:
-    """``(start, end)`` s of the hit and the settling after it: ``t_hit`` to ``t_return``."""
-    return control.hitting.t_hit, control.hitting.t_return
 
 
 def result_dict(
@@ -249,7 +247,7 @@ def result_dict(
     ``resumed_iterations``).
     """
     rmse = rmse_matrix(trials)
-    window = hit_window(control)
+    window = control.hitting.hit_window
     return {
         "rmse_initial_deg": rmse[0].tolist(),
         "rmse_final_deg": rmse[-1].tolist(),
@@ -304,30 +302,6 @@ def plot_hit(initial: Trace, final: Trace, control: ControlConfig, out_dir: Path
     axes[0].set_ylabel("joint angle (deg)")
     axes[0].legend()
     fig.suptitle("The hit tracked before and after iterative learning control")
-    return save(fig, out_dir, name)
-
-
-def plot_saturation(
-    initial: Trace, final: Trace, control: ControlConfig, out_dir: Path, name: str = "saturation"
-) -> Path:
-    """The command ``u_raw`` during the hit, before and after, against the limits ±1 (what the clip keeps)."""
-    lo, hi = hit_window(control)
-    fig, axes = new_figure(1, N_DOF, width=16.0, height=3.8)
-    for dof, ax in enumerate(axes):
-        for trace, label in ((initial, "θ alone"), (final, "θ + ILC")):
-            m = (trace.t >= lo - 0.1) & (trace.t <= hi)
-            frac = hit_saturation(trace, (lo, hi))[dof] or 0.0
-            ax.plot(trace.t[m], trace.u_raw[m, dof], lw=1.0, label=f"{label} ({100 * frac:.0f}% clipped)")
-        bottom, top = ax.get_ylim()
-        bottom, top = min(bottom, -1.2), max(top, 1.2)
-        ax.axhspan(1.0, top, color="r", alpha=0.08)
-        ax.axhspan(bottom, -1.0, color="r", alpha=0.08)
-        ax.set_ylim(bottom, top)
-        ax.set(title=DOF_LABELS[dof], xlabel="time (s)")
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8)
-    axes[0].set_ylabel(r"$u_{raw}$ (clipped to ±1)")
-    fig.suptitle("Command saturation during the hit (shaded: beyond the limits, eq:la)")
     return save(fig, out_dir, name)
 
 

@@ -286,7 +286,7 @@ def saturation_section(out: Path, tu: Result, ba: Result, hitting: Reference) ->
     run_dir = Path(tu["run_dir"])
     manual, optimized = (Trace.load(run_dir / f"{name}.npz") for name in (TRACE_MANUAL, TRACE_OPTIMIZED))
     hit = (tu["hit_window_s"][0], tu["hit_window_s"][1])
-    figure = plot_saturation(manual, optimized, hit, out)
+    figure = plot_saturation({"θ_man": manual, "θ_opt": optimized}, hit, out)
     hit_speed, hit_accel = peak_rates_deg(hitting)
     speed, accel = ba["joint_speed_peak_measured_degps"], ba["joint_accel_peak_measured_degps2"]
     limit_speed = [speed[j] if j in SWITCHED_DOFS else "—" for j in range(len(DOF_LABELS))]

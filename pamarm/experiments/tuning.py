@@ -230,8 +230,7 @@ def run_tuning(
             "figures": figures_s,
             "total": time.perf_counter() - total_start,
         }
-        hit = (control.hitting.t_hit, control.hitting.t_hit + control.hitting.hit_duration)
-        out = result_dict(result, manual, optimized, store.run_dir, time_s, files, hit)
+        out = result_dict(result, manual, optimized, store.run_dir, time_s, files, control.hitting.hit_window)
         (store.run_dir / RESULT_NAME).write_text(json.dumps(out, indent=1))
         return out
 

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from pamarm.control.trace import Trace
+from pamarm.experiments.tuning_summary import hit_saturation
 from pamarm.learning.analysis import objective_points
 from pamarm.learning.pareto import near_front_mask, pareto_front
 from pamarm.learning.store import Trial
@@ -87,26 +88,29 @@ SATURATION_MARGIN_S = (0.2, 0.3)
 
 
 def plot_saturation(
-    manual: Trace, optimized: Trace, hit: tuple[float, float], out_dir: str | Path, name: str = "saturation"
+    traces: Mapping[str, Trace], hit: tuple[float, float], out_dir: str | Path, name: str = "saturation"
 ) -> Path:
-    """``u_raw`` (before the clip to [-1, 1]) per DoF over the hit ``hit`` (s, shaded), manual vs optimized.
+    """``u_raw`` (before the clip to [-1, 1]) per DoF around the hit ``hit`` (s, shaded grey), one line
+    per labelled trace, each with its :func:`hit_saturation` fraction.
 
-    Where ``|u_raw| >= 1`` the co-contraction map (``eq:dpcorr``) is saturated: the muscles cannot
-    follow the reference there, whatever the gains.
+    Where ``|u_raw| >= 1`` (shaded red) the co-contraction map (``eq:dpcorr``) is saturated: the
+    muscles cannot follow the reference there, whatever the gains; ``L_act`` (``eq:la``) penalizes it.
     """
     lo, hi = hit[0] - SATURATION_MARGIN_S[0], hit[1] + SATURATION_MARGIN_S[1]
     fig, axes = new_figure(1, N_DOF, width=16.0, height=4.0)
     for dof, ax in enumerate(axes):
-        for trace, label in ((manual, r"$\theta_{man}$"), (optimized, r"$\theta_{opt}$")):
+        for label, trace in traces.items():
             keep = (trace.t >= lo) & (trace.t <= hi)
-            ax.plot(trace.t[keep], trace.u_raw[keep, dof], lw=1.0, label=label)
-        ax.axvspan(*hit, color="0.9", zorder=0, label="hit")
-        for level in (-1.0, 1.0):
-            ax.axhline(level, color="k", ls="--", lw=0.8)
-        ax.set_title(DOF_LABELS[dof])
-        ax.set_xlabel("time (s)")
+            fraction = hit_saturation(trace, hit)[dof] or 0.0
+            ax.plot(trace.t[keep], trace.u_raw[keep, dof], lw=1.0, label=f"{label} ({100 * fraction:.0f} %)")
+        bottom, top = ax.get_ylim()
+        bottom, top = min(bottom, -1.2), max(top, 1.2)
+        ax.axhspan(1.0, top, color="r", alpha=0.08)
+        ax.axhspan(bottom, -1.0, color="r", alpha=0.08)
+        ax.axvspan(*hit, color="0.9", zorder=0)
+        ax.set(ylim=(bottom, top), title=DOF_LABELS[dof], xlabel="time (s)")
         ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
     axes[0].set_ylabel(r"$u_{raw}$")
-    axes[0].legend()
-    fig.suptitle("Controller output before clipping over the hit (dashed: the saturation limits)")
+    fig.suptitle("Controller output before clipping over the hit (grey; legend: fraction saturated)")
     return save(fig, out_dir, name)

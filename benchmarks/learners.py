@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import functools
 import json
-import math
 import multiprocessing as mp
 import sys
 import time
@@ -33,7 +32,6 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-import cma
 import numpy as np
 from tqdm import tqdm
 
@@ -43,7 +41,6 @@ from pamarm.experiments.ilc import make_ilc_problem, plot_learners
 from pamarm.experiments.tuning import make_problem
 from pamarm.learning.comparison import algorithm1_curve, rollouts_to_reach, trial_arrays
 from pamarm.learning.ilc import feedforward_rollout, learn_feedforward, rmse_matrix
-from pamarm.learning.imputation import impute_failed
 from pamarm.learning.seeding import derived_seed
 from pamarm.learning.tuning import tune
 from pamarm.plots import DOF_LABELS
@@ -55,56 +52,6 @@ LEARNERS = ("bo", "cmaes", "random", "ilc")
 CHECKPOINTS = (30, 100, 800)
 BASELINE_STREAM = 5
 """``derived_seed`` tag of the per-seed ``θ_man`` and noise-floor rollouts."""
-
-
-class RandomSearch:
-    """Uniform random points in the box ``bounds`` (D, 2) (the ``Optimizer`` protocol)."""
-
-    def __init__(self, bounds: np.ndarray, seed: int) -> None:
-        self.bounds, self.rng = np.asarray(bounds, dtype=float), np.random.default_rng(seed)
-
-    def ask(self) -> np.ndarray:
-        lo, hi = self.bounds.T
-        return lo + self.rng.uniform(size=lo.size) * (hi - lo)
-
-    def tell(self, x: np.ndarray, y: float | None, failed: bool = False) -> None:
-        """Random search learns nothing."""
-
-
-class CmaEs:
-    """CMA-ES (``cma``) in the unit cube of ``bounds`` (D, 2), ``sigma0 = 0.3``, asked one point at a time.
-
-    A failed trial is told the worst finite loss so far (:func:`impute_failed`, BO's rule).
-    """
-
-    def __init__(self, bounds: np.ndarray, seed: int) -> None:
-        self.bounds = np.asarray(bounds, dtype=float)
-        dim = self.bounds.shape[0]
-        self.es = cma.CMAEvolutionStrategy(
-            np.full(dim, 0.5), 0.3, {"bounds": [0.0, 1.0], "seed": seed + 1, "verbose": -9}
-        )
-        self.pending: list[np.ndarray] = []
-        self.asked: list[np.ndarray] = []
-        self.ys: list[float] = []
-        self.seen: list[float] = []
-
-    def ask(self) -> np.ndarray:
-        if not self.pending:
-            self.pending = list(np.array(self.es.ask()))
-        unit = self.pending.pop(0)
-        self.asked.append(unit)
-        lo, hi = self.bounds.T
-        return lo + unit * (hi - lo)
-
-    def tell(self, x: np.ndarray, y: float | None, failed: bool = False) -> None:
-        self.seen.append(math.nan if failed or y is None else float(y))
-        self.ys.append(float(impute_failed(np.array(self.seen), fallback=1.0)[-1]))
-        if len(self.asked) == self.es.popsize and not self.pending:
-            self.es.tell(self.asked, self.ys)
-            self.asked, self.ys = [], []
-
-
-OPTIMIZERS = {"cmaes": CmaEs, "random": RandomSearch, "bo": None}
 
 
 def hold_still(reference: Reference, q: np.ndarray) -> Reference:
@@ -166,7 +113,7 @@ def run_job(job: tuple[str, int, int], cache: Path) -> Path:
         dof, loss = np.full(budget, -1), np.full(budget, np.nan)
         aborts = sum(t.status == "aborted" for t in trials)
     else:
-        problem = make_problem(control, arm, budget // N_DOF, seed, OPTIMIZERS[name])
+        problem = make_problem(control, arm, budget // N_DOF, seed, optimizer=name)
         result = tune(factory, problem)
         rmse, dof, loss = trial_arrays(result.trials)
         aborts = sum(t.status == "aborted" for t in result.trials)

@@ -363,22 +363,8 @@ def _tick(  # type: ignore[no-untyped-def]
         e2 += e * e
         de2 += de * de
     loop.loss = weights[0] * e2 + weights[1] * de2 + weights[2] * x
-    verdict = monitor_check(
-        loop.q,
-        loop.dq,
-        loop.p,
-        q_des,
-        window_q[i],
-        window_e[i],
-        energies[i],
-        loop,
-        lo,
-        hi,
-        per_window,
-        growth,
-        floor,
-    )
-    _write_observation(loop, features, observations[i])
+    monitor = (window_q, window_e, energies, lo, hi, per_window, growth, floor)
+    verdict = _check(i, loops, *monitor, q_des, features, observations)
     loop.terminated = verdict != SAFE
     loop.truncated = not loop.terminated and loop.k == ref_q.shape[0] - 1
     if loop.terminated:  # vent: every muscle to its minimum for one period; the observation stays
@@ -406,16 +392,17 @@ def _step_parallel(*args) -> None:  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, error_model="numpy")
-def _start(
-    i, loops, window_q, window_e, energies, lo, hi, per_window, growth, floor, ref_q, features, observations
+def _check(
+    i, loops, window_q, window_e, energies, lo, hi, per_window, growth, floor, q_des, features, observations
 ):  # type: ignore[no-untyped-def]
-    """The monitor's verdict on arm ``i``'s first observation (tick 0), and its observation row."""
+    """The monitor's verdict on arm ``i``'s current observation against the desired pose ``q_des`` (4,)
+    rad, and its observation row (at reset and after every tick)."""
     loop = loops[i]
     verdict = monitor_check(
         loop.q,
         loop.dq,
         loop.p,
-        ref_q[0],
+        q_des,
         window_q[i],
         window_e[i],
         energies[i],
@@ -547,7 +534,7 @@ class ClosedLoops:
         lo, hi, w = self._lo, self._hi, self._per_window
         m = self.monitor
         return int(
-            _start(
+            _check(
                 i,
                 self.loops,
                 self._window_q,
@@ -558,7 +545,7 @@ class ClosedLoops:
                 w,
                 m.growth,
                 m.floor,
-                self._ref[0],
+                self._ref[0][0],
                 self.features,
                 self.observations,
             )

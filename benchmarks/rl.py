@@ -33,8 +33,10 @@ and figure from a finished ``--out`` folder.
 from __future__ import annotations
 
 import argparse
+import datetime
 import json
 import multiprocessing
+import os
 import sys
 import time
 from pathlib import Path
@@ -47,7 +49,7 @@ import numpy as np
 import pamarm.envs
 from pamarm.config import to_dict
 from pamarm.control.params import load_control_config
-from pamarm.envs.policy import evaluate, load_policy, save_policy
+from pamarm.envs.policy import POLICY_FILE, evaluate, load_policy, save_policy
 from pamarm.learning.identification import perturbed
 from pamarm.learning.identification_config import load_identification_config
 from pamarm.learning.store import RESULT_NAME
@@ -144,12 +146,20 @@ def speeds(episodes: int, arms: int, ticks: int) -> dict[str, float]:
 # ---------------------------------------------------------------------------- training
 
 
+TRAIN_OPTIONS: dict[str, Any] = {"reward_scale": True, "error_obs": True}
+"""Env options of training and evaluation: the per-DoF normalized reward (scales: θ_man's RMSE per
+DoF, :class:`pamarm.envs.reward.RewardScale`) and the tracking errors in the observation."""
+CHECKPOINT = "vecnormalize.pkl"
+"""``VecNormalize``'s whole state (observation and return statistics) beside ``policy.zip``."""
+
+
 def _ppo_settings(quick: bool) -> dict[str, Any]:
-    """PPO's settings: 16 arms x 256 steps per update, 10 epochs of minibatches of 512."""
+    """PPO's settings: ``--envs`` (64) arms x 64 steps per update (4096), 5 epochs of minibatches of
+    1024 (docs/results/rl/README.md: the most environment steps per CPU second measured)."""
     return {
-        "n_steps": 64 if quick else 256,
-        "batch_size": 256 if quick else 512,
-        "n_epochs": 4 if quick else 10,
+        "n_steps": 32 if quick else 64,
+        "batch_size": 64 if quick else 1024,
+        "n_epochs": 2 if quick else 5,
         "learning_rate": 3e-4,
         "gamma": 0.99,
         "gae_lambda": 0.95,
@@ -159,9 +169,23 @@ def _ppo_settings(quick: bool) -> dict[str, Any]:
     }
 
 
+def _save_checkpoint(folder: Path, model: Any, venv: Any, options: dict[str, Any]) -> None:
+    """The policy folder (:func:`save_policy`) and ``VecNormalize``'s state, written beside and then
+    moved into place, so that a run stopped at any moment leaves its last whole checkpoint."""
+    staging = folder.with_name(folder.name + ".saving")
+    save_policy(staging, model, venv, RESIDUAL, options)
+    venv.save(staging / CHECKPOINT)
+    folder.mkdir(parents=True, exist_ok=True)
+    for path in staging.iterdir():
+        path.replace(folder / path.name)
+    staging.rmdir()
+
+
 def train_run(job: dict[str, Any]) -> dict[str, Any]:
-    """One PPO run (``job``: name, seed, randomized, steps, envs, eval_every, quick, out); saves the
-    policy and returns its learning curve."""
+    """One PPO run (``job``: name, seed, randomized, steps, envs, eval_every, stop_at, quick, out):
+    resumes from its checkpoint if there is one, saves the policy and its learning curve at every
+    evaluation point, stops at ``steps`` environment steps or the wall-clock time ``stop_at``
+    (Unix seconds, None: no limit), and returns the curve."""
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
@@ -170,27 +194,43 @@ def train_run(job: dict[str, Any]) -> dict[str, Any]:
     from pamarm.envs.sb3 import SB3VecEnv
 
     torch.set_num_threads(1)
-    options: dict[str, Any] = {"arm_randomization": True} if job["randomized"] else {}
-    venv = VecNormalize(
-        SB3VecEnv.make(RESIDUAL, n_envs=job["envs"], parallel=False, **options), gamma=0.99, clip_obs=10.0
-    )
-    venv.seed(1000 * (job["seed"] + 1))
-    model = PPO("MlpPolicy", venv, seed=job["seed"], device="cpu", verbose=0, **_ppo_settings(job["quick"]))
+    options = TRAIN_OPTIONS | ({"arm_randomization": True} if job["randomized"] else {})
+    venv = SB3VecEnv.make(RESIDUAL, n_envs=job["envs"], parallel=False, **options)
     folder = Path(job["out"]) / "policies" / job["name"]
-    curve: dict[str, list[Any]] = {"steps": [], "return": [], "rmse_deg": [], "wall_s": []}
-    start = time.perf_counter()
+    curve_file = folder.parent / f"{job['name']}_curve.json"
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    (folder.parent / f"{job['name']}.pid").write_text(str(os.getpid()))
+    resume = (folder / CHECKPOINT).is_file() and curve_file.is_file()
+    if resume:
+        venv = VecNormalize.load(str(folder / CHECKPOINT), venv)
+        model = PPO.load(folder / POLICY_FILE, env=venv, device="cpu")
+        curve = json.loads(curve_file.read_text())
+    else:
+        venv = VecNormalize(venv, gamma=0.99, clip_obs=10.0)
+        model = PPO(
+            "MlpPolicy", venv, seed=job["seed"], device="cpu", verbose=0, **_ppo_settings(job["quick"])
+        )
+        curve = {"steps": [], "return": [], "rmse_deg": [], "wall_s": [], "cpu_s": []}
+    venv.seed(1000 * (job["seed"] + 1) + model.num_timesteps)  # a resumed run: streams not yet used
+    wall0 = curve["wall_s"][-1] if resume else 0.0
+    cpu0 = curve["cpu_s"][-1] if resume else 0.0
+    start, cpu_start = time.perf_counter(), time.process_time()
+    evaluation = {k: v for k, v in options.items() if k != "arm_randomization"}
 
     def act(obs: np.ndarray) -> np.ndarray:
         return model.predict(venv.normalize_obs(obs).astype(np.float32), deterministic=True)[0]
 
     def point() -> None:
-        result = evaluate(act, RESIDUAL, EVAL_SEEDS)
+        result = evaluate(act, RESIDUAL, EVAL_SEEDS, **evaluation)
         curve["steps"].append(int(model.num_timesteps))
         curve["return"].append(float(np.mean(result.returns)))
         curve["rmse_deg"].append(np.median(result.rmse_deg, axis=0).tolist())
-        curve["wall_s"].append(time.perf_counter() - start)
-        (folder.parent / f"{job['name']}_curve.json").write_text(json.dumps(curve))
-        save_policy(folder, model, venv, RESIDUAL, options)
+        curve["wall_s"].append(wall0 + time.perf_counter() - start)
+        curve["cpu_s"].append(cpu0 + time.process_time() - cpu_start)
+        _save_checkpoint(folder, model, venv, options)
+        curve_file.write_text(json.dumps(curve))
+        rmse = ", ".join(f"{v:.2f}" for v in curve["rmse_deg"][-1])
+        print(f"{job['name']}: {curve['steps'][-1]} steps, RMSE [{rmse}] deg", file=sys.stderr, flush=True)
 
     class Evaluate(BaseCallback):
         def _on_step(self) -> bool:
@@ -199,12 +239,16 @@ def train_run(job: dict[str, Any]) -> dict[str, Any]:
                 > (self.num_timesteps - job["envs"]) // job["eval_every"]
             ):
                 point()
-            return True
+            return job["stop_at"] is None or time.time() < job["stop_at"]
 
-    folder.mkdir(parents=True, exist_ok=True)
-    point()
-    model.learn(total_timesteps=job["steps"], callback=Evaluate())
-    point()
+    if not resume:
+        point()
+    if model.num_timesteps < job["steps"]:
+        model.learn(
+            total_timesteps=job["steps"] - model.num_timesteps, callback=Evaluate(), reset_num_timesteps=False
+        )
+        if curve["steps"][-1] != model.num_timesteps:
+            point()
     return {"name": job["name"], **curve}
 
 
@@ -213,9 +257,14 @@ def twin_config() -> ArmConfig:
     return perturbed(load_arm_config(), load_identification_config().parameters, TWIN_SEED)
 
 
-def report(out: Path, run: Path | None, seeds: list[int]) -> dict[str, Any]:
-    """Evaluate the saved policies of ``out`` and ``θ_man`` / ``θ_opt`` on the evaluation seeds, on the
-    default arm and the twin; write ``rl_table.md``, ``rl_train.json`` and ``rl_curves.png``."""
+def report(out: Path, run: Path | None, seeds: list[int], dest: Path | None = None) -> dict[str, Any]:
+    """Evaluate the policies saved in ``out`` (the latest checkpoint of each run of ``seeds`` x
+    :data:`CONFIGS` there; runs not started are left out, so a stopped or unfinished training is
+    reported as far as it got) and ``θ_man`` / ``θ_opt`` on the evaluation seeds, on the default arm
+    and the twin; write ``rl_table.md``, ``rl_train.json`` and ``rl_curves.png`` into ``dest``
+    (default ``out``)."""
+    dest = out if dest is None else dest
+    dest.mkdir(parents=True, exist_ok=True)
     control = load_control_config()
     twin = twin_config()
     zero = lambda obs: np.zeros((obs.shape[0], N_MUSCLES), dtype=np.float32)  # noqa: E731
@@ -230,40 +279,53 @@ def report(out: Path, run: Path | None, seeds: list[int]) -> dict[str, Any]:
             for where, opts in arms.items()
         }
     curves: dict[str, list[dict[str, Any]]] = {}
+    runs: dict[str, list[dict[str, Any]]] = {}
     for config in CONFIGS:
-        per_seed = {where: [] for where in arms}
+        per_seed: dict[str, list[np.ndarray]] = {where: [] for where in arms}
         for seed in seeds:
             name = f"{config}_seed{seed}"
+            if not (out / "policies" / name / POLICY_FILE).is_file():
+                continue
             policy = load_policy(out / "policies" / name)
+            options = {k: v for k, v in policy.env_options.items() if k != "arm_randomization"}
             for where, opts in arms.items():
                 per_seed[where].append(
-                    evaluate(policy.act, RESIDUAL, EVAL_SEEDS, **opts).rmse_deg.mean(axis=0)
+                    evaluate(policy.act, RESIDUAL, EVAL_SEEDS, **options, **opts).rmse_deg.mean(axis=0)
                 )
-            curves.setdefault(config, []).append(
-                json.loads((out / "policies" / f"{name}_curve.json").read_text())
+            curve = json.loads((out / "policies" / f"{name}_curve.json").read_text())
+            curves.setdefault(config, []).append(curve)
+            runs.setdefault(config, []).append(
+                {"seed": seed, "steps": curve["steps"][-1], "wall_s": curve["wall_s"][-1]}
+                | ({"cpu_s": curve["cpu_s"][-1]} if "cpu_s" in curve else {})
             )
-        rows[f"PPO {config}"] = {where: np.median(v, axis=0).tolist() for where, v in per_seed.items()}
-        rows[f"PPO {config}"]["per_seed"] = {w: np.array(v).tolist() for w, v in per_seed.items()}
-    summary = {"rmse_deg": rows, "eval_seeds": list(EVAL_SEEDS), "seeds": seeds, "twin": to_dict(twin)}
+        if config in runs:
+            row: dict[str, Any] = {where: np.median(v, axis=0).tolist() for where, v in per_seed.items()}
+            row["per_seed"] = {w: np.array(v).tolist() for w, v in per_seed.items()}
+            rows[f"PPO {config}"] = row
+    summary: dict[str, Any] = {
+        "rmse_deg": rows,
+        "eval_seeds": list(EVAL_SEEDS),
+        "seeds": seeds,
+        "runs": runs,
+        "twin": to_dict(twin),
+    }
     man = np.array(rows["θ_man"]["default arm"])
-    for config in CONFIGS:
+    for config in runs:
         ppo = np.array(rows[f"PPO {config}"]["default arm"])
         summary[f"ratio_to_manual_{config}"] = (ppo / man).tolist()
         if "θ_opt" in rows:
             summary[f"sum_vs_opt_{config}"] = [float(ppo.sum()), float(np.sum(rows["θ_opt"]["default arm"]))]
-    summary["figure"] = str(plot_curves(curves, rows, out))
-    summary["train"] = {
-        c: [{"steps": cv["steps"][-1], "wall_s": cv["wall_s"][-1]} for cv in curves[c]] for c in curves
-    }
-    (out / "rl_train.json").write_text(json.dumps(summary, indent=2, ensure_ascii=False))
-    (out / "rl_table.md").write_text(table(rows, summary))
+    summary["figure"] = str(plot_curves(curves, rows, dest))
+    (dest / "rl_train.json").write_text(json.dumps(summary, indent=2, ensure_ascii=False))
+    (dest / "rl_table.md").write_text(table(rows, summary))
     return summary
 
 
 def table(rows: dict[str, dict[str, Any]], summary: dict[str, Any]) -> str:
+    """The Markdown table of the RMSE per DoF, the runs' lengths and the target ratios."""
     lines = [
-        f"RMSE per DoF [deg], mean over the {len(EVAL_SEEDS)} evaluation noise seeds (PPO: median over "
-        f"training seeds {summary['seeds']})",
+        f"RMSE per DoF [deg], mean over the {len(EVAL_SEEDS)} evaluation noise seeds (PPO: median over the "
+        "training seeds of each configuration)",
         "",
         "| controller | arm | " + " | ".join(DOF_LABELS) + " | sum |",
         "|---|---|" + "---|" * (N_DOF + 1),
@@ -274,6 +336,14 @@ def table(rows: dict[str, dict[str, Any]], summary: dict[str, Any]) -> str:
             lines.append(
                 f"| {name} | {where} | " + " | ".join(f"{v:.2f}" for v in values) + f" | {sum(values):.2f} |"
             )
+    lines.append("")
+    for config, runs in summary["runs"].items():
+        done = ", ".join(f"seed {r['seed']}: {r['steps']} steps in {r['wall_s']:.0f} s" for r in runs)
+        ratio = ", ".join(f"{v:.2f}" for v in summary[f"ratio_to_manual_{config}"])
+        lines.append(f"- PPO {config} ({done}): RMSE / θ_man per DoF {ratio} (target < 1 on every DoF)")
+        if f"sum_vs_opt_{config}" in summary:
+            ppo, opt = summary[f"sum_vs_opt_{config}"]
+            lines.append(f"  - sum over DoFs {ppo:.2f} deg vs θ_opt {opt:.2f} deg (target: lower)")
     return "\n".join(lines) + "\n"
 
 
@@ -309,20 +379,22 @@ def plot_curves(curves: dict[str, list[dict[str, Any]]], rows: dict[str, dict[st
 
 
 def train(args: argparse.Namespace) -> dict[str, Any]:
-    """Every run of ``--seeds`` x :data:`CONFIGS` (a process each, ``--workers`` at once), then the report."""
+    """Every run of ``--seeds`` x ``--configs`` (a process each, ``--workers`` at once), then the report."""
     jobs = [
         {
             "name": f"{config}_seed{seed}",
             "seed": seed,
-            "randomized": randomized,
+            "randomized": CONFIGS[config],
             "steps": args.steps,
             "envs": args.envs,
             "eval_every": args.eval_every,
+            "stop_at": args.stop_at,
             "quick": args.quick,
+            "ppo": _overrides(args),
             "out": str(args.out),
         }
         for seed in args.seeds
-        for config, randomized in CONFIGS.items()
+        for config in args.configs
     ]
     start = time.perf_counter()
     with multiprocessing.get_context("spawn").Pool(min(args.workers, len(jobs))) as pool:
@@ -334,26 +406,63 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     summary = report(args.out, args.run, args.seeds)
     summary["train_wall_s"] = time.perf_counter() - start
     summary["budget_steps_per_run"] = args.steps
-    summary["ppo"] = _ppo_settings(args.quick) | {"n_envs": args.envs}
+    summary["ppo"] = (
+        _ppo_settings(args.quick) | _overrides(args) | {"n_envs": args.envs, "env_options": TRAIN_OPTIONS}
+    )
     (args.out / "rl_train.json").write_text(json.dumps(summary, indent=2, ensure_ascii=False))
     return summary
+
+
+def _overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """PPO settings given on the command line (``--n-steps``, ``--batch-size``, ``--epochs``, ``--lr``)."""
+    given = {
+        "n_steps": args.n_steps,
+        "batch_size": args.batch_size,
+        "n_epochs": args.epochs,
+        "learning_rate": args.lr,
+    }
+    return {key: value for key, value in given.items() if value is not None}
+
+
+def _stop_at(text: str) -> float:
+    """``HH:MM`` (UTC, today; past already: tomorrow) as Unix seconds."""
+    try:
+        clock = datetime.time.fromisoformat(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"--stop-at must be HH:MM (UTC), got {text!r}") from err
+    now = datetime.datetime.now(datetime.UTC)
+    at = datetime.datetime.combine(now.date(), clock, tzinfo=datetime.UTC)
+    return (at if at > now else at + datetime.timedelta(days=1)).timestamp()
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quick", action="store_true", help="short measurements; --train: 2000 steps, 1 seed")
-    p.add_argument("--episodes", type=int, default=3, help="measurements per speed figure (fastest kept)")
-    p.add_argument("--arms", type=int, default=64, help="arms of the native vector env")
+    p.add_argument(
+        "--episodes", type=int, default=3, help="measurements per speed figure, >= 1 (fastest kept)"
+    )
+    p.add_argument("--arms", type=int, default=64, help="arms of the native vector env, >= 1")
     p.add_argument("--train", action="store_true", help="train PPO (see the module docstring)")
     p.add_argument("--report", action="store_true", help="only rebuild the table and figure of --out")
     p.add_argument("--run", type=Path, default=None, help="a pamarm tune run: θ_opt to compare with")
-    p.add_argument("--steps", type=int, default=300_000, help="environment steps per training run")
-    p.add_argument("--envs", type=int, default=16, help="arms PPO collects from")
-    p.add_argument("--eval-every", type=int, default=25_000, help="steps between learning-curve points")
+    p.add_argument("--steps", type=int, default=2_000_000, help="environment steps per training run, >= 1")
+    p.add_argument("--envs", type=int, default=64, help="arms PPO collects from, >= 1")
+    p.add_argument("--eval-every", type=int, default=50_000, help="steps between learning-curve points, >= 1")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds")
-    p.add_argument("--workers", type=int, default=6, help="training runs at a time")
+    p.add_argument("--configs", nargs="+", choices=list(CONFIGS), default=list(CONFIGS), help="runs per seed")
+    p.add_argument(
+        "--stop-at", type=_stop_at, default=None, help="HH:MM UTC: stop training then (checkpointed)"
+    )
+    p.add_argument("--n-steps", type=int, default=None, help="PPO steps per arm per update, >= 1 (64)")
+    p.add_argument("--batch-size", type=int, default=None, help="PPO minibatch, >= 2 (1024)")
+    p.add_argument("--epochs", type=int, default=None, help="PPO epochs per update, >= 1 (5)")
+    p.add_argument("--lr", type=float, default=None, help="PPO learning rate, in (0, 1) (3e-4)")
+    p.add_argument("--workers", type=int, default=6, help="training runs at a time, >= 1")
     p.add_argument("--out", type=Path, default=Path("results/benchmarks/rl"), help="output folder")
+    p.add_argument(
+        "--report-out", type=Path, default=None, help="--report: write the table there (default --out)"
+    )
     a = p.parse_args(argv)
     if a.quick:
         a.episodes = min(a.episodes, 1)
@@ -361,11 +470,20 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             a.steps, a.eval_every, a.seeds, a.envs = 2000, 1000, a.seeds[:1], 4
     if min(a.steps, a.envs, a.eval_every, a.episodes, a.arms, a.workers) < 1:
         p.error("--steps, --envs, --eval-every, --episodes, --arms and --workers must be >= 1")
+    for name, value, lo in (
+        ("n-steps", a.n_steps, 1),
+        ("batch-size", a.batch_size, 2),
+        ("epochs", a.epochs, 1),
+    ):
+        if value is not None and value < lo:
+            p.error(f"--{name} must be >= {lo}, got {value}")
+    if a.lr is not None and not 0.0 < a.lr < 1.0:
+        p.error(f"--lr must lie in (0, 1), got {a.lr}")
     a.out.mkdir(parents=True, exist_ok=True)
     if a.train or a.report:
-        summary = train(a) if a.train else report(a.out, a.run, a.seeds)
+        summary = train(a) if a.train else report(a.out, a.run, a.seeds, a.report_out)
         if not a.json:
-            print((a.out / "rl_table.md").read_text())
+            print(((a.report_out or a.out) if a.report else a.out).joinpath("rl_table.md").read_text())
     else:
         summary = speeds(a.episodes, a.arms, 100 if a.quick else 500)
         if not a.json:

@@ -47,9 +47,10 @@ from pamarm.control.compiled_loop import SAFE, ClosedLoops
 from pamarm.control.params import ControlConfig, load_control_config
 from pamarm.control.trajectories import Reference
 from pamarm.envs.randomization import ArmRandomization
+from pamarm.envs.reward import RewardScale, excess_of, normalized_reward, reward_scale_of, tracking_errors
 from pamarm.learning.identification_config import Parameter
 from pamarm.robot.arm_config import ArmConfig, load_arm_config
-from pamarm.robot.interface import N_MUSCLES
+from pamarm.robot.interface import N_DOF, N_MUSCLES
 from pamarm.robot.render import check_size
 from pamarm.robot.sim import SimulatedArm
 
@@ -134,10 +135,50 @@ def hit_tracking_loops(
     return loops, base
 
 
-def spaces_of(loops: ClosedLoops) -> tuple[spaces.Box, spaces.Box]:
-    """The action (8,) float32 in [-1, 1] and observation (16 + features,) float64 boxes of one arm."""
+class Readout:
+    """What the envs hand out for the arms of a :class:`ClosedLoops`: the observation rows (with
+    ``error_obs``, the tracking errors ``[q_des - q, q̇_des - q̇]`` (8,) of the tick appended) and
+    the rewards (minus the loop's per-sample loss, or with ``reward_scale`` the per-DoF normalized
+    reward of :mod:`pamarm.envs.reward`)."""
+
+    def __init__(
+        self, loops: ClosedLoops, reward_scale: RewardScale | Sequence[float] | bool | None, error_obs: bool
+    ) -> None:
+        if not isinstance(error_obs, bool):
+            raise ValueError(f"error_obs must be True or False, got {error_obs!r}")
+        self.loops = loops
+        self.reward_scale = reward_scale_of(reward_scale)
+        self._dof_weights = None if self.reward_scale is None else self.reward_scale.weights()
+        self.error_obs = error_obs
+        self.size = loops.observations.shape[1] + (2 * N_DOF if error_obs else 0)
+
+    def _errors(self) -> np.ndarray:
+        loops, reference = self.loops.loops, self.loops.reference
+        k = loops["k"]
+        return tracking_errors(loops["q"], loops["dq"], reference.q[k], reference.dq[k])
+
+    def observations(self) -> np.ndarray:
+        """(N, size) the arms' latest observations (a new array)."""
+        if not self.error_obs:
+            return self.loops.observations.copy()
+        return np.concatenate([self.loops.observations, self._errors()], axis=1)
+
+    def rewards(self, actions: np.ndarray) -> np.ndarray:
+        """(N,) rewards of the tick just stepped with ``actions`` (N, 8)."""
+        loss = self.loops.loops["loss"]
+        if self._dof_weights is None:
+            return -loss
+        excess = excess_of(actions)
+        if self.loops.residual_scale > 0.0:
+            excess = excess + excess_of(self.loops.loops["u_raw"])
+        reward = normalized_reward(self._errors(), excess, self.loops.weights, self._dof_weights)
+        return np.where(np.isfinite(loss), reward, -np.inf)
+
+
+def spaces_of(readout: Readout) -> tuple[spaces.Box, spaces.Box]:
+    """The action (8,) float32 in [-1, 1] and observation (16 + features (+ 8),) float64 boxes of one arm."""
     action = spaces.Box(-1.0, 1.0, shape=(N_MUSCLES,), dtype=np.float32)
-    observation = spaces.Box(-np.inf, np.inf, shape=(loops.observations.shape[1],), dtype=np.float64)
+    observation = spaces.Box(-np.inf, np.inf, shape=(readout.size,), dtype=np.float64)
     return action, observation
 
 
@@ -194,6 +235,11 @@ class HitTrackingEnv(gymnasium.Env):
         render_mode: None, ``"rgb_array"`` or ``"human"``.
         width, height: size of ``rgb_array`` frames, integers in [16, 4096] pixels.
         arm_randomization: domain randomization at every reset (:data:`Randomization`); None: off.
+        reward_scale: None (the reward is minus the per-sample loss), True (the per-DoF normalized
+            reward with :class:`~pamarm.envs.reward.RewardScale`'s scales), a ``RewardScale`` or
+            the (4,) RMSE per DoF (deg) to normalize by (:mod:`pamarm.envs.reward`).
+        error_obs: append the tracking errors ``[q_des - q, q̇_des - q̇]`` (8, rad and rad/s) to
+            the observation.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": list(RENDER_MODES), "render_fps": 100}
@@ -210,6 +256,8 @@ class HitTrackingEnv(gymnasium.Env):
         width: int = 640,
         height: int = 480,
         arm_randomization: Randomization = None,
+        reward_scale: RewardScale | Sequence[float] | bool | None = None,
+        error_obs: bool = False,
         **task: Any,
     ) -> None:
         check_options(preview, preview_stride, render_mode, width, height)
@@ -224,6 +272,7 @@ class HitTrackingEnv(gymnasium.Env):
             **task,
         )
         self._resets = ArmResets(self.loops, base, arm_randomization)
+        self._readout = Readout(self.loops, reward_scale, error_obs)
         self.robot = self.loops.arms[0]
         self.reference = self.loops.reference
         self.metadata = {**type(self).metadata, "render_fps": round(1.0 / self.robot.dt)}  # type: ignore[misc]
@@ -233,7 +282,7 @@ class HitTrackingEnv(gymnasium.Env):
         self._viewer: Any = None
         self._last_frame_time = 0.0
         self._done = True
-        self.action_space, self.observation_space = spaces_of(self.loops)
+        self.action_space, self.observation_space = spaces_of(self._readout)
 
     # ------------------------------------------------------------------ Gymnasium API
 
@@ -247,14 +296,14 @@ class HitTrackingEnv(gymnasium.Env):
         self._done = False
         if self.render_mode == "human":
             self.render()
-        return self.loops.observations[0].copy(), {"t": float(self.robot.data.time)}
+        return self._readout.observations()[0], {"t": float(self.robot.data.time)}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Apply ``action`` for one control period; see the module docstring for the reward."""
         if self._done:
             raise RuntimeError("the episode is over (or never started): call reset() first")
-        a = check_actions(action, (N_MUSCLES,))
-        self.loops.step(a[None])
+        a = check_actions(action, (N_MUSCLES,))[None]
+        self.loops.step(a)
         loop = self.loops.loops[0]
         terminated, truncated = bool(loop["terminated"]), bool(loop["truncated"])
         self._done = terminated or truncated
@@ -266,7 +315,8 @@ class HitTrackingEnv(gymnasium.Env):
             info["t"] -= self.robot.dt  # the observation's time, before the vent
         if self.render_mode == "human":
             self.render()
-        return self.loops.observations[0].copy(), -float(loop["loss"]), terminated, truncated, info
+        reward = float(self._readout.rewards(a)[0])
+        return self._readout.observations()[0], reward, terminated, truncated, info
 
     def render(self) -> np.ndarray | None:
         """``rgb_array``: the arm's true pose, the desired one as a ghost and the time, (H, W, 3) uint8;

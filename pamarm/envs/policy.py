@@ -141,11 +141,13 @@ def residual_rollout(
     preview_stride: int,
     residual_scale: float,
     seed: int | None,
+    error_obs: bool = False,
 ) -> tuple[Trace, np.ndarray]:
     """The residual policy ``act`` on ``robot`` along ``reference``: the ticks of :class:`ClosedLoop`
     under ``theta`` (4, 7), the action correcting the PID pressures as
     :class:`~pamarm.envs.hit_tracking.HitTrackingResidualEnv` does; the trace's ``u_raw``/``u``
-    are the controller's, ``p_des`` what was sent. Also (n, 4) the pose to draw per tick: the true
+    are the controller's, ``p_des`` what was sent; ``error_obs`` as the env's option (the tracking
+    errors appended to the observation). Also (n, 4) the pose to draw per tick: the true
     joint angles where the robot tells them (``q_true`` of a simulated arm), else the measured."""
     loop = ClosedLoop(robot, PIDFF(theta, robot.dt), reference, adapted, control.safety.monitor())
     features = preview_table(reference, preview, preview_stride)
@@ -162,7 +164,10 @@ def residual_rollout(
             status, n = Status.ABORTED, k
             break
         u_raw, u, p_pid = loop.control()
-        a = np.asarray(act(np.concatenate([obs.q, obs.dq, obs.p, features[k]])[None]), dtype=float)[0]
+        row = [obs.q, obs.dq, obs.p, features[k]]
+        if error_obs:
+            row += [reference.q[k] - obs.q, reference.dq[k] - obs.dq]
+        a = np.asarray(act(np.concatenate(row)[None]), dtype=float)[0]
         correction = residual_scale * span * sat(a, -1.0, 1.0)
         p_des = np.minimum(np.maximum(p_pid + correction, robot.p_min), robot.p_max)
         rows["q"][k], rows["dq"][k], rows["p"][k] = obs.q, obs.dq, obs.p

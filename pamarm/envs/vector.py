@@ -26,6 +26,7 @@ where an arm was aborted, ``reason`` with its mask ``_reason``. ``render()`` dra
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -38,11 +39,13 @@ from pamarm.control.trajectories import Reference
 from pamarm.envs.hit_tracking import (
     ArmResets,
     Randomization,
+    Readout,
     check_actions,
     check_options,
     hit_tracking_loops,
     spaces_of,
 )
+from pamarm.envs.reward import RewardScale
 from pamarm.robot.arm_config import ArmConfig
 from pamarm.robot.interface import N_MUSCLES
 
@@ -57,8 +60,8 @@ class HitTrackingVectorEnv(VectorEnv):
         render_arm: the arm ``render()`` draws, in [0, num_envs).
         parallel: step the arms on every core; False: one thread.
         reference, arm_config, control_config, preview, preview_stride, width, height,
-        arm_randomization: as :class:`~pamarm.envs.hit_tracking.HitTrackingEnv` (the same for
-            every arm; randomization draws each arm's own constants).
+        arm_randomization, reward_scale, error_obs: as :class:`~pamarm.envs.hit_tracking.HitTrackingEnv`
+            (the same for every arm; randomization draws each arm's own constants).
     """
 
     metadata: ClassVar[dict[str, Any]] = {
@@ -83,6 +86,8 @@ class HitTrackingVectorEnv(VectorEnv):
         width: int = 640,
         height: int = 480,
         arm_randomization: Randomization = None,
+        reward_scale: RewardScale | Sequence[float] | bool | None = None,
+        error_obs: bool = False,
         parallel: bool = True,
         **task: Any,
     ) -> None:
@@ -111,6 +116,7 @@ class HitTrackingVectorEnv(VectorEnv):
             **task,
         )
         self._resets = ArmResets(self.loops, base, arm_randomization)
+        self._readout = Readout(self.loops, reward_scale, error_obs)
         self.reference = self.loops.reference
         self.num_envs = num_envs
         self.autoreset_mode = mode
@@ -123,7 +129,7 @@ class HitTrackingVectorEnv(VectorEnv):
         self.render_arm = render_arm
         self._size = (width, height)
         self._renderer: Any = None
-        self.single_action_space, self.single_observation_space = spaces_of(self.loops)
+        self.single_action_space, self.single_observation_space = spaces_of(self._readout)
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self._pending = np.zeros(num_envs, dtype=bool)  # NEXT_STEP: arms to reset at the next step
@@ -153,7 +159,7 @@ class HitTrackingVectorEnv(VectorEnv):
             self._resets.reset(int(i), seeds[i])
         self._pending[mask] = False
         self._started |= mask
-        return self.loops.observations.copy(), {}
+        return self._readout.observations(), {}
 
     def step(
         self, actions: np.ndarray
@@ -174,10 +180,11 @@ class HitTrackingVectorEnv(VectorEnv):
                     "options={'reset_mask': ...}"
                 )
         self.loops.step(a)
+        rewards = self._readout.rewards(a)
         for i in restart:  # NEXT_STEP: these arms start again instead of stepping (reward 0, not done)
             self._resets.reset(int(i), None)
         self._pending[restart] = False
-        rewards = -loops["loss"]
+        rewards[restart] = 0.0
         terminated, truncated = loops["terminated"].copy(), loops["truncated"].copy()
         info = self._info(terminated)
         done = np.flatnonzero(terminated | truncated)
@@ -188,12 +195,13 @@ class HitTrackingVectorEnv(VectorEnv):
             final_info = np.full(self.num_envs, None, dtype=object)
             mask = np.zeros(self.num_envs, dtype=bool)
             mask[done] = True
+            observations = self._readout.observations()
             for i in done:
-                final[i] = self.loops.observations[i].copy()
+                final[i] = observations[i]
                 final_info[i] = {key: value[i] for key, value in info.items() if not key.startswith("_")}
                 self._resets.reset(int(i), None)
             info |= {"final_obs": final, "_final_obs": mask, "final_info": final_info, "_final_info": mask}
-        return self.loops.observations.copy(), rewards, terminated, truncated, info
+        return self._readout.observations(), rewards, terminated, truncated, info
 
     def _info(self, terminated: np.ndarray) -> dict[str, Any]:
         loops = self.loops.loops

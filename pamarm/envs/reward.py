@@ -1,0 +1,93 @@
+"""The per-DoF normalized tracking reward and the tracking-error observation of the hitting envs.
+
+The plain reward of :mod:`pamarm.envs.hit_tracking` is minus the per-sample loss summed over the
+DoFs, ``-(w_pos Σ_j e_j² + w_vel Σ_j ė_j² + w_act x)``. On the hitting motion under ``θ_man``
+the DoFs' squared errors differ by a factor of 300 (RMSE 1.4, 4.5, 4.3 and 0.26 deg), so that
+sum is DoF2 and DoF3: a policy trained on it trades DoF1's and DoF4's accuracy for theirs
+(docs/results/rl). The normalized reward divides each DoF's terms by that DoF's scale ``s_j``,
+``θ_man``'s mean square angle error on the motion::
+
+    r = -( Σ_j (w_pos e_j² + w_vel ė_j²) / s_j  +  w_act x / mean_j(s_j) )
+
+so every DoF's position term is 1 per tick at ``θ_man`` and a relative improvement counts the
+same on every DoF; ``eq:lv``'s velocity term keeps its weight against the position term of the
+same DoF, and ``eq:la``'s command-limit term ``x`` (``Σ max(|a| - 1, 0)`` of the action plus, in
+the residual env, ``Σ max(|u_raw| - 1, 0)`` of the PID output) weighs against the tracking terms
+as in the plain loss for DoFs of the mean scale. Step ``k -> k + 1`` scores the errors of tick
+``k + 1`` and the commands of tick ``k``, as the plain loss does.
+
+The tracking-error observation appends ``e = q_des - q`` (4, rad) and ``ė = q̇_des - q̇``
+(4, rad/s) of the current tick to the observation: the same information as ``q`` and ``q_des``,
+but at the scale of the error (a few degrees) rather than of the motion (tens of degrees), which
+is what a residual policy corrects.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from pamarm.config import param, validate
+from pamarm.robot.interface import N_DOF
+
+
+@dataclass(frozen=True)
+class RewardScale:
+    """Per-DoF scales of the normalized reward (module docstring): ``s_j = rad(rms_deg_j)²``."""
+
+    rms_deg: tuple[float, ...] = param(
+        (1.430, 4.502, 4.285, 0.256),
+        unit="deg",
+        lo=1e-6,
+        length=N_DOF,
+        source="θ_man's RMSE per DoF on the hitting motion of control.toml, default arm, noise seeds "
+        "0-4 (test_the_reward_scale_is_the_manual_controllers_error_on_the_hit re-measures it)",
+    )
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+    def weights(self) -> np.ndarray:
+        """(4,) ``1 / s_j`` in 1/rad²."""
+        return 1.0 / np.deg2rad(np.asarray(self.rms_deg, dtype=float)) ** 2
+
+
+def reward_scale_of(value: RewardScale | Sequence[float] | bool | None) -> RewardScale | None:
+    """``reward_scale=`` of the envs: None/False (the plain loss), True (:class:`RewardScale`'s
+    defaults), a :class:`RewardScale` or the (4,) RMSE per DoF in degrees."""
+    if value is None or value is False:
+        return None
+    if value is True:
+        return RewardScale()
+    if isinstance(value, RewardScale):
+        return value
+    rms = np.asarray(value, dtype=float)
+    if rms.shape != (N_DOF,) or not np.all(rms > 0.0) or not np.isfinite(rms).all():
+        raise ValueError(
+            f"reward_scale must be True, a RewardScale or {N_DOF} RMSE values > 0 (deg), got {value!r}"
+        )
+    return RewardScale(tuple(float(r) for r in rms))
+
+
+def excess_of(x: np.ndarray) -> np.ndarray:
+    """(N,) ``Σ max(|x| - 1, 0)`` over the last axis of (N, m) commands (``eq:la``)."""
+    return np.maximum(np.abs(x) - 1.0, 0.0).sum(axis=1)
+
+
+def normalized_reward(
+    error: np.ndarray, excess: np.ndarray, loss_weights: np.ndarray, dof_weights: np.ndarray
+) -> np.ndarray:
+    """(N,) the normalized reward (module docstring) of (N, 8) errors ``[e, ė]`` (rad, rad/s) of the
+    new tick and (N,) command excess ``x``; ``loss_weights`` ``[w_pos, w_vel, w_act]`` (those of
+    :class:`~pamarm.control.params.LossWeights`), ``dof_weights`` (4,) ``1 / s_j`` (1/rad²)."""
+    w_pos, w_vel, w_act = loss_weights
+    e, de = error[:, :N_DOF], error[:, N_DOF:]
+    tracking = ((w_pos * e * e + w_vel * de * de) * dof_weights).sum(axis=1)
+    return -(tracking + w_act * excess / float(np.mean(1.0 / dof_weights)))
+
+
+def tracking_errors(q: np.ndarray, dq: np.ndarray, q_des: np.ndarray, dq_des: np.ndarray) -> np.ndarray:
+    """(N, 8) ``[q_des - q, q̇_des - q̇]`` (rad, rad/s) of (N, 4) measured and desired states."""
+    return np.concatenate([q_des - q, dq_des - dq], axis=1)

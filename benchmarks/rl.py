@@ -199,7 +199,7 @@ def train_run(job: dict[str, Any]) -> dict[str, Any]:
     folder = Path(job["out"]) / "policies" / job["name"]
     curve_file = folder.parent / f"{job['name']}_curve.json"
     folder.parent.mkdir(parents=True, exist_ok=True)
-    (folder.parent / f"{job['name']}.pid").write_text(str(os.getpid()))
+    (folder.parent / f"{job['name']}.pid").write_text(f"{os.getpid()}\n")
     resume = (folder / CHECKPOINT).is_file() and curve_file.is_file()
     if resume:
         venv = VecNormalize.load(str(folder / CHECKPOINT), venv)
@@ -208,7 +208,12 @@ def train_run(job: dict[str, Any]) -> dict[str, Any]:
     else:
         venv = VecNormalize(venv, gamma=0.99, clip_obs=10.0)
         model = PPO(
-            "MlpPolicy", venv, seed=job["seed"], device="cpu", verbose=0, **_ppo_settings(job["quick"])
+            "MlpPolicy",
+            venv,
+            seed=job["seed"],
+            device="cpu",
+            verbose=0,
+            **_ppo_settings(job["quick"]) | job["ppo"],
         )
         curve = {"steps": [], "return": [], "rmse_deg": [], "wall_s": [], "cpu_s": []}
     venv.seed(1000 * (job["seed"] + 1) + model.num_timesteps)  # a resumed run: streams not yet used

@@ -48,13 +48,18 @@ def test_normalized_reward_and_error_observation_of_the_manual_rollout() -> None
     np.testing.assert_allclose(observations[:, -4:], trace.dq_des - trace.dq, rtol=0, atol=1e-12)
     s = np.deg2rad(RewardScale().rms_deg) ** 2
     w = control.weights
-    per_dof = (w.w_pos * (trace.q - trace.q_des) ** 2 + w.w_vel * (trace.dq - trace.dq_des) ** 2) / s
+    per_dof = w.w_pos * (trace.q - trace.q_des) ** 2 / s
     excess = np.maximum(np.abs(trace.u_raw) - 1.0, 0.0).sum(1)
     expected = per_dof.sum(1)[1:] + w.w_act * excess[:-1] / s.mean()
     np.testing.assert_allclose(-np.array(rewards), expected, rtol=1e-12)
     # every DoF's position term averages about 1 per tick under θ_man (the scale's meaning)
     position = (trace.q - trace.q_des) ** 2 / s
     np.testing.assert_allclose(position.mean(0), 1.0, rtol=0.1)
+    with_velocity = gym.make(RESIDUAL, reward_scale=RewardScale(w_vel=w.w_vel))
+    with_velocity.reset(seed=5)
+    velocity = w.w_vel * ((trace.dq - trace.dq_des) ** 2 / s).sum(1)
+    rewards = [with_velocity.step(np.zeros(8))[1] for _ in range(199)]
+    np.testing.assert_allclose(-np.array(rewards), expected[:199] + velocity[1:200], rtol=1e-12)
 
 
 def test_options_keep_the_checkers_clean_and_bad_values_are_refused() -> None:

@@ -48,14 +48,17 @@ def _single_stream(env_id: str, seed: int, actions: np.ndarray, mode: AutoresetM
     return np.array(observations), np.array(rewards), ends
 
 
-@pytest.mark.parametrize("env_id", pamarm.envs.ENV_IDS)
+@pytest.mark.parametrize(
+    ("env_id", "extra"),
+    [(DIRECT, {}), (RESIDUAL, {}), (RESIDUAL, {"reward_scale": True, "error_obs": True})],
+)
 @pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
-def test_arm_i_is_the_single_env_seeded_s_plus_i_through_aborts_and_autoresets(env_id, mode) -> None:
+def test_arm_i_is_the_single_env_seeded_s_plus_i_through_aborts_and_autoresets(env_id, extra, mode) -> None:
     n, seed, ticks = 3, 21, 130  # episodes of at most 60 ticks: two ends or more per arm in the window
     rng = np.random.default_rng(1)
     actions = rng.uniform(-1.2, 1.2, (ticks, n, 8))
     actions[:, 1] = PUSH  # arm 1 is aborted by the monitor, again and again
-    options = _short() | {"arm_randomization": True}
+    options = _short() | {"arm_randomization": True} | extra
     envs = _vector(env_id, n, autoreset_mode=mode, **options)
     obs, _ = envs.reset(seed=seed)
     observations, rewards, aborts, truncations = [obs], [], 0, 0
@@ -153,24 +156,34 @@ def test_sb3_adapter_hands_over_terminal_observations_and_time_limits() -> None:
     np.testing.assert_array_equal(obs[:, 4:8], 0.0)  # reset: at rest again
 
 
-def test_a_policy_on_the_closed_loop_of_any_robot_is_its_episode_in_the_env() -> None:
+@pytest.mark.parametrize("error_obs", [False, True])
+def test_a_policy_on_the_closed_loop_of_any_robot_is_its_episode_in_the_env(error_obs: bool) -> None:
     from pamarm.control.params import load_control_config
     from pamarm.envs.policy import residual_rollout
     from pamarm.robot.sim import SimulatedArm
 
     def act(obs: np.ndarray) -> np.ndarray:
-        return np.tanh(10.0 * obs[:, 16:24] - obs[:, :8]).astype(np.float32)
+        return np.tanh(10.0 * obs[:, 16:24] - obs[:, :8] + obs[:, -8:]).astype(np.float32)
 
     reference = sine(1.0, np.full(4, 0.2), np.zeros(4), 0.3, dt=0.01)
     control = load_control_config()
-    env = gym.make(RESIDUAL, reference=reference)
+    env = gym.make(RESIDUAL, reference=reference, error_obs=error_obs)
     obs, _ = env.reset(seed=9)
     observations = [obs]
     for _ in range(reference.t.size - 1):
         obs = env.step(act(obs[None])[0])[0]
         observations.append(obs)
     trace, shown = residual_rollout(
-        SimulatedArm(), act, control.manual.array(), reference, control, 5, 5, 0.1, seed=9
+        SimulatedArm(),
+        act,
+        control.manual.array(),
+        reference,
+        control,
+        5,
+        5,
+        0.1,
+        seed=9,
+        error_obs=error_obs,
     )
     np.testing.assert_array_equal(trace.q, np.array(observations)[:, :4])
     np.testing.assert_array_equal(trace.p, np.array(observations)[:, 8:16])

@@ -148,7 +148,6 @@ class Readout:
             raise ValueError(f"error_obs must be True or False, got {error_obs!r}")
         self.loops = loops
         self.reward_scale = reward_scale_of(reward_scale)
-        self._dof_weights = None if self.reward_scale is None else self.reward_scale.weights()
         self.error_obs = error_obs
         self.size = loops.observations.shape[1] + (2 * N_DOF if error_obs else 0)
 
@@ -166,12 +165,12 @@ class Readout:
     def rewards(self, actions: np.ndarray) -> np.ndarray:
         """(N,) rewards of the tick just stepped with ``actions`` (N, 8)."""
         loss = self.loops.loops["loss"]
-        if self._dof_weights is None:
+        if self.reward_scale is None:
             return -loss
         excess = excess_of(actions)
         if self.loops.residual_scale > 0.0:
             excess = excess + excess_of(self.loops.loops["u_raw"])
-        reward = normalized_reward(self._errors(), excess, self.loops.weights, self._dof_weights)
+        reward = normalized_reward(self._errors(), excess, self.loops.weights, self.reward_scale)
         return np.where(np.isfinite(loss), reward, -np.inf)
 
 

@@ -7,14 +7,18 @@ sum is DoF2 and DoF3: a policy trained on it trades DoF1's and DoF4's accuracy f
 (docs/results/rl). The normalized reward divides each DoF's terms by that DoF's scale ``s_j``,
 ``θ_man``'s mean square angle error on the motion::
 
-    r = -( Σ_j (w_pos e_j² + w_vel ė_j²) / s_j  +  w_act x / mean_j(s_j) )
+    r = -( Σ_j (w_pos e_j² + v ė_j²) / s_j  +  w_act x / mean_j(s_j) )
 
 so every DoF's position term is 1 per tick at ``θ_man`` and a relative improvement counts the
-same on every DoF; ``eq:lv``'s velocity term keeps its weight against the position term of the
-same DoF, and ``eq:la``'s command-limit term ``x`` (``Σ max(|a| - 1, 0)`` of the action plus, in
-the residual env, ``Σ max(|u_raw| - 1, 0)`` of the PID output) weighs against the tracking terms
-as in the plain loss for DoFs of the mean scale. Step ``k -> k + 1`` scores the errors of tick
-``k + 1`` and the commands of tick ``k``, as the plain loss does.
+same on every DoF. The velocity weight ``v`` is :class:`RewardScale`'s own (default 0): with
+``eq:lv``'s ``w_vel`` the normalized velocity terms of DoF1 and DoF4 are 1.4 and 3.4 times their
+position terms at ``θ_man`` (their velocity errors are large against their small angle errors),
+and a pilot run spent its gains there (return +28 % in 150 000 steps, angle RMSE unchanged).
+``eq:la``'s command-limit term ``x`` (``Σ max(|a| - 1, 0)`` of the action plus, in the residual
+env, ``Σ max(|u_raw| - 1, 0)`` of the PID output) weighs against the tracking terms as in the
+plain loss for DoFs of the mean scale. ``w_pos`` and ``w_act`` are the loss weights of the
+control configuration. Step ``k -> k + 1`` scores the errors of tick ``k + 1`` and the commands
+of tick ``k``, as the plain loss does.
 
 The tracking-error observation appends ``e = q_des - q`` (4, rad) and ``ė = q̇_des - q̇``
 (4, rad/s) of the current tick to the observation: the same information as ``q`` and ``q_des``,
@@ -45,6 +49,12 @@ class RewardScale:
         source="θ_man's RMSE per DoF on the hitting motion of control.toml, default arm, noise seeds "
         "0-4 (test_the_reward_scale_is_the_manual_controllers_error_on_the_hit re-measures it)",
     )
+    w_vel: float = param(
+        0.0,
+        unit="s^2",
+        lo=0.0,
+        source="choice: position error only (module docstring); control.toml's w_vel = 0.001 restores eq:lv",
+    )
 
     def __post_init__(self) -> None:
         validate(self)
@@ -56,7 +66,7 @@ class RewardScale:
 
 def reward_scale_of(value: RewardScale | Sequence[float] | bool | None) -> RewardScale | None:
     """``reward_scale=`` of the envs: None/False (the plain loss), True (:class:`RewardScale`'s
-    defaults), a :class:`RewardScale` or the (4,) RMSE per DoF in degrees."""
+    defaults), a :class:`RewardScale` or the (4,) RMSE per DoF in degrees (velocity weight 0)."""
     if value is None or value is False:
         return None
     if value is True:
@@ -77,14 +87,15 @@ def excess_of(x: np.ndarray) -> np.ndarray:
 
 
 def normalized_reward(
-    error: np.ndarray, excess: np.ndarray, loss_weights: np.ndarray, dof_weights: np.ndarray
+    error: np.ndarray, excess: np.ndarray, loss_weights: np.ndarray, scale: RewardScale
 ) -> np.ndarray:
     """(N,) the normalized reward (module docstring) of (N, 8) errors ``[e, ė]`` (rad, rad/s) of the
     new tick and (N,) command excess ``x``; ``loss_weights`` ``[w_pos, w_vel, w_act]`` (those of
-    :class:`~pamarm.control.params.LossWeights`), ``dof_weights`` (4,) ``1 / s_j`` (1/rad²)."""
-    w_pos, w_vel, w_act = loss_weights
+    :class:`~pamarm.control.params.LossWeights`; ``w_vel`` is replaced by ``scale.w_vel``)."""
+    w_pos, _, w_act = loss_weights
+    dof_weights = scale.weights()
     e, de = error[:, :N_DOF], error[:, N_DOF:]
-    tracking = ((w_pos * e * e + w_vel * de * de) * dof_weights).sum(axis=1)
+    tracking = ((w_pos * e * e + scale.w_vel * de * de) * dof_weights).sum(axis=1)
     return -(tracking + w_act * excess / float(np.mean(1.0 / dof_weights)))
 
 

@@ -1,0 +1,59 @@
+"""benchmarks/rl.py training: a checkpoint at every evaluation point, resuming, reports of partial runs."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pamarm.envs.policy import load_policy
+
+BENCHMARK = Path(__file__).resolve().parent.parent / "benchmarks" / "rl.py"
+
+
+@pytest.fixture(scope="module")
+def rl():
+    spec = importlib.util.spec_from_file_location("rl_benchmark", BENCHMARK)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _job(out: Path, steps: int) -> dict:
+    return {
+        "name": "plain_seed0",
+        "seed": 0,
+        "randomized": False,
+        "steps": steps,
+        "envs": 2,
+        "eval_every": 10**9,
+        "stop_at": None,
+        "quick": True,
+        "ppo": {"n_steps": 32},
+        "out": str(out),
+    }
+
+
+def test_a_run_resumes_from_its_checkpoint_and_the_report_takes_the_runs_there_are(rl, tmp_path) -> None:
+    first = rl.train_run(_job(tmp_path, 64))
+    assert first["steps"] == [0, 64] and len(first["cpu_s"]) == 2
+    folder = tmp_path / "policies" / "plain_seed0"
+    assert (folder / rl.CHECKPOINT).is_file() and not (tmp_path / "policies" / "plain_seed0.saving").exists()
+    before = load_policy(folder)
+    resumed = rl.train_run(_job(tmp_path, 128))
+    assert resumed["steps"] == [0, 64, 128]  # the curve goes on from the checkpoint
+    assert resumed["wall_s"][2] > resumed["wall_s"][1]
+    after = load_policy(folder)
+    assert after.env_options == rl.TRAIN_OPTIONS and after.model.num_timesteps == 128
+    weights = [p.detach().numpy() for p in before.model.policy.parameters()]
+    assert any(
+        not np.array_equal(w, p.detach().numpy())
+        for w, p in zip(weights, after.model.policy.parameters(), strict=True)
+    )
+    summary = rl.report(tmp_path, None, [0, 1], tmp_path / "docs")  # seed 1 and randomized never ran
+    assert list(summary["runs"]) == ["plain"] and summary["runs"]["plain"][0]["steps"] == 128
+    assert set(summary["rmse_deg"]) == {"θ_man", "PPO plain"}
+    table = (tmp_path / "docs" / "rl_table.md").read_text()
+    assert "seed 0: 128 steps" in table and "PPO randomized" not in table
+    assert json.loads((tmp_path / "docs" / "rl_train.json").read_text())["ratio_to_manual_plain"]

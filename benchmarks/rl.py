@@ -13,21 +13,28 @@ measurements after a warm-up each), in environment steps (control periods) per s
 * ``vector_vs_single`` (target >= 2.5) and ``vector_vs_bare`` (target >= 0.5), their quotients.
 
 Training (``--train``): Stable-Baselines3 PPO on the residual env through the native vector env
-(:class:`pamarm.envs.sb3.SB3VecEnv`, ``--envs`` arms), observations and rewards normalized by
-``VecNormalize`` (running mean/std, clip 10, reward scaled by the discounted return's std), for
-``--steps`` environment steps per run; runs for each of ``--seeds`` without and with
-``arm_randomization`` (the boxes of ``identification.toml``), one process per run. Every
-``--eval-every`` steps the deterministic policy runs one episode on each of 5 noise seeds never
-used in training; the learning curves (return and RMSE per DoF against steps, median and min-max
-band over seeds) go to ``rl_curves.png``, the policies to ``policies/<name>/``. The table
-(``rl_table.md``, ``rl_train.json``) compares the final policies, median over seeds, with ``θ_man``
-(RMSE ratio per DoF, target < 1 on every DoF), with ``θ_opt`` of a ``pamarm tune`` run
-(``--run``, e.g. 200 iterations: sum over DoFs), and on the perturbed twin of
-``benchmarks/identify.py`` (all declared parameters, seed 11). ``--report`` rebuilds the table
-and figure from a finished ``--out`` folder.
+(:class:`pamarm.envs.sb3.SB3VecEnv`, ``--envs`` arms) with the per-DoF normalized reward and the
+tracking errors in the observation (:data:`TRAIN_OPTIONS`, :mod:`pamarm.envs.reward`),
+observations and rewards normalized by ``VecNormalize`` (running mean/std, clip 10, reward
+scaled by the discounted return's std), for ``--steps`` environment steps per run; runs for each
+of ``--seeds`` x ``--configs`` (``plain``; ``randomized``: ``arm_randomization`` in the boxes of
+``identification.toml``), one process per run. Every ``--eval-every`` steps the deterministic
+policy runs one episode on each of 5 noise seeds never used in training and the run writes a
+checkpoint (``policies/<name>/``) and its learning curve; a run started again on the same
+``--out`` resumes from its checkpoint, and ``--stop-at HH:MM`` (UTC) ends the runs then. The
+learning curves (return and RMSE per DoF against steps, median and min-max band over seeds) go
+to ``rl_curves.png``. The table (``rl_table.md``, ``rl_train.json``) compares the latest
+policies, median over seeds, with ``θ_man`` (RMSE ratio per DoF, target < 1 on every DoF), with
+``θ_opt`` of a ``pamarm tune`` run (``--run``, e.g. 200 iterations: sum over DoFs), and on the
+perturbed twin of ``benchmarks/identify.py`` (all declared parameters, seed 11). ``--report``
+rebuilds the table and figure from the checkpoints in ``--out`` (finished, stopped or still
+running) into ``--report-out``. ``--ppo-speed``: PPO's environment steps per CPU second with
+the chosen settings and the previous ones, from one run (:func:`ppo_speeds`).
 
     python benchmarks/rl.py [--json] [--quick]
-    python benchmarks/rl.py --train --run RUN_DIR [--steps 300000] [--seeds 0 1 2] [--out DIR]
+    python benchmarks/rl.py --ppo-speed [--json]
+    python benchmarks/rl.py --train --run RUN_DIR [--steps 2000000] [--seeds 0 1 2] [--out DIR]
+    python benchmarks/rl.py --report --run RUN_DIR --out DIR [--report-out DOCS_DIR]
 """
 
 from __future__ import annotations
@@ -257,6 +264,49 @@ def train_run(job: dict[str, Any]) -> dict[str, Any]:
     return {"name": job["name"], **curve}
 
 
+PREVIOUS_PPO = {"envs": 16, "n_steps": 256, "batch_size": 512, "n_epochs": 10}
+"""The settings of the first training runs (docs/results/rl, 16 arms), against which ``--ppo-speed``
+compares :func:`_ppo_settings`."""
+
+
+def ppo_speeds(updates: int) -> dict[str, float]:
+    """PPO's environment steps per CPU second (``time.process_time``: this process, one torch
+    thread, one-thread vector env) with :func:`_ppo_settings` and with :data:`PREVIOUS_PPO`, each
+    over ``updates`` updates after a warm-up update, interleaved, and their ratio."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from pamarm.envs.sb3 import SB3VecEnv
+
+    torch.set_num_threads(1)
+    settings = {
+        "chosen": _ppo_settings(False) | {"envs": 64},
+        "previous": _ppo_settings(False) | PREVIOUS_PPO,
+    }
+    models = {}
+    for name, given in settings.items():
+        ppo = {k: v for k, v in given.items() if k != "envs"}
+        venv = VecNormalize(SB3VecEnv.make(RESIDUAL, n_envs=given["envs"], parallel=False, **TRAIN_OPTIONS))
+        models[name] = PPO("MlpPolicy", venv, seed=0, device="cpu", verbose=0, **ppo)
+        models[name].learn(given["envs"] * given["n_steps"])  # warm-up: compilation, first update
+    cpu = dict.fromkeys(settings, 0.0)
+    steps = dict.fromkeys(settings, 0)
+    for _ in range(updates):
+        for name, model in models.items():
+            n = settings[name]["envs"] * settings[name]["n_steps"]
+            start = time.process_time()
+            model.learn(n, reset_num_timesteps=False)
+            cpu[name] += time.process_time() - start
+            steps[name] += n
+    rates = {name: steps[name] / cpu[name] for name in settings}
+    return {
+        "ppo_steps_per_cpu_s": rates["chosen"],
+        "ppo_previous_steps_per_cpu_s": rates["previous"],
+        "ppo_vs_previous": rates["chosen"] / rates["previous"],
+    }
+
+
 def twin_config() -> ArmConfig:
     """The perturbed twin of ``benchmarks/identify.py`` (every declared parameter, seed 11)."""
     return perturbed(load_arm_config(), load_identification_config().parameters, TWIN_SEED)
@@ -449,6 +499,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     )
     p.add_argument("--arms", type=int, default=64, help="arms of the native vector env, >= 1")
     p.add_argument("--train", action="store_true", help="train PPO (see the module docstring)")
+    p.add_argument("--ppo-speed", action="store_true", help="PPO steps per CPU second, chosen vs previous")
     p.add_argument("--report", action="store_true", help="only rebuild the table and figure of --out")
     p.add_argument("--run", type=Path, default=None, help="a pamarm tune run: θ_opt to compare with")
     p.add_argument("--steps", type=int, default=2_000_000, help="environment steps per training run, >= 1")
@@ -485,7 +536,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if a.lr is not None and not 0.0 < a.lr < 1.0:
         p.error(f"--lr must lie in (0, 1), got {a.lr}")
     a.out.mkdir(parents=True, exist_ok=True)
-    if a.train or a.report:
+    if a.ppo_speed:
+        summary = ppo_speeds(1 if a.quick else 4)
+        if not a.json:
+            for key, value in summary.items():
+                print(f"{key}: {value:.3g}")
+    elif a.train or a.report:
         summary = train(a) if a.train else report(a.out, a.run, a.seeds, a.report_out)
         if not a.json:
             print(((a.report_out or a.out) if a.report else a.out).joinpath("rl_table.md").read_text())

@@ -15,7 +15,17 @@ from toy_robot import ToyArm
 
 from pamarm.cli import main
 from pamarm.config import to_dict
-from pamarm.control.ilc import LearningLaw, advance, contraction, learn, lifted, q_filter, toeplitz_lower
+from pamarm.control.ilc import (
+    LearningLaw,
+    Safeguard,
+    advance,
+    contraction,
+    learn,
+    lifted,
+    q_filter,
+    safeguard,
+    toeplitz_lower,
+)
 from pamarm.control.params import ControlConfig, IlcConfig
 from pamarm.control.trajectories import Reference
 from pamarm.experiments.render import default_params, hit_motion, load_setup
@@ -62,6 +72,30 @@ def test_delay_plant_error_shrinks_by_exactly_one_minus_gain_times_plant_gain_pe
             errors[j, 1:], (1 - gamma * b) ** j * errors[0, 1:], rtol=1e-12, atol=1e-15
         )
     np.testing.assert_array_equal(errors[:, 0], errors[0, 0])  # tick 0 is beyond any input's reach
+
+
+def test_safeguard_turns_a_growing_gain_into_the_closed_form_contraction_of_the_halved_one() -> None:
+    """Delay plant ``y[k] = b f[k-1]``, lead 1, ``γ b = 2.5``: plain ILC grows by ``|1 - γ b| = 1.5`` per
+    trial. The safeguard (tolerance 0.1, factor 0.5) sees trial 1 above 1.1 × trial 0, returns to
+    ``f_0`` with rate 0.5, and from then on the error shrinks by exactly ``|1 - 0.5 γ b| = 0.25``."""
+    b, gamma = 0.8, 2.5 / 0.8
+    plant = toeplitz_lower(np.r_[0.0, b, np.zeros(N - 2)])
+    r = 0.01 * np.sin(np.linspace(0.0, 3.0, N))
+    law = _law(gamma, 1)
+    zero = np.zeros((N, 4))
+    f, state, rmse = zero.copy(), Safeguard.start(N), []
+    for _ in range(8):
+        e = r[:, None] - plant @ f
+        rmse.append(np.sqrt(np.mean(e[1:, 0] ** 2)))
+        state, back = safeguard(state, f, np.sqrt(np.mean(e[1:] ** 2, axis=0)), 0.1, 0.5)
+        f = np.where(back, state.best_f, learn(law, f, e, zero, f, zero, scale=state.scale))
+    rmse = np.array(rmse)
+    np.testing.assert_allclose(rmse[1] / rmse[0], 1.5, rtol=1e-12)  # the unguarded step grows
+    np.testing.assert_allclose(rmse[2], rmse[0], rtol=1e-12)  # backtracked to f_0 ...
+    np.testing.assert_allclose(rmse[3:] / rmse[2:-1], 0.25, rtol=1e-9)  # ... then the halved rate
+    np.testing.assert_array_equal(state.scale, np.full(4, 0.5))
+    _, plain = _trials(plant, law, r, 8)
+    assert np.abs(plain[-1]).max() > 10 * np.abs(f).max()  # unguarded, the input keeps growing
 
 
 def test_first_order_plant_contracts_at_the_closed_form_rate() -> None:

@@ -49,6 +49,9 @@ class LearningLaw:
         order: Butterworth order of each pass of the Q-filter (the zero-phase filter has twice it).
         excess_penalty: ``ρ``, 1: unlearning rate of the command excess beyond [-1, 1].
         dt: control period, s.
+        backtrack_tolerance: a DoF whose trial RMSE exceeds ``1 + tolerance`` times its best so far
+            backtracks (:func:`safeguard`), 1; ``inf``: never.
+        backtrack_factor: the factor on that DoF's rate when it backtracks, in (0, 1].
     """
 
     gain: np.ndarray
@@ -58,6 +61,8 @@ class LearningLaw:
     order: int
     excess_penalty: float
     dt: float
+    backtrack_tolerance: float = np.inf
+    backtrack_factor: float = 0.5
 
     def __post_init__(self) -> None:
         for name in ("gain", "derivative_gain", "lead"):
@@ -82,6 +87,10 @@ class LearningLaw:
             raise ValueError(f"order must be an integer in [1, 8], got {self.order!r}")
         if not (np.isfinite(self.excess_penalty) and self.excess_penalty >= 0.0):
             raise ValueError(f"excess_penalty must be finite and >= 0, got {self.excess_penalty}")
+        if not self.backtrack_tolerance > 0.0:
+            raise ValueError(f"backtrack_tolerance must be > 0 (inf: off), got {self.backtrack_tolerance}")
+        if not 0.0 < self.backtrack_factor <= 1.0:
+            raise ValueError(f"backtrack_factor must be in (0, 1], got {self.backtrack_factor}")
 
 
 def advance(x: np.ndarray, ticks: np.ndarray) -> np.ndarray:
@@ -121,6 +130,7 @@ def learn(
     de: np.ndarray,
     u_raw: np.ndarray,
     u_ff: np.ndarray,
+    scale: np.ndarray | None = None,
 ) -> np.ndarray:
     """One ILC update (module docstring): the next trial's feedforward ``f_{j+1}``, (N, 4).
 
@@ -131,10 +141,59 @@ def learn(
         u_raw: (N, 4) this trial's command before the clip (controller output plus ``f_j``).
         u_ff: (N, 4) the controller's own feedforward along the reference (``eq:compff``); the
             result keeps ``u_ff + f_{j+1}`` inside [-1, 1].
+        scale: (4,) factor on ``L`` per DoF (the safeguard's, :func:`safeguard`); None: 1.
     """
     step = law.gain * advance(e, law.lead) + law.derivative_gain * advance(de, law.lead)
+    if scale is not None:
+        step = np.asarray(scale, dtype=float) * step
     raw = q_filter(f + step - law.excess_penalty * excess(u_raw), law.cutoff_hz, law.order, law.dt)
     return sat(raw, -1.0 - u_ff, 1.0 - u_ff)
+
+
+@dataclass(frozen=True, eq=False)  # holds arrays
+class Safeguard:
+    """The trial-domain safeguard's state (:func:`safeguard`).
+
+    Attributes:
+        best_rmse: (4,) the lowest RMSE per DoF so far, rad (inf before the first trial).
+        best_f: (N, 4) per DoF, the feedforward column of the trial that reached it.
+        scale: (4,) the current factor on the learning operator per DoF, in (0, 1].
+    """
+
+    best_rmse: np.ndarray
+    best_f: np.ndarray
+    scale: np.ndarray
+
+    @classmethod
+    def start(cls, n: int) -> Safeguard:
+        """Before the first of trials of ``n`` ticks: no best yet, full rate."""
+        return cls(np.full(N_DOF, np.inf), np.zeros((n, N_DOF)), np.ones(N_DOF))
+
+
+def safeguard(
+    state: Safeguard, f: np.ndarray, rmse: np.ndarray, tolerance: float, factor: float
+) -> tuple[Safeguard, np.ndarray]:
+    """Monotonicity safeguard after a trial with feedforward ``f`` (N, 4) and RMSE ``rmse`` (4,), rad.
+
+    Per DoF ``i``: a trial at or below the best RMSE so far becomes the best (its ``f[:, i]`` kept);
+    a trial above ``(1 + tolerance)`` times the best *backtracks*: DoF ``i``'s next feedforward is
+    its best one again and its rate ``scale_i`` is multiplied by ``factor``, so that an operator
+    ``L`` that does not satisfy the convergence condition on this ``θ`` (``‖Q(I - s L P)‖₂ < 1``
+    fails for ``s = 1``) is shrunk until the trials stop growing instead of growing without bound.
+
+    Returns:
+        The new state, and the (4,) mask of the DoFs that backtrack (their next feedforward is
+        ``state.best_f``'s column, not a learning step).
+    """
+    rmse = np.asarray(rmse, dtype=float)
+    better = rmse <= state.best_rmse
+    back = ~better & (rmse > (1.0 + tolerance) * state.best_rmse)
+    new = Safeguard(
+        best_rmse=np.where(better, rmse, state.best_rmse),
+        best_f=np.where(better, f, state.best_f),
+        scale=np.where(back, factor * state.scale, state.scale),
+    )
+    return new, back
 
 
 def lifted(operator: Callable[[np.ndarray], np.ndarray], n: int) -> np.ndarray:

@@ -325,6 +325,20 @@ class IlcConfig:
         0.5, unit="1", lo=0.0, hi=10.0, source="choice: unlearning rate of the command beyond [-1, 1] (eq:la)"
     )
     iterations: int = param(30, unit="1", lo=1, hi=100_000, source="issue 20: 30 iterations (Hofer et al.)")
+    backtrack_tolerance: float = param(
+        0.1,
+        unit="1",
+        lo=0.001,
+        hi=100.0,
+        source="choice: a DoF 10 % above its best RMSE backtracks (docs/ilc.md)",
+    )
+    backtrack_factor: float = param(
+        0.5,
+        unit="1",
+        lo=0.01,
+        hi=1.0,
+        source="choice: the rate of a DoF that backtracks is halved (docs/ilc.md)",
+    )
 
     def law(self, theta: np.ndarray, dt: float) -> LearningLaw:
         """The :class:`~pamarm.control.ilc.LearningLaw` on top of ``theta`` (4, 7), control period ``dt``."""
@@ -337,6 +351,8 @@ class IlcConfig:
             order=self.order,
             excess_penalty=self.excess_penalty,
             dt=dt,
+            backtrack_tolerance=self.backtrack_tolerance,
+            backtrack_factor=self.backtrack_factor,
         )
 
 

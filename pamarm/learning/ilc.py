@@ -5,7 +5,10 @@ Trial ``j`` (0-based) rolls out the reference under fixed parameters ``θ`` (``�
 :func:`~pamarm.control.rollout.rollout`, all four DoFs at once, with robot noise seed
 ``derived_seed(seed, ILC_STREAM, j)``; the law of :mod:`pamarm.control.ilc` turns its errors into
 ``f_{j+1}``. A trial the safety monitor aborts is not learned from: ``f_{j+1} = f_j / 2``, a step
-back towards the PID + feedforward alone (``θ`` runs the hit without aborting).
+back towards the PID + feedforward alone (``θ`` runs the hit without aborting). The safeguard of
+:func:`~pamarm.control.ilc.safeguard` watches every DoF's RMSE trial by trial: a DoF that grows
+beyond its tolerance returns to its best feedforward with a smaller rate. Its state is a function
+of the stored trials, so a resumed run replays it (:func:`replay`).
 
 Store: :class:`IlcStore`, a :class:`~pamarm.learning.store.TrialStore` (run configuration, seed,
 code version, one writer, traces beside it) whose table ``iterations`` holds one row per trial,
@@ -28,7 +31,7 @@ import numpy as np
 from tqdm import tqdm
 
 from pamarm.control.controller import PIDFF, check_theta, control_law
-from pamarm.control.ilc import LearningLaw, learn
+from pamarm.control.ilc import LearningLaw, Safeguard, learn, safeguard
 from pamarm.control.rollout import rollout
 from pamarm.control.safety import SafetyMonitor
 from pamarm.control.trace import Status, Trace
@@ -132,24 +135,30 @@ def feedforward_rollout(robot: Robot, problem: IlcProblem, f: np.ndarray | None,
     return rollout(robot, controller, problem.reference, monitor=problem.monitor, seed=seed, feedforward=f)
 
 
-def run_iteration(robot: Robot, problem: IlcProblem, f: np.ndarray, iteration: int) -> Iteration:
-    """Trial ``iteration`` with feedforward ``f`` (N, 4), and the feedforward it learns."""
+def run_iteration(
+    robot: Robot, problem: IlcProblem, f: np.ndarray, iteration: int, state: Safeguard
+) -> tuple[Iteration, Safeguard]:
+    """Trial ``iteration`` with feedforward ``f`` (N, 4): the trial, with the feedforward it learns, and
+    the safeguard's state after it."""
     start = time.perf_counter()
     seed = problem.robot_seed(iteration)
     trace = feedforward_rollout(robot, problem, f, seed)
+    per_dof = losses(trace) if trace.t.size else Losses(*(np.full(N_DOF, np.nan),) * 3)
     if trace.aborted:
         learned = 0.5 * f
     else:
-        learned = learn(
+        state, back = _guard(problem.law, state, f, per_dof)
+        step = learn(
             problem.law,
             f,
             trace.q_des - trace.q,
             trace.dq_des - trace.dq,
             trace.u_raw,
             problem.controller_feedforward(),
+            scale=state.scale,
         )
-    per_dof = losses(trace) if trace.t.size else Losses(*(np.full(N_DOF, np.nan),) * 3)
-    return Iteration(
+        learned = np.where(back, state.best_f, step)
+    trial = Iteration(
         iteration=iteration,
         losses=per_dof,
         status=trace.status,
@@ -158,6 +167,25 @@ def run_iteration(robot: Robot, problem: IlcProblem, f: np.ndarray, iteration: i
         wall_s=time.perf_counter() - start,
         feedforward=learned,
     )
+    return trial, state
+
+
+def _guard(
+    law: LearningLaw, state: Safeguard, f: np.ndarray, per_dof: Losses
+) -> tuple[Safeguard, np.ndarray]:
+    """The safeguard after a trial with feedforward ``f`` and losses ``per_dof`` (RMSE = sqrt(L_pos))."""
+    return safeguard(state, f, np.sqrt(per_dof.pos), law.backtrack_tolerance, law.backtrack_factor)
+
+
+def replay(problem: IlcProblem, trials: Sequence[Iteration]) -> Safeguard:
+    """The safeguard's state after the stored ``trials`` (in order), as the run that made them had it."""
+    state = Safeguard.start(problem.reference.t.size)
+    f = np.zeros((problem.reference.t.size, N_DOF))
+    for trial in trials:
+        if trial.status != "aborted":
+            state = _guard(problem.law, state, f, trial.losses)[0]
+        f = trial.feedforward
+    return state
 
 
 def learn_feedforward(
@@ -188,6 +216,7 @@ def learn_feedforward(
     f = done[-1].feedforward if done else np.zeros((n, N_DOF))
     if f.shape != (n, N_DOF):
         raise StoreError(f"the stored feedforward has shape {f.shape}, the reference needs ({n}, {N_DOF})")
+    state = replay(problem, done)
     robot = robot_factory()
     trials = list(done)
     bar = tqdm(
@@ -200,7 +229,7 @@ def learn_feedforward(
     )
     with bar:
         for iteration in range(len(done), problem.iterations):
-            trial = run_iteration(robot, problem, f, iteration)
+            trial, state = run_iteration(robot, problem, f, iteration, state)
             if store is not None:
                 store.add_iteration(trial)
             if on_iteration is not None:

@@ -330,14 +330,14 @@ class IlcConfig:
         unit="1",
         lo=0.001,
         hi=100.0,
-        source="choice: a DoF 10 % above its best RMSE backtracks (docs/ilc.md)",
+        source="choice: 10 % above the best RMSE backtracks (docs/ilc.md)",
     )
     backtrack_factor: float = param(
         0.5,
         unit="1",
         lo=0.01,
         hi=1.0,
-        source="choice: the rate of a DoF that backtracks is halved (docs/ilc.md)",
+        source="choice: a backtracking DoF's rate is halved (docs/ilc.md)",
     )
 
     def law(self, theta: np.ndarray, dt: float) -> LearningLaw:

@@ -25,10 +25,9 @@ from __future__ import annotations
 import argparse
 import functools
 import json
-import multiprocessing as mp
+import shutil
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -38,11 +37,16 @@ from tqdm import tqdm
 from pamarm.control.params import load_control_config
 from pamarm.control.trajectories import Reference
 from pamarm.experiments.ilc import make_ilc_problem, plot_learners
+from pamarm.experiments.ilc import run_config as ilc_run_config
+from pamarm.experiments.study import seed_dir, stored_seeds
 from pamarm.experiments.tuning import make_problem
+from pamarm.experiments.tuning import run_config as tuning_run_config
 from pamarm.learning.comparison import algorithm1_curve, rollouts_to_reach, trial_arrays
-from pamarm.learning.ilc import feedforward_rollout, learn_feedforward, rmse_matrix
+from pamarm.learning.ilc import IlcStore, feedforward_rollout, learn_feedforward, rmse_matrix
 from pamarm.learning.seeding import derived_seed
+from pamarm.learning.store import DB_NAME, TrialStore
 from pamarm.learning.tuning import tune
+from pamarm.parallel import WorkerPool
 from pamarm.plots import DOF_LABELS
 from pamarm.robot.arm_config import load_arm_config
 from pamarm.robot.interface import N_DOF
@@ -50,6 +54,8 @@ from pamarm.robot.sim import SimulatedArm
 
 LEARNERS = ("bo", "cmaes", "random", "ilc")
 CHECKPOINTS = (30, 100, 800)
+ILC_BUDGET = 100
+"""ILC iterations by default: the 30 and 100 columns and the growth over iterations 30-100."""
 BASELINE_STREAM = 5
 """``derived_seed`` tag of the per-seed ``θ_man`` and noise-floor rollouts."""
 
@@ -97,28 +103,68 @@ def job_path(cache: Path, name: str, budget: int, seed: int) -> Path:
     return cache / f"{name}-b{budget}-s{seed}.npz"
 
 
+def _run_job(_state: None, job: tuple[str, int, int], cache: Path) -> Path:
+    """:func:`run_job` as a :class:`~pamarm.parallel.WorkerPool` job (no worker state)."""
+    return run_job(job, cache)
+
+
 def run_job(job: tuple[str, int, int], cache: Path) -> Path:
-    """Run one (learner, seed, budget) job and cache every trial's RMSE; the cache file."""
+    """Run (or resume) one (learner, seed, budget) job and cache every trial's RMSE; the cache file.
+
+    The job's trials are committed one by one to its own run store ``CACHE/<job>/`` (a
+    ``pamarm tune`` store for BO, CMA-ES and random search, a ``pamarm ilc`` store for ILC), so an
+    interrupted job resumes from its last trial; the finished job's arrays go to ``CACHE/<job>.npz``.
+    ``wall_s`` is the sum of the trials' own times (rollout, optimizer or update), not the elapsed
+    time of this call, so it does not depend on interruptions or on the load of the other worker.
+    """
     name, seed, budget = job
     path = job_path(cache, name, budget, seed)
     if path.is_file():
         return path
     control, arm = load_control_config(), load_arm_config()
-    start = time.perf_counter()
     factory = functools.partial(SimulatedArm, arm)
+    run_dir = path.with_suffix("")
     if name == "ilc":
-        problem = make_ilc_problem(control, arm, control.manual.array(), budget, seed)
-        trials = learn_feedforward(factory, problem)
+        theta = control.manual.array()
+        problem = make_ilc_problem(control, arm, theta, budget, seed)
+        with _store(IlcStore, run_dir, ilc_run_config(control, arm, theta, seed), seed) as store:
+            trials = learn_feedforward(factory, problem, store)
         rmse = rmse_matrix(trials)
         dof, loss = np.full(budget, -1), np.full(budget, np.nan)
-        aborts = sum(t.status == "aborted" for t in trials)
+        wall_s = sum(t.wall_s for t in trials)
     else:
         problem = make_problem(control, arm, budget // N_DOF, seed, optimizer=name)
-        result = tune(factory, problem)
-        rmse, dof, loss = trial_arrays(result.trials)
-        aborts = sum(t.status == "aborted" for t in result.trials)
-    _save(path, rmse=rmse, dof=dof, loss=loss, aborts=aborts, wall_s=time.perf_counter() - start)
+        config = tuning_run_config(control, arm, budget // N_DOF, seed, optimizer=name)
+        with _store(TrialStore, run_dir, config, seed) as store:
+            trials = tune(factory, problem, store).trials
+        rmse, dof, loss = trial_arrays(trials)
+        wall_s = sum(t.wall_s + t.ask_s for t in trials)
+    aborts = sum(t.status == "aborted" for t in trials)
+    _save(path, rmse=rmse, dof=dof, loss=loss, aborts=aborts, wall_s=wall_s)
     return path
+
+
+def _store(kind: type[TrialStore], run_dir: Path, config: dict[str, Any], seed: int) -> TrialStore:
+    """The job's store: opened (and checked against ``config``) if ``run_dir`` holds one, else created."""
+    if not (run_dir / DB_NAME).exists():
+        return kind.create(run_dir, config, seed)
+    store = kind.open(run_dir)
+    try:
+        store.check_compatible(config)
+    except BaseException:
+        store.close()
+        raise
+    return store
+
+
+def tune_runs(path: Path) -> list[Path]:
+    """The ``pamarm tune`` run directories at ``path``: itself, or the seeds of a ``pamarm study`` folder."""
+    if (path / DB_NAME).is_file():
+        return [path]
+    seeds = stored_seeds(path)
+    if not seeds:
+        raise SystemExit(f"--import-bo {path}: neither a pamarm tune run nor a pamarm study (seed_<s>)")
+    return [seed_dir(path, s) for s in seeds]
 
 
 def import_tune_run(run_dir: Path, cache: Path) -> Path:
@@ -129,13 +175,10 @@ def import_tune_run(run_dir: Path, cache: Path) -> Path:
     would use: the run then is that job (up to the code version, recorded as ``source``). An
     unfinished run is cached with the trials it has (its curve is shorter than the budget).
     """
-    from pamarm.experiments.tuning import run_config
-    from pamarm.learning.store import TrialStore
-
     with TrialStore.open(run_dir, read_only=True) as store:
         config, trials, version = store.config, store.trials(), store.code_version
     control, arm = load_control_config(), load_arm_config()
-    expected = json.loads(json.dumps(run_config(control, arm, config["iterations"], config["seed"])))
+    expected = json.loads(json.dumps(tuning_run_config(control, arm, config["iterations"], config["seed"])))
     if config != expected:
         raise SystemExit(f"--import-bo {run_dir}: not a pamarm tune run of the default configuration")
     problem = make_problem(control, arm, config["iterations"], config["seed"])
@@ -274,23 +317,22 @@ def run_benchmark(
     jobs = [(name, s, budgets[name]) for name in learners for s in range(seeds)]
     if cached_only:
         jobs = [(name, s, b) for name, s, b in jobs if job_path(cache, name, b, s).is_file()]
-    # long jobs on all workers but one first, the short ones on that worker, the remaining long ones last
-    jobs.sort(key=lambda j: (j[0] == "bo" and j[1] >= workers - 1, j[0] != "bo"))
+    # one learner's seeds side by side (similar cost), the longest learners first
+    cost = {"bo": 0, "cmaes": 1, "random": 2, "ilc": 3}
+    jobs.sort(key=lambda j: (cost[j[0]], j[1]))
     start = time.perf_counter()
     floors = [baselines(s, cache) for s in range(seeds)]
-    one = functools.partial(run_job, cache=cache)
-    with tqdm(total=len(jobs), desc="learners", file=sys.stderr, disable=not progress) as bar:
-        if workers == 1 or cached_only:
-            paths = []
-            for job in jobs:
-                paths.append(one(job))
-                bar.update()
-        else:
-            with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
-                paths = []
-                for path in pool.map(one, jobs):
-                    paths.append(path)
-                    bar.update()
+    one = functools.partial(_run_job, cache=cache)
+    paths: list[Path] = []
+    with (
+        tqdm(total=len(jobs), desc="learners", unit="job", file=sys.stderr, disable=not progress) as bar,
+        WorkerPool(None, 1 if cached_only else workers) as pool,
+    ):
+        for k in range(0, len(jobs), pool.workers):  # a chunk per round: the bar moves as jobs finish
+            chunk = jobs[k : k + pool.workers]
+            paths += pool.map(one, chunk)
+            bar.set_postfix_str(f"{chunk[-1][0]} seed {chunk[-1][1]}")
+            bar.update(len(chunk))
     runs: dict[str, list[dict[str, Any]]] = {name: [] for name in learners if any(j[0] == name for j in jobs)}
     for (name, seed, _), path in zip(jobs, paths, strict=True):
         with np.load(path) as data, np.load(floors[seed]) as base:
@@ -343,7 +385,11 @@ def main() -> None:
         help=f"rollouts of BO, CMA-ES and random search, a multiple of 4 (default 4 N_it = {N_DOF * n_it})",
     )
     parser.add_argument(
-        "--ilc-budget", type=int, default=N_DOF * n_it, help=f"ILC rollouts (default {N_DOF * n_it})"
+        "--ilc-budget",
+        type=int,
+        default=ILC_BUDGET,
+        help=f"ILC rollouts (iterations), >= 1 (default {ILC_BUDGET}: the 30 and 100 columns; "
+        f"{N_DOF * n_it} fills the {N_DOF * n_it} column too)",
     )
     parser.add_argument(
         "--import-bo",
@@ -351,7 +397,8 @@ def main() -> None:
         nargs="*",
         default=[],
         metavar="RUN_DIR",
-        help="cache finished `pamarm tune` runs of the default configuration as the BO jobs of their seeds",
+        help="cache `pamarm tune` runs (or every seed_<s> of a `pamarm study` folder) of the default "
+        "configuration as the BO jobs of their seeds",
     )
     args = parser.parse_args()
     budgets = {name: args.budget for name in LEARNERS} | {"ilc": args.ilc_budget}
@@ -360,10 +407,11 @@ def main() -> None:
         budgets = dict.fromkeys(LEARNERS, 8)
     cache = args.cache or args.out / "learners-cache"
     for name in args.rerun:
-        for path in cache.glob(f"{name}-b{budgets[name]}-s*.npz"):
-            path.unlink()
-    for run_dir in args.import_bo:
-        import_tune_run(run_dir, cache)
+        for path in cache.glob(f"{name}-b{budgets[name]}-s*"):
+            shutil.rmtree(path) if path.is_dir() else path.unlink()
+    for path in args.import_bo:
+        for run_dir in tune_runs(path):
+            import_tune_run(run_dir, cache)
     result = run_benchmark(
         args.learners, args.seeds, budgets, cache, args.out, args.workers, cached_only=args.cached_only
     )

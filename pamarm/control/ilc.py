@@ -141,12 +141,14 @@ def learn(
         u_raw: (N, 4) this trial's command before the clip (controller output plus ``f_j``).
         u_ff: (N, 4) the controller's own feedforward along the reference (``eq:compff``); the
             result keeps ``u_ff + f_{j+1}`` inside [-1, 1].
-        scale: (4,) factor on ``L`` per DoF (the safeguard's, :func:`safeguard`); None: 1.
+        scale: (4,) factor on the whole step ``L e_j - ρ x_j`` per DoF (the safeguard's,
+            :func:`safeguard`); None: 1.
     """
     step = law.gain * advance(e, law.lead) + law.derivative_gain * advance(de, law.lead)
+    step = step - law.excess_penalty * excess(u_raw)
     if scale is not None:
         step = np.asarray(scale, dtype=float) * step
-    raw = q_filter(f + step - law.excess_penalty * excess(u_raw), law.cutoff_hz, law.order, law.dt)
+    raw = q_filter(f + step, law.cutoff_hz, law.order, law.dt)
     return sat(raw, -1.0 - u_ff, 1.0 - u_ff)
 
 
@@ -177,9 +179,10 @@ def safeguard(
 
     Per DoF ``i``: a trial at or below the best RMSE so far becomes the best (its ``f[:, i]`` kept);
     a trial above ``(1 + tolerance)`` times the best *backtracks*: DoF ``i``'s next feedforward is
-    its best one again and its rate ``scale_i`` is multiplied by ``factor``, so that an operator
-    ``L`` that does not satisfy the convergence condition on this ``θ`` (``‖Q(I - s L P)‖₂ < 1``
-    fails for ``s = 1``) is shrunk until the trials stop growing instead of growing without bound.
+    its best one again and its rate ``scale_i`` (on the whole step, excess term included) is
+    multiplied by ``factor``, so that an operator ``L`` that fails the convergence condition on this
+    ``θ`` (``‖Q(I - s L P)‖₂ < 1`` false for ``s = 1``) is shrunk until the trials stop growing
+    instead of growing without bound.
 
     Returns:
         The new state, and the (4,) mask of the DoFs that backtrack (their next feedforward is

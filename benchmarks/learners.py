@@ -13,11 +13,16 @@ Per learner and DoF: median and IQR over seeds of the RMSE after 30, 100 and 800
 budget), rollouts to reach half ``θ_man``'s RMSE (median over the seeds that reach it, and how
 many do), aborts, wall time per seed. The targets of issue 20 are evaluated on ILC's curves. One
 figure: RMSE against rollouts per DoF, every learner on one axis. Finished (learner, seed) jobs
-are cached as ``CACHE/<learner>-b<budget>-s<seed>.npz`` so that an interrupted run loses nothing
-(``--rerun LEARNER`` drops a learner's cache).
+are cached as ``CACHE/<learner>-b<budget>-s<seed>.npz``, and every job commits its trials to its own
+run store ``CACHE/<learner>-b<budget>-s<seed>/`` as it goes, so an interrupted run loses at most the
+trials in flight (``--rerun LEARNER`` drops a learner's cache and stores). ``--import-bo`` takes
+``pamarm tune`` run directories or a ``pamarm study`` folder (its ``seed_<s>`` runs) as the BO jobs.
+Jobs run on ``--workers`` processes (:class:`~pamarm.parallel.WorkerPool`), one learner's seeds side
+by side, a progress bar per finished round on stderr.
 
     python benchmarks/learners.py [--quick] [--seeds 5] [--learners bo cmaes random ilc] [--workers 2]
-        [--out docs/results] [--cache DIR] [--rerun ...] [--json]
+        [--budget 800] [--ilc-budget 100] [--import-bo RUN_OR_STUDY ...] [--out docs/results]
+        [--cache DIR] [--rerun ...] [--cached-only] [--json]
 """
 
 from __future__ import annotations
@@ -363,11 +368,11 @@ def main() -> None:
     parser.add_argument(
         "--quick", action="store_true", help="tiny run: 2 seeds, 8 rollouts per learner, one process"
     )
-    parser.add_argument("--seeds", type=int, default=5, help="seeds per learner (default 5)")
+    parser.add_argument("--seeds", type=int, default=5, help="seeds per learner, 0..N-1, in [1, 100] (default 5)")
     parser.add_argument(
         "--learners", nargs="+", choices=LEARNERS, default=list(LEARNERS), help="learners to run"
     )
-    parser.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    parser.add_argument("--workers", type=int, default=2, help="processes, in [1, 64] (default 2)")
     parser.add_argument(
         "--out", type=Path, default=Path("results/benchmarks"), help="figure and table folder"
     )
@@ -401,6 +406,16 @@ def main() -> None:
         "configuration as the BO jobs of their seeds",
     )
     args = parser.parse_args()
+    for option, value, lo, hi in (
+        ("--seeds", args.seeds, 1, 100),
+        ("--workers", args.workers, 1, 64),
+        ("--budget", args.budget, N_DOF, 100_000),
+        ("--ilc-budget", args.ilc_budget, 1, 100_000),
+    ):
+        if not lo <= value <= hi:
+            parser.error(f"{option}: allowed range [{lo}, {hi}], got {value}")
+    if args.budget % N_DOF:
+        parser.error(f"--budget: a multiple of {N_DOF} (one N_it per DoF), got {args.budget}")
     budgets = {name: args.budget for name in LEARNERS} | {"ilc": args.ilc_budget}
     if args.quick:
         args.seeds, args.workers = 2, 1

@@ -368,7 +368,7 @@ def main() -> None:
     parser.add_argument(
         "--quick", action="store_true", help="tiny run: 2 seeds, 8 rollouts per learner, one process"
     )
-    parser.add_argument("--seeds", type=int, default=5, help="seeds per learner, 0..N-1, in [1, 100] (default 5)")
+    parser.add_argument("--seeds", type=int, default=5, help="seeds 0..N-1, N in [1, 100] (default 5)")
     parser.add_argument(
         "--learners", nargs="+", choices=LEARNERS, default=list(LEARNERS), help="learners to run"
     )

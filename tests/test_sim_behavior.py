@@ -92,6 +92,52 @@ def test_no_pressure_pattern_reaches_the_hard_limits() -> None:
     assert worst.max() < HARD_LIMIT_DEG - 1.0
 
 
+def bang_bang_worst(arm: SimulatedArm, freq_hz: float, dofs: tuple[int, ...], anti: bool, duration_s: float):
+    """(4,) largest |q| in deg while the pairs of ``dofs`` (0-based) are switched between their pressure
+    limits as a square wave of ``freq_hz``; with ``anti`` every second DoF of ``dofs`` is in anti-phase.
+    DoFs not in ``dofs`` stay at ``p_min`` on both muscles."""
+    arm.reset(seed=0)
+    worst = np.zeros(4)
+    for i in range(round(duration_s / arm.dt)):
+        up = int(2.0 * freq_hz * i * arm.dt) % 2 == 0
+        p = arm.p_min.copy()
+        for k, j in enumerate(dofs):
+            m = 2 * j if up != (anti and k % 2 == 1) else 2 * j + 1
+            p[m] = arm.p_max[m]
+        arm.step(p)
+        worst = np.maximum(worst, np.degrees(np.abs(arm.q_true)))
+    return worst
+
+
+ALL = (0, 1, 2, 3)
+
+
+@pytest.mark.parametrize(
+    ("freq_hz", "dofs", "anti"),
+    [
+        (0.7, ALL, False),
+        (0.7, ALL, True),
+        (0.7, (1, 2), False),  # the ballistic pattern (fig:highvelacc)
+        (0.7, (1, 2), True),
+        (2.2, (0, 2), False),  # DoF2's worst case of the full sweep: DoF2 itself not driven
+        (8.0, (0, 1), False),  # DoF3's worst case of the full sweep: DoF3 itself not driven
+        (12.0, ALL, False),
+        (12.0, ALL, True),
+    ],
+)
+def test_no_bang_bang_pattern_reaches_the_hard_limits(
+    freq_hz: float, dofs: tuple[int, ...], anti: bool
+) -> None:
+    """Passive safety (paper ssec:pam, issue 19): bang-bang pressure patterns at 0.7-12 Hz.
+
+    The sample is the worst cases of the full sweep (0.7-12 Hz at ten frequencies, every group of DoFs,
+    in and anti-phase: docs/calibration.md, Passive safety) plus the slowest and fastest patterns of all
+    four DoFs; 2.5 s each, in which the resonant cases reach within 0.7 deg of their 8 s maximum.
+    """
+    worst = bang_bang_worst(SimulatedArm(), freq_hz, dofs, anti, duration_s=2.5)
+    assert worst.max() < HARD_LIMIT_DEG - 1.0, worst.round(1).tolist()
+
+
 def test_equal_pressures_hold_the_joint_near_neutral() -> None:
     arm = SimulatedArm()
     for dof in range(4):

@@ -83,6 +83,13 @@ class PneumaticsConfig:
     sonic_conductance: float = param(
         9.7e-9, unit="m^3/(s*Pa)", lo=1e-10, hi=1e-7, source=CALIBRATED + " with loop_kp to paper fig:step"
     )
+    exhaust_ratio: float = param(
+        1.0,
+        unit="1",
+        lo=0.5,
+        hi=4.0,
+        source=f"{DOC}, Pneumatics: exhaust (chamber to atmosphere) over supply conductance of the valve",
+    )
     critical_ratio: float = param(0.3, unit="1", lo=0.0, hi=0.99, source=f"{DOC}, Pneumatics: ISO 6358 b")
     valve_time_constant: float = param(
         0.003, unit="s", lo=1e-4, hi=0.1, source=f"{DOC}, Pneumatics: spool lag"

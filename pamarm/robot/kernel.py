@@ -65,7 +65,8 @@ PLANT = np.dtype(
         ("k_elastic", _f8),  # N
         ("k_extension", _f8),  # N
         ("stroke_max", _f8),  # 1
-        ("sonic_conductance", _f8),  # m^3/(s*Pa)
+        ("sonic_conductance", _f8),  # m^3/(s*Pa), supply -> chamber
+        ("exhaust_conductance", _f8),  # m^3/(s*Pa), chamber -> atmosphere
         ("critical_ratio", _f8),  # 1
         ("spool_alpha", _f8),  # 1, per-step first-order spool filter gain
         ("loop_kp", _f8),  # 1/bar
@@ -170,9 +171,9 @@ def muscle_step(qpos, qvel, qfrc, frictionloss, noise, state, plant) -> None:  #
         cmd = min(max(cmd, -1.0), 1.0)
         spool[m] += plant.spool_alpha * (cmd - spool[m])
         x = spool[m]
-        c, b = plant.sonic_conductance, plant.critical_ratio
-        m_in = iso6358_mass_flow(c * x, b, state.supply, p[m]) if x > 0.0 else 0.0
-        m_out = iso6358_mass_flow(-c * x, b, p[m], P_ATM) if x < 0.0 else 0.0
+        b = plant.critical_ratio
+        m_in = iso6358_mass_flow(plant.sonic_conductance * x, b, state.supply, p[m]) if x > 0.0 else 0.0
+        m_out = iso6358_mass_flow(-plant.exhaust_conductance * x, b, p[m], P_ATM) if x < 0.0 else 0.0
         p[m] += dt * pressure_rate(p[m], vol, dvol, m_in - m_out, plant.polytropic_n, plant.temperature)
         p[m] = max(p[m], P_FLOOR)
         drawn += m_in

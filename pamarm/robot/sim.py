@@ -220,6 +220,7 @@ class SimulatedArm:
             "k_extension": mu.k_extension,
             "stroke_max": mu.stroke_max,
             "sonic_conductance": pn.sonic_conductance,
+            "exhaust_conductance": pn.exhaust_ratio * pn.sonic_conductance,
             "critical_ratio": pn.critical_ratio,
             "spool_alpha": (
                 1.0 - math.exp(-ph.timestep / pn.valve_time_constant) if ni.valve_dynamics else 1.0

@@ -92,7 +92,9 @@ def test_no_pressure_pattern_reaches_the_hard_limits() -> None:
     assert worst.max() < HARD_LIMIT_DEG - 1.0
 
 
-def bang_bang_worst(arm: SimulatedArm, freq_hz: float, dofs: tuple[int, ...], anti: bool, duration_s: float):
+def bang_bang_worst(
+    arm: SimulatedArm, freq_hz: float, dofs: tuple[int, ...], anti: bool, duration_s: float
+) -> np.ndarray:
     """(4,) largest |q| in deg while the pairs of ``dofs`` (0-based) are switched between their pressure
     limits as a square wave of ``freq_hz``; with ``anti`` every second DoF of ``dofs`` is in anti-phase.
     DoFs not in ``dofs`` stay at ``p_min`` on both muscles."""
@@ -119,8 +121,8 @@ ALL = (0, 1, 2, 3)
         (0.7, ALL, True),
         (0.7, (1, 2), False),  # the ballistic pattern (fig:highvelacc)
         (0.7, (1, 2), True),
-        (2.2, (0, 2), False),  # DoF2's worst case of the full sweep: DoF2 itself not driven
-        (8.0, (0, 1), False),  # DoF3's worst case of the full sweep: DoF3 itself not driven
+        (2.2, (0, 2), False),  # DoF2's worst case (Passive safety): DoF2 itself not driven
+        (8.0, (0, 1), False),  # DoF3's worst case (Passive safety): DoF3 itself not driven
         (12.0, ALL, False),
         (12.0, ALL, True),
     ],
@@ -132,7 +134,7 @@ def test_no_bang_bang_pattern_reaches_the_hard_limits(
 
     The sample is the worst cases of the full sweep (0.7-12 Hz at ten frequencies, every group of DoFs,
     in and anti-phase: docs/calibration.md, Passive safety) plus the slowest and fastest patterns of all
-    four DoFs; 2.5 s each, in which the resonant cases reach within 0.7 deg of their 8 s maximum.
+    four DoFs; 2.5 s each, in which the two resonant cases reach within 0.1 deg of their 8 s maximum.
     """
     worst = bang_bang_worst(SimulatedArm(), freq_hz, dofs, anti, duration_s=2.5)
     assert worst.max() < HARD_LIMIT_DEG - 1.0, worst.round(1).tolist()

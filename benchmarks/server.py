@@ -1,30 +1,33 @@
 """Robot-server speed: round trips, overhead over the transport, realtime jitter, episode rate, soak.
 
-Every figure comes from the same run, over loopback TCP (127.0.0.1) and the same-host fast path
-(``ipc://``, a Unix socket):
+Every figure comes from the same run, over loopback TCP (127.0.0.1), ``ipc://`` (a Unix socket)
+and the same-host fast path ``shm://`` (shared memory and a futex, :mod:`pamarm.robot.shm`):
 
 * ``raw_rtt_p50_ms`` / ``raw_ipc_rtt_p50_ms``: a bare pyzmq DEALER/ROUTER echo (another process)
   of frames of the protocol's sizes (an 80-byte STEP, a 280-byte OBS reply): the transport's floor;
+  ``raw_shm_rtt_p50_ms`` the same echo through the ``shm://`` transport's two ends;
 * ``inprocess_step_ms``: one control period of the in-process :class:`SimulatedArm` (median);
 * ``rtt_p50_ms``, ``rtt_p99_ms``: ``RemoteArm.step`` against ``pamarm serve --mode lockstep``
-  over TCP (target p99 <= 1 ms); ``ipc_rtt_p50_ms`` the same over ``ipc://``;
+  over TCP (target p99 <= 1 ms); ``ipc_rtt_p50_ms`` / ``shm_rtt_p50_ms`` the same over ``ipc://``
+  and ``shm://``;
 * ``rtt_overhead`` = ``rtt_p50_ms / (raw_rtt_p50_ms + inprocess_step_ms)`` (TCP; target <= 1.5),
-  ``ipc_rtt_overhead`` the same over ``ipc://``;
+  ``ipc_rtt_overhead`` / ``shm_rtt_overhead`` the same over ``ipc://`` / ``shm://``;
 * ``jitter_p99_ms``: realtime mode, p99 of ``|period - dt|`` over the wall-clock times of the
   server's ticks in the episode log (target <= 1 ms on an idle machine);
 * ``inprocess_episodes_per_s``: hitting-motion rollouts under ``θ_man`` in process;
-  ``lockstep_ratio`` the same through the server on the fast path (``ipc://``) over it (target
-  >= 0.5), ``lockstep_ratio_tcp`` over TCP;
+  ``lockstep_ratio`` the same through the server on the fast path (``shm://``) over it (target
+  >= 0.5), ``lockstep_ratio_ipc`` over ``ipc://``, ``lockstep_ratio_tcp`` over TCP;
 * ``burst_ratio``: an episode's commands replayed open loop, ``RemoteArm.burst`` (one request)
-  over ``ipc://`` against ``SimulatedArm.step`` in a loop.
+  over ``shm://`` against ``SimulatedArm.step`` in a loop (``burst_ratio_ipc`` over ``ipc://``).
 
-``--soak SECONDS`` runs only the realtime soak (with ``--rt-priority N`` the server and the
-client run under ``SCHED_FIFO``): the hitting motion under ``θ_man`` through
-``RemoteArm`` against ``pamarm serve --mode realtime`` (default grace) for SECONDS of wall
-clock, with a second process spinning to load the other core; it reports ``soak_episodes``
-(started), ``soak_completed`` (ended without a vent), ``soak_vents`` (watchdog, joint limit,
-backend, dropped connection), ``soak_late_periods`` / ``soak_periods``, ``soak_worst_late_streak``
-(periods in a row), ``soak_overruns`` (server ticks behind the clock) and ``soak_client_late_steps``.
+``--soak SECONDS`` runs only the realtime soak (with ``--rt-priority N`` the server and the client
+run under ``SCHED_FIFO``; ``--transport tcp|ipc|shm`` picks the address, default tcp): the hitting
+motion under ``θ_man`` through ``RemoteArm`` against ``pamarm serve --mode realtime`` (default
+grace) for SECONDS of wall clock, with a second process spinning to load the other core; it reports
+``soak_episodes`` (started), ``soak_completed`` (ended without a vent), ``soak_vents`` (watchdog,
+joint limit, backend, dropped connection), ``soak_late_periods`` / ``soak_periods``,
+``soak_worst_late_streak`` (periods in a row), ``soak_overruns`` (server ticks behind the clock) and
+``soak_client_late_steps``.
 
 ``load_average_1min`` says how busy the machine was; ``--rt-priority N`` adds
 ``jitter_p99_ms_rt_priority``, the same measurement with the server under ``SCHED_FIFO``
@@ -53,6 +56,7 @@ from pamarm.robot.arm_config import load_arm_config
 from pamarm.robot.backend import build_simulated_arm
 from pamarm.robot.log import load
 from pamarm.robot.remote import RemoteArm, RemoteError
+from pamarm.robot.transport import open_channel
 
 STARTUP_S = 120.0
 ECHO = """
@@ -68,6 +72,24 @@ while True:
 """
 
 
+SHM_ECHO = """
+import sys
+from pamarm.robot.shm import ShmServer
+server = ShmServer(sys.argv[1])
+reply = bytes(int(sys.argv[2]))
+try:
+    while True:
+        message = server.receive(1.0)
+        if message is None:
+            continue
+        if message[1] == b"stop":
+            break
+        server.send(message[0], reply)
+finally:
+    server.close()
+"""
+
+
 def free_address() -> str:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -78,32 +100,33 @@ def ipc_address(folder: str) -> str:
     return f"ipc://{folder}/arm-{os.getpid()}-{time.monotonic_ns()}.sock"
 
 
-def raw_rtt_ms(n: int, address: str) -> np.ndarray:
-    """Round trips of a bare echo at ``address`` with the STEP / OBS frame sizes, ms."""
-    import zmq
+def shm_address() -> str:
+    return f"shm://pamarm-bench-{os.getpid()}-{time.monotonic_ns()}"
 
+
+def raw_rtt_ms(n: int, address: str) -> np.ndarray:
+    """Round trips of a bare echo at ``address`` with the STEP / OBS frame sizes, ms (a ZeroMQ
+    ROUTER for ``tcp://`` / ``ipc://``, the ``shm://`` transport's server end for ``shm://``)."""
     reply_size = wire.HEADER_SIZE + 8 * wire.OBS_SIZE
-    echo = subprocess.Popen([sys.executable, "-c", ECHO, address, str(reply_size)])
-    sock = zmq.Context.instance().socket(zmq.DEALER)
-    sock.setsockopt(zmq.LINGER, 0)
+    script = SHM_ECHO if address.startswith("shm://") else ECHO
+    echo = subprocess.Popen([sys.executable, "-c", script, address, str(reply_size)])
+    channel = open_channel(address, STARTUP_S)
     try:
-        sock.connect(address)
         frame = bytes(wire.HEADER_SIZE + 8 * 8)
-        sock.send(frame)
-        if not sock.poll(int(1e3 * STARTUP_S)):
+        channel.send(frame)
+        if channel.receive(STARTUP_S) is None:
             raise RuntimeError("the echo process did not answer")
-        sock.recv()
         times = np.empty(n)
         for k in range(n):
             start = time.perf_counter()
-            sock.send(frame)
-            sock.recv()
+            channel.send(frame)
+            channel.receive(STARTUP_S)
             times[k] = time.perf_counter() - start
-        sock.send(b"stop")
+        channel.send(b"stop")
         echo.wait(timeout=30)
         return 1e3 * times
     finally:
-        sock.close()
+        channel.close()
         if echo.poll() is None:
             echo.kill()
             echo.wait()
@@ -192,9 +215,10 @@ while time.monotonic() < end:
 """
 
 
-def soak(seconds: float, rt_priority: int | None) -> dict:
+def soak(seconds: float, rt_priority: int | None, transport: str = "tcp") -> dict:
     """The realtime soak (module docstring): hitting motions for ``seconds`` against a realtime server
-    with a spinning process beside it; ``rt_priority``: server and client under ``SCHED_FIFO``."""
+    on ``transport`` (tcp, ipc or shm) with a spinning process beside it; ``rt_priority``: server
+    and client under ``SCHED_FIFO``."""
     control = load_control_config()
     priority = () if rt_priority is None else ("--rt-priority", str(rt_priority))
     loader = subprocess.Popen([sys.executable, "-c", SPIN, str(seconds + 60)])  # normal scheduling
@@ -204,7 +228,9 @@ def soak(seconds: float, rt_priority: int | None) -> dict:
     faults: dict[str, int] = {}
     try:
         with tempfile.TemporaryDirectory() as log_dir:
-            address, process = start_server("--mode", "realtime", "--log-dir", log_dir, *priority)
+            address = {"tcp": None, "ipc": ipc_address(log_dir), "shm": shm_address()}[transport]
+            args = ("--mode", "realtime", "--log-dir", log_dir, *priority)
+            address, process = start_server(*args, address=address)
             try:
                 with RemoteArm(address, timeout_s=10) as remote:
                     reference = control.hitting.reference(remote.dt)
@@ -230,6 +256,7 @@ def soak(seconds: float, rt_priority: int | None) -> dict:
     vents = {k: v for k, v in summary.get("vents", {}).items() if k not in ("released", "shutdown")}
     return {
         "soak_s": seconds,
+        "soak_transport": transport,
         "soak_episodes": episodes,
         "soak_completed": completed,
         "soak_vents": sum(vents.values()),
@@ -278,10 +305,16 @@ def main() -> None:
     parser.add_argument(
         "--soak", type=float, default=None, metavar="SECONDS", help="run only the realtime soak, this long"
     )
+    parser.add_argument(
+        "--transport",
+        choices=("tcp", "ipc", "shm"),
+        default="tcp",
+        help="the soak's transport (default tcp)",
+    )
     args = parser.parse_args()
     if args.soak is not None:
         load_before = os.getloadavg()[0]
-        result = soak(args.soak, args.rt_priority) | {
+        result = soak(args.soak, args.rt_priority, args.transport) | {
             "rt_priority": args.rt_priority,
             "load_average_1min_start": load_before,
             "load_average_1min": os.getloadavg()[0],
@@ -299,7 +332,8 @@ def main() -> None:
     inprocess_replays = replays_per_s(step_replay, arm, commands, n_episodes)
     figures: dict[str, dict] = {}
     with tempfile.TemporaryDirectory() as folder:
-        for name, address in (("tcp", free_address()), ("ipc", ipc_address(folder))):
+        transports = (("tcp", free_address()), ("ipc", ipc_address(folder)), ("shm", shm_address()))
+        for name, address in transports:
             raw = raw_rtt_ms(n_steps, address)
             address, process = start_server("--mode", "lockstep", address=address)
             try:
@@ -314,11 +348,12 @@ def main() -> None:
     jitter = jitter_ms(n_periods, None)
     jitter_rt = None if args.rt_priority is None else jitter_ms(n_periods, args.rt_priority)
 
-    tcp, ipc = figures["tcp"], figures["ipc"]
-    rtt_p50, ipc_p50 = float(np.median(tcp["rtt"])), float(np.median(ipc["rtt"]))
+    tcp, ipc, shm = figures["tcp"], figures["ipc"], figures["shm"]
+    rtt_p50, ipc_p50, shm_p50 = (float(np.median(f["rtt"])) for f in (tcp, ipc, shm))
     result = {
         "raw_rtt_p50_ms": tcp["raw"],
         "raw_ipc_rtt_p50_ms": ipc["raw"],
+        "raw_shm_rtt_p50_ms": shm["raw"],
         "inprocess_step_ms": inprocess,
         "rtt_p50_ms": rtt_p50,
         "rtt_p99_ms": float(np.percentile(tcp["rtt"], 99)),
@@ -326,17 +361,23 @@ def main() -> None:
         "ipc_rtt_p50_ms": ipc_p50,
         "ipc_rtt_p99_ms": float(np.percentile(ipc["rtt"], 99)),
         "ipc_rtt_overhead": ipc_p50 / (ipc["raw"] + inprocess),
+        "shm_rtt_p50_ms": shm_p50,
+        "shm_rtt_p99_ms": float(np.percentile(shm["rtt"], 99)),
+        "shm_rtt_overhead": shm_p50 / (shm["raw"] + inprocess),
         "jitter_p99_ms": float(np.percentile(jitter, 99)),
         "jitter_max_ms": float(jitter.max()),
         "jitter_p99_ms_rt_priority": None if jitter_rt is None else float(np.percentile(jitter_rt, 99)),
         "inprocess_episodes_per_s": inprocess_eps,
-        "lockstep_episodes_per_s": ipc["eps"],
-        "lockstep_ratio": ipc["eps"] / inprocess_eps,
+        "lockstep_episodes_per_s": shm["eps"],
+        "lockstep_ratio": shm["eps"] / inprocess_eps,
+        "lockstep_episodes_per_s_ipc": ipc["eps"],
+        "lockstep_ratio_ipc": ipc["eps"] / inprocess_eps,
         "lockstep_episodes_per_s_tcp": tcp["eps"],
         "lockstep_ratio_tcp": tcp["eps"] / inprocess_eps,
         "inprocess_replays_per_s": inprocess_replays,
-        "burst_replays_per_s": ipc["bursts"],
-        "burst_ratio": ipc["bursts"] / inprocess_replays,
+        "burst_replays_per_s": shm["bursts"],
+        "burst_ratio": shm["bursts"] / inprocess_replays,
+        "burst_ratio_ipc": ipc["bursts"] / inprocess_replays,
         "steps": n_steps,
         "episodes": n_episodes,
         "realtime_periods": n_periods,

@@ -64,9 +64,12 @@ class Server:
 
 
 @contextlib.contextmanager
-def serving(tmp_path: Path, *args: str, log_dir: Path | None = None) -> Iterator[Server]:
-    """A ``pamarm serve`` process on a free loopback port; killed on exit if still running."""
-    address = f"tcp://127.0.0.1:{free_port()}"
+def serving(
+    tmp_path: Path, *args: str, log_dir: Path | None = None, address: str | None = None
+) -> Iterator[Server]:
+    """A ``pamarm serve`` process on ``address`` (default a free loopback port); killed on exit if
+    still running."""
+    address = f"tcp://127.0.0.1:{free_port()}" if address is None else address
     log_dir = tmp_path / "logs" if log_dir is None else log_dir
     command = [sys.executable, "-m", "pamarm.cli", "serve", "--json", "--address", address]
     command += ["--log-dir", str(log_dir), "--seed", str(SERVER_SEED), *args]

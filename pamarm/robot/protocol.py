@@ -63,26 +63,36 @@ INFO_SIZE = 1 + 2 * N_MUSCLES + 2 * N_DOF
 OBS_SIZE = 1 + 2 * N_DOF + 3 * N_MUSCLES
 
 
-SCHEMES = ("tcp://", "ipc://")
-"""Endpoint schemes: ``tcp://HOST:PORT`` (any host, or loopback), ``ipc://PATH`` (same host, faster)."""
+SCHEMES = ("tcp://", "ipc://", "shm://")
+"""Endpoint schemes: ``tcp://HOST:PORT`` (any host, or loopback), ``ipc://PATH`` (same host, a Unix
+socket), ``shm://NAME`` (same host, shared memory: the fastest)."""
+_SHM_NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,199}$")
 _HOSTNAME = re.compile(
     r"^(?=.{1,253}$)[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?(\.[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?)*$"
 )
 
 
 def check_endpoint(address: object) -> str:
-    """``address`` if it is a robot-server endpoint, ``tcp://HOST:PORT`` or ``ipc://PATH``.
+    """``address`` if it is a robot-server endpoint, ``tcp://HOST:PORT``, ``ipc://PATH`` or ``shm://NAME``.
 
     HOST is an IPv4 address, an IPv6 address in brackets (``[::1]``) or a host name; PORT an
-    integer in [1, 65535].
+    integer in [1, 65535]; NAME 1 to 200 letters, digits, ``_``, ``.`` or ``-``, not led by ``.``
+    or ``-``.
 
     Raises:
         ValueError: anything else, naming what was given and what is expected.
     """
-    expected = "tcp://HOST:PORT (e.g. tcp://127.0.0.1:5555) or ipc://PATH"
+    expected = "tcp://HOST:PORT (e.g. tcp://127.0.0.1:5555), ipc://PATH or shm://NAME"
     if not isinstance(address, str) or not address.startswith(SCHEMES):
         raise ValueError(f"address must be {expected}, got {address!r}")
     rest = address.split("://", 1)[1]
+    if address.startswith("shm://"):
+        if not _SHM_NAME.match(rest):
+            raise ValueError(
+                f"address {address!r}: a shared-memory name is 1 to 200 letters, digits, '_', '.' or '-' "
+                "(not starting with '.' or '-'), e.g. shm://arm"
+            )
+        return address
     if address.startswith("ipc://"):
         if not rest or "\0" in rest:
             raise ValueError(f"address must be {expected}, got {address!r} (no path)")
@@ -105,8 +115,8 @@ def check_endpoint(address: object) -> str:
 
 
 def endpoint_host(address: str) -> str:
-    """The host of a ``tcp://`` endpoint (brackets removed); ``""`` for ``ipc://``."""
-    if address.startswith("ipc://"):
+    """The host of a ``tcp://`` endpoint (brackets removed); ``""`` for ``ipc://`` and ``shm://``."""
+    if not address.startswith("tcp://"):
         return ""
     return address.split("://", 1)[1].rpartition(":")[0].strip("[]")
 

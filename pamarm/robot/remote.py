@@ -22,7 +22,6 @@ from typing import Any
 
 import numpy as np
 
-from pamarm.errors import require
 from pamarm.robot import protocol as wire
 from pamarm.robot.interface import (
     N_MUSCLES,
@@ -34,6 +33,7 @@ from pamarm.robot.interface import (
     pressure_array,
 )
 from pamarm.robot.protocol import ErrorCode, Kind
+from pamarm.robot.transport import open_channel
 
 _CONNECTIONS: dict[tuple[int, str], RemoteArm] = {}
 CLOSE_TIMEOUT_S = 1.0
@@ -64,7 +64,8 @@ class RemoteArm:
             that held the last command because no new one had arrived), from its last reply.
 
     Args:
-        address: the server's ZeroMQ endpoint, ``tcp://HOST:PORT`` or ``ipc://PATH``.
+        address: the server's endpoint, ``tcp://HOST:PORT``, ``ipc://PATH`` or ``shm://NAME``
+            (:mod:`pamarm.robot.transport`).
         timeout_s: longest wait for any reply, s (> 0). In realtime mode a step's reply comes
             at the server's next tick, up to one period later.
 
@@ -78,21 +79,9 @@ class RemoteArm:
         if not (isinstance(timeout_s, int | float) and 0.0 < timeout_s < float("inf")):
             raise ValueError(f"timeout_s must be a finite number of seconds > 0, got {timeout_s!r}")
         wire.check_endpoint(address)
-        zmq = require("zmq", "server")
         self.address = address
         self.timeout_s = float(timeout_s)
-        self._zmq = zmq
-        self._context = zmq.Context.instance()
-        self._socket = self._context.socket(zmq.DEALER)
-        self._socket.setsockopt(zmq.LINGER, 0)
-        self._socket.setsockopt(zmq.IPV6, 1)
-        self._wait_ms = max(1, round(1e3 * self.timeout_s))
-        self._socket.setsockopt(zmq.RCVTIMEO, self._wait_ms)
-        try:
-            self._socket.connect(address)
-        except zmq.ZMQError as err:
-            self._socket.close()
-            raise ValueError(f"address {address!r}: cannot connect there: {err}") from None
+        self._channel = open_channel(address, self.timeout_s)
         self._seq = 0
         self._code = 0
         self.late_steps = 0
@@ -103,7 +92,7 @@ class RemoteArm:
         try:
             payload = self._request(wire.header(Kind.HELLO, self._next_seq()), Kind.INFO)
         except BaseException:
-            self._socket.close()
+            self._channel.close()
             raise
         self.dt, self.p_min, self.p_max, self.q_min, self.q_max = wire.decode_info(payload)
         self.realtime = bool(self._code & wire.REALTIME)
@@ -172,7 +161,7 @@ class RemoteArm:
     @property
     def closed(self) -> bool:
         """True once :meth:`close` ran (or the first request failed)."""
-        return self._socket.closed
+        return self._channel.closed
 
     def describe(self) -> dict[str, Any]:
         """The server's backend description: ``backend``, ``arm_config`` (a dict; ``ArmConfig``
@@ -182,7 +171,7 @@ class RemoteArm:
 
     def close(self) -> None:
         """Release the arm (the server vents it in realtime mode) and close the connection."""
-        if self._socket.closed:
+        if self._channel.closed:
             return
         try:
             bye = wire.header(Kind.BYE, self._next_seq())
@@ -190,7 +179,7 @@ class RemoteArm:
         except (ConnectionError, RemoteError):
             pass
         finally:
-            self._socket.close()
+            self._channel.close()
 
     def __enter__(self) -> RemoteArm:
         return self
@@ -212,33 +201,27 @@ class RemoteArm:
     ) -> memoryview:
         """Send ``frame``, wait for the reply with its sequence number; the reply's payload (its
         header's code in ``_code``)."""
-        if self._socket.closed:
+        channel, seq = self._channel, self._seq
+        if channel.closed:
             raise ConnectionError(f"the connection to the robot server at {self.address} is closed")
-        zmq, seq = self._zmq, self._seq
-        deadline = time.perf_counter() + (self.timeout_s if timeout_s is None else timeout_s)
+        wait_s = self.timeout_s if timeout_s is None else timeout_s
+        deadline = time.perf_counter() + wait_s
         try:
-            self._socket.send(frame, zmq.NOBLOCK)
-        except zmq.Again:
+            channel.send(frame)
+        except ConnectionError:
             raise ConnectionError(self._no_reply()) from None
-        wait_ms = self._wait_ms if timeout_s is None else max(1, round(1e3 * timeout_s))
-        while True:  # a blocking receive with RCVTIMEO: no poll call per request
-            if wait_ms != self._wait_ms:
-                self._socket.setsockopt(zmq.RCVTIMEO, wait_ms)
-            try:
-                message = self._socket.recv()
-            except zmq.Again:
-                raise ConnectionError(self._no_reply()) from None
-            finally:
-                if wait_ms != self._wait_ms:
-                    self._socket.setsockopt(zmq.RCVTIMEO, self._wait_ms)
+        while True:
+            message = channel.receive(wait_s)
+            if message is None:
+                raise ConnectionError(self._no_reply())
             try:
                 kind, code, reply_seq, payload = wire.parse(message)
             except wire.ProtocolError as err:
                 raise RemoteError(err.code, f"unreadable reply from {self.address}: {err}") from None
             if reply_seq == seq:
                 break
-            wait_ms = int(1e3 * (deadline - time.perf_counter()))  # a stale reply: wait the rest
-            if wait_ms <= 0:
+            wait_s = deadline - time.perf_counter()  # a stale reply: wait the rest
+            if wait_s <= 0.0:
                 raise ConnectionError(self._no_reply())
         self._replied = time.perf_counter()
         self._code = code

@@ -35,8 +35,6 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
-import errno
-import fcntl
 import gc
 import ipaddress
 import json
@@ -48,17 +46,19 @@ import time
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any
 
 import numpy as np
 
-from pamarm.errors import require
 from pamarm.provenance import code_version
 from pamarm.robot import protocol as wire
 from pamarm.robot.backend import Backend
 from pamarm.robot.interface import Observation, check_pressures, check_q0, check_seed
 from pamarm.robot.log import FAULTS, EpisodeStream, LogWriter
 from pamarm.robot.protocol import ErrorCode, Kind, ProtocolError
+from pamarm.robot.shm import SPIN_S
+from pamarm.robot.transport import AddressInUseError as AddressInUseError
+from pamarm.robot.transport import serve_on
 
 log = logging.getLogger(__name__)
 
@@ -67,19 +67,13 @@ DEFAULT_ADDRESS = "tcp://127.0.0.1:5555"
 DEFAULT_GRACE_S = 0.05
 """Realtime: how long the last command is held when no new one arrives before the vent, s."""
 LOOPBACK_NAMES = ("localhost",)
-IDLE_POLL_MS = 20
-"""Lockstep: how often the loop wakes without traffic (stop request, dropped connections), ms."""
+IDLE_POLL_S = 0.02
+"""Lockstep: how often the loop wakes without traffic (stop request, dropped connections), s."""
 DRAIN_MAX = 64
 """Most requests handled in one go, so a flood of messages cannot hold up a realtime tick."""
 OVERRUN_WARN_S = 5.0
 """Realtime: at most one overrun warning this often, s (every overrun is counted)."""
-HEARTBEAT_IVL_MS, HEARTBEAT_TIMEOUT_MS = 250, 1000
-"""ZeroMQ heartbeats: a peer that answers no ping for the timeout is disconnected (a host that
-vanished without closing its socket; a killed process closes it and is noticed at once)."""
-
-
-class AddressInUseError(OSError):
-    """The endpoint is held by another server."""
+REQUESTS = frozenset((Kind.HELLO, Kind.RESET, Kind.STEP, Kind.BURST, Kind.VENT, Kind.BYE, Kind.DESCRIBE))
 
 
 @dataclass(frozen=True)
@@ -87,7 +81,8 @@ class ServerConfig:
     """Settings of :class:`RobotServer`.
 
     Attributes:
-        address: ZeroMQ endpoint to bind, ``tcp://HOST:PORT`` or ``ipc://PATH`` (same host, faster).
+        address: endpoint to bind: ``tcp://HOST:PORT``, ``ipc://PATH`` (same host) or ``shm://NAME``
+            (same host, fastest: :mod:`pamarm.robot.shm`).
         mode: ``"lockstep"`` or ``"realtime"``.
         watchdog_s: realtime only: the grace, the longest run of late periods (no new command)
             before the vent, s; None = :data:`DEFAULT_GRACE_S`.
@@ -95,6 +90,8 @@ class ServerConfig:
             less than the distance from the rest posture 0 to the nearest limit).
         lease_s: a connected client silent this long loses the arm to the next one, s (> 0).
         spin_s: realtime: the last part of each period waited by spinning instead of sleeping, s.
+        shm_spin_s: ``shm://``: how long a wait for the next request spins before it sleeps on the
+            futex, s (bounds the CPU the server burns per request; 0 sleeps at once).
         log_dir: folder for the episode logs (created; must be writable); None writes none.
         allow_remote: allow binding a non-loopback address.
         rt_priority: realtime only: run the serving process under ``SCHED_FIFO`` at this priority
@@ -107,6 +104,7 @@ class ServerConfig:
     limit_margin_deg: float = 2.0
     lease_s: float = 5.0
     spin_s: float = 0.001
+    shm_spin_s: float = SPIN_S
     log_dir: Path | None = None
     allow_remote: bool = False
     rt_priority: int | None = None
@@ -118,7 +116,7 @@ class ServerConfig:
             isinstance(self.rt_priority, int) and 1 <= self.rt_priority <= 99
         ):
             raise ValueError(f"rt_priority must be an integer in [1, 99] or None, got {self.rt_priority!r}")
-        for name, lo in (("limit_margin_deg", 0.0), ("spin_s", 0.0)):
+        for name, lo in (("limit_margin_deg", 0.0), ("spin_s", 0.0), ("shm_spin_s", 0.0)):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= lo):
                 raise ValueError(f"{name} must be finite and >= {lo}, got {value!r}")
@@ -142,7 +140,8 @@ class ServerConfig:
 
 
 def check_address(address: str, allow_remote: bool) -> None:
-    """Refuse an endpoint that is not ``tcp://HOST:PORT`` / ``ipc://PATH``, or not loopback unless allowed."""
+    """Refuse an endpoint that is not ``tcp://HOST:PORT`` / ``ipc://PATH`` / ``shm://NAME``, or not
+    loopback unless allowed."""
     wire.check_endpoint(address)
     host = wire.endpoint_host(address)
     if not host:
@@ -172,29 +171,6 @@ def check_log_dir(directory: Path) -> Path:
             f"log_dir {str(directory)!r}: cannot write episode logs there: {err.strerror or err}"
         ) from None
     return directory
-
-
-def _lock_ipc(address: str) -> BinaryIO | None:
-    """Hold ``PATH.lock`` of an ``ipc://PATH`` endpoint for this server's life (None for TCP).
-
-    A live server holding the lock refuses the endpoint; a socket file left by a killed server
-    (whose lock the kernel released) is taken over.
-    """
-    if not address.startswith("ipc://") or address.startswith("ipc://@"):
-        return None
-    path = Path(address[len("ipc://") :])
-    try:
-        handle = open(path.with_name(path.name + ".lock"), "ab")  # noqa: SIM115 (held until shutdown)
-        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        handle.close()
-        raise AddressInUseError(
-            errno.EADDRINUSE,
-            f"address {address!r}: another robot server is serving there (stop it or choose another path)",
-        ) from None
-    except OSError as err:
-        raise AddressInUseError(err.errno, f"address {address!r}: cannot use that path: {err}") from None
-    return handle
 
 
 @dataclass
@@ -254,7 +230,6 @@ class RobotServer:
         self.server_id = f"{started}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
         self._stop = False
         self.owner: bytes | None = None
-        self._owner_fd = -1
         self._last_seen = 0.0
         self.fault = ""
         self._fault_message = ""
@@ -273,31 +248,7 @@ class RobotServer:
         self._next_tick = 0.0
         self._warned = -math.inf
         self._obs_out = wire.ObservationBuffer()
-        zmq = require("zmq", "server")
-        self._zmq = zmq
-        self._ipc_lock = _lock_ipc(config.address)
-        self._context = zmq.Context()
-        self._socket = self._context.socket(zmq.ROUTER)
-        for option, value in (
-            (zmq.LINGER, 0),
-            (zmq.IPV6, 1),
-            (zmq.HEARTBEAT_IVL, HEARTBEAT_IVL_MS),
-            (zmq.HEARTBEAT_TIMEOUT, HEARTBEAT_TIMEOUT_MS),
-        ):
-            self._socket.setsockopt(option, value)
-        try:
-            self._socket.bind(config.address)
-        except zmq.ZMQError as err:
-            self._socket.close()
-            self._context.term()
-            if self._ipc_lock is not None:
-                self._ipc_lock.close()
-            hint = "; is another one running?" if err.errno == errno.EADDRINUSE else ""
-            raise AddressInUseError(
-                err.errno, f"address {config.address!r}: cannot bind the robot server there ({err}{hint})"
-            ) from err
-        self._monitor = self._socket.get_monitor_socket(zmq.EVENT_ACCEPTED | zmq.EVENT_DISCONNECTED)
-        self._open_fds: set[int] = set()
+        self._transport = serve_on(config.address, config.shm_spin_s)
         self._writer = None if log_dir is None else LogWriter(log_dir)
 
     def stop(self) -> None:
@@ -330,19 +281,17 @@ class RobotServer:
     # ------------------------------------------------------------------ loops
 
     def _serve_lockstep(self) -> None:
-        zmq, sock = self._zmq, self._socket
-        sock.setsockopt(zmq.RCVTIMEO, IDLE_POLL_MS)  # a blocking receive wakes up this often when idle
+        transport = self._transport
         while not self._stop:
-            try:
-                parts = sock.recv_multipart(copy=False)
-            except zmq.Again:
+            message = transport.receive(IDLE_POLL_S)  # a blocking receive, waking this often when idle
+            if message is None:
                 self._check_disconnects()
                 if self.episode is not None and self.episode.due(time.perf_counter()):
                     self.episode.flush()
                 continue
-            reply = self._handle(parts)
+            reply = self._handle(*message)
             if reply is not None:
-                sock.send_multipart([parts[0], reply])
+                transport.send(message[0], reply)
 
     def _serve_realtime(self) -> None:
         if self.config.rt_priority is not None:
@@ -382,68 +331,36 @@ class RobotServer:
             self._check_disconnects()
 
     def _receive_until(self, deadline: float) -> None:
-        """Handle requests until ``deadline`` (perf_counter s): sleep in poll, spin the last ``spin_s``."""
-        spin = self.config.spin_s
+        """Handle requests until ``deadline`` (perf_counter s): sleep in the transport's receive, spin
+        the last ``spin_s``."""
+        spin, transport = self.config.spin_s, self._transport
         while not self._stop:
             remaining = deadline - time.perf_counter()
             if remaining <= 0.0:
                 return
-            wait_ms = int(1e3 * (remaining - spin))
-            if self._socket.poll(wait_ms if wait_ms >= 1 else 0):
-                self._drain()
-
-    def _drain(self) -> None:
-        zmq = self._zmq
-        for _ in range(DRAIN_MAX):
-            try:
-                parts = self._socket.recv_multipart(zmq.NOBLOCK, copy=False)
-            except zmq.Again:
-                return
-            reply = self._handle(parts)
-            if reply is not None:
-                self._socket.send_multipart([parts[0], reply])
+            wait = remaining - spin
+            for _ in range(DRAIN_MAX):  # at most this many in one go, so a flood cannot hold up a tick
+                message = transport.receive(wait if wait >= 0.001 else 0.0)
+                if message is None:
+                    break
+                reply = self._handle(*message)
+                if reply is not None:
+                    transport.send(message[0], reply)
+                wait = 0.0
 
     def _check_disconnects(self) -> None:
-        """Release the owner at once when the monitor reports its connection closed.
-
-        Events come in the order the I/O thread saw them, and a file descriptor is reused only
-        after its connection closed, so the owner's connection is open exactly when its last
-        event is an accept: all pending events are applied before the owner's is looked at.
-        """
-        zmq = self._zmq
-        while True:
-            try:
-                event = self._monitor.recv_multipart(zmq.NOBLOCK)
-            except zmq.Again:
-                break
-            kind, fd = int.from_bytes(event[0][:2], "little"), int.from_bytes(event[0][2:6], "little")
-            if kind == zmq.EVENT_ACCEPTED:
-                self._open_fds.add(fd)
-            else:
-                self._open_fds.discard(fd)
-        if self.owner is not None and self._owner_fd not in self._open_fds:
+        """Release the owner at once when the transport reports its connection closed."""
+        if self.owner is not None and not self._transport.connected(self.owner):
             log.info("the client's connection dropped: arm vented and released")
             self._release("disconnected")
 
     # ------------------------------------------------------------------ requests
 
-    def _handle(self, parts: list[Any]) -> bytes | bytearray | None:
-        identity, seq = parts[0].bytes, 0
-        if len(parts) != 2:
-            return wire.encode_error(
-                0, ErrorCode.MALFORMED, f"expected one frame per message, got {len(parts) - 1}"
-            )
+    def _handle(self, identity: bytes, frame: memoryview | bytes) -> bytes | bytearray | None:
+        seq = 0
         try:
-            kind, code, seq, payload = wire.parse(parts[1].buffer)
-            if kind not in (
-                Kind.HELLO,
-                Kind.RESET,
-                Kind.STEP,
-                Kind.BURST,
-                Kind.VENT,
-                Kind.BYE,
-                Kind.DESCRIBE,
-            ):
+            kind, code, seq, payload = wire.parse(frame)
+            if kind not in REQUESTS:
                 raise ProtocolError(ErrorCode.MALFORMED, f"{kind.name} is a reply, not a request")
             busy = self._busy(identity)
             if busy:
@@ -452,8 +369,7 @@ class RobotServer:
                 self._check_disconnects()  # every connection event up to this client's first message
                 self._release("released")
                 self.owner = identity
-                self._owner_fd = parts[1].get(self._zmq.SRCFD)
-                self._open_fds.add(self._owner_fd)  # its accept may still be on its way
+                self._transport.take(identity)
                 log.info("a client took the arm")
             self._last_seen = time.perf_counter()
             if kind == Kind.HELLO:
@@ -613,7 +529,7 @@ class RobotServer:
     def _abandon_pending(self, why: str) -> None:
         old, self._pending = self._pending, None
         if old is not None:
-            self._socket.send_multipart([old.identity, wire.encode_error(old.seq, ErrorCode.BAD_VALUE, why)])
+            self._transport.send(old.identity, wire.encode_error(old.seq, ErrorCode.BAD_VALUE, why))
 
     # ------------------------------------------------------------------ realtime tick
 
@@ -646,7 +562,7 @@ class RobotServer:
             self._pending = None
             reply = self._backend_failed(pending.seq if pending else 0, "step", err)
             if pending is not None:
-                self._socket.send_multipart([pending.identity, reply])
+                self._transport.send(pending.identity, reply)
             return
         if pending is None:
             obs.clipped = self._vent_obs_clipped
@@ -660,20 +576,16 @@ class RobotServer:
         pending.done = k + 1
         if message:
             self._pending = None
-            self._socket.send_multipart(
-                [pending.identity, wire.encode_error(pending.seq, ErrorCode.FAULT, message)]
-            )
+            self._transport.send(pending.identity, wire.encode_error(pending.seq, ErrorCode.FAULT, message))
         elif pending.rows is None:
             self._pending = None
-            self._socket.send_multipart(
-                [pending.identity, self._obs_out.encode(pending.seq, obs, self._late)]
-            )
+            self._transport.send(pending.identity, self._obs_out.encode(pending.seq, obs, self._late))
         else:
             wire.pack_observation(pending.rows[k], obs)
             if pending.done == len(pending.p_cmd):
                 self._pending = None
                 reply = wire.encode_observations(pending.seq, pending.rows, self._late)
-                self._socket.send_multipart([pending.identity, reply])
+                self._transport.send(pending.identity, reply)
 
     def _watchdog_message(self, silent_s: float) -> str:
         ms = 1e3 * self.dt
@@ -726,7 +638,7 @@ class RobotServer:
             self._vent_and_record(why)
         self._pending = None
         self._close_episode(why)
-        self.owner, self._owner_fd = None, -1
+        self.owner = None
 
     def _check_lease(self) -> None:
         if self.owner is not None and time.perf_counter() - self._last_seen > self.config.lease_s:
@@ -784,10 +696,5 @@ class RobotServer:
         self._vent_and_record("shutdown")
         self._close_episode("shutdown")
         logs = [] if self._writer is None else self._writer.close()
-        self._monitor.close()
-        self._socket.disable_monitor()
-        self._socket.close()
-        self._context.term()
-        if self._ipc_lock is not None:
-            self._ipc_lock.close()
+        self._transport.close()
         return logs

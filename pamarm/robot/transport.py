@@ -1,0 +1,216 @@
+"""How the robot server's frames travel, chosen by the address's scheme.
+
+* ``tcp://HOST:PORT`` (remote or loopback) and ``ipc://PATH`` (a Unix socket): ZeroMQ, the
+  server's ROUTER and a client's DEALER (:class:`ZmqServer`, :class:`ZmqChannel`);
+* ``shm://NAME`` (same host, fastest): shared memory and a futex (:mod:`pamarm.robot.shm`).
+
+Every transport carries the same :mod:`pamarm.robot.protocol` frames, so the server's
+semantics (lease, ``BUSY``, watchdog, logs, bursts) are one code path. A server's end offers
+``receive(timeout_s) -> (identity, frame) | None``, ``send(identity, reply)``, ``take(identity)``
+(that client now holds the arm), ``connected(identity)`` (its connection is still open) and
+``close()``; a client's end ``send(frame)``, ``receive(timeout_s) -> frame | None``, ``closed``
+and ``close()``.
+"""
+
+from __future__ import annotations
+
+import errno
+import fcntl
+from pathlib import Path
+from typing import Any, BinaryIO
+
+from pamarm.errors import require
+from pamarm.robot import protocol as wire
+from pamarm.robot.shm import ShmChannel, ShmServer
+
+HEARTBEAT_IVL_MS, HEARTBEAT_TIMEOUT_MS = 250, 1000
+"""ZeroMQ heartbeats: a peer that answers no ping for the timeout is disconnected (a host that
+vanished without closing its socket; a killed process closes it and is noticed at once)."""
+
+
+class AddressInUseError(OSError):
+    """The endpoint is held by another server."""
+
+
+def _lock_ipc(address: str) -> BinaryIO | None:
+    """Hold ``PATH.lock`` of an ``ipc://PATH`` endpoint for this server's life (None for TCP).
+
+    A live server holding the lock refuses the endpoint; a socket file left by a killed server
+    (whose lock the kernel released) is taken over.
+    """
+    if not address.startswith("ipc://") or address.startswith("ipc://@"):
+        return None
+    path = Path(address[len("ipc://") :])
+    try:
+        handle = open(path.with_name(path.name + ".lock"), "ab")  # noqa: SIM115 (held until shutdown)
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        handle.close()
+        raise AddressInUseError(
+            errno.EADDRINUSE,
+            f"address {address!r}: another robot server is serving there (stop it or choose another path)",
+        ) from None
+    except OSError as err:
+        raise AddressInUseError(err.errno, f"address {address!r}: cannot use that path: {err}") from None
+    return handle
+
+
+class ZmqServer:
+    """The server's ROUTER socket on a ``tcp://`` or ``ipc://`` endpoint, with its connection monitor.
+
+    A frame of more than one part is answered ``MALFORMED`` here and never handed on.
+
+    Raises:
+        AddressInUseError: the endpoint is taken (a port in use, an ``ipc://`` path served).
+    """
+
+    def __init__(self, address: str) -> None:
+        zmq = require("zmq", "server")
+        self._zmq = zmq
+        self._ipc_lock = _lock_ipc(address)
+        self._context = zmq.Context()
+        self._socket = self._context.socket(zmq.ROUTER)
+        for option, value in (
+            (zmq.LINGER, 0),
+            (zmq.IPV6, 1),
+            (zmq.HEARTBEAT_IVL, HEARTBEAT_IVL_MS),
+            (zmq.HEARTBEAT_TIMEOUT, HEARTBEAT_TIMEOUT_MS),
+        ):
+            self._socket.setsockopt(option, value)
+        try:
+            self._socket.bind(address)
+        except zmq.ZMQError as err:
+            self._socket.close()
+            self._context.term()
+            if self._ipc_lock is not None:
+                self._ipc_lock.close()
+            hint = "; is another one running?" if err.errno == errno.EADDRINUSE else ""
+            raise AddressInUseError(
+                err.errno, f"address {address!r}: cannot bind the robot server there ({err}{hint})"
+            ) from err
+        self._monitor = self._socket.get_monitor_socket(zmq.EVENT_ACCEPTED | zmq.EVENT_DISCONNECTED)
+        self._open_fds: set[int] = set()
+        self._owner_fd = -1
+        self._last: Any = None
+        self._timeout_ms = -2
+
+    def receive(self, timeout_s: float) -> tuple[bytes, memoryview] | None:
+        """The next one-part request as ``(identity, frame)`` within ``timeout_s`` (0: only what is
+        there); None when none came. A blocking receive with a receive timeout: no poll call."""
+        zmq, sock = self._zmq, self._socket
+        while True:
+            timeout_ms = max(0, int(1e3 * timeout_s))
+            if timeout_ms != self._timeout_ms:
+                sock.setsockopt(zmq.RCVTIMEO, timeout_ms)
+                self._timeout_ms = timeout_ms
+            try:
+                parts = sock.recv_multipart(copy=False)
+            except zmq.Again:
+                return None
+            if len(parts) == 2:
+                self._last = parts[1]
+                return parts[0].bytes, parts[1].buffer
+            error = f"expected one frame per message, got {len(parts) - 1}"
+            sock.send_multipart([parts[0], wire.encode_error(0, wire.ErrorCode.MALFORMED, error)])
+            timeout_s = 0.0
+
+    def send(self, identity: bytes, reply: bytes | bytearray) -> None:
+        self._socket.send_multipart([identity, reply])
+
+    def take(self, identity: bytes) -> None:
+        """The sender of the last received frame holds the arm: watch its connection."""
+        self._events()
+        self._owner_fd = self._last.get(self._zmq.SRCFD)
+        self._open_fds.add(self._owner_fd)  # its accept may still be on its way
+
+    def connected(self, identity: bytes) -> bool:
+        """Whether the holder's connection is open.
+
+        Events come in the order the I/O thread saw them, and a file descriptor is reused only
+        after its connection closed, so the owner's connection is open exactly when its last
+        event is an accept: all pending events are applied before the owner's is looked at.
+        """
+        self._events()
+        return self._owner_fd in self._open_fds
+
+    def _events(self) -> None:
+        zmq = self._zmq
+        while True:
+            try:
+                event = self._monitor.recv_multipart(zmq.NOBLOCK)
+            except zmq.Again:
+                return
+            kind, fd = int.from_bytes(event[0][:2], "little"), int.from_bytes(event[0][2:6], "little")
+            if kind == zmq.EVENT_ACCEPTED:
+                self._open_fds.add(fd)
+            else:
+                self._open_fds.discard(fd)
+
+    def close(self) -> None:
+        self._last = None
+        self._monitor.close()
+        self._socket.disable_monitor()
+        self._socket.close()
+        self._context.term()
+        if self._ipc_lock is not None:
+            self._ipc_lock.close()
+
+
+class ZmqChannel:
+    """A client's DEALER socket connected to a ``tcp://`` or ``ipc://`` endpoint.
+
+    Raises:
+        ValueError: ZeroMQ cannot connect to ``address``.
+    """
+
+    def __init__(self, address: str) -> None:
+        zmq = require("zmq", "server")
+        self._zmq = zmq
+        self._socket = zmq.Context.instance().socket(zmq.DEALER)
+        self._socket.setsockopt(zmq.LINGER, 0)
+        self._socket.setsockopt(zmq.IPV6, 1)
+        self._timeout_ms = -2
+        try:
+            self._socket.connect(address)
+        except zmq.ZMQError as err:
+            self._socket.close()
+            raise ValueError(f"address {address!r}: cannot connect there: {err}") from None
+
+    @property
+    def closed(self) -> bool:
+        return self._socket.closed
+
+    def send(self, frame: bytes | bytearray) -> None:
+        """Queue ``frame``; ConnectionError when it cannot be queued at once."""
+        try:
+            self._socket.send(frame, self._zmq.NOBLOCK)
+        except self._zmq.Again:
+            raise ConnectionError("the request could not be queued") from None
+
+    def receive(self, timeout_s: float) -> bytes | None:
+        """The next frame within ``timeout_s`` (a blocking receive with a receive timeout); None if none."""
+        timeout_ms = max(1, round(1e3 * timeout_s))
+        if timeout_ms != self._timeout_ms:
+            self._socket.setsockopt(self._zmq.RCVTIMEO, timeout_ms)
+            self._timeout_ms = timeout_ms
+        try:
+            return self._socket.recv()
+        except self._zmq.Again:
+            return None
+
+    def close(self) -> None:
+        self._socket.close()
+
+
+def serve_on(address: str, spin_s: float) -> ZmqServer | ShmServer:
+    """The server's end of ``address`` (``spin_s``: ``shm://``'s spin before sleeping, s)."""
+    if address.startswith("shm://"):
+        return ShmServer(address, spin_s, in_use=AddressInUseError)
+    return ZmqServer(address)
+
+
+def open_channel(address: str, timeout_s: float) -> ZmqChannel | ShmChannel:
+    """A client's end of ``address`` (``shm://`` waits up to ``timeout_s`` for the server to appear)."""
+    if address.startswith("shm://"):
+        return ShmChannel(address, timeout_s)
+    return ZmqChannel(address)

@@ -1,7 +1,8 @@
 """``pamarm serve``: the arm behind a robot server (:mod:`pamarm.robot.server`).
 
 Serves the simulated arm (``--backend sim``, ``--arm-config``, ``--seed``) on ``--address``
-(``tcp://`` loopback unless ``--allow-remote``, or ``ipc://PATH`` on the same host), in
+(``tcp://`` loopback unless ``--allow-remote``; on the same host ``ipc://PATH``, a Unix socket, or
+the fastest, ``shm://NAME``, shared memory and a futex), in
 ``--mode lockstep`` (one period per command) or ``--mode realtime`` (the 10 ms period against
 the wall clock, with the watchdog's grace ``--watchdog-s``), streaming episode logs into
 ``--log-dir``. The address, the log folder and the settings are checked before the server
@@ -44,8 +45,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--address",
         default=DEFAULT_ADDRESS,
-        help=f"endpoint to bind: tcp://HOST:PORT, or ipc://PATH for clients on this host (faster) "
-        f"(default {DEFAULT_ADDRESS})",
+        help=f"endpoint to bind: tcp://HOST:PORT, or for clients on this host ipc://PATH (a Unix socket) "
+        f"or shm://NAME (shared memory, the fastest) (default {DEFAULT_ADDRESS})",
     )
     parser.add_argument("--allow-remote", action="store_true", help="allow binding a non-loopback address")
     parser.add_argument("--mode", choices=MODES, default="lockstep", help="lockstep (default) or realtime")

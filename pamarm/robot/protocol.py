@@ -138,6 +138,9 @@ class Kind(IntEnum):
     ERROR = 32
 
 
+_KINDS = {kind.value: kind for kind in Kind}
+
+
 class ErrorCode(IntEnum):
     """Codes of an ``ERROR`` reply; nothing was applied to the arm."""
 
@@ -186,11 +189,10 @@ def parse(message: bytes) -> tuple[Kind, int, int, memoryview]:
             f"protocol version {version} is not supported; this server speaks {VERSION}",
             seq,
         )
-    try:
-        kind = Kind(kind)
-    except ValueError:
-        raise ProtocolError(ErrorCode.MALFORMED, f"unknown message type {kind}", seq) from None
-    return kind, code, seq, memoryview(message)[HEADER_SIZE:]
+    known = _KINDS.get(kind)  # a dict look-up: a tenth of the enum's constructor
+    if known is None:
+        raise ProtocolError(ErrorCode.MALFORMED, f"unknown message type {kind}", seq)
+    return known, code, seq, memoryview(message)[HEADER_SIZE:]
 
 
 def floats(payload: memoryview | bytes, n: int, what: str) -> np.ndarray:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import atexit
 import json
+import math
 import os
 import time
 from typing import Any
@@ -120,7 +121,7 @@ class RemoteArm:
             ValueError: ``p_des`` is not 8 finite real numbers (the in-process arm's errors).
         """
         values = pressure_array(p_des)
-        if not np.isfinite(values).all():
+        if not math.isfinite(sum(values.tolist())) and not np.isfinite(values).all():  # a finite sum: all are
             raise non_finite_error(values)
         if self.realtime and self._replied and time.perf_counter() - self._replied > self.dt:
             self.late_steps += 1

@@ -171,7 +171,7 @@ def test_one_server_per_shm_name_a_stale_segment_is_replaced_and_removed_at_the_
     finally:
         server.stop()
         thread.join(timeout=30)
-    assert not stale.exists() and not list(ROOT.glob(f"pamarm-{name}.slot*"))
+    assert not list(ROOT.glob(f"pamarm-{name}*"))  # segment, slot and lock files removed
 
 
 def test_a_killed_shm_client_is_vented_and_released_within_the_grace_plus_a_tenth(

@@ -175,7 +175,8 @@ class ShmServer:
     """The server's end of ``shm://NAME`` (the transport of :class:`pamarm.robot.server.RobotServer`).
 
     Creating it takes the name (``/dev/shm/pamarm-NAME.lock``, held with ``flock`` for its life;
-    a segment left by a killed server is replaced) and creates a fresh segment and slot files.
+    a segment left by a killed server is replaced) and creates a fresh segment and slot files;
+    :meth:`close` removes them all.
 
     Raises:
         OSError: not Linux on x86-64; :class:`~pamarm.robot.transport.AddressInUseError` when a
@@ -187,18 +188,25 @@ class ShmServer:
         name = check_name(address)
         self.spin_s = spin_s
         path, lock_path, slot_paths = _files(name)
-        self._paths = [path, *slot_paths]
-        self._lock = open(lock_path, "ab")  # noqa: SIM115 (held until close)
-        try:
-            fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
+        self._paths = [path, *slot_paths, lock_path]
+        while True:  # the lock file a stopping server removes is not the name's: take the one in place
+            self._lock = open(lock_path, "ab")  # noqa: SIM115 (held until close)
+            try:
+                fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                self._lock.close()
+                raise in_use(
+                    errno.EADDRINUSE,
+                    f"address {address!r}: another robot server is serving there "
+                    "(stop it or choose another name)",
+                ) from None
+            try:
+                if os.stat(lock_path).st_ino == os.fstat(self._lock.fileno()).st_ino:
+                    break
+            except FileNotFoundError:
+                pass
             self._lock.close()
-            raise in_use(
-                errno.EADDRINUSE,
-                f"address {address!r}: another robot server is serving there "
-                "(stop it or choose another name)",
-            ) from None
-        for stale in self._paths:
+        for stale in self._paths[:-1]:  # all but the lock file
             stale.unlink(missing_ok=True)
         self._slot_fds = [os.open(p, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o600) for p in slot_paths]
         fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o600)
@@ -211,7 +219,6 @@ class ShmServer:
         struct.pack_into("<4sIII", s.bytes, 0, MAGIC, LAYOUT, 0, os.getpid())
         self._slots = [s.slot(k) for k in range(SLOTS)]
         self._seen = [0] * SLOTS
-        self._identities = [b""] * SLOTS
 
     def receive(self, timeout_s: float) -> tuple[bytes, bytes] | None:
         """The next request as ``(identity, frame)``, waiting up to ``timeout_s`` (spinning the first
@@ -226,9 +233,7 @@ class ShmServer:
                 if words[index + REQ] != self._seen[k]:
                     count, frame = _read(s, index + REQ, index + REQ_LEN, offset + SLOT_HEADER)
                     self._seen[k] = count
-                    identity = bytes([k]) + s.bytes[offset + 16 : offset + 24].tobytes()
-                    self._identities[k] = identity
-                    return identity, frame
+                    return bytes([k]) + s.bytes[offset + 16 : offset + 24].tobytes(), frame
             now = time.perf_counter()
             if now >= deadline:
                 return None
@@ -240,10 +245,10 @@ class ShmServer:
     def send(self, identity: bytes, reply: bytes | bytearray) -> None:
         """Write ``reply`` into the slot of ``identity`` (dropped if that client has gone) and wake it."""
         k = identity[0]
-        if self._identities[k] != identity:
-            return
         s = self._segment
         offset, index = self._slots[k]
+        if s.bytes[offset + 16 : offset + 24] != identity[1:]:  # another client claimed the slot since
+            return
         start = offset + SLOT_HEADER + REQUEST_MAX
         s.bytes[start : start + len(reply)] = reply
         s.words[index + REP_LEN] = len(reply)
@@ -267,7 +272,7 @@ class ShmServer:
         return False
 
     def close(self) -> None:
-        """Remove the segment and the slot files, release the name."""
+        """Remove the segment, the slot files and the lock file, then release the name."""
         for path in self._paths:
             path.unlink(missing_ok=True)
         self._segment.close()

@@ -20,6 +20,10 @@ and the same-host fast path ``shm://`` (shared memory and a futex, :mod:`pamarm.
 * ``burst_ratio``: an episode's commands replayed open loop, ``RemoteArm.burst`` (one request)
   over ``shm://`` against ``SimulatedArm.step`` in a loop (``burst_ratio_ipc`` over ``ipc://``).
 
+Each ratio of rates divides by the in-process rate measured right before and right after the
+remote one (their mean), so a load that changes during the run does not bias it;
+``inprocess_episodes_per_s`` / ``inprocess_replays_per_s`` are those next to ``shm://``.
+
 ``--soak SECONDS`` runs only the realtime soak (with ``--rt-priority N`` the server and the client
 run under ``SCHED_FIFO``; ``--transport tcp|ipc|shm`` picks the address, default tcp): the hitting
 motion under ``θ_man`` through ``RemoteArm`` against ``pamarm serve --mode realtime`` (default
@@ -198,6 +202,11 @@ def replays_per_s(replay, robot, commands: np.ndarray, n: int) -> float:
     return n / (time.perf_counter() - start)
 
 
+def local_rates(arm, commands: np.ndarray, n: int) -> tuple[float, float]:
+    """In-process episodes and open-loop replays of ``commands`` per second on ``arm``."""
+    return episodes_per_s(arm, n), replays_per_s(step_replay, arm, commands, n)
+
+
 def step_replay(robot, commands: np.ndarray) -> None:
     for p in commands:
         robot.step(p)
@@ -327,9 +336,7 @@ def main() -> None:
     arm = build_simulated_arm(load_arm_config(), 0)
     step_times_ms(arm, 50)
     inprocess = float(np.median(step_times_ms(arm, n_steps)))
-    inprocess_eps = episodes_per_s(arm, n_episodes)
     commands = hitting_commands(arm)
-    inprocess_replays = replays_per_s(step_replay, arm, commands, n_episodes)
     figures: dict[str, dict] = {}
     with tempfile.TemporaryDirectory() as folder:
         transports = (("tcp", free_address()), ("ipc", ipc_address(folder)), ("shm", shm_address()))
@@ -340,11 +347,20 @@ def main() -> None:
                 with RemoteArm(address, timeout_s=10) as remote:
                     step_times_ms(remote, 50)
                     rtt = step_times_ms(remote, n_steps)
+                    before = local_rates(arm, commands, n_episodes)  # in process, next to the remote figures
                     eps = episodes_per_s(remote, n_episodes)
                     bursts = replays_per_s(burst_replay, remote, commands, n_episodes)
+                    after = local_rates(arm, commands, n_episodes)
             finally:
                 stop_server(process)
-            figures[name] = {"raw": float(np.median(raw)), "rtt": rtt, "eps": eps, "bursts": bursts}
+            figures[name] = {
+                "raw": float(np.median(raw)),
+                "rtt": rtt,
+                "eps": eps,
+                "bursts": bursts,
+                "local_eps": (before[0] + after[0]) / 2,
+                "local_replays": (before[1] + after[1]) / 2,
+            }
     jitter = jitter_ms(n_periods, None)
     jitter_rt = None if args.rt_priority is None else jitter_ms(n_periods, args.rt_priority)
 
@@ -367,17 +383,17 @@ def main() -> None:
         "jitter_p99_ms": float(np.percentile(jitter, 99)),
         "jitter_max_ms": float(jitter.max()),
         "jitter_p99_ms_rt_priority": None if jitter_rt is None else float(np.percentile(jitter_rt, 99)),
-        "inprocess_episodes_per_s": inprocess_eps,
+        "inprocess_episodes_per_s": shm["local_eps"],
         "lockstep_episodes_per_s": shm["eps"],
-        "lockstep_ratio": shm["eps"] / inprocess_eps,
+        "lockstep_ratio": shm["eps"] / shm["local_eps"],
         "lockstep_episodes_per_s_ipc": ipc["eps"],
-        "lockstep_ratio_ipc": ipc["eps"] / inprocess_eps,
+        "lockstep_ratio_ipc": ipc["eps"] / ipc["local_eps"],
         "lockstep_episodes_per_s_tcp": tcp["eps"],
-        "lockstep_ratio_tcp": tcp["eps"] / inprocess_eps,
-        "inprocess_replays_per_s": inprocess_replays,
+        "lockstep_ratio_tcp": tcp["eps"] / tcp["local_eps"],
+        "inprocess_replays_per_s": shm["local_replays"],
         "burst_replays_per_s": shm["bursts"],
-        "burst_ratio": shm["bursts"] / inprocess_replays,
-        "burst_ratio_ipc": ipc["bursts"] / inprocess_replays,
+        "burst_ratio": shm["bursts"] / shm["local_replays"],
+        "burst_ratio_ipc": ipc["bursts"] / ipc["local_replays"],
         "steps": n_steps,
         "episodes": n_episodes,
         "realtime_periods": n_periods,

@@ -299,7 +299,12 @@ def test_unreachable_server_raises_connection_error_within_the_timeout() -> None
 
 
 def test_killed_server_makes_step_raise_connection_error_within_the_timeout(tmp_path: Path) -> None:
-    with serving(tmp_path, "--mode", "lockstep") as server:
+    assert_a_killed_server_is_a_connection_error(tmp_path)
+
+
+def assert_a_killed_server_is_a_connection_error(tmp_path: Path, address: str | None = None) -> None:
+    """A step after the server on ``address`` was killed raises ConnectionError within its timeout."""
+    with serving(tmp_path, "--mode", "lockstep", address=address) as server:
         remote = RemoteArm(server.address, timeout_s=0.5)
         try:
             remote.reset(seed=0)
@@ -628,16 +633,20 @@ def test_a_malformed_robot_address_is_a_one_line_usage_error(
 
 
 def test_one_ipc_endpoint_one_server_and_a_stale_one_is_reclaimed(tmp_path: Path) -> None:
+    path = tmp_path / "arm.sock"
+    stale = socket.socket(socket.AF_UNIX)
+    stale.bind(str(path))  # a socket file nobody serves, as a killed server leaves it
+    stale.close()
+    assert_one_server_per_address(f"ipc://{path}")
+
+
+def assert_one_server_per_address(address: str) -> None:
+    """Serve ``address`` in a thread: a second server there is refused, a client is served."""
     import threading
 
     from pamarm.robot.backend import SimBackend
     from pamarm.robot.server import RobotServer
 
-    path = tmp_path / "arm.sock"
-    stale = socket.socket(socket.AF_UNIX)
-    stale.bind(str(path))  # a socket file nobody serves, as a killed server leaves it
-    stale.close()
-    address = f"ipc://{path}"
     backend = SimBackend()
     server = RobotServer(backend, ServerConfig(address=address))
     thread = threading.Thread(target=server.serve)

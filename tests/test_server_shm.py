@@ -9,7 +9,6 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 import uuid
 from collections.abc import Iterator
@@ -25,8 +24,9 @@ if sys.platform != "linux" or os.uname().machine != "x86_64":
 
 from test_server import (
     CLIENT,
-    SERVER_SEED,
     Server,
+    assert_a_killed_server_is_a_connection_error,
+    assert_one_server_per_address,
     assert_same_observation,
     hitting_rollout,
     local_arm,
@@ -34,10 +34,9 @@ from test_server import (
 )
 
 from pamarm.robot import protocol as wire
-from pamarm.robot.backend import SimBackend
 from pamarm.robot.log import load
 from pamarm.robot.remote import RemoteArm, RemoteError
-from pamarm.robot.server import DEFAULT_GRACE_S, AddressInUseError, RobotServer, ServerConfig
+from pamarm.robot.server import DEFAULT_GRACE_S
 from pamarm.robot.shm import ROOT, SLOTS, ShmChannel
 
 
@@ -139,38 +138,14 @@ def test_no_shm_server_is_a_connection_error_within_the_timeout(address: str) ->
 def test_a_killed_shm_server_makes_step_raise_connection_error_within_the_timeout(
     tmp_path: Path, address: str
 ) -> None:
-    with serving(tmp_path, "--mode", "lockstep", address=address) as server:
-        remote = RemoteArm(server.address, timeout_s=0.5)
-        try:
-            remote.reset(seed=0)
-            server.process.send_signal(signal.SIGKILL)
-            server.process.wait(timeout=10)
-            start = time.monotonic()
-            with pytest.raises(ConnectionError, match=r"within 0\.5 s"):
-                remote.step(remote.p_min)
-            assert time.monotonic() - start < 1.5
-        finally:
-            remote.close()
+    assert_a_killed_server_is_a_connection_error(tmp_path, address)
 
 
 def test_one_server_per_shm_name_a_stale_segment_is_replaced_and_removed_at_the_end(address: str) -> None:
     name = address[len("shm://") :]
     stale = ROOT / f"pamarm-{name}"
     stale.write_bytes(b"left by a killed server")
-    backend = SimBackend()
-    server = RobotServer(backend, ServerConfig(address=address))
-    thread = threading.Thread(target=server.serve)
-    thread.start()
-    try:
-        with pytest.raises(AddressInUseError, match="another robot server is serving there"):
-            RobotServer(backend, ServerConfig(address=address))
-        local = local_arm()
-        with RemoteArm(address, timeout_s=10) as remote:
-            assert_same_observation(remote.reset(seed=SERVER_SEED), local.reset(seed=SERVER_SEED))
-            assert_same_observation(remote.step(remote.p_max), local.step(local.p_max))
-    finally:
-        server.stop()
-        thread.join(timeout=30)
+    assert_one_server_per_address(address)
     assert not list(ROOT.glob(f"pamarm-{name}*"))  # segment, slot and lock files removed
 
 

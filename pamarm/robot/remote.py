@@ -1,8 +1,9 @@
 """``RemoteArm``: a :class:`~pamarm.robot.interface.Robot` whose arm is behind a robot server.
 
-The client speaks :mod:`pamarm.robot.protocol` over a ZeroMQ DEALER socket to the server's
-ROUTER (``pamarm serve``), over ``tcp://HOST:PORT`` or, on the same host, the faster
-``ipc://PATH``. It accepts exactly the inputs the in-process
+The client speaks :mod:`pamarm.robot.protocol` to ``pamarm serve`` over the transport its
+address names (:mod:`pamarm.robot.transport`): ZeroMQ (a DEALER socket to the server's ROUTER)
+over ``tcp://HOST:PORT`` or ``ipc://PATH``, or, on the same host and fastest, shared memory with a
+futex over ``shm://NAME`` (:mod:`pamarm.robot.shm`). It accepts exactly the inputs the in-process
 :class:`~pamarm.robot.sim.SimulatedArm` accepts and raises the same errors for the others
 (checked here, before anything is sent). Every call waits at most ``timeout_s`` for its reply and raises
 :class:`ConnectionError` when none comes (server dead or unreachable): it never hangs. Error

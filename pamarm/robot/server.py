@@ -1,4 +1,6 @@
-"""The robot server: one :class:`~pamarm.robot.backend.Backend` behind a ZeroMQ socket.
+"""The robot server: one :class:`~pamarm.robot.backend.Backend` behind a transport chosen by the
+address (:mod:`pamarm.robot.transport`: ZeroMQ for ``tcp://`` and ``ipc://``, shared memory for
+``shm://``).
 
 One client at a time holds the arm; another is refused until the holder closes (``BYE``), its
 connection drops (noticed through the socket monitor at once, and through ZeroMQ heartbeats for

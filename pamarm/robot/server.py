@@ -4,9 +4,10 @@ address (:mod:`pamarm.robot.transport`: ZeroMQ for ``tcp://`` and ``ipc://``, sh
 
 One client at a time holds the arm; another is refused until the holder closes (``BYE``), its
 connection drops (noticed through the socket monitor at once, and through ZeroMQ heartbeats for
-a peer that vanished without closing) or it has been silent for ``lease_s`` (in realtime mode the
-silent holder is then released; in lockstep mode, where nothing moves between requests, only
-when another client asks). Messages follow :mod:`pamarm.robot.protocol`. Two modes:
+a peer that vanished without closing; over ``shm://`` the release of its slot's lock) or it has
+been silent for ``lease_s`` (in realtime mode the silent holder is then released; in lockstep
+mode, where nothing moves between requests, only when another client asks). Messages follow
+:mod:`pamarm.robot.protocol`. Two modes:
 
 * ``lockstep`` (simulation): every ``STEP`` advances the backend by exactly one period and is
   answered at once (a ``BURST`` by its length); the backend never moves between requests, so a

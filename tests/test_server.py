@@ -64,9 +64,12 @@ class Server:
 
 
 @contextlib.contextmanager
-def serving(tmp_path: Path, *args: str, log_dir: Path | None = None) -> Iterator[Server]:
-    """A ``pamarm serve`` process on a free loopback port; killed on exit if still running."""
-    address = f"tcp://127.0.0.1:{free_port()}"
+def serving(
+    tmp_path: Path, *args: str, log_dir: Path | None = None, address: str | None = None
+) -> Iterator[Server]:
+    """A ``pamarm serve`` process on ``address`` (default a free loopback port); killed on exit if
+    still running."""
+    address = f"tcp://127.0.0.1:{free_port()}" if address is None else address
     log_dir = tmp_path / "logs" if log_dir is None else log_dir
     command = [sys.executable, "-m", "pamarm.cli", "serve", "--json", "--address", address]
     command += ["--log-dir", str(log_dir), "--seed", str(SERVER_SEED), *args]
@@ -296,7 +299,12 @@ def test_unreachable_server_raises_connection_error_within_the_timeout() -> None
 
 
 def test_killed_server_makes_step_raise_connection_error_within_the_timeout(tmp_path: Path) -> None:
-    with serving(tmp_path, "--mode", "lockstep") as server:
+    assert_a_killed_server_is_a_connection_error(tmp_path)
+
+
+def assert_a_killed_server_is_a_connection_error(tmp_path: Path, address: str | None = None) -> None:
+    """A step after the server on ``address`` was killed raises ConnectionError within its timeout."""
+    with serving(tmp_path, "--mode", "lockstep", address=address) as server:
         remote = RemoteArm(server.address, timeout_s=0.5)
         try:
             remote.reset(seed=0)
@@ -625,16 +633,20 @@ def test_a_malformed_robot_address_is_a_one_line_usage_error(
 
 
 def test_one_ipc_endpoint_one_server_and_a_stale_one_is_reclaimed(tmp_path: Path) -> None:
+    path = tmp_path / "arm.sock"
+    stale = socket.socket(socket.AF_UNIX)
+    stale.bind(str(path))  # a socket file nobody serves, as a killed server leaves it
+    stale.close()
+    assert_one_server_per_address(f"ipc://{path}")
+
+
+def assert_one_server_per_address(address: str) -> None:
+    """Serve ``address`` in a thread: a second server there is refused, a client is served."""
     import threading
 
     from pamarm.robot.backend import SimBackend
     from pamarm.robot.server import RobotServer
 
-    path = tmp_path / "arm.sock"
-    stale = socket.socket(socket.AF_UNIX)
-    stale.bind(str(path))  # a socket file nobody serves, as a killed server leaves it
-    stale.close()
-    address = f"ipc://{path}"
     backend = SimBackend()
     server = RobotServer(backend, ServerConfig(address=address))
     thread = threading.Thread(target=server.serve)

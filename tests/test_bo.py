@@ -8,12 +8,19 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 import torch
+from botorch.acquisition.analytic import _log_ei_helper
 from botorch.fit import fit_gpytorch_mll
 from gpytorch.mlls import ExactMarginalLogLikelihood
 
 import pamarm.learning.bo as bo_module
 import pamarm.learning.gp as gp_module
-from pamarm.learning.acquisition import PosteriorLogEI, log_expected_improvement
+from pamarm.learning.acquisition import (
+    PosteriorLogEI,
+    initial_conditions,
+    log_expected_improvement,
+    log_h,
+    optimize_acquisition,
+)
 from pamarm.learning.bo import BayesianOptimizer, BOSettings
 from pamarm.learning.gp import (
     ExactPosterior,
@@ -311,19 +318,53 @@ def test_exact_posterior_and_logei_equal_botorch_at_fixed_hyperparameters() -> N
     assert Hyperparameters.of_model(model).vector() == pytest.approx(HP4.vector(), abs=0.0)
     x = torch.rand(64, 1, 4, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
     x = torch.cat([x, u[:3].unsqueeze(-2)])  # training points too (smallest variance)
+    x_np = x.squeeze(-2).numpy()
     reference = model.posterior(x)
-    mean, variance = posterior.mean_and_variance(x.squeeze(-2))
-    np.testing.assert_allclose(mean.numpy(), reference.mean.squeeze().detach().numpy(), rtol=0, atol=1e-12)
-    np.testing.assert_allclose(variance.numpy(), reference.variance.squeeze().detach().numpy(), rtol=1e-9)
+    mean, variance = posterior.mean_and_variance(x_np)
+    np.testing.assert_allclose(mean, reference.mean.squeeze().detach().numpy(), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(variance, reference.variance.squeeze().detach().numpy(), rtol=1e-9)
     best = float(z.min())
-    ours = PosteriorLogEI(posterior, best)(x)
+    acqf = PosteriorLogEI(posterior, best)
     theirs = log_expected_improvement(model, best)(x)
-    np.testing.assert_allclose(ours.numpy(), theirs.detach().numpy(), rtol=1e-10, atol=1e-10)
-    # ... and so are the gradients the acquisition optimizer follows
-    xa, xb = x[:8].clone().requires_grad_(True), x[:8].clone().requires_grad_(True)
-    PosteriorLogEI(posterior, best)(xa).sum().backward()
+    np.testing.assert_allclose(acqf(x_np), theirs.detach().numpy(), rtol=1e-10, atol=1e-10)
+    value, grad = acqf.value_and_gradient(x_np)
+    np.testing.assert_allclose(value, theirs.detach().numpy(), rtol=1e-10, atol=1e-10)
+    # ... and so are the closed-form gradients the acquisition optimizer follows (autograd's, BoTorch's)
+    xb = x.clone().requires_grad_(True)
     log_expected_improvement(model, best)(xb).sum().backward()
-    np.testing.assert_allclose(xa.grad.numpy(), xb.grad.numpy(), rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(grad, xb.grad.squeeze(-2).numpy(), rtol=1e-8, atol=1e-9)
+    _, _, d_mean, d_variance = posterior.mean_and_variance_with_gradient(x_np[:8])
+    for moment, ours in (("mean", d_mean), ("variance", d_variance)):
+        xm = x[:8].clone().requires_grad_(True)
+        getattr(model.posterior(xm), moment).sum().backward()
+        np.testing.assert_allclose(ours, xm.grad.squeeze(-2).numpy(), rtol=1e-8, atol=1e-10)
+
+
+def test_log_h_and_its_derivative_equal_botorchs_log_ei_helper() -> None:
+    t = np.concatenate([-np.logspace(-3, 3, 120), np.linspace(-5.0, 5.0, 101), np.logspace(-3, 3, 60)])
+    tt = torch.tensor(t, requires_grad=True)
+    reference = _log_ei_helper(tt)
+    reference.sum().backward()
+    value, slope = log_h(t)
+    np.testing.assert_allclose(value, reference.detach().numpy(), rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(slope, tt.grad.numpy(), rtol=1e-8)
+    # the far tail, where autograd through BoTorch's form cancels: its value, and h'/h ~ -t - 2/t
+    far = -np.logspace(3.5, 9, 30)
+    np.testing.assert_allclose(log_h(far)[0], _log_ei_helper(torch.tensor(far)).numpy(), rtol=1e-14)
+    np.testing.assert_allclose(log_h(far)[1], -far - 2.0 / far, rtol=1e-12)
+    assert np.isfinite(log_h(np.array([-1e150, 40.0]))[1]).all()
+
+
+def test_acquisition_optimum_beats_every_start_and_stays_in_the_cube() -> None:
+    u, z = _gp_data()
+    acqf = PosteriorLogEI(ExactPosterior(u, z, HP4), float(z.min()))
+    best_u = u.numpy()[np.argsort(z[:, 0].numpy())[:4]]
+    starts = initial_conditions(acqf, best_u, n_raw=64, n_local=32, n_restarts=4, seed=3)
+    assert starts.shape == (4, 4)
+    point, value = optimize_acquisition(acqf, starts, maxiter=50)
+    assert point.shape == (4,) and ((point >= 0.0) & (point <= 1.0)).all()
+    assert value == pytest.approx(float(acqf(point[None])[0]), rel=1e-12)
+    assert value > acqf(starts).max()
 
 
 def test_map_loss_and_gradient_equal_gpytorch_marginal_likelihood_plus_priors() -> None:

@@ -1,9 +1,11 @@
 """Acquisition function and its optimization on the unit cube (paper section ``ssec:bo``).
 
 * :func:`log_expected_improvement`: the paper's expected improvement, computed in log space, on a
-  BoTorch model (the reference), and :class:`PosteriorLogEI`, the same function on an
-  :class:`~pamarm.learning.gp.ExactPosterior` (what the optimizer maximizes: identical values,
-  a fraction of the cost, see :mod:`pamarm.learning.gp`).
+  BoTorch model (the reference), and :class:`PosteriorLogEI`, the same function with its
+  closed-form gradient on an :class:`~pamarm.learning.gp.ExactPosterior` (what the optimizer
+  maximizes: identical values and gradients, float64 numpy, a fraction of the cost, see
+  :mod:`pamarm.learning.gp`).
+* :func:`log_h`: ``log(phi(t) + t Phi(t))`` and its derivative, BoTorch's ``_log_ei_helper`` in numpy.
 * :func:`initial_conditions`: deterministic, cheap start points for the acquisition optimizer.
 * :func:`optimize_acquisition`: multi-start L-BFGS-B from those start points.
 """
@@ -11,27 +13,31 @@
 from __future__ import annotations
 
 import math
-import warnings
-from collections.abc import Callable
 
+import numpy as np
 import torch
 from botorch.acquisition import LogExpectedImprovement
-from botorch.acquisition.analytic import _log_ei_helper, _scaled_improvement
-from botorch.exceptions.warnings import OptimizationWarning
-from botorch.generation.gen import gen_candidates_scipy
 from botorch.models.model import Model
+from scipy.optimize import minimize
+from scipy.special import erfcx, log_ndtr, ndtr
 from torch.quasirandom import SobolEngine
 
 from pamarm.learning.gp import ExactPosterior
-
-Acquisition = Callable[[torch.Tensor], torch.Tensor]
-"""An acquisition function: points (b, 1, D) -> values (b,), differentiable (as BoTorch's)."""
 
 MIN_ACQUISITION_VARIANCE = 1e-12
 """Variance floor of BoTorch's analytic acquisition functions (``_mean_and_sigma``'s ``min_var``)."""
 
 PERTURBATION_SCALES = (0.01, 0.05, 0.2)
 """Standard deviations (unit-cube units) of the Gaussian perturbations of the best points."""
+
+LOG_H_BRANCH = -1.0
+"""Below this ``t``, :func:`log_h` uses the asymptotic form (BoTorch's ``bound``)."""
+
+LOG_H_ASYMPTOTIC = -1e3
+"""Below this ``t`` the derivative of :func:`log_h` is its asymptotic series (the exact form cancels)."""
+
+LOG_H_TAIL = -1e6
+"""Below this ``t`` (about ``-1/sqrt(eps)`` in float64), ``log(1 - exp(w))`` is replaced by its leading order."""
 
 
 def log_expected_improvement(model: Model, best_z: float) -> LogExpectedImprovement:
@@ -46,34 +52,81 @@ def log_expected_improvement(model: Model, best_z: float) -> LogExpectedImprovem
     return LogExpectedImprovement(model, best_f=torch.tensor(best_z, dtype=torch.float64), maximize=False)
 
 
-class PosteriorLogEI:
-    """:func:`log_expected_improvement` evaluated on ``posterior``: ``log(s h(t))``, ``t = (z* - mu) / s``.
+def log_h(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``log h(t)``, ``h(t) = phi(t) + t Phi(t)``, and its derivative ``Phi(t) / h(t)``, elementwise.
 
-    BoTorch's own LogEI arithmetic (``_scaled_improvement``, ``_log_ei_helper``) on the mean and
-    standard deviation of an :class:`~pamarm.learning.gp.ExactPosterior`; called on points (b, 1, D),
-    returns (b,), differentiable.
+    As BoTorch's ``_log_ei_helper``: for ``t > -1`` the direct ``log h``, derivative
+    ``exp(log Phi(t) - log h(t))`` (``h' = Phi``). Below, with ``w = log(|t| Phi(t) / phi(t)) =
+    log(|t| erfcx(-t / sqrt 2) sqrt(pi / 2))``, ``h = phi (1 - e^w)``: ``log h = log phi(t) +
+    log(1 - e^w)`` (``log(-expm1(w))`` for ``w > -log 2``, else ``log1p(-e^w)``) and
+    ``Phi / h = exp(w - log|t| - log(1 - e^w))``, which cancels as ``w -> 0``: below
+    :data:`LOG_H_ASYMPTOTIC` the derivative is the series ``-t (1 + 2 / t^2 - 6 / t^4)`` (from
+    Mills' ratio, relative error ``O(t^-6)``). Below :data:`LOG_H_TAIL` the value is BoTorch's
+    leading order ``log phi(t) - 2 log|t|``.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    value, slope = np.empty_like(t), np.empty_like(t)
+    above = t > LOG_H_BRANCH
+    if above.any():
+        tu = t[above]
+        value[above] = log_upper = np.log(np.exp(-0.5 * tu**2) / math.sqrt(2.0 * math.pi) + tu * ndtr(tu))
+        slope[above] = np.exp(log_ndtr(tu) - log_upper)
+    below = ~above
+    if below.any():
+        tl = t[below]
+        te = np.maximum(tl, LOG_H_TAIL)
+        log_abs = np.log(-te)
+        w = np.log(erfcx(-te / math.sqrt(2.0))) + log_abs + 0.5 * math.log(0.5 * math.pi)
+        log1mexp = np.where(w > -math.log(2.0), np.log(-np.expm1(w)), np.log1p(-np.exp(w)))
+        log_phi = -0.5 * tl**2 - 0.5 * math.log(2.0 * math.pi)
+        value[below] = log_phi + np.where(tl > LOG_H_TAIL, log1mexp, -2.0 * np.log(-tl))
+        x = 1.0 / tl**2
+        series = -tl * (1.0 + 2.0 * x - 6.0 * x**2)
+        slope[below] = np.where(tl > LOG_H_ASYMPTOTIC, np.exp(w - log_abs - log1mexp), series)
+    return value, slope
+
+
+class PosteriorLogEI:
+    """:func:`log_expected_improvement` on ``posterior``: ``alpha(u) = log h(t) + log s``, ``t = (z* - mu) / s``.
+
+    ``mu``, ``s^2`` from :meth:`~pamarm.learning.gp.ExactPosterior.mean_and_variance_with_gradient`
+    (``s^2`` floored at :data:`MIN_ACQUISITION_VARIANCE` as BoTorch's), ``log h`` from :func:`log_h`.
+    The gradient by the chain rule: ``d alpha / d mu = -h'(t) / (s h(t))`` and
+    ``d alpha / d s = (1 - t h'(t) / h(t)) / s``, ``d s / d s^2 = 1 / (2 s)``. Points (b, D), float64 numpy.
     """
 
     def __init__(self, posterior: ExactPosterior, best_z: float) -> None:
         self.posterior = posterior
-        self.best_z = torch.tensor(best_z, dtype=torch.float64)
+        self.best_z = float(best_z)
 
-    def __call__(self, u: torch.Tensor) -> torch.Tensor:
-        mean, variance = self.posterior.mean_and_variance(u.squeeze(-2))
-        sigma = variance.clamp_min(MIN_ACQUISITION_VARIANCE).sqrt()
-        return _log_ei_helper(_scaled_improvement(mean, sigma, self.best_z, maximize=False)) + sigma.log()
+    def __call__(self, u: np.ndarray) -> np.ndarray:
+        """``alpha`` (b,) at points ``u`` (b, D)."""
+        mean, variance = self.posterior.mean_and_variance(u)
+        sigma = np.sqrt(np.maximum(variance, MIN_ACQUISITION_VARIANCE))
+        return log_h((self.best_z - mean) / sigma)[0] + np.log(sigma)
+
+    def value_and_gradient(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``alpha`` (b,) at points ``u`` (b, D) and its gradient (b, D)."""
+        mean, variance, d_mean, d_variance = self.posterior.mean_and_variance_with_gradient(u)
+        floored = variance < MIN_ACQUISITION_VARIANCE
+        sigma = np.sqrt(np.maximum(variance, MIN_ACQUISITION_VARIANCE))
+        t = (self.best_z - mean) / sigma
+        value, d_log_h = log_h(t)
+        d_sigma = np.where(floored, 0.0, (1.0 - t * d_log_h) / sigma * (0.5 / sigma))
+        grad = (-d_log_h / sigma)[:, None] * d_mean + d_sigma[:, None] * d_variance
+        return value + np.log(sigma), grad
 
 
 def initial_conditions(
-    acqf: Acquisition,
-    best_u: torch.Tensor,
+    acqf: PosteriorLogEI,
+    best_u: np.ndarray,
     *,
     n_raw: int,
     n_local: int,
     n_restarts: int,
     seed: int,
-) -> torch.Tensor:
-    """Start points (n_restarts, 1, D) for :func:`optimize_acquisition`, a pure function of ``seed``.
+) -> np.ndarray:
+    """Start points (n_restarts, D) for :func:`optimize_acquisition`, a pure function of ``seed``.
 
     Two candidate pools are scored with ``acqf`` in one batch: ``n_raw`` scrambled-Sobol points of
     the unit cube (global), and the best observed points ``best_u`` (k, D) plus ``n_local``
@@ -82,40 +135,53 @@ def initial_conditions(
     best local ones fill the starts, so that at least one start explores and one refines.
     """
     dim = best_u.shape[-1]
-    opts = {"dtype": best_u.dtype, "device": best_u.device}
-    global_pool = SobolEngine(dim, scramble=True, seed=seed).draw(n_raw, dtype=best_u.dtype).to(best_u.device)
-    gen = torch.Generator(device=best_u.device).manual_seed(seed)
-    centers = best_u.repeat_interleave(math.ceil(n_local / best_u.shape[0]), dim=0)[:n_local]
-    scales = torch.tensor(PERTURBATION_SCALES, **opts).repeat(math.ceil(n_local / len(PERTURBATION_SCALES)))
-    noise = torch.randn(n_local, dim, generator=gen, **opts) * scales[:n_local, None]
-    pool = torch.cat([global_pool, best_u, (centers + noise).clamp(0.0, 1.0)])
-    with torch.no_grad():
-        values = acqf(pool.unsqueeze(-2))
+    global_pool = SobolEngine(dim, scramble=True, seed=seed).draw(n_raw, dtype=torch.float64).numpy()
+    gen = torch.Generator().manual_seed(seed)
+    centers = np.repeat(best_u, math.ceil(n_local / best_u.shape[0]), axis=0)[:n_local]
+    scales = np.tile(PERTURBATION_SCALES, math.ceil(n_local / len(PERTURBATION_SCALES)))
+    noise = torch.randn(n_local, dim, generator=gen, dtype=torch.float64).numpy() * scales[:n_local, None]
+    pool = np.concatenate([global_pool, best_u, np.clip(centers + noise, 0.0, 1.0)])
+    values = acqf(pool)
     n_global = min(math.ceil(n_restarts / 2), n_raw)
     n_local_starts = min(n_restarts - n_global, pool.shape[0] - n_raw)
     picks = [
-        torch.topk(values[:n_raw], n_global).indices,
-        n_raw + torch.topk(values[n_raw:], n_local_starts).indices,
+        _top(values[:n_raw], n_global),
+        n_raw + _top(values[n_raw:], n_local_starts),
     ]
-    return pool[torch.cat(picks)].unsqueeze(-2)
+    return pool[np.concatenate(picks)]
+
+
+def _top(values: np.ndarray, k: int) -> np.ndarray:
+    """Indices of the ``k`` largest ``values``, largest first (ties: the first index)."""
+    return np.argsort(-values, kind="stable")[:k]
 
 
 def optimize_acquisition(
-    acqf: Acquisition, starts: torch.Tensor, *, maxiter: int
-) -> tuple[torch.Tensor, float]:
-    """Maximize ``acqf`` over the unit cube from ``starts`` (b, 1, D) by L-BFGS-B (``maxiter`` each).
+    acqf: PosteriorLogEI, starts: np.ndarray, *, maxiter: int
+) -> tuple[np.ndarray, float]:
+    """Maximize ``acqf`` over the unit cube from ``starts`` (b, D) by L-BFGS-B (``maxiter`` iterations).
 
-    Each start is its own bounded L-BFGS-B problem (BoTorch's batched mode). Returns the best
-    point (D,) and its acquisition value. A start whose line search stops early (scipy's
-    "ABNORMAL" status, an ``OptimizationWarning``) still yields a valid, improved point, so that
-    warning is silenced; the best start is kept either way.
+    The ``b`` starts form one bounded L-BFGS-B problem in ``b D`` variables, the sum of their
+    acquisition values (separable, so each start climbs its own acquisition; one solver call per
+    iteration for all starts, as BoTorch's ``gen_candidates_scipy`` without its batched mode), on
+    :meth:`PosteriorLogEI.value_and_gradient`. Returns the best point (D,) of the result and of the
+    starts and its acquisition value.
     """
-    with warnings.catch_warnings(record=True) as caught:  # BoTorch forces "always" on its warnings
-        cands, values = gen_candidates_scipy(
-            starts, acqf, lower_bounds=0.0, upper_bounds=1.0, options={"maxiter": maxiter}
-        )
-    for w in caught:
-        if not issubclass(w.category, OptimizationWarning):
-            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-    best = int(torch.argmax(values))
-    return cands[best, 0].detach().clamp(0.0, 1.0), float(values[best])
+    b, dim = starts.shape
+
+    def negative_sum(x: np.ndarray) -> tuple[float, np.ndarray]:
+        value, grad = acqf.value_and_gradient(x.reshape(b, dim))
+        return -float(value.sum()), -grad.reshape(-1)
+
+    result = minimize(
+        negative_sum,
+        starts.reshape(-1),
+        jac=True,
+        method="L-BFGS-B",
+        bounds=[(0.0, 1.0)] * (b * dim),
+        options={"maxiter": maxiter},
+    )
+    cands = np.clip(np.concatenate([result.x.reshape(b, dim), starts]), 0.0, 1.0)
+    values = acqf(cands)
+    best = int(np.argmax(values))
+    return cands[best], float(values[best])

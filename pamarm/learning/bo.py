@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import logging
 from collections.abc import Iterator
 from dataclasses import dataclass, fields
@@ -54,6 +55,7 @@ from typing import Any, Protocol
 
 import numpy as np
 import torch
+from threadpoolctl import ThreadpoolController
 from torch.quasirandom import SobolEngine
 
 from pamarm.learning.acquisition import PosteriorLogEI, initial_conditions, optimize_acquisition
@@ -75,13 +77,25 @@ N_BEST_CENTERS = 4
 """How many of the best observed points seed local acquisition starts."""
 
 
+@functools.cache
+def _blas() -> ThreadpoolController:
+    """The process's BLAS thread pools (numpy's and scipy's OpenBLAS), found once."""
+    return ThreadpoolController()
+
+
 @contextlib.contextmanager
-def _torch_threads(n: int) -> Iterator[None]:
-    """Run the block with ``n`` intra-op torch threads, restoring the previous setting after."""
+def _threads(n: int) -> Iterator[None]:
+    """Run the block with ``n`` intra-op torch threads and ``n`` BLAS threads, restoring both after.
+
+    The BLAS limit matters as much as torch's: scipy's L-BFGS-B and triangular solves on 7- to
+    200-dimensional problems run several times slower on two OpenBLAS threads than on one (thread
+    wake-ups dominate such small products, worse when the cores are busy).
+    """
     previous = torch.get_num_threads()
     torch.set_num_threads(n)
     try:
-        yield
+        with _blas().limit(limits=n, user_api="blas"):
+            yield
     finally:
         torch.set_num_threads(previous)
 
@@ -126,7 +140,7 @@ class BOSettings:
         acq_maxiter: L-BFGS-B iterations per acquisition start (50: on Hartmann-6 over 10 seeds,
             20 left the median regret 2.6x above the stock loop's, 50 brings it below, for
             +25 % time per ask; ``benchmarks/bo_overhead.py``).
-        num_threads: torch intra-op threads used inside ``ask``.
+        num_threads: torch intra-op and BLAS threads used inside ``ask``.
     """
 
     n_initial: int | None = None
@@ -292,7 +306,7 @@ class BayesianOptimizer:
         n = len(self._y)
         if n < self.n_initial or self._n_finite(n) < 2:
             return self._design_point(n)
-        with _torch_threads(self.settings.num_threads):
+        with _threads(self.settings.num_threads):
             u = self._model_point(n)
         return from_unit(u, self.bounds)
 
@@ -367,7 +381,7 @@ class BayesianOptimizer:
         posterior = self.posterior(n)
         u, z = posterior.train_u, posterior.train_z
         acqf = PosteriorLogEI(posterior, float(z.min()))
-        best_u = u[torch.argsort(z[:, 0], stable=True)[:N_BEST_CENTERS]]
+        best_u = u.numpy()[np.argsort(z[:, 0].numpy(), kind="stable")[:N_BEST_CENTERS]]
         starts = initial_conditions(
             acqf,
             best_u,
@@ -377,4 +391,4 @@ class BayesianOptimizer:
             seed=derived_seed(self.seed, n, 2),
         )
         u_next, _ = optimize_acquisition(acqf, starts, maxiter=self.settings.acq_maxiter)
-        return u_next.numpy()
+        return u_next

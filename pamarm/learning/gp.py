@@ -44,6 +44,7 @@ from gpytorch.constraints import GreaterThan
 from gpytorch.kernels import MaternKernel, ScaleKernel
 from gpytorch.likelihoods import GaussianLikelihood
 from gpytorch.priors import LogNormalPrior
+from scipy.linalg.lapack import dtrtrs
 from scipy.optimize import minimize
 from scipy.special import ndtri
 from scipy.stats import rankdata
@@ -351,7 +352,8 @@ class ExactPosterior:
         mu(u) = m_z + s_z (c + k_*^T alpha),   sigma^2(u) = s_z^2 (s_f - |L^-1 k_*|^2),
 
     where ``m_z``, ``s_z`` are ``Standardize``'s mean and standard deviation of ``train_z``. The
-    factor is computed once; each evaluation is a few dense products, differentiable in ``u``.
+    factor is computed once; each evaluation is a few dense products in float64 numpy, with the
+    gradient in ``u`` in closed form (:meth:`mean_and_variance_with_gradient`).
     :meth:`model` builds the BoTorch model itself (the reference).
 
     Args:
@@ -366,23 +368,69 @@ class ExactPosterior:
         self.train_u, self.train_z, self.hyperparameters = train_u, train_z, hyperparameters
         train_zs, self._z_mean, self._z_std = standardize(train_z)
         hp = hyperparameters
-        self._lengthscale = torch.from_numpy(hp.lengthscale)
-        cov = hp.outputscale * matern52(scaled_distance(train_u, train_u, self._lengthscale))
-        self._chol = torch.linalg.cholesky(cov + hp.noise * torch.eye(train_u.shape[0], dtype=cov.dtype))
-        self._alpha = torch.cholesky_solve((train_zs - hp.constant).unsqueeze(-1), self._chol)[:, 0]
+        cov = hp.outputscale * matern52(scaled_distance(train_u, train_u, torch.from_numpy(hp.lengthscale)))
+        chol = torch.linalg.cholesky(cov + hp.noise * torch.eye(train_u.shape[0], dtype=cov.dtype))
+        alpha = torch.cholesky_solve((train_zs - hp.constant).unsqueeze(-1), chol)[:, 0]
+        self._u_np, self._chol_np, self._alpha_np = train_u.numpy(), chol.numpy(), alpha.numpy()
+        self._center = self._u_np.mean(0)
+        self._scaled = (self._u_np - self._center) / hp.lengthscale  # (n, D)
+        self._scaled_sq = np.square(self._scaled).sum(1)
 
-    def mean_and_variance(self, u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Posterior mean and variance (...,) at points ``u`` (..., D), on the warped-target scale.
+    def _cross(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(mean (b,), variance (b,) unfloored, r (b, n), v = L^-1 k_* (n, b))`` at points ``u`` (b, D).
+
+        ``r^2`` expanded about the training inputs' mean as in :func:`scaled_distance`.
+        """
+        hp = self.hyperparameters
+        a = (u - self._center) / hp.lengthscale
+        r2 = np.square(a).sum(1)[:, None] + self._scaled_sq - 2.0 * a @ self._scaled.T
+        r = np.sqrt(np.maximum(r2, 1e-30))
+        s5r = math.sqrt(5.0) * r
+        k = hp.outputscale * (1.0 + s5r + s5r**2 / 3.0) * np.exp(-s5r)
+        v, _ = dtrtrs(self._chol_np, k.T, lower=1)  # L^-1 k_*^T
+        mean = self._z_mean + self._z_std * (hp.constant + k @ self._alpha_np)
+        variance = self._z_std**2 * (hp.outputscale - np.square(v).sum(0))
+        return mean, variance, r, v
+
+    def mean_and_variance(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Posterior mean and variance (b,) at points ``u`` (b, D), on the warped-target scale.
 
         The variance is floored at GPyTorch's ``min_variance`` (1e-10 in float64), as BoTorch's.
         """
+        mean, variance, _, _ = self._cross(np.asarray(u, dtype=np.float64))
+        return mean, np.maximum(variance, MIN_VARIANCE)
+
+    def mean_and_variance_with_gradient(
+        self, u: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Posterior mean and variance (b,) at points ``u`` (b, D) and their gradients in ``u`` (b, D).
+
+        The same ``mu`` and ``sigma^2`` as :meth:`mean_and_variance`, with ``r_j`` the scaled
+        distance to ``u_j`` and ``g_j = s_f (5/3) (1 + sqrt(5) r_j) exp(-sqrt(5) r_j)`` (Matérn-5/2:
+        ``dk_j/du = -g_j (u - u_j) / l^2``):
+
+            d mu / du = -s_z sum_j alpha_j g_j (u - u_j) / l^2,
+            d sigma^2 / du = 2 s_z^2 sum_j (K^-1 k_*)_j g_j (u - u_j) / l^2,
+
+        each sum ``sum_j w_j (u - u_j) = u sum_j w_j - w U`` one matrix product (no autograd). Where
+        the variance sits at its floor (:data:`MIN_VARIANCE`) its gradient is 0, as under autograd.
+        """
+        u = np.asarray(u, dtype=np.float64)
         hp = self.hyperparameters
-        k = hp.outputscale * matern52(scaled_distance(u, self.train_u, self._lengthscale))  # (..., n)
-        mean = hp.constant + k @ self._alpha
-        flat = k.reshape(-1, k.shape[-1]).T  # (n, m): one triangular solve, no batch of factors
-        v = torch.linalg.solve_triangular(self._chol, flat, upper=False)
-        variance = (hp.outputscale - v.square().sum(0).reshape(k.shape[:-1])) * self._z_std**2
-        return self._z_mean + self._z_std * mean, variance.clamp_min(MIN_VARIANCE)
+        mean, variance, r, v = self._cross(u)
+        s5r = math.sqrt(5.0) * r
+        g = hp.outputscale * (5.0 / 3.0) * (1.0 + s5r) * np.exp(-s5r)  # (b, n)
+        k_inv_k = dtrtrs(self._chol_np, v, lower=1, trans=1)[0].T  # (L^T)^-1 L^-1 k_*^T
+        inv_l2 = 1.0 / hp.lengthscale**2
+
+        def weighted_offsets(w: np.ndarray) -> np.ndarray:  # sum_j w_bj (u_b - u_j) / l^2, (b, D)
+            return (u * w.sum(1, keepdims=True) - w @ self._u_np) * inv_l2
+
+        d_mean = -self._z_std * weighted_offsets(g * self._alpha_np)
+        d_variance = 2.0 * self._z_std**2 * weighted_offsets(g * k_inv_k)
+        floored = variance < MIN_VARIANCE
+        d_variance[floored] = 0.0
+        return mean, np.maximum(variance, MIN_VARIANCE), d_mean, d_variance
 
     def model(self) -> SingleTaskGP:
         """BoTorch's model of the same data with these hyperparameters (eval mode): the reference."""

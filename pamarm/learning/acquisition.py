@@ -37,7 +37,7 @@ LOG_H_ASYMPTOTIC = -1e3
 """Below this ``t`` the derivative of :func:`log_h` is its asymptotic series (the exact form cancels)."""
 
 LOG_H_TAIL = -1e6
-"""Below this ``t`` (about ``-1/sqrt(eps)`` in float64), ``log(1 - exp(w))`` is replaced by its leading order."""
+"""Below this ``t`` (about ``-1/sqrt(eps)``), ``log(1 - exp(w))`` is replaced by its leading order."""
 
 
 def log_expected_improvement(model: Model, best_z: float) -> LogExpectedImprovement:
@@ -87,7 +87,7 @@ def log_h(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 class PosteriorLogEI:
-    """:func:`log_expected_improvement` on ``posterior``: ``alpha(u) = log h(t) + log s``, ``t = (z* - mu) / s``.
+    """:func:`log_expected_improvement` on ``posterior``: ``log h(t) + log s``, ``t = (z* - mu) / s``.
 
     ``mu``, ``s^2`` from :meth:`~pamarm.learning.gp.ExactPosterior.mean_and_variance_with_gradient`
     (``s^2`` floored at :data:`MIN_ACQUISITION_VARIANCE` as BoTorch's), ``log h`` from :func:`log_h`.

@@ -40,7 +40,10 @@ had fewer than two finite values). Both fits are pure functions of the data pref
 optimizer reproduces them (paying at most one extra full fit). The acquisition is maximized from
 ``num_restarts`` starts chosen among ``raw_samples`` Sobol points and ``local_samples``
 perturbations of the best points, for at most ``acq_maxiter`` iterations, all starts in one
-batched L-BFGS-B (its cost is per call, nearly independent of the batch size).
+L-BFGS-B problem (one solver call per iteration) on LogEI's closed-form value and gradient
+(:class:`~pamarm.learning.acquisition.PosteriorLogEI`, float64 numpy, no autograd). Inside ``ask``
+both torch and BLAS run on ``num_threads`` threads (two OpenBLAS threads made these small solves
+several times slower, and ``pamarm study --workers 2`` already runs one ask per core).
 """
 
 from __future__ import annotations
@@ -133,7 +136,9 @@ class BOSettings:
         n_initial: size of the initial design (None: ``max(5, 2 D)``), including ``initial_points``.
         output_warp: target warp, see :func:`pamarm.learning.gp.warp_targets`.
         refit_every: checkpoint stride of full hyperparameter fits.
-        warm_maxiter: L-BFGS-B iterations of a warm-started hyperparameter fit.
+        warm_maxiter: L-BFGS-B iterations of a warm-started hyperparameter fit (3: on Hartmann-6 over
+            10 seeds the same regret as 10, seed by seed; on the stored tuning run's trials 10 took
+            ~18 marginal-likelihood evaluations per ask, the largest part of an ask).
         num_restarts: L-BFGS-B starts for the acquisition.
         raw_samples: Sobol candidates scored to pick global starts.
         local_samples: perturbations of the best points scored to pick local starts.
@@ -146,7 +151,7 @@ class BOSettings:
     n_initial: int | None = None
     output_warp: OutputWarp = "auto"
     refit_every: int = 10
-    warm_maxiter: int = 10
+    warm_maxiter: int = 3
     num_restarts: int = 6
     raw_samples: int = 256
     local_samples: int = 128

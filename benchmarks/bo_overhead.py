@@ -11,7 +11,9 @@ Usage: ``python benchmarks/bo_overhead.py [--quick] [--json] [--warps] [--seeds 
   (so the asks see ``N - 10 .. N - 1`` trials; an untimed ask first fills our checkpoint cache).
   Printed: p50 and mean seconds per proposal and Optuna / ours. JSON: ``timing_tuning`` and the
   headline ``ask_p50_s_tuning_n200``, ``optuna_ask_p50_s_tuning_n200``, ``optuna_vs_ours_tuning_n200``
-  (``--quick``: N = 200 only, 3 asks).
+  (``--quick``: N = 200 only, 3 asks). Our ``ask`` runs torch and BLAS on ``BOSettings.num_threads``
+  (1) threads; Optuna runs with the process's settings (torch 1 thread, BLAS its default). Both use
+  the defaults of ``pamarm tune`` (``BOSettings()``; ``tune`` passes no optimizer options).
 * **Timing on Hartmann-6.** For ``n`` = 50, 100, 200 observations of Hartmann-6 padded with an inactive 7th
   input (D = 7, random inputs), both methods propose the next point on the same data, 10 times
   in a row (each proposal is followed by one more random observation, so the window of

@@ -10,7 +10,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import pamarm.envs
 from pamarm.control.controller import PIDFF
-from pamarm.control.params import load_control_config
+from pamarm.control.params import ControlConfig, SafetyConfig, load_control_config
 from pamarm.control.rollout import rollout
 from pamarm.envs.policy import evaluate
 from pamarm.envs.reward import RewardScale
@@ -84,3 +84,21 @@ def test_options_keep_the_checkers_clean_and_bad_values_are_refused() -> None:
         gym.make(DIRECT, reward_scale=(1.0, 2.0, 0.0, 1.0))
     with pytest.raises(ValueError, match="error_obs must be True or False"):
         gym.make(DIRECT, error_obs="yes")
+
+
+def test_an_episode_ended_early_is_charged_for_the_ticks_it_leaves_out() -> None:
+    aborting = ControlConfig(safety=SafetyConfig(margin_deg=45.0))  # abort beyond +-40 deg
+    push = np.tile([1.0, -1.0], 4)  # every agonist full: the joints run to the margin
+    rewards = {}
+    for scale in (True, RewardScale(abort_cost=0.0)):
+        env = gym.make(DIRECT, control_config=aborting, reward_scale=scale)
+        env.reset(seed=0)
+        ticks = 0
+        terminated = False
+        while not terminated and ticks < 400:
+            _, reward, terminated, _, _ = env.step(push)
+            ticks += 1
+        assert terminated
+        rewards[scale is True] = reward
+    left = env.unwrapped.reference.t.size - 1 - ticks
+    assert rewards[True] == pytest.approx(rewards[False] - RewardScale().abort_cost * left, rel=1e-12)

@@ -47,7 +47,14 @@ from pamarm.control.compiled_loop import SAFE, ClosedLoops
 from pamarm.control.params import ControlConfig, load_control_config
 from pamarm.control.trajectories import Reference
 from pamarm.envs.randomization import ArmRandomization
-from pamarm.envs.reward import RewardScale, excess_of, normalized_reward, reward_scale_of, tracking_errors
+from pamarm.envs.reward import (
+    RewardScale,
+    abort_charge,
+    excess_of,
+    normalized_reward,
+    reward_scale_of,
+    tracking_errors,
+)
 from pamarm.learning.identification_config import Parameter
 from pamarm.robot.arm_config import ArmConfig, load_arm_config
 from pamarm.robot.interface import N_DOF, N_MUSCLES
@@ -170,8 +177,13 @@ class Readout:
         excess = excess_of(actions)
         if self.loops.residual_scale > 0.0:
             excess = excess + excess_of(self.loops.loops["u_raw"])
-        reward = normalized_reward(self._errors(), excess, self.loops.weights, self.reward_scale)
-        return np.where(np.isfinite(loss), reward, -np.inf)
+        reward = np.where(
+            np.isfinite(loss),
+            normalized_reward(self._errors(), excess, self.loops.weights, self.reward_scale),
+            -np.inf,
+        )
+        left = self.loops.n - 1 - self.loops.loops["k"]
+        return abort_charge(reward, self.loops.loops["terminated"], left, self.reward_scale)
 
 
 def spaces_of(readout: Readout) -> tuple[spaces.Box, spaces.Box]:

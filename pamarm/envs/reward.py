@@ -20,6 +20,11 @@ plain loss for DoFs of the mean scale. ``w_pos`` and ``w_act`` are the loss weig
 control configuration. Step ``k -> k + 1`` scores the errors of tick ``k + 1`` and the commands
 of tick ``k``, as the plain loss does.
 
+Every reward is negative, so an episode the safety monitor ends early would collect less penalty
+than one that runs to the end: the tick that ends it (``terminated``) is charged
+``abort_cost`` for each tick it leaves out, and a tick where the simulation diverged (the plain
+loss is infinite) gets only that charge (finite, for the learner's running statistics).
+
 The tracking-error observation appends ``e = q_des - q`` (4, rad) and ``ė = q̇_des - q̇``
 (4, rad/s) of the current tick to the observation: the same information as ``q`` and ``q_des``,
 but at the scale of the error (a few degrees) rather than of the motion (tens of degrees), which
@@ -48,6 +53,13 @@ class RewardScale:
         length=N_DOF,
         source="θ_man's RMSE per DoF on the hitting motion of control.toml, default arm, noise seeds "
         "0-4 (test_the_reward_scale_is_the_manual_controllers_error_on_the_hit re-measures it)",
+    )
+    abort_cost: float = param(
+        8.0,
+        unit="1",
+        lo=0.0,
+        source="choice: twice θ_man's normalized position error per tick (4 DoFs x 1), so that ending "
+        "an episode early never pays",
     )
     w_vel: float = param(
         0.0,
@@ -97,6 +109,17 @@ def normalized_reward(
     e, de = error[:, :N_DOF], error[:, N_DOF:]
     tracking = ((w_pos * e * e + scale.w_vel * de * de) * dof_weights).sum(axis=1)
     return -(tracking + w_act * excess / float(np.mean(1.0 / dof_weights)))
+
+
+def abort_charge(
+    reward: np.ndarray, terminated: np.ndarray, left: np.ndarray, scale: RewardScale
+) -> np.ndarray:
+    """(N,) ``reward`` with the charge of the module docstring: ``abort_cost`` per tick ``left`` (N,)
+    where ``terminated`` (N,) bool; a non-finite reward (diverged simulation) becomes that charge alone
+    plus one tick's."""
+    charge = scale.abort_cost * left
+    reward = np.where(np.isfinite(reward), reward, -scale.abort_cost)
+    return np.where(terminated, reward - charge, reward)
 
 
 def tracking_errors(q: np.ndarray, dq: np.ndarray, q_des: np.ndarray, dq_des: np.ndarray) -> np.ndarray:

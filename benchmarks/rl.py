@@ -161,14 +161,14 @@ CHECKPOINT = "vecnormalize.pkl"
 
 
 def _ppo_settings(quick: bool) -> dict[str, Any]:
-    """PPO's settings: ``--envs`` (64) arms x 64 steps per update (4096), 10 epochs of minibatches of
-    1024, learning rate 1e-3 (docs/results/rl/README.md: of the pilots, the largest return gain per CPU
-    second)."""
+    """PPO's settings: ``--envs`` (64) arms x 64 steps per update (4096), 5 epochs of minibatches of
+    1024, learning rate 3e-4 (docs/results/rl/README.md: the pilot whose evaluation return rose
+    steadily at the least CPU per step; lr 1e-3 rose faster to 100 000 steps, then fell on every seed)."""
     return {
         "n_steps": 32 if quick else 64,
         "batch_size": 64 if quick else 1024,
-        "n_epochs": 2 if quick else 10,
-        "learning_rate": 1e-3,
+        "n_epochs": 2 if quick else 5,
+        "learning_rate": 3e-4,
         "gamma": 0.99,
         "gae_lambda": 0.95,
         "clip_range": 0.2,
@@ -513,8 +513,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     )
     p.add_argument("--n-steps", type=int, default=None, help="PPO steps per arm per update, >= 1 (64)")
     p.add_argument("--batch-size", type=int, default=None, help="PPO minibatch, >= 2 (1024)")
-    p.add_argument("--epochs", type=int, default=None, help="PPO epochs per update, >= 1 (10)")
-    p.add_argument("--lr", type=float, default=None, help="PPO learning rate, in (0, 1) (1e-3)")
+    p.add_argument("--epochs", type=int, default=None, help="PPO epochs per update, >= 1 (5)")
+    p.add_argument("--lr", type=float, default=None, help="PPO learning rate, in (0, 1) (3e-4)")
     p.add_argument("--workers", type=int, default=6, help="training runs at a time, >= 1")
     p.add_argument("--out", type=Path, default=Path("results/benchmarks/rl"), help="output folder")
     p.add_argument(

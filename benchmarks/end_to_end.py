@@ -53,12 +53,20 @@ class StockLoopOptimizer(BayesianOptimizer):
         return to_unit(x, self.bounds)
 
 
-def run_one(optimizer: str, out: Path, iterations: int) -> dict[str, Any]:
-    """Run ``pamarm reproduce`` into ``out`` (wiped first) with ``optimizer``; its times in seconds."""
+def run_one(optimizer: str, out: Path, iterations: int, ilc_iterations: int | None) -> dict[str, Any]:
+    """Run ``pamarm reproduce`` into ``out`` (wiped first) with ``optimizer`` (``ilc_iterations`` None:
+    the configured ILC budget); its times in seconds."""
     torch.set_num_threads(1)
     shutil.rmtree(out, ignore_errors=True)
     factory = (lambda bounds, seed: StockLoopOptimizer(bounds, seed=seed)) if optimizer == "stock" else None
-    result = reproduce(out, iterations=iterations, seed=0, optimizer_factory=factory, video_size=None)
+    result = reproduce(
+        out,
+        iterations=iterations,
+        seed=0,
+        optimizer_factory=factory,
+        video_size=None,
+        ilc_iterations=ilc_iterations,
+    )
     times = result["time_s"]
     tune_s = json.loads((out / "tune" / RESULT_NAME).read_text())["time_s"]
     return {
@@ -77,13 +85,18 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--iterations", type=int, default=200, help="BO iterations per DoF (default 200)")
     p.add_argument("--out", type=Path, default=Path("results/benchmarks/end_to_end"), help="run folders")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--quick", action="store_true", help="16 iterations per DoF (a couple of model asks)")
+    p.add_argument(
+        "--quick", action="store_true", help="15 iterations per DoF (one model ask each), 2 ILC rollouts"
+    )
     a = p.parse_args(argv)
-    iterations = 16 if a.quick else a.iterations
+    iterations = 15 if a.quick else a.iterations
+    ilc_iterations = 2 if a.quick else None
     if iterations < 1:
         p.error(f"--iterations must be >= 1, got {iterations}")
     with ProcessPoolExecutor(len(OPTIMIZERS), mp_context=mp.get_context("spawn")) as pool:
-        futures = {name: pool.submit(run_one, name, a.out / name, iterations) for name in OPTIMIZERS}
+        futures = {
+            name: pool.submit(run_one, name, a.out / name, iterations, ilc_iterations) for name in OPTIMIZERS
+        }
         runs = {name: f.result() for name, f in futures.items()}
     results: dict[str, Any] = {"iterations": iterations, **runs}
     results["ratio_total"] = runs["ours"]["total_s"] / runs["stock"]["total_s"]

@@ -3,8 +3,9 @@
 Test files are named ``test_<module or command>.py`` after what they test (``test_sim.py`` for
 ``pamarm/robot/sim.py``, ``test_track.py`` for ``pamarm track``), with ``_<aspect>`` for a second
 file on the same thing (``test_sim_limits.py``, ``test_batch_ray.py``); ``test_benchmarks_<script>.py``
-runs ``benchmarks/<script>.py --quick``; ``toy_robot.py``, ``quick_benchmark.py`` and ``file_tree.py``
-are helpers the tests import. Every file can run beside the others (``pytest -n 2``):
+runs ``benchmarks/<script>.py --quick`` (one file per script, so that ``--dist loadfile`` spreads the
+slow ones over the workers); ``toy_robot.py``, ``quick_benchmark.py`` and ``file_tree.py`` are helpers
+the tests import. Every file can run beside the others (``pytest -n 2``):
 temporary folders, free loopback ports, a Ray instance of its own.
 """
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -21,3 +22,8 @@ def quick(script: str, *args: str, timeout: float = 600.0) -> tuple[dict[str, An
         timeout=timeout,
     )
     return json.loads(done.stdout.strip().splitlines()[-1]), done.stderr
+
+
+def positive(x: float) -> bool:
+    """``x`` is a finite positive number (a time or a rate: no upper bound on a loaded machine)."""
+    return math.isfinite(x) and x > 0.0

@@ -1,12 +1,11 @@
 """The benchmarks' quick modes run and print their figures (full runs are not tests)."""
 
-import math
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
-from quick_benchmark import quick
+from quick_benchmark import positive, quick
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -18,25 +17,12 @@ def quick_result(script: str, *args: str) -> dict:
 def test_sim_speed_quick_figures_are_consistent() -> None:
     result = quick_result("sim_speed.py")
     episode, bare = result["episode_s"], result["bare_episode_s"]
-    assert _positive(bare) and _positive(episode)  # times, so no bound: the machine may be loaded
+    assert positive(bare) and positive(episode)  # times, so no bound: the machine may be loaded
     assert result["ratio"] == pytest.approx(episode / bare)
     assert result["real_time_factor"] == pytest.approx(5.0 / episode)
     rates = [value for key, value in result.items() if key.startswith("episodes_per_s_")]
-    assert len(rates) == 2 and all(_positive(r) for r in rates)
+    assert len(rates) == 2 and all(positive(r) for r in rates)
     assert result["parallel_speedup"] == pytest.approx(rates[1] / rates[0])
-
-
-def test_end_to_end_quick_times_add_up(tmp_path: Path) -> None:
-    result = quick_result("end_to_end.py", "--out", str(tmp_path))
-    for name in ("ours", "stock"):
-        run = result[name]
-        parts = run["other_experiments_s"] + run["tune_s"]
-        assert _positive(run["tune_optimizer_s"]) and run["total_s"] == pytest.approx(parts)
-        assert run["tune_simulation_s"] + run["tune_optimizer_s"] <= run["tune_s"]
-    assert result["ratio_total"] == pytest.approx(result["ours"]["total_s"] / result["stock"]["total_s"])
-    assert result["ratio_optimizer"] == pytest.approx(
-        result["ours"]["tune_optimizer_s"] / result["stock"]["tune_optimizer_s"]
-    )
 
 
 def test_tuning_floor_starts_at_bo_and_never_ends_above_it(tmp_path: Path) -> None:
@@ -59,10 +45,6 @@ def test_tuning_floor_starts_at_bo_and_never_ends_above_it(tmp_path: Path) -> No
     assert Path(result["figure"]).is_file()
 
 
-def _positive(x: float) -> bool:
-    return math.isfinite(x) and x > 0.0
-
-
 def test_bo_overhead_quick_figures_are_in_range() -> None:
     result = quick_result("bo_overhead.py")
     assert result["quick"] is True
@@ -76,29 +58,11 @@ def test_bo_overhead_quick_figures_are_in_range() -> None:
         "ratio_median",
         "ratio_mean",
     ):
-        assert _positive(row[key]), (key, row[key])
-    assert _positive(row["ratio_mean"])
+        assert positive(row[key]), (key, row[key])
+    assert positive(row["ratio_mean"])
     assert row["ratio_median"] == pytest.approx(row["ours_median_s"] / row["stock_median_s"])
     assert set(result["regret"]) == {"branin/ours/auto", "branin/stock/auto"}
     for r in result["regret"].values():
         assert r["budget"] == 9 and r["seeds"] == 1
         assert 0.0 <= r["q1"] <= r["median"] <= r["q3"] and r["mean"] >= 0.0  # regret is never negative
         assert r["median"] < 10.0  # Branin ranges over [0.4, 308]: 9 trials of BO land far below
-
-
-def test_tuners_quick_figures_are_in_range(tmp_path: Path) -> None:
-    result = quick_result("tuners.py", "--out", str(tmp_path))
-    assert result["budget"] == 6 and result["seeds"] == 2
-    tuners = {"bo", "random", "cmaes", "tpe"}
-    reach = result["trials_to_reach_random_final"]["DoF4"]
-    assert set(reach) == tuners
-    assert 1 <= reach["random"] <= 6  # random's median curve reaches its own final median
-    assert all(v is None or 1 <= v <= 6 for v in reach.values())
-    finals = result["median_final_loss"]["DoF4"]
-    assert set(finals) == tuners and all(_positive(v) for v in finals.values())
-    for per_seed in result["tenfold_drop_trial"]["DoF4"].values():
-        assert len(per_seed) == 2 and all(v is None or 1 <= v <= 6 for v in per_seed)
-    assert set(result["time_s"]) == tuners and all(_positive(v) for v in result["time_s"].values())
-    assert result["bo_reaches_random_within_50"] == (reach["bo"] is not None)
-    assert result["bo_beats_cma_and_tpe"] == (finals["bo"] < min(finals["cmaes"], finals["tpe"]))
-    assert Path(result["figure"]).is_file()

@@ -38,8 +38,7 @@ from collections.abc import Sequence
 
 import numba
 import numpy as np
-from numba import njit, prange, types
-from numba.extending import intrinsic
+from numba import njit, prange
 
 from pamarm.control.controller import KACC, KD, KI, KP, KPOS, KVEL, P0, check_theta
 from pamarm.control.params import LossWeights
@@ -47,6 +46,7 @@ from pamarm.control.safety import SafetyMonitor
 from pamarm.control.trajectories import Reference
 from pamarm.robot import kernel
 from pamarm.robot.interface import N_DOF, N_MUSCLES
+from pamarm.robot.mujoco_c import addresses
 from pamarm.robot.sim import _NOISE_PERIODS, SimulatedArm
 
 if "NUMBA_THREADING_LAYER" not in os.environ:
@@ -84,46 +84,6 @@ LOOP = np.dtype(
 
 SAFE, NON_FINITE, MARGIN, GROWING, FAULT = range(5)
 """Verdicts of the monitor (and ``FAULT``: the simulation diverged)."""
-
-_QPOS, _QVEL, _QACC, _QFRC, _FRICTION, _MARGIN, _WARNING, _MODEL, _DATA = range(9)
-
-
-@intrinsic
-def _f8_pointer(typingctx, address):  # type: ignore[no-untyped-def]
-    """The float64 pointer at integer ``address``."""
-    sig = types.CPointer(types.float64)(types.int64)
-
-    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
-        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.float64)))
-
-    return sig, codegen
-
-
-@intrinsic
-def _i4_pointer(typingctx, address):  # type: ignore[no-untyped-def]
-    """The int32 pointer at integer ``address``."""
-    sig = types.CPointer(types.int32)(types.int64)
-
-    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
-        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.int32)))
-
-    return sig, codegen
-
-
-def _addresses(arm: SimulatedArm) -> np.ndarray:
-    """(9,) int64 addresses of the MuJoCo arrays :func:`kernel.control_period` reads and writes."""
-    model, data = arm.model, arm.data
-    views = (data.qpos, data.qvel, data.qacc, data.qfrc_applied, model.dof_frictionloss, model.jnt_margin)
-    for view in views:
-        if not view.flags["C_CONTIGUOUS"] or view.dtype != np.float64 or view.size != N_DOF:
-            raise RuntimeError(
-                "MuJoCo's qpos/qvel/qacc/qfrc_applied/dof_frictionloss/jnt_margin layout changed"
-            )
-    warning = data.warning.lastinfo
-    if data.warning.number.ctypes.data - warning.ctypes.data != 4 or warning.strides != (8,):
-        raise RuntimeError("MuJoCo's mjWarningStat layout changed (expected {int lastinfo; int number})")
-    return np.array([v.ctypes.data for v in views] + [warning.ctypes.data, *arm._pointers], dtype=np.int64)
-
 
 # ---------------------------------------------------------------------------- compiled maths
 
@@ -257,26 +217,11 @@ def monitor_check(q, dq, p, q_des, window_q, window_e, energies, loop, lo, hi, p
 @njit(cache=True, error_model="numpy")
 def _period(address, p_des, noise, state, plant, history, loop, log, n_warnings) -> int:  # type: ignore[no-untyped-def]
     """One :func:`kernel.control_period` of one arm on its own MuJoCo arrays."""
-    qpos = numba.carray(_f8_pointer(address[_QPOS]), N_DOF)
-    qvel = numba.carray(_f8_pointer(address[_QVEL]), N_DOF)
-    qacc = numba.carray(_f8_pointer(address[_QACC]), N_DOF)
-    qfrc = numba.carray(_f8_pointer(address[_QFRC]), N_DOF)
-    friction = numba.carray(_f8_pointer(address[_FRICTION]), N_DOF)
-    margin = numba.carray(_f8_pointer(address[_MARGIN]), N_DOF)
-    warnings = numba.carray(_i4_pointer(address[_WARNING]), (n_warnings, 2))[:, 1]
     rows = plant[0].n_substeps + 1
     row = loop.noise_row
     loop.noise_row = row + rows
     return kernel.control_period(
-        address[_MODEL],
-        address[_DATA],
-        qpos,
-        qvel,
-        qacc,
-        qfrc,
-        friction,
-        margin,
-        warnings,
+        *kernel.mujoco_views(address, n_warnings),
         p_des,
         noise[row : row + rows],
         state,
@@ -496,7 +441,7 @@ class ClosedLoops:
         self._block = self._rows * _NOISE_PERIODS
         self._noise = np.zeros((n, 2 * self._block, N_MUSCLES))
         self._rngs = [np.random.default_rng(0) for _ in range(n)]
-        self._addresses = np.array([_addresses(arm) for arm in arms])
+        self._addresses = np.array([addresses(arm.model, arm.data) for arm in arms])
         self._states = np.zeros(n, kernel.STATE)
         self._plants = np.zeros(n, kernel.PLANT)
         self._histories = np.zeros((n, *first._history.shape))

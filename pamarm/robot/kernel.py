@@ -19,11 +19,25 @@ a ``RobotFault``, not as a silent value.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 from numba import njit
 
 from pamarm.robot.interface import N_DOF, N_MUSCLES
-from pamarm.robot.mujoco_c import register_steps
+from pamarm.robot.mujoco_c import (
+    DATA,
+    FRICTION,
+    MARGIN,
+    MODEL,
+    QACC,
+    QFRC,
+    QPOS,
+    QVEL,
+    WARNING,
+    f8_pointer,
+    i4_pointer,
+    register_steps,
+)
 from pamarm.robot.muscle import BAR
 from pamarm.robot.pneumatics import (
     P_ATM,
@@ -277,3 +291,45 @@ def control_period(  # type: ignore[no-untyped-def]
         return DIVERGED
     observe(qpos, noise[n], state, plant, history, q, dq, p)
     return OK
+
+
+@njit(cache=True, error_model="numpy")
+def mujoco_views(address, n_warnings):  # type: ignore[no-untyped-def]
+    """The MuJoCo arguments of :func:`control_period`, ``(model_ptr, data_ptr, qpos, ..., warnings)``, from
+    ``address`` (:func:`pamarm.robot.mujoco_c.addresses`) and the number of MuJoCo warning kinds."""
+    return (
+        address[MODEL],
+        address[DATA],
+        numba.carray(f8_pointer(address[QPOS]), N_DOF),
+        numba.carray(f8_pointer(address[QVEL]), N_DOF),
+        numba.carray(f8_pointer(address[QACC]), N_DOF),
+        numba.carray(f8_pointer(address[QFRC]), N_DOF),
+        numba.carray(f8_pointer(address[FRICTION]), N_DOF),
+        numba.carray(f8_pointer(address[MARGIN]), N_DOF),
+        numba.carray(i4_pointer(address[WARNING]), (n_warnings, 2))[:, 1],
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def arm_period(  # type: ignore[no-untyped-def]
+    address, n_warnings, p_des, noise, row, state_array, plant_array, history, out, clipped, log
+) -> int:
+    """:func:`control_period` as ``SimulatedArm.step`` calls it, with few arguments (each costs a
+    conversion per call): MuJoCo's arrays from ``address`` (:func:`mujoco_views`), the period's noise
+    ``noise[row : row + n_substeps + 1]`` of the arm's buffer, and the observation in ``out`` (24,):
+    ``q``, ``dq`` (4,), ``p``, ``p_applied`` (8,)."""
+    rows = plant_array[0].n_substeps + 1
+    return control_period(
+        *mujoco_views(address, n_warnings),
+        p_des,
+        noise[row : row + rows],
+        state_array,
+        plant_array,
+        history,
+        out[:N_DOF],
+        out[N_DOF : 2 * N_DOF],
+        out[2 * N_DOF : 2 * N_DOF + N_MUSCLES],
+        out[2 * N_DOF + N_MUSCLES :],
+        clipped,
+        log,
+    )

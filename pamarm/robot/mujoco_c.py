@@ -4,7 +4,10 @@ The ``mujoco`` package offers no public way to hand its C library or an ``mjMode
 ``mjData*`` to compiled code, so the two places that depend on its layout live here and
 fail with a message naming the platform and the MuJoCo version: the shared library is looked
 up beside the package under the platform's file name, and the pointers are read from the
-bindings' ``_address`` attribute.
+bindings' ``_address`` attribute. :func:`addresses` packs the pointers and the addresses of the
+arrays the loop reads and writes into one int64 array, so that a compiled call takes one argument
+for all of MuJoCo instead of one array per view (:func:`f8_pointer`, :func:`i4_pointer` turn them
+back into pointers inside compiled code).
 """
 
 from __future__ import annotations
@@ -15,10 +18,19 @@ from pathlib import Path
 
 import llvmlite.binding as llvm
 import mujoco
+import numpy as np
 from numba import types
+from numba.extending import intrinsic
+
+from pamarm.robot.interface import N_DOF
 
 LIBRARY_NAMES = {"linux": ("libmujoco.so*",), "darwin": ("libmujoco*.dylib",), "win32": ("mujoco*.dll",)}
 """File-name patterns of MuJoCo's shared library per ``sys.platform`` family."""
+
+QPOS, QVEL, QACC, QFRC, FRICTION, MARGIN, WARNING, MODEL, DATA = range(9)
+"""Entries of :func:`addresses`: ``qpos``, ``qvel``, ``qacc``, ``qfrc_applied`` (4,) float64 of the
+``mjData``, ``dof_frictionloss``, ``jnt_margin`` (4,) float64 of the ``mjModel``, the
+``mjWarningStat`` array (``{int lastinfo; int number}`` per warning), ``mjModel*``, ``mjData*``."""
 
 
 def _platform() -> str:
@@ -60,3 +72,45 @@ def pointers(model: mujoco.MjModel, data: mujoco.MjData) -> tuple[int, int]:
             "(attribute _address) that pamarm's compiled physics loop needs; use a mujoco release that does "
             "(3.x and 4.x do)"
         ) from err
+
+
+def addresses(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+    """(9,) int64 addresses of the MuJoCo arrays the compiled loop uses (``QPOS`` ... ``DATA``).
+
+    Raises:
+        RuntimeError: a layout other than four float64 values per view or ``{int, int}`` per warning.
+    """
+    views = (data.qpos, data.qvel, data.qacc, data.qfrc_applied, model.dof_frictionloss, model.jnt_margin)
+    for view in views:
+        if not view.flags["C_CONTIGUOUS"] or view.dtype != np.float64 or view.size != N_DOF:
+            raise RuntimeError(
+                "MuJoCo's qpos/qvel/qacc/qfrc_applied/dof_frictionloss/jnt_margin layout changed"
+            )
+    warning = data.warning.lastinfo
+    if data.warning.number.ctypes.data - warning.ctypes.data != 4 or warning.strides != (8,):
+        raise RuntimeError("MuJoCo's mjWarningStat layout changed (expected {int lastinfo; int number})")
+    return np.array(
+        [v.ctypes.data for v in views] + [warning.ctypes.data, *pointers(model, data)], dtype=np.int64
+    )
+
+
+@intrinsic
+def f8_pointer(typingctx, address):  # type: ignore[no-untyped-def]
+    """The float64 pointer at integer ``address`` (compiled code only)."""
+    sig = types.CPointer(types.float64)(types.int64)
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.float64)))
+
+    return sig, codegen
+
+
+@intrinsic
+def i4_pointer(typingctx, address):  # type: ignore[no-untyped-def]
+    """The int32 pointer at integer ``address`` (compiled code only)."""
+    sig = types.CPointer(types.int32)(types.int64)
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.int32)))
+
+    return sig, codegen

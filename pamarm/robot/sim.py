@@ -46,7 +46,7 @@ from pamarm.robot.interface import (
     pressure_array,
 )
 from pamarm.robot.model import load_model
-from pamarm.robot.mujoco_c import pointers
+from pamarm.robot.mujoco_c import addresses, pointers
 from pamarm.robot.muscle import BAR, braid_constants
 from pamarm.robot.pneumatics import P_ATM
 from pamarm.robot.sensors import encoder_fill
@@ -113,6 +113,8 @@ class SimulatedArm:
         self.model = load_model(ph.timestep, ph.joint_limit_deg)
         self.data = mujoco.MjData(self.model)
         self._pointers = pointers(self.model, self.data)
+        self._address = addresses(self.model, self.data)
+        self._n_warnings = len(self.data.warning.number)
         self.configure(cfg)
         delay = cfg.sensors.feedback_delay_cycles if ni.feedback_delay else 0
         self._history = np.zeros((delay + 2, N_DOF))
@@ -120,8 +122,9 @@ class SimulatedArm:
         self._state = np.zeros(1, kernel.STATE)
         self._chamber = self._state[0]["p"]
         self._rng = np.random.default_rng(0)
-        self._noise = np.zeros((0, N_MUSCLES))
-        self._noise_row = 0
+        rows = self.n_substeps + 1
+        self._noise = np.zeros((rows * (_NOISE_PERIODS + 1), N_MUSCLES))  # drawn rows: [row, end)
+        self._noise_row = self._noise_end = 0
         self._fault = ""
         self.log_physics = log_physics
         self._log = np.zeros(0, kernel.LOG)
@@ -285,20 +288,10 @@ class SimulatedArm:
         q = check_q0(q0, self.q_min, self.q_max)
         if seed is not None:
             self._rng = np.random.default_rng(seed)
-            self._noise, self._noise_row = np.zeros((0, N_MUSCLES)), 0
+            self._noise_row = self._noise_end = 0
         mujoco.mj_resetData(self.model, self.data)
         self.data.qpos[:] = q
         mujoco.mj_forward(self.model, self.data)
-        self._mujoco = (
-            *self._pointers,
-            self.data.qpos,
-            self.data.qvel,
-            self.data.qacc,
-            self.data.qfrc_applied,
-            self.model.dof_frictionloss,
-            self.model.jnt_margin,
-            self.data.warning.number,
-        )
         self.model.dof_frictionloss[:] = self._plant[0]["coulomb"]
         self.model.jnt_margin[:] = 0.0
         state = self._state[0]
@@ -334,28 +327,17 @@ class SimulatedArm:
         p = pressure_array(p_des)
         rows = self.n_substeps + 1
         row = self._noise_row
-        if row + rows > self._noise.shape[0]:
+        if row + rows > self._noise_end:
             self._draw_noise()
             row = 0
         self._noise_row = row + rows
         out = np.empty(N_DOF + N_DOF + N_MUSCLES + N_MUSCLES)  # one allocation: q, dq, p, p_applied
-        q, dq, p_meas, p_applied = out[:4], out[4:8], out[8:16], out[16:]
         clipped = np.empty(N_MUSCLES, dtype=bool)
         log = self._log_rows_for(rows - 1) if self.log_physics else self._no_log
-        code = kernel.control_period(
-            *self._mujoco,
-            p,
-            self._noise[row : row + rows],
-            self._state,
-            self._plant,
-            self._history,
-            q,
-            dq,
-            p_meas,
-            p_applied,
-            clipped,
-            log,
-        )
+        code = kernel.arm_period(
+            self._address, self._n_warnings, p, self._noise, row, self._state, self._plant, self._history,
+            out, clipped, log,
+        )  # fmt: skip
         if code != kernel.OK:
             if code == kernel.BAD_COMMAND:
                 self._noise_row = row  # a refused command changes nothing, the noise stream included
@@ -366,7 +348,7 @@ class SimulatedArm:
             n, h = rows - 1, self.model.opt.timestep
             log["t"] = (self.data.time - n * h) + h * np.arange(1, n + 1)
             self._log_rows += n
-        return Observation(t=self.data.time, q=q, dq=dq, p=p_meas, p_des=p_applied, clipped=clipped)
+        return Observation(self.data.time, out[:4], out[4:8], out[8:16], out[16:], clipped)
 
     def _log_rows_for(self, n: int) -> np.ndarray:
         """The next ``n`` rows of the physics-rate log (grown as needed)."""
@@ -396,9 +378,13 @@ class SimulatedArm:
         self._log_rows = 0
 
     def _draw_noise(self) -> None:
-        """Append the next block of the noise stream after its unused rows."""
-        fresh = self._rng.standard_normal(((self.n_substeps + 1) * _NOISE_PERIODS, N_MUSCLES))
-        self._noise = np.concatenate([self._noise[self._noise_row :], fresh])
+        """Move the unused rows of the noise stream to the front of its buffer and draw the next block
+        after them (into the buffer: no allocation)."""
+        row, end = self._noise_row, self._noise_end
+        tail = end - row
+        self._noise[:tail] = self._noise[row:end]
+        self._noise_end = tail + (self.n_substeps + 1) * _NOISE_PERIODS
+        self._rng.standard_normal(out=self._noise[tail : self._noise_end])
         self._noise_row = 0
 
     def _divergence_message(self) -> str:

@@ -104,10 +104,10 @@ def main() -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--repeats", type=int, default=7, help="interleaved repeats (median reported)")
     parser.add_argument("--episodes", type=int, default=32, help="rollouts in the throughput test")
-    parser.add_argument("--quick", action="store_true", help="tiny run: 1 repeat, 4 rollouts")
+    parser.add_argument("--quick", action="store_true", help="tiny run: 3 repeats, 4 rollouts")
     args = parser.parse_args()
     if args.quick:
-        args.repeats, args.episodes = 1, 4
+        args.repeats, args.episodes = 3, 4
     result = measure(args.repeats) | throughput(args.episodes)
     if args.json:
         print(json.dumps(result))

@@ -94,23 +94,22 @@ def addresses(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
     )
 
 
-@intrinsic
-def f8_pointer(typingctx, address):  # type: ignore[no-untyped-def]
-    """The float64 pointer at integer ``address`` (compiled code only)."""
-    sig = types.CPointer(types.float64)(types.int64)
+def _pointer_at(kind: types.Type):  # type: ignore[no-untyped-def]
+    """An intrinsic turning an integer address into a pointer to ``kind`` (compiled code only)."""
 
-    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
-        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.float64)))
+    @intrinsic
+    def pointer(typingctx, address):  # type: ignore[no-untyped-def]
+        sig = types.CPointer(kind)(types.int64)
 
-    return sig, codegen
+        def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+            return builder.inttoptr(args[0], context.get_value_type(types.CPointer(kind)))
+
+        return sig, codegen
+
+    return pointer
 
 
-@intrinsic
-def i4_pointer(typingctx, address):  # type: ignore[no-untyped-def]
-    """The int32 pointer at integer ``address`` (compiled code only)."""
-    sig = types.CPointer(types.int32)(types.int64)
-
-    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
-        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.int32)))
-
-    return sig, codegen
+f8_pointer = _pointer_at(types.float64)
+"""The float64 pointer at an integer address."""
+i4_pointer = _pointer_at(types.int32)
+"""The int32 pointer at an integer address."""

@@ -21,7 +21,9 @@ episodes see fresh noise; an arm never seeded starts as if seeded with 0.
 
 Speed: a whole control period (command clipping, ``n_substeps`` times ``mj_step1``, muscle
 kernel, ``mj_step2``, divergence watch, encoders, observation) runs in one compiled call
-(:mod:`pamarm.robot.kernel`), so Python is entered once per control period.
+(:func:`pamarm.robot.kernel.arm_period`), so Python is entered once per control period; that call
+takes MuJoCo's arrays as one array of addresses (:func:`pamarm.robot.mujoco_c.addresses`) and the
+noise as the arm's whole buffer with a row index, since each argument costs a conversion per call.
 """
 
 from __future__ import annotations

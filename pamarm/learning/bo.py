@@ -142,9 +142,9 @@ class BOSettings:
         num_restarts: L-BFGS-B starts for the acquisition.
         raw_samples: Sobol candidates scored to pick global starts.
         local_samples: perturbations of the best points scored to pick local starts.
-        acq_maxiter: L-BFGS-B iterations per acquisition start (50: on Hartmann-6 over 10 seeds,
-            20 left the median regret 2.6x above the stock loop's, 50 brings it below, for
-            +25 % time per ask; ``benchmarks/bo_overhead.py``).
+        acq_maxiter: L-BFGS-B iterations of the acquisition's one problem over all starts (50: on
+            Hartmann-6 over 10 seeds, 20 left the median regret 2.6x above the stock loop's, 50
+            brings it below, for +25 % time per ask; ``benchmarks/bo_overhead.py``).
         num_threads: torch intra-op and BLAS threads used inside ``ask``.
     """
 

@@ -288,10 +288,12 @@ def test_ctrl_c_during_tuning_is_status_130_and_one_line(tmp_path: Path) -> None
         text=True,
     )
     try:
-        deadline = time.monotonic() + 120.0
+        deadline = time.monotonic() + 300.0
         while count_trials(run / "trials.sqlite") < 1 and proc.poll() is None and time.monotonic() < deadline:
             time.sleep(0.05)
         assert proc.poll() is None, "the run ended before it was interrupted"
+        # the interrupt must reach the tuning, not the start-up (imports take minutes on a loaded machine)
+        assert count_trials(run / "trials.sqlite") >= 1, "no trial within 300 s: the machine is too loaded"
         os.kill(proc.pid, signal.SIGINT)
         _, err = proc.communicate(timeout=180)  # a loaded machine may take long to reach the handler
     finally:

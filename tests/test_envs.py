@@ -7,12 +7,11 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 from gymnasium.utils.passive_env_checker import env_render_passive_checker
+from manual_rollout import manual_trace
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import pamarm.envs
-from pamarm.control.controller import PIDFF
 from pamarm.control.params import ControlConfig, SafetyConfig, load_control_config
-from pamarm.control.rollout import rollout
 from pamarm.control.trajectories import sine
 from pamarm.robot.render import has_display
 
@@ -52,14 +51,7 @@ def test_zero_residual_reproduces_the_manual_rollout_exactly() -> None:
     n = env.unwrapped.reference.t.size
     observations, rewards, info = _episode(env, [np.zeros(8)] * n, seed=5)
     assert len(rewards) == n - 1
-    arm = env.unwrapped.robot
-    trace = rollout(
-        arm,
-        PIDFF(control.manual.array(), arm.dt),
-        env.unwrapped.reference,
-        monitor=control.safety.monitor(),
-        seed=5,
-    )
+    trace = manual_trace(env, seed=5)
     np.testing.assert_array_equal(observations[:, :4], trace.q)
     np.testing.assert_array_equal(observations[:, 4:8], trace.dq)
     np.testing.assert_array_equal(observations[:, 8:16], trace.p)

@@ -6,12 +6,11 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
+from manual_rollout import manual_trace
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import pamarm.envs
-from pamarm.control.controller import PIDFF
 from pamarm.control.params import ControlConfig, SafetyConfig, load_control_config
-from pamarm.control.rollout import rollout
 from pamarm.envs.policy import evaluate
 from pamarm.envs.reward import RewardScale
 
@@ -35,14 +34,7 @@ def test_normalized_reward_and_error_observation_of_the_manual_rollout() -> None
         observations.append(obs)
         rewards.append(reward)
     observations = np.array(observations)
-    arm = env.unwrapped.robot
-    trace = rollout(
-        arm,
-        PIDFF(control.manual.array(), arm.dt),
-        env.unwrapped.reference,
-        monitor=control.safety.monitor(),
-        seed=5,
-    )
+    trace = manual_trace(env, seed=5)
     np.testing.assert_array_equal(observations[:, :4], trace.q)
     np.testing.assert_allclose(observations[:, -8:-4], trace.q_des - trace.q, rtol=0, atol=1e-15)
     np.testing.assert_allclose(observations[:, -4:], trace.dq_des - trace.dq, rtol=0, atol=1e-12)

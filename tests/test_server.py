@@ -515,7 +515,10 @@ def test_a_late_period_within_the_grace_is_held_and_counted_not_vented(realtime:
             remote.step(remote.p_min)
         assert time.perf_counter() - start > 4 * remote.dt  # the server's clock paces the steps
         observations = remote.burst(np.tile(remote.p_min, (5, 1)))
-        assert [round(o.t / remote.dt) for o in observations] == list(range(6, 11))
+        # the burst's periods follow on; a period the client was late for (a loaded machine) was held
+        first = round(observations[0].t / remote.dt)
+        assert [round(o.t / remote.dt) for o in observations] == list(range(first, first + 5))
+        assert first == 6 + remote.server_late_periods
 
 
 # --------------------------------------------------------------------------- connection lifetime

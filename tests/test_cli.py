@@ -286,13 +286,15 @@ def test_ctrl_c_during_tuning_is_status_130_and_one_line(tmp_path: Path) -> None
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
+        # Ctrl-C as in a terminal: an ignored SIGINT in this pytest worker would be inherited
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     try:
         deadline = time.monotonic() + 300.0
         while count_trials(run / "trials.sqlite") < 1 and proc.poll() is None and time.monotonic() < deadline:
             time.sleep(0.05)
         assert proc.poll() is None, "the run ended before it was interrupted"
-        # the interrupt must reach the tuning, not the start-up (imports take minutes on a loaded machine)
+        # the interrupt must reach the tuning, not the start-up
         assert count_trials(run / "trials.sqlite") >= 1, "no trial within 300 s: the machine is too loaded"
         os.kill(proc.pid, signal.SIGINT)
         _, err = proc.communicate(timeout=180)  # a loaded machine may take long to reach the handler

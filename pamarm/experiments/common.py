@@ -111,7 +111,8 @@ def output_path(text: str) -> Path:
 
 
 def robot_address(text: str) -> str:
-    """An argparse ``type`` for ``--robot``: a robot-server endpoint (``tcp://HOST:PORT``, ``ipc://PATH``)."""
+    """An argparse ``type`` for ``--robot``: a robot-server endpoint (``tcp://HOST:PORT``, ``ipc://PATH``,
+    ``shm://NAME``)."""
     try:
         return check_endpoint(text)
     except ValueError as err:
@@ -136,8 +137,8 @@ def add_robot_options(
             type=robot_address,
             default=None,
             help="drive the arm served by `pamarm serve` at ADDRESS (tcp://HOST:PORT, e.g. "
-            "tcp://127.0.0.1:5555, or ipc://PATH on this host) instead of the in-process simulated arm; "
-            "the arm's configuration is the server's",
+            "tcp://127.0.0.1:5555, or ipc://PATH or shm://NAME on this host) instead of the "
+            "in-process simulated arm; the arm's configuration is the server's",
         )
 
 

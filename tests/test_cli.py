@@ -278,6 +278,12 @@ def count_trials(db: Path) -> int:
         return 0
 
 
+def _default_sigint() -> None:
+    """Ctrl-C as in a terminal for a child: a SIGINT ignored or blocked in this pytest worker is inherited."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
 def test_ctrl_c_during_tuning_is_status_130_and_one_line(tmp_path: Path) -> None:
     run = tmp_path / "run"
     proc = subprocess.Popen(
@@ -286,8 +292,7 @@ def test_ctrl_c_during_tuning_is_status_130_and_one_line(tmp_path: Path) -> None
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
-        # Ctrl-C as in a terminal: an ignored SIGINT in this pytest worker would be inherited
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+        preexec_fn=_default_sigint,
     )
     try:
         deadline = time.monotonic() + 300.0

@@ -48,7 +48,7 @@ from pamarm.robot.interface import (
     pressure_array,
 )
 from pamarm.robot.model import load_model
-from pamarm.robot.mujoco_c import addresses, pointers
+from pamarm.robot.mujoco_c import addresses
 from pamarm.robot.muscle import BAR, braid_constants
 from pamarm.robot.pneumatics import P_ATM
 from pamarm.robot.sensors import encoder_fill
@@ -114,7 +114,6 @@ class SimulatedArm:
         self.q_max = np.full(N_DOF, limit)
         self.model = load_model(ph.timestep, ph.joint_limit_deg)
         self.data = mujoco.MjData(self.model)
-        self._pointers = pointers(self.model, self.data)
         self._address = addresses(self.model, self.data)
         self._n_warnings = len(self.data.warning.number)
         self.configure(cfg)

@@ -7,11 +7,32 @@ runs ``benchmarks/<script>.py --quick`` (one file per script, so that ``--dist l
 slow ones over the workers); ``toy_robot.py``, ``quick_benchmark.py`` and ``file_tree.py`` are helpers
 the tests import. Every file can run beside the others (``pytest -n 2``):
 temporary folders, free loopback ports, a Ray instance of its own.
+
+Files marked ``pytestmark = pytest.mark.heavy`` (a whole benchmark, experiment or Ray study: tens of
+seconds each) are scheduled first, the others after them by number of tests, so that with
+``--dist loadfile`` no long file starts last and leaves one worker idle (xdist's own order, by number
+of tests, puts the one-test benchmark files at the end).
 """
 
 import sys
+from collections import Counter
 
 import pytest
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line(
+        "markers", "heavy: the file runs a whole benchmark, experiment or Ray study (scheduled first)"
+    )
+    if hasattr(config.option, "loadscopereorder"):  # xdist: keep the order of the collection below
+        config.option.loadscopereorder = False
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Heavy files first, then files with more tests before files with fewer (each file's tests in order)."""
+    count = Counter(item.nodeid.split("::")[0] for item in items)
+    heavy = {item.nodeid.split("::")[0] for item in items if item.get_closest_marker("heavy")}
+    items.sort(key=lambda item: (item.nodeid.split("::")[0] not in heavy, -count[item.nodeid.split("::")[0]]))
 
 
 @pytest.fixture

@@ -10,7 +10,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from quick_benchmark import quick
 from toy_robot import ToyArm
 
 from pamarm.cli import main
@@ -258,18 +257,3 @@ def test_ilc_command_writes_its_result_and_resumes(tmp_path: Path, capsys) -> No
     assert true_rmse[0][1] < 0.5 * true_rmse[1][1]  # the learned feedforward shows in the picture (DoF2)
     with pytest.raises(ValueError, match="optimized needs a RUN_DIR of pamarm tune"):
         load_setup(out, "optimized")
-
-
-def test_learners_benchmark_quick_compares_every_learner_on_the_same_rollouts(tmp_path: Path) -> None:
-    result, _ = quick("learners.py", "--out", str(tmp_path))
-    assert result["checkpoints"] == [8] and result["seeds"] == 2
-    assert set(result["learners"]) == {"bo", "cmaes", "random", "ilc"}
-    for entry in result["learners"].values():
-        median, iqr = entry["rmse_after_8_deg"]["median"], entry["rmse_after_8_deg"]["iqr"]
-        assert len(median) == 4 and all(0.0 < m < 90.0 for m in median) and min(iqr) >= 0.0
-        assert entry["rollouts"] == [8, 8] and entry["seeds"] == 2 and entry["seeds_at"] == {"8": 2}
-    ilc = result["learners"]["ilc"]["rmse_after_8_deg"]["median"]
-    manual = result["rmse_manual_deg"]
-    assert ilc[1] < manual[1]  # eight ILC trials already beat θ_man on DoF2
-    assert result["targets"]["ratio_30_to_manual"] == pytest.approx(np.array(ilc) / np.array(manual))
-    assert Path(result["figure"]).is_file() and Path(result["table"]).read_text().count("| ilc |") == 4

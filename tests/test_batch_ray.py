@@ -19,6 +19,8 @@ from pamarm.control.trajectories import sine
 from pamarm.experiments.sweep_p0 import run_sweep_p0
 from pamarm.robot.sim import SimulatedArm
 
+pytestmark = pytest.mark.heavy
+
 ray = pytest.importorskip("ray")
 
 

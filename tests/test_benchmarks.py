@@ -7,6 +7,8 @@ from pathlib import Path
 import pytest
 from quick_benchmark import positive, quick
 
+pytestmark = pytest.mark.heavy
+
 ROOT = Path(__file__).resolve().parent.parent
 
 

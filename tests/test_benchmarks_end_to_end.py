@@ -5,6 +5,8 @@ from pathlib import Path
 import pytest
 from quick_benchmark import positive, quick
 
+pytestmark = pytest.mark.heavy
+
 
 def test_end_to_end_quick_times_add_up(tmp_path: Path) -> None:
     result = quick("end_to_end.py", "--out", str(tmp_path))[0]

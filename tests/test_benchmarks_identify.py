@@ -5,6 +5,8 @@ import math
 import pytest
 from quick_benchmark import quick
 
+pytestmark = pytest.mark.heavy
+
 pytest.importorskip("zmq")
 
 KEYS = {

@@ -5,6 +5,8 @@ from pathlib import Path
 import pytest
 from quick_benchmark import quick
 
+pytestmark = pytest.mark.heavy
+
 
 def test_rl_benchmark_quick_prints_speeds_and_their_ratios(tmp_path: Path) -> None:
     result, _ = quick("rl.py", "--out", str(tmp_path))

@@ -2,7 +2,10 @@
 
 from pathlib import Path
 
+import pytest
 from quick_benchmark import positive, quick
+
+pytestmark = pytest.mark.heavy
 
 
 def test_tuners_quick_figures_are_in_range(tmp_path: Path) -> None:

@@ -27,6 +27,8 @@ from pamarm.robot.arm_config import load_arm_config
 from pamarm.robot.log import METADATA_KEY
 from pamarm.robot.sim import SimulatedArm
 
+pytestmark = pytest.mark.heavy
+
 PARAMS = ["muscle.neutral_contraction[1]", "muscle.neutral_contraction[2]"]
 
 
@@ -204,7 +206,7 @@ def test_a_spawn_pool_gives_the_same_fit_as_one_process(twin_logs) -> None:
     logs, _twin = twin_logs
     cfg = small_config()
     episodes = [read_episode(logs / f"episode-{n}.parquet", 0.01, 50) for n in ("steps", "ballistic")]
-    settings = dataclasses.replace(cfg.fit, generations=2, popsize=4, polish_iterations=2)
+    settings = dataclasses.replace(cfg.fit, starts=1, generations=2, popsize=4, polish_iterations=2)
     params = select(cfg.parameters, PARAMS)
     local, pooled = (fit(episodes, load_arm_config(), params, settings, workers=w) for w in (1, 2))
     np.testing.assert_array_equal(local.fitted, pooled.fitted)

@@ -20,6 +20,8 @@ from pamarm.experiments.reproduce import reproduce
 from pamarm.learning.bo import BayesianOptimizer
 from pamarm.learning.store import DB_NAME
 
+pytestmark = pytest.mark.heavy
+
 
 class CountingOptimizer(BayesianOptimizer):
     """The stock optimizer, counting how often Algorithm 1 builds one."""

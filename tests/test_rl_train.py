@@ -9,6 +9,8 @@ import pytest
 
 from pamarm.envs.policy import load_policy
 
+pytestmark = pytest.mark.heavy
+
 BENCHMARK = Path(__file__).resolve().parent.parent / "benchmarks" / "rl.py"
 
 

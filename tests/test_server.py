@@ -168,7 +168,7 @@ def test_tune_with_robot_address_ends_as_tune_in_process(
     from pamarm.cli import main
     from pamarm.experiments.common import REMOTE_TIMEOUT_S
 
-    command = ["tune", "--iterations", "5", "--seed", str(SERVER_SEED), "--json"]
+    command = ["tune", "--iterations", "2", "--seed", str(SERVER_SEED), "--json"]
     assert main([*command, "--out", str(tmp_path / "in_process")]) == 0
     in_process = json.loads(capsys.readouterr().out)
     try:

@@ -15,6 +15,8 @@ from pamarm.experiments.study import parse_seeds, run_study
 from pamarm.learning.store import TrialStore
 from pamarm.learning.study import iqr, median, tenfold_iterations, tenfold_within, trace_band
 
+pytestmark = pytest.mark.heavy
+
 TIMINGS = ("time_s", "ask_s", "files", "run_dir")
 
 

@@ -18,7 +18,7 @@ optimum), ``transfer_ratio_fitted`` (target <= 1.2), ``transfer_ratio_default``,
 ``server_logs_accepted``: how many of the server's own episode logs (``--log-dir``) ``identify``
 reads as valid input. ``--params PATTERN...`` picks the parameters (default: five with
 ``--quick``, else all declared). ``--quick``: five parameters, short patterns, two CMA-ES starts,
-few tuning iterations (<= 3 min).
+8 tuning iterations per DoF (the initial design only; <= 3 min).
 """
 
 from __future__ import annotations
@@ -87,7 +87,7 @@ def main() -> None:
         config = dataclasses.replace(
             config,
             excite=dataclasses.replace(
-                config.excite, step_count=6, chirp_s=2.5, sweep_s=2.0, ballistic_switches=3
+                config.excite, step_count=4, chirp_s=1.5, sweep_s=1.0, ballistic_switches=2
             ),
             fit=dataclasses.replace(config.fit, starts=2, generations=6, popsize=8, polish_iterations=12),
         )
@@ -95,7 +95,7 @@ def main() -> None:
     parameters = select(config.parameters, args.params or (QUICK_PARAMS if args.quick else None))
     default = load_arm_config()
     twin = perturbed(default, parameters, TWIN_SEED)
-    iterations = 16 if args.quick else load_control_config().tuning.iterations
+    iterations = 8 if args.quick else load_control_config().tuning.iterations
 
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)

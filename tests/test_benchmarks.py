@@ -1,15 +1,13 @@
 """The benchmarks' quick modes run and print their figures (full runs are not tests)."""
 
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 from quick_benchmark import positive, quick
 
-pytestmark = pytest.mark.heavy
+from pamarm import cli
 
-ROOT = Path(__file__).resolve().parent.parent
+pytestmark = pytest.mark.heavy
 
 
 def quick_result(script: str, *args: str) -> dict:
@@ -29,13 +27,7 @@ def test_sim_speed_quick_figures_are_consistent() -> None:
 
 def test_tuning_floor_starts_at_bo_and_never_ends_above_it(tmp_path: Path) -> None:
     run = tmp_path / "run"
-    subprocess.run(
-        [sys.executable, "-m", "pamarm.cli", "tune", "--iterations", "2", "--out", str(run), "--json"],
-        capture_output=True,
-        check=True,
-        timeout=300,
-        cwd=ROOT,
-    )
+    assert cli.main(["tune", "--iterations", "2", "--out", str(run), "--json"]) == 0  # in-process
     result = quick_result("tuning_floor.py", "--run", str(run), "--out", str(tmp_path))
     assert list(result["dofs"]) == ["DoF4"] and result["budget"] == 8
     dof = result["dofs"]["DoF4"]

@@ -66,6 +66,8 @@ from pamarm.robot.interface import N_DOF, N_MUSCLES
 from pamarm.robot.sim import SimulatedArm
 
 RESIDUAL = pamarm.envs.ENV_IDS[1]
+TRAIN_ENVS = 32
+"""Arms PPO collects from (``--envs``)."""
 TARGETS = {"vector_vs_single": 2.5, "vector_vs_bare": 0.5}
 EVAL_SEEDS = tuple(range(1_000_000, 1_000_005))
 """Noise seeds of the evaluations (training arms are seeded from ``1000 (seed + 1)``: never these)."""
@@ -153,22 +155,27 @@ def speeds(episodes: int, arms: int, ticks: int) -> dict[str, float]:
 # ---------------------------------------------------------------------------- training
 
 
-TRAIN_OPTIONS: dict[str, Any] = {"reward_scale": True, "error_obs": True}
+TRAIN_OPTIONS: dict[str, Any] = {"reward_scale": True, "error_obs": True, "time_obs": True}
 """Env options of training and evaluation: the per-DoF normalized reward (scales: θ_man's RMSE per
-DoF, :class:`pamarm.envs.reward.RewardScale`) and the tracking errors in the observation."""
+DoF, :class:`pamarm.envs.reward.RewardScale`), the tracking errors and the elapsed fraction of the
+episode in the observation."""
+EPISODE_STEPS = 500
+"""Steps of one episode of the hitting motion (5 s at 10 ms): PPO's ``n_steps``, so that every update
+sees every phase of the motion (the arms reset together and stay in step)."""
 CHECKPOINT = "vecnormalize.pkl"
 """``VecNormalize``'s whole state (observation and return statistics) beside ``policy.zip``."""
 
 
 def _ppo_settings(quick: bool) -> dict[str, Any]:
-    """PPO's settings: ``--envs`` (64) arms x 64 steps per update (4096), 5 epochs of minibatches of
-    1024, learning rate 3e-4 (docs/results/rl/README.md: the pilot whose evaluation return rose
-    steadily at the least CPU per step; lr 1e-3 rose faster to 100 000 steps, then fell on every seed)."""
+    """PPO's settings: ``--envs`` (32) arms x one whole episode (:data:`EPISODE_STEPS`) per update
+    (16 000 steps), 10 epochs of minibatches of 2000, learning rate 1e-3 (docs/results/rl/README.md:
+    with 64 steps per update every update saw one eighth of the motion, the hit in one update of
+    eight, and the policy learned and forgot phase by phase)."""
     return {
-        "n_steps": 32 if quick else 64,
-        "batch_size": 64 if quick else 1024,
-        "n_epochs": 2 if quick else 5,
-        "learning_rate": 3e-4,
+        "n_steps": 32 if quick else EPISODE_STEPS,
+        "batch_size": 64 if quick else 2000,
+        "n_epochs": 2 if quick else 10,
+        "learning_rate": 1e-3,
         "gamma": 0.99,
         "gae_lambda": 0.95,
         "clip_range": 0.2,
@@ -282,7 +289,7 @@ def ppo_speeds(updates: int) -> dict[str, float]:
 
     torch.set_num_threads(1)
     settings = {
-        "chosen": _ppo_settings(False) | {"envs": 64},
+        "chosen": _ppo_settings(False) | {"envs": TRAIN_ENVS},
         "previous": _ppo_settings(False) | PREVIOUS_PPO,
     }
     models = {}
@@ -504,17 +511,19 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--report", action="store_true", help="only rebuild the table and figure of --out")
     p.add_argument("--run", type=Path, default=None, help="a pamarm tune run: θ_opt to compare with")
     p.add_argument("--steps", type=int, default=2_000_000, help="environment steps per training run, >= 1")
-    p.add_argument("--envs", type=int, default=64, help="arms PPO collects from, >= 1")
+    p.add_argument("--envs", type=int, default=TRAIN_ENVS, help="arms PPO collects from, >= 1")
     p.add_argument("--eval-every", type=int, default=50_000, help="steps between learning-curve points, >= 1")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds")
     p.add_argument("--configs", nargs="+", choices=list(CONFIGS), default=list(CONFIGS), help="runs per seed")
     p.add_argument(
         "--stop-at", type=_stop_at, default=None, help="HH:MM UTC: stop training then (checkpointed)"
     )
-    p.add_argument("--n-steps", type=int, default=None, help="PPO steps per arm per update, >= 1 (64)")
-    p.add_argument("--batch-size", type=int, default=None, help="PPO minibatch, >= 2 (1024)")
-    p.add_argument("--epochs", type=int, default=None, help="PPO epochs per update, >= 1 (5)")
-    p.add_argument("--lr", type=float, default=None, help="PPO learning rate, in (0, 1) (3e-4)")
+    p.add_argument(
+        "--n-steps", type=int, default=None, help=f"PPO steps per arm per update, >= 1 ({EPISODE_STEPS})"
+    )
+    p.add_argument("--batch-size", type=int, default=None, help="PPO minibatch, >= 2 (2000)")
+    p.add_argument("--epochs", type=int, default=None, help="PPO epochs per update, >= 1 (10)")
+    p.add_argument("--lr", type=float, default=None, help="PPO learning rate, in (0, 1) (1e-3)")
     p.add_argument("--workers", type=int, default=6, help="training runs at a time, >= 1")
     p.add_argument("--out", type=Path, default=Path("results/benchmarks/rl"), help="output folder")
     p.add_argument(

@@ -94,3 +94,36 @@ def test_an_episode_ended_early_is_charged_for_the_ticks_it_leaves_out() -> None
         rewards[scale is True] = reward
     left = env.unwrapped.reference.t.size - 1 - ticks
     assert rewards[True] == pytest.approx(rewards[False] - RewardScale().abort_cost * left, rel=1e-12)
+
+
+def test_a_mapping_of_fields_is_a_reward_scale_and_unknown_fields_are_refused() -> None:
+    env = gym.make(RESIDUAL, reward_scale={"rms_deg": [2.0, 2.0, 2.0, 2.0], "abort_cost": 3.0})
+    assert env.unwrapped._readout.reward_scale == RewardScale(rms_deg=(2.0, 2.0, 2.0, 2.0), abort_cost=3.0)
+    with pytest.raises(ValueError, match=r"reward_scale takes the fields .* got \['w_res'\]"):
+        gym.make(RESIDUAL, reward_scale={"w_res": 1.0})
+    with pytest.raises(ValueError, match="abort_cost"):
+        gym.make(RESIDUAL, reward_scale={"abort_cost": -1.0})
+
+
+def test_the_time_observation_is_the_elapsed_fraction_of_the_episode() -> None:
+    env = gym.make(RESIDUAL, time_obs=True, error_obs=True)
+    base = gym.make(RESIDUAL, error_obs=True)
+    assert env.observation_space.shape == (base.observation_space.shape[0] + 1,)
+    obs, _ = env.reset(seed=2)
+    plain, _ = base.reset(seed=2)
+    n = env.unwrapped.reference.t.size
+    times = [obs[-1]]
+    for _ in range(n - 1):
+        obs, _, _, truncated, _ = env.step(np.zeros(8))
+        plain = base.step(np.zeros(8))[0]
+        times.append(obs[-1])
+    assert truncated
+    np.testing.assert_array_equal(obs[:-1], plain)  # the rest of the row is untouched
+    np.testing.assert_allclose(times, np.arange(n) / (n - 1), rtol=0, atol=1e-15)
+    vector = gym.make_vec(
+        RESIDUAL, num_envs=2, vectorization_mode="vector_entry_point", time_obs=True, error_obs=True
+    )
+    rows, _ = vector.reset(seed=2)
+    assert rows.shape == (2, env.observation_space.shape[0]) and np.all(rows[:, -1] == 0.0)
+    with pytest.raises(ValueError, match="time_obs must be True or False"):
+        gym.make(RESIDUAL, time_obs=1)

@@ -156,8 +156,10 @@ def test_sb3_adapter_hands_over_terminal_observations_and_time_limits() -> None:
     np.testing.assert_array_equal(obs[:, 4:8], 0.0)  # reset: at rest again
 
 
-@pytest.mark.parametrize("error_obs", [False, True])
-def test_a_policy_on_the_closed_loop_of_any_robot_is_its_episode_in_the_env(error_obs: bool) -> None:
+@pytest.mark.parametrize(("error_obs", "time_obs"), [(False, False), (True, False), (True, True)])
+def test_a_policy_on_the_closed_loop_of_any_robot_is_its_episode_in_the_env(
+    error_obs: bool, time_obs: bool
+) -> None:
     from pamarm.control.params import load_control_config
     from pamarm.envs.policy import residual_rollout
     from pamarm.robot.sim import SimulatedArm
@@ -167,7 +169,7 @@ def test_a_policy_on_the_closed_loop_of_any_robot_is_its_episode_in_the_env(erro
 
     reference = sine(1.0, np.full(4, 0.2), np.zeros(4), 0.3, dt=0.01)
     control = load_control_config()
-    env = gym.make(RESIDUAL, reference=reference, error_obs=error_obs)
+    env = gym.make(RESIDUAL, reference=reference, error_obs=error_obs, time_obs=time_obs)
     obs, _ = env.reset(seed=9)
     observations = [obs]
     for _ in range(reference.t.size - 1):
@@ -184,6 +186,7 @@ def test_a_policy_on_the_closed_loop_of_any_robot_is_its_episode_in_the_env(erro
         0.1,
         seed=9,
         error_obs=error_obs,
+        time_obs=time_obs,
     )
     np.testing.assert_array_equal(trace.q, np.array(observations)[:, :4])
     np.testing.assert_array_equal(trace.p, np.array(observations)[:, 8:16])

@@ -57,3 +57,12 @@ def test_a_run_resumes_from_its_checkpoint_and_the_report_takes_the_runs_there_a
     table = (tmp_path / "docs" / "rl_table.md").read_text()
     assert "seed 0: 128 steps" in table and "PPO randomized" not in table
     assert json.loads((tmp_path / "docs" / "rl_train.json").read_text())["ratio_to_manual_plain"]
+
+
+def test_an_update_collects_whole_episodes_of_the_hit(rl) -> None:
+    import gymnasium as gym
+
+    env = gym.make(rl.RESIDUAL)
+    assert rl.EPISODE_STEPS == env.unwrapped.reference.t.size - 1
+    assert rl._ppo_settings(False)["n_steps"] == rl.EPISODE_STEPS
+    assert rl.TRAIN_OPTIONS["time_obs"] and rl.TRAIN_OPTIONS["error_obs"]

@@ -48,7 +48,7 @@ from pamarm.control.params import ControlConfig, load_control_config
 from pamarm.control.trajectories import Reference
 from pamarm.envs.randomization import ArmRandomization
 from pamarm.envs.reward import (
-    RewardScale,
+    ScaleOption,
     abort_charge,
     excess_of,
     normalized_reward,
@@ -144,19 +144,22 @@ def hit_tracking_loops(
 
 class Readout:
     """What the envs hand out for the arms of a :class:`ClosedLoops`: the observation rows (with
-    ``error_obs``, the tracking errors ``[q_des - q, q̇_des - q̇]`` (8,) of the tick appended) and
-    the rewards (minus the loop's per-sample loss, or with ``reward_scale`` the per-DoF normalized
-    reward of :mod:`pamarm.envs.reward`)."""
+    ``error_obs``, the tracking errors ``[q_des - q, q̇_des - q̇]`` (8,) of the tick appended; with
+    ``time_obs``, then the episode's elapsed fraction ``k / (N - 1)``) and the rewards (minus the
+    loop's per-sample loss, or with ``reward_scale`` the per-DoF normalized reward of
+    :mod:`pamarm.envs.reward`)."""
 
     def __init__(
-        self, loops: ClosedLoops, reward_scale: RewardScale | Sequence[float] | bool | None, error_obs: bool
+        self, loops: ClosedLoops, reward_scale: ScaleOption, error_obs: bool, time_obs: bool = False
     ) -> None:
-        if not isinstance(error_obs, bool):
-            raise ValueError(f"error_obs must be True or False, got {error_obs!r}")
+        for name, value in (("error_obs", error_obs), ("time_obs", time_obs)):
+            if not isinstance(value, bool):
+                raise ValueError(f"{name} must be True or False, got {value!r}")
         self.loops = loops
         self.reward_scale = reward_scale_of(reward_scale)
         self.error_obs = error_obs
-        self.size = loops.observations.shape[1] + (2 * N_DOF if error_obs else 0)
+        self.time_obs = time_obs
+        self.size = loops.observations.shape[1] + (2 * N_DOF if error_obs else 0) + int(time_obs)
 
     def _errors(self) -> np.ndarray:
         loops, reference = self.loops.loops, self.loops.reference
@@ -165,9 +168,14 @@ class Readout:
 
     def observations(self) -> np.ndarray:
         """(N, size) the arms' latest observations (a new array)."""
-        if not self.error_obs:
+        if not (self.error_obs or self.time_obs):
             return self.loops.observations.copy()
-        return np.concatenate([self.loops.observations, self._errors()], axis=1)
+        blocks = [self.loops.observations]
+        if self.error_obs:
+            blocks.append(self._errors())
+        if self.time_obs:
+            blocks.append(elapsed(self.loops.loops["k"], self.loops.n)[:, None])
+        return np.concatenate(blocks, axis=1)
 
     def rewards(self, actions: np.ndarray) -> np.ndarray:
         """(N,) rewards of the tick just stepped with ``actions`` (N, 8)."""
@@ -184,6 +192,16 @@ class Readout:
         )
         left = self.loops.n - 1 - self.loops.loops["k"]
         return abort_charge(reward, self.loops.loops["terminated"], left, self.reward_scale)
+
+
+def elapsed(k: np.ndarray | int, n: int) -> np.ndarray:
+    """The time observation: the elapsed fraction ``k / (n - 1)`` of an episode of ``n`` ticks, in [0, 1].
+
+    The episode has a fixed length (it is truncated at the reference's end), so the return still to
+    come depends on the tick: without it the value function is aliased between ticks that look alike
+    (the rests before and after the hit), the fixed-horizon case of Pardo et al., "Time Limits in
+    Reinforcement Learning" (ICML 2018)."""
+    return np.asarray(k, dtype=float) / (n - 1)
 
 
 def spaces_of(readout: Readout) -> tuple[spaces.Box, spaces.Box]:
@@ -247,10 +265,12 @@ class HitTrackingEnv(gymnasium.Env):
         width, height: size of ``rgb_array`` frames, integers in [16, 4096] pixels.
         arm_randomization: domain randomization at every reset (:data:`Randomization`); None: off.
         reward_scale: None (the reward is minus the per-sample loss), True (the per-DoF normalized
-            reward with :class:`~pamarm.envs.reward.RewardScale`'s scales), a ``RewardScale`` or
-            the (4,) RMSE per DoF (deg) to normalize by (:mod:`pamarm.envs.reward`).
+            reward with :class:`~pamarm.envs.reward.RewardScale`'s scales), a ``RewardScale``, a
+            mapping of some of its fields or the (4,) RMSE per DoF (deg) to normalize by
+            (:mod:`pamarm.envs.reward`).
         error_obs: append the tracking errors ``[q_des - q, q̇_des - q̇]`` (8, rad and rad/s) to
             the observation.
+        time_obs: append the elapsed fraction of the episode, ``k / (N - 1)`` in [0, 1] (:func:`elapsed`).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": list(RENDER_MODES), "render_fps": 100}
@@ -267,8 +287,9 @@ class HitTrackingEnv(gymnasium.Env):
         width: int = 640,
         height: int = 480,
         arm_randomization: Randomization = None,
-        reward_scale: RewardScale | Sequence[float] | bool | None = None,
+        reward_scale: ScaleOption = None,
         error_obs: bool = False,
+        time_obs: bool = False,
         **task: Any,
     ) -> None:
         check_options(preview, preview_stride, render_mode, width, height)
@@ -283,7 +304,7 @@ class HitTrackingEnv(gymnasium.Env):
             **task,
         )
         self._resets = ArmResets(self.loops, base, arm_randomization)
-        self._readout = Readout(self.loops, reward_scale, error_obs)
+        self._readout = Readout(self.loops, reward_scale, error_obs, time_obs)
         self.robot = self.loops.arms[0]
         self.reference = self.loops.reference
         self.metadata = {**type(self).metadata, "render_fps": round(1.0 / self.robot.dt)}  # type: ignore[misc]

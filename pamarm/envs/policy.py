@@ -29,7 +29,7 @@ from pamarm.control.params import ControlConfig
 from pamarm.control.rollout import ClosedLoop, trace_of, trace_rows
 from pamarm.control.trace import Status, Trace
 from pamarm.control.trajectories import Reference
-from pamarm.envs.hit_tracking import preview_table
+from pamarm.envs.hit_tracking import elapsed, preview_table
 from pamarm.robot.interface import N_DOF, Robot
 
 POLICY_FILE, NORMALIZATION_FILE, META_FILE = "policy.zip", "normalization.npz", "policy.json"
@@ -142,13 +142,15 @@ def residual_rollout(
     residual_scale: float,
     seed: int | None,
     error_obs: bool = False,
+    time_obs: bool = False,
 ) -> tuple[Trace, np.ndarray]:
     """The residual policy ``act`` on ``robot`` along ``reference``: the ticks of :class:`ClosedLoop`
     under ``theta`` (4, 7), the action correcting the PID pressures as
     :class:`~pamarm.envs.hit_tracking.HitTrackingResidualEnv` does; the trace's ``u_raw``/``u``
-    are the controller's, ``p_des`` what was sent; ``error_obs`` as the env's option (the tracking
-    errors appended to the observation). Also (n, 4) the pose to draw per tick: the true
-    joint angles where the robot tells them (``q_true`` of a simulated arm), else the measured."""
+    are the controller's, ``p_des`` what was sent; ``error_obs`` and ``time_obs`` as the env's options
+    (the tracking errors, the elapsed fraction of the episode appended to the observation). Also
+    (n, 4) the pose to draw per tick: the true joint angles where the robot tells them (``q_true``
+    of a simulated arm), else the measured."""
     loop = ClosedLoop(robot, PIDFF(theta, robot.dt), reference, adapted, control.safety.monitor())
     features = preview_table(reference, preview, preview_stride)
     span = robot.p_max - robot.p_min
@@ -167,6 +169,8 @@ def residual_rollout(
         row = [obs.q, obs.dq, obs.p, features[k]]
         if error_obs:
             row += [reference.q[k] - obs.q, reference.dq[k] - obs.dq]
+        if time_obs:
+            row.append(elapsed(k, loop.n)[None])
         a = np.asarray(act(np.concatenate(row)[None]), dtype=float)[0]
         correction = residual_scale * span * sat(a, -1.0, 1.0)
         p_des = np.minimum(np.maximum(p_pid + correction, robot.p_min), robot.p_max)

@@ -33,8 +33,9 @@ is what a residual policy corrects.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 
@@ -76,15 +77,26 @@ class RewardScale:
         return 1.0 / np.deg2rad(np.asarray(self.rms_deg, dtype=float)) ** 2
 
 
-def reward_scale_of(value: RewardScale | Sequence[float] | bool | None) -> RewardScale | None:
+ScaleOption = RewardScale | Mapping[str, Any] | Sequence[float] | bool | None
+"""What ``reward_scale=`` accepts (:func:`reward_scale_of`)."""
+
+
+def reward_scale_of(value: ScaleOption) -> RewardScale | None:
     """``reward_scale=`` of the envs: None/False (the plain loss), True (:class:`RewardScale`'s
-    defaults), a :class:`RewardScale` or the (4,) RMSE per DoF in degrees (velocity weight 0)."""
+    defaults), a :class:`RewardScale`, a mapping of some of its fields (JSON-serializable, as a saved
+    policy's env options must be) or the (4,) RMSE per DoF in degrees (the other fields' defaults)."""
     if value is None or value is False:
         return None
     if value is True:
         return RewardScale()
     if isinstance(value, RewardScale):
         return value
+    if isinstance(value, Mapping):
+        names = [f.name for f in fields(RewardScale)]
+        unknown = sorted(set(value) - set(names))
+        if unknown:
+            raise ValueError(f"reward_scale takes the fields {names}, got {unknown}")
+        return RewardScale(**{k: tuple(v) if k == "rms_deg" else v for k, v in value.items()})
     rms = np.asarray(value, dtype=float)
     if rms.shape != (N_DOF,) or not np.all(rms > 0.0) or not np.isfinite(rms).all():
         raise ValueError(

@@ -26,7 +26,6 @@ where an arm was aborted, ``reason`` with its mask ``_reason``. ``render()`` dra
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -45,7 +44,7 @@ from pamarm.envs.hit_tracking import (
     hit_tracking_loops,
     spaces_of,
 )
-from pamarm.envs.reward import RewardScale
+from pamarm.envs.reward import ScaleOption
 from pamarm.robot.arm_config import ArmConfig
 from pamarm.robot.interface import N_MUSCLES
 
@@ -60,7 +59,8 @@ class HitTrackingVectorEnv(VectorEnv):
         render_arm: the arm ``render()`` draws, in [0, num_envs).
         parallel: step the arms on every core; False: one thread.
         reference, arm_config, control_config, preview, preview_stride, width, height,
-        arm_randomization, reward_scale, error_obs: as :class:`~pamarm.envs.hit_tracking.HitTrackingEnv`
+        arm_randomization, reward_scale, error_obs, time_obs:
+            as :class:`~pamarm.envs.hit_tracking.HitTrackingEnv`
             (the same for every arm; randomization draws each arm's own constants).
     """
 
@@ -86,8 +86,9 @@ class HitTrackingVectorEnv(VectorEnv):
         width: int = 640,
         height: int = 480,
         arm_randomization: Randomization = None,
-        reward_scale: RewardScale | Sequence[float] | bool | None = None,
+        reward_scale: ScaleOption = None,
         error_obs: bool = False,
+        time_obs: bool = False,
         parallel: bool = True,
         **task: Any,
     ) -> None:
@@ -116,7 +117,7 @@ class HitTrackingVectorEnv(VectorEnv):
             **task,
         )
         self._resets = ArmResets(self.loops, base, arm_randomization)
-        self._readout = Readout(self.loops, reward_scale, error_obs)
+        self._readout = Readout(self.loops, reward_scale, error_obs, time_obs)
         self.reference = self.loops.reference
         self.num_envs = num_envs
         self.autoreset_mode = mode

@@ -59,6 +59,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         options.get("residual_scale", 0.1),
         args.seed,
         options.get("error_obs", False),
+        options.get("time_obs", False),
     )
     manual = rollout(
         robot, PIDFF(theta, robot.dt), reference, monitor=control.safety.monitor(), seed=args.seed

@@ -8,6 +8,13 @@
    the measuring thread (``time.thread_time``: on a shared machine other processes' load
    inflates wall time, not this); ``episode_wall_s`` / ``bare_episode_wall_s`` / ``ratio_wall``
    are the same from wall-clock time.
+   ``bare`` runs the model from rest with nothing applied; the episode's motion costs MuJoCo more
+   than that (the stops' constraints, engaged early by the speed-dependent margin, and the
+   cables' dry friction). ``bare_same_motion_s`` is bare ``mj_step`` of the same motion: the
+   episode's joint state, applied torques, friction losses and stop margins at the start of each
+   control period, set on a copy of the model before that period's ``n_substeps`` steps (the
+   time of the assignments alone, measured the same way, subtracted); ``ratio_same_motion`` is
+   the episode over it, the cost of everything besides MuJoCo.
 2. Throughput of many independent closed-loop rollouts of the hitting trajectory (random
    parameters inside the bounds, as random search or a CMA-ES population would propose)
    through :class:`pamarm.control.batch.BatchRollout`, on one worker and on every core.
@@ -19,6 +26,7 @@
 from __future__ import annotations
 
 import argparse
+import copy
 import functools
 import json
 import os
@@ -52,6 +60,47 @@ def time_bare(model: mujoco.MjModel, n_steps: int) -> tuple[float, float]:
     return time.thread_time() - cpu, time.perf_counter() - wall
 
 
+Motion = list[tuple[np.ndarray, ...]]
+"""Per control period, as MuJoCo had them when it began: ``qpos``, ``qvel`` (4,) rad, rad/s,
+``qfrc_applied`` (4,) N*m, ``dof_frictionloss`` (4,) N*m, ``jnt_margin`` (4,) rad."""
+
+
+def record_motion(arm: SimulatedArm, commands: np.ndarray, seed: int) -> Motion:
+    """What MuJoCo held at the start of each control period of the episode ``commands``."""
+    arm.reset(seed=seed)
+    motion = []
+    for p in commands:
+        data, model = arm.data, arm.model
+        motion.append(
+            tuple(
+                a.copy()
+                for a in (data.qpos, data.qvel, data.qfrc_applied, model.dof_frictionloss, model.jnt_margin)
+            )
+        )
+        arm.step(p)
+    return motion
+
+
+def time_replay(model: mujoco.MjModel, motion: Motion, n_substeps: int, physics: bool) -> float:
+    """CPU time (s) of the motion replayed on ``model`` (a copy: it is changed): per period the
+    recorded state, torques, friction and margins, then ``n_substeps`` bare ``mj_step``
+    (``physics`` False: the assignments alone). Restarting every period from the recorded state
+    keeps the replay on the episode's path (held for a period, the torques alone would drift
+    off it by tens of degrees within the episode)."""
+    data = mujoco.MjData(model)
+    cpu = time.thread_time()
+    for qpos, qvel, qfrc, friction, margin in motion:
+        data.qpos[:] = qpos
+        data.qvel[:] = qvel
+        data.qfrc_applied[:] = qfrc
+        model.dof_frictionloss[:] = friction
+        model.jnt_margin[:] = margin
+        if physics:
+            for _ in range(n_substeps):
+                mujoco.mj_step(model, data)
+    return time.thread_time() - cpu
+
+
 def measure(repeats: int = 7, seed: int = 0) -> dict[str, float]:
     """Median episode and bare times over ``repeats`` interleaved runs, and their ratio."""
     arm = SimulatedArm()
@@ -60,15 +109,22 @@ def measure(repeats: int = 7, seed: int = 0) -> dict[str, float]:
     rng = np.random.default_rng(seed)
     commands = arm.p_min + rng.uniform(0, 1, (n_control, 8)) * (arm.p_max - arm.p_min)
     time_episode(arm, commands[:10])  # compile and warm up
-    episode, bare = [], []
+    motion = record_motion(arm, commands, seed)
+    replica = copy.deepcopy(arm.model)
+    episode, bare, replay, assign = [], [], [], []
     for _ in range(repeats):
         episode.append(time_episode(arm, commands))
         bare.append(time_bare(arm.model, n_control * arm.n_substeps))
+        replay.append(time_replay(replica, motion, arm.n_substeps, physics=True))
+        assign.append(time_replay(replica, motion, arm.n_substeps, physics=False))
     (e, e_wall), (b, b_wall) = np.median(episode, axis=0), np.median(bare, axis=0)
+    same = float(np.median(replay) - np.median(assign))
     return {
         "episode_s": float(e),
         "bare_episode_s": float(b),
         "ratio": float(e / b),
+        "bare_same_motion_s": same,
+        "ratio_same_motion": float(e / same),
         "real_time_factor": float(EPISODE_S / e),
         "episode_wall_s": float(e_wall),
         "bare_episode_wall_s": float(b_wall),
@@ -115,7 +171,9 @@ def main() -> None:
         print(
             f"5 s episode: {result['episode_s'] * 1e3:.1f} ms ({result['real_time_factor']:.0f}x real time); "
             f"bare mj_step: {result['bare_episode_s'] * 1e3:.1f} ms; "
-            f"ratio {result['ratio']:.2f} (target <= 1.3; wall clock {result['ratio_wall']:.2f})"
+            f"ratio {result['ratio']:.2f} (target <= 1.3; wall clock {result['ratio_wall']:.2f}); "
+            f"bare mj_step of the same motion: {result['bare_same_motion_s'] * 1e3:.1f} ms, "
+            f"ratio {result['ratio_same_motion']:.2f}"
         )
         print(
             f"throughput: {result['episodes_per_s_1_core']:.1f} episodes/s on 1 core, "

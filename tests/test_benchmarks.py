@@ -19,6 +19,8 @@ def test_sim_speed_quick_figures_are_consistent() -> None:
     episode, bare = result["episode_s"], result["bare_episode_s"]
     assert positive(bare) and positive(episode)  # times, so no bound: the machine may be loaded
     assert result["ratio"] == pytest.approx(episode / bare)
+    assert positive(result["bare_same_motion_s"])
+    assert result["ratio_same_motion"] == pytest.approx(episode / result["bare_same_motion_s"])
     assert result["real_time_factor"] == pytest.approx(5.0 / episode)
     rates = [value for key, value in result.items() if key.startswith("episodes_per_s_")]
     assert len(rates) == 2 and all(positive(r) for r in rates)

@@ -29,6 +29,7 @@ from pamarm.learning.gp import (
     fit_hyperparameters,
     from_unit,
     map_loss,
+    pairwise_sq_diff,
     standardize,
     to_unit,
     warp_targets,
@@ -124,7 +125,7 @@ def test_a_failed_gp_fit_is_logged_and_counted(monkeypatch, caplog) -> None:
     _fill(opt, quadratic, 4)
 
     def not_positive_definite(*args, **kwargs):
-        raise torch.linalg.LinAlgError("the kernel matrix is not positive definite")
+        raise np.linalg.LinAlgError("the kernel matrix is not positive definite")
 
     monkeypatch.setattr(gp_module, "map_loss", not_positive_definite)
     with caplog.at_level(logging.WARNING, logger="pamarm.learning.bo"):
@@ -380,7 +381,7 @@ def test_map_loss_and_gradient_equal_gpytorch_marginal_likelihood_plus_priors() 
         model.covar_module.base_kernel.raw_lengthscale,
     ]
     reference_grad = np.concatenate([p.grad.reshape(-1).numpy() for p in raw])  # raw = value (no transform)
-    value, grad = map_loss(HP4.vector(), u, standardize(z)[0])
+    value, grad = map_loss(HP4.vector(), pairwise_sq_diff(u.numpy()), standardize(z)[0].numpy())
     assert value == pytest.approx(float(loss), rel=1e-12)
     np.testing.assert_allclose(grad, reference_grad, rtol=1e-9, atol=1e-12)
 

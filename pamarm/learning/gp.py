@@ -44,7 +44,7 @@ from gpytorch.constraints import GreaterThan
 from gpytorch.kernels import MaternKernel, ScaleKernel
 from gpytorch.likelihoods import GaussianLikelihood
 from gpytorch.priors import LogNormalPrior
-from scipy.linalg.lapack import dtrtrs
+from scipy.linalg.lapack import dpotrf, dpotri, dpotrs, dtrtrs
 from scipy.optimize import minimize
 from scipy.special import ndtri
 from scipy.stats import rankdata
@@ -219,23 +219,51 @@ class Hyperparameters:
         return model.eval()
 
 
-def scaled_distance(a: torch.Tensor, b: torch.Tensor, lengthscale: torch.Tensor) -> torch.Tensor:
-    """``r = sqrt(sum_d (a_d - b_d)^2 / l_d^2)`` (..., m, n) of points ``a`` (..., m, D), ``b`` (n, D).
+def pairwise_sq_diff(u: np.ndarray) -> np.ndarray:
+    """Squared differences ``(u_id - u_jd)^2`` (D, n, n) of points ``u`` (n, D).
 
-    As in GPyTorch, ``r^2`` is expanded as ``|a|^2 + |b|^2 - 2 a.b`` about the mean of ``b`` (matrix
-    products, cheap to differentiate) and ``r`` is floored at ``1e-15`` (a zero distance has a zero
-    gradient). ``lengthscale`` ``l`` is (D,).
+    Computed once per data set: the kernel at any lengthscales is then one product,
+    ``r^2 = sum_d sq_d / l_d^2``, and the marginal likelihood's lengthscale gradient another
+    (:func:`map_loss`), instead of rebuilding distances from the inputs on every evaluation.
     """
-    center = b.mean(-2)
-    a_s, b_s = (a - center) / lengthscale, (b - center) / lengthscale
-    r2 = a_s.square().sum(-1, keepdim=True) + b_s.square().sum(-1) - 2.0 * a_s @ b_s.T
-    return r2.clamp_min(1e-30).sqrt()
+    columns = np.ascontiguousarray(u.T)  # (D, n): broadcasting over a transposed view is 10x slower
+    diff = columns[:, :, None] - columns[:, None, :]
+    return np.square(diff, out=diff)
 
 
-def matern52(r: torch.Tensor) -> torch.Tensor:
-    """Matérn-5/2 correlation ``(1 + sqrt(5) r + 5/3 r^2) exp(-sqrt(5) r)`` of scaled distances ``r``."""
-    s5r = math.sqrt(5.0) * r
-    return (1.0 + s5r + s5r.square() / 3.0) * torch.exp(-s5r)
+@dataclass(frozen=True, eq=False)  # holds arrays
+class KernelFactor:
+    """``K = s_f k_l(U, U) + s_n I = L L^T`` of the training inputs, with the pieces of its gradient.
+
+    Attributes:
+        corr: Matérn-5/2 correlations ``k_l`` (n, n), ``(1 + sqrt(5) r + 5/3 r^2) exp(-sqrt(5) r)``.
+        slope: ``(5/3) (1 + sqrt(5) r) exp(-sqrt(5) r)`` (n, n), i.e. ``-(d k_l / d r) / r``.
+        chol: lower Cholesky factor ``L`` (n, n).
+    """
+
+    corr: np.ndarray
+    slope: np.ndarray
+    chol: np.ndarray
+
+    @classmethod
+    def of(
+        cls, sq_diff: np.ndarray, noise: float, outputscale: float, lengthscale: np.ndarray
+    ) -> KernelFactor:
+        """The factor for squared differences ``sq_diff`` (D, n, n) (:func:`pairwise_sq_diff`).
+
+        ``r`` is floored at ``1e-15`` as in GPyTorch (a zero distance has a zero gradient). Raises
+        ``numpy.linalg.LinAlgError`` if ``K`` is not positive definite.
+        """
+        r2 = np.tensordot(1.0 / np.square(lengthscale), sq_diff, axes=1)
+        s5r = math.sqrt(5.0) * np.sqrt(np.maximum(r2, 1e-30))
+        decay = np.exp(-s5r)
+        corr = (1.0 + s5r + s5r * s5r / 3.0) * decay
+        cov = outputscale * corr
+        cov.flat[:: cov.shape[0] + 1] += noise
+        chol, info = dpotrf(cov, lower=1, clean=1, overwrite_a=1)
+        if info != 0:
+            raise np.linalg.LinAlgError("the kernel matrix is not positive definite")
+        return cls(corr, (5.0 / 3.0) * (1.0 + s5r) * decay, chol)
 
 
 def standardize(train_z: torch.Tensor) -> tuple[torch.Tensor, float, float]:
@@ -254,48 +282,44 @@ def _prior_parameters(dim: int) -> tuple[tuple[float, float], ...]:
     )
 
 
-def _log_normal(x: torch.Tensor, loc: float, scale: float) -> tuple[torch.Tensor, torch.Tensor]:
+def _log_normal(x: np.ndarray, loc: float, scale: float) -> tuple[np.ndarray, np.ndarray]:
     """Log-density of ``LogNormal(loc, scale)`` at ``x`` and its derivative in ``x`` (elementwise)."""
-    z = (x.log() - loc) / scale
-    value = -x.log() - math.log(scale) - 0.5 * math.log(2.0 * math.pi) - 0.5 * z.square()
+    z = (np.log(x) - loc) / scale
+    value = -np.log(x) - math.log(scale) - 0.5 * math.log(2.0 * math.pi) - 0.5 * z * z
     return value, -(1.0 + z / scale) / x
 
 
-def map_loss(theta: np.ndarray, train_u: torch.Tensor, train_zs: torch.Tensor) -> tuple[float, np.ndarray]:
+def map_loss(theta: np.ndarray, sq_diff: np.ndarray, train_zs: np.ndarray) -> tuple[float, np.ndarray]:
     """Negative log posterior density per observation of ``theta`` ``[c, s_n, s_f, l (D)]``, and its gradient.
 
     ``-(log N(z_s | c, K) + log p(l) + log p(s_f) + log p(s_n)) / n`` with ``K = s_f K_l + s_n I``, on
-    unit-cube inputs ``train_u`` (n, D) and standardized targets ``train_zs`` (n,): the loss BoTorch's
-    ``fit_gpytorch_mll`` minimizes for :func:`build_gp`'s model (GPyTorch's
-    ``ExactMarginalLogLikelihood`` plus the priors of :func:`gp_priors`, divided by ``n``). The gradient
-    is the closed form ``d log N / d theta_j = tr((alpha alpha^T - K^-1) dK/d theta_j) / 2`` with
+    the unit-cube inputs' squared differences ``sq_diff`` (D, n, n) (:func:`pairwise_sq_diff`) and
+    standardized targets ``train_zs`` (n,): the loss BoTorch's ``fit_gpytorch_mll`` minimizes for
+    :func:`build_gp`'s model (GPyTorch's ``ExactMarginalLogLikelihood`` plus the priors of
+    :func:`gp_priors`, divided by ``n``). The gradient is the closed form
+    ``d log N / d theta_j = tr((alpha alpha^T - K^-1) dK/d theta_j) / 2`` with
     ``alpha = K^-1 (z_s - c)`` (``d log N / dc = sum(alpha)``) and, for Matérn-5/2,
     ``dK_ij/dl_d = s_f (5/3) (1 + sqrt(5) r) exp(-sqrt(5) r) (u_id - u_jd)^2 / l_d^3``: one Cholesky
-    factor and a few matrix products, no autograd graph. Raises ``torch.linalg.LinAlgError`` if
-    ``K`` is not positive definite.
+    factor (:class:`KernelFactor`), its inverse and two matrix-vector products, float64 numpy, no
+    autograd. Raises ``numpy.linalg.LinAlgError`` if ``K`` is not positive definite.
     """
-    n, dim = train_u.shape
-    theta_t = torch.from_numpy(np.asarray(theta, dtype=np.float64))
-    c, noise, outputscale, lengthscale = theta_t[0], theta_t[1], theta_t[2], theta_t[3:]
-    r = scaled_distance(train_u, train_u, lengthscale)
-    corr = matern52(r)
-    chol = torch.linalg.cholesky(outputscale * corr + noise * torch.eye(n, dtype=torch.float64))
-    resid = (train_zs - c).unsqueeze(-1)
-    alpha = torch.cholesky_solve(resid, chol)
+    dim, n, _ = sq_diff.shape
+    theta = np.asarray(theta, dtype=np.float64)
+    c, noise, outputscale, lengthscale = theta[0], theta[1], theta[2], theta[3:]
+    factor = KernelFactor.of(sq_diff, noise, outputscale, lengthscale)
+    resid = train_zs - c
+    alpha, _ = dpotrs(factor.chol, resid, lower=1)
     log_likelihood = -0.5 * (
-        (resid * alpha).sum() + 2.0 * chol.diagonal().log().sum() + n * math.log(2.0 * math.pi)
+        resid @ alpha + 2.0 * np.log(factor.chol.diagonal()).sum() + n * math.log(2.0 * math.pi)
     )
-    w = alpha @ alpha.T - torch.cholesky_inverse(chol)  # d log N / dK = w / 2
-    s5r = math.sqrt(5.0) * r
-    m = w * ((5.0 / 3.0) * (1.0 + s5r) * torch.exp(-s5r))  # w_ij * (dK_ij/dr_ij) * (-1 / (s_f r_ij))
-    x = train_u - train_u.mean(0)
-    sq_diff = 2.0 * (x.square() * m.sum(1, keepdim=True)).sum(0) - 2.0 * ((m @ x) * x).sum(0)
-    grad_ll = torch.cat(
+    k_inv, _ = dpotri(factor.chol, lower=1)  # lower triangle of K^-1
+    k_inv = np.tril(k_inv) + np.tril(k_inv, -1).T
+    w = np.outer(alpha, alpha) - k_inv  # d log N / dK = w / 2
+    m = (w * factor.slope).reshape(-1)  # w_ij * (dK_ij/dr_ij) * (-1 / (s_f r_ij))
+    grad_ll = np.concatenate(
         [
-            alpha.sum().reshape(1),
-            (0.5 * w.diagonal().sum()).reshape(1),
-            (0.5 * (w * corr).sum()).reshape(1),
-            0.5 * outputscale * sq_diff / lengthscale**3,
+            [alpha.sum(), 0.5 * w.trace(), 0.5 * (w * factor.corr).sum()],
+            0.5 * outputscale * (sq_diff.reshape(dim, -1) @ m) / lengthscale**3,
         ]
     )
     (noise_loc, noise_scale), (os_loc, os_scale), (ls_loc, ls_scale) = _prior_parameters(dim)
@@ -303,9 +327,8 @@ def map_loss(theta: np.ndarray, train_u: torch.Tensor, train_zs: torch.Tensor) -
     lp_os, d_os = _log_normal(outputscale, os_loc, os_scale)
     lp_ls, d_ls = _log_normal(lengthscale, ls_loc, ls_scale)
     log_prior = lp_noise + lp_os + lp_ls.sum()
-    grad_prior = torch.cat([torch.zeros(1, dtype=torch.float64), d_noise.reshape(1), d_os.reshape(1), d_ls])
-    loss = -(log_likelihood + log_prior) / n
-    return float(loss), (-(grad_ll + grad_prior) / n).numpy()
+    grad_prior = np.concatenate([[0.0, d_noise, d_os], d_ls])
+    return float(-(log_likelihood + log_prior) / n), -(grad_ll + grad_prior) / n
 
 
 def _floors(dim: int) -> list[tuple[float | None, None]]:
@@ -324,12 +347,13 @@ def fit_hyperparameters(
     the kernel matrix is not positive definite counts as an infinite loss (the line search backs
     off). ``ok`` is False, and ``init`` is returned, when no finite loss was found. Deterministic.
     """
-    train_zs, _, _ = standardize(train_z)
+    train_zs = standardize(train_z)[0].numpy()
+    sq_diff = pairwise_sq_diff(train_u.numpy())
 
     def loss_and_grad(x: np.ndarray) -> tuple[float, np.ndarray]:
         try:
-            return map_loss(x, train_u, train_zs)
-        except torch.linalg.LinAlgError:
+            return map_loss(x, sq_diff, train_zs)
+        except np.linalg.LinAlgError:
             return math.inf, np.zeros_like(x)
 
     x0 = init.vector()
@@ -368,10 +392,10 @@ class ExactPosterior:
         self.train_u, self.train_z, self.hyperparameters = train_u, train_z, hyperparameters
         train_zs, self._z_mean, self._z_std = standardize(train_z)
         hp = hyperparameters
-        cov = hp.outputscale * matern52(scaled_distance(train_u, train_u, torch.from_numpy(hp.lengthscale)))
-        chol = torch.linalg.cholesky(cov + hp.noise * torch.eye(train_u.shape[0], dtype=cov.dtype))
-        alpha = torch.cholesky_solve((train_zs - hp.constant).unsqueeze(-1), chol)[:, 0]
-        self._u_np, self._chol_np, self._alpha_np = train_u.numpy(), chol.numpy(), alpha.numpy()
+        self._u_np = train_u.numpy()
+        factor = KernelFactor.of(pairwise_sq_diff(self._u_np), hp.noise, hp.outputscale, hp.lengthscale)
+        self._chol_np = factor.chol
+        self._alpha_np = dpotrs(factor.chol, train_zs.numpy() - hp.constant, lower=1)[0]
         self._center = self._u_np.mean(0)
         self._scaled = (self._u_np - self._center) / hp.lengthscale  # (n, D)
         self._scaled_sq = np.square(self._scaled).sum(1)
@@ -379,7 +403,8 @@ class ExactPosterior:
     def _cross(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(mean (b,), variance (b,) unfloored, r (b, n), v = L^-1 k_* (n, b))`` at points ``u`` (b, D).
 
-        ``r^2`` expanded about the training inputs' mean as in :func:`scaled_distance`.
+        ``r^2`` expanded as ``|a|^2 + |b|^2 - 2 a.b`` about the training inputs' mean (as GPyTorch: matrix
+        products), ``r`` floored at ``1e-15``.
         """
         hp = self.hyperparameters
         a = (u - self._center) / hp.lengthscale

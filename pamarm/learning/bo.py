@@ -226,7 +226,7 @@ class BayesianOptimizer:
         self._x: list[np.ndarray] = []
         self._y: list[float] = []
         self._failed: list[bool] = []
-        self._checkpoint_fits: dict[int, Hyperparameters] = {}
+        self._fits: dict[int, Hyperparameters] = {}
         self.fit_failures = 0
 
     # ------------------------------------------------------------------ data
@@ -339,11 +339,13 @@ class BayesianOptimizer:
         checkpoint = n - (n - self.n_initial) % self.settings.refit_every
         if self._n_finite(checkpoint) < 2:  # no usable checkpoint yet
             return self._fit(n, u, z)
-        if checkpoint == n:
-            return self._checkpoint_fits.setdefault(n, self._fit(n, u, z))
-        if checkpoint not in self._checkpoint_fits:  # e.g. rebuilt from a history
-            self._hyperparameters(checkpoint, *self._training_data(checkpoint))
-        return self._fit(n, u, z, init=self._checkpoint_fits[checkpoint], maxiter=self.settings.warm_maxiter)
+        if n not in self._fits:
+            if n == checkpoint:
+                self._fits[n] = self._fit(n, u, z)
+            else:  # the chain from the checkpoint; rebuilt (e.g. from a history) where it is missing
+                previous = self._fits.get(n - 1) or self._hyperparameters(n - 1, *self._training_data(n - 1))
+                self._fits[n] = self._fit(n, u, z, init=previous, maxiter=self.settings.warm_maxiter)
+        return self._fits[n]
 
     def _fit(
         self,

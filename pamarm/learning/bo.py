@@ -33,11 +33,13 @@ factor (:mod:`pamarm.learning.gp`); :meth:`BayesianOptimizer.posterior` gives th
 ``model()`` is the same BoTorch ``SingleTaskGP`` (the reference the tests compare against).
 
 Speed: GP hyperparameters are fitted to convergence from the prior modes only at checkpoints
-``n = n_initial + k * refit_every`` (``n`` = number of told trials, ``k = 0, 1, ...``) and cached;
-at every other ask they are warm-started from the fit at the latest checkpoint and refined for at
-most ``warm_maxiter`` L-BFGS-B iterations (a full fit is used instead while the latest checkpoint
-had fewer than two finite values). Both fits are pure functions of the data prefix, so a rebuilt
-optimizer reproduces them (paying at most one extra full fit). The acquisition is maximized from
+``n = n_initial + k * refit_every`` (``n`` = number of told trials, ``k = 0, 1, ...``); at every
+other ask they are warm-started from the previous ask's fit (``n - 1`` trials) and refined for at
+most ``warm_maxiter`` L-BFGS-B iterations on the ``n`` trials, so between checkpoints the fit keeps
+converging instead of restarting from the checkpoint's at every ask (a full fit is used instead
+while the latest checkpoint had fewer than two finite values). Every fit is cached by ``n`` and is a
+pure function of the data prefix (the chain from the latest checkpoint), so a rebuilt optimizer
+reproduces it (paying at most one full fit and ``refit_every - 1`` warm ones). The acquisition is maximized from
 ``num_restarts`` starts chosen among ``raw_samples`` Sobol points and ``local_samples``
 perturbations of the best points, for at most ``acq_maxiter`` iterations, all starts in one
 L-BFGS-B problem (one solver call per iteration) on LogEI's closed-form value and gradient

@@ -17,9 +17,13 @@ Why not call BoTorch's fit and posterior directly: at the sizes of a tuning run 
 D = 7) one Cholesky factor of the kernel matrix costs ~0.2 ms, but one GPyTorch evaluation of the
 marginal likelihood with its gradient, or of a posterior, costs 5-10 ms of module dispatch and
 lazy-tensor bookkeeping; a proposal makes a few hundred of them. :func:`map_loss` and
-:class:`ExactPosterior` compute the same numbers from one factor in a handful of dense torch
-operations (``tests/test_bo.py`` checks loss, gradient, posterior and LogEI against BoTorch's
-model to numerical precision at fixed hyperparameters, and the fit against ``fit_gpytorch_mll``).
+:class:`ExactPosterior` compute the same numbers from one factor (:class:`KernelFactor`, LAPACK) in
+a handful of dense float64 numpy operations, the kernel at new lengthscales being one product with
+the per-dimension squared differences computed once per fit (:func:`pairwise_sq_diff`);
+``tests/test_bo.py`` checks loss, gradient, posterior and LogEI against BoTorch's model to
+numerical precision at fixed hyperparameters, and the fit against ``fit_gpytorch_mll``. At
+n = 200, D = 7 one loss-and-gradient evaluation costs about half of the earlier torch version's
+(``pairwise_sq_diff`` avoids rebuilding distances; no torch dispatch).
 
 The model (paper eqs. for ``mu`` and ``sigma^2``) is
 
@@ -400,29 +404,29 @@ class ExactPosterior:
         self._scaled = (self._u_np - self._center) / hp.lengthscale  # (n, D)
         self._scaled_sq = np.square(self._scaled).sum(1)
 
-    def _cross(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(mean (b,), variance (b,) unfloored, r (b, n), v = L^-1 k_* (n, b))`` at points ``u`` (b, D).
+    def _cross(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(mean (b,), variance (b,) unfloored, sqrt(5) r, exp(-sqrt(5) r) (b, n), v = L^-1 k_* (n, b))``.
 
-        ``r^2`` expanded as ``|a|^2 + |b|^2 - 2 a.b`` about the training inputs' mean (as GPyTorch: matrix
-        products), ``r`` floored at ``1e-15``.
+        At points ``u`` (b, D), ``r^2`` expanded as ``|a|^2 + |b|^2 - 2 a.b`` about the training inputs'
+        mean (as GPyTorch: matrix products), ``r`` floored at ``1e-15``.
         """
         hp = self.hyperparameters
         a = (u - self._center) / hp.lengthscale
         r2 = np.square(a).sum(1)[:, None] + self._scaled_sq - 2.0 * a @ self._scaled.T
-        r = np.sqrt(np.maximum(r2, 1e-30))
-        s5r = math.sqrt(5.0) * r
-        k = hp.outputscale * (1.0 + s5r + s5r**2 / 3.0) * np.exp(-s5r)
+        s5r = math.sqrt(5.0) * np.sqrt(np.maximum(r2, 1e-30))
+        decay = np.exp(-s5r)
+        k = hp.outputscale * (1.0 + s5r + s5r * s5r / 3.0) * decay
         v, _ = dtrtrs(self._chol_np, k.T, lower=1)  # L^-1 k_*^T
         mean = self._z_mean + self._z_std * (hp.constant + k @ self._alpha_np)
         variance = self._z_std**2 * (hp.outputscale - np.square(v).sum(0))
-        return mean, variance, r, v
+        return mean, variance, s5r, decay, v
 
     def mean_and_variance(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Posterior mean and variance (b,) at points ``u`` (b, D), on the warped-target scale.
 
         The variance is floored at GPyTorch's ``min_variance`` (1e-10 in float64), as BoTorch's.
         """
-        mean, variance, _, _ = self._cross(np.asarray(u, dtype=np.float64))
+        mean, variance, *_ = self._cross(np.asarray(u, dtype=np.float64))
         return mean, np.maximum(variance, MIN_VARIANCE)
 
     def mean_and_variance_with_gradient(
@@ -442,9 +446,8 @@ class ExactPosterior:
         """
         u = np.asarray(u, dtype=np.float64)
         hp = self.hyperparameters
-        mean, variance, r, v = self._cross(u)
-        s5r = math.sqrt(5.0) * r
-        g = hp.outputscale * (5.0 / 3.0) * (1.0 + s5r) * np.exp(-s5r)  # (b, n)
+        mean, variance, s5r, decay, v = self._cross(u)
+        g = hp.outputscale * (5.0 / 3.0) * (1.0 + s5r) * decay  # (b, n)
         k_inv_k = dtrtrs(self._chol_np, v, lower=1, trans=1)[0].T  # (L^T)^-1 L^-1 k_*^T
         inv_l2 = 1.0 / hp.lengthscale**2
 

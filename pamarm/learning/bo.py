@@ -39,8 +39,8 @@ most ``warm_maxiter`` L-BFGS-B iterations on the ``n`` trials, so between checkp
 converging instead of restarting from the checkpoint's at every ask (a full fit is used instead
 while the latest checkpoint had fewer than two finite values). Every fit is cached by ``n`` and is a
 pure function of the data prefix (the chain from the latest checkpoint), so a rebuilt optimizer
-reproduces it (paying at most one full fit and ``refit_every - 1`` warm ones). The acquisition is maximized from
-``num_restarts`` starts chosen among ``raw_samples`` Sobol points and ``local_samples``
+reproduces it (paying at most one full fit and ``refit_every - 1`` warm ones). The acquisition is
+maximized from ``num_restarts`` starts chosen among ``raw_samples`` Sobol points and ``local_samples``
 perturbations of the best points, for at most ``acq_maxiter`` iterations, all starts in one
 L-BFGS-B problem (one solver call per iteration) on LogEI's closed-form value and gradient
 (:class:`~pamarm.learning.acquisition.PosteriorLogEI`, float64 numpy, no autograd). Inside ``ask``

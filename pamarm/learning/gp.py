@@ -242,7 +242,7 @@ class KernelFactor:
     Attributes:
         corr: Matérn-5/2 correlations ``k_l`` (n, n), ``(1 + sqrt(5) r + 5/3 r^2) exp(-sqrt(5) r)``.
         slope: ``(5/3) (1 + sqrt(5) r) exp(-sqrt(5) r)`` (n, n), i.e. ``-(d k_l / d r) / r``.
-        chol: lower Cholesky factor ``L`` (n, n).
+        chol: lower Cholesky factor ``L`` (n, n), zero above the diagonal (Fortran order, as LAPACK's).
     """
 
     corr: np.ndarray
@@ -264,7 +264,8 @@ class KernelFactor:
         corr = (1.0 + s5r + s5r * s5r / 3.0) * decay
         cov = outputscale * corr
         cov.flat[:: cov.shape[0] + 1] += noise
-        chol, info = dpotrf(cov, lower=1, clean=1, overwrite_a=1)
+        # cov is symmetric, so its transpose is the same matrix in Fortran order: LAPACK factors it in place
+        chol, info = dpotrf(cov.T, lower=1, clean=1, overwrite_a=1)
         if info != 0:
             raise np.linalg.LinAlgError("the kernel matrix is not positive definite")
         return cls(corr, (5.0 / 3.0) * (1.0 + s5r) * decay, chol)
@@ -316,13 +317,20 @@ def map_loss(theta: np.ndarray, sq_diff: np.ndarray, train_zs: np.ndarray) -> tu
     log_likelihood = -0.5 * (
         resid @ alpha + 2.0 * np.log(factor.chol.diagonal()).sum() + n * math.log(2.0 * math.pi)
     )
-    k_inv, _ = dpotri(factor.chol, lower=1)  # lower triangle of K^-1
-    k_inv = np.tril(k_inv) + np.tril(k_inv, -1).T
-    w = np.outer(alpha, alpha) - k_inv  # d log N / dK = w / 2
-    m = (w * factor.slope).reshape(-1)  # w_ij * (dK_ij/dr_ij) * (-1 / (s_f r_ij))
+    # d log N / dK = w / 2 with w = alpha alpha^T - K^-1. Only K^-1's lower triangle P is formed (zero
+    # above the diagonal): for a symmetric Q, sum(K^-1 Q) = sum((2 P - diag P) Q), so with
+    # w' = alpha alpha^T - 2 P the sums below are w's plus a diagonal correction.
+    k_inv_lower, _ = dpotri(factor.chol, lower=1)
+    k_inv_diag = k_inv_lower.diagonal().sum()
+    w = np.outer(alpha, alpha)
+    w -= k_inv_lower
+    w -= k_inv_lower
+    trace_w = alpha @ alpha - k_inv_diag
+    corr_w = np.vdot(w, factor.corr) + k_inv_diag  # corr has a unit diagonal
+    m = np.multiply(w, factor.slope, out=w).reshape(-1)  # the squared differences vanish on the diagonal
     grad_ll = np.concatenate(
         [
-            [alpha.sum(), 0.5 * w.trace(), 0.5 * (w * factor.corr).sum()],
+            [alpha.sum(), 0.5 * trace_w, 0.5 * corr_w],
             0.5 * outputscale * (sq_diff.reshape(dim, -1) @ m) / lengthscale**3,
         ]
     )

@@ -218,6 +218,12 @@ def test_rebuilt_from_history_asks_the_same_point() -> None:
     for x, y, failed in zip(lived.X, lived.y, lived.failed, strict=True):
         rebuilt.tell(x, None if failed else y, failed=failed)
     assert np.array_equal(rebuilt.ask(), lived.ask())
+    # between checkpoints each warm fit continues the previous ask's: 9 (checkpoint) -> 10 -> 11
+    fit = lived.posterior(9).hyperparameters
+    for n in (10, 11):
+        data = lived.posterior(n)
+        fit, _ = fit_hyperparameters(data.train_u, data.train_z, fit, maxiter=lived.settings.warm_maxiter)
+    np.testing.assert_array_equal(rebuilt.posterior().hyperparameters.vector(), fit.vector())
 
 
 # --------------------------------------------------------------------------------- failures

@@ -138,9 +138,11 @@ class BOSettings:
         n_initial: size of the initial design (None: ``max(5, 2 D)``), including ``initial_points``.
         output_warp: target warp, see :func:`pamarm.learning.gp.warp_targets`.
         refit_every: checkpoint stride of full hyperparameter fits.
-        warm_maxiter: L-BFGS-B iterations of a warm-started hyperparameter fit (3: on Hartmann-6 over
-            10 seeds the same regret as 10, seed by seed; on the stored tuning run's trials 10 took
-            ~18 marginal-likelihood evaluations per ask, the largest part of an ask).
+        warm_maxiter: L-BFGS-B iterations of a warm-started hyperparameter fit, which continues the
+            previous ask's fit (3: on Hartmann-6 over 10 seeds, budget 60, median simple regret 7.1e-4
+            and 1.7e-3 in two runs that differ only by rounding, mean 3.7e-2 in both, against 3.2e-3
+            and 1.9e-1 when every warm fit restarted from the checkpoint's; 1 gave a median of 3.4e-3
+            and a mean of 2.1e-1; about 6 marginal-likelihood evaluations per ask at N = 200).
         num_restarts: L-BFGS-B starts for the acquisition.
         raw_samples: Sobol candidates scored to pick global starts.
         local_samples: perturbations of the best points scored to pick local starts.

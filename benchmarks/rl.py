@@ -17,8 +17,9 @@ Training (``--train``): Stable-Baselines3 PPO on the residual env through the na
 tracking errors in the observation (:data:`TRAIN_OPTIONS`, :mod:`pamarm.envs.reward`),
 observations and rewards normalized by ``VecNormalize`` (running mean/std, clip 10, reward
 scaled by the discounted return's std), for ``--steps`` environment steps per run; runs for each
-of ``--seeds`` x ``--configs`` (``plain``; ``randomized``: ``arm_randomization`` in the boxes of
-``identification.toml``), one process per run. Every ``--eval-every`` steps the deterministic
+of ``--seeds`` x ``--configs`` (``plain``; ``randomized``: ``arm_randomization`` within
+:data:`RANDOMIZATION_FRACTION` of the default arm's value of every parameter of
+``identification.toml``, inside its box), one process per run. Every ``--eval-every`` steps the deterministic
 policy runs one episode on each of 5 noise seeds never used in training and the run writes a
 checkpoint (``policies/<name>/``) and its learning curve; a run started again on the same
 ``--out`` resumes from its checkpoint, and ``--stop-at HH:MM`` (UTC) ends the runs then. The
@@ -57,6 +58,7 @@ import pamarm.envs
 from pamarm.config import to_dict
 from pamarm.control.params import load_control_config
 from pamarm.envs.policy import POLICY_FILE, evaluate, load_policy, save_policy
+from pamarm.envs.randomization import relative_boxes
 from pamarm.learning.identification import perturbed
 from pamarm.learning.identification_config import load_identification_config
 from pamarm.learning.store import RESULT_NAME
@@ -74,7 +76,12 @@ EVAL_SEEDS = tuple(range(1_000_000, 1_000_005))
 TWIN_SEED = 11
 """The perturbed twin of ``benchmarks/identify.py``."""
 CONFIGS = {"plain": False, "randomized": True}
-"""Training runs per seed: without and with ``arm_randomization``."""
+"""Training runs per seed: without and with ``arm_randomization`` (:func:`randomization`)."""
+RANDOMIZATION_FRACTION = 0.4
+"""Half-width of the randomized runs' boxes, relative to the default arm's values: the twin's
+parameters lie 20-40 % off them (:func:`pamarm.learning.identification.perturbed`). The whole boxes
+of ``identification.toml`` (damping over two decades, conductance over a factor of 7) gave no
+learning in 700 000 steps (docs/results/rl/README.md)."""
 
 
 # ---------------------------------------------------------------------------- speed
@@ -184,6 +191,13 @@ def _ppo_settings(quick: bool) -> dict[str, Any]:
     }
 
 
+def randomization() -> dict[str, tuple[float, float]]:
+    """The randomized runs' ``arm_randomization``: every parameter of ``identification.toml``
+    within :data:`RANDOMIZATION_FRACTION` of its default value (:func:`relative_boxes`)."""
+    parameters = load_identification_config().parameters
+    return relative_boxes(load_arm_config(), parameters, RANDOMIZATION_FRACTION)
+
+
 def _save_checkpoint(folder: Path, model: Any, venv: Any, options: dict[str, Any]) -> None:
     """The policy folder (:func:`save_policy`) and ``VecNormalize``'s state, written beside and then
     moved into place, so that a run stopped at any moment leaves its last whole checkpoint."""
@@ -209,7 +223,7 @@ def train_run(job: dict[str, Any]) -> dict[str, Any]:
     from pamarm.envs.sb3 import SB3VecEnv
 
     torch.set_num_threads(1)
-    options = TRAIN_OPTIONS | ({"arm_randomization": True} if job["randomized"] else {})
+    options = TRAIN_OPTIONS | ({"arm_randomization": randomization()} if job["randomized"] else {})
     venv = SB3VecEnv.make(RESIDUAL, n_envs=job["envs"], parallel=False, **options)
     folder = Path(job["out"]) / "policies" / job["name"]
     curve_file = folder.parent / f"{job['name']}_curve.json"

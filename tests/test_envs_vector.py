@@ -191,3 +191,22 @@ def test_a_policy_on_the_closed_loop_of_any_robot_is_its_episode_in_the_env(
     np.testing.assert_array_equal(trace.q, np.array(observations)[:, :4])
     np.testing.assert_array_equal(trace.p, np.array(observations)[:, 8:16])
     assert shown.shape == trace.q.shape and not np.array_equal(shown, trace.q)  # true pose, not the encoders'
+
+
+def test_relative_boxes_lie_around_the_default_arm_inside_the_identification_boxes() -> None:
+    from pamarm.envs.randomization import relative_boxes
+    from pamarm.learning.identification_config import Parameter, get_value
+    from pamarm.robot.arm_config import load_arm_config
+
+    base = load_arm_config()
+    kp = get_value(base, "pneumatics.loop_kp")
+    parameters = [Parameter("pneumatics.loop_kp", 0.0, 10.0, "1/bar"), Parameter("muscle.k", 0.7, 0.8, "1")]
+    boxes = relative_boxes(base, parameters, 0.25)
+    assert boxes["pneumatics.loop_kp"] == pytest.approx((0.75 * kp, 1.25 * kp))
+    assert boxes["muscle.k"] == (0.7, 0.8)  # clipped to its own box
+    envs = _vector(RESIDUAL, 2, arm_randomization=boxes)
+    envs.reset(seed=0)
+    gains = [arm.config.pneumatics.loop_kp for arm in envs.loops.arms]
+    assert all(0.75 * kp <= g <= 1.25 * kp for g in gains) and gains[0] != gains[1]
+    with pytest.raises(ValueError, match="fraction must lie in"):
+        relative_boxes(base, parameters, 1.0)

@@ -63,6 +63,6 @@ def test_an_update_collects_whole_episodes_of_the_hit(rl) -> None:
     import gymnasium as gym
 
     env = gym.make(rl.RESIDUAL)
-    assert rl.EPISODE_STEPS == env.unwrapped.reference.t.size - 1
+    assert env.unwrapped.reference.t.size - 1 == rl.EPISODE_STEPS
     assert rl._ppo_settings(False)["n_steps"] == rl.EPISODE_STEPS
     assert rl.TRAIN_OPTIONS["time_obs"] and rl.TRAIN_OPTIONS["error_obs"]

@@ -5,7 +5,8 @@ default arm's value +-40 % or a physical range, docs/identification.md), so a po
 the family contains the arms an identification would consider, the perturbed twin of
 ``benchmarks/identify.py`` among them. Every constant is drawn uniformly in its box,
 independently, from the environment's generator; a draw that the stability check refuses
-(:func:`pamarm.robot.stability.check_stability`) is drawn again.
+(:func:`pamarm.robot.stability.check_stability`) is drawn again. :func:`relative_boxes` gives
+narrower boxes: each constant within a fraction of the default arm's value (inside its box).
 """
 
 from __future__ import annotations
@@ -24,6 +25,22 @@ from pamarm.learning.identification_config import (
     with_values,
 )
 from pamarm.robot.arm_config import ArmConfig
+
+
+def relative_boxes(
+    base: ArmConfig, parameters: Sequence[Parameter], fraction: float
+) -> dict[str, tuple[float, float]]:
+    """``{name: (lo, hi)}``: each parameter's value in ``base`` times ``1 -+ fraction``, clipped to the
+    parameter's own box (a JSON-serializable ``arm_randomization=``)."""
+    if not 0.0 < fraction < 1.0:
+        raise ValueError(f"fraction must lie in (0, 1), got {fraction!r}")
+    boxes = {}
+    for p in parameters:
+        value = get_value(base, p.name)
+        lo, hi = sorted((value * (1.0 - fraction), value * (1.0 + fraction)))
+        boxes[p.name] = (float(np.clip(lo, p.lo, p.hi)), float(np.clip(hi, p.lo, p.hi)))
+    return boxes
+
 
 MAX_DRAWS = 100
 """Draws tried before a box is declared to hold no stable arm."""

@@ -200,8 +200,8 @@ class Hyperparameters:
         """The hyperparameters of a BoTorch model made by :func:`build_gp`."""
         return cls(
             float(model.mean_module.constant.detach()),
-            float(model.likelihood.noise),
-            float(model.covar_module.outputscale),
+            float(model.likelihood.noise.detach()),
+            float(model.covar_module.outputscale.detach()),
             model.covar_module.base_kernel.lengthscale.detach().reshape(-1).numpy().copy(),
         )
 

@@ -33,12 +33,14 @@ factor (:mod:`pamarm.learning.gp`); :meth:`BayesianOptimizer.posterior` gives th
 ``model()`` is the same BoTorch ``SingleTaskGP`` (the reference the tests compare against).
 
 Speed: GP hyperparameters are fitted to convergence from the prior modes only at checkpoints
-``n = n_initial + k * refit_every`` (``n`` = number of told trials, ``k = 0, 1, ...``) and cached;
-at every other ask they are warm-started from the fit at the latest checkpoint and refined for at
-most ``warm_maxiter`` L-BFGS-B iterations (a full fit is used instead while the latest checkpoint
-had fewer than two finite values). Both fits are pure functions of the data prefix, so a rebuilt
-optimizer reproduces them (paying at most one extra full fit). The acquisition is maximized from
-``num_restarts`` starts chosen among ``raw_samples`` Sobol points and ``local_samples``
+``n = n_initial + k * refit_every`` (``n`` = number of told trials, ``k = 0, 1, ...``); at every
+other ask they are warm-started from the previous ask's fit (``n - 1`` trials) and refined for at
+most ``warm_maxiter`` L-BFGS-B iterations on the ``n`` trials, so between checkpoints the fit keeps
+converging instead of restarting from the checkpoint's at every ask (a full fit is used instead
+while the latest checkpoint had fewer than two finite values). Every fit is cached by ``n`` and is a
+pure function of the data prefix (the chain from the latest checkpoint), so a rebuilt optimizer
+reproduces it (paying at most one full fit and ``refit_every - 1`` warm ones). The acquisition is
+maximized from ``num_restarts`` starts chosen among ``raw_samples`` Sobol points and ``local_samples``
 perturbations of the best points, for at most ``acq_maxiter`` iterations, all starts in one
 L-BFGS-B problem (one solver call per iteration) on LogEI's closed-form value and gradient
 (:class:`~pamarm.learning.acquisition.PosteriorLogEI`, float64 numpy, no autograd). Inside ``ask``
@@ -136,9 +138,11 @@ class BOSettings:
         n_initial: size of the initial design (None: ``max(5, 2 D)``), including ``initial_points``.
         output_warp: target warp, see :func:`pamarm.learning.gp.warp_targets`.
         refit_every: checkpoint stride of full hyperparameter fits.
-        warm_maxiter: L-BFGS-B iterations of a warm-started hyperparameter fit (3: on Hartmann-6 over
-            10 seeds the same regret as 10, seed by seed; on the stored tuning run's trials 10 took
-            ~18 marginal-likelihood evaluations per ask, the largest part of an ask).
+        warm_maxiter: L-BFGS-B iterations of a warm-started hyperparameter fit, which continues the
+            previous ask's fit (3: on Hartmann-6 over 10 seeds, budget 60, median simple regret 7.1e-4
+            and 1.7e-3 in two runs that differ only by rounding, mean 3.7e-2 in both, against 3.2e-3
+            and 1.9e-1 when every warm fit restarted from the checkpoint's; 1 gave a median of 3.4e-3
+            and a mean of 2.1e-1; about 6 marginal-likelihood evaluations per ask at N = 200).
         num_restarts: L-BFGS-B starts for the acquisition.
         raw_samples: Sobol candidates scored to pick global starts.
         local_samples: perturbations of the best points scored to pick local starts.
@@ -226,7 +230,7 @@ class BayesianOptimizer:
         self._x: list[np.ndarray] = []
         self._y: list[float] = []
         self._failed: list[bool] = []
-        self._checkpoint_fits: dict[int, Hyperparameters] = {}
+        self._fits: dict[int, Hyperparameters] = {}
         self.fit_failures = 0
 
     # ------------------------------------------------------------------ data
@@ -339,11 +343,13 @@ class BayesianOptimizer:
         checkpoint = n - (n - self.n_initial) % self.settings.refit_every
         if self._n_finite(checkpoint) < 2:  # no usable checkpoint yet
             return self._fit(n, u, z)
-        if checkpoint == n:
-            return self._checkpoint_fits.setdefault(n, self._fit(n, u, z))
-        if checkpoint not in self._checkpoint_fits:  # e.g. rebuilt from a history
-            self._hyperparameters(checkpoint, *self._training_data(checkpoint))
-        return self._fit(n, u, z, init=self._checkpoint_fits[checkpoint], maxiter=self.settings.warm_maxiter)
+        if n not in self._fits:
+            if n == checkpoint:
+                self._fits[n] = self._fit(n, u, z)
+            else:  # the chain from the checkpoint; rebuilt (e.g. from a history) where it is missing
+                previous = self._fits.get(n - 1) or self._hyperparameters(n - 1, *self._training_data(n - 1))
+                self._fits[n] = self._fit(n, u, z, init=previous, maxiter=self.settings.warm_maxiter)
+        return self._fits[n]
 
     def _fit(
         self,

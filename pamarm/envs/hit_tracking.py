@@ -12,7 +12,8 @@ Observation (float64, physical units as the robot reports them): ``q`` (4, rad),
 (4, rad/s), measured ``p`` (8, bar), then the reference angles ``q_des`` (4 x (1 + preview),
 rad) and velocities ``dq_des`` (4 x (1 + preview), rad/s) now and ``preview`` samples
 ``preview_stride`` ticks apart ahead (the last sample repeats past the end), each block
-ordered sample by sample, DoF1..DoF4 within a sample.
+ordered sample by sample, DoF1..DoF4 within a sample; options append the tracking errors
+(``error_obs``) and the elapsed fraction of the episode (``time_obs``, :func:`elapsed`).
 
 Reward of the step from tick ``k`` to ``k + 1``: minus the per-sample tracking loss of tick
 ``k + 1`` summed over the DoFs, ``-(w_pos |e|² + w_vel |ė|² + w_act x)`` with
@@ -205,7 +206,8 @@ def elapsed(k: np.ndarray | int, n: int) -> np.ndarray:
 
 
 def spaces_of(readout: Readout) -> tuple[spaces.Box, spaces.Box]:
-    """The action (8,) float32 in [-1, 1] and observation (16 + features (+ 8),) float64 boxes of one arm."""
+    """The action (8,) float32 in [-1, 1] and observation (16 + features (+ 8) (+ 1),) float64 boxes
+    of one arm (``error_obs`` adds 8, ``time_obs`` 1)."""
     action = spaces.Box(-1.0, 1.0, shape=(N_MUSCLES,), dtype=np.float32)
     observation = spaces.Box(-np.inf, np.inf, shape=(readout.size,), dtype=np.float64)
     return action, observation

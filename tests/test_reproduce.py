@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 from typing import ClassVar
 
+import imageio.v2 as imageio
 import numpy as np
 import pytest
 from file_tree import tree
@@ -40,6 +41,7 @@ def test_reproduce_writes_a_report_with_every_experiment(tmp_path: Path) -> None
         progress=False,
         optimizer_factory=CountingOptimizer,
         video_size=(96, 72),
+        video_fps=5,
         ilc_iterations=2,
     )
     assert result["report"] == tmp_path / "report.md"
@@ -50,6 +52,8 @@ def test_reproduce_writes_a_report_with_every_experiment(tmp_path: Path) -> None
         assert section in report
     assert "## Beyond the paper: learners side by side" in report and "ILC on θ_man after 2 [deg]" in report
     assert "## The hit (fig:video)" in report and (tmp_path / "video" / "hit_optimized.mp4").is_file()
+    with imageio.get_reader(tmp_path / "video" / "hit_optimized.mp4") as reader:
+        assert reader.get_meta_data()["fps"] == 5  # video_fps reaches the video
     for line in report.splitlines():
         if line.startswith("!["):
             assert (tmp_path / line.split("(")[1].rstrip(")")).is_file(), line

@@ -31,7 +31,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import butter, sosfilt
 
 from pamarm.control.cocontraction import sat
 from pamarm.robot.interface import N_DOF
@@ -112,6 +111,8 @@ def q_filter(x: np.ndarray, cutoff_hz: np.ndarray | None, order: int, dt: float)
     x = np.array(x, dtype=float)
     if cutoff_hz is None:
         return x
+    from scipy.signal import butter, sosfilt  # seconds to import; every process that loads a config pays it
+
     for i, cutoff in enumerate(cutoff_hz):
         sos = butter(order, cutoff, fs=1.0 / dt, output="sos")
         x[:, i] = sosfilt(sos, sosfilt(sos, x[:, i])[::-1])[::-1]

@@ -52,6 +52,8 @@ TITLES = {
     "policy": "residual policy",
 }
 DEFAULT_FPS = 50
+FPS_RANGE = (1, 100)
+"""Video frames per second of simulated time: default and accepted range."""
 DEFAULT_SIZE = (640, 480)
 """Frame width and height of ``pamarm render``, pixels."""
 VIDEO_BLOCK = 8
@@ -262,6 +264,13 @@ def frame_at(motion: Motion, t: float) -> int:
     return int(np.clip(np.argmin(np.abs(motion.t - t)), 0, motion.t.size - 1))
 
 
+def check_fps(fps: int, name: str = "--fps") -> None:
+    """Raise ``ValueError`` naming ``name`` unless ``fps`` is an integer in :data:`FPS_RANGE`."""
+    lo, hi = FPS_RANGE
+    if not (isinstance(fps, int) and lo <= fps <= hi):
+        raise ValueError(f"{name} must be an integer in [{lo}, {hi}] frames per second, got {fps!r}")
+
+
 def write_video(motion: Motion, renderer: Any, path: Path, fps: int = DEFAULT_FPS) -> int:
     """Encode the motion at real-time speed, one frame every ``1 / fps`` s of simulated time; frame count."""
     imageio = require("imageio.v2", "gym")
@@ -320,8 +329,7 @@ def render(
     video or still is replaced only if ``replace`` (:func:`check_video_out`, before rendering)."""
     from pamarm.robot.render import ArmRenderer
 
-    if not (isinstance(fps, int) and 1 <= fps <= 100):
-        raise ValueError(f"--fps must be an integer in [1, 100] frames per second, got {fps}")
+    check_fps(fps)
     if any(not isinstance(n, int) or n % VIDEO_BLOCK for n in size):
         raise ValueError(f"width and height must be multiples of {VIDEO_BLOCK} pixels, got {size}")
     check_video_out(out, replace)
@@ -391,7 +399,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "still beside it as FILE.png; an existing FILE.mp4 or FILE.png is refused unless --force",
     )
     parser.add_argument("--force", action="store_true", help="replace an existing --out video and still")
-    add_number(parser, "--fps", bounded_int(1, 100), DEFAULT_FPS, "video frames per simulated second")
+    add_number(parser, "--fps", bounded_int(*FPS_RANGE), DEFAULT_FPS, "video frames per simulated second")
     width, height = DEFAULT_SIZE
     add_number(parser, "--width", FrameSize(int, 16, 4096, "pixels"), width, "frame width")
     add_number(parser, "--height", FrameSize(int, 16, 4096, "pixels"), height, "frame height")

@@ -43,11 +43,12 @@ from pamarm.experiments.common import (
     add_out_option,
     add_robot_options,
     arm_config,
+    bounded_int,
     control_config,
     prepare_out,
     robot_factory,
 )
-from pamarm.experiments.render import render_run
+from pamarm.experiments.render import DEFAULT_FPS, FPS_RANGE, check_fps, render_run
 from pamarm.experiments.static import run_static
 from pamarm.experiments.step_response import run_step_response
 from pamarm.experiments.sweep_p0 import run_sweep_p0
@@ -550,6 +551,7 @@ def reproduce(
     optimizer_factory: OptimizerFactory | None = None,
     robot_factory: RobotFactory | None = None,
     video_size: tuple[int, int] | None = VIDEO_SIZE,
+    video_fps: int = DEFAULT_FPS,
     progress: bool = True,
     ilc_iterations: int | None = None,
 ) -> dict[str, Any]:
@@ -568,6 +570,8 @@ def reproduce(
             with a served arm, ``arm`` should be its configuration: the run records it).
         video_size: ``(width, height)`` in pixels of the video and still of the tuned hit (rendered
             on the simulated arm with the run's configuration); None renders none.
+        video_fps: the video's frames per second of simulated time, in [1, 100] (real-time speed;
+            the rendering time is proportional to it).
         progress: the tuning's progress bar on stderr.
         ilc_iterations: rollouts of each ILC run beside Algorithm 1 (default ``control.ilc.iterations``);
             0 runs none.
@@ -585,6 +589,7 @@ def reproduce(
     iterations = control.tuning.iterations if iterations is None else iterations
     if not (isinstance(iterations, int) and iterations >= 1):
         raise ValueError(f"iterations must be an integer >= 1, got {iterations!r}")
+    check_fps(video_fps, "video_fps")
     out = Path(out)
     tune_dir = out / "tune"
     resume = check_tuning_folder(
@@ -644,7 +649,7 @@ def reproduce(
         times["learners"] = time.perf_counter() - start
     if video_size is not None:
         start = time.perf_counter()
-        results["video"] = render_run(tune_dir, out / "video", size=video_size)
+        results["video"] = render_run(tune_dir, out / "video", fps=video_fps, size=video_size)
         times["video"] = time.perf_counter() - start
     hitting = control.hitting.reference(arm.physics.control_period)
     wall_s = time.perf_counter() - wall_start
@@ -664,6 +669,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         None,
         f"BO iterations per DoF (default [tuning] iterations = {ControlConfig().tuning.iterations})",
     )
+    add_number(
+        parser,
+        "--video-fps",
+        bounded_int(*FPS_RANGE),
+        DEFAULT_FPS,
+        "frames per simulated second of the tuned hit's video (its rendering time grows with it)",
+    )
     add_robot_options(parser, control=True, seed_help="seed of every experiment and of the tuning run")
 
 
@@ -673,5 +685,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     robot = None if args.robot is None else robot_factory(args)
     out = prepare_out(args.out, args.command, args.force)
     return reproduce(
-        out, iterations=args.iterations, seed=args.seed, arm=arm, control=control, robot_factory=robot
+        out,
+        iterations=args.iterations,
+        seed=args.seed,
+        arm=arm,
+        control=control,
+        robot_factory=robot,
+        video_fps=args.video_fps,
     )

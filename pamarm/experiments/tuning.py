@@ -52,7 +52,6 @@ from pamarm.experiments.common import (
 from pamarm.experiments.tuning_figures import plot_botrack, plot_mintrace, plot_pareto
 from pamarm.experiments.tuning_summary import result_dict
 from pamarm.experiments.tuning_table import write_perfcomp
-from pamarm.learning.bo import BayesianOptimizer
 from pamarm.learning.losses import rmse_deg
 from pamarm.learning.optimizers import OPTIMIZERS
 from pamarm.learning.store import RESULT_NAME, TrialStore
@@ -84,6 +83,8 @@ DEFAULT_OPTIMIZER = "bo"
 
 def optimizer_record(name: str, optimizer: object) -> dict[str, Any]:
     """What a run stores of its optimizer: its registry name and, for BO, its settings."""
+    from pamarm.learning.bo import BayesianOptimizer
+
     settings = dataclasses.asdict(optimizer.settings) if isinstance(optimizer, BayesianOptimizer) else {}
     return {"name": name, **settings}
 

@@ -19,22 +19,26 @@ for it are given the worst finite value told so far
 * ``cmaes``: CMA-ES (the ``cma`` package) in the unit cube, ``sigma0`` = 0.3, default population.
 * ``tpe``: Optuna's ``TPESampler``.
 
-``cma`` and ``optuna`` come with the ``bench`` extra.
+``cma`` and ``optuna`` come with the ``bench`` extra. torch and BoTorch (seconds to import, through
+:mod:`pamarm.learning.bo` and :mod:`pamarm.learning.gp`) load with the first optimizer built, not
+with this module: the processes that import the tuning code but propose nothing (a spawned
+experiment of ``pamarm reproduce``, a rollout worker) never pay for them.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from pamarm.errors import require
-from pamarm.learning.bo import BayesianOptimizer, Optimizer, _validate_bounds
-from pamarm.learning.gp import from_unit, to_unit
 from pamarm.learning.imputation import impute_failed
 from pamarm.learning.seeding import derived_seed
+
+if TYPE_CHECKING:
+    from pamarm.learning.bo import Optimizer
 
 CMAES_SIGMA0 = 0.3
 """CMA-ES's initial step size in unit-cube units (a third of the box: the whole box is reachable)."""
@@ -44,6 +48,8 @@ class _History:
     """Told trials of a one-point-at-a-time optimizer: points (n, D), values (NaN: failed)."""
 
     def __init__(self, bounds: np.ndarray, seed: int) -> None:
+        from pamarm.learning.bo import _validate_bounds
+
         self.bounds = _validate_bounds(bounds)
         if not isinstance(seed, int | np.integer) or seed < 0:
             raise ValueError(f"seed must be a non-negative int, got {seed!r}")
@@ -70,6 +76,8 @@ class RandomSearch(_History):
     """Uniform random search: point ``k`` is drawn from a generator seeded with ``(seed, k)``."""
 
     def ask(self) -> np.ndarray:
+        from pamarm.learning.gp import from_unit
+
         rng = np.random.default_rng([self.seed, len(self.y)])
         return from_unit(rng.random(self.bounds.shape[0]), self.bounds)
 
@@ -99,6 +107,8 @@ class CMAES(_History):
         self._start = 0  # index of the current population's first trial
 
     def ask(self) -> np.ndarray:
+        from pamarm.learning.gp import from_unit
+
         if not self._population:
             self._population = [np.asarray(u, dtype=np.float64) for u in self._es.ask()]
         return from_unit(self._population[len(self.y) - self._start], self.bounds)
@@ -108,6 +118,8 @@ class CMAES(_History):
             self.ask()
         super().tell(x, y, failed)
         if len(self.y) - self._start == len(self._population):
+            from pamarm.learning.gp import to_unit
+
             units = [to_unit(xi, self.bounds) for xi in self.x[self._start :]]
             self._es.tell(units, list(self.imputed()[self._start :]))
             self._population, self._start = [], len(self.y)
@@ -149,11 +161,20 @@ class TPE(_History):
         self._study.add_trial(trial)
 
 
-OptimizerBuilder = Callable[..., Optimizer]
+OptimizerBuilder = Callable[..., "Optimizer"]
 """``builder(bounds (D, 2), seed, **settings) -> Optimizer``."""
 
+
+def bayesian_optimizer(bounds: np.ndarray, seed: int, **settings: Any) -> Optimizer:
+    """:class:`~pamarm.learning.bo.BayesianOptimizer` on ``bounds`` (D, 2) with ``seed`` and ``settings``
+    (imported on the first call: module docstring)."""
+    from pamarm.learning.bo import BayesianOptimizer
+
+    return BayesianOptimizer(bounds, seed, **settings)
+
+
 OPTIMIZERS: dict[str, OptimizerBuilder] = {
-    "bo": BayesianOptimizer,
+    "bo": bayesian_optimizer,
     "cmaes": CMAES,
     "random": RandomSearch,
     "tpe": TPE,

@@ -49,7 +49,7 @@ import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple, Protocol
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
 import numpy as np
 from tqdm import tqdm
@@ -59,18 +59,20 @@ from pamarm.control.rollout import rollout
 from pamarm.control.safety import SafetyMonitor
 from pamarm.control.trace import Status, Trace
 from pamarm.control.trajectories import Reference
-from pamarm.learning.bo import Optimizer
 from pamarm.learning.losses import Losses, losses, tuning_loss
 from pamarm.learning.optimizers import OPTIMIZERS, make_optimizer
 from pamarm.learning.seeding import derived_seed
 from pamarm.learning.store import StoreError, Trial, TrialStore
 from pamarm.robot.interface import N_DOF, Robot
 
+if TYPE_CHECKING:
+    from pamarm.learning.bo import Optimizer  # torch: loaded with the first optimizer built
+
 RobotFactory = Callable[[], Robot]
 """Builds the robot a tuning run uses for every rollout (zero arguments, picklable, e.g.
 ``functools.partial(SimulatedArm, config)``); each rollout seeds it through ``reset(seed=...)``."""
 
-OptimizerFactory = Callable[[np.ndarray, int], Optimizer]
+OptimizerFactory = Callable[[np.ndarray, int], "Optimizer"]
 """``optimizer_factory(bounds (7, 2), seed)``: a fresh optimizer for one DoF."""
 
 OPTIMIZER_STREAM, TRIAL_STREAM, EVALUATION_STREAM = 0, 1, 2

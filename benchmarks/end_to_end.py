@@ -85,12 +85,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--iterations", type=int, default=200, help="BO iterations per DoF (default 200)")
     p.add_argument("--out", type=Path, default=Path("results/benchmarks/end_to_end"), help="run folders")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument(
-        "--quick", action="store_true", help="15 iterations per DoF (one model ask each), 2 ILC rollouts"
-    )
+    p.add_argument("--quick", action="store_true", help="15 iterations per DoF (one model ask each), no ILC")
     a = p.parse_args(argv)
     iterations = 15 if a.quick else a.iterations
-    ilc_iterations = 2 if a.quick else None
+    ilc_iterations = 0 if a.quick else None
     if iterations < 1:
         p.error(f"--iterations must be >= 1, got {iterations}")
     with ProcessPoolExecutor(len(OPTIMIZERS), mp_context=mp.get_context("spawn")) as pool:

@@ -17,8 +17,9 @@ parameter's interval holds the twin's value), ``reproduced`` (starts that reache
 optimum), ``transfer_ratio_fitted`` (target <= 1.2), ``transfer_ratio_default``, ``wall_s``.
 ``server_logs_accepted``: how many of the server's own episode logs (``--log-dir``) ``identify``
 reads as valid input. ``--params PATTERN...`` picks the parameters (default: five with
-``--quick``, else all declared). ``--quick``: five parameters, short patterns, two CMA-ES starts,
-8 tuning iterations per DoF (the initial design only; <= 3 min).
+``--quick``, else all declared). ``--quick``: five parameters, short patterns, two CMA-ES starts of
+6 generations, 6 least-squares polishing evaluations each, 8 tuning iterations per DoF (the
+initial design only; <= 3 min).
 """
 
 from __future__ import annotations
@@ -89,7 +90,7 @@ def main() -> None:
             excite=dataclasses.replace(
                 config.excite, step_count=4, chirp_s=1.5, sweep_s=1.0, ballistic_switches=2
             ),
-            fit=dataclasses.replace(config.fit, starts=2, generations=6, popsize=8, polish_iterations=12),
+            fit=dataclasses.replace(config.fit, starts=2, generations=6, popsize=8, polish_iterations=6),
         )
     workers = args.workers or (1 if args.quick else os.cpu_count() or 1)
     parameters = select(config.parameters, args.params or (QUICK_PARAMS if args.quick else None))

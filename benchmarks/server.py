@@ -11,7 +11,10 @@ and the same-host fast path ``shm://`` (shared memory and a futex, :mod:`pamarm.
   over TCP (target p99 <= 1 ms); ``ipc_rtt_p50_ms`` / ``shm_rtt_p50_ms`` the same over ``ipc://``
   and ``shm://``;
 * ``rtt_overhead`` = ``rtt_p50_ms / (raw_rtt_p50_ms + inprocess_step_ms)`` (TCP; target <= 1.5),
-  ``ipc_rtt_overhead`` / ``shm_rtt_overhead`` the same over ``ipc://`` / ``shm://``;
+  ``ipc_rtt_overhead`` / ``shm_rtt_overhead`` the same over ``ipc://`` / ``shm://``. The three
+  times of each quotient are measured in interleaved blocks (echo, in-process, remote, ten rounds)
+  with the echo and the server both running, so that a load that changes during the run weighs on
+  numerator and denominator alike; ``inprocess_step_ms`` is TCP's;
 * ``jitter_p99_ms``: realtime mode, p99 of ``|period - dt|`` over the wall-clock times of the
   server's ticks in the episode log (target <= 1 ms on an idle machine);
 * ``inprocess_episodes_per_s``: hitting-motion rollouts under ``θ_man`` in process;
@@ -63,6 +66,8 @@ from pamarm.robot.remote import RemoteArm, RemoteError
 from pamarm.robot.transport import open_channel
 
 STARTUP_S = 120.0
+ROUNDS = 10
+"""Interleaved blocks of the round-trip measurement (:func:`round_trips_ms`)."""
 ECHO = """
 import sys, zmq
 s = zmq.Context().socket(zmq.ROUTER)
@@ -108,32 +113,69 @@ def shm_address() -> str:
     return f"shm://pamarm-bench-{os.getpid()}-{time.monotonic_ns()}"
 
 
-def raw_rtt_ms(n: int, address: str) -> np.ndarray:
-    """Round trips of a bare echo at ``address`` with the STEP / OBS frame sizes, ms (a ZeroMQ
-    ROUTER for ``tcp://`` / ``ipc://``, the ``shm://`` transport's server end for ``shm://``)."""
-    reply_size = wire.HEADER_SIZE + 8 * wire.OBS_SIZE
-    script = SHM_ECHO if address.startswith("shm://") else ECHO
-    echo = subprocess.Popen([sys.executable, "-c", script, address, str(reply_size)])
-    channel = open_channel(address, STARTUP_S)
-    try:
-        frame = bytes(wire.HEADER_SIZE + 8 * 8)
-        channel.send(frame)
-        if channel.receive(STARTUP_S) is None:
-            raise RuntimeError("the echo process did not answer")
+def addresses(transport: str, folder: str) -> str:
+    """A fresh address of ``transport`` (tcp, ipc or shm); ``folder`` holds ``ipc://`` sockets."""
+    return {"tcp": free_address, "ipc": lambda: ipc_address(folder), "shm": shm_address}[transport]()
+
+
+class Echo:
+    """A bare echo at ``address`` with the STEP / OBS frame sizes, in another process (a ZeroMQ
+    ROUTER for ``tcp://`` / ``ipc://``, the ``shm://`` transport's server end for ``shm://``): the
+    transport's floor. Use as a context manager."""
+
+    def __init__(self, address: str) -> None:
+        reply_size = wire.HEADER_SIZE + 8 * wire.OBS_SIZE
+        script = SHM_ECHO if address.startswith("shm://") else ECHO
+        self._process = subprocess.Popen([sys.executable, "-c", script, address, str(reply_size)])
+        self._frame = bytes(wire.HEADER_SIZE + 8 * 8)
+        try:
+            self._channel = open_channel(address, STARTUP_S)
+            self._channel.send(self._frame)
+            if self._channel.receive(STARTUP_S) is None:
+                raise RuntimeError("the echo process did not answer")
+        except BaseException:
+            self._process.kill()
+            self._process.wait()
+            raise
+
+    def times_ms(self, n: int) -> np.ndarray:
+        """``n`` round trips, ms."""
+        channel, frame = self._channel, self._frame
         times = np.empty(n)
         for k in range(n):
             start = time.perf_counter()
             channel.send(frame)
             channel.receive(STARTUP_S)
             times[k] = time.perf_counter() - start
-        channel.send(b"stop")
-        echo.wait(timeout=30)
         return 1e3 * times
-    finally:
-        channel.close()
-        if echo.poll() is None:
-            echo.kill()
-            echo.wait()
+
+    def __enter__(self) -> Echo:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        try:
+            self._channel.send(b"stop")
+            self._process.wait(timeout=30)
+        except (ConnectionError, subprocess.TimeoutExpired):
+            pass
+        finally:
+            self._channel.close()
+            if self._process.poll() is None:
+                self._process.kill()
+                self._process.wait()
+
+
+def round_trips_ms(echo: Echo, arm, remote: RemoteArm, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(bare echo, in-process period, remote step) times, ms, ``n`` of each, measured in
+    interleaved blocks of ``n // ROUNDS`` so that a load that changes during the run weighs on all
+    three alike."""
+    block = max(n // ROUNDS, 1)
+    raw, local, rtt = [], [], []
+    for _ in range(max(n // block, 1)):
+        raw.append(echo.times_ms(block))
+        local.append(step_times_ms(arm, block))
+        rtt.append(step_times_ms(remote, block))
+    return np.concatenate(raw), np.concatenate(local), np.concatenate(rtt)
 
 
 def start_server(*args: str, address: str | None = None) -> tuple[str, subprocess.Popen]:
@@ -335,18 +377,15 @@ def main() -> None:
 
     arm = build_simulated_arm(load_arm_config(), 0)
     step_times_ms(arm, 50)
-    inprocess = float(np.median(step_times_ms(arm, n_steps)))
     commands = hitting_commands(arm)
     figures: dict[str, dict] = {}
     with tempfile.TemporaryDirectory() as folder:
-        transports = (("tcp", free_address()), ("ipc", ipc_address(folder)), ("shm", shm_address()))
-        for name, address in transports:
-            raw = raw_rtt_ms(n_steps, address)
-            address, process = start_server("--mode", "lockstep", address=address)
+        for name in ("tcp", "ipc", "shm"):
+            address, process = start_server("--mode", "lockstep", address=addresses(name, folder))
             try:
-                with RemoteArm(address, timeout_s=10) as remote:
+                with Echo(addresses(name, folder)) as echo, RemoteArm(address, timeout_s=10) as remote:
                     step_times_ms(remote, 50)
-                    rtt = step_times_ms(remote, n_steps)
+                    raw, local, rtt = round_trips_ms(echo, arm, remote, n_steps)
                     before = local_rates(arm, commands, n_episodes)  # in process, next to the remote figures
                     eps = episodes_per_s(remote, n_episodes)
                     bursts = replays_per_s(burst_replay, remote, commands, n_episodes)
@@ -355,6 +394,7 @@ def main() -> None:
                 stop_server(process)
             figures[name] = {
                 "raw": float(np.median(raw)),
+                "local": float(np.median(local)),
                 "rtt": rtt,
                 "eps": eps,
                 "bursts": bursts,
@@ -370,16 +410,16 @@ def main() -> None:
         "raw_rtt_p50_ms": tcp["raw"],
         "raw_ipc_rtt_p50_ms": ipc["raw"],
         "raw_shm_rtt_p50_ms": shm["raw"],
-        "inprocess_step_ms": inprocess,
+        "inprocess_step_ms": tcp["local"],
         "rtt_p50_ms": rtt_p50,
         "rtt_p99_ms": float(np.percentile(tcp["rtt"], 99)),
-        "rtt_overhead": rtt_p50 / (tcp["raw"] + inprocess),
+        "rtt_overhead": rtt_p50 / (tcp["raw"] + tcp["local"]),
         "ipc_rtt_p50_ms": ipc_p50,
         "ipc_rtt_p99_ms": float(np.percentile(ipc["rtt"], 99)),
-        "ipc_rtt_overhead": ipc_p50 / (ipc["raw"] + inprocess),
+        "ipc_rtt_overhead": ipc_p50 / (ipc["raw"] + ipc["local"]),
         "shm_rtt_p50_ms": shm_p50,
         "shm_rtt_p99_ms": float(np.percentile(shm["rtt"], 99)),
-        "shm_rtt_overhead": shm_p50 / (shm["raw"] + inprocess),
+        "shm_rtt_overhead": shm_p50 / (shm["raw"] + shm["local"]),
         "jitter_p99_ms": float(np.percentile(jitter, 99)),
         "jitter_max_ms": float(jitter.max()),
         "jitter_p99_ms_rt_priority": None if jitter_rt is None else float(np.percentile(jitter_rt, 99)),

@@ -101,6 +101,7 @@ def test_a_non_empty_foreign_folder_is_refused_before_anything_runs(
     capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, tmp_path: Path, command: str
 ) -> None:
     monkeypatch.setattr(SimulatedArm, "step", refuse_to_simulate)
+    monkeypatch.setattr("pamarm.control.rollout.rollout_ticks", refuse_to_simulate)  # the compiled ticks
     out = tmp_path / "d"
     out.mkdir()
     (out / "result.json").write_text("notes\n")

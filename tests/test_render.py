@@ -96,7 +96,12 @@ def test_render_refuses_to_replace_a_video_or_its_still_before_rolling_out(
 ) -> None:
     """``--out RUN/mintrace.mp4`` would write ``RUN/mintrace.png``: a file of the run."""
     (tmp_path / "mintrace.png").write_bytes(b"the run's figure")
-    monkeypatch.setattr(SimulatedArm, "step", lambda *_a, **_k: pytest.fail("rolled out before refusing"))
+
+    def refuse(*_a: object, **_k: object) -> None:
+        pytest.fail("rolled out before refusing")
+
+    monkeypatch.setattr(SimulatedArm, "step", refuse)
+    monkeypatch.setattr("pamarm.control.rollout.rollout_ticks", refuse)  # the compiled ticks
     with pytest.raises(UsageError, match=r"mintrace\.png exists; give --force"):
         render(None, "manual", tmp_path / "mintrace.mp4")
     with pytest.raises(ValueError, match="multiples of 8"):

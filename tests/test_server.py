@@ -726,9 +726,15 @@ seeds = st.one_of(
     st.integers(2**63 - 1, 2**64),
     st.sampled_from([True, 1.0, "3", np.int64(5), np.uint32(7)]),
 )
+# Start postures that reach the server's joint-limit margin (``ServerConfig.limit_margin_deg``, a vent the
+# in-process arm does not have) within the few steps are left out: inside the limits but less than twice
+# the margin from them.
+_LIMIT = np.deg2rad(load_arm_config().physics.joint_limit_deg)
+_MARGIN = np.deg2rad(ServerConfig.limit_margin_deg)
+angles = st.floats(-1.6, 1.6).filter(lambda x: not _LIMIT - 2.0 * _MARGIN <= abs(x) <= _LIMIT)
 q0s = st.one_of(
     st.none(),
-    hnp.arrays(np.float64, st.sampled_from([(4,), (3,), (1, 4)]), elements=st.floats(-1.6, 1.6)),
+    hnp.arrays(np.float64, st.sampled_from([(4,), (3,), (1, 4)]), elements=angles),
     st.lists(st.floats(allow_nan=True), min_size=4, max_size=4),
 )
 

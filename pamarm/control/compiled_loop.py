@@ -25,6 +25,9 @@ co-contraction and the monitor are compiled here beside their numpy originals; t
 (``tests/test_compiled_loop.py``, ``tests/test_envs.py``) hold them bit-identical to
 :func:`~pamarm.control.rollout.rollout` and :class:`SafetyMonitor`.
 
+:func:`rollout_ticks` runs the ticks of :func:`~pamarm.control.rollout.rollout` the same way for
+one arm, on that arm's own arrays, filling a :class:`~pamarm.control.trace.Trace`'s rows.
+
 Noise: arm ``i``'s pressure noise is the stream of :class:`SimulatedArm` (blocks of
 ``(n_substeps + 1) 256`` standard normals of 8 from ``default_rng(seed)``), so a loop seeded
 ``s`` sees exactly the noise of a ``SimulatedArm`` reset with ``seed=s``.
@@ -40,12 +43,13 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from pamarm.control.controller import KACC, KD, KI, KP, KPOS, KVEL, P0, check_theta
+from pamarm.control.cocontraction import adapted
+from pamarm.control.controller import KACC, KD, KI, KP, KPOS, KVEL, P0, PIDFF, check_theta
 from pamarm.control.params import LossWeights
 from pamarm.control.safety import SafetyMonitor
 from pamarm.control.trajectories import Reference
 from pamarm.robot import kernel
-from pamarm.robot.interface import N_DOF, N_MUSCLES
+from pamarm.robot.interface import N_DOF, N_MUSCLES, Observation, RobotFault
 from pamarm.robot.mujoco_c import addresses
 from pamarm.robot.sim import _NOISE_PERIODS, SimulatedArm
 
@@ -362,7 +366,169 @@ def _check(
     return verdict
 
 
+@njit(cache=True, error_model="numpy")
+def _rollout_ticks(  # type: ignore[no-untyped-def]
+    k,
+    end,
+    address,
+    n_warnings,
+    noise,
+    state,
+    plant,
+    history,
+    log,
+    loops,
+    theta,
+    dt,
+    feedforward,
+    ref_q,
+    ref_dq,
+    ref_ddq,
+    window_q,
+    window_e,
+    energies,
+    lo,
+    hi,
+    per_window,
+    growth,
+    floor,
+    rows_q,
+    rows_dq,
+    rows_p,
+    rows_u_raw,
+    rows_u,
+    rows_p_des,
+):
+    """Ticks ``k .. end - 1`` of :func:`~pamarm.control.rollout.rollout` (its order: the monitor on
+    the latest observation, the controller, the adapted co-contraction, one period) on one arm's
+    own arrays, filling the trace rows of each tick issued. Returns ``(tick, verdict)``: ``(end,
+    SAFE)`` when every tick ran, the monitor's verdict at the tick it refused (its rows left
+    unfilled), or ``FAULT`` at the tick whose period diverged."""
+    loop = loops[0]
+    p_min, p_max = plant[0].p_min, plant[0].p_max
+    while k < end:
+        monitor = (window_q, window_e, energies, loop, lo, hi, per_window, growth, floor)
+        verdict = monitor_check(loop.q, loop.dq, loop.p, ref_q[k], *monitor)
+        if verdict != SAFE:
+            return k, verdict
+        pidff_tick(theta, dt, loop.integral, loop.q, loop.dq, ref_q[k], ref_dq[k], ref_ddq[k], loop.u_raw)
+        if feedforward.shape[0] > 0:
+            for j in range(N_DOF):
+                loop.u_raw[j] += feedforward[k, j]
+        adapted_into(loop.u_raw, theta, p_min, p_max, loop.p_des)
+        for j in range(N_DOF):
+            rows_q[k, j], rows_dq[k, j] = loop.q[j], loop.dq[j]
+            rows_u_raw[k, j], rows_u[k, j] = loop.u_raw[j], _sat(loop.u_raw[j], -1.0, 1.0)
+        for m in range(N_MUSCLES):
+            rows_p[k, m], rows_p_des[k, m] = loop.p[m], loop.p_des[m]
+        if _period(address, loop.p_des, noise, state, plant, history, loop, log, n_warnings) != kernel.OK:
+            return k, FAULT
+        k += 1
+    return k, SAFE
+
+
 # ---------------------------------------------------------------------------- Python side
+
+
+def verdict_reason(
+    verdict: int,
+    loop: np.void,
+    t: float,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    energies: np.ndarray,
+    monitor: SafetyMonitor,
+) -> str:
+    """:meth:`SafetyMonitor.check`'s words for the compiled monitor's ``verdict`` (``NON_FINITE``,
+    ``MARGIN`` or ``GROWING``) on the observation in ``loop`` (a :data:`LOOP` record) at time ``t``
+    s; ``lo``, ``hi`` (4,) the margins' bounds, rad; ``energies`` (n_growing + 1, 4) the ring of
+    window energies."""
+    j = int(loop["verdict_dof"])
+    if verdict == NON_FINITE:
+        for name in ("q", "dq", "p"):
+            bad = np.flatnonzero(~np.isfinite(loop[name]))
+            if bad.size:
+                where = f"muscle(s) {bad.tolist()}" if name == "p" else ", ".join(f"DoF{b + 1}" for b in bad)
+                return f"t={t:.3f} s: non-finite {name} at {where}"
+    if verdict == MARGIN:
+        return (
+            f"t={t:.3f} s: DoF{j + 1} at {np.rad2deg(loop['q'][j]):.1f} deg, beyond the safety margin "
+            f"[{np.rad2deg(lo[j]):.1f}, {np.rad2deg(hi[j]):.1f}] deg"
+        )
+    ring = energies.shape[0]
+    first = int(loop["n_energies"]) - ring
+    chronological = energies[[(first + r) % ring for r in range(ring)], j]
+    rms = ", ".join(f"{r:.2f}" for r in np.rad2deg(np.sqrt(chronological)))
+    return (
+        f"t={t:.3f} s: DoF{j + 1} oscillation growing over {monitor.n_growing} windows of {monitor.window} s "
+        f"(RMS {rms} deg), heading past the safety margin"
+    )
+
+
+def runs_compiled(robot: object, cocontraction: object) -> bool:
+    """Whether :func:`~pamarm.control.rollout.rollout` runs its ticks here (:func:`rollout_ticks`): an
+    in-process :class:`SimulatedArm` (not a subclass, not logging at the physics rate) with the
+    adapted co-contraction (``eq:dpcorr``)."""
+    return type(robot) is SimulatedArm and cocontraction is adapted and not robot.log_physics
+
+
+def rollout_ticks(
+    arm: SimulatedArm,
+    controller: PIDFF,
+    reference: Reference,
+    monitor: SafetyMonitor,
+    feedforward: np.ndarray | None,
+    obs: Observation,
+    rows: dict[str, np.ndarray],
+) -> tuple[int, str]:
+    """The ticks of :func:`~pamarm.control.rollout.rollout` on ``arm``, just reset to ``obs``, in
+    compiled code, with the numbers of the Python loop (``tests/test_rollout.py`` holds the two
+    traces equal): fills ``rows`` (:func:`~pamarm.control.rollout.trace_rows`) and returns the
+    ticks issued and the monitor's reason for stopping ("" when the reference ran to its end).
+
+    The arm's own arrays are stepped (its state, noise stream and encoder ring stay its own, as
+    after ``arm.step``); ``controller.integral`` ends as the Python loop leaves it. On an abort
+    the arm is vented (``arm.vent()``).
+
+    Raises:
+        RobotFault: the simulation diverged (``SimulatedArm.step``'s error).
+    """
+    per_window = max(1, round(monitor.window / arm.dt))
+    lo, hi = arm.q_min + monitor.margin, arm.q_max - monitor.margin
+    window_q, window_e = np.zeros((per_window, N_DOF)), np.zeros((per_window, N_DOF))
+    energies = np.zeros((monitor.n_growing + 1, N_DOF))
+    loops = np.zeros(1, LOOP)
+    loop = loops[0]
+    loop["q"], loop["dq"], loop["p"] = obs.q, obs.dq, obs.p
+    loop["integral"] = controller.integral
+    ff = np.zeros((0, N_DOF)) if feedforward is None else np.ascontiguousarray(feedforward, dtype=float)
+    ref = tuple(np.ascontiguousarray(x, dtype=float) for x in (reference.q, reference.dq, reference.ddq))
+    per_period = arm.n_substeps + 1
+    k, n, verdict = 0, reference.t.size, SAFE
+    while k < n:
+        free = (arm._noise_end - arm._noise_row) // per_period
+        if free == 0:
+            arm._draw_noise()
+            continue
+        loop["noise_row"] = arm._noise_row
+        k, verdict = _rollout_ticks(
+            k, min(n, k + free), arm._address, arm._n_warnings, arm._noise, arm._state, arm._plant,
+            arm._history, arm._no_log, loops, controller.theta, controller.dt, ff, *ref, window_q,
+            window_e, energies, lo, hi, per_window, monitor.growth, monitor.floor, rows["q"], rows["dq"],
+            rows["p"], rows["u_raw"], rows["u"], rows["p_des"],
+        )  # fmt: skip
+        arm._noise_row = int(loop["noise_row"])
+        if verdict != SAFE:
+            break
+    controller.integral = loop["integral"].copy()
+    if verdict == FAULT:
+        arm._fault = arm._divergence_message()
+        raise RobotFault(arm._fault)
+    if verdict == SAFE:
+        return n, ""
+    reason = verdict_reason(verdict, loop, float(arm.data.time), lo, hi, energies, monitor)
+    arm.vent()
+    return k, reason
 
 
 class ClosedLoops:
@@ -545,7 +711,7 @@ class ClosedLoops:
     def reason(self, i: int) -> str:
         """Why arm ``i`` stopped, in :class:`SafetyMonitor`'s words (or the arm's fault); "" if it runs."""
         loop = self.loops[i]
-        verdict, j = int(loop["verdict"]), int(loop["verdict_dof"])
+        verdict = int(loop["verdict"])
         t = float(self.arms[i].data.time) - (
             self.arms[i].dt if loop["terminated"] and verdict != FAULT else 0.0
         )
@@ -553,25 +719,4 @@ class ClosedLoops:
             return ""
         if verdict == FAULT:
             return self.arms[i]._divergence_message()
-        if verdict == NON_FINITE:
-            for name in ("q", "dq", "p"):
-                bad = np.flatnonzero(~np.isfinite(loop[name]))
-                if bad.size:
-                    where = (
-                        f"muscle(s) {bad.tolist()}" if name == "p" else ", ".join(f"DoF{b + 1}" for b in bad)
-                    )
-                    return f"t={t:.3f} s: non-finite {name} at {where}"
-        if verdict == MARGIN:
-            return (
-                f"t={t:.3f} s: DoF{j + 1} at {np.rad2deg(loop['q'][j]):.1f} deg, beyond the safety margin "
-                f"[{np.rad2deg(self._lo[j]):.1f}, {np.rad2deg(self._hi[j]):.1f}] deg"
-            )
-        ring = self._energies.shape[1]
-        first = int(loop["n_energies"]) - ring
-        energies = self._energies[i, [(first + r) % ring for r in range(ring)], j]
-        rms = ", ".join(f"{r:.2f}" for r in np.rad2deg(np.sqrt(energies)))
-        m = self.monitor
-        return (
-            f"t={t:.3f} s: DoF{j + 1} oscillation growing over {m.n_growing} windows of {m.window} s "
-            f"(RMS {rms} deg), heading past the safety margin"
-        )
+        return verdict_reason(verdict, loop, t, self._lo, self._hi, self._energies[i], self.monitor)

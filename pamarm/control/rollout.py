@@ -14,6 +14,13 @@ Safety (``ssec:pid``): bounded instabilities (periodic, bounded oscillation) are
 run to the end; only an unbounded one is stopped, by :class:`SafetyMonitor`. On abort the
 robot is vented (``robot.vent()``) and the trace ends with the last tick whose command the
 controller issued, with status ``ABORTED`` and the reason.
+
+Speed: on an in-process :class:`~pamarm.robot.sim.SimulatedArm` with the adapted map the ticks
+run in compiled code, one call per few hundred ticks
+(:func:`~pamarm.control.compiled_loop.rollout_ticks`: the same controller, co-contraction and
+monitor, compiled beside their numpy originals, and the arm's own period), about three times
+faster than this loop; ``tests/test_rollout_compiled.py`` holds the two traces equal. Any other
+robot (a ``RemoteArm``, a hardware driver, a subclass) is stepped from Python here.
 """
 
 from __future__ import annotations
@@ -21,6 +28,7 @@ from __future__ import annotations
 import numpy as np
 
 from pamarm.control.cocontraction import CoContraction, adapted, sat
+from pamarm.control.compiled_loop import rollout_ticks, runs_compiled
 from pamarm.control.controller import PIDFF
 from pamarm.control.safety import SafetyMonitor
 from pamarm.control.trace import Status, Trace
@@ -179,6 +187,9 @@ def rollout(
     status, reason = Status.OK, ""
 
     obs = loop.reset(seed=seed)
+    if runs_compiled(robot, cocontraction):
+        n, reason = rollout_ticks(robot, controller, reference, loop.monitor, loop.feedforward, obs, rows)
+        return trace_of(reference, rows, n, Status.ABORTED if reason else Status.OK, reason)
     for k in range(n):
         reason = loop.check()
         if reason:

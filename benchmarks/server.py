@@ -17,9 +17,12 @@ and the same-host fast path ``shm://`` (shared memory and a futex, :mod:`pamarm.
   numerator and denominator alike; ``inprocess_step_ms`` is TCP's;
 * ``jitter_p99_ms``: realtime mode, p99 of ``|period - dt|`` over the wall-clock times of the
   server's ticks in the episode log (target <= 1 ms on an idle machine);
-* ``inprocess_episodes_per_s``: hitting-motion rollouts under ``θ_man`` in process;
-  ``lockstep_ratio`` the same through the server on the fast path (``shm://``) over it (target
-  >= 0.5), ``lockstep_ratio_ipc`` over ``ipc://``, ``lockstep_ratio_tcp`` over TCP;
+* ``inprocess_episodes_per_s``: hitting-motion rollouts under ``θ_man`` in process, stepped tick by
+  tick from Python as the client steps the server; ``lockstep_ratio`` the same through the server
+  on the fast path (``shm://``) over it (target >= 0.5), ``lockstep_ratio_ipc`` over ``ipc://``,
+  ``lockstep_ratio_tcp`` over TCP; ``inprocess_compiled_episodes_per_s`` the in-process rollout as
+  ``rollout`` runs it on a bare ``SimulatedArm`` (compiled ticks, no Python per tick) and
+  ``lockstep_ratio_compiled`` the ``shm://`` rate over it;
 * ``burst_ratio``: an episode's commands replayed open loop, ``RemoteArm.burst`` (one request)
   over ``shm://`` against ``SimulatedArm.step`` in a loop (``burst_ratio_ipc`` over ``ipc://``).
 
@@ -244,9 +247,23 @@ def replays_per_s(replay, robot, commands: np.ndarray, n: int) -> float:
     return n / (time.perf_counter() - start)
 
 
-def local_rates(arm, commands: np.ndarray, n: int) -> tuple[float, float]:
-    """In-process episodes and open-loop replays of ``commands`` per second on ``arm``."""
-    return episodes_per_s(arm, n), replays_per_s(step_replay, arm, commands, n)
+class PythonStepped:
+    """``arm`` seen through the :class:`~pamarm.robot.interface.Robot` interface alone, so that
+    ``rollout`` steps it tick by tick from Python, as it steps a ``RemoteArm`` (a bare
+    ``SimulatedArm`` gets the compiled ticks, ``pamarm.control.compiled_loop.rollout_ticks``)."""
+
+    def __init__(self, arm) -> None:
+        self._arm = arm
+
+    def __getattr__(self, name: str):
+        return getattr(self._arm, name)
+
+
+def local_rates(arm, commands: np.ndarray, n: int) -> tuple[float, float, float]:
+    """In-process episodes per second stepped from Python (:class:`PythonStepped`), open-loop replays
+    of ``commands`` per second, and episodes per second of the compiled rollout, on ``arm``."""
+    stepped = episodes_per_s(PythonStepped(arm), n)
+    return stepped, replays_per_s(step_replay, arm, commands, n), episodes_per_s(arm, n)
 
 
 def step_replay(robot, commands: np.ndarray) -> None:
@@ -400,6 +417,7 @@ def main() -> None:
                 "bursts": bursts,
                 "local_eps": (before[0] + after[0]) / 2,
                 "local_replays": (before[1] + after[1]) / 2,
+                "compiled_eps": (before[2] + after[2]) / 2,
             }
     jitter = jitter_ms(n_periods, None)
     jitter_rt = None if args.rt_priority is None else jitter_ms(n_periods, args.rt_priority)
@@ -426,6 +444,8 @@ def main() -> None:
         "inprocess_episodes_per_s": shm["local_eps"],
         "lockstep_episodes_per_s": shm["eps"],
         "lockstep_ratio": shm["eps"] / shm["local_eps"],
+        "inprocess_compiled_episodes_per_s": shm["compiled_eps"],
+        "lockstep_ratio_compiled": shm["eps"] / shm["compiled_eps"],
         "lockstep_episodes_per_s_ipc": ipc["eps"],
         "lockstep_ratio_ipc": ipc["eps"] / ipc["local_eps"],
         "lockstep_episodes_per_s_tcp": tcp["eps"],

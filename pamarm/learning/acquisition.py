@@ -18,11 +18,11 @@ import numpy as np
 import torch
 from botorch.acquisition import LogExpectedImprovement
 from botorch.models.model import Model
-from scipy.optimize import minimize
 from scipy.special import erfcx, log_ndtr, ndtr
 from torch.quasirandom import SobolEngine
 
 from pamarm.learning.gp import ExactPosterior
+from pamarm.learning.lbfgsb import minimize_box
 
 MIN_ACQUISITION_VARIANCE = 1e-12
 """Variance floor of BoTorch's analytic acquisition functions (``_mean_and_sigma``'s ``min_var``)."""
@@ -173,13 +173,8 @@ def optimize_acquisition(
         value, grad = acqf.value_and_gradient(x.reshape(b, dim))
         return -float(value.sum()), -grad.reshape(-1)
 
-    result = minimize(
-        negative_sum,
-        starts.reshape(-1),
-        jac=True,
-        method="L-BFGS-B",
-        bounds=[(0.0, 1.0)] * (b * dim),
-        options={"maxiter": maxiter},
+    result = minimize_box(
+        negative_sum, starts.reshape(-1), np.zeros(b * dim), np.ones(b * dim), maxiter=maxiter
     )
     cands = np.clip(np.concatenate([result.x.reshape(b, dim), starts]), 0.0, 1.0)
     values = acqf(cands)

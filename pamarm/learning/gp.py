@@ -49,9 +49,10 @@ from gpytorch.kernels import MaternKernel, ScaleKernel
 from gpytorch.likelihoods import GaussianLikelihood
 from gpytorch.priors import LogNormalPrior
 from scipy.linalg.lapack import dpotrf, dpotri, dpotrs, dtrtrs
-from scipy.optimize import minimize
 from scipy.special import ndtri
 from scipy.stats import rankdata
+
+from pamarm.learning.lbfgsb import MAXITER, minimize_box
 
 OutputWarp = Literal["auto", "none", "log", "copula"]
 """Name of an output warp, see :func:`warp_targets`."""
@@ -343,9 +344,9 @@ def map_loss(theta: np.ndarray, sq_diff: np.ndarray, train_zs: np.ndarray) -> tu
     return float(-(log_likelihood + log_prior) / n), -(grad_ll + grad_prior) / n
 
 
-def _floors(dim: int) -> list[tuple[float | None, None]]:
-    """L-BFGS-B bounds of ``[c, s_n, s_f, l (D)]``: the constraints of :func:`build_gp`."""
-    return [(None, None), (NOISE_FLOOR, None), (OUTPUTSCALE_FLOOR, None)] + [(LENGTHSCALE_FLOOR, None)] * dim
+def _floors(dim: int) -> np.ndarray:
+    """L-BFGS-B lower bounds (D + 3,) of ``[c, s_n, s_f, l (D)]``: the constraints of :func:`build_gp`."""
+    return np.array([-math.inf, NOISE_FLOOR, OUTPUTSCALE_FLOOR] + [LENGTHSCALE_FLOOR] * dim)
 
 
 def fit_hyperparameters(
@@ -369,10 +370,9 @@ def fit_hyperparameters(
             return math.inf, np.zeros_like(x)
 
     x0 = init.vector()
-    options = {} if maxiter is None else {"maxiter": maxiter}
-    result = minimize(
-        loss_and_grad, x0, jac=True, method="L-BFGS-B", bounds=_floors(x0.size - 3), options=options
-    )
+    lower = _floors(x0.size - 3)
+    upper = np.full_like(lower, math.inf)
+    result = minimize_box(loss_and_grad, x0, lower, upper, maxiter=MAXITER if maxiter is None else maxiter)
     if not (np.isfinite(result.fun) and np.isfinite(result.x).all()):
         return init, False
     return Hyperparameters.from_vector(result.x), True

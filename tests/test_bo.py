@@ -11,6 +11,7 @@ import torch
 from botorch.acquisition.analytic import _log_ei_helper
 from botorch.fit import fit_gpytorch_mll
 from gpytorch.mlls import ExactMarginalLogLikelihood
+from scipy.optimize import minimize
 
 import pamarm.learning.bo as bo_module
 import pamarm.learning.gp as gp_module
@@ -34,6 +35,7 @@ from pamarm.learning.gp import (
     to_unit,
     warp_targets,
 )
+from pamarm.learning.lbfgsb import minimize_box
 
 Objective = Callable[[np.ndarray], float]
 BOX3 = np.array([[-1.0, 2.0], [0.0, 10.0], [5.0, 6.0]])
@@ -372,6 +374,35 @@ def test_acquisition_optimum_beats_every_start_and_stays_in_the_cube() -> None:
     assert point.shape == (4,) and ((point >= 0.0) & (point <= 1.0)).all()
     assert value == pytest.approx(float(acqf(point[None])[0]), rel=1e-12)
     assert value > acqf(starts).max()
+
+
+@pytest.mark.parametrize("maxiter", [3, 50, 15000])
+def test_minimize_box_takes_scipys_l_bfgs_b_iterates(maxiter: int) -> None:
+    """Same points as ``minimize(method="L-BFGS-B")``, bit for bit: on LogEI over a box with several
+    starts (iterations capped or not), and on the MAP loss with one-sided bounds (inf above, none on c)."""
+    u, z = _gp_data()
+    acqf = PosteriorLogEI(ExactPosterior(u, z, HP4), float(z.min()))
+    starts = initial_conditions(acqf, u.numpy()[:4], n_raw=64, n_local=32, n_restarts=4, seed=3)
+
+    def negative_sum(x: np.ndarray) -> tuple[float, np.ndarray]:
+        value, grad = acqf.value_and_gradient(x.reshape(starts.shape))
+        return -float(value.sum()), -grad.reshape(-1)
+
+    ours = minimize_box(
+        negative_sum, starts.reshape(-1), np.zeros(starts.size), np.ones(starts.size), maxiter=maxiter
+    )
+    scipys = minimize(negative_sum, starts.reshape(-1), jac=True, method="L-BFGS-B",
+                      bounds=[(0.0, 1.0)] * starts.size, options={"maxiter": maxiter})  # fmt: skip
+    assert np.array_equal(ours.x, scipys.x) and ours.fun == scipys.fun and ours.nit == scipys.nit
+    assert ours.converged == scipys.success and (maxiter > 3 or not ours.converged)
+    sq_diff, zs = pairwise_sq_diff(u.numpy()), standardize(z)[0].numpy()
+    lower = np.array([-np.inf, 1e-6, 1e-4] + [0.025] * 4)
+    x0 = Hyperparameters.prior_modes(4).vector()
+    ours = minimize_box(lambda x: map_loss(x, sq_diff, zs), x0, lower, np.full(7, np.inf), maxiter=maxiter)
+    bounds = [(lo if np.isfinite(lo) else None, None) for lo in lower]
+    scipys = minimize(lambda x: map_loss(x, sq_diff, zs), x0, jac=True, method="L-BFGS-B",
+                      bounds=bounds, options={"maxiter": maxiter})  # fmt: skip
+    assert np.array_equal(ours.x, scipys.x) and ours.fun == scipys.fun and ours.nit == scipys.nit
 
 
 def test_map_loss_and_gradient_equal_gpytorch_marginal_likelihood_plus_priors() -> None:

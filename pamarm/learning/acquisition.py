@@ -65,25 +65,35 @@ def log_h(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     leading order ``log phi(t) - 2 log|t|``.
     """
     t = np.asarray(t, dtype=np.float64)
-    value, slope = np.empty_like(t), np.empty_like(t)
     above = t > LOG_H_BRANCH
-    if above.any():
-        tu = t[above]
-        value[above] = log_upper = np.log(np.exp(-0.5 * tu**2) / math.sqrt(2.0 * math.pi) + tu * ndtr(tu))
-        slope[above] = np.exp(log_ndtr(tu) - log_upper)
+    if above.all():  # one branch for all: no gathers and scatters (most calls, with few points)
+        return _log_h_upper(t)
+    if not above.any():
+        return _log_h_lower(t)
+    value, slope = np.empty_like(t), np.empty_like(t)
+    value[above], slope[above] = _log_h_upper(t[above])
     below = ~above
-    if below.any():
-        tl = t[below]
-        te = np.maximum(tl, LOG_H_TAIL)
-        log_abs = np.log(-te)
-        w = np.log(erfcx(-te / math.sqrt(2.0))) + log_abs + 0.5 * math.log(0.5 * math.pi)
-        log1mexp = np.where(w > -math.log(2.0), np.log(-np.expm1(w)), np.log1p(-np.exp(w)))
-        log_phi = -0.5 * tl**2 - 0.5 * math.log(2.0 * math.pi)
-        value[below] = log_phi + np.where(tl > LOG_H_TAIL, log1mexp, -2.0 * np.log(-tl))
-        x = 1.0 / tl**2
-        series = -tl * (1.0 + 2.0 * x - 6.0 * x**2)
-        slope[below] = np.where(tl > LOG_H_ASYMPTOTIC, np.exp(w - log_abs - log1mexp), series)
+    value[below], slope[below] = _log_h_lower(t[below])
     return value, slope
+
+
+def _log_h_upper(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`log_h` for ``t > LOG_H_BRANCH``: the direct form."""
+    log_upper = np.log(np.exp(-0.5 * t**2) / math.sqrt(2.0 * math.pi) + t * ndtr(t))
+    return log_upper, np.exp(log_ndtr(t) - log_upper)
+
+
+def _log_h_lower(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`log_h` for ``t <= LOG_H_BRANCH``: the asymptotic forms (see :func:`log_h`)."""
+    te = np.maximum(t, LOG_H_TAIL)
+    log_abs = np.log(-te)
+    w = np.log(erfcx(-te / math.sqrt(2.0))) + log_abs + 0.5 * math.log(0.5 * math.pi)
+    log1mexp = np.where(w > -math.log(2.0), np.log(-np.expm1(w)), np.log1p(-np.exp(w)))
+    log_phi = -0.5 * t**2 - 0.5 * math.log(2.0 * math.pi)
+    value = log_phi + np.where(t > LOG_H_TAIL, log1mexp, -2.0 * np.log(-t))
+    x = 1.0 / t**2
+    series = -t * (1.0 + 2.0 * x - 6.0 * x**2)
+    return value, np.where(t > LOG_H_ASYMPTOTIC, np.exp(w - log_abs - log1mexp), series)
 
 
 class PosteriorLogEI:

@@ -155,6 +155,7 @@ class BOSettings:
     n_initial: int | None = None
     output_warp: OutputWarp = "auto"
     refit_every: int = 10
+    refit_maxiter: int = 15000
     warm_maxiter: int = 3
     num_restarts: int = 6
     raw_samples: int = 256
@@ -345,7 +346,7 @@ class BayesianOptimizer:
             return self._fit(n, u, z)
         if n not in self._fits:
             if n == checkpoint:
-                self._fits[n] = self._fit(n, u, z)
+                self._fits[n] = self._fit(n, u, z, maxiter=self.settings.refit_maxiter)
             else:  # the chain from the checkpoint; rebuilt (e.g. from a history) where it is missing
                 previous = self._fits.get(n - 1) or self._hyperparameters(n - 1, *self._training_data(n - 1))
                 self._fits[n] = self._fit(n, u, z, init=previous, maxiter=self.settings.warm_maxiter)

@@ -455,17 +455,15 @@ class ExactPosterior:
         u = np.asarray(u, dtype=np.float64)
         hp = self.hyperparameters
         mean, variance, s5r, decay, v = self._cross(u)
-        g = hp.outputscale * (5.0 / 3.0) * (1.0 + s5r) * decay  # (b, n)
+        g = (hp.outputscale * (5.0 / 3.0)) * (1.0 + s5r) * decay  # (b, n)
         k_inv_k = dtrtrs(self._chol_np, v, lower=1, trans=1)[0].T  # (L^T)^-1 L^-1 k_*^T
-        inv_l2 = 1.0 / hp.lengthscale**2
-
-        def weighted_offsets(w: np.ndarray) -> np.ndarray:  # sum_j w_bj (u_b - u_j) / l^2, (b, D)
-            return (u * w.sum(1, keepdims=True) - w @ self._u_np) * inv_l2
-
-        d_mean = -self._z_std * weighted_offsets(g * self._alpha_np)
-        d_variance = 2.0 * self._z_std**2 * weighted_offsets(g * k_inv_k)
-        floored = variance < MIN_VARIANCE
-        d_variance[floored] = 0.0
+        # sum_j w_bj (u_b - u_j) / l^2 for w = g alpha (mean) and w = g K^-1 k_* (variance), in one product
+        w = np.concatenate([g * self._alpha_np, g * k_inv_k])  # (2b, n)
+        offsets = (np.concatenate([u, u]) * w.sum(1, keepdims=True) - w @ self._u_np) / hp.lengthscale**2
+        b = u.shape[0]
+        d_mean = -self._z_std * offsets[:b]
+        d_variance = (2.0 * self._z_std**2) * offsets[b:]
+        d_variance[variance < MIN_VARIANCE] = 0.0
         return mean, np.maximum(variance, MIN_VARIANCE), d_mean, d_variance
 
     def model(self) -> SingleTaskGP:

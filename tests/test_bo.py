@@ -35,7 +35,7 @@ from pamarm.learning.gp import (
     to_unit,
     warp_targets,
 )
-from pamarm.learning.lbfgsb import minimize_box
+from pamarm.learning.lbfgsb import minimize_box, minimize_boxes
 
 Objective = Callable[[np.ndarray], float]
 BOX3 = np.array([[-1.0, 2.0], [0.0, 10.0], [5.0, 6.0]])
@@ -403,6 +403,36 @@ def test_minimize_box_takes_scipys_l_bfgs_b_iterates(maxiter: int) -> None:
     scipys = minimize(lambda x: map_loss(x, sq_diff, zs), x0, jac=True, method="L-BFGS-B",
                       bounds=bounds, options={"maxiter": maxiter})  # fmt: skip
     assert np.array_equal(ours.x, scipys.x) and ours.fun == scipys.fun and ours.nit == scipys.nit
+
+
+def test_minimize_boxes_solves_each_start_as_its_own_problem() -> None:
+    """Side by side, each start takes the iterates of scipy's L-BFGS-B on it alone (a row-wise function,
+    so batching changes no rounding), finished ones drop out of the batch, and results keep start order."""
+
+    def rosenbrock(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # rows (k, 3)
+        a, b = x[:, :-1], x[:, 1:]
+        value = (100.0 * (b - a**2) ** 2 + (1.0 - a) ** 2).sum(1)
+        grad = np.zeros_like(x)
+        grad[:, :-1] += -400.0 * a * (b - a**2) - 2.0 * (1.0 - a)
+        grad[:, 1:] += 200.0 * (b - a**2)
+        return value, grad
+
+    starts = np.array([[-1.5, 2.0, 0.5], [0.9, 0.8, 0.7], [1.9, -1.9, 1.0], [0.0, 0.0, 0.0]])
+    lower, upper = np.full(3, -2.0), np.array([2.0, 2.0, 0.6])
+    batch_sizes: list[int] = []
+
+    def counted(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        batch_sizes.append(x.shape[0])
+        return rosenbrock(x)
+
+    results = minimize_boxes(counted, starts, lower, upper, maxiter=200)
+    for start, result in zip(starts, results, strict=True):
+        bounds = list(zip(lower, upper, strict=True))
+        alone = minimize(lambda x: tuple(a[0] for a in rosenbrock(x[None])), start, jac=True,
+                         method="L-BFGS-B", bounds=bounds, options={"maxiter": 200})  # fmt: skip
+        assert np.array_equal(result.x, alone.x) and result.nit == alone.nit and result.nfev == alone.nfev
+    assert len(batch_sizes) == max(r.nfev for r in results) and batch_sizes[0] == 4 and batch_sizes[-1] < 4
+    assert sum(batch_sizes) == sum(r.nfev for r in results)
 
 
 def test_map_loss_and_gradient_equal_gpytorch_marginal_likelihood_plus_priors() -> None:

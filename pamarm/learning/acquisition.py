@@ -22,7 +22,7 @@ from scipy.special import erfcx, log_ndtr, ndtr
 from torch.quasirandom import SobolEngine
 
 from pamarm.learning.gp import ExactPosterior
-from pamarm.learning.lbfgsb import minimize_box
+from pamarm.learning.lbfgsb import minimize_boxes
 
 MIN_ACQUISITION_VARIANCE = 1e-12
 """Variance floor of BoTorch's analytic acquisition functions (``_mean_and_sigma``'s ``min_var``)."""
@@ -169,24 +169,23 @@ def _top(values: np.ndarray, k: int) -> np.ndarray:
 def optimize_acquisition(
     acqf: PosteriorLogEI, starts: np.ndarray, *, maxiter: int
 ) -> tuple[np.ndarray, float]:
-    """Maximize ``acqf`` over the unit cube from ``starts`` (b, D) by L-BFGS-B (``maxiter`` iterations).
+    """Maximize ``acqf`` over the unit cube from ``starts`` (b, D) by L-BFGS-B (``maxiter`` iterations each).
 
-    The ``b`` starts form one bounded L-BFGS-B problem in ``b D`` variables, the sum of their
-    acquisition values (separable, so each start climbs its own acquisition; one solver call per
-    iteration for all starts, as BoTorch's ``gen_candidates_scipy`` without its batched mode), on
-    :meth:`PosteriorLogEI.value_and_gradient`. Returns the best point (D,) of the result and of the
-    starts and its acquisition value.
+    Each start is its own bounded L-BFGS-B problem with its own line search and stopping test,
+    all ``b`` run side by side with one batched call of :meth:`PosteriorLogEI.value_and_gradient`
+    per round for the starts still running (:func:`~pamarm.learning.lbfgsb.minimize_boxes`; as
+    Optuna's batched L-BFGS-B, where BoTorch's ``gen_candidates_scipy`` sums the starts into one
+    problem whose shared line search moves every start by the slowest one's rules). Returns the
+    best point (D,) of the results and of the starts and its acquisition value.
     """
-    b, dim = starts.shape
 
-    def negative_sum(x: np.ndarray) -> tuple[float, np.ndarray]:
-        value, grad = acqf.value_and_gradient(x.reshape(b, dim))
-        return -float(value.sum()), -grad.reshape(-1)
+    def negative(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        value, grad = acqf.value_and_gradient(u)
+        return -value, -grad
 
-    result = minimize_box(
-        negative_sum, starts.reshape(-1), np.zeros(b * dim), np.ones(b * dim), maxiter=maxiter
-    )
-    cands = np.clip(np.concatenate([result.x.reshape(b, dim), starts]), 0.0, 1.0)
+    dim = starts.shape[1]
+    results = minimize_boxes(negative, starts, np.zeros(dim), np.ones(dim), maxiter=maxiter)
+    cands = np.clip(np.concatenate([np.stack([r.x for r in results]), starts]), 0.0, 1.0)
     values = acqf(cands)
     best = int(np.argmax(values))
     return cands[best], float(values[best])

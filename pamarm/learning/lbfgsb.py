@@ -4,9 +4,14 @@
 routine ``minimize(method="L-BFGS-B")`` calls, SciPy >= 1.15) with the same defaults and stopping
 rules, so it returns the same iterates bit for bit (``tests/test_bo.py``). What it leaves out is
 ``minimize``'s ``ScalarFunction`` bookkeeping (argument copies, memoization, counters, bound
-conversion) and its result object: about 0.3 ms per evaluation and 1-3 ms per call, which were half
-of a proposal's acquisition time on 6 x 7 variables (:mod:`pamarm.learning.acquisition`) and the
-setup of every warm hyperparameter fit (:mod:`pamarm.learning.gp`).
+conversion) and its result object: about 0.1-0.3 ms per evaluation and 1-3 ms per call, a third of a
+proposal's acquisition time on 6 x 7 variables (:mod:`pamarm.learning.acquisition`) and the setup
+of every warm hyperparameter fit (:mod:`pamarm.learning.gp`).
+
+:func:`minimize_boxes` runs ``b`` such problems side by side, each with its own L-BFGS-B state
+(``setulb`` keeps all of it in its work arrays), evaluating the points they ask for in one batched
+call per round: each problem takes the iterates it would take alone (up to the rounding of the
+batched evaluation), and the rounds number the evaluations of the slowest problem, not their sum.
 """
 
 from __future__ import annotations
@@ -35,6 +40,9 @@ MAXFUN = 15000
 MAXLS = 20
 """Line-search steps per iteration (SciPy's ``maxls`` default)."""
 
+_FACTR = FTOL / np.finfo(float).eps
+"""``ftol`` in ``setulb``'s units (multiples of the machine epsilon)."""
+
 _NEW_X, _FG, _CONVERGENCE, _STOP = 1, 3, 4, 5
 """``task[0]`` codes of ``setulb``: new iterate, evaluate f and g, converged, stop requested."""
 
@@ -54,6 +62,54 @@ class BoxResult:
     converged: bool
 
 
+class _Problem:
+    """One bounded L-BFGS-B problem: ``setulb``'s state between two evaluations (SciPy's defaults)."""
+
+    def __init__(self, x0: np.ndarray, lower: np.ndarray, upper: np.ndarray, maxiter: int) -> None:
+        self.x = np.clip(np.asarray(x0, dtype=np.float64).ravel(), lower, upper)
+        n = self.x.size
+        finite_lower, finite_upper = np.isfinite(lower), np.isfinite(upper)
+        # nbd: 0 unbounded, 1 lower only, 2 both, 3 upper only
+        self._nbd = np.where(finite_lower, np.where(finite_upper, 2, 1), np.where(finite_upper, 3, 0))
+        self._nbd = self._nbd.astype(np.int32)
+        self._low = np.where(finite_lower, lower, 0.0)
+        self._up = np.where(finite_upper, upper, 0.0)
+        m = MAXCOR
+        self._wa = np.zeros(2 * m * n + 5 * n + 11 * m * m + 8 * m)
+        self._iwa = np.zeros(3 * n, dtype=np.int32)
+        self._task = np.zeros(2, dtype=np.int32)
+        self._ln_task = np.zeros(2, dtype=np.int32)
+        self._lsave = np.zeros(4, dtype=np.int32)
+        self._isave = np.zeros(44, dtype=np.int32)
+        self._dsave = np.zeros(29)
+        self._maxiter = maxiter
+        self.fun, self.grad = 0.0, np.zeros(n)
+        self.nit = self.nfev = 0
+
+    def advance(self) -> bool:
+        """Step until the solver asks for ``f`` and ``grad f`` at :attr:`x` (True) or stops (False).
+
+        Before each call but the first, :attr:`fun` and :attr:`grad` must hold the values at :attr:`x`.
+        """
+        task = self._task
+        while True:
+            _lbfgsb.setulb(
+                MAXCOR, self.x, self._low, self._up, self._nbd, self.fun, self.grad, _FACTR,
+                GTOL, self._wa, self._iwa, task, self._lsave, self._isave, self._dsave, MAXLS, self._ln_task,
+            )  # fmt: skip
+            if task[0] == _FG:
+                self.nfev += 1
+                return True
+            if task[0] != _NEW_X:
+                return False
+            self.nit += 1
+            if self.nit >= self._maxiter or self.nfev > MAXFUN:
+                task[0], task[1] = _STOP, 504
+
+    def result(self) -> BoxResult:
+        return BoxResult(self.x, self.fun, self.nit, self.nfev, bool(self._task[0] == _CONVERGENCE))
+
+
 def minimize_box(
     fun_and_grad: Callable[[np.ndarray], tuple[float, np.ndarray]],
     x0: np.ndarray,
@@ -69,40 +125,33 @@ def minimize_box(
     ``scipy.optimize.minimize(fun_and_grad, x0, jac=True, method="L-BFGS-B", bounds=...,
     options={"maxiter": maxiter})``.
     """
-    lower = np.asarray(lower, dtype=np.float64)
-    upper = np.asarray(upper, dtype=np.float64)
-    x = np.clip(np.asarray(x0, dtype=np.float64).ravel(), lower, upper)
-    n = x.size
-    finite_lower, finite_upper = np.isfinite(lower), np.isfinite(upper)
-    # nbd: 0 unbounded, 1 lower only, 2 both, 3 upper only
-    nbd = np.where(finite_lower, np.where(finite_upper, 2, 1), np.where(finite_upper, 3, 0)).astype(np.int32)
-    low = np.where(finite_lower, lower, 0.0)
-    up = np.where(finite_upper, upper, 0.0)
-    f = 0.0
-    g = np.zeros(n)
-    m = MAXCOR
-    wa = np.zeros(2 * m * n + 5 * n + 11 * m * m + 8 * m)
-    iwa = np.zeros(3 * n, dtype=np.int32)
-    task = np.zeros(2, dtype=np.int32)
-    ln_task = np.zeros(2, dtype=np.int32)
-    lsave = np.zeros(4, dtype=np.int32)
-    isave = np.zeros(44, dtype=np.int32)
-    dsave = np.zeros(29)
-    factr = FTOL / np.finfo(float).eps
-    nit = nfev = 0
-    while True:
-        _lbfgsb.setulb(
-            m, x, low, up, nbd, f, g, factr, GTOL, wa, iwa, task, lsave, isave, dsave, MAXLS, ln_task
-        )
-        if task[0] == _FG:
-            value, grad = fun_and_grad(x.copy())
-            f = float(value)
-            g = np.array(grad, dtype=np.float64)
-            nfev += 1
-        elif task[0] == _NEW_X:
-            nit += 1
-            if nit >= maxiter or nfev > MAXFUN:
-                task[0], task[1] = _STOP, 504
-        else:
-            break
-    return BoxResult(x, f, nit, nfev, bool(task[0] == _CONVERGENCE))
+    problem = _Problem(x0, np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64), maxiter)
+    while problem.advance():
+        value, grad = fun_and_grad(problem.x.copy())
+        problem.fun, problem.grad = float(value), np.array(grad, dtype=np.float64)
+    return problem.result()
+
+
+def minimize_boxes(
+    fun_and_grad: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+    x0: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    *,
+    maxiter: int = MAXITER,
+) -> list[BoxResult]:
+    """Minimize ``f`` over the box ``lower <= x <= upper`` (n,) from each row of ``x0`` (b, n) separately.
+
+    Each start is its own L-BFGS-B problem (as :func:`minimize_box`); ``fun_and_grad(X)`` evaluates
+    the points ``X`` (k, n) that the unfinished problems ask for, returning ``f`` (k,) and its gradients
+    (k, n) row by row. Returns one result per start, in order.
+    """
+    lower, upper = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
+    problems = [_Problem(x, lower, upper, maxiter) for x in np.atleast_2d(x0)]
+    asking = [p for p in problems if p.advance()]
+    while asking:
+        values, grads = fun_and_grad(np.stack([p.x for p in asking]))
+        for p, value, grad in zip(asking, values, grads, strict=True):
+            p.fun, p.grad = float(value), np.array(grad, dtype=np.float64)
+        asking = [p for p in asking if p.advance()]
+    return [p.result() for p in problems]

@@ -7,7 +7,7 @@
   :mod:`pamarm.learning.gp`).
 * :func:`log_h`: ``log(phi(t) + t Phi(t))`` and its derivative, BoTorch's ``_log_ei_helper`` in numpy.
 * :func:`initial_conditions`: deterministic, cheap start points for the acquisition optimizer.
-* :func:`optimize_acquisition`: multi-start L-BFGS-B from those start points.
+* :func:`optimize_acquisition`: L-BFGS-B from each of those start points, side by side.
 """
 
 from __future__ import annotations

@@ -33,17 +33,20 @@ factor (:mod:`pamarm.learning.gp`); :meth:`BayesianOptimizer.posterior` gives th
 ``model()`` is the same BoTorch ``SingleTaskGP`` (the reference the tests compare against).
 
 Speed: GP hyperparameters are fitted to convergence from the prior modes only at checkpoints
-``n = n_initial + k * refit_every`` (``n`` = number of told trials, ``k = 0, 1, ...``); at every
-other ask they are warm-started from the previous ask's fit (``n - 1`` trials) and refined for at
-most ``warm_maxiter`` L-BFGS-B iterations on the ``n`` trials, so between checkpoints the fit keeps
-converging instead of restarting from the checkpoint's at every ask (a full fit is used instead
-while the latest checkpoint had fewer than two finite values). Every fit is cached by ``n`` and is a
-pure function of the data prefix (the chain from the latest checkpoint), so a rebuilt optimizer
-reproduces it (paying at most one full fit and ``refit_every - 1`` warm ones). The acquisition is
-maximized from ``num_restarts`` starts chosen among ``raw_samples`` Sobol points and ``local_samples``
-perturbations of the best points, for at most ``acq_maxiter`` iterations, all starts in one
-L-BFGS-B problem (one solver call per iteration) on LogEI's closed-form value and gradient
-(:class:`~pamarm.learning.acquisition.PosteriorLogEI`, float64 numpy, no autograd). Inside ``ask``
+``n = n_initial + k * refit_every`` (``n`` = number of told trials, ``k = 0, 1, ...``; at most
+``refit_maxiter`` iterations); at every other ask they are warm-started from the previous ask's fit
+(``n - 1`` trials) and refined for at most ``warm_maxiter`` L-BFGS-B iterations on the ``n``
+trials, so between checkpoints the fit keeps converging instead of restarting from the checkpoint's
+at every ask (a full fit is used instead while the latest checkpoint had fewer than two finite
+values). Every fit is cached by ``n`` and is a pure function of the data prefix (the chain from the
+latest checkpoint), so a rebuilt optimizer reproduces it (paying at most one full fit and
+``refit_every - 1`` warm ones). The acquisition is maximized from ``num_restarts`` starts chosen
+among ``raw_samples`` Sobol points and ``local_samples`` perturbations of the best points, each
+start its own L-BFGS-B problem of at most ``acq_maxiter`` iterations, run side by side with one
+batched evaluation of LogEI's closed-form value and gradient per round
+(:class:`~pamarm.learning.acquisition.PosteriorLogEI`, float64 numpy, no autograd;
+:func:`~pamarm.learning.lbfgsb.minimize_boxes`, SciPy's compiled L-BFGS-B step without
+``scipy.optimize.minimize``'s wrapper, which had cost as much as the evaluations). Inside ``ask``
 both torch and BLAS run on ``num_threads`` threads (two OpenBLAS threads made these small solves
 several times slower, and ``pamarm study --workers 2`` already runs one ask per core).
 """
@@ -138,6 +141,12 @@ class BOSettings:
         n_initial: size of the initial design (None: ``max(5, 2 D)``), including ``initial_points``.
         output_warp: target warp, see :func:`pamarm.learning.gp.warp_targets`.
         refit_every: checkpoint stride of full hyperparameter fits.
+        refit_maxiter: L-BFGS-B iterations of a checkpoint's fit (15000, SciPy's default: to
+            convergence, 7-1537 marginal-likelihood evaluations at N <= 200, most of a tuning run's
+            optimizer time at DoF3 and DoF4). 50 took a fifth of them and a quarter of the optimizer's
+            time of a 200-iteration tune, but on Hartmann-6 (budget 60, 30 seeds) the solved seeds'
+            regret rose (first quartile 1.1e-3 against 3.1e-4; median of seeds 0-9 5.2e-3 against
+            7.9e-4), so checkpoints fit to convergence by default.
         warm_maxiter: L-BFGS-B iterations of a warm-started hyperparameter fit, which continues the
             previous ask's fit (3: on Hartmann-6 over 10 seeds, budget 60, median simple regret 7.1e-4
             and 1.7e-3 in two runs that differ only by rounding, mean 3.7e-2 in both, against 3.2e-3
@@ -146,9 +155,9 @@ class BOSettings:
         num_restarts: L-BFGS-B starts for the acquisition.
         raw_samples: Sobol candidates scored to pick global starts.
         local_samples: perturbations of the best points scored to pick local starts.
-        acq_maxiter: L-BFGS-B iterations of the acquisition's one problem over all starts (50: on
-            Hartmann-6 over 10 seeds, 20 left the median regret 2.6x above the stock loop's, 50
-            brings it below, for +25 % time per ask; ``benchmarks/bo_overhead.py``).
+        acq_maxiter: L-BFGS-B iterations of each acquisition start (50: on Hartmann-6 over 10 seeds,
+            20 left the median regret 2.6x above the stock loop's, 50 brought it below, when the
+            starts still formed one joint problem; ``benchmarks/bo_overhead.py``).
         num_threads: torch intra-op and BLAS threads used inside ``ask``.
     """
 

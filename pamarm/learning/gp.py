@@ -355,8 +355,9 @@ def fit_hyperparameters(
     """MAP hyperparameters of :func:`build_gp`'s model on ``(train_u (n, D), train_z (n, 1))``: ``(fit, ok)``.
 
     Minimizes :func:`map_loss` from ``init`` by L-BFGS-B inside the model's floors, as BoTorch's
-    ``fit_gpytorch_mll`` does (same loss, same parametrization, same solver and defaults);
-    ``maxiter`` caps the iterations (``None``: scipy's default, i.e. to convergence). A point where
+    ``fit_gpytorch_mll`` does (same loss, same parametrization, same solver and defaults: SciPy's
+    L-BFGS-B step driven by :func:`~pamarm.learning.lbfgsb.minimize_box`); ``maxiter`` caps the
+    iterations (``None``: SciPy's default, i.e. to convergence). A point where
     the kernel matrix is not positive definite counts as an infinite loss (the line search backs
     off). ``ok`` is False, and ``init`` is returned, when no finite loss was found. Deterministic.
     """

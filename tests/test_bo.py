@@ -228,6 +228,16 @@ def test_rebuilt_from_history_asks_the_same_point() -> None:
     np.testing.assert_array_equal(rebuilt.posterior().hyperparameters.vector(), fit.vector())
 
 
+def test_refit_maxiter_caps_the_checkpoint_fit() -> None:
+    capped = BayesianOptimizer(BOX3, seed=2, n_initial=4, refit_maxiter=1)
+    _fill(capped, quadratic, 9)  # checkpoints at n = 4, 14, ... (n_initial 4, refit_every 10)
+    data = capped.posterior(4)
+    one_step, _ = fit_hyperparameters(data.train_u, data.train_z, Hyperparameters.prior_modes(3), maxiter=1)
+    full, _ = fit_hyperparameters(data.train_u, data.train_z, Hyperparameters.prior_modes(3))
+    np.testing.assert_array_equal(data.hyperparameters.vector(), one_step.vector())
+    assert not np.allclose(one_step.vector(), full.vector())
+
+
 # --------------------------------------------------------------------------------- failures
 
 

@@ -208,7 +208,7 @@ def test_same_seed_same_data_same_point_and_no_global_rng_dependence() -> None:
 
 
 def test_rebuilt_from_history_asks_the_same_point() -> None:
-    """A run resumed by re-telling its trials (incl. failures) continues bit-identically."""
+    """A run resumed by re-telling its trials (incl. failures) continues bit-identically (one fit chain)."""
     lived = BayesianOptimizer(BOX3, seed=1, n_initial=4, refit_every=5)
     for i in range(11):  # passes checkpoints 4 and 9, whose fits the rebuilt optimizer recomputes
         x = lived.ask()
@@ -220,6 +220,10 @@ def test_rebuilt_from_history_asks_the_same_point() -> None:
     for x, y, failed in zip(lived.X, lived.y, lived.failed, strict=True):
         rebuilt.tell(x, None if failed else y, failed=failed)
     assert np.array_equal(rebuilt.ask(), lived.ask())
+    # the later checkpoint 9 converges from the chain's fit at 8 (not from the prior modes)
+    data = lived.posterior(9)
+    from_chain, _ = fit_hyperparameters(data.train_u, data.train_z, lived.posterior(8).hyperparameters)
+    np.testing.assert_array_equal(data.hyperparameters.vector(), from_chain.vector())
     # between checkpoints each warm fit continues the previous ask's: 9 (checkpoint) -> 10 -> 11
     fit = lived.posterior(9).hyperparameters
     for n in (10, 11):

@@ -32,18 +32,21 @@ keeps the starting hyperparameters; it is logged as a warning and counted in
 factor (:mod:`pamarm.learning.gp`); :meth:`BayesianOptimizer.posterior` gives the posterior, whose
 ``model()`` is the same BoTorch ``SingleTaskGP`` (the reference the tests compare against).
 
-Speed: GP hyperparameters are fitted to convergence from the prior modes only at checkpoints
-``n = n_initial + k * refit_every`` (``n`` = number of told trials, ``k = 0, 1, ...``; at most
-``refit_maxiter`` iterations); at every other ask they are warm-started from the previous ask's fit
-(``n - 1`` trials) and refined for at most ``warm_maxiter`` L-BFGS-B iterations on the ``n``
-trials, so between checkpoints the fit keeps converging instead of restarting from the checkpoint's
-at every ask (a full fit is used instead while the latest checkpoint had fewer than two finite
-values). Every fit is cached by ``n`` and is a pure function of the data prefix (the chain from the
-latest checkpoint), so a rebuilt optimizer reproduces it (paying at most one full fit and
-``refit_every - 1`` warm ones). The acquisition is maximized from ``num_restarts`` starts chosen
-among ``raw_samples`` Sobol points and ``local_samples`` perturbations of the best points, each
-start its own L-BFGS-B problem of at most ``acq_maxiter`` iterations, run side by side with one
-batched evaluation of LogEI's closed-form value and gradient per round
+Speed: the GP hyperparameters form one chain over the run. At the first checkpoint
+``n = n_initial + k * refit_every`` (``n`` = number of told trials, ``k = 0, 1, ...``) whose trials
+include two finite values they are fitted to convergence from the prior modes; at every later
+checkpoint they are fitted to convergence from the previous ask's fit, and at every other ask
+refined from it for at most ``warm_maxiter`` L-BFGS-B iterations on the ``n`` trials (checkpoint
+fits: at most ``refit_maxiter`` iterations; a full fit from the prior modes, uncached, while no
+checkpoint is usable). Refitting every checkpoint from the prior modes instead had cost 7 to 1537
+marginal-likelihood evaluations per checkpoint at N <= 200, most of a tuning run's optimizer time at
+DoF3 and DoF4. Every fit is cached by ``n`` and is a pure function of the told trials, so a rebuilt
+optimizer (told a history) reproduces it, refitting the chain from its start.
+
+The acquisition is maximized from ``num_restarts`` starts chosen among ``raw_samples`` Sobol
+points and ``local_samples`` perturbations of the best points, each start its own L-BFGS-B
+problem of at most ``acq_maxiter`` iterations, run side by side with one batched evaluation of
+LogEI's closed-form value and gradient per round
 (:class:`~pamarm.learning.acquisition.PosteriorLogEI`, float64 numpy, no autograd;
 :func:`~pamarm.learning.lbfgsb.minimize_boxes`, SciPy's compiled L-BFGS-B step without
 ``scipy.optimize.minimize``'s wrapper, which had cost as much as the evaluations). Inside ``ask``
@@ -142,11 +145,10 @@ class BOSettings:
         output_warp: target warp, see :func:`pamarm.learning.gp.warp_targets`.
         refit_every: checkpoint stride of full hyperparameter fits.
         refit_maxiter: L-BFGS-B iterations of a checkpoint's fit (15000, SciPy's default: to
-            convergence, 7-1537 marginal-likelihood evaluations at N <= 200, most of a tuning run's
-            optimizer time at DoF3 and DoF4). 50 took a fifth of them and a quarter of the optimizer's
-            time of a 200-iteration tune, but on Hartmann-6 (budget 60, 30 seeds) the solved seeds'
-            regret rose (first quartile 1.1e-3 against 3.1e-4; median of seeds 0-9 5.2e-3 against
-            7.9e-4), so checkpoints fit to convergence by default.
+            convergence). 50, with every checkpoint refitted from the prior modes, took a quarter
+            of a 200-iteration tune's optimizer time, but on Hartmann-6 (budget 60, 30 seeds) the
+            solved seeds' regret rose (first quartile 1.1e-3 against 3.1e-4; median of seeds 0-9
+            5.2e-3 against 7.9e-4); continuing the chain to convergence saves as much without that.
         warm_maxiter: L-BFGS-B iterations of a warm-started hyperparameter fit, which continues the
             previous ask's fit (3: on Hartmann-6 over 10 seeds, budget 60, median simple regret 7.1e-4
             and 1.7e-3 in two runs that differ only by rounding, mean 3.7e-2 in both, against 3.2e-3
@@ -350,15 +352,21 @@ class BayesianOptimizer:
 
     def _hyperparameters(self, n: int, u: torch.Tensor, z: torch.Tensor) -> Hyperparameters:
         """GP hyperparameters on the first ``n`` trials ``(u, z)``, as in the module docstring."""
-        checkpoint = n - (n - self.n_initial) % self.settings.refit_every
+        every = self.settings.refit_every
+        checkpoint = n - (n - self.n_initial) % every
         if self._n_finite(checkpoint) < 2:  # no usable checkpoint yet
             return self._fit(n, u, z)
-        if n not in self._fits:
-            if n == checkpoint:
-                self._fits[n] = self._fit(n, u, z, maxiter=self.settings.refit_maxiter)
-            else:  # the chain from the checkpoint; rebuilt (e.g. from a history) where it is missing
-                previous = self._fits.get(n - 1) or self._hyperparameters(n - 1, *self._training_data(n - 1))
-                self._fits[n] = self._fit(n, u, z, init=previous, maxiter=self.settings.warm_maxiter)
+        if n not in self._fits:  # extend the chain from its latest fit (rebuilt from its start if none)
+            first = next(c for c in range(self.n_initial, n + 1, every) if self._n_finite(c) >= 2)
+            done = max((k for k in self._fits if k < n), default=first - 1)
+            for k in range(done + 1, n + 1):
+                data = (u, z) if k == n else self._training_data(k)
+                if k == first:
+                    self._fits[k] = self._fit(k, *data, maxiter=self.settings.refit_maxiter)
+                else:
+                    at_checkpoint = (k - self.n_initial) % every == 0
+                    maxiter = self.settings.refit_maxiter if at_checkpoint else self.settings.warm_maxiter
+                    self._fits[k] = self._fit(k, *data, init=self._fits[k - 1], maxiter=maxiter)
         return self._fits[n]
 
     def _fit(

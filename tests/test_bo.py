@@ -11,6 +11,7 @@ import torch
 from botorch.acquisition.analytic import _log_ei_helper
 from botorch.fit import fit_gpytorch_mll
 from gpytorch.mlls import ExactMarginalLogLikelihood
+from scipy.optimize import minimize
 
 import pamarm.learning.bo as bo_module
 import pamarm.learning.gp as gp_module
@@ -34,6 +35,7 @@ from pamarm.learning.gp import (
     to_unit,
     warp_targets,
 )
+from pamarm.learning.lbfgsb import minimize_box, minimize_boxes
 
 Objective = Callable[[np.ndarray], float]
 BOX3 = np.array([[-1.0, 2.0], [0.0, 10.0], [5.0, 6.0]])
@@ -206,7 +208,7 @@ def test_same_seed_same_data_same_point_and_no_global_rng_dependence() -> None:
 
 
 def test_rebuilt_from_history_asks_the_same_point() -> None:
-    """A run resumed by re-telling its trials (incl. failures) continues bit-identically."""
+    """A run resumed by re-telling its trials (incl. failures) continues bit-identically (one fit chain)."""
     lived = BayesianOptimizer(BOX3, seed=1, n_initial=4, refit_every=5)
     for i in range(11):  # passes checkpoints 4 and 9, whose fits the rebuilt optimizer recomputes
         x = lived.ask()
@@ -218,12 +220,26 @@ def test_rebuilt_from_history_asks_the_same_point() -> None:
     for x, y, failed in zip(lived.X, lived.y, lived.failed, strict=True):
         rebuilt.tell(x, None if failed else y, failed=failed)
     assert np.array_equal(rebuilt.ask(), lived.ask())
+    # the later checkpoint 9 converges from the chain's fit at 8 (not from the prior modes)
+    data = lived.posterior(9)
+    from_chain, _ = fit_hyperparameters(data.train_u, data.train_z, lived.posterior(8).hyperparameters)
+    np.testing.assert_array_equal(data.hyperparameters.vector(), from_chain.vector())
     # between checkpoints each warm fit continues the previous ask's: 9 (checkpoint) -> 10 -> 11
     fit = lived.posterior(9).hyperparameters
     for n in (10, 11):
         data = lived.posterior(n)
         fit, _ = fit_hyperparameters(data.train_u, data.train_z, fit, maxiter=lived.settings.warm_maxiter)
     np.testing.assert_array_equal(rebuilt.posterior().hyperparameters.vector(), fit.vector())
+
+
+def test_refit_maxiter_caps_the_checkpoint_fit() -> None:
+    capped = BayesianOptimizer(BOX3, seed=2, n_initial=4, refit_maxiter=1)
+    _fill(capped, quadratic, 9)  # checkpoints at n = 4, 14, ... (n_initial 4, refit_every 10)
+    data = capped.posterior(4)
+    one_step, _ = fit_hyperparameters(data.train_u, data.train_z, Hyperparameters.prior_modes(3), maxiter=1)
+    full, _ = fit_hyperparameters(data.train_u, data.train_z, Hyperparameters.prior_modes(3))
+    np.testing.assert_array_equal(data.hyperparameters.vector(), one_step.vector())
+    assert not np.allclose(one_step.vector(), full.vector())
 
 
 # --------------------------------------------------------------------------------- failures
@@ -372,6 +388,65 @@ def test_acquisition_optimum_beats_every_start_and_stays_in_the_cube() -> None:
     assert point.shape == (4,) and ((point >= 0.0) & (point <= 1.0)).all()
     assert value == pytest.approx(float(acqf(point[None])[0]), rel=1e-12)
     assert value > acqf(starts).max()
+
+
+@pytest.mark.parametrize("maxiter", [3, 50, 15000])
+def test_minimize_box_takes_scipys_l_bfgs_b_iterates(maxiter: int) -> None:
+    """Same points as ``minimize(method="L-BFGS-B")``, bit for bit: on LogEI over a box with several
+    starts (iterations capped or not), and on the MAP loss with one-sided bounds (inf above, none on c)."""
+    u, z = _gp_data()
+    acqf = PosteriorLogEI(ExactPosterior(u, z, HP4), float(z.min()))
+    starts = initial_conditions(acqf, u.numpy()[:4], n_raw=64, n_local=32, n_restarts=4, seed=3)
+
+    def negative_sum(x: np.ndarray) -> tuple[float, np.ndarray]:
+        value, grad = acqf.value_and_gradient(x.reshape(starts.shape))
+        return -float(value.sum()), -grad.reshape(-1)
+
+    ours = minimize_box(
+        negative_sum, starts.reshape(-1), np.zeros(starts.size), np.ones(starts.size), maxiter=maxiter
+    )
+    scipys = minimize(negative_sum, starts.reshape(-1), jac=True, method="L-BFGS-B",
+                      bounds=[(0.0, 1.0)] * starts.size, options={"maxiter": maxiter})  # fmt: skip
+    assert np.array_equal(ours.x, scipys.x) and ours.fun == scipys.fun and ours.nit == scipys.nit
+    assert ours.converged == scipys.success and (maxiter > 3 or not ours.converged)
+    sq_diff, zs = pairwise_sq_diff(u.numpy()), standardize(z)[0].numpy()
+    lower = np.array([-np.inf, 1e-6, 1e-4] + [0.025] * 4)
+    x0 = Hyperparameters.prior_modes(4).vector()
+    ours = minimize_box(lambda x: map_loss(x, sq_diff, zs), x0, lower, np.full(7, np.inf), maxiter=maxiter)
+    bounds = [(lo if np.isfinite(lo) else None, None) for lo in lower]
+    scipys = minimize(lambda x: map_loss(x, sq_diff, zs), x0, jac=True, method="L-BFGS-B",
+                      bounds=bounds, options={"maxiter": maxiter})  # fmt: skip
+    assert np.array_equal(ours.x, scipys.x) and ours.fun == scipys.fun and ours.nit == scipys.nit
+
+
+def test_minimize_boxes_solves_each_start_as_its_own_problem() -> None:
+    """Side by side, each start takes the iterates of scipy's L-BFGS-B on it alone (a row-wise function,
+    so batching changes no rounding), finished ones drop out of the batch, and results keep start order."""
+
+    def rosenbrock(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # rows (k, 3)
+        a, b = x[:, :-1], x[:, 1:]
+        value = (100.0 * (b - a**2) ** 2 + (1.0 - a) ** 2).sum(1)
+        grad = np.zeros_like(x)
+        grad[:, :-1] += -400.0 * a * (b - a**2) - 2.0 * (1.0 - a)
+        grad[:, 1:] += 200.0 * (b - a**2)
+        return value, grad
+
+    starts = np.array([[-1.5, 2.0, 0.5], [0.9, 0.8, 0.7], [1.9, -1.9, 1.0], [0.0, 0.0, 0.0]])
+    lower, upper = np.full(3, -2.0), np.array([2.0, 2.0, 0.6])
+    batch_sizes: list[int] = []
+
+    def counted(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        batch_sizes.append(x.shape[0])
+        return rosenbrock(x)
+
+    results = minimize_boxes(counted, starts, lower, upper, maxiter=200)
+    for start, result in zip(starts, results, strict=True):
+        bounds = list(zip(lower, upper, strict=True))
+        alone = minimize(lambda x: tuple(a[0] for a in rosenbrock(x[None])), start, jac=True,
+                         method="L-BFGS-B", bounds=bounds, options={"maxiter": 200})  # fmt: skip
+        assert np.array_equal(result.x, alone.x) and result.nit == alone.nit and result.nfev == alone.nfev
+    assert len(batch_sizes) == max(r.nfev for r in results) and batch_sizes[0] == 4 and batch_sizes[-1] < 4
+    assert sum(batch_sizes) == sum(r.nfev for r in results)
 
 
 def test_map_loss_and_gradient_equal_gpytorch_marginal_likelihood_plus_priors() -> None:

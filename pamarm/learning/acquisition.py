@@ -7,7 +7,7 @@
   :mod:`pamarm.learning.gp`).
 * :func:`log_h`: ``log(phi(t) + t Phi(t))`` and its derivative, BoTorch's ``_log_ei_helper`` in numpy.
 * :func:`initial_conditions`: deterministic, cheap start points for the acquisition optimizer.
-* :func:`optimize_acquisition`: multi-start L-BFGS-B from those start points.
+* :func:`optimize_acquisition`: L-BFGS-B from each of those start points, side by side.
 """
 
 from __future__ import annotations
@@ -18,11 +18,11 @@ import numpy as np
 import torch
 from botorch.acquisition import LogExpectedImprovement
 from botorch.models.model import Model
-from scipy.optimize import minimize
 from scipy.special import erfcx, log_ndtr, ndtr
 from torch.quasirandom import SobolEngine
 
 from pamarm.learning.gp import ExactPosterior
+from pamarm.learning.lbfgsb import minimize_boxes
 
 MIN_ACQUISITION_VARIANCE = 1e-12
 """Variance floor of BoTorch's analytic acquisition functions (``_mean_and_sigma``'s ``min_var``)."""
@@ -65,25 +65,35 @@ def log_h(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     leading order ``log phi(t) - 2 log|t|``.
     """
     t = np.asarray(t, dtype=np.float64)
-    value, slope = np.empty_like(t), np.empty_like(t)
     above = t > LOG_H_BRANCH
-    if above.any():
-        tu = t[above]
-        value[above] = log_upper = np.log(np.exp(-0.5 * tu**2) / math.sqrt(2.0 * math.pi) + tu * ndtr(tu))
-        slope[above] = np.exp(log_ndtr(tu) - log_upper)
+    if above.all():  # one branch for all: no gathers and scatters (most calls, with few points)
+        return _log_h_upper(t)
+    if not above.any():
+        return _log_h_lower(t)
+    value, slope = np.empty_like(t), np.empty_like(t)
+    value[above], slope[above] = _log_h_upper(t[above])
     below = ~above
-    if below.any():
-        tl = t[below]
-        te = np.maximum(tl, LOG_H_TAIL)
-        log_abs = np.log(-te)
-        w = np.log(erfcx(-te / math.sqrt(2.0))) + log_abs + 0.5 * math.log(0.5 * math.pi)
-        log1mexp = np.where(w > -math.log(2.0), np.log(-np.expm1(w)), np.log1p(-np.exp(w)))
-        log_phi = -0.5 * tl**2 - 0.5 * math.log(2.0 * math.pi)
-        value[below] = log_phi + np.where(tl > LOG_H_TAIL, log1mexp, -2.0 * np.log(-tl))
-        x = 1.0 / tl**2
-        series = -tl * (1.0 + 2.0 * x - 6.0 * x**2)
-        slope[below] = np.where(tl > LOG_H_ASYMPTOTIC, np.exp(w - log_abs - log1mexp), series)
+    value[below], slope[below] = _log_h_lower(t[below])
     return value, slope
+
+
+def _log_h_upper(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`log_h` for ``t > LOG_H_BRANCH``: the direct form."""
+    log_upper = np.log(np.exp(-0.5 * t**2) / math.sqrt(2.0 * math.pi) + t * ndtr(t))
+    return log_upper, np.exp(log_ndtr(t) - log_upper)
+
+
+def _log_h_lower(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`log_h` for ``t <= LOG_H_BRANCH``: the asymptotic forms (see :func:`log_h`)."""
+    te = np.maximum(t, LOG_H_TAIL)
+    log_abs = np.log(-te)
+    w = np.log(erfcx(-te / math.sqrt(2.0))) + log_abs + 0.5 * math.log(0.5 * math.pi)
+    log1mexp = np.where(w > -math.log(2.0), np.log(-np.expm1(w)), np.log1p(-np.exp(w)))
+    log_phi = -0.5 * t**2 - 0.5 * math.log(2.0 * math.pi)
+    value = log_phi + np.where(t > LOG_H_TAIL, log1mexp, -2.0 * np.log(-t))
+    x = 1.0 / t**2
+    series = -t * (1.0 + 2.0 * x - 6.0 * x**2)
+    return value, np.where(t > LOG_H_ASYMPTOTIC, np.exp(w - log_abs - log1mexp), series)
 
 
 class PosteriorLogEI:
@@ -159,29 +169,23 @@ def _top(values: np.ndarray, k: int) -> np.ndarray:
 def optimize_acquisition(
     acqf: PosteriorLogEI, starts: np.ndarray, *, maxiter: int
 ) -> tuple[np.ndarray, float]:
-    """Maximize ``acqf`` over the unit cube from ``starts`` (b, D) by L-BFGS-B (``maxiter`` iterations).
+    """Maximize ``acqf`` over the unit cube from ``starts`` (b, D) by L-BFGS-B (``maxiter`` iterations each).
 
-    The ``b`` starts form one bounded L-BFGS-B problem in ``b D`` variables, the sum of their
-    acquisition values (separable, so each start climbs its own acquisition; one solver call per
-    iteration for all starts, as BoTorch's ``gen_candidates_scipy`` without its batched mode), on
-    :meth:`PosteriorLogEI.value_and_gradient`. Returns the best point (D,) of the result and of the
-    starts and its acquisition value.
+    Each start is its own bounded L-BFGS-B problem with its own line search and stopping test,
+    all ``b`` run side by side with one batched call of :meth:`PosteriorLogEI.value_and_gradient`
+    per round for the starts still running (:func:`~pamarm.learning.lbfgsb.minimize_boxes`; as
+    Optuna's batched L-BFGS-B, where BoTorch's ``gen_candidates_scipy`` sums the starts into one
+    problem whose shared line search moves every start by the slowest one's rules). Returns the
+    best point (D,) of the results and of the starts and its acquisition value.
     """
-    b, dim = starts.shape
 
-    def negative_sum(x: np.ndarray) -> tuple[float, np.ndarray]:
-        value, grad = acqf.value_and_gradient(x.reshape(b, dim))
-        return -float(value.sum()), -grad.reshape(-1)
+    def negative(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        value, grad = acqf.value_and_gradient(u)
+        return -value, -grad
 
-    result = minimize(
-        negative_sum,
-        starts.reshape(-1),
-        jac=True,
-        method="L-BFGS-B",
-        bounds=[(0.0, 1.0)] * (b * dim),
-        options={"maxiter": maxiter},
-    )
-    cands = np.clip(np.concatenate([result.x.reshape(b, dim), starts]), 0.0, 1.0)
+    dim = starts.shape[1]
+    results = minimize_boxes(negative, starts, np.zeros(dim), np.ones(dim), maxiter=maxiter)
+    cands = np.clip(np.concatenate([np.stack([r.x for r in results]), starts]), 0.0, 1.0)
     values = acqf(cands)
     best = int(np.argmax(values))
     return cands[best], float(values[best])

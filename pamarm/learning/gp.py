@@ -49,9 +49,10 @@ from gpytorch.kernels import MaternKernel, ScaleKernel
 from gpytorch.likelihoods import GaussianLikelihood
 from gpytorch.priors import LogNormalPrior
 from scipy.linalg.lapack import dpotrf, dpotri, dpotrs, dtrtrs
-from scipy.optimize import minimize
 from scipy.special import ndtri
 from scipy.stats import rankdata
+
+from pamarm.learning.lbfgsb import MAXITER, minimize_box
 
 OutputWarp = Literal["auto", "none", "log", "copula"]
 """Name of an output warp, see :func:`warp_targets`."""
@@ -343,9 +344,9 @@ def map_loss(theta: np.ndarray, sq_diff: np.ndarray, train_zs: np.ndarray) -> tu
     return float(-(log_likelihood + log_prior) / n), -(grad_ll + grad_prior) / n
 
 
-def _floors(dim: int) -> list[tuple[float | None, None]]:
-    """L-BFGS-B bounds of ``[c, s_n, s_f, l (D)]``: the constraints of :func:`build_gp`."""
-    return [(None, None), (NOISE_FLOOR, None), (OUTPUTSCALE_FLOOR, None)] + [(LENGTHSCALE_FLOOR, None)] * dim
+def _floors(dim: int) -> np.ndarray:
+    """L-BFGS-B lower bounds (D + 3,) of ``[c, s_n, s_f, l (D)]``: the constraints of :func:`build_gp`."""
+    return np.array([-math.inf, NOISE_FLOOR, OUTPUTSCALE_FLOOR] + [LENGTHSCALE_FLOOR] * dim)
 
 
 def fit_hyperparameters(
@@ -354,8 +355,9 @@ def fit_hyperparameters(
     """MAP hyperparameters of :func:`build_gp`'s model on ``(train_u (n, D), train_z (n, 1))``: ``(fit, ok)``.
 
     Minimizes :func:`map_loss` from ``init`` by L-BFGS-B inside the model's floors, as BoTorch's
-    ``fit_gpytorch_mll`` does (same loss, same parametrization, same solver and defaults);
-    ``maxiter`` caps the iterations (``None``: scipy's default, i.e. to convergence). A point where
+    ``fit_gpytorch_mll`` does (same loss, same parametrization, same solver and defaults: SciPy's
+    L-BFGS-B step driven by :func:`~pamarm.learning.lbfgsb.minimize_box`); ``maxiter`` caps the
+    iterations (``None``: SciPy's default, i.e. to convergence). A point where
     the kernel matrix is not positive definite counts as an infinite loss (the line search backs
     off). ``ok`` is False, and ``init`` is returned, when no finite loss was found. Deterministic.
     """
@@ -369,10 +371,9 @@ def fit_hyperparameters(
             return math.inf, np.zeros_like(x)
 
     x0 = init.vector()
-    options = {} if maxiter is None else {"maxiter": maxiter}
-    result = minimize(
-        loss_and_grad, x0, jac=True, method="L-BFGS-B", bounds=_floors(x0.size - 3), options=options
-    )
+    lower = _floors(x0.size - 3)
+    upper = np.full_like(lower, math.inf)
+    result = minimize_box(loss_and_grad, x0, lower, upper, maxiter=MAXITER if maxiter is None else maxiter)
     if not (np.isfinite(result.fun) and np.isfinite(result.x).all()):
         return init, False
     return Hyperparameters.from_vector(result.x), True
@@ -455,17 +456,15 @@ class ExactPosterior:
         u = np.asarray(u, dtype=np.float64)
         hp = self.hyperparameters
         mean, variance, s5r, decay, v = self._cross(u)
-        g = hp.outputscale * (5.0 / 3.0) * (1.0 + s5r) * decay  # (b, n)
+        g = (hp.outputscale * (5.0 / 3.0)) * (1.0 + s5r) * decay  # (b, n)
         k_inv_k = dtrtrs(self._chol_np, v, lower=1, trans=1)[0].T  # (L^T)^-1 L^-1 k_*^T
-        inv_l2 = 1.0 / hp.lengthscale**2
-
-        def weighted_offsets(w: np.ndarray) -> np.ndarray:  # sum_j w_bj (u_b - u_j) / l^2, (b, D)
-            return (u * w.sum(1, keepdims=True) - w @ self._u_np) * inv_l2
-
-        d_mean = -self._z_std * weighted_offsets(g * self._alpha_np)
-        d_variance = 2.0 * self._z_std**2 * weighted_offsets(g * k_inv_k)
-        floored = variance < MIN_VARIANCE
-        d_variance[floored] = 0.0
+        # sum_j w_bj (u_b - u_j) / l^2 for w = g alpha (mean) and w = g K^-1 k_* (variance), in one product
+        w = np.concatenate([g * self._alpha_np, g * k_inv_k])  # (2b, n)
+        offsets = (np.concatenate([u, u]) * w.sum(1, keepdims=True) - w @ self._u_np) / hp.lengthscale**2
+        b = u.shape[0]
+        d_mean = -self._z_std * offsets[:b]
+        d_variance = (2.0 * self._z_std**2) * offsets[b:]
+        d_variance[variance < MIN_VARIANCE] = 0.0
         return mean, np.maximum(variance, MIN_VARIANCE), d_mean, d_variance
 
     def model(self) -> SingleTaskGP:

@@ -406,8 +406,8 @@ def _rollout_ticks(  # type: ignore[no-untyped-def]
     unfilled), or ``FAULT`` at the tick whose period diverged."""
     loop = loops[0]
     p_min, p_max = plant[0].p_min, plant[0].p_max
+    monitor = (window_q, window_e, energies, loop, lo, hi, per_window, growth, floor)
     while k < end:
-        monitor = (window_q, window_e, energies, loop, lo, hi, per_window, growth, floor)
         verdict = monitor_check(loop.q, loop.dq, loop.p, ref_q[k], *monitor)
         if verdict != SAFE:
             return k, verdict
@@ -465,6 +465,12 @@ def verdict_reason(
     )
 
 
+def monitor_bounds(arm: SimulatedArm, monitor: SafetyMonitor) -> tuple[np.ndarray, np.ndarray, int]:
+    """The compiled monitor's margin bounds ``lo``, ``hi`` (4,) rad on ``arm`` and its samples per
+    energy window (:meth:`SafetyMonitor.start`'s)."""
+    return arm.q_min + monitor.margin, arm.q_max - monitor.margin, max(1, round(monitor.window / arm.dt))
+
+
 def runs_compiled(robot: object, cocontraction: object) -> bool:
     """Whether :func:`~pamarm.control.rollout.rollout` runs its ticks here (:func:`rollout_ticks`): an
     in-process :class:`SimulatedArm` (not a subclass, not logging at the physics rate) with the
@@ -493,8 +499,7 @@ def rollout_ticks(
     Raises:
         RobotFault: the simulation diverged (``SimulatedArm.step``'s error).
     """
-    per_window = max(1, round(monitor.window / arm.dt))
-    lo, hi = arm.q_min + monitor.margin, arm.q_max - monitor.margin
+    lo, hi, per_window = monitor_bounds(arm, monitor)
     window_q, window_e = np.zeros((per_window, N_DOF)), np.zeros((per_window, N_DOF))
     energies = np.zeros((monitor.n_growing + 1, N_DOF))
     loops = np.zeros(1, LOOP)
@@ -595,9 +600,7 @@ class ClosedLoops:
                 raise ValueError(f"residual_scale must lie in (0, 1], got {residual_scale!r}")
         self.monitor = monitor
         self.weights = np.array([weights.w_pos, weights.w_vel, weights.w_act])
-        self._lo = first.q_min + monitor.margin
-        self._hi = first.q_max - monitor.margin
-        self._per_window = max(1, round(monitor.window / first.dt))
+        self._lo, self._hi, self._per_window = monitor_bounds(first, monitor)
         self.loops = np.zeros(n, LOOP)
         self._window_q = np.zeros((n, self._per_window, N_DOF))
         self._window_e = np.zeros((n, self._per_window, N_DOF))

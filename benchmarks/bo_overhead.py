@@ -13,14 +13,18 @@ Usage: ``python benchmarks/bo_overhead.py [--quick] [--json] [--warps] [--seeds 
   headline ``ask_p50_s_tuning_n200``, ``optuna_ask_p50_s_tuning_n200``, ``optuna_vs_ours_tuning_n200``
   (``--quick``: N = 200 only, 3 asks). Our ``ask`` runs torch and BLAS on ``BOSettings.num_threads``
   (1) threads; Optuna runs with the process's settings (torch 1 thread, BLAS its default). Both use
-  the defaults of ``pamarm tune`` (``BOSettings()``; ``tune`` passes no optimizer options).
+  the defaults of ``pamarm tune`` (``BOSettings()``; ``tune`` passes no optimizer options). Each
+  timed proposal starts once no other thread of the process uses CPU (:func:`settle`): OpenBLAS's
+  worker threads spin for about 0.1 s after a multi-threaded call, so right after Optuna's ask they
+  had held one of two cores through our next one (about 1.6x its time alone, 0.050 s for 0.031 s).
 * **Timing on Hartmann-6.** For ``n`` = 50, 100, 200 observations of Hartmann-6 padded with an inactive 7th
   input (D = 7, random inputs), both methods propose the next point on the same data, 10 times
   in a row (each proposal is followed by one more random observation, so the window of
   ``refit_every`` = 10 asks includes exactly one of our full refits; an untimed ask first fills
-  our checkpoint cache as in a running loop). Printed: median and mean seconds per proposal and
-  the ratios ours / stock; the mean is the amortised cost. Also the total time spent in ``ask``
-  during one run of ``N_it`` trials (``[tuning] iterations`` of the control configuration) in D = 7.
+  our checkpoint cache as in a running loop; each timed call starts after :func:`settle`). Printed:
+  median and mean seconds per proposal and the ratios ours / stock; the mean is the amortised cost.
+  Also the total time spent in ``ask`` during one run of ``N_it`` trials (``[tuning] iterations`` of
+  the control configuration) in D = 7.
 * **Regret.** Hartmann-6 (Branin with ``--quick``), ``--seeds`` seeds, the same Sobol initial
   design for both, then sequential BO; the simple regret ``min_i f(x_i) - f*`` after the budget.
 * **Warps** (``--warps``): our optimizer with each output warp on functions of very different
@@ -157,6 +161,20 @@ def _run_job(args: tuple[str, str, int, OutputWarp, bool]) -> tuple[str, str, in
     return name, method, seed, warp, run(problems(quick)[name], method, seed, warp)
 
 
+def settle(window_s: float = 0.02, timeout_s: float = 2.0) -> None:
+    """Return once the process's other threads used under a tenth of ``window_s`` of CPU in ``window_s``.
+
+    Waits out the busy-waiting of BLAS worker threads left by the previous call (at most ``timeout_s``
+    seconds), so that a timed call is not charged for the previous one's threads.
+    """
+    deadline = time.perf_counter() + timeout_s
+    while time.perf_counter() < deadline:
+        process, thread = time.process_time(), time.thread_time()
+        time.sleep(window_s)
+        if (time.process_time() - process) - (time.thread_time() - thread) < 0.1 * window_s:
+            return
+
+
 def timing(ns: list[int], k: int, seed: int = 0) -> list[dict[str, float]]:
     """Seconds per proposal of both methods on the same data, for each ``n`` in ``ns``."""
     torch.set_num_threads(1)
@@ -171,13 +189,14 @@ def timing(ns: list[int], k: int, seed: int = 0) -> list[dict[str, float]]:
         opt.ask()  # untimed: fills the cache of the latest checkpoint fit, as in a running loop
         ours, stock = [], []
         for j in range(k):
+            settle()
             t0 = time.perf_counter()
             opt.ask()
-            t1 = time.perf_counter()
+            ours.append(time.perf_counter() - t0)
+            settle()
+            t0 = time.perf_counter()
             stock_ask(opt.X, opt.y, bounds, "auto", seed=derived_seed(seed, j))
-            t2 = time.perf_counter()
-            ours.append(t1 - t0)
-            stock.append(t2 - t1)
+            stock.append(time.perf_counter() - t0)
             x = rng.random(7)
             opt.tell(x, f(x))
         row = {
@@ -249,14 +268,15 @@ def timing_tuning(ns: list[int], k: int = REPLAY_ASKS, path: Path = TUNING_TRIAL
         opt.ask()  # untimed: fills the cache of the latest checkpoint fit, as in a running loop
         ours, theirs = [], []
         for i in range(n - k, n):
+            settle()
             t0 = time.perf_counter()
             opt.ask()
-            t1 = time.perf_counter()
+            ours.append(time.perf_counter() - t0)
+            settle()
+            t0 = time.perf_counter()
             trial = study.ask(dists)
-            t2 = time.perf_counter()
+            theirs.append(time.perf_counter() - t0)
             study.tell(trial, state=optuna.trial.TrialState.FAIL)  # GPSampler ignores failed trials
-            ours.append(t1 - t0)
-            theirs.append(t2 - t1)
             tell(i)
         row = {
             "n": n,

@@ -10,6 +10,7 @@ import pytest
 import torch
 from botorch.acquisition.analytic import _log_ei_helper
 from botorch.fit import fit_gpytorch_mll
+from botorch.models.transforms.outcome import Standardize
 from gpytorch.mlls import ExactMarginalLogLikelihood
 from scipy.optimize import minimize
 
@@ -30,7 +31,6 @@ from pamarm.learning.gp import (
     fit_hyperparameters,
     from_unit,
     map_loss,
-    pairwise_sq_diff,
     standardize,
     to_unit,
     warp_targets,
@@ -409,12 +409,12 @@ def test_minimize_box_takes_scipys_l_bfgs_b_iterates(maxiter: int) -> None:
                       bounds=[(0.0, 1.0)] * starts.size, options={"maxiter": maxiter})  # fmt: skip
     assert np.array_equal(ours.x, scipys.x) and ours.fun == scipys.fun and ours.nit == scipys.nit
     assert ours.converged == scipys.success and (maxiter > 3 or not ours.converged)
-    sq_diff, zs = pairwise_sq_diff(u.numpy()), standardize(z)[0].numpy()
+    un, zs = u.numpy(), standardize(z.numpy())[0]
     lower = np.array([-np.inf, 1e-6, 1e-4] + [0.025] * 4)
     x0 = Hyperparameters.prior_modes(4).vector()
-    ours = minimize_box(lambda x: map_loss(x, sq_diff, zs), x0, lower, np.full(7, np.inf), maxiter=maxiter)
+    ours = minimize_box(lambda x: map_loss(x, un, zs), x0, lower, np.full(7, np.inf), maxiter=maxiter)
     bounds = [(lo if np.isfinite(lo) else None, None) for lo in lower]
-    scipys = minimize(lambda x: map_loss(x, sq_diff, zs), x0, jac=True, method="L-BFGS-B",
+    scipys = minimize(lambda x: map_loss(x, un, zs), x0, jac=True, method="L-BFGS-B",
                       bounds=bounds, options={"maxiter": maxiter})  # fmt: skip
     assert np.array_equal(ours.x, scipys.x) and ours.fun == scipys.fun and ours.nit == scipys.nit
 
@@ -462,9 +462,21 @@ def test_map_loss_and_gradient_equal_gpytorch_marginal_likelihood_plus_priors() 
         model.covar_module.base_kernel.raw_lengthscale,
     ]
     reference_grad = np.concatenate([p.grad.reshape(-1).numpy() for p in raw])  # raw = value (no transform)
-    value, grad = map_loss(HP4.vector(), pairwise_sq_diff(u.numpy()), standardize(z)[0].numpy())
+    value, grad = map_loss(HP4.vector(), u.numpy(), standardize(z.numpy())[0])
     assert value == pytest.approx(float(loss), rel=1e-12)
     np.testing.assert_allclose(grad, reference_grad, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "z", [_gp_data()[1][:, 0].numpy(), np.full(5, 2.0), np.array([3.0])], ids=["data", "flat", "one"]
+)
+def test_standardize_equals_botorchs_standardize(z: np.ndarray) -> None:
+    transform = Standardize(m=1)
+    reference, _ = transform(torch.from_numpy(z).unsqueeze(-1))
+    zs, mean, std = standardize(z)
+    np.testing.assert_allclose(zs, reference[:, 0].numpy(), rtol=1e-14, atol=1e-15)
+    assert mean == pytest.approx(float(transform.means), rel=1e-15)
+    assert std == pytest.approx(float(transform.stdvs), rel=1e-15)
 
 
 def test_fit_reaches_the_hyperparameters_of_botorchs_fit() -> None:
@@ -473,9 +485,13 @@ def test_fit_reaches_the_hyperparameters_of_botorchs_fit() -> None:
     fit_gpytorch_mll(ExactMarginalLogLikelihood(model.likelihood, model))
     fitted, ok = fit_hyperparameters(u, z, Hyperparameters.prior_modes(4))
     assert ok
-    np.testing.assert_allclose(
-        fitted.vector(), Hyperparameters.of_model(model).vector(), rtol=1e-4, atol=1e-6
-    )
+    # Both stop at L-BFGS-B's relative-reduction test (ftol 2.2e-9), so the end points differ along the
+    # flat directions of the loss by what rounding in the gradient does to the path: compare the loss
+    # tightly and the hyperparameters loosely.
+    theirs = Hyperparameters.of_model(model).vector()
+    u_np, zs = u.numpy(), standardize(z.numpy())[0]
+    assert map_loss(fitted.vector(), u_np, zs)[0] == pytest.approx(map_loss(theirs, u_np, zs)[0], rel=1e-8)
+    np.testing.assert_allclose(fitted.vector(), theirs, rtol=5e-4, atol=1e-6)
 
 
 def test_ask_uses_the_posterior_of_the_told_trials() -> None:

@@ -48,6 +48,7 @@ from gpytorch.constraints import GreaterThan
 from gpytorch.kernels import MaternKernel, ScaleKernel
 from gpytorch.likelihoods import GaussianLikelihood
 from gpytorch.priors import LogNormalPrior
+from numba import njit
 from scipy.linalg.lapack import dpotrf, dpotri, dpotrs, dtrtrs
 from scipy.special import ndtri
 from scipy.stats import rankdata
@@ -68,6 +69,9 @@ OUTPUTSCALE_FLOOR = 1e-4
 
 MIN_VARIANCE = 1e-10
 """Floor of a posterior variance in float64 (GPyTorch's ``settings.min_variance``)."""
+
+STANDARDIZE_MIN_STD = 1e-8
+"""Below this standard deviation the targets are only centered (BoTorch's ``Standardize`` ``min_stdv``)."""
 
 
 def to_unit(x: np.ndarray, bounds: np.ndarray) -> np.ndarray:
@@ -224,16 +228,76 @@ class Hyperparameters:
         return model.eval()
 
 
-def pairwise_sq_diff(u: np.ndarray) -> np.ndarray:
-    """Squared differences ``(u_id - u_jd)^2`` (D, n, n) of points ``u`` (n, D).
+SQRT5 = math.sqrt(5.0)
 
-    Computed once per data set: the kernel at any lengthscales is then one product,
-    ``r^2 = sum_d sq_d / l_d^2``, and the marginal likelihood's lengthscale gradient another
-    (:func:`map_loss`), instead of rebuilding distances from the inputs on every evaluation.
+
+@njit(cache=True, error_model="numpy")
+def matern52_matrices(
+    u: np.ndarray, lengthscale: np.ndarray, with_slope: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """Matérn-5/2 correlations ``k_l(U, U)`` of points ``u`` (n, D) and their slopes, upper triangles.
+
+    ``corr_ij = (1 + sqrt(5) r + 5/3 r^2) exp(-sqrt(5) r)`` and ``slope_ij = (5/3) (1 + sqrt(5) r)
+    exp(-sqrt(5) r)`` (``-(d k_l / d r) / r``) with ``r^2 = sum_d (u_id - u_jd)^2 / l_d^2`` (``r``
+    floored at ``1e-15`` as in GPyTorch), for ``i <= j`` (both are symmetric; entries below the
+    diagonal are 0): one pass over the pairs from the inputs, so that the kernel at new
+    lengthscales needs no (D, n, n) array of squared differences. Seen in Fortran order (the
+    transpose), the upper triangle is the lower one that LAPACK reads. ``slope`` is (0, 0) unless
+    ``with_slope``.
     """
-    columns = np.ascontiguousarray(u.T)  # (D, n): broadcasting over a transposed view is 10x slower
-    diff = columns[:, :, None] - columns[:, None, :]
-    return np.square(diff, out=diff)
+    n, dim = u.shape
+    inv_l2 = 1.0 / np.square(lengthscale)
+    columns = np.ascontiguousarray(u.T)  # (D, n): the inner loops run along contiguous rows
+    corr = np.zeros((n, n))
+    slope = np.zeros((n, n) if with_slope else (0, 0))
+    r2 = np.empty(n)
+    for i in range(n):
+        r2[i:] = 0.0
+        for d in range(dim):
+            u_id, w = columns[d, i], inv_l2[d]
+            for j in range(i, n):
+                diff = u_id - columns[d, j]
+                r2[j] += w * (diff * diff)
+        for j in range(i, n):
+            s5r = SQRT5 * math.sqrt(max(r2[j], 1e-30))
+            decay = math.exp(-s5r)
+            corr[i, j] = (1.0 + s5r + s5r * s5r / 3.0) * decay
+            if with_slope:
+                slope[i, j] = (5.0 / 3.0) * (1.0 + s5r) * decay
+    return corr, slope
+
+
+@njit(cache=True, error_model="numpy")
+def likelihood_gradient_terms(
+    u: np.ndarray,
+    alpha: np.ndarray,
+    k_inv_lower: np.ndarray,
+    corr: np.ndarray,
+    slope: np.ndarray,
+) -> tuple[float, float, np.ndarray]:
+    """``(tr W, sum(W * k_l), sum_ij W_ij slope_ij (u_i - u_j)^2)`` with ``W = alpha alpha^T - K^-1``.
+
+    The pieces of the marginal likelihood's gradient (:func:`map_loss`) from ``alpha`` (n,), the
+    lower triangle of ``K^-1`` (``k_inv_lower`` (n, n), Fortran order, read at ``i >= j``), the
+    upper triangles of :func:`matern52_matrices` and the inputs ``u`` (n, D); the last term is
+    (D,). One pass over the pairs (``W`` is symmetric; the squared differences vanish on the diagonal).
+    """
+    n, dim = u.shape
+    trace_w = 0.0
+    corr_w = 0.0
+    sq_w = np.zeros(dim)
+    for j in range(n):
+        w_jj = alpha[j] * alpha[j] - k_inv_lower[j, j]
+        trace_w += w_jj
+        corr_w += w_jj * corr[j, j]
+        for i in range(j + 1, n):
+            w_ij = alpha[i] * alpha[j] - k_inv_lower[i, j]
+            corr_w += 2.0 * w_ij * corr[j, i]
+            m = 2.0 * w_ij * slope[j, i]
+            for d in range(dim):
+                diff = u[i, d] - u[j, d]
+                sq_w[d] += m * (diff * diff)
+    return trace_w, corr_w, sq_w
 
 
 @dataclass(frozen=True, eq=False)  # holds arrays
@@ -241,8 +305,10 @@ class KernelFactor:
     """``K = s_f k_l(U, U) + s_n I = L L^T`` of the training inputs, with the pieces of its gradient.
 
     Attributes:
-        corr: Matérn-5/2 correlations ``k_l`` (n, n), ``(1 + sqrt(5) r + 5/3 r^2) exp(-sqrt(5) r)``.
-        slope: ``(5/3) (1 + sqrt(5) r) exp(-sqrt(5) r)`` (n, n), i.e. ``-(d k_l / d r) / r``.
+        corr: Matérn-5/2 correlations ``k_l`` (n, n), ``(1 + sqrt(5) r + 5/3 r^2) exp(-sqrt(5) r)``,
+            upper triangle (:func:`matern52_matrices`).
+        slope: ``(5/3) (1 + sqrt(5) r) exp(-sqrt(5) r)`` (n, n), i.e. ``-(d k_l / d r) / r``, upper
+            triangle; (0, 0) unless asked for.
         chol: lower Cholesky factor ``L`` (n, n), zero above the diagonal (Fortran order, as LAPACK's).
     """
 
@@ -252,31 +318,41 @@ class KernelFactor:
 
     @classmethod
     def of(
-        cls, sq_diff: np.ndarray, noise: float, outputscale: float, lengthscale: np.ndarray
+        cls,
+        train_u: np.ndarray,
+        noise: float,
+        outputscale: float,
+        lengthscale: np.ndarray,
+        *,
+        with_slope: bool = True,
     ) -> KernelFactor:
-        """The factor for squared differences ``sq_diff`` (D, n, n) (:func:`pairwise_sq_diff`).
+        """The factor for unit-cube inputs ``train_u`` (n, D) (:func:`matern52_matrices`).
 
-        ``r`` is floored at ``1e-15`` as in GPyTorch (a zero distance has a zero gradient). Raises
-        ``numpy.linalg.LinAlgError`` if ``K`` is not positive definite.
+        Raises ``numpy.linalg.LinAlgError`` if ``K`` is not positive definite.
         """
-        r2 = np.tensordot(1.0 / np.square(lengthscale), sq_diff, axes=1)
-        s5r = math.sqrt(5.0) * np.sqrt(np.maximum(r2, 1e-30))
-        decay = np.exp(-s5r)
-        corr = (1.0 + s5r + s5r * s5r / 3.0) * decay
+        corr, slope = matern52_matrices(train_u, np.asarray(lengthscale, dtype=np.float64), with_slope)
         cov = outputscale * corr
         cov.flat[:: cov.shape[0] + 1] += noise
         # cov is symmetric, so its transpose is the same matrix in Fortran order: LAPACK factors it in place
         chol, info = dpotrf(cov.T, lower=1, clean=1, overwrite_a=1)
         if info != 0:
             raise np.linalg.LinAlgError("the kernel matrix is not positive definite")
-        return cls(corr, (5.0 / 3.0) * (1.0 + s5r) * decay, chol)
+        return cls(corr, slope, chol)
 
 
-def standardize(train_z: torch.Tensor) -> tuple[torch.Tensor, float, float]:
-    """``(z_s (n,), mean, std)``: ``train_z`` (n, 1) standardized by BoTorch's ``Standardize``."""
-    transform = Standardize(m=1)
-    z_s, _ = transform(train_z)
-    return z_s[:, 0], float(transform.means), float(transform.stdvs)
+def standardize(train_z: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """``(z_s (n,), mean, std)``: targets ``train_z`` (n,) standardized as BoTorch's ``Standardize``.
+
+    ``z_s = (z - mean) / std`` with the mean and the unbiased standard deviation
+    ``sqrt(mean((z - mean)^2) n / (n - 1))`` (1 if ``n = 1`` or below ``1e-8``), BoTorch's formula
+    in numpy (``tests/test_bo.py`` compares them).
+    """
+    z = np.asarray(train_z, dtype=np.float64).reshape(-1)
+    n = z.size
+    mean = float(z.mean())
+    std = 1.0 if n == 1 else math.sqrt(float(np.square(z - mean).mean()) * n / (n - 1))
+    std = std if std >= STANDARDIZE_MIN_STD else 1.0
+    return (z - mean) / std, mean, std
 
 
 @functools.cache
@@ -295,45 +371,34 @@ def _log_normal(x: np.ndarray, loc: float, scale: float) -> tuple[np.ndarray, np
     return value, -(1.0 + z / scale) / x
 
 
-def map_loss(theta: np.ndarray, sq_diff: np.ndarray, train_zs: np.ndarray) -> tuple[float, np.ndarray]:
+def map_loss(theta: np.ndarray, train_u: np.ndarray, train_zs: np.ndarray) -> tuple[float, np.ndarray]:
     """Negative log posterior density per observation of ``theta`` ``[c, s_n, s_f, l (D)]``, and its gradient.
 
     ``-(log N(z_s | c, K) + log p(l) + log p(s_f) + log p(s_n)) / n`` with ``K = s_f K_l + s_n I``, on
-    the unit-cube inputs' squared differences ``sq_diff`` (D, n, n) (:func:`pairwise_sq_diff`) and
-    standardized targets ``train_zs`` (n,): the loss BoTorch's ``fit_gpytorch_mll`` minimizes for
-    :func:`build_gp`'s model (GPyTorch's ``ExactMarginalLogLikelihood`` plus the priors of
-    :func:`gp_priors`, divided by ``n``). The gradient is the closed form
-    ``d log N / d theta_j = tr((alpha alpha^T - K^-1) dK/d theta_j) / 2`` with
-    ``alpha = K^-1 (z_s - c)`` (``d log N / dc = sum(alpha)``) and, for Matérn-5/2,
+    the unit-cube inputs ``train_u`` (n, D) and standardized targets ``train_zs`` (n,): the loss
+    BoTorch's ``fit_gpytorch_mll`` minimizes for :func:`build_gp`'s model (GPyTorch's
+    ``ExactMarginalLogLikelihood`` plus the priors of :func:`gp_priors`, divided by ``n``).
+    The gradient is the closed form ``d log N / d theta_j = tr((alpha alpha^T - K^-1) dK/d theta_j) / 2``
+    with ``alpha = K^-1 (z_s - c)`` (``d log N / dc = sum(alpha)``) and, for Matérn-5/2,
     ``dK_ij/dl_d = s_f (5/3) (1 + sqrt(5) r) exp(-sqrt(5) r) (u_id - u_jd)^2 / l_d^3``: one Cholesky
-    factor (:class:`KernelFactor`), its inverse and two matrix-vector products, float64 numpy, no
-    autograd. Raises ``numpy.linalg.LinAlgError`` if ``K`` is not positive definite.
+    factor (:class:`KernelFactor`), its inverse and one compiled pass over the pairs
+    (:func:`likelihood_gradient_terms`), float64, no autograd. Raises ``numpy.linalg.LinAlgError``
+    if ``K`` is not positive definite.
     """
-    dim, n, _ = sq_diff.shape
+    n, dim = train_u.shape
     theta = np.asarray(theta, dtype=np.float64)
     c, noise, outputscale, lengthscale = theta[0], theta[1], theta[2], theta[3:]
-    factor = KernelFactor.of(sq_diff, noise, outputscale, lengthscale)
+    factor = KernelFactor.of(train_u, noise, outputscale, lengthscale)
     resid = train_zs - c
     alpha, _ = dpotrs(factor.chol, resid, lower=1)
     log_likelihood = -0.5 * (
         resid @ alpha + 2.0 * np.log(factor.chol.diagonal()).sum() + n * math.log(2.0 * math.pi)
     )
-    # d log N / dK = w / 2 with w = alpha alpha^T - K^-1. Only K^-1's lower triangle P is formed (zero
-    # above the diagonal): for a symmetric Q, sum(K^-1 Q) = sum((2 P - diag P) Q), so with
-    # w' = alpha alpha^T - 2 P the sums below are w's plus a diagonal correction.
+    # d log N / dK = W / 2 with W = alpha alpha^T - K^-1; LAPACK forms K^-1's lower triangle only
     k_inv_lower, _ = dpotri(factor.chol, lower=1)
-    k_inv_diag = k_inv_lower.diagonal().sum()
-    w = np.outer(alpha, alpha)
-    w -= k_inv_lower
-    w -= k_inv_lower
-    trace_w = alpha @ alpha - k_inv_diag
-    corr_w = np.vdot(w, factor.corr) + k_inv_diag  # corr has a unit diagonal
-    m = np.multiply(w, factor.slope, out=w).reshape(-1)  # the squared differences vanish on the diagonal
+    trace_w, corr_w, sq_w = likelihood_gradient_terms(train_u, alpha, k_inv_lower, factor.corr, factor.slope)
     grad_ll = np.concatenate(
-        [
-            [alpha.sum(), 0.5 * trace_w, 0.5 * corr_w],
-            0.5 * outputscale * (sq_diff.reshape(dim, -1) @ m) / lengthscale**3,
-        ]
+        [[alpha.sum(), 0.5 * trace_w, 0.5 * corr_w], 0.5 * outputscale * sq_w / lengthscale**3]
     )
     (noise_loc, noise_scale), (os_loc, os_scale), (ls_loc, ls_scale) = _prior_parameters(dim)
     lp_noise, d_noise = _log_normal(noise, noise_loc, noise_scale)
@@ -361,12 +426,12 @@ def fit_hyperparameters(
     the kernel matrix is not positive definite counts as an infinite loss (the line search backs
     off). ``ok`` is False, and ``init`` is returned, when no finite loss was found. Deterministic.
     """
-    train_zs = standardize(train_z)[0].numpy()
-    sq_diff = pairwise_sq_diff(train_u.numpy())
+    train_zs = standardize(train_z.numpy())[0]
+    u = np.ascontiguousarray(train_u.numpy())
 
     def loss_and_grad(x: np.ndarray) -> tuple[float, np.ndarray]:
         try:
-            return map_loss(x, sq_diff, train_zs)
+            return map_loss(x, u, train_zs)
         except np.linalg.LinAlgError:
             return math.inf, np.zeros_like(x)
 
@@ -403,12 +468,12 @@ class ExactPosterior:
         self, train_u: torch.Tensor, train_z: torch.Tensor, hyperparameters: Hyperparameters
     ) -> None:
         self.train_u, self.train_z, self.hyperparameters = train_u, train_z, hyperparameters
-        train_zs, self._z_mean, self._z_std = standardize(train_z)
+        train_zs, self._z_mean, self._z_std = standardize(train_z.numpy())
         hp = hyperparameters
-        self._u_np = train_u.numpy()
-        factor = KernelFactor.of(pairwise_sq_diff(self._u_np), hp.noise, hp.outputscale, hp.lengthscale)
+        self._u_np = np.ascontiguousarray(train_u.numpy())
+        factor = KernelFactor.of(self._u_np, hp.noise, hp.outputscale, hp.lengthscale, with_slope=False)
         self._chol_np = factor.chol
-        self._alpha_np = dpotrs(factor.chol, train_zs.numpy() - hp.constant, lower=1)[0]
+        self._alpha_np = dpotrs(factor.chol, train_zs - hp.constant, lower=1)[0]
         self._center = self._u_np.mean(0)
         self._scaled = (self._u_np - self._center) / hp.lengthscale  # (n, D)
         self._scaled_sq = np.square(self._scaled).sum(1)

@@ -12,13 +12,18 @@
 
 from __future__ import annotations
 
+import ctypes
 import math
+import re
 
+import llvmlite.binding as llvm
 import numpy as np
+import scipy
+import scipy.special.cython_special as cython_special
 import torch
 from botorch.acquisition import LogExpectedImprovement
 from botorch.models.model import Model
-from scipy.special import erfcx, log_ndtr, ndtr
+from numba import njit, types
 from torch.quasirandom import SobolEngine
 
 from pamarm.learning.gp import ExactPosterior
@@ -52,6 +57,55 @@ def log_expected_improvement(model: Model, best_z: float) -> LogExpectedImprovem
     return LogExpectedImprovement(model, best_f=torch.tensor(best_z, dtype=torch.float64), maximize=False)
 
 
+def _scipy_special(name: str) -> types.ExternalFunction:
+    """SciPy's double-precision ``scipy.special.name(x)`` as a function that compiled code calls.
+
+    Found among ``scipy.special.cython_special``'s C functions by its signature and linked by a
+    symbol name (``pamarm_<name>``), so that the functions calling it can be cached on disk.
+    """
+    get_name = ctypes.pythonapi.PyCapsule_GetName
+    get_name.restype, get_name.argtypes = ctypes.c_char_p, [ctypes.py_object]
+    get_pointer = ctypes.pythonapi.PyCapsule_GetPointer
+    get_pointer.restype, get_pointer.argtypes = ctypes.c_void_p, [ctypes.py_object, ctypes.c_char_p]
+    for key, capsule in cython_special.__pyx_capi__.items():
+        signature = get_name(capsule)
+        if re.fullmatch(rf"(__pyx_fuse_\d+)?{name}", key) and signature.startswith(b"double (double,"):
+            llvm.add_symbol(f"pamarm_{name}", get_pointer(capsule, signature))
+            return types.ExternalFunction(f"pamarm_{name}", types.float64(types.float64, types.intc))
+    raise RuntimeError(
+        f"scipy {scipy.__version__} has no double-precision {name} in scipy.special.cython_special"
+    )
+
+
+_erfcx, _log_ndtr, _ndtr = (_scipy_special(name) for name in ("erfcx", "log_ndtr", "ndtr"))
+
+
+@njit(cache=True, error_model="numpy")
+def _log_h_at(t: float) -> tuple[float, float]:
+    """:func:`log_h` at one ``t``."""
+    if t > LOG_H_BRANCH:
+        log_upper = math.log(math.exp(-0.5 * (t * t)) / math.sqrt(2.0 * math.pi) + t * _ndtr(t, 0))
+        return log_upper, math.exp(_log_ndtr(t, 0) - log_upper)
+    te = max(t, LOG_H_TAIL)
+    log_abs = math.log(-te)
+    w = math.log(_erfcx(-te / math.sqrt(2.0), 0)) + log_abs + 0.5 * math.log(0.5 * math.pi)
+    log1mexp = math.log(-math.expm1(w)) if w > -math.log(2.0) else math.log1p(-math.exp(w))
+    log_phi = -0.5 * (t * t) - 0.5 * math.log(2.0 * math.pi)
+    value = log_phi + (log1mexp if t > LOG_H_TAIL else -2.0 * math.log(-t))
+    if t > LOG_H_ASYMPTOTIC:
+        return value, math.exp(w - log_abs - log1mexp)
+    x = 1.0 / (t * t)
+    return value, -t * (1.0 + 2.0 * x - 6.0 * (x * x))
+
+
+@njit(cache=True, error_model="numpy")
+def _log_h_array(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    value, slope = np.empty(t.size), np.empty(t.size)
+    for i in range(t.size):
+        value[i], slope[i] = _log_h_at(t[i])
+    return value, slope
+
+
 def log_h(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``log h(t)``, ``h(t) = phi(t) + t Phi(t)``, and its derivative ``Phi(t) / h(t)``, elementwise.
 
@@ -62,38 +116,30 @@ def log_h(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ``Phi / h = exp(w - log|t| - log(1 - e^w))``, which cancels as ``w -> 0``: below
     :data:`LOG_H_ASYMPTOTIC` the derivative is the series ``-t (1 + 2 / t^2 - 6 / t^4)`` (from
     Mills' ratio, relative error ``O(t^-6)``). Below :data:`LOG_H_TAIL` the value is BoTorch's
-    leading order ``log phi(t) - 2 log|t|``.
+    leading order ``log phi(t) - 2 log|t|``. Compiled, with SciPy's ``erfcx``, ``log_ndtr``, ``ndtr``.
     """
     t = np.asarray(t, dtype=np.float64)
-    above = t > LOG_H_BRANCH
-    if above.all():  # one branch for all: no gathers and scatters (most calls, with few points)
-        return _log_h_upper(t)
-    if not above.any():
-        return _log_h_lower(t)
-    value, slope = np.empty_like(t), np.empty_like(t)
-    value[above], slope[above] = _log_h_upper(t[above])
-    below = ~above
-    value[below], slope[below] = _log_h_lower(t[below])
-    return value, slope
+    value, slope = _log_h_array(t.reshape(-1))
+    return value.reshape(t.shape), slope.reshape(t.shape)
 
 
-def _log_h_upper(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`log_h` for ``t > LOG_H_BRANCH``: the direct form."""
-    log_upper = np.log(np.exp(-0.5 * t**2) / math.sqrt(2.0 * math.pi) + t * ndtr(t))
-    return log_upper, np.exp(log_ndtr(t) - log_upper)
-
-
-def _log_h_lower(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`log_h` for ``t <= LOG_H_BRANCH``: the asymptotic forms (see :func:`log_h`)."""
-    te = np.maximum(t, LOG_H_TAIL)
-    log_abs = np.log(-te)
-    w = np.log(erfcx(-te / math.sqrt(2.0))) + log_abs + 0.5 * math.log(0.5 * math.pi)
-    log1mexp = np.where(w > -math.log(2.0), np.log(-np.expm1(w)), np.log1p(-np.exp(w)))
-    log_phi = -0.5 * t**2 - 0.5 * math.log(2.0 * math.pi)
-    value = log_phi + np.where(t > LOG_H_TAIL, log1mexp, -2.0 * np.log(-t))
-    x = 1.0 / t**2
-    series = -t * (1.0 + 2.0 * x - 6.0 * x**2)
-    return value, np.where(t > LOG_H_ASYMPTOTIC, np.exp(w - log_abs - log1mexp), series)
+@njit(cache=True, error_model="numpy")
+def log_ei_moments(
+    mean: np.ndarray, variance: np.ndarray, best_z: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """LogEI ``alpha = log h(t) + log s`` (b,) from posterior means and variances (b,), and its
+    derivatives in ``mu`` and in ``s^2`` (b,) (:class:`PosteriorLogEI`)."""
+    b = mean.size
+    value, d_mean, d_variance = np.empty(b), np.empty(b), np.empty(b)
+    for p in range(b):
+        sigma = math.sqrt(max(variance[p], MIN_ACQUISITION_VARIANCE))
+        t = (best_z - mean[p]) / sigma
+        log_h_t, d_log_h = _log_h_at(t)
+        value[p] = log_h_t + math.log(sigma)
+        d_mean[p] = -d_log_h / sigma
+        floored = variance[p] < MIN_ACQUISITION_VARIANCE
+        d_variance[p] = 0.0 if floored else (1.0 - t * d_log_h) / sigma * (0.5 / sigma)
+    return value, d_mean, d_variance
 
 
 class PosteriorLogEI:
@@ -102,7 +148,8 @@ class PosteriorLogEI:
     ``mu``, ``s^2`` from :meth:`~pamarm.learning.gp.ExactPosterior.mean_and_variance_with_gradient`
     (``s^2`` floored at :data:`MIN_ACQUISITION_VARIANCE` as BoTorch's), ``log h`` from :func:`log_h`.
     The gradient by the chain rule: ``d alpha / d mu = -h'(t) / (s h(t))`` and
-    ``d alpha / d s = (1 - t h'(t) / h(t)) / s``, ``d s / d s^2 = 1 / (2 s)``. Points (b, D), float64 numpy.
+    ``d alpha / d s = (1 - t h'(t) / h(t)) / s``, ``d s / d s^2 = 1 / (2 s)`` (:func:`log_ei_moments`).
+    Points (b, D), float64.
     """
 
     def __init__(self, posterior: ExactPosterior, best_z: float) -> None:
@@ -112,19 +159,13 @@ class PosteriorLogEI:
     def __call__(self, u: np.ndarray) -> np.ndarray:
         """``alpha`` (b,) at points ``u`` (b, D)."""
         mean, variance = self.posterior.mean_and_variance(u)
-        sigma = np.sqrt(np.maximum(variance, MIN_ACQUISITION_VARIANCE))
-        return log_h((self.best_z - mean) / sigma)[0] + np.log(sigma)
+        return log_ei_moments(mean, variance, self.best_z)[0]
 
     def value_and_gradient(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``alpha`` (b,) at points ``u`` (b, D) and its gradient (b, D)."""
         mean, variance, d_mean, d_variance = self.posterior.mean_and_variance_with_gradient(u)
-        floored = variance < MIN_ACQUISITION_VARIANCE
-        sigma = np.sqrt(np.maximum(variance, MIN_ACQUISITION_VARIANCE))
-        t = (self.best_z - mean) / sigma
-        value, d_log_h = log_h(t)
-        d_sigma = np.where(floored, 0.0, (1.0 - t * d_log_h) / sigma * (0.5 / sigma))
-        grad = (-d_log_h / sigma)[:, None] * d_mean + d_sigma[:, None] * d_variance
-        return value + np.log(sigma), grad
+        value, by_mean, by_variance = log_ei_moments(mean, variance, self.best_z)
+        return value, by_mean[:, None] * d_mean + by_variance[:, None] * d_variance
 
 
 def initial_conditions(

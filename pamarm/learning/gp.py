@@ -300,6 +300,60 @@ def likelihood_gradient_terms(
     return trace_w, corr_w, sq_w
 
 
+@njit(cache=True, error_model="numpy")
+def matern52_cross(
+    a: np.ndarray, scaled_t: np.ndarray, scaled_sq: np.ndarray, outputscale: float, with_slope: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """Cross-covariances ``k_bj = s_f k_l(u_b, u_j)`` (b, n) and slopes ``g_bj`` (b, n) of new points.
+
+    ``a`` (b, D) and ``scaled_t`` (D, n) are the new and the training points (the latter
+    transposed) minus the training inputs' mean, divided by the lengthscales, ``scaled_sq`` (n,) the
+    squared norms of the training columns; ``r^2 = |a_b|^2 + |s_j|^2 - 2 a_b . s_j`` (GPyTorch's
+    expansion), ``r`` floored at ``1e-15``, ``g_bj = s_f (5/3) (1 + sqrt(5) r) exp(-sqrt(5) r)`` (so
+    ``dk_bj / du_b = -g_bj (u_b - u_j) / l^2``); ``g`` is (0, 0) unless ``with_slope``.
+    """
+    b, dim = a.shape
+    n = scaled_t.shape[1]
+    k = np.empty((b, n))
+    g = np.empty((b, n) if with_slope else (0, 0))
+    dot = np.empty(n)
+    for p in range(b):
+        a_sq = 0.0
+        for d in range(dim):
+            a_sq += a[p, d] * a[p, d]
+        dot[:] = 0.0
+        for d in range(dim):  # along contiguous rows
+            a_pd = a[p, d]
+            for j in range(n):
+                dot[j] += a_pd * scaled_t[d, j]
+        for j in range(n):
+            s5r = SQRT5 * math.sqrt(max(a_sq + scaled_sq[j] - 2.0 * dot[j], 1e-30))
+            decay = math.exp(-s5r)
+            k[p, j] = outputscale * ((1.0 + s5r + s5r * s5r / 3.0) * decay)
+            if with_slope:
+                g[p, j] = (outputscale * (5.0 / 3.0)) * ((1.0 + s5r) * decay)
+    return k, g
+
+
+@njit(cache=True, error_model="numpy")
+def slope_weighted_offsets(
+    u: np.ndarray, train_u: np.ndarray, g: np.ndarray, weights: np.ndarray
+) -> np.ndarray:
+    """``sum_j g_bj w_jb (u_b - u_j)`` (b, D) for points ``u`` (b, D), training inputs (n, D), slopes
+    ``g`` (b, n) and weights (n, b) (one column per point, or (n, 1): the same for all)."""
+    b, dim = u.shape
+    n = train_u.shape[0]
+    shared = weights.shape[1] == 1
+    out = np.zeros((b, dim))
+    for p in range(b):
+        col = 0 if shared else p
+        for j in range(n):
+            w = g[p, j] * weights[j, col]
+            for d in range(dim):
+                out[p, d] += w * (u[p, d] - train_u[j, d])
+    return out
+
+
 @dataclass(frozen=True, eq=False)  # holds arrays
 class KernelFactor:
     """``K = s_f k_l(U, U) + s_n I = L L^T`` of the training inputs, with the pieces of its gradient.
@@ -475,32 +529,32 @@ class ExactPosterior:
         self._chol_np = factor.chol
         self._alpha_np = dpotrs(factor.chol, train_zs - hp.constant, lower=1)[0]
         self._center = self._u_np.mean(0)
-        self._scaled = (self._u_np - self._center) / hp.lengthscale  # (n, D)
-        self._scaled_sq = np.square(self._scaled).sum(1)
+        scaled = (self._u_np - self._center) / hp.lengthscale  # (n, D)
+        self._scaled_t = np.ascontiguousarray(scaled.T)
+        self._scaled_sq = np.square(scaled).sum(1)
 
-    def _cross(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(mean (b,), variance (b,) unfloored, sqrt(5) r, exp(-sqrt(5) r) (b, n), v = L^-1 k_* (n, b))``.
+    def _cross(
+        self, u: np.ndarray, with_slope: bool
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(mean (b,), variance (b,) unfloored, slopes g (b, n), v = L^-1 k_* (n, b))`` at ``u`` (b, D).
 
-        At points ``u`` (b, D), ``r^2`` expanded as ``|a|^2 + |b|^2 - 2 a.b`` about the training inputs'
-        mean (as GPyTorch: matrix products), ``r`` floored at ``1e-15``.
+        Kernel by :func:`matern52_cross` (``r^2`` expanded about the training inputs' mean, as
+        GPyTorch); ``g`` is (0, 0) unless ``with_slope``.
         """
         hp = self.hyperparameters
         a = (u - self._center) / hp.lengthscale
-        r2 = np.square(a).sum(1)[:, None] + self._scaled_sq - 2.0 * a @ self._scaled.T
-        s5r = math.sqrt(5.0) * np.sqrt(np.maximum(r2, 1e-30))
-        decay = np.exp(-s5r)
-        k = hp.outputscale * (1.0 + s5r + s5r * s5r / 3.0) * decay
+        k, g = matern52_cross(a, self._scaled_t, self._scaled_sq, hp.outputscale, with_slope)
         v, _ = dtrtrs(self._chol_np, k.T, lower=1)  # L^-1 k_*^T
         mean = self._z_mean + self._z_std * (hp.constant + k @ self._alpha_np)
         variance = self._z_std**2 * (hp.outputscale - np.square(v).sum(0))
-        return mean, variance, s5r, decay, v
+        return mean, variance, g, v
 
     def mean_and_variance(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Posterior mean and variance (b,) at points ``u`` (b, D), on the warped-target scale.
 
         The variance is floored at GPyTorch's ``min_variance`` (1e-10 in float64), as BoTorch's.
         """
-        mean, variance, *_ = self._cross(np.asarray(u, dtype=np.float64))
+        mean, variance, *_ = self._cross(np.asarray(u, dtype=np.float64), False)
         return mean, np.maximum(variance, MIN_VARIANCE)
 
     def mean_and_variance_with_gradient(
@@ -515,20 +569,16 @@ class ExactPosterior:
             d mu / du = -s_z sum_j alpha_j g_j (u - u_j) / l^2,
             d sigma^2 / du = 2 s_z^2 sum_j (K^-1 k_*)_j g_j (u - u_j) / l^2,
 
-        each sum ``sum_j w_j (u - u_j) = u sum_j w_j - w U`` one matrix product (no autograd). Where
-        the variance sits at its floor (:data:`MIN_VARIANCE`) its gradient is 0, as under autograd.
+        each sum one compiled pass (:func:`slope_weighted_offsets`, no autograd). Where the variance
+        sits at its floor (:data:`MIN_VARIANCE`) its gradient is 0, as under autograd.
         """
         u = np.asarray(u, dtype=np.float64)
         hp = self.hyperparameters
-        mean, variance, s5r, decay, v = self._cross(u)
-        g = (hp.outputscale * (5.0 / 3.0)) * (1.0 + s5r) * decay  # (b, n)
-        k_inv_k = dtrtrs(self._chol_np, v, lower=1, trans=1)[0].T  # (L^T)^-1 L^-1 k_*^T
-        # sum_j w_bj (u_b - u_j) / l^2 for w = g alpha (mean) and w = g K^-1 k_* (variance), in one product
-        w = np.concatenate([g * self._alpha_np, g * k_inv_k])  # (2b, n)
-        offsets = (np.concatenate([u, u]) * w.sum(1, keepdims=True) - w @ self._u_np) / hp.lengthscale**2
-        b = u.shape[0]
-        d_mean = -self._z_std * offsets[:b]
-        d_variance = (2.0 * self._z_std**2) * offsets[b:]
+        mean, variance, g, v = self._cross(u, True)
+        k_inv_k = dtrtrs(self._chol_np, v, lower=1, trans=1)[0]  # (L^T)^-1 L^-1 k_*^T (n, b)
+        inv_l2 = 1.0 / hp.lengthscale**2
+        d_mean = (-self._z_std * inv_l2) * slope_weighted_offsets(u, self._u_np, g, self._alpha_np[:, None])
+        d_variance = (2.0 * self._z_std**2 * inv_l2) * slope_weighted_offsets(u, self._u_np, g, k_inv_k)
         d_variance[variance < MIN_VARIANCE] = 0.0
         return mean, np.maximum(variance, MIN_VARIANCE), d_mean, d_variance
 

@@ -65,8 +65,12 @@ class BoxResult:
 class _Problem:
     """One bounded L-BFGS-B problem: ``setulb``'s state between two evaluations (SciPy's defaults)."""
 
-    def __init__(self, x0: np.ndarray, lower: np.ndarray, upper: np.ndarray, maxiter: int) -> None:
-        self.x = np.clip(np.asarray(x0, dtype=np.float64).ravel(), lower, upper)
+    def __init__(
+        self, x: np.ndarray, grad: np.ndarray, lower: np.ndarray, upper: np.ndarray, maxiter: int
+    ) -> None:
+        """``x`` (n,): the start, inside the box; ``setulb`` moves it in place. ``grad`` (n,): where
+        the caller writes the gradient at ``x`` (both contiguous float64 buffers the problem keeps)."""
+        self.x, self.grad = x, grad
         n = self.x.size
         finite_lower, finite_upper = np.isfinite(lower), np.isfinite(upper)
         # nbd: 0 unbounded, 1 lower only, 2 both, 3 upper only
@@ -83,13 +87,14 @@ class _Problem:
         self._isave = np.zeros(44, dtype=np.int32)
         self._dsave = np.zeros(29)
         self._maxiter = maxiter
-        self.fun, self.grad = 0.0, np.zeros(n)
+        self.fun = 0.0
         self.nit = self.nfev = 0
 
     def advance(self) -> bool:
         """Step until the solver asks for ``f`` and ``grad f`` at :attr:`x` (True) or stops (False).
 
-        Before each call but the first, :attr:`fun` and :attr:`grad` must hold the values at :attr:`x`.
+        Before each call but the first, :attr:`fun` and :attr:`grad` must hold the values at :attr:`x`
+        (``grad`` written in place).
         """
         task = self._task
         while True:
@@ -107,7 +112,7 @@ class _Problem:
                 task[0], task[1] = _STOP, 504
 
     def result(self) -> BoxResult:
-        return BoxResult(self.x, self.fun, self.nit, self.nfev, bool(self._task[0] == _CONVERGENCE))
+        return BoxResult(self.x.copy(), self.fun, self.nit, self.nfev, bool(self._task[0] == _CONVERGENCE))
 
 
 def minimize_box(
@@ -125,10 +130,13 @@ def minimize_box(
     ``scipy.optimize.minimize(fun_and_grad, x0, jac=True, method="L-BFGS-B", bounds=...,
     options={"maxiter": maxiter})``.
     """
-    problem = _Problem(x0, np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64), maxiter)
+    lower, upper = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
+    x = np.clip(np.asarray(x0, dtype=np.float64).ravel(), lower, upper)
+    problem = _Problem(x, np.zeros_like(x), lower, upper, maxiter)
     while problem.advance():
         value, grad = fun_and_grad(problem.x.copy())
-        problem.fun, problem.grad = float(value), np.array(grad, dtype=np.float64)
+        problem.fun = float(value)
+        problem.grad[:] = grad
     return problem.result()
 
 
@@ -147,11 +155,13 @@ def minimize_boxes(
     (k, n) row by row. Returns one result per start, in order.
     """
     lower, upper = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
-    problems = [_Problem(x, lower, upper, maxiter) for x in np.atleast_2d(x0)]
-    asking = [p for p in problems if p.advance()]
+    xs = np.clip(np.array(np.atleast_2d(x0), dtype=np.float64), lower, upper)  # row i: problem i's x
+    grads = np.zeros_like(xs)
+    problems = [_Problem(x, g, lower, upper, maxiter) for x, g in zip(xs, grads, strict=True)]
+    asking = [i for i, p in enumerate(problems) if p.advance()]
     while asking:
-        values, grads = fun_and_grad(np.stack([p.x for p in asking]))
-        for p, value, grad in zip(asking, values, grads, strict=True):
-            p.fun, p.grad = float(value), np.array(grad, dtype=np.float64)
-        asking = [p for p in asking if p.advance()]
+        values, grads[asking] = fun_and_grad(xs[asking])
+        for i, value in zip(asking, values.tolist(), strict=True):
+            problems[i].fun = value
+        asking = [i for i in asking if problems[i].advance()]
     return [p.result() for p in problems]

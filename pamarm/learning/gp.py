@@ -302,28 +302,33 @@ def likelihood_gradient_terms(
 
 @njit(cache=True, error_model="numpy")
 def matern52_cross(
-    a: np.ndarray, scaled_t: np.ndarray, scaled_sq: np.ndarray, outputscale: float, with_slope: bool
+    u: np.ndarray,
+    center: np.ndarray,
+    lengthscale: np.ndarray,
+    scaled_t: np.ndarray,
+    scaled_sq: np.ndarray,
+    outputscale: float,
+    with_slope: bool,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Cross-covariances ``k_bj = s_f k_l(u_b, u_j)`` (b, n) and slopes ``g_bj`` (b, n) of new points.
+    """Cross-covariances ``k_bj = s_f k_l(u_b, u_j)`` (b, n) and slopes ``g_bj`` (b, n) at ``u`` (b, D).
 
-    ``a`` (b, D) and ``scaled_t`` (D, n) are the new and the training points (the latter
-    transposed) minus the training inputs' mean, divided by the lengthscales, ``scaled_sq`` (n,) the
-    squared norms of the training columns; ``r^2 = |a_b|^2 + |s_j|^2 - 2 a_b . s_j`` (GPyTorch's
-    expansion), ``r`` floored at ``1e-15``, ``g_bj = s_f (5/3) (1 + sqrt(5) r) exp(-sqrt(5) r)`` (so
-    ``dk_bj / du_b = -g_bj (u_b - u_j) / l^2``); ``g`` is (0, 0) unless ``with_slope``.
+    With ``a_b = (u_b - center) / l`` and the training points ``s_j = (u_j - center) / l`` given
+    transposed (``scaled_t`` (D, n)) with their squared norms ``scaled_sq`` (n,):
+    ``r^2 = |a_b|^2 + |s_j|^2 - 2 a_b . s_j`` (GPyTorch's expansion about ``center``), ``r`` floored
+    at ``1e-15``, ``g_bj = s_f (5/3) (1 + sqrt(5) r) exp(-sqrt(5) r)`` (so ``dk_bj / du_b = -g_bj
+    (u_b - u_j) / l^2``); ``g`` is (0, 0) unless ``with_slope``.
     """
-    b, dim = a.shape
+    b, dim = u.shape
     n = scaled_t.shape[1]
     k = np.empty((b, n))
     g = np.empty((b, n) if with_slope else (0, 0))
     dot = np.empty(n)
     for p in range(b):
         a_sq = 0.0
-        for d in range(dim):
-            a_sq += a[p, d] * a[p, d]
         dot[:] = 0.0
         for d in range(dim):  # along contiguous rows
-            a_pd = a[p, d]
+            a_pd = (u[p, d] - center[d]) / lengthscale[d]
+            a_sq += a_pd * a_pd
             for j in range(n):
                 dot[j] += a_pd * scaled_t[d, j]
         for j in range(n):
@@ -336,22 +341,40 @@ def matern52_cross(
 
 
 @njit(cache=True, error_model="numpy")
-def slope_weighted_offsets(
-    u: np.ndarray, train_u: np.ndarray, g: np.ndarray, weights: np.ndarray
-) -> np.ndarray:
-    """``sum_j g_bj w_jb (u_b - u_j)`` (b, D) for points ``u`` (b, D), training inputs (n, D), slopes
-    ``g`` (b, n) and weights (n, b) (one column per point, or (n, 1): the same for all)."""
+def moment_gradients(
+    u: np.ndarray,
+    train_u: np.ndarray,
+    lengthscale: np.ndarray,
+    g: np.ndarray,
+    alpha: np.ndarray,
+    k_inv_k: np.ndarray,
+    z_std: float,
+    floored: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Gradients (b, D) of the posterior mean and variance at points ``u`` (b, D) (:class:`ExactPosterior`).
+
+    ``d mu / du_b = -s_z sum_j alpha_j g_bj (u_b - u_j) / l^2`` and ``d sigma^2 / du_b = 2 s_z^2
+    sum_j (K^-1 k_*)_jb g_bj (u_b - u_j) / l^2`` from the slopes ``g`` (b, n) of
+    :func:`matern52_cross`, ``alpha`` (n,) and ``k_inv_k`` (n, b); the variance's is 0 where
+    ``floored`` (b,) bool (its value sits at the floor).
+    """
     b, dim = u.shape
     n = train_u.shape[0]
-    shared = weights.shape[1] == 1
-    out = np.zeros((b, dim))
+    d_mean = np.zeros((b, dim))
+    d_variance = np.zeros((b, dim))
     for p in range(b):
-        col = 0 if shared else p
         for j in range(n):
-            w = g[p, j] * weights[j, col]
+            w_mean = g[p, j] * alpha[j]
+            w_variance = g[p, j] * k_inv_k[j, p]
             for d in range(dim):
-                out[p, d] += w * (u[p, d] - train_u[j, d])
-    return out
+                diff = u[p, d] - train_u[j, d]
+                d_mean[p, d] += w_mean * diff
+                d_variance[p, d] += w_variance * diff
+        for d in range(dim):
+            inv_l2 = 1.0 / (lengthscale[d] * lengthscale[d])
+            d_mean[p, d] *= -z_std * inv_l2
+            d_variance[p, d] = 0.0 if floored[p] else d_variance[p, d] * ((2.0 * (z_std * z_std)) * inv_l2)
+    return d_mean, d_variance
 
 
 @dataclass(frozen=True, eq=False)  # holds arrays
@@ -542,8 +565,9 @@ class ExactPosterior:
         GPyTorch); ``g`` is (0, 0) unless ``with_slope``.
         """
         hp = self.hyperparameters
-        a = (u - self._center) / hp.lengthscale
-        k, g = matern52_cross(a, self._scaled_t, self._scaled_sq, hp.outputscale, with_slope)
+        k, g = matern52_cross(
+            u, self._center, hp.lengthscale, self._scaled_t, self._scaled_sq, hp.outputscale, with_slope
+        )
         v, _ = dtrtrs(self._chol_np, k.T, lower=1)  # L^-1 k_*^T
         mean = self._z_mean + self._z_std * (hp.constant + k @ self._alpha_np)
         variance = self._z_std**2 * (hp.outputscale - np.square(v).sum(0))
@@ -569,17 +593,16 @@ class ExactPosterior:
             d mu / du = -s_z sum_j alpha_j g_j (u - u_j) / l^2,
             d sigma^2 / du = 2 s_z^2 sum_j (K^-1 k_*)_j g_j (u - u_j) / l^2,
 
-        each sum one compiled pass (:func:`slope_weighted_offsets`, no autograd). Where the variance
+        both sums in one compiled pass (:func:`moment_gradients`, no autograd). Where the variance
         sits at its floor (:data:`MIN_VARIANCE`) its gradient is 0, as under autograd.
         """
         u = np.asarray(u, dtype=np.float64)
         hp = self.hyperparameters
         mean, variance, g, v = self._cross(u, True)
         k_inv_k = dtrtrs(self._chol_np, v, lower=1, trans=1)[0]  # (L^T)^-1 L^-1 k_*^T (n, b)
-        inv_l2 = 1.0 / hp.lengthscale**2
-        d_mean = (-self._z_std * inv_l2) * slope_weighted_offsets(u, self._u_np, g, self._alpha_np[:, None])
-        d_variance = (2.0 * self._z_std**2 * inv_l2) * slope_weighted_offsets(u, self._u_np, g, k_inv_k)
-        d_variance[variance < MIN_VARIANCE] = 0.0
+        d_mean, d_variance = moment_gradients(
+            u, self._u_np, hp.lengthscale, g, self._alpha_np, k_inv_k, self._z_std, variance < MIN_VARIANCE
+        )
         return mean, np.maximum(variance, MIN_VARIANCE), d_mean, d_variance
 
     def model(self) -> SingleTaskGP:

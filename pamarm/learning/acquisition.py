@@ -3,9 +3,10 @@
 * :func:`log_expected_improvement`: the paper's expected improvement, computed in log space, on a
   BoTorch model (the reference), and :class:`PosteriorLogEI`, the same function with its
   closed-form gradient on an :class:`~pamarm.learning.gp.ExactPosterior` (what the optimizer
-  maximizes: identical values and gradients, float64 numpy, a fraction of the cost, see
-  :mod:`pamarm.learning.gp`).
-* :func:`log_h`: ``log(phi(t) + t Phi(t))`` and its derivative, BoTorch's ``_log_ei_helper`` in numpy.
+  maximizes: identical values and gradients, float64, a fraction of the cost, see
+  :mod:`pamarm.learning.gp`); :func:`log_ei_moments` is its compiled core.
+* :func:`log_h`: ``log(phi(t) + t Phi(t))`` and its derivative, BoTorch's ``_log_ei_helper``
+  compiled (numba, with SciPy's special functions).
 * :func:`initial_conditions`: deterministic, cheap start points for the acquisition optimizer.
 * :func:`optimize_acquisition`: L-BFGS-B from each of those start points, side by side.
 """

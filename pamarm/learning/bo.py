@@ -47,7 +47,7 @@ The acquisition is maximized from ``num_restarts`` starts chosen among ``raw_sam
 points and ``local_samples`` perturbations of the best points, each start its own L-BFGS-B
 problem of at most ``acq_maxiter`` iterations, run side by side with one batched evaluation of
 LogEI's closed-form value and gradient per round
-(:class:`~pamarm.learning.acquisition.PosteriorLogEI`, float64 numpy, no autograd;
+(:class:`~pamarm.learning.acquisition.PosteriorLogEI`, float64, compiled loops and LAPACK, no autograd;
 :func:`~pamarm.learning.lbfgsb.minimize_boxes`, SciPy's compiled L-BFGS-B step without
 ``scipy.optimize.minimize``'s wrapper, which had cost as much as the evaluations). Inside ``ask``
 both torch and BLAS run on ``num_threads`` threads (two OpenBLAS threads made these small solves

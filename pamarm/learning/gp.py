@@ -17,13 +17,18 @@ Why not call BoTorch's fit and posterior directly: at the sizes of a tuning run 
 D = 7) one Cholesky factor of the kernel matrix costs ~0.2 ms, but one GPyTorch evaluation of the
 marginal likelihood with its gradient, or of a posterior, costs 5-10 ms of module dispatch and
 lazy-tensor bookkeeping; a proposal makes a few hundred of them. :func:`map_loss` and
-:class:`ExactPosterior` compute the same numbers from one factor (:class:`KernelFactor`, LAPACK) in
-a handful of dense float64 numpy operations, the kernel at new lengthscales being one product with
-the per-dimension squared differences computed once per fit (:func:`pairwise_sq_diff`);
-``tests/test_bo.py`` checks loss, gradient, posterior and LogEI against BoTorch's model to
-numerical precision at fixed hyperparameters, and the fit against ``fit_gpytorch_mll``. At
-n = 200, D = 7 one loss-and-gradient evaluation costs about half of the earlier torch version's
-(``pairwise_sq_diff`` avoids rebuilding distances; no torch dispatch).
+:class:`ExactPosterior` compute the same numbers from one factor (:class:`KernelFactor`, LAPACK):
+the elementwise parts (the kernel matrix at new lengthscales, :func:`matern52_matrices`; the
+marginal likelihood's gradient terms, :func:`likelihood_gradient_terms`; the cross-kernel and the
+gradients of the posterior moments, :func:`matern52_cross`, :func:`moment_gradients`) are compiled
+loops (numba, cached on disk) over the pairs of points, the linear algebra is LAPACK's, so that
+an evaluation is a few calls instead of dozens of numpy temporaries. ``tests/test_bo.py`` checks
+loss, gradient, posterior and LogEI against BoTorch's model to numerical precision at fixed
+hyperparameters, and the fit against ``fit_gpytorch_mll``. At n = 198, D = 7 (the stored tuning
+trials), against the earlier numpy version (a (D, n, n) array of squared differences computed once
+per fit, the rest numpy temporaries), measured interleaved in one process: a loss-and-gradient
+evaluation 0.75x of the time, a warm fit 0.7x, a posterior 0.35x, a LogEI value-and-gradient
+round of 6 points 0.6x (``benchmarks/bo_overhead.py`` for the proposal as a whole).
 
 The model (paper eqs. for ``mu`` and ``sigma^2``) is
 

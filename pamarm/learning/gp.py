@@ -237,6 +237,16 @@ SQRT5 = math.sqrt(5.0)
 
 
 @njit(cache=True, error_model="numpy")
+def _matern52_at(r2: float) -> tuple[float, float, float]:
+    """``(k_l, sqrt(5) r, exp(-sqrt(5) r))`` at a squared scaled distance ``r^2``: the Matérn-5/2
+    correlation ``(1 + sqrt(5) r + 5/3 r^2) exp(-sqrt(5) r)``, ``r`` floored at ``1e-15`` as in GPyTorch
+    (a zero distance has a zero gradient)."""
+    s5r = SQRT5 * math.sqrt(max(r2, 1e-30))
+    decay = math.exp(-s5r)
+    return (1.0 + s5r + s5r * s5r / 3.0) * decay, s5r, decay
+
+
+@njit(cache=True, error_model="numpy")
 def matern52_matrices(
     u: np.ndarray, lengthscale: np.ndarray, with_slope: bool
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -264,9 +274,7 @@ def matern52_matrices(
                 diff = u_id - columns[d, j]
                 r2[j] += w * (diff * diff)
         for j in range(i, n):
-            s5r = SQRT5 * math.sqrt(max(r2[j], 1e-30))
-            decay = math.exp(-s5r)
-            corr[i, j] = (1.0 + s5r + s5r * s5r / 3.0) * decay
+            corr[i, j], s5r, decay = _matern52_at(r2[j])
             if with_slope:
                 slope[i, j] = (5.0 / 3.0) * (1.0 + s5r) * decay
     return corr, slope
@@ -337,9 +345,8 @@ def matern52_cross(
             for j in range(n):
                 dot[j] += a_pd * scaled_t[d, j]
         for j in range(n):
-            s5r = SQRT5 * math.sqrt(max(a_sq + scaled_sq[j] - 2.0 * dot[j], 1e-30))
-            decay = math.exp(-s5r)
-            k[p, j] = outputscale * ((1.0 + s5r + s5r * s5r / 3.0) * decay)
+            corr, s5r, decay = _matern52_at(a_sq + scaled_sq[j] - 2.0 * dot[j])
+            k[p, j] = outputscale * corr
             if with_slope:
                 g[p, j] = (outputscale * (5.0 / 3.0)) * ((1.0 + s5r) * decay)
     return k, g

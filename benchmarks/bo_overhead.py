@@ -15,8 +15,9 @@ Usage: ``python benchmarks/bo_overhead.py [--quick] [--json] [--warps] [--seeds 
   (1) threads; Optuna runs with the process's settings (torch 1 thread, BLAS its default). Both use
   the defaults of ``pamarm tune`` (``BOSettings()``; ``tune`` passes no optimizer options). Each
   timed proposal starts once no other thread of the process uses CPU (:func:`settle`): OpenBLAS's
-  worker threads spin for about 0.1 s after a multi-threaded call, so right after Optuna's ask they
-  had held one of two cores through our next one (about 1.6x its time alone, 0.050 s for 0.031 s).
+  worker threads busy-wait for about 0.1 s after a multi-threaded call, and right after Optuna's
+  ask they had used as much CPU as our next ask's own thread, on one of the two cores, through all
+  of it (that ask took 1.5-2x its time alone).
 * **Timing on Hartmann-6.** For ``n`` = 50, 100, 200 observations of Hartmann-6 padded with an inactive 7th
   input (D = 7, random inputs), both methods propose the next point on the same data, 10 times
   in a row (each proposal is followed by one more random observation, so the window of

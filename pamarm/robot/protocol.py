@@ -140,6 +140,15 @@ class Kind(IntEnum):
 
 _KINDS = {kind.value: kind for kind in Kind}
 
+STEP_REQUEST = struct.Struct(f"<6sHQ{N_MUSCLES}d")
+"""A whole ``STEP`` request in one record: its header's magic, version and type (6 bytes, as in
+:data:`STEP_PREFIX`), code, sequence number, then p_des (8), bar."""
+STEP_PREFIX = MAGIC + bytes((VERSION, Kind.STEP))
+STEP_SIZE = STEP_REQUEST.size
+OBS_VALUES = struct.Struct(f"<{OBS_SIZE}d")
+OBS_REPLY = struct.Struct(f"<4sBBHQ{OBS_SIZE}d")
+"""A whole ``OBS`` reply in one record: its header, then the observation (:func:`observation_values`)."""
+
 
 class ErrorCode(IntEnum):
     """Codes of an ``ERROR`` reply; nothing was applied to the arm."""
@@ -275,26 +284,24 @@ class ObservationBuffer:
     """A reusable ``OBS`` reply: :meth:`encode` fills one preallocated frame per observation."""
 
     def __init__(self) -> None:
-        self.frame = bytearray(HEADER_SIZE + 8 * OBS_SIZE)
-        self._values = np.frombuffer(self.frame, dtype=F64, offset=HEADER_SIZE)
+        self.frame = bytearray(OBS_REPLY.size)
 
     def encode(self, seq: int, obs: Observation, late: int = 0) -> bytearray:
         """The frame holding ``obs`` as the reply to request ``seq`` (valid until the next call);
         ``late``: the episode's late periods so far."""
-        HEADER.pack_into(self.frame, 0, MAGIC, VERSION, Kind.OBS, min(late, LATE_MAX), seq)
-        pack_observation(self._values, obs)
+        code = late if late < LATE_MAX else LATE_MAX
+        OBS_REPLY.pack_into(self.frame, 0, MAGIC, VERSION, Kind.OBS.value, code, seq, *observation_values(obs))
         return self.frame
 
 
+def observation_values(obs: Observation) -> list[float]:
+    """The 33 values of ``obs`` in the ``OBS`` order (``clipped`` as booleans, written as 0.0 / 1.0)."""
+    return [obs.t, *obs.q.tolist(), *obs.dq.tolist(), *obs.p.tolist(), *obs.p_des.tolist(), *obs.clipped.tolist()]
+
+
 def pack_observation(v: np.ndarray, obs: Observation) -> None:
-    """Write ``obs`` into the (33,) float64 row ``v`` in the ``OBS`` order."""
-    d, m = N_DOF, N_MUSCLES
-    v[0] = obs.t
-    v[1 : 1 + d] = obs.q
-    v[1 + d : 1 + 2 * d] = obs.dq
-    v[1 + 2 * d : 1 + 2 * d + m] = obs.p
-    v[1 + 2 * d + m : 1 + 2 * d + 2 * m] = obs.p_des
-    v[1 + 2 * d + 2 * m :] = obs.clipped
+    """Write ``obs`` into the (33,) float64 row ``v`` (C-contiguous) in the ``OBS`` order."""
+    OBS_VALUES.pack_into(v, 0, *observation_values(obs))
 
 
 def encode_observations(seq: int, rows: np.ndarray, late: int = 0) -> bytes:

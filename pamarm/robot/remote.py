@@ -89,8 +89,7 @@ class RemoteArm:
         self.late_steps = 0
         self.server_late_periods = 0
         self._replied = 0.0
-        self._step_frame = bytearray(wire.HEADER_SIZE + 8 * N_MUSCLES)
-        self._step_values = np.frombuffer(self._step_frame, dtype=wire.F64, offset=wire.HEADER_SIZE)
+        self._step_frame = bytearray(wire.STEP_SIZE)
         try:
             payload = self._request(wire.header(Kind.HELLO, self._next_seq()), Kind.INFO)
         except BaseException:
@@ -122,12 +121,12 @@ class RemoteArm:
             ValueError: ``p_des`` is not 8 finite real numbers (the in-process arm's errors).
         """
         values = pressure_array(p_des)
-        if not math.isfinite(sum(values.tolist())) and not np.isfinite(values).all():  # a finite sum: all are
+        p = values.tolist()
+        if not math.isfinite(sum(p)) and not np.isfinite(values).all():  # a finite sum: all are
             raise non_finite_error(values)
         if self.realtime and self._replied and time.perf_counter() - self._replied > self.dt:
             self.late_steps += 1
-        wire.HEADER.pack_into(self._step_frame, 0, wire.MAGIC, wire.VERSION, Kind.STEP, 0, self._next_seq())
-        self._step_values[:] = values
+        wire.STEP_REQUEST.pack_into(self._step_frame, 0, wire.STEP_PREFIX, 0, self._next_seq(), *p)
         obs = wire.decode_observation(self._request(self._step_frame, Kind.OBS))
         self.server_late_periods = self._code
         return obs

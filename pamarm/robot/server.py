@@ -48,6 +48,7 @@ import tempfile
 import time
 import uuid
 from dataclasses import dataclass
+from operator import le
 from pathlib import Path
 from typing import Any
 
@@ -223,11 +224,12 @@ class RobotServer:
                 f"the nearest joint limit), got {config.limit_margin_deg}: the arm would vent at rest"
             )
         margin = math.radians(config.limit_margin_deg)
-        self._q_bounds = list(
-            zip((backend.q_min + margin).tolist(), (backend.q_max - margin).tolist(), strict=True)
-        )
+        self._q_bounds = ((backend.q_min + margin).tolist(), (backend.q_max - margin).tolist())
+        self._p_bounds = (backend.p_min.tolist(), backend.p_max.tolist())
+        self._lockstep_mode = config.mode == "lockstep"
         log_dir = None if config.log_dir is None else check_log_dir(config.log_dir)
-        self._vent_obs_clipped = np.zeros(backend.p_min.shape, dtype=bool)
+        self._unclipped = np.zeros(backend.p_min.shape, dtype=bool)
+        self._unclipped.flags.writeable = False  # (8,) False: shared by every period that clips nothing
         self._code_version = code_version()
         started = datetime.datetime.now(datetime.UTC).strftime("%Y%m%dT%H%M%S")
         self.server_id = f"{started}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
@@ -360,6 +362,10 @@ class RobotServer:
     # ------------------------------------------------------------------ requests
 
     def _handle(self, identity: bytes, frame: memoryview | bytes) -> bytes | bytearray | None:
+        if self._lockstep_mode and identity == self.owner:
+            reply = self._step_lockstep(frame)
+            if reply is not None:
+                return reply
         seq = 0
         try:
             kind, code, seq, payload = wire.parse(frame)
@@ -439,7 +445,7 @@ class RobotServer:
         n = b.p_min.size
         if kind == Kind.VENT:
             wire.floats(payload, 0, "VENT")
-            p_req, p_cmd, clipped = None, b.p_min[None], self._vent_obs_clipped[None]
+            p_req, p_cmd, clipped = None, b.p_min[None], self._unclipped[None]
         elif kind == Kind.BURST:
             p_req = wire.decode_burst(payload, n)
             p_cmd, clipped = self._checked(p_req)
@@ -486,6 +492,38 @@ class RobotServer:
         p_cmd = np.minimum(np.maximum(p_req, self.backend.p_min), self.backend.p_max)
         return p_cmd, p_cmd != p_req
 
+    def _step_lockstep(self, frame: memoryview | bytes) -> bytes | bytearray | None:
+        """Lockstep: the reply to the holder's well-formed ``STEP`` of finite pressures in a running
+        episode, or None for any other request (:meth:`_handle` then parses it, refuses it or runs it).
+
+        Every period of a remote rollout comes here: one record unpacked, the limits compared as
+        Python floats (numpy clips only a request outside them), one backend step, the period
+        recorded and the joint margin checked as for any command.
+        """
+        if len(frame) != wire.STEP_SIZE or self.episode is None or self.fault:
+            return None
+        prefix, _, seq, *p = wire.STEP_REQUEST.unpack_from(frame)
+        if prefix != wire.STEP_PREFIX or not math.isfinite(sum(p)):  # a finite sum: every value is
+            return None
+        self._last_seen = time.perf_counter()
+        self._armed = True
+        p_req = np.frombuffer(frame, wire.F64, len(p), wire.HEADER_SIZE)
+        p_min, p_max = self._p_bounds
+        if all(map(le, p_min, p)) and all(map(le, p, p_max)):
+            p_cmd, clipped = p_req, self._unclipped
+        else:
+            p_cmd, clipped = self._checked(p_req[None])
+            p_cmd, clipped = p_cmd[0], clipped[0]
+        try:
+            obs = self.backend.step(p_cmd)
+        except Exception as err:  # reported, never fatal to the server
+            return self._backend_failed(seq, "step", err)
+        obs.clipped = clipped
+        message = self._observed(p_req, obs, False)
+        if message:
+            return wire.encode_error(seq, ErrorCode.FAULT, message)
+        return self._obs_out.encode(seq, obs)
+
     def _lockstep(
         self, seq: int, kind: Kind, p_req: np.ndarray | None, p_cmd: np.ndarray, clipped: np.ndarray
     ) -> bytes | bytearray:
@@ -517,11 +555,11 @@ class RobotServer:
 
     def _near_limit(self, obs: Observation) -> str:
         """Why ``obs`` is inside the joint-limit margin, or ``""``."""
-        q = np.asarray(obs.q).tolist()  # four Python comparisons beat four numpy calls per period
-        near = [i for i, (x, (lo, hi)) in enumerate(zip(q, self._q_bounds, strict=True)) if not lo <= x <= hi]
-        if not near:
+        q = np.asarray(obs.q).tolist()  # eight Python comparisons beat numpy calls per period
+        q_lo, q_hi = self._q_bounds
+        if all(map(le, q_lo, q)) and all(map(le, q, q_hi)):
             return ""
-        i = near[0]
+        i = next(i for i, (lo, x, hi) in enumerate(zip(q_lo, q, q_hi, strict=True)) if not lo <= x <= hi)
         lo, hi = math.degrees(self.backend.q_min[i]), math.degrees(self.backend.q_max[i])
         return (
             f"t={obs.t:.3f} s: DoF{i + 1} at {math.degrees(q[i]):.2f} deg is within "
@@ -568,7 +606,7 @@ class RobotServer:
                 self._transport.send(pending.identity, reply)
             return
         if pending is None:
-            obs.clipped = self._vent_obs_clipped
+            obs.clipped = self._unclipped
             self._record(None, obs, vented=vented, fault=fault, wall=now, late=late)
             message = self._near_limit(obs) if running and not fault else ""
             if message:
@@ -620,7 +658,7 @@ class RobotServer:
         except Exception as err:  # the vent itself failed: nothing more the server can do than report it
             log.error("vent failed: %s: %s", type(err).__name__, err)
             return
-        obs.clipped = self._vent_obs_clipped
+        obs.clipped = self._unclipped
         self._record(None, obs, vented=True, fault=fault)
 
     def _backend_failed(self, seq: int, what: str, err: Exception) -> bytes:

@@ -91,12 +91,17 @@ class ZmqServer:
         self._monitor = self._socket.get_monitor_socket(zmq.EVENT_ACCEPTED | zmq.EVENT_DISCONNECTED)
         self._open_fds: set[int] = set()
         self._owner_fd = -1
+        self._holder: bytes | None = None
         self._last: Any = None
         self._timeout_ms = -2
 
-    def receive(self, timeout_s: float) -> tuple[bytes, memoryview] | None:
+    def receive(self, timeout_s: float) -> tuple[bytes, bytes] | None:
         """The next one-part request as ``(identity, frame)`` within ``timeout_s`` (0: only what is
-        there); None when none came. A blocking receive with a receive timeout: no poll call."""
+        there); None when none came. A blocking receive with a receive timeout: no poll call.
+
+        The holder's frames are copied into bytes (the cheapest receive of a small frame); another
+        client's is kept as a ZeroMQ frame too, whose source file descriptor :meth:`take` reads.
+        """
         zmq, sock = self._zmq, self._socket
         while True:
             timeout_ms = max(0, int(1e3 * timeout_s))
@@ -104,34 +109,51 @@ class ZmqServer:
                 sock.setsockopt(zmq.RCVTIMEO, timeout_ms)
                 self._timeout_ms = timeout_ms
             try:
-                parts = sock.recv_multipart(copy=False)
+                identity = sock.recv()
             except zmq.Again:
                 return None
-            if len(parts) == 2:
-                self._last = parts[1]
-                return parts[0].bytes, parts[1].buffer
-            error = f"expected one frame per message, got {len(parts) - 1}"
-            sock.send_multipart([parts[0], wire.encode_error(0, wire.ErrorCode.MALFORMED, error)])
+            if identity == self._holder:
+                frame = sock.recv()
+            else:
+                self._last = sock.recv(copy=False)
+                frame = self._last.bytes
+            if not sock.rcvmore:
+                return identity, frame
+            parts = 2
+            while sock.rcvmore:
+                sock.recv()
+                parts += 1
+            error = f"expected one frame per message, got {parts - 1}"
+            self.send(identity, wire.encode_error(0, wire.ErrorCode.MALFORMED, error))
             timeout_s = 0.0
 
     def send(self, identity: bytes, reply: bytes | bytearray) -> None:
-        self._socket.send_multipart([identity, reply])
+        self._socket.send(identity, self._zmq.SNDMORE)
+        self._socket.send(reply)
 
     def take(self, identity: bytes) -> None:
-        """The sender of the last received frame holds the arm: watch its connection."""
+        """The sender of the last received frame holds the arm: watch its connection (that of its
+        frame, or for the client that held it last, the one watched already)."""
         self._events()
-        self._owner_fd = self._last.get(self._zmq.SRCFD)
-        self._open_fds.add(self._owner_fd)  # its accept may still be on its way
+        if identity != self._holder:
+            self._holder = identity
+            self._owner_fd = self._last.get(self._zmq.SRCFD)
+            self._open_fds.add(self._owner_fd)  # its accept may still be on its way
 
     def connected(self, identity: bytes) -> bool:
         """Whether the holder's connection is open.
 
         Events come in the order the I/O thread saw them, and a file descriptor is reused only
         after its connection closed, so the owner's connection is open exactly when its last
-        event is an accept: all pending events are applied before the owner's is looked at.
+        event is an accept: all pending events are applied before the owner's is looked at. Once
+        it closed, a frame under the holder's identity comes over a new connection: :meth:`take`
+        reads that one's.
         """
         self._events()
-        return self._owner_fd in self._open_fds
+        if self._owner_fd in self._open_fds:
+            return True
+        self._holder = None
+        return False
 
     def _events(self) -> None:
         zmq = self._zmq

@@ -34,6 +34,7 @@ import logging
 import math
 import os
 import queue
+import struct
 import threading
 import time
 from pathlib import Path
@@ -85,13 +86,29 @@ _COLUMNS = {
 }
 
 
-def _fill(row: np.ndarray, wall: float, p_req: np.ndarray | None, obs: Observation, vented: bool) -> None:
-    """Write one period into the (_ROW,) float64 ``row`` (``late`` is set by the caller)."""
-    c = _COLUMNS
-    row[0], row[1], row[_VENTED] = obs.t, wall, vented
-    row[c["p_req"]] = np.nan if p_req is None else p_req
-    row[c["p_des"]], row[c["p"]], row[c["q"]] = obs.p_des, obs.p, obs.q
-    row[c["dq"]], row[c["clipped"]] = obs.dq, obs.clipped
+_RECORD = struct.Struct(f"<{_ROW}d")
+"""One packed row, in the order of the columns above."""
+_NO_REQUEST = [math.nan] * N_MUSCLES
+
+
+def _fill(
+    table: np.ndarray, n: int, wall: float, p_req: np.ndarray | None, obs: Observation, vented: bool, late: bool
+) -> None:
+    """Write one period into row ``n`` of the C-contiguous (rows, _ROW) float64 ``table``."""
+    _RECORD.pack_into(
+        table,
+        8 * _ROW * n,
+        obs.t,
+        wall,
+        *(_NO_REQUEST if p_req is None else p_req.tolist()),
+        *obs.p_des.tolist(),
+        *obs.p.tolist(),
+        *obs.q.tolist(),
+        *obs.dq.tolist(),
+        *obs.clipped.tolist(),
+        vented,
+        late,
+    )
 
 
 def _arrow_table(rows: np.ndarray, faults: list[str] | np.ndarray) -> Any:
@@ -154,9 +171,7 @@ class EpisodeLog:
         n = len(self._faults)
         if n == self._table.shape[0]:
             self._table = np.concatenate([self._table, np.empty_like(self._table)])
-        row = self._table[n]
-        _fill(row, wall - self._start, p_req, obs, vented)
-        row[_LATE] = False
+        _fill(self._table, n, wall - self._start, p_req, obs, vented, False)
         self._faults.append(fault)
 
     def write(self, path: Path, ended: str) -> Path:
@@ -315,9 +330,7 @@ class EpisodeStream:
         n = self._n
         if n == 0:
             self._first_wall = wall
-        row = self._block[n]
-        _fill(row, wall - self._start, p_req, obs, vented)
-        row[_LATE] = late
+        _fill(self._block, n, wall - self._start, p_req, obs, vented, late)
         self._faults[n] = _FAULT_CODES[fault]
         self._n, self.rows = n + 1, self.rows + 1
         self.commanded += commanded

@@ -256,6 +256,44 @@ def test_bad_requests_get_an_error_naming_the_problem_and_change_nothing(lockste
         sock.close()
 
 
+def test_finite_pressures_whose_sum_overflows_are_clipped_not_refused(lockstep: Server) -> None:
+    local = local_arm()
+    sock = raw_client(lockstep.address)
+    try:
+        exchange(sock, wire.header(wire.Kind.HELLO, 1))
+        exchange(sock, wire.encode_reset(2, 4, None))
+        local.reset(seed=4)
+        for seq, p in enumerate((np.full(8, 1e308), np.full(8, -1e308), np.array([1e308, -1e308] * 4)), 3):
+            kind, _, payload = exchange(sock, wire.encode_step(seq, p))
+            assert kind == wire.Kind.OBS, payload
+            remote = wire.decode_observation(memoryview(payload))
+            assert remote.clipped.all()
+            assert_same_observation(remote, local.step(p))
+        exchange(sock, wire.header(wire.Kind.BYE, 9))
+    finally:
+        sock.close()
+
+
+def test_the_client_that_released_the_arm_takes_it_back_on_the_same_connection(lockstep: Server) -> None:
+    first, second = raw_client(lockstep.address), raw_client(lockstep.address)
+    try:
+        assert exchange(first, wire.header(wire.Kind.HELLO, 1))[0] == wire.Kind.INFO
+        assert exchange(first, wire.header(wire.Kind.BYE, 2))[0] == wire.Kind.INFO
+        assert exchange(first, wire.header(wire.Kind.HELLO, 3))[0] == wire.Kind.INFO
+        time.sleep(0.2)  # the server's idle checks look at the holder's connection meanwhile
+        kind, code, _ = exchange(second, wire.header(wire.Kind.HELLO, 1))
+        assert (kind, code) == (wire.Kind.ERROR, wire.ErrorCode.BUSY)
+        first.close()
+        deadline = time.monotonic() + 5.0
+        while exchange(second, wire.header(wire.Kind.HELLO, 2))[0] != wire.Kind.INFO:
+            assert time.monotonic() < deadline, "the closed connection was not noticed"
+            time.sleep(0.05)
+        exchange(second, wire.header(wire.Kind.BYE, 3))
+    finally:
+        first.close()
+        second.close()
+
+
 def test_remote_arm_raises_value_error_for_nan_like_the_in_process_arm(lockstep: Server) -> None:
     with RemoteArm(lockstep.address, timeout_s=10) as remote:
         remote.reset(seed=1)

@@ -92,7 +92,13 @@ _NO_REQUEST = [math.nan] * N_MUSCLES
 
 
 def _fill(
-    table: np.ndarray, n: int, wall: float, p_req: np.ndarray | None, obs: Observation, vented: bool, late: bool
+    table: np.ndarray,
+    n: int,
+    wall: float,
+    p_req: np.ndarray | None,
+    obs: Observation,
+    vented: bool,
+    late: bool,
 ) -> None:
     """Write one period into row ``n`` of the C-contiguous (rows, _ROW) float64 ``table``."""
     _RECORD.pack_into(

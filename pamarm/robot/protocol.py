@@ -289,14 +289,21 @@ class ObservationBuffer:
     def encode(self, seq: int, obs: Observation, late: int = 0) -> bytearray:
         """The frame holding ``obs`` as the reply to request ``seq`` (valid until the next call);
         ``late``: the episode's late periods so far."""
-        code = late if late < LATE_MAX else LATE_MAX
-        OBS_REPLY.pack_into(self.frame, 0, MAGIC, VERSION, Kind.OBS.value, code, seq, *observation_values(obs))
+        code = min(late, LATE_MAX)
+        OBS_REPLY.pack_into(self.frame, 0, MAGIC, VERSION, Kind.OBS, code, seq, *observation_values(obs))
         return self.frame
 
 
 def observation_values(obs: Observation) -> list[float]:
     """The 33 values of ``obs`` in the ``OBS`` order (``clipped`` as booleans, written as 0.0 / 1.0)."""
-    return [obs.t, *obs.q.tolist(), *obs.dq.tolist(), *obs.p.tolist(), *obs.p_des.tolist(), *obs.clipped.tolist()]
+    return [
+        obs.t,
+        *obs.q.tolist(),
+        *obs.dq.tolist(),
+        *obs.p.tolist(),
+        *obs.p_des.tolist(),
+        *obs.clipped.tolist(),
+    ]
 
 
 def pack_observation(v: np.ndarray, obs: Observation) -> None:
@@ -333,7 +340,7 @@ def _observation(v: np.ndarray) -> Observation:
         dq=v[1 + d : 1 + 2 * d],
         p=v[1 + 2 * d : 1 + 2 * d + m],
         p_des=v[1 + 2 * d + m : 1 + 2 * d + 2 * m],
-        clipped=v[1 + 2 * d + 2 * m :] != 0.0,
+        clipped=v[1 + 2 * d + 2 * m :].astype(bool),
     )
 
 

@@ -146,6 +146,7 @@ STEP_REQUEST = struct.Struct(f"<6sHQ{N_MUSCLES}d")
 STEP_PREFIX = MAGIC + bytes((VERSION, Kind.STEP))
 STEP_SIZE = STEP_REQUEST.size
 OBS_VALUES = struct.Struct(f"<{OBS_SIZE}d")
+"""An observation's values as packed (:func:`observation_values`): an ``OBS`` payload, a row of ``OBSN``."""
 OBS_REPLY = struct.Struct(f"<4sBBHQ{OBS_SIZE}d")
 """A whole ``OBS`` reply in one record: its header, then the observation (:func:`observation_values`)."""
 

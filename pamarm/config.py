@@ -10,6 +10,7 @@ range and the value given.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import importlib.resources
 import tomllib
 import types
@@ -51,6 +52,13 @@ def param(
         value = tuple(default)
         return dataclasses.field(default_factory=lambda: value, metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
+
+
+@functools.cache
+def _hints(cls: type) -> dict[str, Any]:
+    """The resolved field types of the dataclass ``cls`` (``typing.get_type_hints`` evaluates every
+    annotation string on each call: a replay builds thousands of configurations)."""
+    return typing.get_type_hints(cls)
 
 
 def _range_text(lo: float | None, hi: float | None) -> str:
@@ -102,7 +110,7 @@ def from_dict(cls: type[T], data: Mapping[str, Any], prefix: str = "") -> T:
     Raises:
         ConfigError: unknown key, wrong type, wrong length or out-of-range value.
     """
-    hints = typing.get_type_hints(cls)
+    hints = _hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - set(fields))
     if unknown:
@@ -119,7 +127,7 @@ def from_dict(cls: type[T], data: Mapping[str, Any], prefix: str = "") -> T:
 
 def validate(obj: Any, prefix: str = "") -> None:
     """Check every field of a dataclass tree (also those built in code) against its range."""
-    hints = typing.get_type_hints(type(obj))
+    hints = _hints(type(obj))
     for f in dataclasses.fields(obj):
         key = f"{prefix}.{f.name}" if prefix else f.name
         value = getattr(obj, f.name)

@@ -3,10 +3,10 @@
 Test files are named ``test_<module or command>.py`` after what they test (``test_sim.py`` for
 ``pamarm/robot/sim.py``, ``test_track.py`` for ``pamarm track``), with ``_<aspect>`` for a second
 file on the same thing (``test_sim_limits.py``, ``test_batch_ray.py``); ``test_benchmarks_<script>.py``
-runs ``benchmarks/<script>.py --quick`` (one file per script, so that ``--dist loadfile`` spreads the
+runs ``benchmarks/<script>.py --quick`` (one file per script, so that the scheduler spreads the
 slow ones over the workers); ``toy_robot.py``, ``quick_benchmark.py`` and ``file_tree.py`` are helpers
 the tests import. Every file can run beside the others (``pytest -n 2``):
-temporary folders, free loopback ports, a Ray instance of its own.
+temporary folders, free loopback ports, a Ray instance of their worker's own.
 
 While the workers start and collect, a process beside them runs every numba kernel once
 (:func:`compile_kernels`): in a fresh checkout numba's cache is empty, and every process that needs
@@ -14,9 +14,11 @@ a kernel before the cache holds it compiles it again (seconds to tens of seconds
 starts many such processes at once).
 
 Files marked ``pytestmark = pytest.mark.heavy`` (a whole benchmark, experiment or Ray study: tens of
-seconds each) are scheduled first, the others after them by number of tests, so that with
-``--dist loadfile`` no long file starts last and leaves one worker idle (xdist's own order, by number
-of tests, puts the one-test benchmark files at the end).
+seconds each) are scheduled first, the others after them by number of tests, so that no long file
+starts last and leaves one worker idle (xdist's own order, by number of tests, puts the one-test
+benchmark files at the end). The unit of scheduling is the file (``--dist loadgroup`` with one
+``xdist_group`` per file), except that the files using :func:`local_ray` form one group: they run in
+one worker and share its Ray instance (a local Ray takes seconds to start and to stop).
 """
 
 import itertools
@@ -24,12 +26,15 @@ import os
 import subprocess
 import sys
 from collections import Counter
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 WARM_UP = pytest.StashKey[subprocess.Popen]()
+RAY_GROUP = "ray"
+"""The ``xdist_group`` of every file with a test that uses :func:`local_ray`."""
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -87,10 +92,29 @@ def pytest_sessionfinish(session: pytest.Session) -> None:
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """Heavy files first, then files with more tests before files with fewer (each file's tests in order)."""
-    count = Counter(item.nodeid.split("::")[0] for item in items)
-    heavy = {item.nodeid.split("::")[0] for item in items if item.get_closest_marker("heavy")}
-    items.sort(key=lambda item: (item.nodeid.split("::")[0] not in heavy, -count[item.nodeid.split("::")[0]]))
+    """Heavy files first, then files with more tests before files with fewer (each file's tests in
+    order); each file its own ``xdist_group``, the files using Ray one group together."""
+
+    def file(item: pytest.Item) -> str:
+        return item.nodeid.split("::")[0]
+
+    count = Counter(file(item) for item in items)
+    heavy = {file(item) for item in items if item.get_closest_marker("heavy")}
+    on_ray = {file(item) for item in items if "local_ray" in getattr(item, "fixturenames", ())}
+    items.sort(key=lambda item: (file(item) not in heavy, file(item) not in on_ray, -count[file(item)]))
+    for item in items:
+        item.add_marker(pytest.mark.xdist_group(RAY_GROUP if file(item) in on_ray else file(item)))
+
+
+@pytest.fixture(scope="session")
+def local_ray() -> Iterator[str]:
+    """A local Ray instance of 2 CPUs for this pytest process, started for the first test that asks
+    for it and shut down at the end of the session; its address (``HOST:PORT``). Code under test
+    finds it running (``ray.is_initialized()``) and uses it; a subprocess joins it by the address."""
+    ray = pytest.importorskip("ray")
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
+    yield ray.get_runtime_context().gcs_address
+    ray.shutdown()
 
 
 @pytest.fixture

@@ -6,7 +6,6 @@ import functools
 import json
 import os
 import signal
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -22,14 +21,6 @@ from pamarm.robot.sim import SimulatedArm
 pytestmark = pytest.mark.heavy
 
 ray = pytest.importorskip("ray")
-
-
-@pytest.fixture(scope="module")
-def local_ray() -> Iterator[None]:
-    """A local Ray instance of 2 CPUs for this module; BatchRollout uses it and leaves it running."""
-    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
-    yield
-    ray.shutdown()
 
 
 def _jobs(n: int) -> tuple[list[np.ndarray], list[int]]:
@@ -50,7 +41,7 @@ def _assert_same(expected: list, got: list) -> None:  # type: ignore[type-arg]
         np.testing.assert_array_equal(a.u, b.u)
 
 
-def test_ray_backend_gives_the_in_process_traces(local_ray: None) -> None:
+def test_ray_backend_gives_the_in_process_traces(local_ray: str) -> None:
     ref = _reference()
     thetas, seeds = _jobs(5)
     factory = functools.partial(SimulatedArm, None)
@@ -64,7 +55,7 @@ def test_ray_backend_gives_the_in_process_traces(local_ray: None) -> None:
     assert ray.is_initialized()  # a Ray this process started before is left running
 
 
-def test_killed_worker_costs_only_a_retry(local_ray: None) -> None:
+def test_killed_worker_costs_only_a_retry(local_ray: str) -> None:
     ref = _reference(duration=2.0)
     thetas, seeds = _jobs(8)
     factory = functools.partial(SimulatedArm, None)
@@ -112,7 +103,7 @@ def test_unknown_backend_is_refused() -> None:
 
 @pytest.mark.parametrize("backend", ["process", "ray"])
 def test_sweep_p0_on_a_backend_equals_the_sweep_on_one_robot(
-    local_ray: None, backend: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    local_ray: str, backend: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     argv = ["--json", "sweep-p0", "--points", "3", "--workers", "2", "--backend", backend]
     assert cli.main([*argv, "--seed", "4", "--out", str(tmp_path / backend)]) == 0

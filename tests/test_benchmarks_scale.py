@@ -1,4 +1,5 @@
-"""benchmarks/scale.py --quick: its figures are consistent with each other and the backends agree."""
+"""benchmarks/scale.py --quick: its figures are consistent with each other and the backends agree (on
+the test process's Ray instance, joined by its address)."""
 
 import math
 
@@ -10,8 +11,8 @@ pytestmark = pytest.mark.heavy
 pytest.importorskip("ray")
 
 
-def test_quick_scale_benchmark_reports_consistent_figures() -> None:
-    result, _ = quick("scale.py", timeout=300)
+def test_quick_scale_benchmark_reports_consistent_figures(local_ray: str) -> None:
+    result, _ = quick("scale.py", "--ray-address", local_ray, timeout=300)
     rates = ("process_rollouts_per_s", "ray_rollouts_per_s_1", "ray_rollouts_per_s_2")
     for key in rates:
         assert math.isfinite(result[key]) and result[key] > 0.0, key

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import sqlite3
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -117,14 +116,6 @@ def test_the_ray_backend_without_ray_is_a_usage_error_naming_the_extra(
 # --------------------------------------------------------------------------- runs
 
 
-@pytest.fixture(scope="module")
-def local_ray() -> Iterator[None]:
-    ray = pytest.importorskip("ray")
-    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
-    yield
-    ray.shutdown()
-
-
 def _results(out: Path, seeds: list[int]) -> list[dict]:  # type: ignore[type-arg]
     results = []
     for s in seeds:
@@ -138,7 +129,7 @@ def _trials(out: Path, seed: int) -> list:  # type: ignore[type-arg]
         return store.trials()
 
 
-def test_a_study_on_ray_repeats_the_process_study_and_resumes(local_ray: None, tmp_path: Path) -> None:
+def test_a_study_on_ray_repeats_the_process_study_and_resumes(local_ray: str, tmp_path: Path) -> None:
     seeds = [0, 1]
     by_process = run_study(tmp_path / "process", seeds, 2, backend="process", workers=2)
     by_ray = run_study(tmp_path / "ray", seeds, 2, backend="ray", workers=2)

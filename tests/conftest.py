@@ -9,9 +9,9 @@ the tests import. Every file can run beside the others (``pytest -n 2``):
 temporary folders, free loopback ports, a Ray instance of their worker's own.
 
 While the workers start and collect, a process beside them runs every numba kernel once
-(:func:`compile_kernels`): in a fresh checkout numba's cache is empty, and every process that needs
-a kernel before the cache holds it compiles it again (seconds to tens of seconds each; the suite
-starts many such processes at once).
+(:func:`pamarm.precompile.compile_kernels`; ``make install`` did so already, this catches a kernel
+whose source changed since): every process that needs a kernel before numba's cache holds it
+compiles it again (seconds to tens of seconds each; the suite starts many such processes at once).
 
 Files marked ``pytestmark = pytest.mark.heavy`` (a whole benchmark, experiment or Ray study: tens of
 seconds each) are scheduled first, the others after them by number of tests, so that no long file
@@ -21,15 +21,12 @@ benchmark files at the end). The unit of scheduling is the file (``--dist loadgr
 one worker and share its Ray instance (a local Ray takes seconds to start and to stop).
 """
 
-import itertools
 import os
 import subprocess
 import sys
 from collections import Counter
 from collections.abc import Iterator
-from pathlib import Path
 
-import numpy as np
 import pytest
 
 WARM_UP = pytest.StashKey[subprocess.Popen]()
@@ -45,38 +42,13 @@ def pytest_configure(config: pytest.Config) -> None:
         config.option.loadscopereorder = False
 
 
-def compile_kernels() -> None:
-    """Run each numba kernel once, so that its machine code lands in numba's cache (``cache=True``):
-    the arm's control period, the compiled rollout (with and without a feedforward), and the
-    compiled closed loops of the envs for one and two arms, with pressures and with residual actions."""
-    from pamarm.control.controller import PIDFF
-    from pamarm.control.params import load_control_config
-    from pamarm.control.rollout import rollout
-    from pamarm.envs.hit_tracking import hit_tracking_loops
-    from pamarm.robot.interface import N_DOF, N_MUSCLES
-    from pamarm.robot.sim import SimulatedArm
-
-    control, arm = load_control_config(), SimulatedArm()
-    arm.reset(seed=0)
-    arm.step((arm.p_min + arm.p_max) / 2)
-    reference = control.hitting.reference(arm.dt)
-    for feedforward in (None, np.zeros((reference.t.size, N_DOF))):
-        controller = PIDFF(control.manual.array(), arm.dt)
-        rollout(arm, controller, reference, monitor=control.safety.monitor(), seed=0, feedforward=feedforward)
-    for n_arms, residual in itertools.product((1, 2), (False, True)):
-        loops, _ = hit_tracking_loops(n_arms, residual=residual)
-        for i in range(n_arms):
-            loops.reset(i, seed=i)
-        loops.step(np.zeros((n_arms, N_MUSCLES)))
-
-
 def pytest_sessionstart(session: pytest.Session) -> None:
-    """In the controller (or only) process: start :func:`compile_kernels` in a process of its own."""
+    """In the controller (or only) process: start :func:`pamarm.precompile.compile_kernels` in a
+    process of its own."""
     if "PYTEST_XDIST_WORKER" in os.environ or session.config.option.collectonly:
         return
     session.config.stash[WARM_UP] = subprocess.Popen(
-        [sys.executable, "-c", "from conftest import compile_kernels; compile_kernels()"],
-        cwd=Path(__file__).parent,
+        [sys.executable, "-m", "pamarm.precompile"],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )

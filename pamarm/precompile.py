@@ -1,0 +1,43 @@
+"""Fill numba's on-disk cache: run every compiled kernel once, so that no later process compiles it.
+
+numba compiles a ``cache=True`` function on its first call in a process that finds no cached machine
+code for it, and writes the result beside the source (``__pycache__``); in a fresh checkout that
+costs about 40 s of one core, paid by the first command (or by every process of a parallel run
+that starts before the cache holds the kernel). ``make install`` runs ``python -m pamarm.precompile``
+once after installing; a cache made stale by a changed source file is rebuilt on first use as before.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+
+def compile_kernels() -> None:
+    """Run each numba kernel once: the arm's control period, the compiled rollout (with and without a
+    feedforward), and the compiled closed loops of the envs for one and two arms, with pressures and
+    with residual actions."""
+    from pamarm.control.controller import PIDFF
+    from pamarm.control.params import load_control_config
+    from pamarm.control.rollout import rollout
+    from pamarm.envs.hit_tracking import hit_tracking_loops
+    from pamarm.robot.interface import N_DOF, N_MUSCLES
+    from pamarm.robot.sim import SimulatedArm
+
+    control, arm = load_control_config(), SimulatedArm()
+    arm.reset(seed=0)
+    arm.step((arm.p_min + arm.p_max) / 2)
+    reference = control.hitting.reference(arm.dt)
+    for feedforward in (None, np.zeros((reference.t.size, N_DOF))):
+        controller = PIDFF(control.manual.array(), arm.dt)
+        rollout(arm, controller, reference, monitor=control.safety.monitor(), seed=0, feedforward=feedforward)
+    for n_arms, residual in itertools.product((1, 2), (False, True)):
+        loops, _ = hit_tracking_loops(n_arms, residual=residual)
+        for i in range(n_arms):
+            loops.reset(i, seed=i)
+        loops.step(np.zeros((n_arms, N_MUSCLES)))
+
+
+if __name__ == "__main__":
+    compile_kernels()

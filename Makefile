@@ -30,6 +30,8 @@ reproduce: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+	# numba's cache up to date with the kernels' source (seconds when it is; make install filled it)
+	$(BIN)/python -m pamarm.precompile
 	$(BIN)/pytest -n $(WORKERS) --dist loadgroup
 
 lint: $(STAMP)

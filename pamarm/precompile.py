@@ -2,9 +2,10 @@
 
 numba compiles a ``cache=True`` function on its first call in a process that finds no cached machine
 code for it, and writes the result beside the source (``__pycache__``); in a fresh checkout that
-costs about 40 s of one core, paid by the first command (or by every process of a parallel run
+costs about 45 s of one core, paid by the first command (or by every process of a parallel run
 that starts before the cache holds the kernel). ``make install`` runs ``python -m pamarm.precompile``
-once after installing; a cache made stale by a changed source file is rebuilt on first use as before.
+once after installing, ``make test`` before the suite (a few seconds when the cache is current; a kernel
+whose source changed is compiled again there, not in every test process).
 """
 
 from __future__ import annotations
@@ -16,12 +17,15 @@ import numpy as np
 
 def compile_kernels() -> None:
     """Run each numba kernel once: the arm's control period, the compiled rollout (with and without a
-    feedforward), and the compiled closed loops of the envs for one and two arms, with pressures and
-    with residual actions."""
+    feedforward), the compiled closed loops of the envs for one and two arms, with pressures and
+    with residual actions, and the Gaussian process's and LogEI's loops (a few proposals of a
+    two-dimensional problem: hyperparameter fits, posterior, acquisition)."""
     from pamarm.control.controller import PIDFF
     from pamarm.control.params import load_control_config
     from pamarm.control.rollout import rollout
     from pamarm.envs.hit_tracking import hit_tracking_loops
+    from pamarm.learning.acquisition import log_h
+    from pamarm.learning.bo import BayesianOptimizer
     from pamarm.robot.interface import N_DOF, N_MUSCLES
     from pamarm.robot.sim import SimulatedArm
 
@@ -37,6 +41,11 @@ def compile_kernels() -> None:
         for i in range(n_arms):
             loops.reset(i, seed=i)
         loops.step(np.zeros((n_arms, N_MUSCLES)))
+    optimizer = BayesianOptimizer(np.array([[0.0, 1.0]] * 2), seed=0)
+    for _ in range(optimizer.n_initial + 2):
+        x = optimizer.ask()
+        optimizer.tell(x, float(((x - 0.3) ** 2).sum()))
+    log_h(np.zeros(1))
 
 
 if __name__ == "__main__":

@@ -8,10 +8,9 @@ slow ones over the workers); ``toy_robot.py``, ``quick_benchmark.py`` and ``file
 the tests import. Every file can run beside the others (``pytest -n 2``):
 temporary folders, free loopback ports, a Ray instance of their worker's own.
 
-While the workers start and collect, a process beside them runs every numba kernel once
-(:func:`pamarm.precompile.compile_kernels`; ``make install`` did so already, this catches a kernel
-whose source changed since): every process that needs a kernel before numba's cache holds it
-compiles it again (seconds to tens of seconds each; the suite starts many such processes at once).
+numba's cache holds every kernel before the suite starts (``make test`` runs ``python -m
+pamarm.precompile`` first, :mod:`pamarm.precompile`): a process that needs a kernel the cache lacks
+compiles it itself (seconds to tens of seconds each; the suite starts many such processes at once).
 
 Files marked ``pytestmark = pytest.mark.heavy`` (a whole benchmark, experiment or Ray study: tens of
 seconds each) are scheduled first, the others after them by number of tests, so that no long file
@@ -21,15 +20,12 @@ benchmark files at the end). The unit of scheduling is the file (``--dist loadgr
 one worker and share its Ray instance (a local Ray takes seconds to start and to stop).
 """
 
-import os
-import subprocess
 import sys
 from collections import Counter
 from collections.abc import Iterator
 
 import pytest
 
-WARM_UP = pytest.StashKey[subprocess.Popen]()
 RAY_GROUP = "ray"
 """The ``xdist_group`` of every file with a test that uses :func:`local_ray`."""
 
@@ -40,27 +36,6 @@ def pytest_configure(config: pytest.Config) -> None:
     )
     if hasattr(config.option, "loadscopereorder"):  # xdist: keep the order of the collection below
         config.option.loadscopereorder = False
-
-
-def pytest_sessionstart(session: pytest.Session) -> None:
-    """In the controller (or only) process: start :func:`pamarm.precompile.compile_kernels` in a
-    process of its own."""
-    if "PYTEST_XDIST_WORKER" in os.environ or session.config.option.collectonly:
-        return
-    session.config.stash[WARM_UP] = subprocess.Popen(
-        [sys.executable, "-m", "pamarm.precompile"],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-
-
-def pytest_sessionfinish(session: pytest.Session) -> None:
-    """Stop the warm-up process if it still runs (a run shorter than it; numba writes each cache
-    file whole, so an interrupted warm-up leaves the kernels it finished)."""
-    process = session.config.stash.get(WARM_UP, None)
-    if process is not None:
-        process.terminate()
-        process.wait()
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:

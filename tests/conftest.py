@@ -22,12 +22,13 @@ one worker and share its Ray instance (a local Ray takes seconds to start and to
 
 import sys
 from collections import Counter
-from collections.abc import Iterator
 
 import pytest
 
 RAY_GROUP = "ray"
 """The ``xdist_group`` of every file with a test that uses :func:`local_ray`."""
+ON_RAY = pytest.StashKey[set[str]]()
+"""The files of :data:`RAY_GROUP`."""
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -38,30 +39,43 @@ def pytest_configure(config: pytest.Config) -> None:
         config.option.loadscopereorder = False
 
 
-def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+def _file(item: pytest.Item) -> str:
+    return item.nodeid.split("::")[0]
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Heavy files first, then files with more tests before files with fewer (each file's tests in
     order); each file its own ``xdist_group``, the files using Ray one group together."""
-
-    def file(item: pytest.Item) -> str:
-        return item.nodeid.split("::")[0]
-
-    count = Counter(file(item) for item in items)
-    heavy = {file(item) for item in items if item.get_closest_marker("heavy")}
-    on_ray = {file(item) for item in items if "local_ray" in getattr(item, "fixturenames", ())}
-    items.sort(key=lambda item: (file(item) not in heavy, file(item) not in on_ray, -count[file(item)]))
+    count = Counter(_file(item) for item in items)
+    heavy = {_file(item) for item in items if item.get_closest_marker("heavy")}
+    on_ray = {_file(item) for item in items if "local_ray" in getattr(item, "fixturenames", ())}
+    config.stash[ON_RAY] = on_ray
+    items.sort(key=lambda item: (_file(item) not in heavy, _file(item) not in on_ray, -count[_file(item)]))
     for item in items:
-        item.add_marker(pytest.mark.xdist_group(RAY_GROUP if file(item) in on_ray else file(item)))
+        item.add_marker(pytest.mark.xdist_group(RAY_GROUP if _file(item) in on_ray else _file(item)))
 
 
-@pytest.fixture(scope="session")
-def local_ray() -> Iterator[str]:
-    """A local Ray instance of 2 CPUs for this pytest process, started for the first test that asks
-    for it and shut down at the end of the session; its address (``HOST:PORT``). Code under test
-    finds it running (``ray.is_initialized()``) and uses it; a subprocess joins it by the address."""
+@pytest.fixture
+def local_ray() -> str:
+    """A local Ray instance of 2 CPUs shared by the Ray group's tests in this process: started by the
+    first that asks for it, shut down after the group's last test (:func:`pytest_runtest_teardown`);
+    its address (``HOST:PORT``). Code under test finds it running (``ray.is_initialized()``) and
+    uses it; a subprocess joins it by the address."""
     ray = pytest.importorskip("ray")
-    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
-    yield ray.get_runtime_context().gcs_address
-    ray.shutdown()
+    if not ray.is_initialized():
+        ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
+    return ray.get_runtime_context().gcs_address
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_runtest_teardown(item: pytest.Item, nextitem: pytest.Item | None) -> None:
+    """After the last test of the Ray group in this process, shut its Ray instance down (an idle local
+    Ray still takes about a tenth of a core)."""
+    if nextitem is not None and _file(nextitem) in item.config.stash.get(ON_RAY, set()):
+        return
+    ray = sys.modules.get("ray")
+    if ray is not None and ray.is_initialized():
+        ray.shutdown()
 
 
 @pytest.fixture

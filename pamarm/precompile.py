@@ -2,7 +2,7 @@
 
 numba compiles a ``cache=True`` function on its first call in a process that finds no cached machine
 code for it, and writes the result beside the source (``__pycache__``); in a fresh checkout that
-costs about 45 s of one core, paid by the first command (or by every process of a parallel run
+costs about 50 s of one core, paid by the first command (or by every process of a parallel run
 that starts before the cache holds the kernel). ``make install`` runs ``python -m pamarm.precompile``
 once after installing, ``make test`` before the suite (a few seconds when the cache is current; a kernel
 whose source changed is compiled again there, not in every test process).

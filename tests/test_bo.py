@@ -494,6 +494,29 @@ def test_fit_reaches_the_hyperparameters_of_botorchs_fit() -> None:
     np.testing.assert_allclose(fitted.vector(), theirs, rtol=5e-4, atol=1e-6)
 
 
+def test_fit_in_log_coordinates_takes_fewer_evaluations_than_in_raw_values(monkeypatch) -> None:
+    """The fit searches ``[c, log s_n, log s_f, log l]``: the raw-value search's minimum, 3x+ cheaper."""
+    u, z = _gp_data(n=30)
+    u_np, zs = u.numpy(), standardize(z.numpy())[0]
+    reference = gp_module.map_loss
+    calls: list[int] = []
+
+    def counted(*args: np.ndarray) -> tuple[float, np.ndarray]:
+        calls.append(1)
+        return reference(*args)
+
+    monkeypatch.setattr(gp_module, "map_loss", counted)
+    fitted, ok = fit_hyperparameters(u, z, Hyperparameters.prior_modes(4))
+    start = Hyperparameters.prior_modes(4).vector()
+    floors = np.array(
+        [-np.inf, gp_module.NOISE_FLOOR, gp_module.OUTPUTSCALE_FLOOR] + [gp_module.LENGTHSCALE_FLOOR] * 4
+    )
+    raw = minimize_box(lambda x: reference(x, u_np, zs), start, floors, np.full(7, np.inf))
+    assert ok and raw.converged
+    assert reference(fitted.vector(), u_np, zs)[0] <= raw.fun + 1e-9
+    assert 3 * len(calls) < raw.nfev
+
+
 def test_ask_uses_the_posterior_of_the_told_trials() -> None:
     opt = BayesianOptimizer(BOX3, seed=3, n_initial=4)
     _fill(opt, quadratic, 6)

@@ -40,8 +40,13 @@ refined from it for at most ``warm_maxiter`` L-BFGS-B iterations on the ``n`` tr
 fits: at most ``refit_maxiter`` iterations; a full fit from the prior modes, uncached, while no
 checkpoint is usable). Refitting every checkpoint from the prior modes instead had cost 7 to 1537
 marginal-likelihood evaluations per checkpoint at N <= 200, most of a tuning run's optimizer time at
-DoF3 and DoF4. Every fit is cached by ``n`` and is a pure function of the told trials, so a rebuilt
-optimizer (told a history) reproduces it, refitting the chain from its start.
+DoF3 and DoF4. All fits search the hyperparameters' log coordinates
+(:func:`~pamarm.learning.gp.fit_hyperparameters`), where a converged fit took 4-5x fewer
+evaluations than in the raw values, so that ``warm_maxiter`` iterations track the optimum closely:
+stale hyperparameters between checkpoints had cost the final convergence on Hartmann-6 about a
+factor 5 in regret (see :class:`BOSettings`). Every fit is cached by ``n`` and is a pure function
+of the told trials, so a rebuilt optimizer (told a history) reproduces it, refitting the chain from
+its start.
 
 The acquisition is maximized from ``num_restarts`` starts chosen among ``raw_samples`` Sobol
 points and ``local_samples`` perturbations of the best points, each start its own L-BFGS-B
@@ -145,15 +150,18 @@ class BOSettings:
         output_warp: target warp, see :func:`pamarm.learning.gp.warp_targets`.
         refit_every: checkpoint stride of full hyperparameter fits.
         refit_maxiter: L-BFGS-B iterations of a checkpoint's fit (15000, SciPy's default: to
-            convergence). 50, with every checkpoint refitted from the prior modes, took a quarter
-            of a 200-iteration tune's optimizer time, but on Hartmann-6 (budget 60, 30 seeds) the
-            solved seeds' regret rose (first quartile 1.1e-3 against 3.1e-4; median of seeds 0-9
-            5.2e-3 against 7.9e-4); continuing the chain to convergence saves as much without that.
+            convergence). 50, with every checkpoint refitted from the prior modes (and the fit in
+            raw coordinates), took a quarter of a 200-iteration tune's optimizer time, but on
+            Hartmann-6 (budget 60, 30 seeds) the solved seeds' regret rose (first quartile 1.1e-3
+            against 3.1e-4; median of seeds 0-9 5.2e-3 against 7.9e-4); continuing the chain to
+            convergence saves as much without that.
         warm_maxiter: L-BFGS-B iterations of a warm-started hyperparameter fit, which continues the
-            previous ask's fit (3: on Hartmann-6 over 10 seeds, budget 60, median simple regret 7.1e-4
-            and 1.7e-3 in two runs that differ only by rounding, mean 3.7e-2 in both, against 3.2e-3
-            and 1.9e-1 when every warm fit restarted from the checkpoint's; 1 gave a median of 3.4e-3
-            and a mean of 2.1e-1; about 6 marginal-likelihood evaluations per ask at N = 200).
+            previous ask's fit (7, in the log coordinates of
+            :func:`~pamarm.learning.gp.fit_hyperparameters`. On Hartmann-6, budget 60, seeds 0-19,
+            the solved seeds' simple regret had a geometric mean of 5.1e-5 with 7, 9.8e-5 with 6,
+            1.5e-4 with 3, 7.3e-5 fitted to convergence on every ask (at N = 200 about 15% more
+            time per ask than 7), and 3.2e-4 with the earlier 3 iterations in raw coordinates;
+            about 8 marginal-likelihood evaluations per ask at N = 200; ``benchmarks/bo_overhead.py``).
         num_restarts: L-BFGS-B starts for the acquisition.
         raw_samples: Sobol candidates scored to pick global starts.
         local_samples: perturbations of the best points scored to pick local starts.
@@ -167,7 +175,7 @@ class BOSettings:
     output_warp: OutputWarp = "auto"
     refit_every: int = 10
     refit_maxiter: int = 15000
-    warm_maxiter: int = 3
+    warm_maxiter: int = 7
     num_restarts: int = 6
     raw_samples: int = 256
     local_samples: int = 128

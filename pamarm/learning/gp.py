@@ -516,7 +516,7 @@ def fit_hyperparameters(
     the same minimum, but the lengthscales (0.025 .. 10) and variances (1e-6 .. 10) become equally
     scaled. On Hartmann-6 runs (n = 12 .. 60, each fit continuing the previous one) the log
     coordinates took 4-5x fewer evaluations to converge, to an equal or lower loss (the raw ones
-    often stopped early at the relative-reduction test), and three iterations of a warm fit get
+    often stopped early at the relative-reduction test), and a few iterations of a warm fit get
     correspondingly closer to the optimum. ``maxiter`` caps the iterations (``None``: SciPy's
     default, i.e. to convergence). A point where the kernel matrix is not positive definite counts
     as an infinite loss (the line search backs off). ``ok`` is False, and ``init`` is returned, when

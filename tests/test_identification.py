@@ -14,7 +14,7 @@ from pamarm.config import ConfigError, field_range, to_toml
 from pamarm.control.params import load_control_config
 from pamarm.experiments.excite import excite
 from pamarm.experiments.identify import identify
-from pamarm.learning.identification import LogRefusedError, determined, fit, perturbed, read_episode
+from pamarm.learning.identification import LogRefusedError, determined, fit, perturbed, read_episode, replay
 from pamarm.learning.identification_config import (
     arm_key,
     get_value,
@@ -211,6 +211,19 @@ def test_a_spawn_pool_gives_the_same_fit_as_one_process(twin_logs) -> None:
     local, pooled = (fit(episodes, load_arm_config(), params, settings, workers=w) for w in (1, 2))
     np.testing.assert_array_equal(local.fitted, pooled.fitted)
     assert local.loss_fitted == pooled.loss_fitted and local.evaluations == pooled.evaluations
+
+
+def test_a_replay_on_a_reconfigured_arm_equals_one_on_a_new_arm(twin_logs) -> None:
+    logs, twin = twin_logs
+    episode = read_episode(logs / "episode-ballistic.parquet", 0.01, 50)
+    robot = SimulatedArm(load_arm_config())
+    robot.step(robot.p_max)  # a used arm: state, noise stream and constants of another configuration
+    for arm, seed in ((twin, None), (load_arm_config(), 5), (twin, 5)):
+        fresh = replay(arm, episode, noise_seed=seed)
+        reused = replay(arm, episode, noise_seed=seed, robot=robot)
+        for a, b in zip(fresh, reused, strict=True):
+            np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(replay(twin, episode)[0], replay(load_arm_config(), episode)[0])
 
 
 def test_a_ridge_is_not_determined_though_the_curvature_is_sharp(tmp_path: Path) -> None:

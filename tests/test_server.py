@@ -526,8 +526,9 @@ def test_a_silent_client_is_held_for_the_grace_then_vented_and_counted(realtime:
     assert vent[0] <= last + grace + 1  # held for the grace (fewer rows if the server's ticks ran late)
     assert frame["t_wall"][vent[0]] - frame["t_wall"][last] >= GRACE_S
     assert frame["late"][last + 1 : vent[0] + 1].all()
-    assert metadata["late_periods"] == int(frame["late"].sum()) >= grace + 1
-    assert metadata["worst_late_streak"] >= grace + 1
+    held_periods = vent[0] - last  # grace + 1, or fewer where the server's ticks ran late
+    assert metadata["late_periods"] == int(frame["late"].sum()) >= held_periods
+    assert metadata["worst_late_streak"] >= held_periods
     assert frame["t"][vent[0]] - frame["t"][last] == pytest.approx((vent[0] - last) * dt)
     assert frame["vented"][vent[0] :].all() and not frame["vented"][: vent[0]].any()
     held = frame[[c for c in frame if c.startswith("p_des_")]].to_numpy()

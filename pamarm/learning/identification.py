@@ -195,15 +195,21 @@ def replay_config(arm: ArmConfig) -> ArmConfig:
 
 
 def replay(
-    arm: ArmConfig, episode: Episode, noise_seed: int | None = None
+    arm: ArmConfig, episode: Episode, noise_seed: int | None = None, robot: SimulatedArm | None = None
 ) -> tuple[np.ndarray, np.ndarray] | None:
     """``(q (n, 4) rad, p (n, 8) bar)`` observed when ``episode.p_des`` drives the arm ``arm``.
 
     ``noise_seed`` None: without pressure-sensor noise (deterministic); else with ``arm``'s own
-    noise, seeded (what a logged episode of this arm would be). None when the simulation fails or
-    leaves finite values.
+    noise, seeded (what a logged episode of this arm would be). ``robot``: a simulated arm of the
+    same structure to reconfigure (:meth:`SimulatedArm.configure`: the same result as a new one,
+    without building its MuJoCo model); None builds one. None when the simulation fails or leaves
+    finite values.
     """
-    robot = SimulatedArm(replay_config(arm) if noise_seed is None else arm)
+    config = replay_config(arm) if noise_seed is None else arm
+    if robot is None:
+        robot = SimulatedArm(config)
+    else:
+        robot.configure(config)
     n = episode.periods
     q, p = np.empty((n, N_DOF)), np.empty((n, N_MUSCLES))
     q0 = np.clip(episode.q0, robot.q_min, robot.q_max)
@@ -220,9 +226,12 @@ def replay(
     return q, p
 
 
-def residuals(arm: ArmConfig, episode: Episode, fit: FitConfig) -> tuple[np.ndarray, np.ndarray] | None:
-    """Normalized residuals ``((q_sim - q) / s_q, (p_sim - p) / s_p)``, rows 1..n-1, flattened."""
-    out = replay(arm, episode)
+def residuals(
+    arm: ArmConfig, episode: Episode, fit: FitConfig, robot: SimulatedArm | None = None
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """Normalized residuals ``((q_sim - q) / s_q, (p_sim - p) / s_p)``, rows 1..n-1, flattened
+    (``robot`` as in :func:`replay`)."""
+    out = replay(arm, episode, robot=robot)
     if out is None:
         return None
     q, p = out
@@ -231,9 +240,12 @@ def residuals(arm: ArmConfig, episode: Episode, fit: FitConfig) -> tuple[np.ndar
     return e_q.ravel(), e_p.ravel()
 
 
-def episode_loss(arm: ArmConfig, episode: Episode, fit: FitConfig) -> float:
-    """``w_q mean(e_q^2) + w_p mean(e_p^2)`` of one episode (module docstring); FAILED_LOSS on failure."""
-    r = residuals(arm, episode, fit)
+def episode_loss(
+    arm: ArmConfig, episode: Episode, fit: FitConfig, robot: SimulatedArm | None = None
+) -> float:
+    """``w_q mean(e_q^2) + w_p mean(e_p^2)`` of one episode (module docstring); FAILED_LOSS on failure
+    (``robot`` as in :func:`replay`)."""
+    r = residuals(arm, episode, fit, robot)
     if r is None:
         return FAILED_LOSS
     return float(fit.weight_q * np.mean(r[0] ** 2) + fit.weight_p * np.mean(r[1] ** 2))
@@ -262,6 +274,13 @@ class _Problem:
         self.names = [p.name for p in parameters]
         self.episodes = list(episodes)
         self.fit = fit
+        self._robot: SimulatedArm | None = None
+
+    def robot(self, arm: ArmConfig) -> SimulatedArm:
+        """This process's simulated arm (built once, then reconfigured by each replay)."""
+        if self._robot is None:
+            self._robot = SimulatedArm(replay_config(arm))
+        return self._robot
 
     def config(self, x: np.ndarray) -> ArmConfig:
         """The start configuration with the parameters at normalized ``x`` (clipped to the box)."""
@@ -271,16 +290,19 @@ class _Problem:
         )
 
     def loss(self, x: np.ndarray, k: int) -> float:
-        return episode_loss(self.config(x), self.episodes[k], self.fit)
+        arm = self.config(x)
+        return episode_loss(arm, self.episodes[k], self.fit, self.robot(arm))
 
     def residuals(self, x: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray] | None:
-        return residuals(self.config(x), self.episodes[k], self.fit)
+        arm = self.config(x)
+        return residuals(arm, self.episodes[k], self.fit, self.robot(arm))
 
     def noise(self, x: np.ndarray, k: int, seed: int) -> tuple[np.ndarray, np.ndarray] | None:
         """The residuals ``(e_q, e_p)`` at ``x`` of a log made by the arm at ``x`` itself, with its
         sensor noise (seed ``seed``): ``(replay - noisy replay) / scale``, rows 1..n-1, flattened."""
         arm, episode = self.config(x), self.episodes[k]
-        clean, noisy = replay(arm, episode), replay(arm, episode, noise_seed=seed)
+        robot = self.robot(arm)
+        clean, noisy = replay(arm, episode, robot=robot), replay(arm, episode, noise_seed=seed, robot=robot)
         if clean is None or noisy is None:
             return None
         scales = (np.radians(self.fit.q_scale_deg), self.fit.p_scale_bar)

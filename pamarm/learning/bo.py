@@ -157,11 +157,15 @@ class BOSettings:
             convergence saves as much without that.
         warm_maxiter: L-BFGS-B iterations of a warm-started hyperparameter fit, which continues the
             previous ask's fit (7, in the log coordinates of
-            :func:`~pamarm.learning.gp.fit_hyperparameters`. On Hartmann-6, budget 60, seeds 0-19,
-            the solved seeds' simple regret had a geometric mean of 5.1e-5 with 7, 9.8e-5 with 6,
-            1.5e-4 with 3, 7.3e-5 fitted to convergence on every ask (at N = 200 about 15% more
-            time per ask than 7), and 3.2e-4 with the earlier 3 iterations in raw coordinates;
-            about 8 marginal-likelihood evaluations per ask at N = 200; ``benchmarks/bo_overhead.py``).
+            :func:`~pamarm.learning.gp.fit_hyperparameters`; about 8 marginal-likelihood evaluations
+            per ask at N = 200). On Hartmann-6, budget 60, seeds 0-19, the solved seeds' simple
+            regret had a geometric mean of 5.1e-5 with 7, 9.8e-5 with 6, 1.5e-4 with 3, 7.3e-5 fitted
+            to convergence on every ask (about 15% more time per ask at N = 200), 3.2e-4 with the
+            earlier 3 iterations in raw coordinates, and 8.6e-5 in the stock BoTorch loop; 4 to 10
+            iterations differ by less than the seeds do. Seeds 0-9 (``benchmarks/bo_overhead.py``):
+            median 9.4e-5, mean 3.6e-2, stock loop 1.4e-4 and 3.7e-2. Half the seeds stay in a local
+            optimum with either; the mean over seeds 0-19 (1.1e-1, stock 6.7e-2) is set by seed 18
+            (regret 1.05, stock 0.25).
         num_restarts: L-BFGS-B starts for the acquisition.
         raw_samples: Sobol candidates scored to pick global starts.
         local_samples: perturbations of the best points scored to pick local starts.

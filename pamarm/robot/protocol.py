@@ -37,6 +37,7 @@ from __future__ import annotations
 import ipaddress
 import re
 import struct
+from collections.abc import Sequence
 from enum import IntEnum
 
 import numpy as np
@@ -207,12 +208,17 @@ def parse(message: bytes) -> tuple[Kind, int, int, memoryview]:
 
 def floats(payload: memoryview | bytes, n: int, what: str) -> np.ndarray:
     """The payload as ``n`` float64; :class:`ProtocolError` (MALFORMED) for any other length."""
+    _check_size(payload, n, what)
+    return np.frombuffer(payload, dtype=F64)
+
+
+def _check_size(payload: memoryview | bytes, n: int, what: str) -> None:
+    """:class:`ProtocolError` (MALFORMED) unless ``payload`` is ``n`` float64."""
     if len(payload) != 8 * n:
         raise ProtocolError(
             ErrorCode.MALFORMED,
             f"{what} payload must be {n} float64 ({8 * n} bytes), got {len(payload)} bytes",
         )
-    return np.frombuffer(payload, dtype=F64)
 
 
 def encode_step(seq: int, p_des: np.ndarray) -> bytes:
@@ -287,23 +293,34 @@ class ObservationBuffer:
     def __init__(self) -> None:
         self.frame = bytearray(OBS_REPLY.size)
 
-    def encode(self, seq: int, obs: Observation, late: int = 0) -> bytearray:
+    def encode(
+        self,
+        seq: int,
+        obs: Observation,
+        late: int = 0,
+        q: list[float] | None = None,
+        clipped: Sequence[bool] | None = None,
+    ) -> bytearray:
         """The frame holding ``obs`` as the reply to request ``seq`` (valid until the next call);
-        ``late``: the episode's late periods so far."""
-        code = min(late, LATE_MAX)
-        OBS_REPLY.pack_into(self.frame, 0, MAGIC, VERSION, Kind.OBS, code, seq, *observation_values(obs))
+        ``late``: the episode's late periods so far; ``q``, ``clipped``: ``obs.q`` and
+        ``obs.clipped`` as lists where the caller has them already."""
+        values = observation_values(obs, q, clipped)
+        OBS_REPLY.pack_into(self.frame, 0, MAGIC, VERSION, Kind.OBS, min(late, LATE_MAX), seq, *values)
         return self.frame
 
 
-def observation_values(obs: Observation) -> list[float]:
-    """The 33 values of ``obs`` in the ``OBS`` order (``clipped`` as booleans, written as 0.0 / 1.0)."""
+def observation_values(
+    obs: Observation, q: list[float] | None = None, clipped: Sequence[bool] | None = None
+) -> list[float]:
+    """The 33 values of ``obs`` in the ``OBS`` order (``clipped`` as booleans, written as 0.0 / 1.0);
+    ``q``, ``clipped``: ``obs.q`` and ``obs.clipped`` as lists where the caller has them already."""
     return [
         obs.t,
-        *obs.q.tolist(),
+        *(obs.q.tolist() if q is None else q),
         *obs.dq.tolist(),
         *obs.p.tolist(),
         *obs.p_des.tolist(),
-        *obs.clipped.tolist(),
+        *(obs.clipped.tolist() if clipped is None else clipped),
     ]
 
 
@@ -328,8 +345,24 @@ def decode_observations(payload: memoryview) -> list[Observation]:
 
 
 def decode_observation(payload: memoryview) -> Observation:
-    """The :class:`Observation` of an ``OBS`` reply (arrays own their memory)."""
-    return _observation(floats(payload, OBS_SIZE, "OBS").copy())
+    """The :class:`Observation` of an ``OBS`` reply (arrays own their memory: they view one copy).
+
+    A client calls this right after waking for the reply, its caches cold, where each numpy
+    call costs several times what it costs in a loop: one ``struct`` unpack (``t``, ``clipped``),
+    one copy into a ``bytearray`` and one array over it, whose slices are the arrays.
+    """
+    _check_size(payload, OBS_SIZE, "OBS")
+    values = OBS_VALUES.unpack_from(payload)
+    v = np.frombuffer(bytearray(payload), F64)
+    d, m = N_DOF, N_MUSCLES
+    return Observation(
+        t=values[0],
+        q=v[1 : 1 + d],
+        dq=v[1 + d : 1 + 2 * d],
+        p=v[1 + 2 * d : 1 + 2 * d + m],
+        p_des=v[1 + 2 * d + m : 1 + 2 * d + 2 * m],
+        clipped=np.frombuffer(bytearray(map(bool, values[1 + 2 * d + 2 * m :])), np.bool_),
+    )
 
 
 def _observation(v: np.ndarray) -> Observation:

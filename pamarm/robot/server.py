@@ -230,6 +230,7 @@ class RobotServer:
         log_dir = None if config.log_dir is None else check_log_dir(config.log_dir)
         self._unclipped = np.zeros(backend.p_min.shape, dtype=bool)
         self._unclipped.flags.writeable = False  # (8,) False: shared by every period that clips nothing
+        self._unclipped_values = self._unclipped.tolist()
         self._code_version = code_version()
         started = datetime.datetime.now(datetime.UTC).strftime("%Y%m%dT%H%M%S")
         self.server_id = f"{started}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
@@ -510,19 +511,23 @@ class RobotServer:
         p_req = np.frombuffer(frame, wire.F64, len(p), wire.HEADER_SIZE)
         p_min, p_max = self._p_bounds
         if all(map(le, p_min, p)) and all(map(le, p, p_max)):
-            p_cmd, clipped = p_req, self._unclipped
+            p_cmd, clipped, clipped_values = p_req, self._unclipped, self._unclipped_values
         else:
             p_cmd, clipped = self._checked(p_req[None])
-            p_cmd, clipped = p_cmd[0], clipped[0]
+            p_cmd, clipped, clipped_values = p_cmd[0], clipped[0], None
         try:
             obs = self.backend.step(p_cmd)
         except Exception as err:  # reported, never fatal to the server
             return self._backend_failed(seq, "step", err)
         obs.clipped = clipped
-        message = self._observed(p_req, obs, False)
+        if self._writer is not None:
+            self._record(p_req, obs, vented=False, fault="", commanded=True)
+        q = obs.q.tolist()  # once, for the margin and the reply
+        message = self._near_limit(obs, q)
         if message:
+            self._vent_now("joint_limit", message)
             return wire.encode_error(seq, ErrorCode.FAULT, message)
-        return self._obs_out.encode(seq, obs)
+        return self._obs_out.encode(seq, obs, q=q, clipped=clipped_values)
 
     def _lockstep(
         self, seq: int, kind: Kind, p_req: np.ndarray | None, p_cmd: np.ndarray, clipped: np.ndarray
@@ -553,9 +558,10 @@ class RobotServer:
             self._vent_now("joint_limit", message)
         return message
 
-    def _near_limit(self, obs: Observation) -> str:
-        """Why ``obs`` is inside the joint-limit margin, or ``""``."""
-        q = np.asarray(obs.q).tolist()  # eight Python comparisons beat numpy calls per period
+    def _near_limit(self, obs: Observation, q: list[float] | None = None) -> str:
+        """Why ``obs`` is inside the joint-limit margin, or ``""`` (``q``: ``obs.q`` as a list if at hand)."""
+        if q is None:
+            q = np.asarray(obs.q).tolist()  # eight Python comparisons beat numpy calls per period
         q_lo, q_hi = self._q_bounds
         if all(map(le, q_lo, q)) and all(map(le, q, q_hi)):
             return ""

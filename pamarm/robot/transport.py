@@ -55,6 +55,12 @@ def _lock_ipc(address: str) -> BinaryIO | None:
     return handle
 
 
+def plain_send(zmq: Any, socket: Any) -> Any:
+    """``socket.send`` of pyzmq's compiled socket, without the Python layer that pyzmq's ``Socket``
+    puts over it for draft sockets' routing ids and groups (unused here): half the cost per frame."""
+    return zmq.backend.Socket.send.__get__(socket)
+
+
 class ZmqServer:
     """The server's ROUTER socket on a ``tcp://`` or ``ipc://`` endpoint, with its connection monitor.
 
@@ -89,6 +95,7 @@ class ZmqServer:
                 err.errno, f"address {address!r}: cannot bind the robot server there ({err}{hint})"
             ) from err
         self._monitor = self._socket.get_monitor_socket(zmq.EVENT_ACCEPTED | zmq.EVENT_DISCONNECTED)
+        self._send = plain_send(zmq, self._socket)
         self._open_fds: set[int] = set()
         self._owner_fd = -1
         self._holder: bytes | None = None
@@ -102,7 +109,7 @@ class ZmqServer:
         The holder's frames are copied into bytes (the cheapest receive of a small frame); another
         client's is kept as a ZeroMQ frame too, whose source file descriptor :meth:`take` reads.
         """
-        zmq, sock = self._zmq, self._socket
+        zmq, sock, more = self._zmq, self._socket, self._zmq.RCVMORE
         while True:
             timeout_ms = max(0, int(1e3 * timeout_s))
             if timeout_ms != self._timeout_ms:
@@ -117,10 +124,10 @@ class ZmqServer:
             else:
                 self._last = sock.recv(copy=False)
                 frame = self._last.bytes
-            if not sock.rcvmore:
+            if not sock.get(more):
                 return identity, frame
             parts = 2
-            while sock.rcvmore:
+            while sock.get(more):
                 sock.recv()
                 parts += 1
             error = f"expected one frame per message, got {parts - 1}"
@@ -128,8 +135,8 @@ class ZmqServer:
             timeout_s = 0.0
 
     def send(self, identity: bytes, reply: bytes | bytearray) -> None:
-        self._socket.send(identity, self._zmq.SNDMORE)
-        self._socket.send(reply)
+        self._send(identity, self._zmq.SNDMORE)
+        self._send(reply)
 
     def take(self, identity: bytes) -> None:
         """The sender of the last received frame holds the arm: watch its connection (that of its
@@ -192,6 +199,7 @@ class ZmqChannel:
         self._socket.setsockopt(zmq.LINGER, 0)
         self._socket.setsockopt(zmq.IPV6, 1)
         self._timeout_ms = -2
+        self._send = plain_send(zmq, self._socket)
         try:
             self._socket.connect(address)
         except zmq.ZMQError as err:
@@ -205,7 +213,7 @@ class ZmqChannel:
     def send(self, frame: bytes | bytearray) -> None:
         """Queue ``frame``; ConnectionError when it cannot be queued at once."""
         try:
-            self._socket.send(frame, self._zmq.NOBLOCK)
+            self._send(frame, self._zmq.NOBLOCK)
         except self._zmq.Again:
             raise ConnectionError("the request could not be queued") from None
 

@@ -520,12 +520,9 @@ class RobotServer:
         except Exception as err:  # reported, never fatal to the server
             return self._backend_failed(seq, "step", err)
         obs.clipped = clipped
-        if self._writer is not None:
-            self._record(p_req, obs, vented=False, fault="", commanded=True)
         q = obs.q.tolist()  # once, for the margin and the reply
-        message = self._near_limit(obs, q)
+        message = self._observed(p_req, obs, False, q=q)
         if message:
-            self._vent_now("joint_limit", message)
             return wire.encode_error(seq, ErrorCode.FAULT, message)
         return self._obs_out.encode(seq, obs, q=q, clipped=clipped_values)
 
@@ -549,11 +546,17 @@ class RobotServer:
         return wire.encode_observations(seq, rows)
 
     def _observed(
-        self, p_req: np.ndarray | None, obs: Observation, vented: bool, wall: float | None = None
+        self,
+        p_req: np.ndarray | None,
+        obs: Observation,
+        vented: bool,
+        wall: float | None = None,
+        q: list[float] | None = None,
     ) -> str:
-        """Record a commanded period and check the joint margin (venting inside it); the fault or ``""``."""
+        """Record a commanded period and check the joint margin (venting inside it); the fault or ``""``
+        (``q``: ``obs.q`` as a list if at hand)."""
         self._record(p_req, obs, vented=vented, fault="", wall=wall, commanded=True)
-        message = self._near_limit(obs)
+        message = self._near_limit(obs, q)
         if message:
             self._vent_now("joint_limit", message)
         return message

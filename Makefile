@@ -7,8 +7,9 @@ STAMP := $(VENV)/.installed
 EXTRAS := dev,bench,server,gym,ray,sysid
 # the tested version of every package (pyproject.toml keeps ranges); `make constraints` rewrites it
 CONSTRAINTS := constraints.txt
-# pytest workers: the suite is sized for two cores
-WORKERS ?= 2
+# pytest workers: three on two cores. A worker waits for its subprocesses (a lockstep server, spawned
+# pools, Ray) about a quarter of its time; a third worker fills those waits.
+WORKERS ?= 3
 
 .PHONY: install reproduce test lint format bench constraints clean
 

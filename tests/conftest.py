@@ -5,7 +5,7 @@ Test files are named ``test_<module or command>.py`` after what they test (``tes
 file on the same thing (``test_sim_limits.py``, ``test_batch_ray.py``); ``test_benchmarks_<script>.py``
 runs ``benchmarks/<script>.py --quick`` (one file per script, so that the scheduler spreads the
 slow ones over the workers); ``toy_robot.py``, ``quick_benchmark.py`` and ``file_tree.py`` are helpers
-the tests import. Every file can run beside the others (``pytest -n 2``):
+the tests import. Every file can run beside the others (``pytest -n 3``, ``make test``'s three workers):
 temporary folders, free loopback ports, a Ray instance of their worker's own.
 
 numba's cache holds every kernel before the suite starts (``make test`` runs ``python -m

@@ -33,7 +33,9 @@ test: $(STAMP)
 	$(BIN)/ruff format --check .
 	# numba's cache up to date with the kernels' source (seconds when it is; make install filled it)
 	$(BIN)/python -m pamarm.precompile
-	$(BIN)/pytest -n $(WORKERS) --dist loadgroup
+	# bytecode written while testing even where PYTHONDONTWRITEBYTECODE is set: else each of the suite's
+	# processes compiles the project's modules again, and each worker rewrites every test file (6 s)
+	PYTHONDONTWRITEBYTECODE= $(BIN)/pytest -n $(WORKERS) --dist loadgroup
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -508,10 +508,7 @@ def test_fit_in_log_coordinates_takes_fewer_evaluations_than_in_raw_values(monke
     monkeypatch.setattr(gp_module, "map_loss", counted)
     fitted, ok = fit_hyperparameters(u, z, Hyperparameters.prior_modes(4))
     start = Hyperparameters.prior_modes(4).vector()
-    floors = np.array(
-        [-np.inf, gp_module.NOISE_FLOOR, gp_module.OUTPUTSCALE_FLOOR] + [gp_module.LENGTHSCALE_FLOOR] * 4
-    )
-    raw = minimize_box(lambda x: reference(x, u_np, zs), start, floors, np.full(7, np.inf))
+    raw = minimize_box(lambda x: reference(x, u_np, zs), start, gp_module._floors(4), np.full(7, np.inf))
     assert ok and raw.converged
     assert reference(fitted.vector(), u_np, zs)[0] <= raw.fun + 1e-9
     assert 3 * len(calls) < raw.nfev

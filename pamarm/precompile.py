@@ -10,6 +10,7 @@ whose source changed is compiled again there, not in every test process).
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 
 import numpy as np
@@ -17,12 +18,14 @@ import numpy as np
 
 def compile_kernels() -> None:
     """Run each numba kernel once: the arm's control period, the compiled rollout (with and without a
-    feedforward), the compiled closed loops of the envs for one and two arms, with pressures and
-    with residual actions, and the Gaussian process's and LogEI's loops (a few proposals of a
-    two-dimensional problem: hyperparameter fits, posterior, acquisition)."""
+    feedforward, on a writable and on a read-only reference), the compiled closed loops of the envs
+    for one and two arms, with pressures and with residual actions, and the Gaussian process's and
+    LogEI's loops (a few proposals of a two-dimensional problem: hyperparameter fits, posterior,
+    acquisition)."""
     from pamarm.control.controller import PIDFF
     from pamarm.control.params import load_control_config
     from pamarm.control.rollout import rollout
+    from pamarm.control.trajectories import Reference
     from pamarm.envs.hit_tracking import hit_tracking_loops
     from pamarm.learning.acquisition import log_h
     from pamarm.learning.bo import BayesianOptimizer
@@ -33,9 +36,15 @@ def compile_kernels() -> None:
     arm.reset(seed=0)
     arm.step((arm.p_min + arm.p_max) / 2)
     reference = control.hitting.reference(arm.dt)
-    for feedforward in (None, np.zeros((reference.t.size, N_DOF))):
+    arrays = [getattr(reference, field.name).copy() for field in dataclasses.fields(reference)]
+    for array in arrays:
+        array.flags.writeable = False
+    read_only = Reference(*arrays)  # as a Ray worker receives it (zero-copy from the object store)
+    for ref, feedforward in itertools.product(
+        (reference, read_only), (None, np.zeros((reference.t.size, N_DOF)))
+    ):
         controller = PIDFF(control.manual.array(), arm.dt)
-        rollout(arm, controller, reference, monitor=control.safety.monitor(), seed=0, feedforward=feedforward)
+        rollout(arm, controller, ref, monitor=control.safety.monitor(), seed=0, feedforward=feedforward)
     for n_arms, residual in itertools.product((1, 2), (False, True)):
         loops, _ = hit_tracking_loops(n_arms, residual=residual)
         for i in range(n_arms):

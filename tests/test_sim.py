@@ -1,6 +1,8 @@
 """The simulated arm: model loading, the robot interface, determinism, non-idealities, kinematics."""
 
+import copy
 import dataclasses
+import pickle
 from pathlib import Path
 
 import mujoco
@@ -8,6 +10,7 @@ import numpy as np
 import pytest
 
 from pamarm.config import ConfigError, from_dict, load
+from pamarm.robot import kernel
 from pamarm.robot.arm_config import ArmConfig, NonIdealities, load_arm_config
 from pamarm.robot.interface import Observation, RobotFault
 from pamarm.robot.kinematics import forward, tool_velocity
@@ -185,6 +188,41 @@ def test_physics_log_has_named_arrays_at_the_physics_rate() -> None:
     arm.log_physics = False
     arm.step(GOOD)
     assert arm.physics_log().t.size == 0
+
+
+def test_observations_are_their_own_arrays_across_noise_blocks() -> None:
+    """Observations are rows of blocks drawn with the noise: each keeps its values while later
+    periods run (into the next blocks too), and writing into one changes no other."""
+    arm = SimulatedArm()
+    kept = run(arm, pressure_sequence(arm, n=600))  # more periods than two noise blocks
+    values = [np.concatenate([o.q, o.dq, o.p, o.p_des, o.clipped]) for o in kept]
+    kept[0].q[:] = np.nan
+    kept[1].clipped[:] = True
+    arm.reset(seed=0)
+    again = run(arm, pressure_sequence(arm, n=600))
+    for before, obs, fresh in zip(values[2:], kept[2:], again[2:], strict=True):
+        np.testing.assert_array_equal(np.concatenate([obs.q, obs.dq, obs.p, obs.p_des, obs.clipped]), before)
+        np.testing.assert_array_equal(fresh.q, obs.q)
+
+
+def test_the_compiled_period_refuses_rows_outside_its_bound_blocks() -> None:
+    arm = SimulatedArm()
+    arm.step(GOOD)
+    rows = arm.n_substeps + 1
+    for row in (-1, arm._noise.shape[0] - rows + 1):
+        assert kernel.arm_period(arm._bindings, GOOD, row) == kernel.BAD_ROW
+    with pytest.raises(RuntimeError, match="C-contiguous"):
+        kernel.bind(arm._bindings, kernel.HISTORY, np.zeros((4, 8))[:, ::2])
+    with pytest.raises(RuntimeError, match="rows"):
+        kernel.bind(arm._bindings, kernel.NOISE, np.zeros((4, 4)))
+
+
+def test_an_arm_refuses_to_be_pickled_or_copied() -> None:
+    """A copy would carry the addresses of the original's buffers (memory it does not own)."""
+    arm = SimulatedArm()
+    for duplicate in (pickle.dumps, copy.deepcopy, copy.copy):
+        with pytest.raises(TypeError, match=r"functools\.partial"):
+            duplicate(arm)
 
 
 def test_encoders_report_a_joint_at_its_stop_honestly_rounded() -> None:

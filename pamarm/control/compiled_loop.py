@@ -517,7 +517,7 @@ def rollout_ticks(
             continue
         loop["noise_row"] = arm._noise_row
         k, verdict = _rollout_ticks(
-            k, min(n, k + free), arm._address, arm._n_warnings, arm._noise, arm._state, arm._plant,
+            k, min(n, k + free), arm._bindings, arm._n_warnings, arm._noise, arm._state, arm._plant,
             arm._history, arm._no_log, loops, controller.theta, controller.dt, ff, *ref, window_q,
             window_e, energies, lo, hi, per_window, monitor.growth, monitor.floor, rows["q"], rows["dq"],
             rows["p"], rows["u_raw"], rows["u"], rows["p_des"],

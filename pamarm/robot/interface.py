@@ -117,6 +117,10 @@ def check_q0(q0: object, q_min: np.ndarray, q_max: np.ndarray) -> np.ndarray:
     return q
 
 
+_FLOAT64 = np.dtype(np.float64)
+"""The native float64 dtype (numpy's instance of it is one object)."""
+
+
 def pressure_array(p_des: object, n: int = N_MUSCLES) -> np.ndarray:
     """``p_des`` as an (n,) float64 array of pressures in bar, refusing what is not real numbers.
 
@@ -126,8 +130,8 @@ def pressure_array(p_des: object, n: int = N_MUSCLES) -> np.ndarray:
     Raises:
         ValueError: wrong type or shape, naming what was given.
     """
-    if type(p_des) is np.ndarray and p_des.dtype == np.float64 and p_des.shape == (n,):
-        return p_des
+    if type(p_des) is np.ndarray and p_des.dtype is _FLOAT64 and p_des.shape == (n,):
+        return p_des  # the fast path; any other float64 (e.g. byte-swapped) is converted below
     if isinstance(p_des, (list, tuple)) and any(isinstance(x, (bool, np.bool_)) for x in p_des):
         raise ValueError(f"p_des must be real pressures in bar, got booleans in {p_des!r}")
     p = np.asarray(p_des)

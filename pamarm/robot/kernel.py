@@ -34,8 +34,10 @@ from pamarm.robot.mujoco_c import (
     QPOS,
     QVEL,
     WARNING,
+    b1_pointer,
     f8_pointer,
     i4_pointer,
+    pointer_at,
     register_steps,
 )
 from pamarm.robot.muscle import BAR
@@ -130,10 +132,64 @@ LOG = np.dtype(
 )
 """One row per physics step of the physics-rate log."""
 
-OK, BAD_COMMAND, DIVERGED = 0, 1, 2
-"""Return codes of :func:`control_period`."""
+OK, BAD_COMMAND, DIVERGED, BAD_ROW = 0, 1, 2, 3
+"""Return codes of :func:`control_period` and :func:`arm_period` (``BAD_ROW``: the period's noise or
+observation row lies outside its bound block; nothing is changed)."""
+
+OBSERVATION = 2 * N_DOF + 2 * N_MUSCLES
+"""Floats per observation row of :func:`arm_period`: ``q``, ``dq`` (4,), ``p``, ``p_applied`` (8,)."""
+
+N_WARNINGS, NOISE, STATE_AT, PLANT_AT, HISTORY, OUT, CLIPPED, LOG_AT = 9, 10, 12, 14, 16, 18, 20, 22
+N_BINDINGS = 24
+"""Entries of an arm's bindings (:func:`bindings`), the one argument that carries its buffers into
+:func:`arm_period`: 0..8 MuJoCo's (:func:`pamarm.robot.mujoco_c.addresses`), ``N_WARNINGS`` the
+number of MuJoCo warning kinds, then per buffer its address and, in the entry after, its rows
+(:func:`bind`): ``NOISE`` (rows, 8) standard normals, ``STATE_AT`` / ``PLANT_AT`` (1,) ``STATE`` /
+``PLANT`` records, ``HISTORY`` the encoder ring, ``OUT`` (periods, ``OBSERVATION``) float64 and
+``CLIPPED`` (periods, 8) bool, one row per control period of the noise block, ``LOG_AT`` the
+``LOG`` rows the next period fills (0 rows: no log)."""
+
+_BUFFERS = {
+    NOISE: (np.dtype(_f8), (N_MUSCLES,)),
+    STATE_AT: (STATE, ()),
+    PLANT_AT: (PLANT, ()),
+    HISTORY: (np.dtype(_f8), (N_DOF,)),
+    OUT: (np.dtype(_f8), (OBSERVATION,)),
+    CLIPPED: (np.dtype(_b1), (N_MUSCLES,)),
+    LOG_AT: (LOG, ()),
+}
+"""Per buffer entry of the bindings, the dtype and row shape its array must have."""
 
 _mj_step1, _mj_step2 = register_steps()
+_state_pointer = pointer_at(numba.from_dtype(STATE))
+_plant_pointer = pointer_at(numba.from_dtype(PLANT))
+_log_pointer = pointer_at(numba.from_dtype(LOG))
+
+
+def bindings(address: np.ndarray, n_warnings: int) -> np.ndarray:
+    """(``N_BINDINGS``,) int64 bindings with MuJoCo's ``address`` (9,) and ``n_warnings``; the buffers
+    unbound (:func:`bind` each before :func:`arm_period` runs)."""
+    table = np.zeros(N_BINDINGS, dtype=np.int64)
+    table[: address.size] = address
+    table[N_WARNINGS] = n_warnings
+    return table
+
+
+def bind(table: np.ndarray, entry: int, array: np.ndarray) -> None:
+    """Point entry ``entry`` (``NOISE`` ... ``LOG_AT``) of the bindings ``table`` at ``array``.
+
+    The caller keeps ``array`` alive, and in place, for as long as ``table`` is used with it.
+
+    Raises:
+        RuntimeError: ``array`` is not C-contiguous or has another dtype or row shape than the entry's.
+    """
+    dtype, row = _BUFFERS[entry]
+    if not array.flags["C_CONTIGUOUS"] or array.dtype != dtype or array.shape[1:] != row:
+        raise RuntimeError(
+            f"binding {entry} needs a C-contiguous {dtype} array of rows {row}, "
+            f"got {array.dtype} {array.shape}"
+        )
+    table[entry], table[entry + 1] = array.ctypes.data, array.shape[0]
 
 
 @njit(cache=True, error_model="numpy")
@@ -312,25 +368,31 @@ def mujoco_views(address, n_warnings):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, error_model="numpy")
-def arm_period(  # type: ignore[no-untyped-def]
-    address, n_warnings, p_des, noise, row, state_array, plant_array, history, out, clipped, log
-) -> int:
-    """:func:`control_period` as ``SimulatedArm.step`` calls it, with few arguments (each costs a
-    conversion per call): MuJoCo's arrays from ``address`` (:func:`mujoco_views`), the period's noise
-    ``noise[row : row + n_substeps + 1]`` of the arm's buffer, and the observation in ``out`` (24,):
-    ``q``, ``dq`` (4,), ``p``, ``p_applied`` (8,)."""
-    rows = plant_array[0].n_substeps + 1
+def arm_period(table, p_des, row) -> int:  # type: ignore[no-untyped-def]
+    """:func:`control_period` as ``SimulatedArm.step`` calls it, with three arguments (each costs a
+    conversion per call): the arm's bindings ``table`` (:func:`bindings`), the command ``p_des`` (8,)
+    bar and the first ``row`` of the period's noise in the noise block. The observation goes to row
+    ``row // (n_substeps + 1)`` of the ``OUT`` and ``CLIPPED`` blocks."""
+    state = numba.carray(_state_pointer(table[STATE_AT]), 1)
+    plant = numba.carray(_plant_pointer(table[PLANT_AT]), 1)
+    rows = plant[0].n_substeps + 1
+    if row < 0 or row + rows > table[NOISE + 1] or row // rows >= min(table[OUT + 1], table[CLIPPED + 1]):
+        return BAD_ROW
+    noise = numba.carray(f8_pointer(table[NOISE]), (table[NOISE + 1], N_MUSCLES))
+    history = numba.carray(f8_pointer(table[HISTORY]), (table[HISTORY + 1], N_DOF))
+    out = numba.carray(f8_pointer(table[OUT]), (table[OUT + 1], OBSERVATION))[row // rows]
+    clipped = numba.carray(b1_pointer(table[CLIPPED]), (table[CLIPPED + 1], N_MUSCLES))[row // rows]
     return control_period(
-        *mujoco_views(address, n_warnings),
+        *mujoco_views(table, table[N_WARNINGS]),
         p_des,
         noise[row : row + rows],
-        state_array,
-        plant_array,
+        state,
+        plant,
         history,
         out[:N_DOF],
         out[N_DOF : 2 * N_DOF],
         out[2 * N_DOF : 2 * N_DOF + N_MUSCLES],
         out[2 * N_DOF + N_MUSCLES :],
         clipped,
-        log,
+        numba.carray(_log_pointer(table[LOG_AT]), table[LOG_AT + 1]),
     )

@@ -94,8 +94,9 @@ def addresses(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
     )
 
 
-def _pointer_at(kind: types.Type):  # type: ignore[no-untyped-def]
-    """An intrinsic turning an integer address into a pointer to ``kind`` (compiled code only)."""
+def pointer_at(kind: types.Type):  # type: ignore[no-untyped-def]
+    """An intrinsic turning an integer address into a pointer to ``kind`` (compiled code only; a
+    numba record type gives a pointer to records of a numpy structured array)."""
 
     @intrinsic
     def pointer(typingctx, address):  # type: ignore[no-untyped-def]
@@ -109,7 +110,9 @@ def _pointer_at(kind: types.Type):  # type: ignore[no-untyped-def]
     return pointer
 
 
-f8_pointer = _pointer_at(types.float64)
+f8_pointer = pointer_at(types.float64)
 """The float64 pointer at an integer address."""
-i4_pointer = _pointer_at(types.int32)
+i4_pointer = pointer_at(types.int32)
 """The int32 pointer at an integer address."""
+b1_pointer = pointer_at(types.boolean)
+"""The pointer to one-byte booleans (numpy ``bool``) at an integer address."""

@@ -22,8 +22,10 @@ episodes see fresh noise; an arm never seeded starts as if seeded with 0.
 Speed: a whole control period (command clipping, ``n_substeps`` times ``mj_step1``, muscle
 kernel, ``mj_step2``, divergence watch, encoders, observation) runs in one compiled call
 (:func:`pamarm.robot.kernel.arm_period`), so Python is entered once per control period; that call
-takes MuJoCo's arrays as one array of addresses (:func:`pamarm.robot.mujoco_c.addresses`) and the
-noise as the arm's whole buffer with a row index, since each argument costs a conversion per call.
+takes the arm's buffers (MuJoCo's arrays, the noise, the plant's state and constants, the encoder
+ring, the observation blocks, the log) as one array of addresses (:func:`pamarm.robot.kernel.bindings`),
+the command and a row index, since each argument costs a conversion per call. The observations of
+a noise block are rows of one array drawn with it.
 """
 
 from __future__ import annotations
@@ -114,8 +116,9 @@ class SimulatedArm:
         self.q_max = np.full(N_DOF, limit)
         self.model = load_model(ph.timestep, ph.joint_limit_deg)
         self.data = mujoco.MjData(self.model)
-        self._address = addresses(self.model, self.data)
         self._n_warnings = len(self.data.warning.number)
+        self._bindings = kernel.bindings(addresses(self.model, self.data), self._n_warnings)
+        self._plant = np.zeros(1, kernel.PLANT)
         self.configure(cfg)
         delay = cfg.sensors.feedback_delay_cycles if ni.feedback_delay else 0
         self._history = np.zeros((delay + 2, N_DOF))
@@ -127,10 +130,17 @@ class SimulatedArm:
         self._noise = np.zeros((rows * (_NOISE_PERIODS + 1), N_MUSCLES))  # drawn rows: [row, end)
         self._noise_row = self._noise_end = 0
         self._fault = ""
-        self.log_physics = log_physics
         self._log = np.zeros(0, kernel.LOG)
         self._log_rows = 0
         self._no_log = np.zeros(0, kernel.LOG)
+        for entry, array in (
+            (kernel.NOISE, self._noise),
+            (kernel.STATE_AT, self._state),
+            (kernel.PLANT_AT, self._plant),
+            (kernel.HISTORY, self._history),
+        ):
+            kernel.bind(self._bindings, entry, array)
+        self.log_physics = log_physics
         self.reset(seed=0)
 
     def configure(self, config: ArmConfig) -> None:
@@ -183,7 +193,7 @@ class SimulatedArm:
         check_stability(config, self.model, self.data)
         self.config = config
         self.p_min, self.p_max = p_min, p_max
-        self._plant = self._plant_record(config)
+        self._plant[:] = self._plant_record(config)  # in place: the bindings point at it
         self._supply_set = float(self._plant[0]["supply_set"])
 
     @staticmethod
@@ -333,32 +343,43 @@ class SimulatedArm:
             self._draw_noise()
             row = 0
         self._noise_row = row + rows
-        out = np.empty(N_DOF + N_DOF + N_MUSCLES + N_MUSCLES)  # one allocation: q, dq, p, p_applied
-        clipped = np.empty(N_MUSCLES, dtype=bool)
-        log = self._log_rows_for(rows - 1) if self.log_physics else self._no_log
-        code = kernel.arm_period(
-            self._address, self._n_warnings, p, self._noise, row, self._state, self._plant, self._history,
-            out, clipped, log,
-        )  # fmt: skip
+        log = self._bind_log(rows - 1) if self._log_physics else None
+        code = kernel.arm_period(self._bindings, p, row)
         if code != kernel.OK:
-            if code == kernel.BAD_COMMAND:
+            if code != kernel.DIVERGED:
                 self._noise_row = row  # a refused command changes nothing, the noise stream included
+                if code == kernel.BAD_ROW:
+                    raise RuntimeError(f"noise row {row} lies outside the arm's bound blocks")
                 raise non_finite_error(p)
             self._fault = self._divergence_message()
             raise RobotFault(self._fault)
-        if self.log_physics:
+        if log is not None:
             n, h = rows - 1, self.model.opt.timestep
             log["t"] = (self.data.time - n * h) + h * np.arange(1, n + 1)
             self._log_rows += n
-        return Observation(self.data.time, out[:4], out[4:8], out[8:16], out[16:], clipped)
+        i = row // rows
+        out = self._out[i]
+        return Observation(self.data.time, out[:4], out[4:8], out[8:16], out[16:], self._clipped[i])
 
-    def _log_rows_for(self, n: int) -> np.ndarray:
-        """The next ``n`` rows of the physics-rate log (grown as needed)."""
+    @property
+    def log_physics(self) -> bool:
+        """Whether :meth:`step` keeps the true state at every physics step (see :meth:`physics_log`)."""
+        return self._log_physics
+
+    @log_physics.setter
+    def log_physics(self, on: bool) -> None:
+        self._log_physics = bool(on)
+        kernel.bind(self._bindings, kernel.LOG_AT, self._no_log)
+
+    def _bind_log(self, n: int) -> np.ndarray:
+        """The next ``n`` rows of the physics-rate log (grown as needed), bound for the next period."""
         if self._log_rows + n > self._log.shape[0]:
             self._log = np.concatenate(
                 [self._log[: self._log_rows], np.zeros(max(self._log_rows, 64 * n), kernel.LOG)]
             )
-        return self._log[self._log_rows : self._log_rows + n]
+        log = self._log[self._log_rows : self._log_rows + n]
+        kernel.bind(self._bindings, kernel.LOG_AT, log)
+        return log
 
     def vent(self) -> Observation:
         """Safe state: every muscle commanded to its minimum pressure for one control period."""
@@ -379,15 +400,27 @@ class SimulatedArm:
         """Forget the physics-rate log kept so far."""
         self._log_rows = 0
 
+    def __getstate__(self) -> dict[str, object]:
+        raise TypeError(
+            "a SimulatedArm holds the addresses of its buffers, which a copy would not own; "
+            "pickle or copy functools.partial(SimulatedArm, config) instead"
+        )
+
     def _draw_noise(self) -> None:
         """Move the unused rows of the noise stream to the front of its buffer and draw the next block
-        after them (into the buffer: no allocation)."""
+        after them (into the buffer: no allocation); give the block's periods new observation rows
+        (the observations of earlier blocks keep theirs)."""
         row, end = self._noise_row, self._noise_end
         tail = end - row
         self._noise[:tail] = self._noise[row:end]
         self._noise_end = tail + (self.n_substeps + 1) * _NOISE_PERIODS
         self._rng.standard_normal(out=self._noise[tail : self._noise_end])
         self._noise_row = 0
+        periods = self._noise.shape[0] // (self.n_substeps + 1)
+        self._out = np.empty((periods, kernel.OBSERVATION))
+        self._clipped = np.empty((periods, N_MUSCLES), dtype=bool)
+        kernel.bind(self._bindings, kernel.OUT, self._out)
+        kernel.bind(self._bindings, kernel.CLIPPED, self._clipped)
 
     def _divergence_message(self) -> str:
         names = [name for name in mujoco.mjtWarning.__members__ if name != "mjNWARNING"]

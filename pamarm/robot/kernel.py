@@ -353,7 +353,8 @@ def control_period(  # type: ignore[no-untyped-def]
 @njit(cache=True, error_model="numpy")
 def mujoco_views(address, n_warnings):  # type: ignore[no-untyped-def]
     """The MuJoCo arguments of :func:`control_period`, ``(model_ptr, data_ptr, qpos, ..., warnings)``, from
-    ``address`` (:func:`pamarm.robot.mujoco_c.addresses`) and the number of MuJoCo warning kinds."""
+    ``address`` (:func:`pamarm.robot.mujoco_c.addresses`, or an arm's bindings, whose first entries
+    they are) and the number of MuJoCo warning kinds."""
     return (
         address[MODEL],
         address[DATA],

@@ -345,14 +345,14 @@ class SimulatedArm:
         self._noise_row = row + rows
         log = self._bind_log(rows - 1) if self._log_physics else None
         code = kernel.arm_period(self._bindings, p, row)
-        if code != kernel.OK:
-            if code != kernel.DIVERGED:
-                self._noise_row = row  # a refused command changes nothing, the noise stream included
-                if code == kernel.BAD_ROW:
-                    raise RuntimeError(f"noise row {row} lies outside the arm's bound blocks")
-                raise non_finite_error(p)
+        if code == kernel.DIVERGED:
             self._fault = self._divergence_message()
             raise RobotFault(self._fault)
+        if code != kernel.OK:
+            self._noise_row = row  # a refused period changes nothing, the noise stream included
+            if code == kernel.BAD_ROW:
+                raise RuntimeError(f"noise row {row} lies outside the arm's bound blocks")
+            raise non_finite_error(p)
         if log is not None:
             n, h = rows - 1, self.model.opt.timestep
             log["t"] = (self.data.time - n * h) + h * np.arange(1, n + 1)

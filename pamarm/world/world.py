@@ -295,6 +295,11 @@ class World:
             self.racket_hits += 1
         return events
 
+    @property
+    def constants(self) -> np.ndarray:
+        """(N_WORLD_PARAMS,) the racket's and the placement's constants :func:`advance` takes (a copy)."""
+        return self._w.copy()
+
     def racket(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The blade's centre (3,) m and face normal (3,) (the red forehand side) at joint angles ``q``."""
         joints = np.zeros((4, N_DOF))

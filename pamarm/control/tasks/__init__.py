@@ -16,10 +16,21 @@ from typing import Any
 from pamarm.control.params import ControlConfig
 from pamarm.control.tasks.hit_tracking import HitTracking, preview_table
 from pamarm.control.tasks.hold_pose import HoldPose, HoldPoseSettings
+from pamarm.control.tasks.table_tennis_return import ReturnTaskSettings, TableTennisReturn
 from pamarm.control.tasks.trace import TraceRows
 from pamarm.control.trajectories import Reference
 
-__all__ = ["TASKS", "HitTracking", "HoldPose", "HoldPoseSettings", "TaskContext", "TraceRows", "task_builder"]
+__all__ = [
+    "TASKS",
+    "HitTracking",
+    "HoldPose",
+    "HoldPoseSettings",
+    "ReturnTaskSettings",
+    "TableTennisReturn",
+    "TaskContext",
+    "TraceRows",
+    "task_builder",
+]
 
 
 @dataclass(frozen=True)
@@ -52,7 +63,33 @@ def hold_pose(context: TaskContext) -> HoldPose:
     )
 
 
-TASKS: dict[str, TaskBuilder] = {"hit_tracking": hit_tracking, "hold_pose": hold_pose}
+def table_tennis_return(context: TaskContext, model: Any = None) -> TableTennisReturn:
+    """Return a ball (:mod:`pamarm.control.tasks.table_tennis_return`) in the world of ``model`` (a
+    :class:`~pamarm.world.fit.BallModel`; None: the packaged fit), episodes as long as the reference;
+    each arm's ball is written by the environment (:meth:`TableTennisReturn.load`) before its reset."""
+    from pamarm.world.fit import DT, load_model
+    from pamarm.world.world import World
+
+    model = load_model() if model is None else model
+    world = World(model.config, period=context.reference.dt)
+    rows = round(context.reference.t[-1] / DT) + 1
+    return TableTennisReturn.of(
+        world.params,
+        world.constants,
+        world.period,
+        world.n_steps,
+        DT,
+        rows,
+        context.n_arms,
+        ReturnTaskSettings(),
+    )
+
+
+TASKS: dict[str, TaskBuilder] = {
+    "hit_tracking": hit_tracking,
+    "hold_pose": hold_pose,
+    "table_tennis_return": table_tennis_return,
+}
 """The tasks by name: add a builder here to make a task available to the environments."""
 
 

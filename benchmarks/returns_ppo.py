@@ -1,0 +1,190 @@
+"""PPO on ``pamarm/TableTennisReturn-v0`` (issue 34): balls to 80/90/95 % return, from scratch in
+muscle space and as a residual on the model-based stroke.
+
+    python benchmarks/returns_ppo.py --variant scratch --balls 5000 --launches DIR --out OUT --json
+
+Stable-Baselines3 PPO (``MlpPolicy``, ``VecNormalize`` of the observations) on the native vector
+env through :class:`pamarm.envs.sb3.SB3VecEnv` (``--envs`` arms, one thread), the group's reward
+(:func:`pamarm.learning.returns.reward`; ``--smash`` its smash variant). Every ball played while
+learning counts (balls are what a real arm charges for): the curve is the return rate over the
+last 100 balls (:class:`pamarm.learning.returns.LearningCurve`), balls to 80/90/95 % its first
+crossing. The run stops at ``--balls`` balls or at ``--stop-at`` (Unix seconds), whichever comes
+first, and writes ``OUT/ppo_<variant>.json`` (the summary in ``returns.json``'s ``learners``
+schema, the settings, CPU time, and every ball's outcome) and ``OUT/ppo_<variant>.png`` (return rate
+against balls) as it goes (every ``--save-every`` balls).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pamarm.learning.returns import THRESHOLDS, LearningCurve
+
+VARIANTS = {"scratch": "pamarm/TableTennisReturn-v0", "residual": "pamarm/TableTennisReturnResidual-v0"}
+"""PPO's variants: the env each learns on."""
+WINDOW = 100
+"""Balls in the return rate's window."""
+PPO_SETTINGS: dict[str, Any] = {
+    "n_steps": 256,
+    "batch_size": 1024,
+    "n_epochs": 10,
+    "learning_rate": 3e-4,
+    "gamma": 0.995,
+    "gae_lambda": 0.95,
+    "clip_range": 0.2,
+    "ent_coef": 0.0,
+    "policy_kwargs": {"log_std_init": -1.0, "net_arch": [64, 64]},
+}
+"""PPO's settings (choice: a ball's episode is 100-250 steps; gamma 0.995 carries the reward paid at
+its end back to the stroke, 0.995^150 = 0.47; 16 arms x 256 steps, about 25 balls per update)."""
+
+
+def curve_of(played: list[dict[str, Any]]) -> LearningCurve:
+    """The learning curve of the balls ``played`` (the env's log, in order)."""
+    return LearningCurve(
+        returned=np.array([p["returned"] for p in played], dtype=bool),
+        reward=np.array([p["reward"] for p in played], dtype=float),
+        landing_error_m=np.array(
+            [p["landing_error_m"] if p["returned"] else math.nan for p in played], dtype=float
+        ),
+        x=np.zeros((0, 7)),
+        best=np.zeros(7),
+        aborted=np.array([p["aborted"] for p in played], dtype=bool),
+    )
+
+
+def summary(curve: LearningCurve) -> dict[str, Any]:
+    """``returns.json``'s learner entry, and the return rate after 100/1 000/10 000 balls."""
+    n = int(curve.returned.size)
+    rate = curve.rate(WINDOW) if n else np.zeros(0)
+    out: dict[str, Any] = {
+        f"balls_to_{round(100 * level)}": curve.balls_to(level, WINDOW) for level in THRESHOLDS
+    }
+    out["return_rate_final"] = float(rate[-1]) if n else None
+    out["aborts"] = int(curve.aborted.sum())
+    out["balls"] = n
+    for balls in (100, 1000, 10000):
+        out[f"return_rate_after_{balls}"] = float(rate[balls - 1]) if n >= balls else None
+    out["hit_rate_final"] = None
+    return out
+
+
+def plot(curve: LearningCurve, variant: str, out: Path) -> Path:
+    """Return rate over the last 100 balls against balls played."""
+    from pamarm.plots import new_figure, save
+
+    fig, ax = new_figure(1, 1, width=7, height=4)
+    n = curve.returned.size
+    if n:
+        ax.plot(np.arange(1, n + 1), curve.rate(WINDOW), label=f"PPO {variant}")
+    for level in THRESHOLDS:
+        ax.axhline(level, color="k", lw=0.5, ls=":")
+    ax.set(xlabel="balls played", ylabel=f"return rate (last {WINDOW})", ylim=(0, 1), title=f"PPO {variant}")
+    ax.legend(loc="upper left")
+    return save(fig, out, f"ppo_{variant}")
+
+
+def train(args: argparse.Namespace) -> dict[str, Any]:
+    """One PPO run (module docstring)."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from pamarm.envs.sb3 import SB3VecEnv
+
+    torch.set_num_threads(1)
+    options: dict[str, Any] = {"smash": args.smash}
+    if args.launches is not None:
+        options["launches"] = str(args.launches)
+    venv = SB3VecEnv.make(VARIANTS[args.variant], n_envs=args.envs, parallel=False, **options)
+    env = venv.env
+    venv.seed(1000 * (args.seed + 1))
+    norm = VecNormalize(venv, gamma=PPO_SETTINGS["gamma"], norm_reward=False, clip_obs=10.0)
+    settings = PPO_SETTINGS | ({"n_steps": 32, "batch_size": 64, "n_epochs": 2} if args.quick else {})
+    model = PPO("MlpPolicy", norm, seed=args.seed, device="cpu", verbose=0, **settings)
+    args.out.mkdir(parents=True, exist_ok=True)
+    result_file = args.out / f"ppo_{args.variant}.json"
+    start, cpu_start = time.perf_counter(), time.process_time()
+    saved = [0]
+
+    def write(final: bool) -> dict[str, Any]:
+        curve = curve_of(env.played)
+        result = {
+            "variant": args.variant,
+            "env": VARIANTS[args.variant],
+            "command": " ".join(sys.argv),
+            "seed": args.seed,
+            "envs": args.envs,
+            "smash": args.smash,
+            "launches": None if args.launches is None else Path(args.launches).name,
+            "ppo": settings,
+            "steps": int(model.num_timesteps),
+            "wall_s": time.perf_counter() - start,
+            "cpu_s": time.process_time() - cpu_start,
+            "finished": final,
+            "summary": summary(curve),
+            "balls": [
+                {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in p.items()}
+                for p in env.played
+            ],
+        }
+        hits = [p["hit"] for p in env.played]
+        result["summary"]["hit_rate_final"] = float(np.mean(hits[-WINDOW:])) if hits else None
+        result_file.write_text(json.dumps(result, indent=1, default=float))
+        plot(curve, args.variant, args.out)
+        return result
+
+    class Balls(BaseCallback):
+        def _on_step(self) -> bool:
+            n = len(env.played)
+            if n - saved[0] >= args.save_every:
+                saved[0] = n
+                s = write(False)["summary"]
+                print(
+                    f"ppo {args.variant}: {n} balls, {model.num_timesteps} steps, return rate "
+                    f"{s['return_rate_final']:.3f}, aborts {s['aborts']}",
+                    file=sys.stderr,
+                    flush=True,
+                )
+            return n < args.balls and (args.stop_at is None or time.time() < args.stop_at)
+
+    model.learn(total_timesteps=10**9, callback=Balls())
+    result = write(True)
+    model.save(args.out / f"ppo_{args.variant}_policy.zip")
+    norm.save(str(args.out / f"ppo_{args.variant}_normalization.pkl"))
+    return result["summary"] | {"cpu_s": result["cpu_s"], "steps": result["steps"]}
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--variant", choices=sorted(VARIANTS), default="scratch")
+    p.add_argument("--balls", type=int, default=5000, help="balls to learn from, >= 1")
+    p.add_argument("--launches", type=Path, default=None, help="recorded flights (default: the launcher's)")
+    p.add_argument("--envs", type=int, default=16, help="arms PPO collects from, >= 1")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--smash", action="store_true", help="the smash variant of the reward")
+    p.add_argument("--stop-at", type=float, default=None, help="stop at this Unix time, s")
+    p.add_argument("--save-every", type=int, default=200, help="balls between saves")
+    p.add_argument("--quick", action="store_true", help="tiny PPO updates (a smoke test)")
+    p.add_argument("--out", type=Path, default=Path("docs/results/returns/ppo"))
+    p.add_argument("--json", action="store_true")
+    args = p.parse_args(argv)
+    if args.balls < 1 or args.envs < 1:
+        p.error(f"--balls and --envs must be >= 1, got {args.balls} and {args.envs}")
+    result = train(args)
+    if args.json:
+        print(json.dumps(result))
+    return result
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,471 @@
+"""``pamarm/TableTennisReturn-v0`` and ``pamarm/TableTennisReturnResidual-v0``: return a ball (issue 34).
+
+One episode is one ball (:mod:`pamarm.control.tasks.table_tennis_return`, the task plugged into
+the one compiled tick): the arm waits in the stroke's ready pose (``[stroke]`` of
+``control.toml``), the ball is launched at tick 0, and the episode ends when it lands, leaves or
+the safety monitor aborts the arm (``terminated``, ``info["reason"]`` as in hit tracking), or at
+``duration_s`` of ``returns.toml`` (``truncated``). A step is one control period.
+
+Balls: the recorded flights of ``launches=DIR`` (replayed as launcher (a) does,
+:func:`pamarm.world.launcher.replay`: the recorded samples until the racket's reach, then the
+fitted model; the tracker's rows are the recording's own samples), or fresh balls of the
+parametric launcher (``launches=None``, each ball from a launcher position of the fit drawn at
+random, seen by the simulated tracker, :class:`pamarm.world.tracker.Tracker`). Each reset draws
+the ball from the arm's ball stream ``default_rng((BALL_STREAM, s))`` of ``reset(seed=s)``,
+continued by unseeded resets.
+
+Action: ``TableTennisReturn-v0``: the 8 normalized pressures (muscle space, as the group's PPO;
+``-1`` is ``p_min``, ``+1`` ``p_max``). ``TableTennisReturnResidual-v0``: a correction of the
+pressures of the PID + feedforward controller (``θ_man``) tracking the model-based stroke
+(:func:`pamarm.world.returner.plan_return` from the tracker's rows available by ``t_plan_s``,
+filtered by :class:`pamarm.world.filter.BallFilter`; without the per-ball ILC feedforward, which
+costs ten rollouts per ball), ``clip(p_pid + s (p_max - p_min) clip(a, -1, 1), p_min, p_max)``; the
+zero action plays the model-based return's stroke. Where no stroke is found the arm tracks its
+ready pose. The plan is made at reset from the rows available by ``t_plan_s`` (the stroke holds the
+ready pose until then, so this is causal) and never reads the true ball; a recorded flight's
+stroke is planned once and kept (its tracker rows, hence its plan, are the same at every draw).
+
+Observation (float64): ``q`` (4, rad), ``dq`` (4, rad/s), measured ``p`` (8, bar), then the task's
+features: the latest ``tracked`` tracker positions (3, m, recordings' frame), their ages (s) and
+flags, and the time since the launch (s).
+
+Reward: 0 on every step but the last, which pays the group's reward of the ball
+(:func:`pamarm.learning.returns.reward`, Büchler et al., T-RO 2022): minus the closest ball-racket
+distance without a touch, ``max(1 - (d / 3 m)^0.75, -0.2)`` with one (``d`` the landing point to the
+target, ``target`` of ``returns.toml``: the centre of the opponent's half), and with ``smash=True``
+that times the ball's top speed. ``info`` at the episode's end: ``hit``, ``returned``,
+``landing_error_m``, ``ball_speed_out_mps``, ``aborted``; every ball played is logged in order in
+the env's ``played`` (``env.unwrapped.played``: outcome, ball name, arm, reward).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+from gymnasium.vector import AutoresetMode
+
+from pamarm.control.compiled_loop import SAFE, ClosedLoops
+from pamarm.control.params import ControlConfig, load_control_config
+from pamarm.control.tasks import TaskContext, table_tennis_return
+from pamarm.control.trajectories import Reference, via_points
+from pamarm.envs.hit_tracking import HitTrackingEnv, check_options, spaces_of
+from pamarm.envs.vector import HitTrackingVectorEnv
+from pamarm.learning.returns import reward
+from pamarm.robot.arm_config import ArmConfig, load_arm_config
+from pamarm.robot.render import check_size
+from pamarm.robot.sim import SimulatedArm
+from pamarm.world.fit import BallModel, load_model
+from pamarm.world.racket import racket_geoms
+from pamarm.world.returner import Ball, ReturnConfig, ShotModels, load_return_config, plan_return
+
+BALL_STREAM = 2
+"""First word of the seed of an arm's ball stream (randomization uses 1, the noise the bare seed)."""
+
+
+class Balls:
+    """Where the balls come from (module docstring): ``launches`` (a folder of recorded flights) or
+    the parametric launcher of ``model``; :meth:`draw` gives one ball from a generator."""
+
+    def __init__(self, model: BallModel, task: ReturnConfig, launches: str | Path | None) -> None:
+        from pamarm.experiments.return_balls import filter_estimate, recorded_balls
+
+        self.model, self.task = model, task
+        self.reach = float(np.linalg.norm(model.config.placement.base)) + 1.0
+        self.recorded: list[Ball] = []
+        if launches is not None:
+            if not Path(launches).is_dir():
+                raise ValueError(f"launches must be a folder of recorded flights, got {launches!r}")
+            self.recorded, _ = recorded_balls(Path(launches), model, self.reach, task.duration_s)
+            if not self.recorded:
+                raise ValueError(f"launches {launches!r}: no usable recorded flight")
+            launcher_of = {b.name: b.name.split("/")[0] for b in self.recorded}
+        else:
+            launcher_of = {}
+        self.launchers = sorted(model.launchers)
+        self.launcher_of = launcher_of
+        self._estimate = filter_estimate(model, launcher_of)
+
+    def draw(self, rng: np.random.Generator) -> Ball:
+        """The next ball of the stream ``rng``."""
+        from pamarm.experiments.return_balls import MAX_BALLS, launched_balls
+
+        if self.recorded:
+            return self.recorded[int(rng.integers(len(self.recorded)))]
+        name = self.launchers[int(rng.integers(len(self.launchers)))]
+        item = launched_balls(self.model, name, 1, int(rng.integers(MAX_BALLS)), self.task.duration_s)[0]
+        self.launcher_of[item.name] = name
+        return item
+
+    def estimate(self, item: Ball, t: float) -> np.ndarray:
+        """The filter's state (9,) at ``t`` s from the tracker's rows of ``item`` available by then."""
+        return self._estimate(item, t)
+
+
+@dataclasses.dataclass
+class ReturnSetup:
+    """What the envs' pieces share: the ball model, the return task, the control configuration, the
+    balls and the landing target (recordings' frame)."""
+
+    model: BallModel
+    task: ReturnConfig
+    control: ControlConfig
+    balls: Balls
+    models: ShotModels
+    target: np.ndarray
+    smash: bool
+
+    @classmethod
+    def of(
+        cls,
+        *,
+        launches: str | Path | None,
+        ball_model: BallModel | str | Path | None,
+        return_config: ReturnConfig | str | Path | None,
+        control_config: ControlConfig | str | Path | None,
+        target: tuple[float, float] | None,
+        smash: bool,
+    ) -> ReturnSetup:
+        if not isinstance(smash, bool):
+            raise ValueError(f"smash must be True or False, got {smash!r}")
+        model = ball_model if isinstance(ball_model, BallModel) else load_model(ball_model)
+        task = return_config if isinstance(return_config, ReturnConfig) else load_return_config(return_config)
+        if target is not None:
+            task = dataclasses.replace(task, target=tuple(float(v) for v in target))
+        control = (
+            control_config
+            if isinstance(control_config, ControlConfig)
+            else load_control_config(control_config)
+        )
+        models = ShotModels(model.config)
+        balls = Balls(model, task, launches)
+        return cls(model, task, control, balls, models, models.to_world(models.target(task)), smash)
+
+
+def return_loops(
+    n_arms: int,
+    setup: ReturnSetup,
+    arm_config: ArmConfig | str | Path | None,
+    *,
+    residual: bool,
+    residual_scale: float,
+    parallel: bool,
+) -> ClosedLoops:
+    """``n_arms`` closed loops of the task, each arm with the world's racket on its hand, along the
+    ready pose held for ``duration_s``."""
+    base = arm_config if isinstance(arm_config, ArmConfig) else load_arm_config(arm_config)
+    geoms = racket_geoms(setup.model.config.racket)
+    arms = [SimulatedArm(base, end_effector=geoms) for _ in range(n_arms)]
+    dt = arms[0].dt
+    ready = np.array([setup.control.stroke.ready] * 2)
+    reference = via_points(np.array([0.0, round(setup.task.duration_s / dt) * dt]), ready, dt)
+    task = table_tennis_return(TaskContext(n_arms, reference, setup.control), setup.model)
+    if not (isinstance(residual_scale, int | float) and 0.0 < residual_scale <= 1.0):
+        raise ValueError(
+            f"residual_scale must lie in (0, 1] (fraction of p_max - p_min), got {residual_scale!r}"
+        )
+    return ClosedLoops(
+        arms,
+        reference,
+        setup.control.safety.monitor(),
+        task,
+        theta=setup.control.manual.array() if residual else None,
+        residual_scale=float(residual_scale),
+        parallel=parallel,
+    )
+
+
+class BallResets:
+    """Resets of the arms of the task's :class:`ClosedLoops`: each arm's ball stream, its next ball
+    written into the task, the stroke planned for it (residual), the start checked."""
+
+    def __init__(self, loops: ClosedLoops, setup: ReturnSetup, residual: bool) -> None:
+        self.loops, self.setup, self.residual = loops, setup, residual
+        n = len(loops.arms)
+        self._rngs = [np.random.default_rng((BALL_STREAM, 0)) for _ in range(n)]
+        self.current: list[Ball | None] = [None] * n
+        self.planned = np.zeros(n, dtype=bool)
+        self._plans: dict[str, Reference] = {}  # a recorded flight's stroke: its rows are always the same
+
+    def reset(self, i: int, seed: int | None) -> None:
+        """Reset arm ``i`` with its next ball (seed ``seed`` or continue its streams); a refused start:
+        ``RuntimeError``."""
+        if seed is not None:
+            self._rngs[i] = np.random.default_rng((BALL_STREAM, int(seed)))
+        item = self.setup.balls.draw(self._rngs[i])
+        self.current[i] = item
+        task = self.loops.task
+        task.load(i, item.states, float(item.t[item.handover]), item.seen_t, item.seen_available, item.seen)
+        if self.residual:
+            self._plan(i, item)
+        if self.loops.reset(i, seed) != SAFE:
+            raise RuntimeError(f"the safety monitor refuses the start state: {self.loops.reason(i)}")
+
+    def _plan(self, i: int, item: Ball) -> None:
+        """Arm ``i``'s reference: the model-based stroke at ``item`` from the tracker's rows up to
+        ``t_plan_s`` (the ready pose where the filter has too few rows or no stroke is found)."""
+        s, loops = self.setup, self.loops
+        if item.name in self._plans:
+            reference = self._plans[item.name]
+        else:
+            reference = loops.reference
+            try:
+                state = s.balls.estimate(item, s.task.t_plan_s)
+            except RuntimeError:
+                state = None
+            if state is not None:
+                plan = plan_return(
+                    state, s.task.t_plan_s, s.models, s.task, s.control.stroke, reference.dt, smash=s.smash
+                )
+                if plan.reference is not None and plan.reference.t.size == loops.n:
+                    reference = plan.reference
+            if s.balls.recorded:
+                self._plans[item.name] = reference
+        self.planned[i] = reference is not loops.reference
+        loops.command.q[i] = reference.q
+        loops.command.dq[i] = reference.dq
+        loops.command.ddq[i] = reference.ddq
+
+
+class ReturnReadout:
+    """The observations (the loop's rows) and rewards (the group's, at the episode's end) of the
+    task's loops, and each arm's ball record at its end."""
+
+    def __init__(self, loops: ClosedLoops, setup: ReturnSetup) -> None:
+        self.loops, self.setup = loops, setup
+        self.size = loops.observations.shape[1]
+        self.played: list[dict[str, Any]] = []
+
+    def finish(self, i: int, ball: Ball | None) -> dict[str, Any]:
+        """Arm ``i``'s ball at its episode's end: its outcome (for ``info``), logged in :attr:`played`
+        (every ball in the order its episode ended, with its name, arm and reward)."""
+        row = self.outcome(i)
+        self.played.append(
+            row
+            | {
+                "ball": None if ball is None else ball.name,
+                "arm": i,
+                "reward": reward(self.record(i), self.setup.smash),
+            }
+        )
+        return row
+
+    def observations(self) -> np.ndarray:
+        """(N, size) the arms' latest observations (a new array)."""
+        return self.loops.observations.copy()
+
+    def record(self, i: int) -> Any:
+        """Arm ``i``'s ball so far (:class:`~pamarm.world.returner.BallRecord`)."""
+        loop = self.loops.loops[i]
+        aborted = bool(loop["terminated"]) and int(loop["verdict"]) != SAFE
+        return self.loops.task.record(
+            i, self.setup.target, aborted=aborted, reason=self.loops.reason(i) if aborted else ""
+        )
+
+    def rewards(self, actions: np.ndarray) -> np.ndarray:
+        """(N,) rewards of the tick just stepped: the group's reward of the ball where its episode ended."""
+        loops = self.loops.loops
+        out = loops["reward"].copy()
+        for i in np.flatnonzero(loops["terminated"] | loops["truncated"]):
+            if np.isfinite(out[i]):
+                out[i] += reward(self.record(int(i)), self.setup.smash)
+        return out
+
+    def outcome(self, i: int) -> dict[str, Any]:
+        """What became of arm ``i``'s ball, for ``info``."""
+        r = self.record(i)
+        return {
+            "hit": r.hit,
+            "returned": r.returned,
+            "landing_error_m": r.landing_error_m,
+            "ball_speed_out_mps": r.speed_out_mps,
+            "aborted": r.aborted,
+        }
+
+
+def _setup(options: dict[str, Any]) -> ReturnSetup:
+    return ReturnSetup.of(
+        launches=options.pop("launches", None),
+        ball_model=options.pop("ball_model", None),
+        return_config=options.pop("return_config", None),
+        control_config=options.pop("control_config", None),
+        target=options.pop("target", None),
+        smash=options.pop("smash", False),
+    )
+
+
+class TableTennisReturnEnv(HitTrackingEnv):
+    """Return a ball by commanding the 8 pressures (module docstring).
+
+    Args:
+        launches: a folder of recorded flights, or None (the parametric launcher).
+        ball_model: :class:`~pamarm.world.fit.BallModel`, ``ball.toml`` path or None (the packaged fit).
+        return_config: :class:`ReturnConfig`, ``returns.toml`` path or None (target, ``duration_s`` ...).
+        target: (x, y) m from the table's centre, overriding ``return_config``'s.
+        smash: the smash variant of the reward (and the stroke's short flight time, residual).
+        arm_config, control_config: as :class:`~pamarm.envs.hit_tracking.HitTrackingEnv`.
+        render_mode, width, height: as :class:`~pamarm.envs.hit_tracking.HitTrackingEnv` (the arm only).
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 100}
+    residual: ClassVar[bool] = False
+
+    def __init__(
+        self,
+        *,
+        arm_config: ArmConfig | str | Path | None = None,
+        render_mode: str | None = None,
+        width: int = 640,
+        height: int = 480,
+        residual_scale: float = 0.1,
+        **options: Any,
+    ) -> None:
+        check_options(0, 1, render_mode, width, height)
+        setup = _setup(options)
+        if options:
+            raise TypeError(f"unknown options {sorted(options)}")
+        self.setup = setup
+        self.loops = return_loops(
+            1, setup, arm_config, residual=self.residual, residual_scale=residual_scale, parallel=False
+        )
+        self._resets = BallResets(self.loops, setup, self.residual)
+        self._readout = ReturnReadout(self.loops, setup)
+        self.robot = self.loops.arms[0]
+        self.reference = self.loops.reference
+        self.metadata = {**type(self).metadata, "render_fps": round(1.0 / self.robot.dt)}  # type: ignore[misc]
+        self.render_mode = render_mode
+        self._size = (width, height)
+        self._renderer: Any = None
+        self._viewer: Any = None
+        self._last_frame_time = 0.0
+        self._done = True
+        self._closed = False
+        self.action_space, self.observation_space = spaces_of(self._readout)  # type: ignore[arg-type]
+
+    @property
+    def played(self) -> list[dict[str, Any]]:
+        """Every ball played, in order (:meth:`ReturnReadout.finish`)."""
+        return self._readout.played  # type: ignore[attr-defined]
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """One control period; at the episode's end the ball's reward and ``info``'s outcome."""
+        obs, r, terminated, truncated, info = super().step(action)
+        if terminated or truncated:
+            info |= self._readout.finish(0, self._resets.current[0])
+        return obs, r, terminated, truncated, info
+
+
+class TableTennisReturnResidualEnv(TableTennisReturnEnv):
+    """The same task; the action corrects the controller's pressures tracking the model-based stroke
+    (module docstring; ``residual_scale`` in (0, 1], the largest correction as a fraction of each
+    muscle's range)."""
+
+    residual: ClassVar[bool] = True
+
+
+class TableTennisReturnVectorEnv(HitTrackingVectorEnv):
+    """``num_envs`` arms of ``pamarm/TableTennisReturn-v0`` stepped in compiled code (arm ``i`` reset
+    with seed ``s + i`` is the single env reset with ``s + i``); autoresets, ``info`` and seeds as
+    :class:`~pamarm.envs.vector.HitTrackingVectorEnv`, plus the ball's outcome where an episode ended
+    (``hit``, ``returned``, ``landing_error_m``, ``ball_speed_out_mps``, ``aborted``, masks ``_hit`` ...)."""
+
+    residual: ClassVar[bool] = False
+
+    def __init__(
+        self,
+        num_envs: int,
+        *,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        arm_config: ArmConfig | str | Path | None = None,
+        render_mode: str | None = None,
+        render_arm: int = 0,
+        width: int = 640,
+        height: int = 480,
+        residual_scale: float = 0.1,
+        parallel: bool = True,
+        **options: Any,
+    ) -> None:
+        from gymnasium.vector.utils import batch_space
+
+        if not (isinstance(num_envs, int) and not isinstance(num_envs, bool) and num_envs >= 1):
+            raise ValueError(f"num_envs must be an integer >= 1 (arms), got {num_envs!r}")
+        try:
+            mode = AutoresetMode(autoreset_mode)
+        except ValueError as err:
+            raise ValueError(
+                f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, got {autoreset_mode!r}"
+            ) from err
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode of a vector env must be None or 'rgb_array', got {render_mode!r}")
+        check_size(width, height)
+        if not (isinstance(render_arm, int) and 0 <= render_arm < num_envs):
+            raise ValueError(f"render_arm must be an integer in [0, {num_envs - 1}], got {render_arm!r}")
+        setup = _setup(options)
+        if options:
+            raise TypeError(f"unknown options {sorted(options)}")
+        self.setup = setup
+        self.loops = return_loops(
+            num_envs,
+            setup,
+            arm_config,
+            residual=self.residual,
+            residual_scale=residual_scale,
+            parallel=parallel,
+        )
+        self._resets = BallResets(self.loops, setup, self.residual)  # type: ignore[assignment]
+        self._readout = ReturnReadout(self.loops, setup)  # type: ignore[assignment]
+        self.reference = self.loops.reference
+        self.num_envs = num_envs
+        self.autoreset_mode = mode
+        self.metadata = {  # type: ignore[misc]
+            **type(self).metadata,
+            "render_fps": round(1.0 / self.loops.arms[0].dt),
+            "autoreset_mode": mode,
+        }
+        self.render_mode = render_mode
+        self.render_arm = render_arm
+        self._size = (width, height)
+        self._renderer = None
+        self.single_action_space, self.single_observation_space = spaces_of(self._readout)  # type: ignore[arg-type]
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self._pending = np.zeros(num_envs, dtype=bool)
+        self._started = np.zeros(num_envs, dtype=bool)
+
+    @property
+    def played(self) -> list[dict[str, Any]]:
+        """Every ball played, in the order the episodes ended (:meth:`ReturnReadout.finish`)."""
+        return self._readout.played  # type: ignore[attr-defined]
+
+    def _info(self, terminated: np.ndarray) -> dict[str, Any]:
+        info = super()._info(terminated)
+        loops = self.loops.loops
+        done = (loops["terminated"] | loops["truncated"]) & ~self._pending
+        if done.any():
+            rows = {
+                i: self._readout.finish(int(i), self._resets.current[i])  # type: ignore[attr-defined]
+                for i in np.flatnonzero(done)
+            }
+            for key in next(iter(rows.values())):
+                column = np.zeros(self.num_envs, dtype=type(rows[next(iter(rows))][key]))
+                for i, row in rows.items():
+                    column[i] = row[key]
+                info |= {key: column, f"_{key}": done.copy()}
+        return info
+
+
+class TableTennisReturnResidualVectorEnv(TableTennisReturnVectorEnv):
+    """``num_envs`` arms of ``pamarm/TableTennisReturnResidual-v0``."""
+
+    residual: ClassVar[bool] = True
+
+
+__all__ = [
+    "BALL_STREAM",
+    "TableTennisReturnEnv",
+    "TableTennisReturnResidualEnv",
+    "TableTennisReturnResidualVectorEnv",
+    "TableTennisReturnVectorEnv",
+]

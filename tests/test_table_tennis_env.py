@@ -1,0 +1,180 @@
+"""``pamarm/TableTennisReturn-v0`` and its residual variant (issue 34): checkers, the vector env arm for
+arm, the ball judged as ``judge`` judges it, the group's reward, the tracker's rows only, aborts."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import pamarm.envs
+from pamarm.learning.returns import reward
+from pamarm.world.returner import ReturnConfig, judge
+from pamarm.world.world import World
+
+DIRECT, RESIDUAL = pamarm.envs.RETURN_ENV_IDS
+LAUNCHES = Path(__file__).parent / "data" / "ball-trajectories"
+FEATURES = 16  # q, dq, p: the task's features follow
+
+
+def _episode(env, actions, seed=None):  # type: ignore[no-untyped-def]
+    """One episode (reset with ``seed`` unless None) under ``actions(k)``: observations, rewards, info,
+    and the arm's true joint angles and velocities at every tick."""
+    obs, _ = env.reset(seed=seed) if seed is not None else env.reset()
+    arm = env.unwrapped.robot
+    observations, rewards, q, dq = [obs], [], [arm.q_true], [arm.data.qvel.copy()]
+    k = 0
+    while True:
+        obs, r, terminated, truncated, info = env.step(actions(k))
+        observations.append(obs)
+        rewards.append(r)
+        q.append(arm.q_true)
+        dq.append(arm.data.qvel.copy())
+        k += 1
+        if terminated or truncated:
+            return np.array(observations), np.array(rewards), info, np.array(q), np.array(dq)
+
+
+def zero(k: int) -> np.ndarray:
+    return np.zeros(8)
+
+
+@pytest.mark.parametrize("env_id", pamarm.envs.RETURN_ENV_IDS)
+def test_return_envs_pass_the_gymnasium_and_sb3_checkers(env_id: str) -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # the unbounded observation box
+        env = gym.make(env_id, launches=LAUNCHES).unwrapped  # one env: a flight's stroke is planned once
+        check_env(env, skip_render_check=True)
+        sb3_check_env(env)
+
+
+def test_the_vector_env_is_the_single_env_arm_for_arm_through_autoresets() -> None:
+    n, seed, ticks = 2, 5, 320  # about two balls per arm: the autoreset draws each arm's next ball
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-0.3, 0.3, (ticks, n, 8))
+    venv = gym.make_vec(DIRECT, num_envs=n, vectorization_mode="vector_entry_point", launches=LAUNCHES)
+    obs_v, _ = venv.reset(seed=seed)
+    rows = [[obs_v[i]] for i in range(n)]
+    rewards_v, dones_v = np.zeros((ticks, n)), np.zeros((ticks, n), dtype=bool)
+    for k in range(ticks):
+        obs_v, r, te, tr, _ = venv.step(actions[k])
+        rewards_v[k], dones_v[k] = r, te | tr
+        for i in range(n):
+            rows[i].append(obs_v[i])
+    assert dones_v.any(axis=0).all(), "every arm finished a ball"
+    for i in range(n):
+        env = gym.make(DIRECT, launches=LAUNCHES)
+        obs, _ = env.reset(seed=seed + i)
+        assert np.array_equal(obs, rows[i][0])
+        pending = False
+        for k in range(ticks):
+            if pending:  # NEXT_STEP: the step after an end resets the arm, reward 0
+                obs, _ = env.reset()
+                r, done = 0.0, False
+            else:
+                obs, r, te, tr, _ = env.step(actions[k, i])
+                done = te or tr
+            assert np.array_equal(obs, rows[i][k + 1]), (i, k)
+            assert r == rewards_v[k, i] and done == dones_v[k, i], (i, k)
+            pending = done
+    venv.close()
+
+
+HIT_SEED = 24
+"""A launcher ball the model-based stroke touches (reset seed of the residual env, zero action); the
+arm aborts after the touch, before the ball lands (found by trying seeds 0-24)."""
+
+
+def test_the_ball_of_an_episode_is_judged_as_judge_judges_it_and_paid_the_groups_reward() -> None:
+    env = gym.make(RESIDUAL).unwrapped
+    _, rewards, info, q, dq = _episode(env, zero, HIT_SEED)
+    task, setup = env.loops.task, env.setup
+    item = env._resets.current[0]
+    record = env._readout.record(0)
+    k0 = int(task.k0[0])
+    row = round(k0 * env.robot.dt / (item.t[1] - item.t[0]))
+    # judge over the true joint states the task stepped the world with (delay 0: a row is its tick)
+    judged = judge(
+        World(setup.model.config), setup.models, item.states[row], k0, q, dq, setup.target, delay=0
+    )
+    assert record.racket_hits == judged.racket_hits == 1 and info["hit"]
+    assert record.closest_m == judged.closest_m
+    assert record.speed_out_mps == judged.speed_out_mps
+    assert record.aborted and info["aborted"] and info["reason"]
+    assert rewards[:-1].tolist() == [0.0] * (rewards.size - 1)
+    assert rewards[-1] == reward(record) and env.played[-1]["reward"] == rewards[-1]
+
+
+def test_a_missed_ball_pays_minus_its_closest_distance_as_judge_finds_it() -> None:
+    env = gym.make(DIRECT, launches=LAUNCHES).unwrapped
+    _, rewards, info, q, dq = _episode(env, zero, 0)
+    task, setup = env.loops.task, env.setup
+    item = env._resets.current[0]
+    k0 = int(task.k0[0])
+    row = round(k0 * env.robot.dt / (item.t[1] - item.t[0]))
+    judged = judge(
+        World(setup.model.config), setup.models, item.states[row], k0, q, dq, setup.target, delay=0
+    )
+    assert judged.racket_hits == 0 and not info["hit"] and not info["aborted"]
+    assert rewards[-1] == -judged.closest_m == reward(env._readout.record(0))
+
+
+def test_the_observation_holds_the_trackers_rows_never_the_true_ball() -> None:
+    env = gym.make(DIRECT).unwrapped  # the parametric launcher, seen by the simulated tracker
+    observations, *_ = _episode(env, zero, 3)
+    item = env._resets.current[0]
+    tracked = env.loops.task.tracked
+    dt = env.robot.dt
+    for k, obs in enumerate(observations):
+        t = k * dt
+        features = obs[FEATURES:]
+        assert features[-1] == pytest.approx(t)
+        available = np.flatnonzero(item.seen_available <= t + 1e-12)
+        for s in range(tracked):
+            slot = features[5 * s : 5 * s + 5]
+            if s >= available.size:
+                assert slot.tolist() == [0.0] * 5
+                continue
+            r = available[-1 - s]
+            np.testing.assert_array_equal(slot[:3], item.seen[r])
+            assert slot[3] == pytest.approx(t - item.seen_t[r]) and slot[4] == 1.0
+    truth = item.states[:, :3]
+    newest = observations[20:, FEATURES : FEATURES + 3]
+    gaps = np.min(np.linalg.norm(newest[:, None] - truth[None], axis=2), axis=1)
+    assert gaps.max() > 0.0  # noisy: no tracked position is a true one
+
+
+def test_a_monitor_abort_ends_the_episode_with_its_reason() -> None:
+    env = gym.make(DIRECT, launches=LAUNCHES).unwrapped
+    slam = np.tile([-1.0, 1.0], 4)  # every antagonist full, every agonist empty: into DoF2's margin
+    *_, info, _, _ = _episode(env, lambda k: slam, 0)
+    assert info["aborted"] and "safety margin" in info["reason"]
+    assert not info["hit"]
+
+
+def test_the_smash_variant_and_the_target_are_options() -> None:
+    env = gym.make(RESIDUAL, smash=True, target=(0.3, 1.0)).unwrapped
+    default = ReturnConfig().target
+    models = env.setup.models
+    shifted = models.to_world(models.target(ReturnConfig(target=(0.3, 1.0))))
+    assert env.setup.target == pytest.approx(shifted) and env.setup.smash
+    assert not np.allclose(shifted, models.to_world(models.target(ReturnConfig(target=default))))
+    _, rewards, *_ = _episode(env, zero, HIT_SEED)
+    record = env._readout.record(0)
+    assert rewards[-1] == reward(record, smash=True)
+    if record.racket_hits:
+        assert rewards[-1] == pytest.approx(reward(record) * record.top_speed_mps)
+
+
+def test_bad_options_are_refused_naming_them() -> None:
+    with pytest.raises(ValueError, match="launches"):
+        gym.make(DIRECT, launches=LAUNCHES / "nowhere")
+    with pytest.raises(ValueError, match="smash"):
+        gym.make(DIRECT, smash="yes")
+    with pytest.raises(ValueError, match="residual_scale"):
+        gym.make(RESIDUAL, residual_scale=2.0)

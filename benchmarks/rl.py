@@ -10,7 +10,11 @@ measurements after a warm-up each), in environment steps (control periods) per s
 * ``bare_physics_periods_per_s``: bare ``mj_step`` of the same MuJoCo model from Python on one
   core, counted in control periods (``n_substeps`` steps each; as many periods per measurement
   as the vector env steps, so that both blocks last about as long under load);
-* ``vector_vs_single`` (target >= 2.5) and ``vector_vs_bare`` (target >= 0.5), their quotients.
+* ``vector_vs_single`` (target >= 2.5) and ``vector_vs_bare`` (target >= 0.5), their quotients;
+* ``return_single_env_steps_per_s``, ``return_vector_steps_per_s`` and ``return_vector_vs_single``
+  (target >= 2): ``pamarm/TableTennisReturn-v0`` (one ball per episode from the parametric
+  launcher, zero actions) as one env and as the native vector env of ``--arms`` arms, resets and
+  autoresets (a ball drawn per episode) included (:func:`return_speeds`).
 
 Training (``--train``): Stable-Baselines3 PPO on the residual env through the native vector env
 (:class:`pamarm.envs.sb3.SB3VecEnv`, ``--envs`` arms) with the per-DoF normalized reward and the
@@ -70,7 +74,7 @@ from pamarm.robot.sim import SimulatedArm
 RESIDUAL = pamarm.envs.ENV_IDS[1]
 TRAIN_ENVS = 32
 """Arms PPO collects from (``--envs``)."""
-TARGETS = {"vector_vs_single": 2.5, "vector_vs_bare": 0.5}
+TARGETS = {"vector_vs_single": 2.5, "vector_vs_bare": 0.5, "return_vector_vs_single": 2.0}
 EVAL_SEEDS = tuple(range(1_000_000, 1_000_005))
 """Noise seeds of the evaluations (training arms are seeded from ``1000 (seed + 1)``: never these)."""
 TWIN_SEED = 11
@@ -156,6 +160,42 @@ def speeds(episodes: int, arms: int, ticks: int) -> dict[str, float]:
         "vector_vs_single": rates["vector"] / rates["single"],
         "vector_vs_bare": rates["vector"] / rates["bare"],
         "arms": arms,
+    }
+
+
+def return_speeds(episodes: int, arms: int, ticks: int) -> dict[str, float]:
+    """Steps/s of ``pamarm/TableTennisReturn-v0``, one env against the native vector env of ``arms``
+    arms (module docstring), over ``ticks`` steps per measurement, and their quotient."""
+    env_id = pamarm.envs.RETURN_ENV_IDS[0]
+    single = gym.make(env_id)
+    single.reset(seed=0)
+    zero = np.zeros(N_MUSCLES, dtype=np.float32)
+
+    def single_block() -> int:
+        for _ in range(ticks):
+            _, _, terminated, truncated, _ = single.step(zero)
+            if terminated or truncated:
+                single.reset()
+        return ticks
+
+    native = gym.make_vec(env_id, num_envs=arms, vectorization_mode="vector_entry_point")
+    native.reset(seed=0)
+    zeros = np.zeros((arms, N_MUSCLES), dtype=np.float32)
+
+    def native_block() -> int:
+        for _ in range(ticks):
+            native.step(zeros)
+        return arms * ticks
+
+    try:
+        rates = _best_rates({"single": single_block, "vector": native_block}, episodes)
+    finally:
+        native.close()
+        single.close()
+    return {
+        "return_single_env_steps_per_s": rates["single"],
+        "return_vector_steps_per_s": rates["vector"],
+        "return_vector_vs_single": rates["vector"] / rates["single"],
     }
 
 
@@ -571,6 +611,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             print(((a.report_out or a.out) if a.report else a.out).joinpath("rl_table.md").read_text())
     else:
         summary = speeds(a.episodes, a.arms, 100 if a.quick else 500)
+        summary |= return_speeds(a.episodes, a.arms, 100 if a.quick else 500)
         if not a.json:
             for key, value in summary.items():
                 target = f" (target >= {TARGETS[key]})" if key in TARGETS else ""

@@ -19,7 +19,8 @@ import numpy as np
 def compile_kernels() -> None:
     """Run each numba kernel once: the arm's control period, the compiled rollout (with and without a
     feedforward, on a writable and on a read-only reference), the compiled ticks of the envs for one
-    and two arms, with pressures and with residual actions, the toy hold-pose task, and the Gaussian
+    and two arms, with pressures and with residual actions, the toy hold-pose task and the table-tennis
+    return, and the Gaussian
     process's and LogEI's loops (a few proposals of a two-dimensional problem: hyperparameter fits, posterior,
     acquisition), and the table-tennis world's ball flight, filter propagation and racket contact."""
     from pamarm.control.controller import PIDFF
@@ -27,6 +28,7 @@ def compile_kernels() -> None:
     from pamarm.control.rollout import rollout
     from pamarm.control.trajectories import Reference
     from pamarm.envs.hit_tracking import hit_tracking_loops
+    from pamarm.envs.table_tennis import ReturnSetup, return_loops
     from pamarm.learning.acquisition import log_h
     from pamarm.learning.bo import BayesianOptimizer
     from pamarm.robot.interface import N_DOF, N_MUSCLES
@@ -54,6 +56,16 @@ def compile_kernels() -> None:
     ]:
         loops, _ = hit_tracking_loops(n_arms, residual=residual, task=task)
         for i in range(n_arms):
+            loops.reset(i, seed=i)
+        loops.step(np.zeros((n_arms, N_MUSCLES)))
+    for n_arms, residual in itertools.product((1, 2), (False, True)):  # the table-tennis return's ticks
+        setup = ReturnSetup.of(
+            launches=None, ball_model=None, return_config=None, control_config=None, target=None, smash=False
+        )
+        loops = return_loops(n_arms, setup, None, residual=residual, residual_scale=0.1, parallel=True)
+        for i in range(n_arms):
+            item = setup.balls.draw(np.random.default_rng(i))
+            loops.task.load(i, item.states, 0.0, item.seen_t, item.seen_available, item.seen)
             loops.reset(i, seed=i)
         loops.step(np.zeros((n_arms, N_MUSCLES)))
     optimizer = BayesianOptimizer(np.array([[0.0, 1.0]] * 2), seed=0)

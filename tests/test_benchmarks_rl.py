@@ -19,3 +19,7 @@ def test_rl_benchmark_quick_prints_speeds_and_their_ratios(tmp_path: Path) -> No
     assert result["vector_vs_bare"] == pytest.approx(
         result["vector_steps_per_s"] / result["bare_physics_periods_per_s"]
     )
+    assert result["return_single_env_steps_per_s"] > 0.0 and result["return_vector_steps_per_s"] > 0.0
+    assert result["return_vector_vs_single"] == pytest.approx(
+        result["return_vector_steps_per_s"] / result["return_single_env_steps_per_s"]
+    )

@@ -13,6 +13,7 @@ from gymnasium.utils.env_checker import check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import pamarm.envs
+from pamarm.experiments.return_balls import launched_balls
 from pamarm.learning.returns import reward
 from pamarm.world.returner import ReturnConfig, judge
 from pamarm.world.world import World
@@ -147,6 +148,18 @@ def test_the_observation_holds_the_trackers_rows_never_the_true_ball() -> None:
     newest = observations[20:, FEATURES : FEATURES + 3]
     gaps = np.min(np.linalg.norm(newest[:, None] - truth[None], axis=2), axis=1)
     assert gaps.max() > 0.0  # noisy: no tracked position is a true one
+
+
+def test_a_launcher_ball_is_the_ball_return_balls_plays() -> None:
+    env = gym.make(DIRECT).unwrapped
+    balls = env.setup.balls
+    rng = np.random.default_rng(7)
+    item = balls.draw(rng)
+    name, b = item.name.split("#")
+    (expected,) = launched_balls(balls.model, name, 1, int(b), env.setup.task.duration_s)
+    for field in ("t", "states", "seen_available", "seen_t", "seen"):
+        np.testing.assert_array_equal(getattr(item, field), getattr(expected, field))
+    assert item.handover == expected.handover
 
 
 def test_a_monitor_abort_ends_the_episode_with_its_reason() -> None:

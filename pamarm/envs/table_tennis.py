@@ -58,11 +58,24 @@ from pamarm.robot.arm_config import ArmConfig, load_arm_config
 from pamarm.robot.render import check_size
 from pamarm.robot.sim import SimulatedArm
 from pamarm.world.fit import BallModel, load_model
+from pamarm.world.launcher import BallPath, ParametricLauncher
 from pamarm.world.racket import racket_geoms
 from pamarm.world.returner import Ball, ReturnConfig, ShotModels, load_return_config, plan_return
+from pamarm.world.tracker import Observation, Tracker
 
 BALL_STREAM = 2
 """First word of the seed of an arm's ball stream (randomization uses 1, the noise the bare seed)."""
+
+
+def tracked(path: BallPath, tracker: Tracker) -> list[Observation]:
+    """What ``tracker`` reports of the ball on ``path`` by the path's end: :meth:`Tracker.step` at the
+    plant's grid times that capture (the first at or after each capture time) and at the end, which
+    returns the rows of stepping it at every grid time (a call between captures only hands over
+    rows that have arrived; they carry their arrival times)."""
+    seen: list[Observation] = []
+    while (k := int(np.searchsorted(path.t, tracker.next_capture - 1e-12))) < path.t.size:
+        seen += tracker.step(float(path.t[k]), path.states[k, :3])
+    return seen + tracker.step(float(path.t[-1]), path.states[-1, :3])
 
 
 class Balls:
@@ -89,15 +102,30 @@ class Balls:
         self._estimate = filter_estimate(model, launcher_of)
 
     def draw(self, rng: np.random.Generator) -> Ball:
-        """The next ball of the stream ``rng``."""
-        from pamarm.experiments.return_balls import MAX_BALLS, launched_balls
+        """The next ball of the stream ``rng``: a recorded flight, or the launcher's ball ``b`` of a
+        launcher position (both drawn from ``rng``), the ball ``pamarm return-balls --balls 1 --seed b
+        --launcher NAME`` plays."""
+        from pamarm.experiments.return_balls import (
+            MAX_BALLS,
+        )  # its tracker of ball i, seed s: s MAX_BALLS + i
 
         if self.recorded:
             return self.recorded[int(rng.integers(len(self.recorded)))]
         name = self.launchers[int(rng.integers(len(self.launchers)))]
-        item = launched_balls(self.model, name, 1, int(rng.integers(MAX_BALLS)), self.task.duration_s)[0]
-        self.launcher_of[item.name] = name
-        return item
+        b = int(rng.integers(MAX_BALLS))
+        gun = ParametricLauncher(self.model.prior(name), seed=b)
+        path = gun.launch(self.model, self.task.duration_s)
+        seen = tracked(path, Tracker(self.model.config.tracker, seed=b * MAX_BALLS))
+        self.launcher_of[f"{name}#{b}"] = name
+        return Ball(
+            name=f"{name}#{b}",
+            t=path.t,
+            states=path.states,
+            handover=path.handover,
+            seen_available=np.array([o.available for o in seen]),
+            seen_t=np.array([o.t for o in seen]),
+            seen=np.array([o.position for o in seen]).reshape(-1, 3),
+        )
 
     def estimate(self, item: Ball, t: float) -> np.ndarray:
         """The filter's state (9,) at ``t`` s from the tracker's rows of ``item`` available by then."""

@@ -10,8 +10,13 @@ learning counts (balls are what a real arm charges for): the curve is the return
 last 100 balls (:class:`pamarm.learning.returns.LearningCurve`), balls to 80/90/95 % its first
 crossing. The run stops at ``--balls`` balls or at ``--stop-at`` (Unix seconds), whichever comes
 first, and writes ``OUT/ppo_<variant>.json`` (the summary in ``returns.json``'s ``learners``
-schema, the settings, CPU time, and every ball's outcome) and ``OUT/ppo_<variant>.png`` (return rate
-against balls) as it goes (every ``--save-every`` balls).
+schema, the settings, CPU time, and every ball's outcome, column by column) and
+``OUT/ppo_<variant>.png`` (return rate against balls) as it goes (every ``--save-every`` balls).
+``--report`` gathers the variants found in ``OUT`` into ``OUT/ppo.json`` (``{"learners":
+{"ppo_scratch": ..., "ppo_residual": ...}}``) and ``OUT/ppo_curves.png`` (return rate, hit rate and
+mean reward over the last 100 balls against balls, per variant).
+
+    python benchmarks/returns_ppo.py --report --out OUT --json
 """
 
 from __future__ import annotations
@@ -61,6 +66,30 @@ def curve_of(played: list[dict[str, Any]]) -> LearningCurve:
     )
 
 
+def columns(played: list[dict[str, Any]]) -> dict[str, list[Any]]:
+    """The balls ``played`` column by column (floats to 4 decimals, NaN as None)."""
+    keys = ("ball", "arm", "hit", "returned", "aborted", "reward", "landing_error_m", "ball_speed_out_mps")
+    out: dict[str, list[Any]] = {}
+    for key in keys:
+        values = [p[key] for p in played]
+        if key in ("hit", "returned", "aborted"):
+            values = [int(bool(v)) for v in values]
+        elif key not in ("ball", "arm"):
+            values = [None if v is None or math.isnan(v) else round(float(v), 4) for v in values]
+        out[key] = values
+    return out
+
+
+def rows(balls: dict[str, list[Any]]) -> list[dict[str, Any]]:
+    """:func:`columns` back to one dict per ball (NaN for None)."""
+    n = len(balls["hit"])
+    return [
+        {k: (math.nan if balls[k][i] is None else balls[k][i]) for k in balls}
+        | {"returned": bool(balls["returned"][i])}
+        for i in range(n)
+    ]
+
+
 def summary(curve: LearningCurve) -> dict[str, Any]:
     """``returns.json``'s learner entry, and the return rate after 100/1 000/10 000 balls."""
     n = int(curve.returned.size)
@@ -90,6 +119,46 @@ def plot(curve: LearningCurve, variant: str, out: Path) -> Path:
     ax.set(xlabel="balls played", ylabel=f"return rate (last {WINDOW})", ylim=(0, 1), title=f"PPO {variant}")
     ax.legend(loc="upper left")
     return save(fig, out, f"ppo_{variant}")
+
+
+def report(out: Path) -> dict[str, Any]:
+    """``OUT/ppo.json`` and ``OUT/ppo_curves.png`` from the variants' results in ``out``."""
+    from pamarm.plots import new_figure, save
+
+    learners: dict[str, Any] = {}
+    fig, axes = new_figure(1, 3, width=15, height=4)
+    for variant in VARIANTS:
+        path = out / f"ppo_{variant}.json"
+        if not path.is_file():
+            continue
+        result = json.loads(path.read_text())
+        balls = result["balls"] if isinstance(result["balls"], dict) else columns(result["balls"])
+        curve = curve_of(rows(balls))
+        entry = summary(curve)
+        hits = np.array(balls["hit"], dtype=float)
+        entry["hit_rate_final"] = float(hits[-WINDOW:].mean()) if hits.size else None
+        learners[f"ppo_{variant}"] = entry | {
+            "cpu_s": result["cpu_s"],
+            "wall_s": result["wall_s"],
+            "steps": result["steps"],
+            "finished": result["finished"],
+        }
+        x = np.arange(1, curve.returned.size + 1)
+        window = np.ones(WINDOW) / WINDOW
+        axes[0].plot(x, curve.rate(WINDOW), label=f"PPO {variant}")
+        if x.size >= WINDOW:
+            axes[1].plot(x[WINDOW - 1 :], np.convolve(hits, window, "valid"), label=f"PPO {variant}")
+            axes[2].plot(x[WINDOW - 1 :], np.convolve(curve.reward, window, "valid"), label=f"PPO {variant}")
+    for ax, label in zip(axes, ("return rate", "hit rate", "mean reward"), strict=True):
+        ax.set(xlabel="balls played", ylabel=f"{label} (last {WINDOW})")
+        ax.legend(loc="best")
+    for level in THRESHOLDS:
+        axes[0].axhline(level, color="k", lw=0.5, ls=":")
+    axes[0].set_ylim(0, 1)
+    save(fig, out, "ppo_curves")
+    result = {"learners": learners}
+    (out / "ppo.json").write_text(json.dumps(result, indent=1))
+    return result
 
 
 def train(args: argparse.Namespace) -> dict[str, Any]:
@@ -132,10 +201,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             "cpu_s": time.process_time() - cpu_start,
             "finished": final,
             "summary": summary(curve),
-            "balls": [
-                {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in p.items()}
-                for p in env.played
-            ],
+            "balls": columns(env.played),
         }
         hits = [p["hit"] for p in env.played]
         result["summary"]["hit_rate_final"] = float(np.mean(hits[-WINDOW:])) if hits else None
@@ -176,8 +242,14 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--save-every", type=int, default=200, help="balls between saves")
     p.add_argument("--quick", action="store_true", help="tiny PPO updates (a smoke test)")
     p.add_argument("--out", type=Path, default=Path("docs/results/returns/ppo"))
+    p.add_argument("--report", action="store_true", help="gather the variants of --out (module docstring)")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
+    if args.report:
+        result = report(args.out)
+        if args.json:
+            print(json.dumps(result))
+        return result
     if args.balls < 1 or args.envs < 1:
         p.error(f"--balls and --envs must be >= 1, got {args.balls} and {args.envs}")
     result = train(args)

@@ -107,6 +107,9 @@ def test_the_ball_of_an_episode_is_judged_as_judge_judges_it_and_paid_the_groups
     assert record.closest_m == judged.closest_m
     assert record.speed_out_mps == judged.speed_out_mps
     assert record.aborted and info["aborted"] and info["reason"]
+    ready = env._resets.ready.q  # a planned stroke leaves the ready pose's rows as they were
+    assert env._resets.planned[0] and np.all(ready == setup.control.stroke.ready)
+    assert not np.allclose(env.loops.command.q[0], ready)
     assert rewards[:-1].tolist() == [0.0] * (rewards.size - 1)
     assert rewards[-1] == reward(record) and env.played[-1]["reward"] == rewards[-1]
 

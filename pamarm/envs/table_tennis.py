@@ -216,6 +216,11 @@ class BallResets:
         self.current: list[Ball | None] = [None] * n
         self.planned = np.zeros(n, dtype=bool)
         self._plans: dict[str, Reference] = {}  # a recorded flight's stroke: its rows are always the same
+        # the ready pose's rows (a copy: with one arm the command's rows are views of the loops' reference)
+        self.ready = dataclasses.replace(
+            loops.reference,
+            **{f.name: getattr(loops.reference, f.name).copy() for f in dataclasses.fields(Reference)},
+        )
 
     def reset(self, i: int, seed: int | None) -> None:
         """Reset arm ``i`` with its next ball (seed ``seed`` or continue its streams); a refused start:
@@ -238,7 +243,7 @@ class BallResets:
         if item.name in self._plans:
             reference = self._plans[item.name]
         else:
-            reference = loops.reference
+            reference = self.ready
             try:
                 state = s.balls.estimate(item, s.task.t_plan_s)
             except RuntimeError:
@@ -251,7 +256,7 @@ class BallResets:
                     reference = plan.reference
             if s.balls.recorded:
                 self._plans[item.name] = reference
-        self.planned[i] = reference is not loops.reference
+        self.planned[i] = reference is not self.ready
         loops.command.q[i] = reference.q
         loops.command.dq[i] = reference.dq
         loops.command.ddq[i] = reference.ddq

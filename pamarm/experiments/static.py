@@ -25,6 +25,7 @@ import numpy as np
 from pamarm.experiments.common import add_common, add_number, bounded_float, make_robot, prepare_out
 from pamarm.plots import DOF_LABELS, new_figure, save
 from pamarm.robot.interface import N_DOF, Robot
+from pamarm.robot.remote import end_motion
 
 SWEEP_S = 20.0  # s per branch of the sweep
 BRANCH_S_RANGE = (1.0, 600.0)  # s, allowed branch lengths: at least 10 samples, at most 10 min
@@ -151,6 +152,7 @@ def run_static(
     robot.reset(seed=seed)
     sweeps = [sweep(robot, j, branch_s) for j in range(N_DOF)]
     equal = [np.degrees(equal_pressure_angles(robot, j)).tolist() for j in range(N_DOF)]
+    end_motion(robot)  # a realtime served arm rests vented while the figure is drawn
     return {
         "equal_pressure_levels": list(EQUAL_LEVELS),
         "equal_pressure_angle_deg": equal,

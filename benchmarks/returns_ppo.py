@@ -67,14 +67,17 @@ def curve_of(played: list[dict[str, Any]]) -> LearningCurve:
 
 
 def columns(played: list[dict[str, Any]]) -> dict[str, list[Any]]:
-    """The balls ``played`` column by column (floats to 4 decimals, NaN as None)."""
-    keys = ("ball", "arm", "hit", "returned", "aborted", "reward", "landing_error_m", "ball_speed_out_mps")
-    out: dict[str, list[Any]] = {}
+    """The balls ``played`` column by column (floats to 4 decimals, NaN as None; ``ball`` an index into
+    ``names``, the balls' names)."""
+    keys = ("arm", "hit", "returned", "aborted", "reward", "landing_error_m", "ball_speed_out_mps")
+    names = sorted({str(p["ball"]) for p in played})
+    index = {name: i for i, name in enumerate(names)}
+    out: dict[str, list[Any]] = {"names": names, "ball": [index[str(p["ball"])] for p in played]}
     for key in keys:
         values = [p[key] for p in played]
         if key in ("hit", "returned", "aborted"):
             values = [int(bool(v)) for v in values]
-        elif key not in ("ball", "arm"):
+        elif key != "arm":
             values = [None if v is None or math.isnan(v) else round(float(v), 4) for v in values]
         out[key] = values
     return out
@@ -82,10 +85,12 @@ def columns(played: list[dict[str, Any]]) -> dict[str, list[Any]]:
 
 def rows(balls: dict[str, list[Any]]) -> list[dict[str, Any]]:
     """:func:`columns` back to one dict per ball (NaN for None)."""
-    n = len(balls["hit"])
+    n, names = len(balls["hit"]), balls.get("names")
+    keys = [k for k in balls if k not in ("names", "ball")]
     return [
-        {k: (math.nan if balls[k][i] is None else balls[k][i]) for k in balls}
+        {k: (math.nan if balls[k][i] is None else balls[k][i]) for k in keys}
         | {"returned": bool(balls["returned"][i])}
+        | {"ball": balls["ball"][i] if names is None else names[balls["ball"][i]]}
         for i in range(n)
     ]
 

@@ -49,7 +49,9 @@ def zero(k: int) -> np.ndarray:
 def test_return_envs_pass_the_gymnasium_and_sb3_checkers(env_id: str) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # the unbounded observation box
-        env = gym.make(env_id, launches=LAUNCHES).unwrapped  # one env: a flight's stroke is planned once
+        # one env, a flight's stroke planned once; one candidate hit per plan (the planner's least squares
+        # over six cost about 3 CPU s a stroke)
+        env = gym.make(env_id, launches=LAUNCHES, return_config=ReturnConfig(candidates=1)).unwrapped
         check_env(env, skip_render_check=True)
         sb3_check_env(env)
 

@@ -12,9 +12,10 @@ crossing. The run stops at ``--balls`` balls or at ``--stop-at`` (Unix seconds),
 first, and writes ``OUT/ppo_<variant>.json`` (the summary in ``returns.json``'s ``learners``
 schema, the settings, CPU time, and every ball's outcome, column by column) and
 ``OUT/ppo_<variant>.png`` (return rate against balls) as it goes (every ``--save-every`` balls).
-``--report`` gathers the variants found in ``OUT`` into ``OUT/ppo.json`` (``{"learners":
-{"ppo_scratch": ..., "ppo_residual": ...}}``) and ``OUT/ppo_curves.png`` (return rate, hit rate and
-mean reward over the last 100 balls against balls, per variant).
+``--report`` gathers the runs found in ``OUT`` (``ppo_<variant>.json``, more seeds as
+``ppo_<variant>_seed<s>.json``) into ``OUT/ppo.json`` (``{"learners": {"ppo_scratch": ...,
+"ppo_residual": ...}}``, each over its seeds) and ``OUT/ppo_curves.png`` (return rate, hit rate and
+mean reward over the last 100 balls against balls, per run).
 
     python benchmarks/returns_ppo.py --report --out OUT --json
 """
@@ -126,37 +127,55 @@ def plot(curve: LearningCurve, variant: str, out: Path) -> Path:
     return save(fig, out, f"ppo_{variant}")
 
 
+def _aggregate(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """One learner's entry over its seeds' runs: balls to a level the median over the seeds (None
+    unless every seed reached it), rates the mean, aborts, balls, CPU seconds and steps the sums."""
+    entry: dict[str, Any] = {}
+    for level in THRESHOLDS:
+        key = f"balls_to_{round(100 * level)}"
+        reached = [r[key] for r in runs]
+        entry[key] = None if None in reached else int(np.median(reached))
+    for key in ("return_rate_final", "hit_rate_final"):
+        entry[key] = float(np.mean([r[key] for r in runs]))
+    for key in ("aborts", "balls", "cpu_s", "steps"):
+        entry[key] = sum(r[key] for r in runs)
+    for balls in (100, 1000, 10000):
+        key = f"return_rate_after_{balls}"
+        values = [r[key] for r in runs if r[key] is not None]
+        entry[key] = float(np.mean(values)) if values else None
+    return entry | {"seeds": [r["seed"] for r in runs], "per_seed": runs}
+
+
 def report(out: Path) -> dict[str, Any]:
-    """``OUT/ppo.json`` and ``OUT/ppo_curves.png`` from the variants' results in ``out``."""
+    """``OUT/ppo.json`` and ``OUT/ppo_curves.png`` from the runs in ``out`` (``ppo_<variant>.json``
+    and ``ppo_<variant>_seed<s>.json``; one entry per variant over its seeds, :func:`_aggregate`)."""
     from pamarm.plots import new_figure, save
 
     learners: dict[str, Any] = {}
     fig, axes = new_figure(1, 3, width=15, height=4)
+    window = np.ones(WINDOW) / WINDOW
     for variant in VARIANTS:
-        path = out / f"ppo_{variant}.json"
-        if not path.is_file():
-            continue
-        result = json.loads(path.read_text())
-        balls = result["balls"] if isinstance(result["balls"], dict) else columns(result["balls"])
-        curve = curve_of(rows(balls))
-        entry = summary(curve)
-        hits = np.array(balls["hit"], dtype=float)
-        entry["hit_rate_final"] = float(hits[-WINDOW:].mean()) if hits.size else None
-        learners[f"ppo_{variant}"] = entry | {
-            "cpu_s": result["cpu_s"],
-            "wall_s": result["wall_s"],
-            "steps": result["steps"],
-            "finished": result["finished"],
-        }
-        x = np.arange(1, curve.returned.size + 1)
-        window = np.ones(WINDOW) / WINDOW
-        axes[0].plot(x, curve.rate(WINDOW), label=f"PPO {variant}")
-        if x.size >= WINDOW:
-            axes[1].plot(x[WINDOW - 1 :], np.convolve(hits, window, "valid"), label=f"PPO {variant}")
-            axes[2].plot(x[WINDOW - 1 :], np.convolve(curve.reward, window, "valid"), label=f"PPO {variant}")
+        runs = []
+        for path in [out / f"ppo_{variant}.json", *sorted(out.glob(f"ppo_{variant}_seed*.json"))]:
+            if not path.is_file():
+                continue
+            result = json.loads(path.read_text())
+            balls = result["balls"] if isinstance(result["balls"], dict) else columns(result["balls"])
+            curve = curve_of(rows(balls))
+            hits = np.array(balls["hit"], dtype=float)
+            entry = summary(curve) | {"hit_rate_final": float(hits[-WINDOW:].mean()) if hits.size else None}
+            runs.append(entry | {k: result[k] for k in ("seed", "cpu_s", "wall_s", "steps", "finished")})
+            x = np.arange(1, curve.returned.size + 1)
+            label = f"PPO {variant}, seed {result['seed']}"
+            axes[0].plot(x, curve.rate(WINDOW), label=label)
+            if x.size >= WINDOW:
+                axes[1].plot(x[WINDOW - 1 :], np.convolve(hits, window, "valid"), label=label)
+                axes[2].plot(x[WINDOW - 1 :], np.convolve(curve.reward, window, "valid"), label=label)
+        if runs:
+            learners[f"ppo_{variant}"] = _aggregate(runs)
     for ax, label in zip(axes, ("return rate", "hit rate", "mean reward"), strict=True):
         ax.set(xlabel="balls played", ylabel=f"{label} (last {WINDOW})")
-        ax.legend(loc="best")
+        ax.legend(loc="best", fontsize="small")
     for level in THRESHOLDS:
         axes[0].axhline(level, color="k", lw=0.5, ls=":")
     axes[0].set_ylim(0, 1)

@@ -86,7 +86,7 @@ class Balls:
         from pamarm.experiments.return_balls import filter_estimate, recorded_balls
 
         self.model, self.task = model, task
-        self.reach = float(np.linalg.norm(model.config.placement.base)) + 1.0
+        self.reach = float(np.linalg.norm(model.config.placement.base)) + 1.0  # as pamarm return-balls
         self.recorded: list[Ball] = []
         if launches is not None:
             if not Path(launches).is_dir():
@@ -105,9 +105,8 @@ class Balls:
         """The next ball of the stream ``rng``: a recorded flight, or the launcher's ball ``b`` of a
         launcher position (both drawn from ``rng``), the ball ``pamarm return-balls --balls 1 --seed b
         --launcher NAME`` plays."""
-        from pamarm.experiments.return_balls import (
-            MAX_BALLS,
-        )  # its tracker of ball i, seed s: s MAX_BALLS + i
+        # return-balls seeds the tracker of its ball i of seed s with s MAX_BALLS + i
+        from pamarm.experiments.return_balls import MAX_BALLS
 
         if self.recorded:
             return self.recorded[int(rng.integers(len(self.recorded)))]

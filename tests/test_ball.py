@@ -97,3 +97,15 @@ def test_net_stops_a_low_ball():
 def test_drop_test_bounce_height():
     """ITTF: a ball dropped from 30 cm bounces to about 23 cm (target 22-25 cm)."""
     assert 0.22 <= ball.drop_height(ball.physics_params(CONFIG), 0.30) <= 0.25
+
+
+def test_gripping_bounce_reverses_the_slip_by_the_tangential_restitution():
+    """With ample friction the contact grips: the slip leaves as ``-e_t u`` (0: rolling)."""
+    for grip in (0.0, 0.3):
+        s = np.array([0.0, 0.0, 0.0, 0.2, -3.0, -4.0, 40.0, 0.0, 10.0])
+        slip = np.array([s[3] - 0.02 * s[7], s[4] + 0.02 * s[6]])
+        ball.bounce(s, 0.9, 5.0, 0.02, grip)
+        after = np.array([s[3] - 0.02 * s[7], s[4] + 0.02 * s[6]])
+        np.testing.assert_allclose(after, -grip * slip, atol=1e-12)
+        assert s[5] == pytest.approx(3.6)
+        assert s[8] == 10.0  # the spin about the normal is untouched

@@ -152,8 +152,8 @@ def overlay(cv: list[fitting.Judged], model: fitting.BallModel, out: Path, plane
         mine.sort(key=lambda j: j.errors_m[OBSERVE[0]])
         for j in [mine[len(mine) // 10], mine[len(mine) // 2], mine[(9 * len(mine)) // 10]] if mine else []:
             f, c = j.flight, next(colours)
-            filt = fitting.estimate(f, model.config, model.prior(f.launcher), OBSERVE[0])
-            path = ball.simulate(filt.x, p, np.arange(0.0, f.t[-1] - filt.t, fitting.DT), fitting.DT)
+            x = fitting.batch_estimate(f, model.config, model.prior(f.launcher), OBSERVE[0])
+            path = ball.simulate(x, p, np.arange(0.0, f.t[-1], fitting.DT), fitting.DT)
             seen = f.t <= OBSERVE[0]
             label = f"{f.name}: {100 * j.errors_m[OBSERVE[0]]:.1f} cm"
             for ax, k in zip(axes, (2, 0), strict=True):
@@ -211,7 +211,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             }
         else:
             result["fit_spin_off"] = {"residual_rms_m": full.rms_m, "residual_median_m": full.median_m}
-        cv, llo = fitting.held_out(
+        judged = fitting.held_out(
             flights,
             states0,
             start,
@@ -221,9 +221,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             plane_y=args.plane_y,
             spin=spin,
             max_nfev=args.max_nfev,
+            estimators=fitting.ESTIMATORS,
             progress=step,
         )
+        cv, llo = judged["batch"]
         result.update(_report(cv, llo, suffix))
+        result.setdefault("filter", {}).update(_report(*judged["filter"], suffix))
         if spin:
             cv_spin = cv
     bar.close()

@@ -29,6 +29,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="the fitted ball model (the ball.toml of `pamarm ball-fit`; default: the packaged "
         "pamarm/configs/ball.toml)",
     )
+    parser.add_argument(
+        "--estimator",
+        choices=fitting.ESTIMATORS,
+        default="batch",
+        help="the state from the observed window: the batch MAP fit of the window (default) or the "
+        "online unscented Kalman filter",
+    )
     add_number(
         parser, "--observe-s", bounded_float(0.02, 5.0, "s"), 0.2, "observed window: the first T seconds"
     )
@@ -50,7 +57,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         if crossing(f, args.plane_y) is None:
             skipped.append(str(f.path))
             continue
-        q = fitting.predict_crossing(f, model.config, model.prior(f.launcher), args.observe_s, args.plane_y)
+        q = fitting.predict_crossing(
+            f, model.config, model.prior(f.launcher), args.observe_s, args.plane_y, estimator=args.estimator
+        )
         if q is None:
             refused.append(
                 {"file": str(f.path), "reason": f"no prediction from the first {args.observe_s} s"}
@@ -77,5 +86,6 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "median_time_error_s": float(np.median(times)) if len(times) else None,
         "per_launcher": by_launcher,
         "observe_s": args.observe_s,
+        "estimator": args.estimator,
         "plane_y_m": args.plane_y,
     }

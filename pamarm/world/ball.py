@@ -49,7 +49,8 @@ P_GRAVITY, P_DRAG, P_LIFT, P_SPIN_DECAY, P_RADIUS = 0, 1, 2, 3, 4
 P_TABLE_Z, P_TABLE_X0, P_TABLE_X1, P_TABLE_Y0, P_TABLE_Y1 = 5, 6, 7, 8, 9
 P_RESTITUTION, P_FRICTION = 10, 11
 P_NET_Y, P_NET_TOP, P_NET_X0, P_NET_X1, P_NET_RESTITUTION = 12, 13, 14, 15, 16
-N_PARAMS = 17
+P_GRIP = 17
+N_PARAMS = 18
 
 # Events step() reports.
 NO_CONTACT, TABLE_CONTACT, NET_CONTACT = 0, 1, 2
@@ -76,6 +77,7 @@ def physics_params(config: TableTennisConfig, *, spin: bool = True) -> np.ndarra
     p[P_TABLE_Y0], p[P_TABLE_Y1] = cy - table.length / 2, cy + table.length / 2
     p[P_RESTITUTION] = config.bounce.restitution
     p[P_FRICTION] = config.bounce.friction
+    p[P_GRIP] = config.bounce.grip
     p[P_NET_Y] = cy
     p[P_NET_TOP] = table.top_z + net.height
     p[P_NET_X0], p[P_NET_X1] = p[P_TABLE_X0] - net.overhang, p[P_TABLE_X1] + net.overhang
@@ -117,15 +119,19 @@ def flight(s: np.ndarray, p: np.ndarray, h: float, out: np.ndarray) -> None:
 
 
 @njit(cache=True, error_model="numpy")
-def bounce(s: np.ndarray, restitution: float, friction: float, radius: float) -> None:
-    """Apply the table bounce, eq. (bounce), to ``s`` in place (the ball touching, moving down)."""
+def bounce(s: np.ndarray, restitution: float, friction: float, radius: float, grip: float = 0.0) -> None:
+    """Apply the table bounce, eq. (bounce), to ``s`` in place (the ball touching, moving down).
+
+    ``grip`` is the tangential restitution ``e_t`` of a gripping contact: the slip leaves reversed,
+    ``u+ = -e_t u`` (0: the ball leaves rolling).
+    """
     vz = s[5]
     ux = s[3] - radius * s[7]  # slip of the contact point: v_t + w x (-r e_z)
     uy = s[4] + radius * s[6]
     slip = math.sqrt(ux * ux + uy * uy)
-    alpha = ROLLING_IMPULSE
+    alpha = ROLLING_IMPULSE * (1.0 + grip)
     if slip > 0.0:
-        alpha = min(friction * (1.0 + restitution) * abs(vz) / slip, ROLLING_IMPULSE)
+        alpha = min(friction * (1.0 + restitution) * abs(vz) / slip, alpha)
     s[5] = -restitution * vz
     s[3] -= alpha * ux
     s[4] -= alpha * uy
@@ -207,7 +213,7 @@ def step(s: np.ndarray, p: np.ndarray, h: float) -> int:
         return event
     flight(s, p, frac * h, trial)
     if event == TABLE_CONTACT:
-        bounce(trial, p[P_RESTITUTION], p[P_FRICTION], p[P_RADIUS])
+        bounce(trial, p[P_RESTITUTION], p[P_FRICTION], p[P_RADIUS], p[P_GRIP])
     else:
         trial[4] = -p[P_NET_RESTITUTION] * trial[4]
     flight(trial, p, (1.0 - frac) * h, s)

@@ -85,6 +85,13 @@ class BounceConfig:
         hi=2.0,
         source="Nakashima et al. 2010 (table tennis ball on a table, mu ~ 0.25)",
     )
+    grip: float = param(
+        0.0,
+        unit="1",
+        lo=0.0,
+        hi=1.0,
+        source=f"{DOC}, Table bounce: tangential restitution of a gripping contact",
+    )
 
 
 @dataclass(frozen=True)
@@ -105,6 +112,13 @@ class RecordingConfig:
         lo=1,
         hi=101,
         source=f"over twice the longest run of corrupt velocities, 6 ({DOC}, Time axis)",
+    )
+    bounce_depth: float = param(
+        0.005,
+        unit="m",
+        lo=0.0,
+        hi=0.1,
+        source=f"a bounce: a lowest sample this far below both neighbours ({DOC}, Time axis)",
     )
     max_speed: float = param(
         12.0, unit="m/s", lo=1.0, hi=100.0, source=f"over twice the launchers' 5 m/s ({DOC}, Time axis)"
@@ -177,6 +191,13 @@ class FilterConfig:
     )
     bounce_velocity_std: float = param(
         0.15, unit="m/s", lo=0.0, hi=5.0, source=f"uncertainty added at a table bounce ({DOC}, Filter)"
+    )
+    batch_position_std: float = param(
+        0.004,
+        unit="m",
+        lo=1e-5,
+        hi=0.1,
+        source=f"the batch estimate's position error: noise and model error ({DOC}, Prediction)",
     )
     bounce_spin_std: float = param(
         30.0, unit="rad/s", lo=0.0, hi=1000.0, source=f"uncertainty added at a table bounce ({DOC}, Filter)"

@@ -42,6 +42,7 @@ FITTED = (
     ("table", "top_z", -0.6, -0.3, 0.005),
     ("bounce", "restitution", 0.5, 1.0, 0.02),
     ("bounce", "friction", 0.0, 1.5, 0.05),
+    ("bounce", "grip", 0.0, 0.6, 0.05),
     ("recording", "time_scale", 0.9, 1.1, 0.005),
 )
 """The fitted constants: (section, key, lower bound, upper bound, scale of a step)."""
@@ -56,6 +57,10 @@ STATE_SCALE = np.array([0.01] * 3 + [0.1] * 3 + [20.0] * 3)
 STATE_BOUND = np.array([np.inf] * 6 + [1000.0] * 3)
 DT = 0.001
 """s, the ball's step in the filter and the prediction: the plant's rate."""
+
+FINAL_NFEV = 60
+"""Levenberg-Marquardt evaluations of each flight's state under the fitted constants: converged
+(the outer fit's 10 leave some states far off, which blew up a launcher prior's spin spread)."""
 
 FIT_DT = 0.005
 """s, the ball's step in the fit: Runge-Kutta 4 at 5 ms is within 1e-10 m of 0.2 ms on a recorded
@@ -224,13 +229,15 @@ def fit(
         theta[free] = x
         return theta
 
-    def residuals(x: np.ndarray) -> np.ndarray:
+    def residuals(x: np.ndarray, final: bool = False) -> np.ndarray:
         theta = full(x)
         p = _physics(with_theta(config, theta), spin)
         scale = theta[-1] / config.recording.time_scale
         out = []
         for i, f in enumerate(flights):
-            states[i], r = refine_state(f, p, states[i], spin=spin, scale=scale, max_nfev=10)
+            # final: every state converged under the fitted constants (the launcher priors' data)
+            nfev = FINAL_NFEV if final else 10
+            states[i], r = refine_state(f, p, states[i], spin=spin, scale=scale, max_nfev=nfev)
             out.append(r)
         calls[0] += 1
         if progress is not None:
@@ -249,7 +256,7 @@ def fit(
     )
     theta = full(solution.x)
     fitted = with_theta(config, theta)
-    r = residuals(solution.x)
+    r = residuals(solution.x, final=True)
     pos = np.concatenate([r[: 3 * len(f.t)] for f, r in zip(flights, _split(r, flights, spin), strict=True)])
     err = np.linalg.norm(pos.reshape(-1, 3), axis=1) * SIGMA
     return FitResult(
@@ -285,6 +292,11 @@ class Prediction:
         return abs(self.t - self.recorded[0]) if self.recorded else float("nan")
 
 
+ESTIMATORS = ("batch", "filter")
+"""How a flight's state is estimated from its first samples: the batch MAP fit of the window
+(:func:`batch_estimate`) or the online unscented Kalman filter (:func:`estimate`)."""
+
+
 def estimate(
     flight: Flight, config: TableTennisConfig, prior: LauncherPrior, observe_s: float, *, spin: bool = True
 ) -> BallFilter:
@@ -304,6 +316,69 @@ def estimate(
     return filt
 
 
+PRIOR_FLOOR = STATE_SCALE * 1e-3
+"""The prior's standard deviation added to every state component (m, m/s, rad/s): keeps the
+penalty finite where a launcher's flights barely vary."""
+
+
+def batch_estimate(
+    flight: Flight, config: TableTennisConfig, prior: LauncherPrior, observe_s: float, *, spin: bool = True
+) -> np.ndarray | None:
+    """The state (9,) at the flight's first sample, MAP over its positions of the first ``observe_s`` s.
+
+    The model's flight from ``x`` through the observed samples, with the launcher's prior
+    ``N(mu, Sigma)`` over the whole state (position, velocity, spin) as a Gaussian penalty::
+
+        min_x  sum_{t_i <= T} |p(t_i; x) - z_i|^2 / s^2  +  (x - mu)^T Sigma^-1 (x - mu)
+
+    ``s`` = ``filter.batch_position_std`` (the tracker's noise and the model's error over the
+    window), solved by Levenberg-Marquardt from the prior's spin and a quadratic fit of the
+    window's positions. ``spin=False``: no lift and the spin fixed at zero (the baseline).
+    ``None`` with fewer than three samples in the window.
+    """
+    use = flight.t <= observe_s + 1e-9
+    if use.sum() < 3:
+        return None
+    p = _physics(config, spin)
+    free = slice(0, 9 if spin else 6)
+    cov = prior.cov[free, free] + np.diag(PRIOR_FLOOR[free] ** 2)
+    root = np.linalg.cholesky(np.linalg.inv(cov))  # Sigma^-1 = root root^T
+    mu = prior.mean[free]
+    t, z, sigma = flight.t[use], flight.position[use], config.filter.batch_position_std
+    x = np.zeros(9)
+    if spin:
+        x[ball.SPIN] = prior.spin_mean
+
+    def residuals(v: np.ndarray) -> np.ndarray:
+        x[free] = v
+        r = ((ball.simulate(x, p, t, FIT_DT)[:, :3] - z) / sigma).ravel()
+        return np.concatenate([r, root.T @ (v - mu)])
+
+    guess = x[free].copy()
+    guess[:6] = initial_state(flight, observe_s)[:6]
+    solution = scipy.optimize.least_squares(residuals, guess, x_scale=STATE_SCALE[free], method="lm")
+    x[free] = solution.x
+    return x.copy()
+
+
+def crossing_of(
+    state: np.ndarray, t0: float, p: np.ndarray, plane_y: float, horizon_s: float = 3.0
+) -> tuple[float, np.ndarray] | None:
+    """When (s, ``t0`` + flight time) and where (3,) the ball from ``state`` at ``t0`` first crosses
+    ``y = plane_y``, interpolated on the plant's grid; ``None`` if it does not within ``horizon_s``."""
+    if state[1] <= plane_y:
+        return None
+    t = np.arange(0.0, horizon_s, DT)
+    path = ball.simulate(state, p, t, DT)
+    y = path[:, 1]
+    past = np.flatnonzero(y <= plane_y)
+    if past.size == 0:
+        return None
+    i = int(past[0])
+    w = (y[i - 1] - plane_y) / (y[i - 1] - y[i])
+    return t0 + t[i - 1] + w * DT, (1 - w) * path[i - 1, :3] + w * path[i, :3]
+
+
 def predict_crossing(
     flight: Flight,
     config: TableTennisConfig,
@@ -312,26 +387,25 @@ def predict_crossing(
     plane_y: float,
     *,
     spin: bool = True,
+    estimator: str = "batch",
     horizon_s: float = 3.0,
 ) -> Prediction | None:
-    """Where and when the ball crosses ``y = plane_y``, predicted from its first ``observe_s`` s.
+    """Where and when the ball crosses ``y = plane_y``, predicted from its first ``observe_s`` s
+    by ``estimator`` (:data:`ESTIMATORS`).
 
-    ``None`` if the filter has too few samples or the predicted ball never reaches the plane.
+    ``None`` if there are too few samples or the predicted ball never reaches the plane.
     """
-    filt = estimate(flight, config, prior, observe_s, spin=spin)
-    if not filt.ready or filt.x[1] <= plane_y:
+    if estimator == "batch":
+        state, t0 = batch_estimate(flight, config, prior, observe_s, spin=spin), 0.0
+    else:
+        filt = estimate(flight, config, prior, observe_s, spin=spin)
+        state, t0 = (filt.x, filt.t) if filt.ready else (None, 0.0)
+    if state is None:
         return None
-    p = _physics(config, spin)
-    t = np.arange(0.0, horizon_s, DT)
-    path = ball.simulate(filt.x, p, t, DT)
-    y = path[:, 1]
-    past = np.flatnonzero(y <= plane_y)
-    if past.size == 0:
+    hit = crossing_of(state, t0, _physics(config, spin), plane_y, horizon_s)
+    if hit is None:
         return None
-    i = int(past[0])
-    w = (y[i - 1] - plane_y) / (y[i - 1] - y[i])
-    where = (1 - w) * path[i - 1, :3] + w * path[i, :3]
-    return Prediction(flight, filt.t + t[i - 1] + w * DT, where, crossing(flight, plane_y))
+    return Prediction(flight, hit[0], hit[1], crossing(flight, plane_y))
 
 
 def crossing_errors(predictions: Sequence[Prediction | None]) -> np.ndarray:
@@ -370,12 +444,16 @@ def judge(
     plane_y: float,
     *,
     spin: bool = True,
+    estimator: str = "batch",
     group: str = "",
 ) -> list[Judged]:
     """Predict each flight's crossing of ``y = plane_y`` from each window of ``observe`` (s)."""
     out = []
     for f in flights:
-        preds = {s: predict_crossing(f, config, prior_of(f), s, plane_y, spin=spin) for s in observe}
+        preds = {
+            s: predict_crossing(f, config, prior_of(f), s, plane_y, spin=spin, estimator=estimator)
+            for s in observe
+        }
         out.append(
             Judged(
                 f,
@@ -399,16 +477,19 @@ def held_out(
     plane_y: float,
     spin: bool,
     max_nfev: int,
+    estimators: Sequence[str] = ("batch",),
     progress: Callable[[str], None] | None = None,
-) -> tuple[list[Judged], list[Judged]]:
-    """Flights judged by models not fitted on them: ``(k-fold by flight, leave one launcher out)``.
+) -> dict[str, tuple[list[Judged], list[Judged]]]:
+    """Flights judged by models not fitted on them: per estimator of ``estimators``,
+    ``(k-fold by flight, leave one launcher out)``.
 
     Each fit starts from the same per-flight states ``states0`` (F, 9) (each flight fitted alone
-    under ``config``, so no fold sees another fold's flights through them).
+    under ``config``, so no fold sees another fold's flights through them); the launcher priors
+    are those of the fold's training flights only.
     """
     fold = folds(flights, k, seed)
     base_scale = config.recording.time_scale
-    cv, llo = [], []
+    out: dict[str, tuple[list[Judged], list[Judged]]] = {e: ([], []) for e in estimators}
     splits = [(f"fold {j}", fold != j) for j in range(k)]
     launchers = sorted({f.launcher for f in flights})
     if len(launchers) > 1:
@@ -422,17 +503,19 @@ def held_out(
         broad = broad_prior(priors, config.filter.spin_std0)
         scale = result.config.recording.time_scale / base_scale
         test = [rescaled(f, scale) for f, m in zip(flights, train, strict=True) if not m]
-        judged = judge(
-            test,
-            result.config,
-            lambda f, priors=priors, broad=broad: priors.get(f.launcher, broad),
-            observe,
-            plane_y,
-            spin=spin,
-            group=label,
-        )
-        (cv if label.startswith("fold") else llo).extend(judged)
-    return cv, llo
+        for name, (cv, llo) in out.items():
+            judged = judge(
+                test,
+                result.config,
+                lambda f, priors=priors, broad=broad: priors.get(f.launcher, broad),
+                observe,
+                plane_y,
+                spin=spin,
+                estimator=name,
+                group=label,
+            )
+            (cv if label.startswith("fold") else llo).extend(judged)
+    return out
 
 
 def summary(judged: Sequence[Judged], observe: float) -> dict[str, float | int]:

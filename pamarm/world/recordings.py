@@ -109,11 +109,26 @@ def _ticks(dt: np.ndarray, guess: float) -> tuple[np.ndarray, float]:
     return np.maximum(np.rint(dt / tick), 0.0).astype(int), tick
 
 
-def _intervals(samples: np.ndarray, window: int) -> np.ndarray:
-    """``dt_i``, s, of the module docstring; ``samples`` shape ``(n, 6)``, result ``(n - 1,)``."""
+def bounces(z: np.ndarray, depth: float) -> np.ndarray:
+    """The samples at a bounce: each lower than both neighbours by more than ``depth``, m; ``z`` (n,)."""
+    inner = (z[:-2] - z[1:-1] > depth) & (z[2:] - z[1:-1] > depth)
+    return np.flatnonzero(inner) + 1
+
+
+def _intervals(samples: np.ndarray, window: int, depth: float) -> np.ndarray:
+    """``dt_i``, s, of the module docstring; ``samples`` shape ``(n, 6)``, result ``(n - 1,)``.
+
+    The running median does not reach across a bounce (:func:`bounces`, ``depth`` m): the
+    horizontal speed drops there by a quarter, which would shorten the intervals after it.
+    """
     half = window // 2
     v = samples[:, 3:5]
-    vm = np.array([np.median(v[max(0, i - half) : i + half + 1], axis=0) for i in range(len(v))])
+    edges = [0, *bounces(samples[:, 2], depth).tolist(), len(v) - 1]
+    segment = np.searchsorted(edges[1:-1], np.arange(len(v)), side="right")
+    vm = np.empty_like(v)
+    for i in range(len(v)):
+        lo, hi = edges[segment[i]], edges[segment[i] + 1]
+        vm[i] = np.median(v[max(lo, i - half) : min(hi, i + half) + 1], axis=0)
     dp = np.diff(samples[:, :2], axis=0)
     vbar = 0.5 * (vm[1:] + vm[:-1])
     return np.einsum("ij,ij->i", dp, vbar) / np.maximum(np.einsum("ij,ij->i", vbar, vbar), 1e-12)
@@ -143,7 +158,7 @@ def load_flight(path: str | Path, config: RecordingConfig | None = None) -> Flig
     samples, index = samples[keep], index[keep]
     if len(samples) < 3:
         raise RecordingError(f"{path}: {len(flags)} of {len(keep)} samples beyond recording.max_speed")
-    ticks, tick = _ticks(_intervals(samples, config.velocity_window), config.tick_guess)
+    ticks, tick = _ticks(_intervals(samples, config.velocity_window, config.bounce_depth), config.tick_guess)
     distinct = np.concatenate([[True], ticks > 0])
     duplicates = int(np.count_nonzero(~distinct))
     samples, index = samples[distinct], index[distinct]

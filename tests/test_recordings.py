@@ -93,3 +93,24 @@ def test_crossing_interpolates_the_recorded_plane():
     assert where[1] == pytest.approx(-0.2)
     assert 0.8 < t < f.t[-1]
     assert crossing(f, -5.0) is None
+
+
+def test_time_axis_is_whole_ticks_across_a_bounce(tmp_path):
+    """The horizontal speed drops at the table bounce and the tracker reports it three samples late;
+    the intervals after the bounce keep their ticks."""
+    from pamarm.world import ball
+    from pamarm.world.config import load_table_tennis_config
+    from pamarm.world.recordings import bounces
+
+    config = load_table_tennis_config()
+    p = ball.physics_params(config)
+    ticks = np.array([0] + [1 if k % 5 == 4 else 2 for k in range(110)])
+    t = np.cumsum(ticks) * 0.0054
+    path = ball.simulate(np.array([0.85, 3.08, 0.17, 0.3, -4.6, 2.1, 0.0, 0.0, 0.0]), p, t, 0.001)
+    k = bounces(path[:, 2], config.recording.bounce_depth)
+    assert len(k) == 1 and path[k[0] - 1, 4] < 1.2 * path[k[0] + 1, 4]  # the bounce slows it
+    rows = path[:, :6].copy()
+    rows[3:, 3:] = path[:-3, 3:6]  # the reported velocity, three samples late
+    flight = load_flight(_write(tmp_path, rows.tolist()), config.recording)
+    assert len(flight.t) == len(t)
+    np.testing.assert_array_equal(np.rint(np.diff(flight.t) / flight.tick), ticks[1:])

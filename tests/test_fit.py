@@ -1,0 +1,79 @@
+"""The batch estimate of a flight's state from its first samples (pamarm/world/fit.py)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from pamarm.world import ball
+from pamarm.world import fit as fitting
+from pamarm.world.config import load_table_tennis_config
+from pamarm.world.recordings import Flight, crossing
+
+CONFIG = load_table_tennis_config()
+P = ball.physics_params(CONFIG)
+TRUE = np.array([0.85, 3.08, 0.17, 0.3, -4.4, 2.1, 60.0, 25.0, -5.0])
+TICK = 0.0054
+
+
+def _flight(noise: float, seed: int = 0) -> Flight:
+    """The flight from ``TRUE`` sampled every two ticks (every fifth interval one), with noise."""
+    ticks = np.cumsum([0] + [1 if k % 5 == 4 else 2 for k in range(130)])
+    t = ticks * TICK
+    path = ball.simulate(TRUE, P, t, 0.001)
+    rng = np.random.default_rng(seed)
+    return Flight(
+        path=Path("simulated.json"),
+        launcher="simulated",
+        t=t,
+        position=path[:, :3] + rng.normal(0.0, noise, (len(t), 3)),
+        velocity=path[:, 3:6],
+        sample=np.arange(len(t)),
+        tick=TICK,
+        flags=(),
+        duplicates=0,
+    )
+
+
+def _prior(spin_mean, spin_std: float) -> fitting.LauncherPrior:
+    mean = TRUE.copy()
+    mean[:3] += 0.01  # a launcher's mean, a centimetre off this flight
+    mean[3:6] += 0.1
+    mean[6:] = spin_mean
+    std = np.array([0.02] * 3 + [0.2] * 3 + [spin_std] * 3)
+    return fitting.LauncherPrior(mean, np.diag(std**2), 50)
+
+
+def test_batch_estimate_recovers_a_simulated_flight_from_noisy_samples():
+    flight = _flight(noise=0.002)
+    x = fitting.batch_estimate(flight, CONFIG, _prior((40.0, 0.0, 0.0), 100.0), 0.3)
+    assert np.linalg.norm(x[:3] - TRUE[:3]) < 0.003
+    assert np.linalg.norm(x[3:6] - TRUE[3:6]) < 0.05
+    assert abs(x[6] - TRUE[6]) < 25.0  # topspin is seen through the lift
+    # without noise, and the prior centred on the truth, the crossing to a millimetre
+    exact = _flight(noise=0.0)
+    prior = _prior(TRUE[6:], 100.0)
+    prior = fitting.LauncherPrior(TRUE.copy(), prior.cov, prior.n)
+    q = fitting.predict_crossing(exact, CONFIG, prior, 0.3, -0.2)
+    assert crossing(exact, -0.2) is not None
+    assert q.error_m < 0.001
+    assert q.time_error_s < 0.001
+
+
+def test_spin_along_the_velocity_is_the_priors():
+    """In flight the spin along the velocity barely moves the ball, so the estimate keeps the prior's."""
+    flight = _flight(noise=0.002, seed=1)
+    prior = _prior((60.0, -30.0, -5.0), 50.0)
+    x = fitting.batch_estimate(flight, CONFIG, prior, 0.3)
+    along = TRUE[3:6] / np.linalg.norm(TRUE[3:6])
+    gap = TRUE[6:] @ along - prior.mean[6:] @ along
+    assert abs(gap) > 40.0  # the truth is far from the prior
+    assert abs(x[6:] @ along - prior.mean[6:] @ along) < 0.25 * abs(gap)
+
+
+def test_batch_estimate_without_spin_and_with_too_few_samples():
+    flight = _flight(noise=0.0)
+    x = fitting.batch_estimate(flight, CONFIG, _prior(TRUE[6:], 100.0), 0.2, spin=False)
+    np.testing.assert_array_equal(x[6:], 0.0)
+    assert fitting.batch_estimate(flight, CONFIG, _prior(TRUE[6:], 100.0), 0.015) is None

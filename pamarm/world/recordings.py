@@ -110,9 +110,12 @@ def _ticks(dt: np.ndarray, guess: float) -> tuple[np.ndarray, float]:
 
 
 def bounces(z: np.ndarray, depth: float) -> np.ndarray:
-    """The samples at a bounce: each lower than both neighbours by more than ``depth``, m; ``z`` (n,)."""
-    inner = (z[:-2] - z[1:-1] > depth) & (z[2:] - z[1:-1] > depth)
-    return np.flatnonzero(inner) + 1
+    """The samples at a bounce, ``z`` (n,) m: a lowest sample (the first of a near-duplicate pair)
+    that the samples two away on either side lie more than ``depth`` m above."""
+    i = np.arange(2, len(z) - 2)
+    low = (z[i] <= z[i - 1]) & (z[i] <= z[i + 1]) & (z[i - 2] - z[i] > depth) & (z[i + 2] - z[i] > depth)
+    first = low & ~np.concatenate([[False], low[:-1]])
+    return i[first]
 
 
 def _intervals(samples: np.ndarray, window: int, depth: float) -> np.ndarray:

@@ -48,8 +48,10 @@ def _prior(spin_mean, spin_std: float) -> fitting.LauncherPrior:
 def test_batch_estimate_recovers_a_simulated_flight_from_noisy_samples():
     flight = _flight(noise=0.002)
     x = fitting.batch_estimate(flight, CONFIG, _prior((40.0, 0.0, 0.0), 100.0), 0.3)
-    assert np.linalg.norm(x[:3] - TRUE[:3]) < 0.003
-    assert np.linalg.norm(x[3:6] - TRUE[3:6]) < 0.05
+    end = np.array([flight.t[flight.t <= 0.3][-1]])  # the fading memory aims at the window's end
+    got, want = ball.simulate(x, P, end, 0.001)[0], ball.simulate(TRUE, P, end, 0.001)[0]
+    assert np.linalg.norm(got[:3] - want[:3]) < 0.003
+    assert np.linalg.norm(got[3:6] - want[3:6]) < 0.05
     assert abs(x[6] - TRUE[6]) < 25.0  # topspin is seen through the lift
     # without noise, and the prior centred on the truth, the crossing to a millimetre
     exact = _flight(noise=0.0)

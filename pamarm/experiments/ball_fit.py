@@ -224,9 +224,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             estimators=fitting.ESTIMATORS,
             progress=step,
         )
-        cv, llo = judged["batch"]
+        cv, llo = judged["auto"]
         result.update(_report(cv, llo, suffix))
-        result.setdefault("filter", {}).update(_report(*judged["filter"], suffix))
+        for name in ("batch", "filter"):
+            result.setdefault(f"estimator_{name}", {}).update(_report(*judged[name], suffix))
         if spin:
             cv_spin = cv
     bar.close()

@@ -32,9 +32,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--estimator",
         choices=fitting.ESTIMATORS,
-        default="batch",
-        help="the state from the observed window: the batch MAP fit of the window (default) or the "
-        "online unscented Kalman filter",
+        default="auto",
+        help="the state from the observed window: the batch MAP fit of the window, the online "
+        "unscented Kalman filter, or auto (default): the batch fit before the bounce, the filter after",
     )
     add_number(
         parser, "--observe-s", bounded_float(0.02, 5.0, "s"), 0.2, "observed window: the first T seconds"

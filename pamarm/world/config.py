@@ -199,6 +199,13 @@ class FilterConfig:
         hi=0.1,
         source=f"the batch estimate's position error: noise and model error ({DOC}, Prediction)",
     )
+    batch_memory_s: float = param(
+        0.07,
+        unit="s",
+        lo=1e-3,
+        hi=10.0,
+        source=f"the batch estimate's fading memory: its error grows e-fold per this age ({DOC}, Prediction)",
+    )
     bounce_spin_std: float = param(
         30.0, unit="rad/s", lo=0.0, hi=1000.0, source=f"uncertainty added at a table bounce ({DOC}, Filter)"
     )

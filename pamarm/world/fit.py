@@ -33,7 +33,7 @@ from pamarm.config import ConfigError, from_dict, param, read, to_dict
 from pamarm.world import ball
 from pamarm.world.config import DOC, TableTennisConfig, load_table_tennis_config
 from pamarm.world.filter import BallFilter
-from pamarm.world.recordings import Flight, crossing
+from pamarm.world.recordings import Flight, bounces, crossing
 
 FITTED = (
     ("flight", "drag_coefficient", 0.0, 2.0, 0.05),
@@ -292,9 +292,11 @@ class Prediction:
         return abs(self.t - self.recorded[0]) if self.recorded else float("nan")
 
 
-ESTIMATORS = ("batch", "filter")
+ESTIMATORS = ("auto", "batch", "filter")
 """How a flight's state is estimated from its first samples: the batch MAP fit of the window
-(:func:`batch_estimate`) or the online unscented Kalman filter (:func:`estimate`)."""
+(:func:`batch_estimate`), the online unscented Kalman filter (:func:`estimate`), or ``auto``: the
+batch fit while the window holds no bounce (:func:`pamarm.world.recordings.bounces`), the filter
+once it does (a batch fit through a bounce leans on the bounce model; docs/ball.md, Prediction)."""
 
 
 def estimate(
@@ -331,8 +333,10 @@ def batch_estimate(
 
         min_x  sum_{t_i <= T} |p(t_i; x) - z_i|^2 / s^2  +  (x - mu)^T Sigma^-1 (x - mu)
 
-    ``s`` = ``filter.batch_position_std`` (the tracker's noise and the model's error over the
-    window), solved by Levenberg-Marquardt from the prior's spin and a quadratic fit of the
+    ``s_i = s exp((T - t_i) / tau)``: ``s`` = ``filter.batch_position_std`` (the tracker's noise
+    and the model's error over the window) for the latest sample, growing with its age by the
+    fading memory ``tau`` = ``filter.batch_memory_s`` (the model's error accumulates over the
+    window). Solved by Levenberg-Marquardt from the prior's spin and a quadratic fit of the
     window's positions. ``spin=False``: no lift and the spin fixed at zero (the baseline).
     ``None`` with fewer than three samples in the window.
     """
@@ -344,7 +348,9 @@ def batch_estimate(
     cov = prior.cov[free, free] + np.diag(PRIOR_FLOOR[free] ** 2)
     root = np.linalg.cholesky(np.linalg.inv(cov))  # Sigma^-1 = root root^T
     mu = prior.mean[free]
-    t, z, sigma = flight.t[use], flight.position[use], config.filter.batch_position_std
+    t, z = flight.t[use], flight.position[use]
+    fc = config.filter
+    sigma = fc.batch_position_std * np.exp((t[-1] - t) / fc.batch_memory_s)[:, None]
     x = np.zeros(9)
     if spin:
         x[ball.SPIN] = prior.spin_mean
@@ -387,7 +393,7 @@ def predict_crossing(
     plane_y: float,
     *,
     spin: bool = True,
-    estimator: str = "batch",
+    estimator: str = "auto",
     horizon_s: float = 3.0,
 ) -> Prediction | None:
     """Where and when the ball crosses ``y = plane_y``, predicted from its first ``observe_s`` s
@@ -395,6 +401,10 @@ def predict_crossing(
 
     ``None`` if there are too few samples or the predicted ball never reaches the plane.
     """
+    if estimator == "auto":
+        seen = flight.t <= observe_s + 1e-9
+        bounced = bounces(flight.position[seen, 2], config.recording.bounce_depth).size > 0
+        estimator = "filter" if bounced else "batch"
     if estimator == "batch":
         state, t0 = batch_estimate(flight, config, prior, observe_s, spin=spin), 0.0
     else:
@@ -444,7 +454,7 @@ def judge(
     plane_y: float,
     *,
     spin: bool = True,
-    estimator: str = "batch",
+    estimator: str = "auto",
     group: str = "",
 ) -> list[Judged]:
     """Predict each flight's crossing of ``y = plane_y`` from each window of ``observe`` (s)."""
@@ -477,7 +487,7 @@ def held_out(
     plane_y: float,
     spin: bool,
     max_nfev: int,
-    estimators: Sequence[str] = ("batch",),
+    estimators: Sequence[str] = ("auto",),
     progress: Callable[[str], None] | None = None,
 ) -> dict[str, tuple[list[Judged], list[Judged]]]:
     """Flights judged by models not fitted on them: per estimator of ``estimators``,

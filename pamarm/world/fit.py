@@ -42,7 +42,6 @@ FITTED = (
     ("table", "top_z", -0.6, -0.3, 0.005),
     ("bounce", "restitution", 0.5, 1.0, 0.02),
     ("bounce", "friction", 0.0, 1.5, 0.05),
-    ("bounce", "grip", 0.0, 0.6, 0.05),
     ("recording", "time_scale", 0.9, 1.1, 0.005),
 )
 """The fitted constants: (section, key, lower bound, upper bound, scale of a step)."""

@@ -30,6 +30,7 @@ from pamarm.learning.store import SQLITE_PATH_MAX
 from pamarm.parallel import BACKENDS, check_ray_address, import_ray
 from pamarm.robot.arm_config import ArmConfig, load_arm_config
 from pamarm.robot.interface import SEED_MAX, Robot
+from pamarm.robot.model import Geom
 from pamarm.robot.protocol import check_endpoint
 from pamarm.robot.sim import SimulatedArm
 
@@ -255,7 +256,7 @@ racket of ``[racket]`` in ``pamarm/configs/table_tennis.toml``."""
 
 
 def add_end_effector_option(parser: argparse.ArgumentParser) -> None:
-    """Add ``--end-effector {box,racket}`` (default box) for the in-process simulated arm."""
+    """Add ``--end-effector {box,racket}`` (default box) for the simulated arm (in process or served)."""
     parser.add_argument(
         "--end-effector",
         choices=END_EFFECTORS,
@@ -263,6 +264,19 @@ def add_end_effector_option(parser: argparse.ArgumentParser) -> None:
         help="what the simulated arm holds: box, the light end effector the paper measured (default), "
         "or racket, the table-tennis racket of pamarm/configs/table_tennis.toml (more moving mass)",
     )
+
+
+def end_effector_geoms(name: str) -> tuple[Geom, ...] | None:
+    """The parts of :data:`END_EFFECTORS` ``name`` on the hand: None for ``arm.xml``'s box, the packaged
+    ``[racket]``'s (:func:`pamarm.world.racket.racket_geoms`) for ``racket``."""
+    if name not in END_EFFECTORS:
+        raise ValueError(f"end effector must be one of {END_EFFECTORS}, got {name!r}")
+    if name == "box":
+        return None
+    from pamarm.world.config import load_table_tennis_config
+    from pamarm.world.racket import racket_geoms
+
+    return racket_geoms(load_table_tennis_config().racket)
 
 
 def robot_factory(args: argparse.Namespace) -> Callable[[], Robot]:
@@ -278,13 +292,13 @@ def robot_factory(args: argparse.Namespace) -> Callable[[], Robot]:
     address = _robot_address(args)
     end_effector = getattr(args, "end_effector", "box")
     if address is not None and end_effector != "box":
-        raise UsageError("--robot and --end-effector racket exclude each other: the served arm holds its own")
+        raise UsageError(
+            "--robot and --end-effector racket exclude each other: the served arm holds what it was "
+            "served with (pamarm serve --end-effector racket)"
+        )
     if address is None:
-        if end_effector == "racket":
-            from pamarm.world.config import load_table_tennis_config
-            from pamarm.world.racket import racket_geoms
-
-            geoms = racket_geoms(load_table_tennis_config().racket)
+        geoms = end_effector_geoms(end_effector)
+        if geoms is not None:
             return functools.partial(SimulatedArm, args.arm_config, end_effector=geoms)
         return functools.partial(SimulatedArm, args.arm_config)
     from pamarm.robot.remote import connect

@@ -50,6 +50,7 @@ from pamarm.robot.render import CameraView
 from pamarm.robot.sim import SimulatedArm
 
 if TYPE_CHECKING:
+    from pamarm.world.config import TableTennisConfig
     from pamarm.world.world import World
 
 log = logging.getLogger(__name__)
@@ -81,7 +82,8 @@ class Motion:
     """A rollout's true arm state at the control rate, N ticks.
 
     Attributes:
-        t: (N,) time, s.
+        t: (N,) time, s (several balls one after another, as ``return-balls --video`` draws them,
+            restart it at each ball's launch).
         q: (N, 4) true joint angles, rad (what the pictures show, not the encoder readings).
         q_des: (N, 4) reference angles, rad.
         status, reason: how the rollout ended (:class:`~pamarm.control.trace.Status`).
@@ -346,8 +348,16 @@ def mocap_at(motion: Motion, k: int) -> np.ndarray | None:
     return None if motion.ball is None else motion.ball[k : k + 1]
 
 
-def write_video(motion: Motion, renderer: Any, path: Path, fps: int = DEFAULT_FPS) -> int:
-    """Encode the motion at real-time speed, one frame every ``1 / fps`` s of simulated time; frame count."""
+def write_video(
+    motion: Motion,
+    renderer: Any,
+    path: Path,
+    fps: int = DEFAULT_FPS,
+    captions: Sequence[str] | None = None,
+) -> int:
+    """Encode the motion at real-time speed, one frame every ``1 / fps`` s of simulated time; frame count.
+
+    ``captions``: (N,) a line per tick drawn in the frame's corner (None: none)."""
     imageio = require("imageio.v2", "gym")
     require("imageio_ffmpeg", "gym")
     dt = float(motion.t[1] - motion.t[0])
@@ -357,7 +367,13 @@ def write_video(motion: Motion, renderer: Any, path: Path, fps: int = DEFAULT_FP
     with imageio.get_writer(path, fps=1.0 / (stride * dt), codec="libx264", macro_block_size=8) as writer:
         for k in range(0, motion.t.size, stride):
             writer.append_data(
-                renderer.render(motion.q[k], motion.q_des[k], float(motion.t[k]), mocap_at(motion, k))
+                renderer.render(
+                    motion.q[k],
+                    motion.q_des[k],
+                    float(motion.t[k]),
+                    mocap_at(motion, k),
+                    None if captions is None else captions[k],
+                )
             )
             count += 1
     return count
@@ -407,14 +423,14 @@ def scene_motion(setup: Setup, scene: str) -> Motion:
     return hit_motion(setup, racket, aimed_launch(setup, world, hit_motion(setup, racket)))
 
 
-def scene_drawing(scene: str) -> dict[str, Any]:
+def scene_drawing(scene: str, config: TableTennisConfig | None = None) -> dict[str, Any]:
     """:class:`~pamarm.robot.render.ArmRenderer`'s ``model``, ``joints`` and ``view`` of ``scene``
-    (empty for the arm alone)."""
+    (empty for the arm alone); ``config``: the table-tennis world (None: the packaged one)."""
     if scene == "arm":
         return {}
     from pamarm.world.scene import SceneIndex, load_scene
 
-    model = load_scene()
+    model = load_scene(config)
     return {"model": model, "joints": SceneIndex.of(model).qpos, "view": SCENE_VIEW}
 
 

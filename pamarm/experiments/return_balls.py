@@ -18,7 +18,14 @@ half), ``landing_error_median_m`` (returned balls, to the target), ``ball_speed_
 ``refused_by_model`` (strokes that aborted in every trial on the model),
 ``racket_speed_needed_median_mps`` (the plans') against ``racket_speed_reached_median_mps`` (the
 arm's at the planned hit). Files in ``--out``: ``balls.json`` (one record per ball, with its
-plan), ``landing_map.png``, ``speeds.png``.
+plan), ``landing_map.png``, ``speeds.png``, and with ``--video N`` ``returns.mp4``, the first ``N``
+balls in the table-tennis scene (:mod:`pamarm.experiments.returns_video`).
+
+``--robot ADDRESS``: the arm is the one ``pamarm serve --end-effector racket`` serves (refused when it
+holds another end effector than the world's racket); the ball is simulated against the joint angles it
+reports, through the same :func:`~pamarm.world.returner.play_ball` as in process, and the strokes' ILC
+runs on a simulated arm of the served arm's configuration. Against a lockstep server the run equals
+the in-process one ball for ball (``docs/results/returns/served/``).
 """
 
 from __future__ import annotations
@@ -28,6 +35,7 @@ import dataclasses
 import json
 import math
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -48,10 +56,18 @@ from pamarm.experiments.common import (
     control_config,
     prepare_out,
 )
+from pamarm.experiments.returns_video import (
+    MAX_VIDEO_BALLS,
+    BallTrail,
+    Clip,
+    clip,
+    write_returns_video,
+)
 from pamarm.plots import new_figure, save
+from pamarm.robot.backend import describe_end_effector
 from pamarm.robot.interface import Robot
 from pamarm.world import ball
-from pamarm.world.config import load_table_tennis_config
+from pamarm.world.config import RacketConfig, load_table_tennis_config
 from pamarm.world.filter import BallFilter
 from pamarm.world.fit import DT, BallModel, load_model
 from pamarm.world.launcher import BallPath, ParametricLauncher, replay
@@ -144,6 +160,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="TOML",
         help="the return task (default: pamarm/configs/returns.toml)",
     )
+    add_number(
+        parser,
+        "--video",
+        bounded_int(0, MAX_VIDEO_BALLS),
+        0,
+        "draw the first N balls into OUT/returns.mp4 (the table-tennis scene, headless: MUJOCO_GL=egl); "
+        "0: no video",
+    )
 
 
 def load_policy(text: str, task: ReturnConfig) -> Correction:
@@ -158,6 +182,19 @@ def load_policy(text: str, task: ReturnConfig) -> Correction:
     if values.shape != (7,) or not np.isfinite(values).all():
         raise UsageError(f"--policy {text}: 'correction' must hold 7 finite numbers, got {values.tolist()}")
     return Correction.of(values)
+
+
+def check_served_racket(description: dict[str, Any], racket: RacketConfig, address: str) -> None:
+    """Refuse (UsageError) a served arm whose hand does not hold ``racket`` (its ``describe()``'s
+    ``end_effector``)."""
+    held = description.get("end_effector")
+    if held == describe_end_effector(racket_geoms(racket)):
+        return
+    what = "arm.xml's box" if held is None else "another racket than the table-tennis world's [racket]"
+    raise UsageError(
+        f"--robot {address}: the served arm holds {what}; serve it with "
+        "`pamarm serve --end-effector racket` (and the same pamarm/configs/table_tennis.toml)"
+    )
 
 
 def _ball(name: str, path: BallPath, seen: list[Any]) -> Ball:
@@ -328,12 +365,17 @@ def run_returns(
     seed: int,
     model_robot: Robot | None = None,
     progress: bool = True,
+    world: World | None = None,
+    on_played: Callable[[int, Ball, Played, dict[str, Any]], None] | None = None,
 ) -> list[dict[str, Any]]:
     """Play every ball of ``balls`` on ``robot`` (noise seed ``seed + i`` for ball ``i``); their records.
 
     With ``task.ilc_iterations`` > 0 each stroke's feedforward is first learned on ``model_robot``
-    (:class:`~pamarm.world.returner.StrokeLearning`), which must then be given."""
-    models, world = ShotModels(model.config), World(model.config)
+    (:class:`~pamarm.world.returner.StrokeLearning`), which must then be given. ``world``: the ball's
+    world that judges (None: a new :class:`World` of ``model.config``); ``on_played(i, ball, played,
+    record)`` is called after each ball (the video keeps its clips so)."""
+    models = ShotModels(model.config)
+    world = World(model.config) if world is None else world
     estimate = filter_estimate(model, launcher_of)
     controller = PIDFF(control.manual.array(), robot.dt)
     learning = None
@@ -363,6 +405,8 @@ def run_returns(
             learning=learning,
         )
         records.append(record(item, played))
+        if on_played is not None:
+            on_played(i, item, played, records[-1])
     return records
 
 
@@ -397,17 +441,27 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from pamarm.robot.sim import SimulatedArm
 
     def simulated() -> Robot:
-        return SimulatedArm(args.arm_config, end_effector=racket_geoms(model.config.racket))
+        return SimulatedArm(arm, end_effector=racket_geoms(model.config.racket))
 
     if args.robot is None:
         robot = simulated()
     else:
-        from pamarm.experiments.common import make_robot
+        from pamarm.experiments.common import REMOTE_TIMEOUT_S, make_robot
+        from pamarm.robot.remote import connect
 
+        check_served_racket(connect(args.robot, REMOTE_TIMEOUT_S).describe(), model.config.racket, args.robot)
         robot = make_robot(args)
-    # the arm's model the strokes are learned on: a separate simulated arm (in process the plant's copy)
+    # the arm's model the strokes are learned on: a separate simulated arm of the arm's configuration
+    # (in process the plant's copy; on a served arm the served configuration's)
     model_robot = simulated() if task.ilc_iterations > 0 else None
     delay = arm.sensors.feedback_delay_cycles if arm.nonideal.feedback_delay else 0
+    trail = BallTrail(model.config) if args.video else None
+    clips: list[Clip] = []
+
+    def keep(i: int, item: Ball, played: Played, rec: dict[str, Any]) -> None:
+        if trail is not None and i < args.video:
+            clips.append(clip(item, played, trail.trail, rec, delay))
+
     records = run_returns(
         robot,
         balls,
@@ -420,14 +474,20 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         delay=delay,
         seed=args.seed,
         model_robot=model_robot,
+        world=trail,
+        on_played=keep,
     )
     (out / "balls.json").write_text(json.dumps(records, indent=1))
     models = ShotModels(model.config)
     target = models.to_world(models.target(task))
+    video = {}
+    if clips:
+        video = write_returns_video(clips, out / "returns.mp4", model.config)
     return {
         **summarize(records),
         "refused": [[str(p), why] for p, why in refused],
         "records": out / "balls.json",
         "landing_map": plot_landings(records, models, target, out),
         "speeds": plot_speeds(records, out),
+        **({"video": video["video"], "video_balls": video["balls"]} if video else {}),
     }

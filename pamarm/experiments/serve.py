@@ -1,6 +1,7 @@
 """``pamarm serve``: the arm behind a robot server (:mod:`pamarm.robot.server`).
 
-Serves the simulated arm (``--backend sim``, ``--arm-config``, ``--seed``) on ``--address``
+Serves the simulated arm (``--backend sim``, ``--arm-config``, ``--seed``, holding ``--end-effector``:
+``arm.xml``'s box or the table-tennis racket, as the in-process arm of ``return-balls`` does) on ``--address``
 (``tcp://`` loopback unless ``--allow-remote``; on the same host ``ipc://PATH``, a Unix socket, or
 the fastest, ``shm://NAME``, shared memory and a futex), in
 ``--mode lockstep`` (one period per command) or ``--mode realtime`` (the 10 ms period against
@@ -19,7 +20,14 @@ from pathlib import Path
 from typing import Any
 
 from pamarm.errors import UsageError
-from pamarm.experiments.common import add_number, add_robot_options, bounded_float, bounded_int
+from pamarm.experiments.common import (
+    add_end_effector_option,
+    add_number,
+    add_robot_options,
+    bounded_float,
+    bounded_int,
+    end_effector_geoms,
+)
 from pamarm.robot.backend import SimBackend
 from pamarm.robot.server import (
     DEFAULT_ADDRESS,
@@ -42,6 +50,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_robot_options(
         parser, control=False, seed_help="initial seed of the sim's noise streams", remote=False
     )
+    add_end_effector_option(parser)
     parser.add_argument(
         "--address",
         default=DEFAULT_ADDRESS,
@@ -115,7 +124,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         allow_remote=args.allow_remote,
         rt_priority=args.rt_priority,
     )
-    backend = SimBackend(args.arm_config, seed=args.seed)
+    backend = SimBackend(args.arm_config, seed=args.seed, end_effector=end_effector_geoms(args.end_effector))
     try:
         server = RobotServer(backend, config)
     except ValueError as err:

@@ -13,7 +13,8 @@ from one thread only:
   under ``dt``; the server's own work is about a tenth of a millisecond) and never sleep to pace
   itself. A simulator advances its time by exactly ``dt`` per call.
 * ``vent()``: the safe state, every muscle commanded to ``p_min``, for one period.
-* ``describe()``: a JSON-able description (backend name and configuration) for the logs.
+* ``describe()``: a JSON-able description (backend name and configuration, and for the simulator what
+  the hand holds) for the logs and the clients.
 
 Units everywhere: pressures in bar (gauge), angles in rad, velocities in rad/s, time in s.
 Muscle ``2*i`` is DoF ``i``'s agonist, ``2*i + 1`` its antagonist (0-based arrays).
@@ -24,8 +25,10 @@ the exception's message to the client and vents.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
@@ -34,6 +37,7 @@ import numpy as np
 from pamarm.config import to_dict
 from pamarm.robot.arm_config import ArmConfig, load_arm_config
 from pamarm.robot.interface import Observation
+from pamarm.robot.model import Geom
 from pamarm.robot.sim import SimulatedArm
 
 
@@ -79,11 +83,22 @@ def config_hash(config: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(config, sort_keys=True).encode("utf-8")).hexdigest()
 
 
-def build_simulated_arm(config: ArmConfig, seed: int) -> SimulatedArm:
-    """The simulated arm of configuration ``config`` with its noise streams seeded with ``seed``."""
-    arm = SimulatedArm(config)
+def build_simulated_arm(
+    config: ArmConfig, seed: int, end_effector: Sequence[Geom] | None = None
+) -> SimulatedArm:
+    """The simulated arm of configuration ``config`` holding ``end_effector`` (None: ``arm.xml``'s box)
+    with its noise streams seeded with ``seed``."""
+    arm = SimulatedArm(config, end_effector=end_effector)
     arm.reset(seed=seed)
     return arm
+
+
+def describe_end_effector(end_effector: Sequence[Geom] | None) -> list[dict[str, Any]] | None:
+    """``end_effector`` as :meth:`SimBackend.describe` reports it: None for ``arm.xml``'s box, else
+    each part's fields (:class:`~pamarm.robot.model.Geom`) as JSON gives them back (tuples as lists)."""
+    if end_effector is None:
+        return None
+    return json.loads(json.dumps([dataclasses.asdict(g) for g in end_effector]))
 
 
 class SimBackend:
@@ -95,15 +110,24 @@ class SimBackend:
     Args:
         config: an :class:`ArmConfig`, a TOML path, or ``None`` for the packaged default.
         seed: seed of the arm's noise streams at start (later ``reset(seed=...)`` reseeds).
+        end_effector: the parts on the hand (:func:`pamarm.robot.model.load_model`), e.g. the
+            table-tennis racket (:func:`pamarm.world.racket.racket_geoms`); None: ``arm.xml``'s box.
+            :meth:`describe` reports them (``end_effector``), so a client can check what the arm holds.
     """
 
     name = "sim"
     simulated = True
 
-    def __init__(self, config: ArmConfig | str | Path | None = None, seed: int = 0) -> None:
+    def __init__(
+        self,
+        config: ArmConfig | str | Path | None = None,
+        seed: int = 0,
+        end_effector: Sequence[Geom] | None = None,
+    ) -> None:
         self.config = config if isinstance(config, ArmConfig) else load_arm_config(config)
         self.seed = seed
-        self.arm = build_simulated_arm(self.config, seed)
+        self.end_effector = None if end_effector is None else tuple(end_effector)
+        self.arm = build_simulated_arm(self.config, seed, self.end_effector)
         self.arm.step(self.arm.p_min)
         self.arm.reset(seed=seed)
         self.dt = self.arm.dt
@@ -126,4 +150,5 @@ class SimBackend:
             "arm_config": config,
             "arm_config_hash": config_hash(config),
             "initial_seed": self.seed,
+            "end_effector": describe_end_effector(self.end_effector),
         }

@@ -171,9 +171,11 @@ class ArmRenderer:
         q_des: np.ndarray | None = None,
         t: float | None = None,
         mocap: np.ndarray | None = None,
+        caption: str | None = None,
     ) -> np.ndarray:
         """The arm at joint angles ``q`` (4,) rad, the ghost at ``q_des`` (4,) rad if given, time ``t`` s,
-        the model's mocap bodies at ``mocap`` (n_mocap, 3) m if given (the scene's ball)."""
+        the model's mocap bodies at ``mocap`` (n_mocap, 3) m if given (the scene's ball), and a
+        ``caption`` line in the bottom left corner if given."""
         if mocap is not None:
             self._data.mocap_pos[:] = mocap
         self._pose(self._data, q)
@@ -191,6 +193,15 @@ class ArmRenderer:
                 mujoco.mjtGridPos.mjGRID_TOPLEFT,
                 self._rect,
                 f"t = {t:.2f} s",
+                "",
+                self._context,
+            )
+        if caption:
+            mujoco.mjr_overlay(
+                mujoco.mjtFont.mjFONT_NORMAL,
+                mujoco.mjtGridPos.mjGRID_BOTTOMLEFT,
+                self._rect,
+                caption,
                 "",
                 self._context,
             )

@@ -454,6 +454,11 @@ class Ball:
     seen_t: np.ndarray
     seen: np.ndarray
 
+    def handover_tick(self, dt: float) -> int:
+        """The first control tick (period ``dt`` s) at or after the handover, where the world takes the
+        ball."""
+        return math.ceil(self.t[self.handover] / dt - 1e-9)
+
 
 @dataclass(frozen=True, eq=False)  # holds a robot
 class StrokeLearning:
@@ -552,7 +557,7 @@ def play_ball(
         reference = via_points(np.array([0.0, round(task.duration_s / dt) * dt]), ready, dt)
     trace = rollout(robot, controller, reference, monitor=monitor, seed=seed, feedforward=f)
     step = float(item.t[1] - item.t[0])
-    k0 = math.ceil(item.t[item.handover] / dt - 1e-9)
+    k0 = item.handover_tick(dt)
     row = min(round(k0 * dt / step), item.t.shape[0] - 1)
     target = models.to_world(models.target(task))
     outcome = judge(

@@ -423,6 +423,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     world_config = load_table_tennis_config(args.world_config)
     model = load_model(args.ball_model, world_config)
     arm = arm_config(args)
+    if args.robot is not None:
+        from pamarm.experiments.common import REMOTE_TIMEOUT_S
+        from pamarm.robot.remote import connect
+
+        check_served_racket(connect(args.robot, REMOTE_TIMEOUT_S).describe(), model.config.racket, args.robot)
     if args.launches is not None and not args.launches.is_dir():
         raise UsageError(f"--launches {args.launches}: not a folder")
     out = prepare_out(args.out, args.command, args.force)
@@ -446,10 +451,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     if args.robot is None:
         robot = simulated()
     else:
-        from pamarm.experiments.common import REMOTE_TIMEOUT_S, make_robot
-        from pamarm.robot.remote import connect
+        from pamarm.experiments.common import make_robot
 
-        check_served_racket(connect(args.robot, REMOTE_TIMEOUT_S).describe(), model.config.racket, args.robot)
         robot = make_robot(args)
     # the arm's model the strokes are learned on: a separate simulated arm of the arm's configuration
     # (in process the plant's copy; on a served arm the served configuration's)

@@ -1,5 +1,6 @@
 """``pamarm return-balls --robot``: a recorded ball returned on a served arm (lockstep, loopback) equals
-the in-process run; the served arm must hold the world's racket; ``--video`` draws the balls played."""
+the in-process run; the served arm must hold the world's racket; ``--video`` draws the balls played;
+``--launches`` given as symbolic links."""
 
 from __future__ import annotations
 
@@ -23,10 +24,12 @@ from pamarm.cli import main
 from pamarm.errors import UsageError
 from pamarm.experiments import return_balls
 from pamarm.experiments.common import REMOTE_TIMEOUT_S, end_effector_geoms
-from pamarm.experiments.return_balls import check_served_racket
+from pamarm.experiments.return_balls import check_served_racket, recorded_balls
 from pamarm.robot.backend import describe_end_effector
 from pamarm.robot.remote import RemoteArm, connect
 from pamarm.world.config import load_table_tennis_config
+from pamarm.world.fit import load_model
+from pamarm.world.returner import load_return_config
 
 DATA = Path(__file__).parent / "data" / "ball-trajectories"
 FLIGHT = DATA / "ball_gun_pos_2" / "20190715-190656.json"
@@ -100,3 +103,23 @@ def test_return_balls_refuses_a_served_racket_other_than_its_world_s_before_writ
     assert code == 2
     err = capsys.readouterr().err
     assert "another racket" in err and "--end-effector racket" in err and not (tmp_path / "run").exists()
+
+
+def test_launches_given_as_symbolic_links_are_played_and_a_broken_link_is_named(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    launches = tmp_path / "links"
+    (launches / "ball_gun_pos_2").mkdir(parents=True)
+    (launches / "ball_gun_pos_2" / FLIGHT.name).symlink_to(FLIGHT.resolve())  # a linked file
+    (launches / "ball_gun_pos_3").symlink_to((DATA / "ball_gun_pos_3").resolve())  # a linked folder
+    model, task = load_model(), load_return_config()
+    reach = float(np.linalg.norm(model.config.placement.base)) + 1.0
+    balls, refused = recorded_balls(launches, model, reach, task.duration_s)
+    assert refused == [] and len(balls) == 1 + len(list((DATA / "ball_gun_pos_3").glob("*.json")))
+    assert {b.name.split("/")[0] for b in balls} == {"ball_gun_pos_2", "ball_gun_pos_3"}
+    broken = tmp_path / "broken" / "ball_gun_pos_2"
+    broken.mkdir(parents=True)
+    (broken / FLIGHT.name).symlink_to(Path("..") / "nowhere" / FLIGHT.name)  # relative to broken/
+    assert main(["return-balls", "--launches", str(broken.parent), "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert "no usable flight (1 refused" in err and "is a symbolic link to ../nowhere/" in err

@@ -1,7 +1,8 @@
 """``pamarm reproduce``: every experiment of the paper into one report directory.
 
 Runs the step response, the ballistic experiment, the static behavior, slow tracking, the
-co-contraction sweep and Algorithm 1 (with Pareto analysis), each into its own sub-folder, then
+co-contraction sweep and Algorithm 1 (with Pareto analysis), each into its own sub-folder (and,
+beyond the paper, a few recorded balls returned by the model-based return), then
 runs iterative learning control beside Algorithm 1 (beyond the paper), renders the tuned
 hit, and writes ``report.md``: the figures, each measured number beside the
 paper's (:mod:`pamarm.experiments.paper`), the choices made where the paper is silent, and where
@@ -10,9 +11,9 @@ interrupted reproduce loses no trial); a run there with other settings is refuse
 anything is simulated.
 
 Both cores: Algorithm 1 keeps its order (DoF by DoF, each on the previous DoFs' ``θ_opt``) in
-this process, while the experiments that do not depend on it run one after another in a second
-process beside it. On a served arm (``--robot``) everything runs in turn: one robot does one
-experiment at a time.
+this process, then its searched front, while the experiments that do not depend on them run one
+after another in a second process beside them. On a served arm (``--robot``) everything runs in
+turn: one robot does one experiment at a time.
 
 This module is the run's orchestration (which experiment runs where and when, resuming, timing);
 the report's sections are :mod:`pamarm.experiments.reproduce_report`.
@@ -32,6 +33,7 @@ import numpy as np
 
 from pamarm.control.params import ControlConfig, load_control_config
 from pamarm.errors import UsageError
+from pamarm.experiments.ball_fit import default_launches
 from pamarm.experiments.ballistic import run_ballistic
 from pamarm.experiments.common import (
     add_number,
@@ -118,6 +120,12 @@ def run_learners(
     }
 
 
+def _timed_call(job: Callable[[], Result]) -> tuple[Result, float]:
+    """``job()`` and its wall time (s)."""
+    start = time.perf_counter()
+    return job(), time.perf_counter() - start
+
+
 def _timed(
     experiment: Callable[..., Result],
     make_robot: Callable[[], Any],
@@ -187,7 +195,9 @@ def reproduce(
         ilc_iterations: rollouts of each ILC run beside Algorithm 1 (default ``control.ilc.iterations``);
             0 runs none.
         returns_data: recorded ball flights (a folder per launcher position) for the section "Beyond
-            the paper: returning balls" (:mod:`pamarm.experiments.returns_report`); None runs none.
+            the paper: returning balls" (:mod:`pamarm.experiments.returns_report`: a few flights of
+            each launcher on the simulated arm with the racket, beside the tuning like the robot
+            experiments); None runs none.
 
     Returns:
         ``report`` (path), ``time_s`` (wall time per experiment, s) and ``total_s`` (the whole
@@ -221,6 +231,11 @@ def reproduce(
         name: functools.partial(_timed, experiment, make_robot, out / name, seed, options)
         for name, (experiment, options) in robot_experiments.items()
     }
+    if returns_data is not None:  # on its own simulated arms holding the racket, even with a served arm
+        section = functools.partial(
+            run_returns_section, Path(returns_data), out / "returns", seed=seed, arm=arm
+        )
+        jobs["returns"] = functools.partial(_timed_call, section)
     timed: dict[str, tuple[Result, float]] = {}
     # A served arm does one experiment at a time; the simulated arm is a new one per process.
     beside = Beside(jobs) if robot_factory is None else None
@@ -240,7 +255,12 @@ def reproduce(
             robot_factory=robot_factory,
         )
         tune_s = time.perf_counter() - start
-        if beside is not None:
+        start = time.perf_counter()
+        tune_mobo = run_searched_front(
+            out / "tune_mobo", iterations, seed, control, arm, robot_factory, progress
+        )
+        tune_mobo_s = time.perf_counter() - start
+        if beside is not None:  # collected after the searched front too: the returns' balls take a while
             timed.update(beside.results())
     finally:
         if beside is not None:
@@ -248,11 +268,7 @@ def reproduce(
     results = {name: result for name, (result, _) in timed.items()}
     times = {name: seconds for name, (_, seconds) in timed.items()}
     results["tune"], times["tune"] = tune, tune_s
-    start = time.perf_counter()
-    results["tune_mobo"] = run_searched_front(
-        out / "tune_mobo", iterations, seed, control, arm, robot_factory, progress
-    )
-    times["tune_mobo"] = time.perf_counter() - start
+    results["tune_mobo"], times["tune_mobo"] = tune_mobo, tune_mobo_s
     ilc_iterations = control.ilc.iterations if ilc_iterations is None else ilc_iterations
     if ilc_iterations:
         start = time.perf_counter()
@@ -260,10 +276,6 @@ def reproduce(
             out / "learners", tune_dir, ilc_iterations, seed, control, arm, robot_factory, progress
         )
         times["learners"] = time.perf_counter() - start
-    if returns_data is not None:
-        start = time.perf_counter()
-        results["returns"] = run_returns_section(Path(returns_data), out / "returns", seed=seed)
-        times["returns"] = time.perf_counter() - start
     if video_size is not None:
         start = time.perf_counter()
         results["video"] = render_run(tune_dir, out / "video", fps=video_fps, size=video_size)
@@ -302,14 +314,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "frames per simulated second of the tuned hit's video (its rendering time grows with it)",
     )
     add_robot_options(parser, control=True, seed_help="seed of every experiment and of the tuning run")
-    parser.add_argument(
+    found = default_launches()
+    returns = parser.add_mutually_exclusive_group()
+    returns.add_argument(
         "--returns",
         type=Path,
-        default=None,
+        default=found,
         metavar="DIR",
         help="recorded ball flights (a folder per launcher) for the report's section on returning balls "
-        "(e.g. ../shared/data/ball-trajectories); default: that section is not run",
+        f"(default: {found or 'shared/data/ball-trajectories above the repository, not found here'})",
     )
+    returns.add_argument("--no-returns", action="store_true", help="leave the section on returning balls out")
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
@@ -325,5 +340,5 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         control=control,
         robot_factory=robot,
         video_fps=args.video_fps,
-        returns_data=args.returns,
+        returns_data=None if args.no_returns else args.returns,
     )

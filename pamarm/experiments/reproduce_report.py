@@ -345,13 +345,14 @@ def times_section(
     times: Mapping[str, float], tune_times: Mapping[str, float], wall_s: float, beside: tuple[str, ...]
 ) -> list[str]:
     """Wall time per experiment, the tuning's own split, and the whole run's wall time ``wall_s`` (s);
-    the experiments named in ``beside`` ran in a second process during the tuning."""
+    the experiments named in ``beside`` ran in a second process during the tuning and its searched front."""
     rows = [[f"{name} (beside the tuning)" if name in beside else name, t] for name, t in times.items()]
     rows += [[f"tune: {k}", v] for k, v in tune_times.items()] + [["whole run (wall)", wall_s]]
     note = (
         [
-            f"{', '.join(beside)} ran one after another in a second process while the tuning ran: "
-            "their times overlap the tuning's, so the whole run's wall time is measured, not summed.",
+            f"{', '.join(beside)} ran one after another in a second process while the tuning and its "
+            "searched front ran: their times overlap those, so the whole run's wall time is measured, "
+            "not summed.",
             "",
         ]
         if beside

@@ -34,6 +34,7 @@ import argparse
 import dataclasses
 import json
 import math
+import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -207,6 +208,16 @@ def _ball(name: str, path: BallPath, seen: list[Any]) -> Ball:
         seen_t=np.array([o.t for o in seen]),
         seen=np.array([o.position for o in seen]).reshape(-1, 3),
     )
+
+
+def refusal(path: Path, why: str) -> str:
+    """Why the recorded flight ``path`` was refused, a broken symbolic link named as such."""
+    if path.is_symlink() and not path.exists():
+        return (
+            f"{path} is a symbolic link to {os.readlink(path)}, which is no file from {path.parent} "
+            "(a relative link is read from the link's own folder)"
+        )
+    return why
 
 
 def recorded_balls(
@@ -442,7 +453,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         balls, refused = launched_balls(model, name, args.balls, args.seed, task.duration_s), []
         launcher_of = {b.name: name for b in balls}
     if not balls:
-        raise UsageError(f"--launches {args.launches}: no usable flight ({len(refused)} refused)")
+        first = f"; the first: {refusal(*refused[0])}" if refused else ""
+        raise UsageError(f"--launches {args.launches}: no usable flight ({len(refused)} refused{first})")
     from pamarm.robot.sim import SimulatedArm
 
     def simulated() -> Robot:

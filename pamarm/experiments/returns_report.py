@@ -22,7 +22,7 @@ from pamarm.experiments.return_balls import (
     run_returns,
     summarize,
 )
-from pamarm.robot.arm_config import load_arm_config
+from pamarm.robot.arm_config import ArmConfig, load_arm_config
 from pamarm.robot.sim import SimulatedArm
 from pamarm.world.fit import BallModel, load_model
 from pamarm.world.racket import racket_geoms
@@ -30,10 +30,18 @@ from pamarm.world.returner import ShotModels, load_return_config
 
 
 def run_returns_section(
-    data: Path, out: Path, *, stride: int = 25, seed: int = 0, model: BallModel | None = None
+    data: Path,
+    out: Path,
+    *,
+    stride: int = 25,
+    seed: int = 0,
+    model: BallModel | None = None,
+    arm: ArmConfig | None = None,
 ) -> dict[str, Any]:
-    """Play every ``stride``-th flight of each launcher folder under ``data``; the summary and figures."""
+    """Play every ``stride``-th flight of each launcher folder under ``data`` on the simulated arm of
+    configuration ``arm`` (None: the packaged one) holding the racket; the summary and figures."""
     model = load_model() if model is None else model
+    arm = load_arm_config() if arm is None else arm
     task, control = load_return_config(), load_control_config()
     reach = float(np.linalg.norm(model.config.placement.base)) + 1.0
     balls = []
@@ -41,11 +49,10 @@ def run_returns_section(
         found, _ = recorded_balls(folder, model, reach, task.duration_s)
         balls += found[::stride]
     launcher_of = {b.name: b.name.split("/")[0] for b in balls}
-    arm = load_arm_config()
     delay = arm.sensors.feedback_delay_cycles if arm.nonideal.feedback_delay else 0
-    robot = SimulatedArm(end_effector=racket_geoms(model.config.racket))
+    robot = SimulatedArm(arm, end_effector=racket_geoms(model.config.racket))
     # the arm's model the strokes' ILC runs on (docs/table-tennis.md): a separate copy of the simulated arm
-    model_robot = SimulatedArm(end_effector=racket_geoms(model.config.racket))
+    model_robot = SimulatedArm(arm, end_effector=racket_geoms(model.config.racket))
     records = run_returns(
         robot,
         balls,

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -188,8 +189,23 @@ def load_flight(path: str | Path, config: RecordingConfig | None = None) -> Flig
     )
 
 
+def _json_files(folder: Path) -> list[Path]:
+    """The ``*.json`` files under ``folder``, symbolic links to folders followed (each real folder once:
+    ``Path.rglob`` before Python 3.13 does not enter linked folders)."""
+    seen: set[str] = set()
+    found: list[Path] = []
+    for root, dirs, names in os.walk(folder, followlinks=True):
+        real = os.path.realpath(root)
+        if real in seen:
+            dirs.clear()
+            continue
+        seen.add(real)
+        found += [Path(root) / n for n in names if n.endswith(".json")]
+    return sorted(found)
+
+
 def flight_files(paths: list[str | Path]) -> list[Path]:
-    """The ``*.json`` files of ``paths`` (files, or folders searched recursively), sorted.
+    """The ``*.json`` files of ``paths`` (files, or folders searched recursively, links followed), sorted.
 
     Raises:
         RecordingError: a path does not exist, or holds no ``*.json`` file.
@@ -198,7 +214,7 @@ def flight_files(paths: list[str | Path]) -> list[Path]:
     for raw in paths:
         path = Path(raw)
         if path.is_dir():
-            found = sorted(path.rglob("*.json"))
+            found = _json_files(path)
             if not found:
                 raise RecordingError(f"{path}: no recorded flights (*.json) in this folder")
             files.extend(found)

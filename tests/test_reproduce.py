@@ -117,3 +117,25 @@ def _group_alive(group: int) -> bool:
     except ProcessLookupError:
         return False
     return True
+
+
+def test_the_returns_section_runs_by_default_on_the_shared_flights_unless_left_out(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from pamarm.cli import main
+    from pamarm.experiments import reproduce as command
+    from pamarm.experiments.ball_fit import default_launches
+
+    given: list[object] = []
+
+    def record(out: Path, **options: object) -> dict[str, object]:
+        given.append(options["returns_data"])
+        return {"report": str(out / "report.md")}
+
+    monkeypatch.setattr(command, "reproduce", record)
+    assert main(["reproduce", "--out", str(tmp_path / "a"), "--json"]) == 0
+    assert main(["reproduce", "--out", str(tmp_path / "b"), "--no-returns", "--json"]) == 0
+    assert main(["reproduce", "--out", str(tmp_path / "c"), "--returns", str(tmp_path), "--json"]) == 0
+    assert given == [default_launches(), None, tmp_path]
+    assert main(["reproduce", "--returns", str(tmp_path), "--no-returns"]) == 2
+    capsys.readouterr()

@@ -70,7 +70,7 @@ def run_returns_section(
     models = ShotModels(model.config)
     target = models.to_world(models.target(task))
     landing, speeds = plot_landings(records, models, target, out), plot_speeds(records, out)
-    return {**summarize(records), "landing_map": landing, "speeds": speeds}
+    return {**summarize(records), "stride": stride, "landing_map": landing, "speeds": speeds}
 
 
 def returns_section(out: Path, result: dict[str, Any]) -> list[str]:
@@ -96,9 +96,13 @@ def returns_section(out: Path, result: dict[str, Any]) -> list[str]:
     return [
         "## Beyond the paper: returning balls",
         "",
-        "Recorded flights of both launcher positions returned by the model-based return "
-        "(`docs/table-tennis.md`): the tracker's filter, a planned hit, the stroke under θ_man, "
-        "judged in the ball's world.",
+        f"One recorded flight in {result.get('stride', 25)} of each launcher position "
+        "(`../shared/data/ball-trajectories`) returned by the model-based return "
+        "(`docs/table-tennis.md`) with the packaged defaults, on the simulated arm holding the racket: "
+        "the tracker's filter, a planned hit, the stroke under θ_man with its ILC feedforward learned "
+        "on the arm's model first, judged in the ball's world. A budget for this report: the return "
+        "rate of a few balls is coarse; `docs/results/returns/` has the runs on 52 and 50 flights "
+        "(`pamarm return-balls`) and the learners (`benchmarks/returns.py`).",
         "",
         "| measure | value |",
         "|---|---|",

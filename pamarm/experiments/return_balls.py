@@ -46,7 +46,7 @@ from tqdm import tqdm
 
 from pamarm.control.controller import PIDFF
 from pamarm.control.intercept import Correction
-from pamarm.errors import UsageError
+from pamarm.errors import UsageError, require
 from pamarm.experiments.common import (
     add_number,
     add_out_option,
@@ -441,6 +441,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         check_served_racket(connect(args.robot, REMOTE_TIMEOUT_S).describe(), model.config.racket, args.robot)
     if args.launches is not None and not args.launches.is_dir():
         raise UsageError(f"--launches {args.launches}: not a folder")
+    if args.video:  # the video's encoder, before any ball is played
+        require("imageio.v2", "gym")
+        require("imageio_ffmpeg", "gym")
     out = prepare_out(args.out, args.command, args.force)
     reach = float(np.linalg.norm(model.config.placement.base)) + 1.0
     if args.launches is not None:
@@ -475,7 +478,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
     def keep(i: int, item: Ball, played: Played, rec: dict[str, Any]) -> None:
         if trail is not None and i < args.video:
-            clips.append(clip(item, played, trail.trail, rec, delay))
+            clips.append(clip(item, played, trail.trail, rec, robot.dt, delay))
 
     records = run_returns(
         robot,

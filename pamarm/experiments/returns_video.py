@@ -74,22 +74,24 @@ def outcome_text(record: dict[str, Any]) -> str:
     return f"{why}, {record['closest_m']:.2f} m from the racket at the closest"
 
 
-def clip(item: Ball, played: Played, trail: list[np.ndarray], record: dict[str, Any], delay: int) -> Clip:
-    """The frames of ``item`` as ``played`` (its judge's ``trail``, ``delay`` ticks of report lag)."""
+def clip(
+    item: Ball, played: Played, trail: list[np.ndarray], record: dict[str, Any], dt: float, delay: int
+) -> Clip:
+    """The frames of ``item`` as ``played`` on an arm of period ``dt`` s: its judge's ``trail``, the
+    reports ``delay`` ticks late, the last report held past the trace's end (an abort) as the judge
+    holds it."""
     trace = played.trace
     n_trace = trace.q.shape[0]
-    dt = float(trace.t[1] - trace.t[0])
     k0 = item.handover_tick(dt)
-    n = min(n_trace, k0 + len(trail) - 1 + math.ceil(TAIL_S / dt))
-    k = np.arange(n)
+    k = np.arange(k0 + len(trail) - 1 + math.ceil(TAIL_S / dt))
     step = float(item.t[1] - item.t[0])
     rows = np.minimum(np.rint(k * dt / step).astype(int), item.t.shape[0] - 1)
     before = item.states[rows, :3]
     after = np.array(trail)[np.clip(k - k0, 0, len(trail) - 1)]
     return Clip(
-        t=trace.t[:n] - trace.t[0],
+        t=k * dt,
         q=trace.q[np.minimum(k + delay, n_trace - 1)],
-        q_des=trace.q_des[:n],
+        q_des=trace.q_des[np.minimum(k, n_trace - 1)],
         ball=np.where((k < k0)[:, None], before, after),
         caption=f"{item.name}\n{outcome_text(record)}",
     )

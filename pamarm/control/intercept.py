@@ -45,6 +45,7 @@ from pamarm.robot import kinematics
 Impact = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 Landing = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[float, np.ndarray]]
 Inverse = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+Clearance = Callable[[np.ndarray, np.ndarray, np.ndarray], float]
 
 MAX_RACKET_SPEED = 40.0
 """m/s per axis: the search's box for the racket velocity (four times what the arm reaches)."""
@@ -83,10 +84,16 @@ class BallPrediction:
 
 @dataclass(frozen=True)
 class Aim:
-    """What the shot asks for: land at ``target`` (3,) m, ``flight_time`` s after the racket."""
+    """What the shot asks for: land at ``target`` (3,) m, preferably ``flight_time`` s after the racket.
+
+    ``pace_weight`` (m/s) weighs the flight time's error against the landing point's; 0 leaves the pace
+    free (``flight_time`` only seeds the search), so the plan is the landing hit that asks least of the
+    arm (module docstring).
+    """
 
     target: np.ndarray
     flight_time: float
+    pace_weight: float = PACE_WEIGHT
 
 
 @dataclass(frozen=True)
@@ -111,9 +118,9 @@ class RacketGeometry:
     min_swing: float = 0.0
 
 
-def demand(q: np.ndarray, dq: np.ndarray, geometry: RacketGeometry) -> float:
-    """What a hit at ``(q, dq)`` (4,) asks of the arm, 1 = all it has: the largest of
-    ``|dq_i| / dq_limit_i`` and of the room a swing needs over the room it has.
+def demand_terms(q: np.ndarray, dq: np.ndarray, geometry: RacketGeometry) -> tuple[np.ndarray, np.ndarray]:
+    """Per joint (4,) what a hit at ``(q, dq)`` (4,) asks of the arm: ``|dq_i| / dq_limit_i`` and the
+    room a swing needs over the room it has.
 
     The stroke's quintic swing from rest reaches ``v_i`` after ``Δ_i = v_i T / 2`` (its peak
     acceleration ``1.5 v_i / T``), all joints over one ``T >= max_i 1.5 v_i / a_i`` (and the
@@ -123,8 +130,14 @@ def demand(q: np.ndarray, dq: np.ndarray, geometry: RacketGeometry) -> float:
     ahead = np.where(dq >= 0.0, lim - q, lim + q)
     behind = np.where(dq >= 0.0, lim + q, lim - q)
     need = 0.5 * v * max(geometry.min_swing, float(np.max(1.5 * v / geometry.ddq_limit)))
-    room = need / np.maximum(np.minimum(ahead, behind), 1e-9)
-    return float(max(np.max(v / geometry.dq_limit), np.max(room)))
+    return v / geometry.dq_limit, need / np.maximum(np.minimum(ahead, behind), 1e-9)
+
+
+def demand(q: np.ndarray, dq: np.ndarray, geometry: RacketGeometry) -> float:
+    """What a hit at ``(q, dq)`` (4,) asks of the arm, 1 = all it has: the largest of
+    :func:`demand_terms`."""
+    speed, room = demand_terms(q, dq, geometry)
+    return float(max(np.max(speed), np.max(room)))
 
 
 @dataclass(frozen=True)
@@ -208,29 +221,36 @@ def plan_at(
     inverse: Inverse,
     regularization: float = 0.01,
     tolerance: float = 0.02,
+    *,
+    clearance: Clearance | None = None,
+    net_margin: float = 0.05,
 ) -> Hit | None:
     """The racket state that returns the ball at prediction sample ``k`` onto ``aim`` (module docstring).
 
     Solved by :func:`scipy.optimize.least_squares` over ``(v_r, q4)`` from the guess of ``inverse``
     for the vacuum's outgoing velocity ``(target - p) / T + g T / 2 e_z``, DoF4 turning the face
-    nearest to its normal. None when the sample is out of reach. ``tolerance`` (m) is the landing
-    error a feasible plan may keep.
+    nearest to its normal. ``regularization`` weighs the joints' share of their speed and of their
+    swing room (:func:`demand_terms`) against the landing point's error, m; ``clearance(p, v, w)``
+    (m, the ball's bottom over the net's top) adds ``max(0, net_margin - clearance)``. None when the
+    sample is out of reach. ``tolerance`` (m) is the landing error a feasible plan may keep.
     """
     p, v, w = prediction.position[k], prediction.velocity[k], prediction.spin[k]
     pose0 = racket_pose(p, 0.0, geometry)
     if pose0 is None:
         return None
     target, T = np.asarray(aim.target, dtype=float), float(aim.flight_time)
-    v_out0 = (target - p) / T + np.array([0.0, 0.0, 0.5 * 9.81 * T])
-    n0, v_r0 = inverse(v, w, v_out0)
     lim4 = float(geometry.q_limit[3])
     # the face's normal at q4 is cos q4 e1 + sin q4 e2 (kinematics.face_normal); either face may hit
     e1 = kinematics.face_normal(pose0[0])
     e2 = kinematics.face_normal(np.append(pose0[0][:3], 0.5 * np.pi))
-    q4_0 = float(np.arctan2(n0 @ e2, n0 @ e1))
-    if abs(q4_0) > 0.5 * np.pi:
-        q4_0 -= np.sign(q4_0) * np.pi
-    x0 = np.append(v_r0, np.clip(q4_0, -lim4, lim4))
+
+    def guess(t_flight: float) -> np.ndarray:
+        v_out0 = (target - p) / t_flight + np.array([0.0, 0.0, 0.5 * 9.81 * t_flight])
+        n0, v_r0 = inverse(v, w, v_out0)
+        q4_0 = float(np.arctan2(n0 @ e2, n0 @ e1))
+        if abs(q4_0) > 0.5 * np.pi:
+            q4_0 -= np.sign(q4_0) * np.pi
+        return np.append(v_r0, np.clip(q4_0, -lim4, lim4))
 
     def state(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
         pose = racket_pose(p, float(x[3]), geometry)
@@ -246,17 +266,21 @@ def plan_at(
     def residual(x: np.ndarray) -> np.ndarray:
         s = state(x)
         if s is None:
-            return np.full(7, 10.0)
-        _, dq, _, v_out, w_out = s
+            return np.full(10, 10.0)
+        q, dq, _, v_out, w_out = s
         t_land, point = landing(p, v_out, w_out)
         t_err = min(t_land - T, 10.0) if np.isfinite(t_land) else 10.0
-        effort = regularization * dq[:3] / geometry.dq_limit[:3]
-        strain = max(0.0, demand(s[0], dq, geometry) - 0.8)
-        return np.concatenate([point[:2] - target[:2], [PACE_WEIGHT * t_err, strain], effort])
+        speed, room = demand_terms(q, dq, geometry)
+        effort = regularization * np.concatenate([speed[:3], room[:3]])
+        strain = max(0.0, max(speed.max(), room.max()) - 0.8)
+        net = 0.0 if clearance is None else max(0.0, net_margin - clearance(p, v_out, w_out))
+        return np.concatenate([point[:2] - target[:2], [aim.pace_weight * t_err, strain, net], effort])
 
     lo = np.array([-MAX_RACKET_SPEED] * 3 + [-lim4])
     hi = np.array([MAX_RACKET_SPEED] * 3 + [lim4])
-    sol = least_squares(residual, np.clip(x0, lo + 1e-9, hi - 1e-9), bounds=(lo, hi), x_scale=[1, 1, 1, 0.3])
+    sol = least_squares(
+        residual, np.clip(guess(T), lo + 1e-9, hi - 1e-9), bounds=(lo, hi), x_scale=[1, 1, 1, 0.3]
+    )
     s = state(sol.x)
     if s is None:
         return None
@@ -267,6 +291,7 @@ def plan_at(
     need = demand(q, dq, geometry)
     error = float(np.linalg.norm(point[:2] - target[:2]))
     inside = bool(np.all(np.abs(q) <= geometry.q_limit))
+    clear = clearance is None or clearance(p, v_out, w_out) >= 0.0
     return Hit(
         t=float(prediction.t[k]),
         ball_position=p,
@@ -282,7 +307,7 @@ def plan_at(
         dq=dq,
         speed_ratio=ratio,
         demand=need,
-        feasible=bool(need <= 1.0 and error <= tolerance and inside),
+        feasible=bool(need <= 1.0 and error <= tolerance and inside and clear),
     )
 
 
@@ -305,15 +330,16 @@ def plan_hits(
     inverse: Inverse,
     t_earliest: float,
     candidates: int = 6,
+    **options: float | Clearance | None,
 ) -> list[Hit]:
     """The hits at ``candidates`` reachable samples, evenly spread, best first: feasible ones
     (:class:`Hit`) first, then by ``demand``; empty when the ball never passes within reach
-    after ``t_earliest`` s."""
+    after ``t_earliest`` s. ``options``: :func:`plan_at`'s keywords."""
     ks = reachable(prediction, geometry, t_earliest)
     if ks.size == 0:
         return []
     picks = ks[np.unique(np.linspace(0, ks.size - 1, min(candidates, ks.size)).round().astype(int))]
-    plans = (plan_at(int(k), prediction, aim, geometry, impact, landing, inverse) for k in picks)
+    plans = (plan_at(int(k), prediction, aim, geometry, impact, landing, inverse, **options) for k in picks)
     hits = [h for h in plans if h is not None]
     return sorted(hits, key=lambda h: (not h.feasible, h.demand, h.landing_error))
 
@@ -327,9 +353,10 @@ def plan_hit(
     inverse: Inverse,
     t_earliest: float,
     candidates: int = 6,
+    **options: float | Clearance | None,
 ) -> Hit | None:
     """The best of :func:`plan_hits`, None when there is none."""
-    hits = plan_hits(prediction, aim, geometry, impact, landing, inverse, t_earliest, candidates)
+    hits = plan_hits(prediction, aim, geometry, impact, landing, inverse, t_earliest, candidates, **options)
     return hits[0] if hits else None
 
 

@@ -122,6 +122,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "ILC trials of each planned stroke on the arm's model before it is played "
         "(default: ilc_iterations of returns.toml; 0: none)",
     )
+    add_number(
+        parser,
+        "--rehearsals",
+        bounded_int(0, 20),
+        None,
+        "re-plans of each stroke judged on the arm's model against the predicted ball before it is "
+        "played (default: rehearsals of returns.toml; needs --ilc > 0)",
+    )
     parser.add_argument("--smash", action="store_true", help="aim for the shorter flight time of a smash")
     parser.add_argument(
         "--ball-model",
@@ -250,6 +258,18 @@ def record(item: Ball, played: Played) -> dict[str, Any]:
         "racket_speed_reached_mps": None
         if math.isnan(played.racket_speed_reached_mps)
         else played.racket_speed_reached_mps,
+        "rehearsals": [
+            {
+                "aim": r.aim.tolist(),
+                "returned": r.outcome.returned,
+                "hit": r.outcome.hit,
+                "landing_error_m": None
+                if math.isnan(r.outcome.landing_error_m)
+                else r.outcome.landing_error_m,
+                "closest_m": r.outcome.closest_m,
+            }
+            for r in played.rehearsals
+        ],
     }
 
 
@@ -375,6 +395,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         task = dataclasses.replace(task, target=args.target)
     if args.ilc is not None:
         task = dataclasses.replace(task, ilc_iterations=args.ilc)
+    if args.rehearsals is not None:
+        task = dataclasses.replace(task, rehearsals=args.rehearsals)
     correction = load_policy(args.policy, task)
     world_config = load_table_tennis_config(args.world_config)
     model = load_model(args.ball_model, world_config)

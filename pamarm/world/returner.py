@@ -55,6 +55,8 @@ from pamarm.control.stroke import StrokeConfig, stroke
 from pamarm.control.trace import Trace
 from pamarm.control.trajectories import Reference, via_points
 from pamarm.learning.ilc import IlcProblem, learn_feedforward
+from pamarm.learning.seeding import derived_seed
+from pamarm.robot import kinematics
 from pamarm.robot.interface import N_DOF, Robot
 from pamarm.robot.kinematics import D4, jacobian
 from pamarm.world import ball
@@ -66,6 +68,11 @@ from pamarm.world.world import NET, RACKET, TABLE, World
 _CHOICE = "choice: docs/table-tennis.md, The return"
 MAX_FLIGHT_S = 10.0
 """s: the longest a judged ball is followed (one that neither lands nor falls)."""
+REHEARSAL_STREAM = 5
+"""The noise stream of a rehearsal's rollout on the model (:func:`pamarm.learning.seeding.derived_seed`;
+the ILC's are 3 and 4): never the played ball's noise."""
+MAX_FIX = 2.0
+"""m and m/s: the largest racket offset a rehearsal's correction may add per component (a runaway guard)."""
 
 
 @dataclass(frozen=True)
@@ -89,6 +96,26 @@ class ReturnConfig:
         source="measured: 52 recorded flights, 0.55 / 1.2 / 1.5 s (docs/results/returns/README.md)",
     )
     smash_flight_time_s: float = param(0.25, unit="s", lo=0.05, hi=2.0, source=_CHOICE + "; about 12 m/s out")
+    pace_weight_mps: float = param(
+        0.0,
+        unit="m/s",
+        lo=0.0,
+        hi=10.0,
+        source=_CHOICE + "; the flight time's weight against the landing point's; 0: the pace is free, "
+        "the plan asks least of the arm",
+    )
+    smash_pace_weight_mps: float = param(0.1, unit="m/s", lo=0.0, hi=10.0, source=_CHOICE)
+    effort_weight: float = param(
+        0.05,
+        unit="m",
+        lo=0.0,
+        hi=1.0,
+        source=_CHOICE
+        + "; the joints' share of their speed and swing room against the landing point's error",
+    )
+    net_margin_m: float = param(
+        0.05, unit="m", lo=0.0, hi=1.0, source=_CHOICE + "; the planned ball's bottom over the net's top"
+    )
     t_plan_s: float = param(
         0.3, unit="s", lo=0.02, hi=2.0, source=_CHOICE + "; the crude check of issue 33 observed 0.2 s"
     )
@@ -103,6 +130,27 @@ class ReturnConfig:
         lo=0,
         hi=100,
         source=_CHOICE + "; ILC trials per planned stroke on the arm's model before it is played; 0: none",
+    )
+    rehearsals: int = param(
+        0,
+        unit="1",
+        lo=0,
+        hi=20,
+        source=_CHOICE + "; re-plans judged on the arm's model against the predicted ball (rehearse)",
+    )
+    rehearsal_ilc_iterations: int = param(
+        4,
+        unit="1",
+        lo=1,
+        hi=100,
+        source=_CHOICE + "; ILC trials of a re-planned stroke, from its predecessor's",
+    )
+    rehearsal_tolerance_m: float = param(
+        0.05,
+        unit="m",
+        lo=0.0,
+        hi=3.0,
+        source=_CHOICE + "; a rehearsal landing this near the target ends the loop",
     )
     correction: tuple[float, ...] = param(
         (0.0,) * 7,
@@ -120,15 +168,21 @@ def load_return_config(path: str | Path | None = None) -> ReturnConfig:
 
 
 @njit(cache=True, error_model="numpy")
-def _landing(s0: np.ndarray, p: np.ndarray, h: float, t_max: float) -> np.ndarray:
-    """(t, x, y, z) of free flight from ``s0`` (9,) to the ball's bottom reaching the table's plane
-    moving down, linearly interpolated inside the step ``h``; ``t = inf`` if not within ``t_max``."""
+def _flight(s0: np.ndarray, p: np.ndarray, h: float, t_max: float) -> np.ndarray:
+    """(t, x, y, z, c) of free flight from ``s0`` (9,) to the ball's bottom reaching the table's plane
+    moving down, linearly interpolated inside the step ``h`` (``t = inf`` if not within ``t_max``), and
+    ``c``, m, the ball's bottom above the net's top where its centre crosses the net's plane
+    (``inf`` when it does not cross it before landing)."""
     s, nxt = s0.copy(), np.empty(ball.STATE_SIZE)
     plane = p[ball.P_TABLE_Z] + p[ball.P_RADIUS]
     t = 0.0
-    out = np.empty(4)
+    out = np.empty(5)
+    out[4] = math.inf
     while t < t_max:
         ball.flight(s, p, h, nxt)
+        if (s[1] - p[ball.P_NET_Y]) * (nxt[1] - p[ball.P_NET_Y]) <= 0.0 and s[1] != nxt[1]:
+            g = (p[ball.P_NET_Y] - s[1]) / (nxt[1] - s[1])
+            out[4] = min(out[4], s[2] + g * (nxt[2] - s[2]) - p[ball.P_RADIUS] - p[ball.P_NET_TOP])
         if nxt[2] <= plane and nxt[5] < 0.0 and s[2] > plane:
             f = (s[2] - plane) / (s[2] - nxt[2])
             out[0] = t + f * h
@@ -138,8 +192,14 @@ def _landing(s0: np.ndarray, p: np.ndarray, h: float, t_max: float) -> np.ndarra
         s[:] = nxt
         t += h
     out[0] = math.inf
-    out[1:] = s[:3]
+    out[1:4] = s[:3]
     return out
+
+
+@njit(cache=True, error_model="numpy")
+def _landing(s0: np.ndarray, p: np.ndarray, h: float, t_max: float) -> np.ndarray:
+    """(t, x, y, z) of :func:`_flight`: where and when the ball first comes down to the table's plane."""
+    return _flight(s0, p, h, t_max)[:4]
 
 
 class ShotModels:
@@ -171,16 +231,27 @@ class ShotModels:
         y = np.asarray(x, dtype=float) @ self.rotation.T
         return y + self.base if point else y
 
-    def landing(
+    def flight(
         self, position: np.ndarray, velocity: np.ndarray, spin: np.ndarray
-    ) -> tuple[float, np.ndarray]:
+    ) -> tuple[float, np.ndarray, float]:
         """Time (s) and point (3,) where the ball from this arm-frame state first comes down to the
-        table's plane, in free flight (``intercept.Landing``)."""
+        table's plane in free flight, and its clearance over the net, m (``intercept.Flight``)."""
         s = np.concatenate(
             [self.to_world(position), self.to_world(velocity, point=False), self.to_world(spin, point=False)]
         )
-        out = _landing(s, self.p, self.dt, 3.0)
-        return float(out[0]), self.to_arm(out[1:])
+        out = _flight(s, self.p, self.dt, 3.0)
+        return float(out[0]), self.to_arm(out[1:4]), float(out[4])
+
+    def landing(
+        self, position: np.ndarray, velocity: np.ndarray, spin: np.ndarray
+    ) -> tuple[float, np.ndarray]:
+        """The time and point of :meth:`flight` (``intercept.Landing``)."""
+        t, point, _ = self.flight(position, velocity, spin)
+        return t, point
+
+    def clearance(self, position: np.ndarray, velocity: np.ndarray, spin: np.ndarray) -> float:
+        """The clearance of :meth:`flight` over the net, m (``intercept.Clearance``)."""
+        return self.flight(position, velocity, spin)[2]
 
     def impact(
         self, v_ball: np.ndarray, w_ball: np.ndarray, v_racket: np.ndarray, normal: np.ndarray
@@ -263,7 +334,11 @@ def candidate_hits(
     """The hits of :func:`~pamarm.control.intercept.plan_hits`, best first, for a ball whose filtered
     state (recordings' frame) at ``t_state`` s is ``state``."""
     prediction = models.predict(state, t_state, task.horizon_s - t_state, step)
-    aim = Aim(models.target(task), task.smash_flight_time_s if smash else task.flight_time_s)
+    aim = Aim(
+        models.target(task),
+        task.smash_flight_time_s if smash else task.flight_time_s,
+        task.smash_pace_weight_mps if smash else task.pace_weight_mps,
+    )
     return plan_hits(
         prediction,
         aim,
@@ -273,6 +348,9 @@ def candidate_hits(
         models.inverse,
         t_state + config.min_swing_s,
         task.candidates,
+        regularization=task.effort_weight,
+        clearance=models.clearance,
+        net_margin=task.net_margin_m,
     )
 
 
@@ -478,20 +556,136 @@ class StrokeLearning:
     iterations: int
 
     def feedforward(
-        self, reference: Reference, theta: np.ndarray, monitor: SafetyMonitor, seed: int
+        self,
+        reference: Reference,
+        theta: np.ndarray,
+        monitor: SafetyMonitor,
+        seed: int,
+        *,
+        initial: np.ndarray | None = None,
+        iterations: int | None = None,
     ) -> tuple[np.ndarray | None, float]:
         """The feedforward (N, 4) to play ``reference`` with and its trial's summed RMSE, deg;
-        ``(None, inf)`` when every trial aborted on the model."""
-        problem = IlcProblem(reference, theta, self.law, self.iterations, seed, monitor)
+        ``(None, inf)`` when every trial aborted on the model. ``initial``: the first trial's
+        feedforward (a re-planned stroke starts from its predecessor's); ``iterations``: trials
+        (default ``self.iterations``)."""
+        problem = IlcProblem(
+            reference, theta, self.law, iterations or self.iterations, seed, monitor, initial=initial
+        )
         trials = learn_feedforward(lambda: self.model, problem)
         n = reference.t.size
-        tried = [np.zeros((n, N_DOF))] + [t.feedforward for t in trials[:-1]]
+        tried = [problem.first_feedforward()] + [t.feedforward for t in trials[:-1]]
         best, best_rmse = None, math.inf
         for f, trial in zip(tried, trials, strict=True):
             rmse = float(np.sum(trial.rmse_deg))
             if trial.status != "aborted" and rmse < best_rmse:
                 best, best_rmse = f, rmse
-        return best, best_rmse
+        return (best if best is None else best.reshape(n, N_DOF)), best_rmse
+
+
+@dataclass(frozen=True)
+class Rehearsal:
+    """A stroke tried on the arm's model against the *predicted* ball (:func:`rehearse`).
+
+    Attributes:
+        plan: the plan the stroke was made from; feedforward: its learned feedforward (N, 4).
+        outcome: the predicted ball judged over the model's trace.
+        aim: (2,) m, the landing point the plan aimed at (the target shifted by earlier misses).
+    """
+
+    plan: ReturnPlan
+    feedforward: np.ndarray
+    outcome: BallRecord
+    aim: np.ndarray
+
+    def score(self) -> tuple[bool, bool, bool, float]:
+        """Larger is better: not aborted, returned, hit, then minus the landing error (returned), the
+        closest distance (missed) or 3 m (hit, not returned)."""
+        o = self.outcome
+        miss = o.landing_error_m if o.returned else (o.closest_m if not o.hit else 3.0)
+        return not o.aborted, o.returned, o.hit, -miss
+
+
+def rehearse(
+    plan: ReturnPlan,
+    state: np.ndarray,
+    learning: StrokeLearning,
+    controller: PIDFF,
+    models: ShotModels,
+    world: World,
+    task: ReturnConfig,
+    config: StrokeConfig,
+    monitor: SafetyMonitor,
+    *,
+    delay: int,
+    smash: bool,
+    correction: Correction | None,
+    seed: int,
+) -> list[Rehearsal]:
+    """The stroke's ILC on the model, then ``task.rehearsals`` re-plans judged on the model: the loop
+    of the plan closed on the arm's model and the predicted ball, spending no ball.
+
+    Iteration ``j`` learns the stroke's feedforward on ``learning.model`` (the first with
+    ``learning.iterations`` trials, the next from their predecessor's feedforward with
+    ``task.rehearsal_ilc_iterations``), rolls it out there once and judges the ball predicted from
+    ``state`` (the filter's, recordings' frame, at ``t_plan``) over that trace (:func:`judge`). A
+    rehearsal that lands ``m`` (2,) away from the target ``x*`` shifts the next plan's aim by the miss,
+    ``a_{j+1} = a_j + (x* - m)``, and the racket state it fell short of moves the next hit,
+    ``c_{j+1} = c_j + (s_plan - s_model)`` (racket centre and velocity at the hit,
+    :class:`~pamarm.control.intercept.Correction`); it stops when a rehearsal returns the ball within
+    ``task.rehearsal_tolerance_m``. Every rehearsal, in order (the caller plays the best,
+    :meth:`Rehearsal.score`); empty when every ILC trial of the first stroke aborted on the model.
+    """
+    dt = learning.model.dt
+    k_plan = round(task.t_plan_s / dt)
+    target = models.to_world(models.target(task))
+    aim = np.array(task.target, dtype=float)
+    fix = np.zeros(7) if correction is None else correction.vector()
+    geometry = models.geometry(config)
+    done: list[Rehearsal] = []
+    f_prev: np.ndarray | None = None
+    for j in range(task.rehearsals + 1):
+        if plan.reference is None:
+            break
+        f, _ = learning.feedforward(
+            plan.reference,
+            controller.theta,
+            monitor,
+            seed,
+            initial=f_prev,
+            iterations=None if f_prev is None else task.rehearsal_ilc_iterations,
+        )
+        if f is None:
+            break
+        trace = rollout(
+            learning.model,
+            controller,
+            plan.reference,
+            monitor=monitor,
+            seed=derived_seed(seed, REHEARSAL_STREAM, j),
+            feedforward=f,
+        )
+        outcome = judge(
+            world, models, state, k_plan, trace.q, trace.dq, target, delay=delay, aborted=trace.aborted
+        )
+        done.append(Rehearsal(plan, f, outcome, aim.copy()))
+        if outcome.returned and outcome.landing_error_m <= task.rehearsal_tolerance_m:
+            break
+        if j == task.rehearsals or trace.aborted:
+            break
+        hit = plan.hit
+        if outcome.hit and np.isfinite(outcome.landing[0]):
+            aim = aim + (target[:2] - outcome.landing[:2])
+        k = min(round(hit.t / dt) + delay, trace.q.shape[0] - 1)
+        reached_p = kinematics.forward(trace.q[k], geometry.length)
+        reached_v = jacobian(trace.q[k], geometry.length) @ trace.dq[k]
+        fix = fix + np.concatenate([[0.0], hit.racket_position - reached_p, hit.racket_velocity - reached_v])
+        fix[1:] = np.clip(fix[1:], -MAX_FIX, MAX_FIX)
+        shifted = dataclasses.replace(task, target=tuple(aim))
+        hits = candidate_hits(state, task.t_plan_s, models, shifted, config, smash=smash)
+        plan = stroke_for(hits, task.t_plan_s, models, shifted, config, dt, Correction.of(fix))
+        f_prev = f if plan.reference is not None and plan.reference.t.size == f.shape[0] else None
+    return done
 
 
 Estimate = Callable[[Ball, float], np.ndarray]
@@ -500,12 +694,14 @@ Estimate = Callable[[Ball, float], np.ndarray]
 
 @dataclass(frozen=True)
 class Played:
-    """One ball played: the plan, the arm's trace and the outcome."""
+    """One ball played: the plan, the arm's trace and the outcome; ``rehearsals``: the strokes tried
+    on the arm's model first (:func:`rehearse`; empty without ``learning``), the played one the best."""
 
     plan: ReturnPlan
     trace: Trace
     outcome: BallRecord
     racket_speed_reached_mps: float
+    rehearsals: tuple[Rehearsal, ...] = ()
 
 
 def play_ball(
@@ -535,17 +731,34 @@ def play_ball(
     learned on the arm's model (:class:`StrokeLearning`); None: the controller alone.
     """
     dt = robot.dt
+    state = estimate(item, task.t_plan_s)
     if hits is None:
-        state = estimate(item, task.t_plan_s)
         hits = candidate_hits(state, task.t_plan_s, models, task, config, smash=smash)
     plan = stroke_for(hits, task.t_plan_s, models, task, config, dt, correction)
-    f = None
+    f, rehearsals = None, []
     if learning is not None and plan.reference is not None:
-        f, _ = learning.feedforward(plan.reference, controller.theta, monitor, 0 if seed is None else seed)
-        if f is None:
+        rehearsals = rehearse(
+            plan,
+            state,
+            learning,
+            controller,
+            models,
+            world,
+            task,
+            config,
+            monitor,
+            delay=delay,
+            smash=smash,
+            correction=correction,
+            seed=0 if seed is None else seed,
+        )
+        if not rehearsals:
             plan = dataclasses.replace(
                 plan, reference=None, reason="refused: every ILC trial of the stroke aborts on the model"
             )
+        else:
+            best = max(rehearsals, key=Rehearsal.score)
+            plan, f = best.plan, best.feedforward
     reference = plan.reference
     if reference is None:
         ready = np.array([config.ready, config.ready])
@@ -572,4 +785,4 @@ def play_ball(
         k = min(round(plan.hit.t / dt) + delay, trace.q.shape[0] - 1)
         geometry = models.geometry(config)
         reached = float(np.linalg.norm(jacobian(trace.q[k], geometry.length) @ trace.dq[k]))
-    return Played(plan, trace, outcome, reached)
+    return Played(plan, trace, outcome, reached, tuple(rehearsals))

@@ -2,7 +2,9 @@
 
 Recorded flights of both launcher positions (``/work/shared/data/ball-trajectories``) are split
 by flight, alternately per launcher, into training and test balls. Every ball is observed and
-planned once (the plan depends on the ball and the model only, :func:`candidate_hits`); a learner
+planned once (the plan depends on the ball and the model only, :func:`candidate_hits`) and played
+as ``pamarm return-balls`` plays it (the stroke's ILC and rehearsals on the arm's model,
+``returns.toml``); a learner
 (:func:`pamarm.learning.returns.learn`: ``none`` is the uncorrected model-based return, ``bo``,
 ``cmaes``, ``random`` of the optimizer registry) proposes a correction per trial of ``--batch``
 training balls for ``--budget`` balls, on each of ``--seeds``; its best correction then plays every
@@ -40,7 +42,15 @@ from pamarm.robot.arm_config import load_arm_config
 from pamarm.robot.sim import SimulatedArm
 from pamarm.world.fit import load_model
 from pamarm.world.racket import racket_geoms
-from pamarm.world.returner import Ball, BallRecord, ShotModels, candidate_hits, load_return_config, play_ball
+from pamarm.world.returner import (
+    Ball,
+    BallRecord,
+    ShotModels,
+    StrokeLearning,
+    candidate_hits,
+    load_return_config,
+    play_ball,
+)
 from pamarm.world.world import World
 
 DATA = next(
@@ -88,6 +98,12 @@ class Court:
             for b in self.train + self.test
         }
         self.controller = PIDFF(self.control.manual.array(), self.arm.dt)
+        # the stroke's ILC and rehearsals on the arm's model, as pamarm return-balls plays them
+        self.learning = None
+        if self.task.ilc_iterations > 0:
+            model = SimulatedArm(end_effector=racket_geoms(self.model.config.racket))
+            law = self.control.ilc.law(self.controller.theta, self.arm.dt)
+            self.learning = StrokeLearning(model, law, self.task.ilc_iterations)
         self.plays = 0
 
     def play(self, correction: Correction, balls: list[Ball]) -> list[BallRecord]:
@@ -108,6 +124,7 @@ class Court:
                 correction=correction,
                 seed=self.plays,
                 hits=self.hits[b.name],
+                learning=self.learning,
             )
             out.append(played.outcome)
         return out

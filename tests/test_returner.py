@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from pamarm.control.params import load_control_config
+from pamarm.control.safety import SafetyMonitor
 from pamarm.world import ball
 from pamarm.world.config import load_table_tennis_config
 from pamarm.world.returner import ShotModels, judge, load_return_config, plan_return
@@ -103,3 +104,97 @@ def test_a_stroke_that_aborts_on_the_model_is_refused(planned_stroke):
         planned_stroke.reference, theta, tight, seed=0
     )
     assert f is None and rmse == np.inf
+
+
+def test_a_free_pace_asks_less_of_the_arm_than_a_fixed_one(setting):
+    """The planner's free pace: the least-demand hit that lands on the target, against the same
+    ball's plan held to the preferred 1.5 s flight."""
+    import dataclasses
+
+    _, models, task, stroke = setting
+    s_plan = ball.simulate(LAUNCH, models.p, np.array([task.t_plan_s]), 1e-3)[0]
+    free = plan_return(s_plan, task.t_plan_s, models, task, stroke, 0.01).hit
+    held = dataclasses.replace(task, pace_weight_mps=2.0, flight_time_s=1.5)
+    fixed = plan_return(s_plan, task.t_plan_s, models, held, stroke, 0.01).hit
+    assert free.feasible and free.landing_error < 0.02
+    assert free.demand <= fixed.demand
+    assert np.linalg.norm(free.racket_velocity) < np.linalg.norm(fixed.racket_velocity)
+
+
+def test_a_planned_return_clears_the_net(setting):
+    _, models, task, stroke = setting
+    s_plan = ball.simulate(LAUNCH, models.p, np.array([task.t_plan_s]), 1e-3)[0]
+    hit = plan_return(s_plan, task.t_plan_s, models, task, stroke, 0.01).hit
+    _, _, clearance = models.flight(hit.ball_position, hit.outgoing_velocity, hit.ball_spin)
+    assert clearance >= task.net_margin_m - 1e-3
+
+
+def test_the_flights_net_clearance_is_the_balls_height_over_the_net(setting):
+    _, models, _, _ = setting
+    p = models.p
+    s = np.array([0.4, 0.6, 0.0, 0.0, 3.0, 1.0, 0.0, 0.0, 0.0])  # over the net at about 0.3 s
+    t = np.arange(0.0, 0.6, 1e-4)
+    path = ball.simulate(s, p, t, 1e-4)
+    k = int(np.flatnonzero(path[:, 1] >= p[ball.P_NET_Y])[0])
+    expected = path[k, 2] - p[ball.P_RADIUS] - p[ball.P_NET_TOP]
+    _, _, clearance = models.flight(models.to_arm(s[:3]), models.to_arm(s[3:6], point=False), s[6:])
+    assert clearance == pytest.approx(expected, abs=2e-3)
+    away = np.array([0.4, 0.6, 0.0, 0.0, -3.0, 1.0, 0.0, 0.0, 0.0])  # never reaches the net
+    assert (
+        models.flight(models.to_arm(away[:3]), models.to_arm(away[3:6], point=False), away[6:])[2] == np.inf
+    )
+
+
+def test_the_stroke_passes_the_hit_one_report_delay_late(setting):
+    """The controller makes the reported angles follow the reference; they describe the arm ``lag``
+    earlier, so the reference passes the hit ``lag`` late and the arm at the hit's own time."""
+    _, models, task, stroke = setting
+    s_plan = ball.simulate(LAUNCH, models.p, np.array([task.t_plan_s]), 1e-3)[0]
+    dt = 0.01
+    plan = plan_return(s_plan, task.t_plan_s, models, task, stroke, dt, lag=dt)
+    k = round(plan.hit.t / dt)
+    early = plan_return(s_plan, task.t_plan_s, models, task, stroke, dt)
+    np.testing.assert_allclose(plan.reference.q[k + 1], early.reference.q[k], atol=1e-9)
+    np.testing.assert_allclose(plan.reference.dq[k + 1], early.reference.dq[k], atol=1e-9)
+
+
+def test_a_rehearsal_on_the_model_lowers_the_predicted_landing_error(setting, planned_stroke):
+    """The loop closed on the arm's model: the first stroke's predicted ball lands off the target
+    (the model does not follow the plan); the re-plan aimed by that miss lands nearer."""
+    import dataclasses
+
+    from pamarm.control.controller import PIDFF
+    from pamarm.robot.sim import SimulatedArm
+    from pamarm.world.racket import racket_geoms
+    from pamarm.world.returner import StrokeLearning, rehearse
+
+    config, models, task, stroke = setting
+    control = load_control_config()
+    model = SimulatedArm(end_effector=racket_geoms(config.racket))
+    controller = PIDFF(control.manual.array(), model.dt)
+    learning = StrokeLearning(model, control.ilc.law(controller.theta, model.dt), 6)
+    s_plan = ball.simulate(LAUNCH, models.p, np.array([task.t_plan_s]), 1e-3)[0]
+    plan = plan_return(s_plan, task.t_plan_s, models, task, stroke, model.dt, lag=model.dt)
+    loop = dataclasses.replace(task, rehearsals=1, rehearsal_aim_gain=1.0, rehearsal_racket_gain=0.0)
+    tried = rehearse(
+        plan,
+        s_plan,
+        learning,
+        controller,
+        models,
+        World(config),
+        loop,
+        stroke,
+        SafetyMonitor(),
+        delay=1,
+        smash=False,
+        correction=None,
+        seed=2,
+    )
+    assert len(tried) == 2
+    first, second = (r.outcome for r in tried)
+    assert first.hit and first.landing_error_m > 0.1
+    assert second.hit and second.landing_error_m < first.landing_error_m
+    np.testing.assert_allclose(
+        tried[1].aim, tried[0].aim + (models.to_world(models.target(task)) - first.landing)[:2]
+    )

@@ -132,7 +132,7 @@ class ReturnConfig:
         source=_CHOICE + "; ILC trials per planned stroke on the arm's model before it is played; 0: none",
     )
     rehearsals: int = param(
-        0,
+        2,
         unit="1",
         lo=0,
         hi=20,
@@ -144,6 +144,27 @@ class ReturnConfig:
         lo=1,
         hi=100,
         source=_CHOICE + "; ILC trials of a re-planned stroke, from its predecessor's",
+    )
+    rehearsal_aim_gain: float = param(
+        0.5,
+        unit="1",
+        lo=0.0,
+        hi=2.0,
+        source=_CHOICE + "; the share of a rehearsal's landing miss the aim moves by",
+    )
+    rehearsal_racket_gain: float = param(
+        0.5,
+        unit="1",
+        lo=0.0,
+        hi=2.0,
+        source=_CHOICE + "; the share of the racket state a rehearsal fell short of the next hit adds",
+    )
+    rehearsal_candidates: int = param(
+        3,
+        unit="1",
+        lo=1,
+        hi=20,
+        source=_CHOICE + "; the best feasible hits whose strokes are each rehearsed once on the model",
     )
     rehearsal_tolerance_m: float = param(
         0.05,
@@ -354,7 +375,7 @@ def candidate_hits(
     )
 
 
-def stroke_for(
+def strokes_for(
     hits: list[Hit],
     t_state: float,
     models: ShotModels,
@@ -362,9 +383,18 @@ def stroke_for(
     config: StrokeConfig,
     dt: float,
     correction: Correction | None = None,
-) -> ReturnPlan:
-    """The best feasible hit of ``hits`` whose stroke keeps the limits, moved by the learned
-    ``correction`` (:func:`~pamarm.control.intercept.corrected`) if any."""
+    *,
+    lag: float = 0.0,
+    limit: int = 1,
+) -> list[ReturnPlan]:
+    """Up to ``limit`` plans, best first: the feasible hits of ``hits`` whose strokes keep the limits,
+    each moved by the learned ``correction`` (:func:`~pamarm.control.intercept.corrected`) if any.
+    When there is none, one plan without a stroke whose ``reason`` says why.
+
+    ``lag``, s: how late the arm's reports describe it (``feedback_delay_cycles`` periods). The
+    controller makes the *reported* angles follow the reference, so the arm itself runs ``lag``
+    ahead of it: the stroke passes the hit ``lag`` after the hit's time, and the arm at the hit's.
+    """
     reason = "the ball never passes within the racket's reach"
     if hits and not hits[0].feasible:
         h = hits[0]
@@ -374,16 +404,36 @@ def stroke_for(
             f"racket {np.linalg.norm(h.racket_velocity):.2f} m/s) and lands {h.landing_error:.3f} m off"
         )
     geometry = models.geometry(config)
+    plans = []
     for planned in (h for h in hits if h.feasible):
         hit = planned if correction is None else corrected(planned, correction, geometry)
         if hit is None:
             reason = "the corrected hit is out of reach"
             continue
         try:
-            return ReturnPlan(hit, stroke(hit, config, t_state, task.duration_s, dt), "", len(hits))
+            swing = stroke(dataclasses.replace(hit, t=hit.t + lag), config, t_state, task.duration_s, dt)
         except ValueError as err:
             reason = str(err)
-    return ReturnPlan(hits[0] if hits else None, None, reason, len(hits))
+            continue
+        plans.append(ReturnPlan(hit, swing, "", len(hits)))
+        if len(plans) == limit:
+            break
+    return plans or [ReturnPlan(hits[0] if hits else None, None, reason, len(hits))]
+
+
+def stroke_for(
+    hits: list[Hit],
+    t_state: float,
+    models: ShotModels,
+    task: ReturnConfig,
+    config: StrokeConfig,
+    dt: float,
+    correction: Correction | None = None,
+    *,
+    lag: float = 0.0,
+) -> ReturnPlan:
+    """The best of :func:`strokes_for`: the first feasible hit whose stroke keeps the limits."""
+    return strokes_for(hits, t_state, models, task, config, dt, correction, lag=lag)[0]
 
 
 def plan_return(
@@ -396,10 +446,11 @@ def plan_return(
     *,
     smash: bool = False,
     correction: Correction | None = None,
+    lag: float = 0.0,
 ) -> ReturnPlan:
     """:func:`candidate_hits`, then :func:`stroke_for`: the stroke for the ball seen in ``state``."""
     hits = candidate_hits(state, t_state, models, task, config, smash=smash)
-    return stroke_for(hits, t_state, models, task, config, dt, correction)
+    return stroke_for(hits, t_state, models, task, config, dt, correction, lag=lag)
 
 
 @dataclass(frozen=True)
@@ -583,7 +634,7 @@ class StrokeLearning:
         return (best if best is None else best.reshape(n, N_DOF)), best_rmse
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays
 class Rehearsal:
     """A stroke tried on the arm's model against the *predicted* ball (:func:`rehearse`).
 
@@ -591,12 +642,16 @@ class Rehearsal:
         plan: the plan the stroke was made from; feedforward: its learned feedforward (N, 4).
         outcome: the predicted ball judged over the model's trace.
         aim: (2,) m, the landing point the plan aimed at (the target shifted by earlier misses).
+        correction: (7,) the :class:`~pamarm.control.intercept.Correction` the plan's hit was moved by.
+        reached: (6,) m, m/s: the racket centre and velocity on the model at the hit's time.
     """
 
     plan: ReturnPlan
     feedforward: np.ndarray
     outcome: BallRecord
     aim: np.ndarray
+    correction: np.ndarray
+    reached: np.ndarray
 
     def score(self) -> tuple[bool, bool, bool, float]:
         """Larger is better: not aborted, returned, hit, then minus the landing error (returned), the
@@ -621,42 +676,40 @@ def rehearse(
     smash: bool,
     correction: Correction | None,
     seed: int,
+    start: Rehearsal | None = None,
 ) -> list[Rehearsal]:
-    """The stroke's ILC on the model, then ``task.rehearsals`` re-plans judged on the model: the loop
-    of the plan closed on the arm's model and the predicted ball, spending no ball.
+    """The stroke's ILC on the model, then up to ``task.rehearsals`` re-plans judged on the model: the
+    loop of the plan closed on the arm's model and the predicted ball, spending no ball.
 
-    Iteration ``j`` learns the stroke's feedforward on ``learning.model`` (the first with
-    ``learning.iterations`` trials, the next from their predecessor's feedforward with
-    ``task.rehearsal_ilc_iterations``), rolls it out there once and judges the ball predicted from
-    ``state`` (the filter's, recordings' frame, at ``t_plan``) over that trace (:func:`judge`). A
-    rehearsal that lands ``m`` (2,) away from the target ``x*`` shifts the next plan's aim by the miss,
-    ``a_{j+1} = a_j + (x* - m)``, and the racket state it fell short of moves the next hit,
-    ``c_{j+1} = c_j + (s_plan - s_model)`` (racket centre and velocity at the hit,
-    :class:`~pamarm.control.intercept.Correction`); it stops when a rehearsal returns the ball within
-    ``task.rehearsal_tolerance_m``. Every rehearsal, in order (the caller plays the best,
-    :meth:`Rehearsal.score`); empty when every ILC trial of the first stroke aborted on the model.
+    A rehearsal learns the stroke's feedforward on ``learning.model`` (``learning.iterations`` trials;
+    a re-plan ``task.rehearsal_ilc_iterations`` from its predecessor's feedforward), rolls it out there
+    once and judges the ball predicted from ``state`` (the filter's, recordings' frame, at ``t_plan``)
+    over that trace (:func:`judge`). A rehearsal that lands ``m`` (2,) away from the target ``x*``
+    moves the next plan's aim, ``a_{j+1} = a_j + g_a (x* - m)``, and the racket state ``s`` (centre,
+    velocity) the model fell short of at the hit moves the next hit, ``c_{j+1} = c_j + g_r (s_plan -
+    s_model)`` (a :class:`~pamarm.control.intercept.Correction`; ``g_a``, ``g_r`` the task's gains).
+    The loop stops at a return within ``task.rehearsal_tolerance_m`` or an abort on the model.
+    ``start``: an earlier rehearsal of ``plan`` to go on from (not repeated in the result).
+    Every new rehearsal, in order (the caller plays the best, :meth:`Rehearsal.score`); empty when
+    every ILC trial of the first stroke aborted on the model.
     """
     dt = learning.model.dt
     k_plan = round(task.t_plan_s / dt)
     target = models.to_world(models.target(task))
-    aim = np.array(task.target, dtype=float)
-    fix = np.zeros(7) if correction is None else correction.vector()
     geometry = models.geometry(config)
-    done: list[Rehearsal] = []
-    f_prev: np.ndarray | None = None
-    for j in range(task.rehearsals + 1):
-        if plan.reference is None:
-            break
+
+    def attempt(plan: ReturnPlan, previous: Rehearsal | None, j: int, aim: np.ndarray, fix: np.ndarray):
+        f0 = None if previous is None else previous.feedforward
         f, _ = learning.feedforward(
             plan.reference,
             controller.theta,
             monitor,
             seed,
-            initial=f_prev,
-            iterations=None if f_prev is None else task.rehearsal_ilc_iterations,
+            initial=f0,
+            iterations=None if f0 is None else task.rehearsal_ilc_iterations,
         )
         if f is None:
-            break
+            return None
         trace = rollout(
             learning.model,
             controller,
@@ -668,23 +721,43 @@ def rehearse(
         outcome = judge(
             world, models, state, k_plan, trace.q, trace.dq, target, delay=delay, aborted=trace.aborted
         )
-        done.append(Rehearsal(plan, f, outcome, aim.copy()))
-        if outcome.returned and outcome.landing_error_m <= task.rehearsal_tolerance_m:
+        k = min(round(plan.hit.t / dt) + delay, trace.q.shape[0] - 1)
+        reached = np.concatenate(
+            [
+                kinematics.forward(trace.q[k], geometry.length),
+                jacobian(trace.q[k], geometry.length) @ trace.dq[k],
+            ]
+        )
+        return Rehearsal(plan, f, outcome, aim, fix, reached)
+
+    fix0 = np.zeros(7) if correction is None else correction.vector()
+    current = start or attempt(plan, None, 0, np.array(task.target, dtype=float), fix0)
+    if current is None:
+        return []
+    done = [] if start is not None else [current]
+    for j in range(1, task.rehearsals + 1):
+        o, hit = current.outcome, current.plan.hit
+        if o.aborted or (o.returned and o.landing_error_m <= task.rehearsal_tolerance_m):
             break
-        if j == task.rehearsals or trace.aborted:
-            break
-        hit = plan.hit
-        if outcome.hit and np.isfinite(outcome.landing[0]):
-            aim = aim + (target[:2] - outcome.landing[:2])
-        k = min(round(hit.t / dt) + delay, trace.q.shape[0] - 1)
-        reached_p = kinematics.forward(trace.q[k], geometry.length)
-        reached_v = jacobian(trace.q[k], geometry.length) @ trace.dq[k]
-        fix = fix + np.concatenate([[0.0], hit.racket_position - reached_p, hit.racket_velocity - reached_v])
+        aim = current.aim
+        if o.hit and np.isfinite(o.landing[0]):
+            aim = aim + task.rehearsal_aim_gain * (target[:2] - o.landing[:2])
+        short = np.concatenate(
+            [[0.0], hit.racket_position - current.reached[:3], hit.racket_velocity - current.reached[3:]]
+        )
+        fix = current.correction + task.rehearsal_racket_gain * short
         fix[1:] = np.clip(fix[1:], -MAX_FIX, MAX_FIX)
         shifted = dataclasses.replace(task, target=tuple(aim))
         hits = candidate_hits(state, task.t_plan_s, models, shifted, config, smash=smash)
-        plan = stroke_for(hits, task.t_plan_s, models, shifted, config, dt, Correction.of(fix))
-        f_prev = f if plan.reference is not None and plan.reference.t.size == f.shape[0] else None
+        plan = stroke_for(
+            hits, task.t_plan_s, models, shifted, config, dt, Correction.of(fix), lag=delay * dt
+        )
+        if plan.reference is None:
+            break
+        nxt = attempt(plan, current, j, aim, fix)
+        if nxt is None:
+            break
+        done.append(current := nxt)
     return done
 
 
@@ -727,31 +800,62 @@ def play_ball(
     ``hits``: the ball's :func:`candidate_hits` when known (a learner replays the same ball with
     other corrections; the plan depends on the ball and the model only). Without a stroke (no
     reachable or feasible hit) the arm holds its ready pose and the ball is judged all the same (a
-    miss, its closest distance to the racket kept). ``learning``: the stroke's feedforward is first
-    learned on the arm's model (:class:`StrokeLearning`); None: the controller alone.
+    miss, its closest distance to the racket kept). ``learning``: the strokes of the
+    ``task.rehearsal_candidates`` best hits are each learned and tried once on the arm's model
+    (:class:`StrokeLearning`, :func:`rehearse`), the best of them is re-planned ``task.rehearsals``
+    times, and the best rehearsal is played; None: the first stroke under the controller alone.
     """
     dt = robot.dt
     state = estimate(item, task.t_plan_s)
     if hits is None:
         hits = candidate_hits(state, task.t_plan_s, models, task, config, smash=smash)
-    plan = stroke_for(hits, task.t_plan_s, models, task, config, dt, correction)
-    f, rehearsals = None, []
+    plans = strokes_for(
+        hits,
+        task.t_plan_s,
+        models,
+        task,
+        config,
+        dt,
+        correction,
+        lag=delay * dt,
+        limit=task.rehearsal_candidates if learning is not None else 1,
+    )
+    plan, f, rehearsals = plans[0], None, []
     if learning is not None and plan.reference is not None:
-        rehearsals = rehearse(
-            plan,
-            state,
-            learning,
-            controller,
-            models,
-            world,
-            task,
-            config,
-            monitor,
-            delay=delay,
-            smash=smash,
-            correction=correction,
-            seed=0 if seed is None else seed,
-        )
+        for candidate in plans:  # each candidate's stroke tried once on the model, the best corrected
+            rehearsals += rehearse(
+                candidate,
+                state,
+                learning,
+                controller,
+                models,
+                world,
+                dataclasses.replace(task, rehearsals=0),
+                config,
+                monitor,
+                delay=delay,
+                smash=smash,
+                correction=correction,
+                seed=0 if seed is None else seed,
+            )
+        if rehearsals and task.rehearsals > 0:
+            first = max(rehearsals, key=Rehearsal.score)
+            rehearsals += rehearse(
+                first.plan,
+                state,
+                learning,
+                controller,
+                models,
+                world,
+                task,
+                config,
+                monitor,
+                delay=delay,
+                smash=smash,
+                correction=correction,
+                seed=0 if seed is None else seed,
+                start=first,
+            )
         if not rehearsals:
             plan = dataclasses.replace(
                 plan, reference=None, reason="refused: every ILC trial of the stroke aborts on the model"

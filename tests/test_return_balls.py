@@ -45,6 +45,8 @@ def test_return_balls_plays_recorded_flights_and_writes_its_records(tmp_path, ca
         "--out",
         str(out),
         "--json",
+        "--ilc",
+        "2",  # the stroke's ILC and rehearsals as packaged, with fewer trials: fast
     ]
     assert main(argv) == 0
     result = json.loads(capsys.readouterr().out)
@@ -52,7 +54,11 @@ def test_return_balls_plays_recorded_flights_and_writes_its_records(tmp_path, ca
     assert result["aborts"] == 0
     records = json.loads((out / "balls.json").read_text())
     assert [r["ball"] for r in records] == sorted(r["ball"] for r in records)
-    assert {"ball", "returned", "landing_error_m", "plan", "racket_speed_needed_mps"} <= set(records[0])
+    assert {"ball", "returned", "landing_error_m", "plan", "racket_speed_needed_mps", "rehearsals"} <= set(
+        records[0]
+    )
+    played = [r for r in records if r["stroke"]]
+    assert all(len(r["rehearsals"]) >= 1 for r in played)
     assert (out / "landing_map.png").is_file() and (out / "speeds.png").is_file()
     lines = returns_section(out, result)
     assert lines[0] == "## Beyond the paper: returning balls"

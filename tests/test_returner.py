@@ -158,9 +158,10 @@ def test_the_stroke_passes_the_hit_one_report_delay_late(setting):
     np.testing.assert_allclose(plan.reference.dq[k + 1], early.reference.dq[k], atol=1e-9)
 
 
-def test_a_rehearsal_on_the_model_lowers_the_predicted_landing_error(setting, planned_stroke):
-    """The loop closed on the arm's model: the first stroke's predicted ball lands off the target
-    (the model does not follow the plan); the re-plan aimed by that miss lands nearer."""
+def test_a_rehearsal_brings_the_models_racket_nearer_the_planned_hit(setting):
+    """The loop closed on the arm's model: the first stroke's racket on the model falls short of the
+    planned hit state; the re-plan moved by that shortfall (and aimed by the predicted ball's miss)
+    brings the model's racket at the hit nearer the planned one."""
     import dataclasses
 
     from pamarm.control.controller import PIDFF
@@ -175,7 +176,7 @@ def test_a_rehearsal_on_the_model_lowers_the_predicted_landing_error(setting, pl
     learning = StrokeLearning(model, control.ilc.law(controller.theta, model.dt), 6)
     s_plan = ball.simulate(LAUNCH, models.p, np.array([task.t_plan_s]), 1e-3)[0]
     plan = plan_return(s_plan, task.t_plan_s, models, task, stroke, model.dt, lag=model.dt)
-    loop = dataclasses.replace(task, rehearsals=1, rehearsal_aim_gain=1.0, rehearsal_racket_gain=0.0)
+    loop = dataclasses.replace(task, rehearsals=1, rehearsal_tolerance_m=0.0)
     tried = rehearse(
         plan,
         s_plan,
@@ -189,12 +190,14 @@ def test_a_rehearsal_on_the_model_lowers_the_predicted_landing_error(setting, pl
         delay=1,
         smash=False,
         correction=None,
-        seed=2,
+        seed=0,
     )
-    assert len(tried) == 2
-    first, second = (r.outcome for r in tried)
-    assert first.hit and first.landing_error_m > 0.1
-    assert second.hit and second.landing_error_m < first.landing_error_m
+    assert len(tried) == 2 and not any(r.outcome.aborted for r in tried)
+    hit = plan.hit
+    gap = [np.linalg.norm(hit.racket_position - r.reached[:3]) for r in tried]
+    speed_gap = [np.linalg.norm(hit.racket_velocity - r.reached[3:]) for r in tried]
+    assert gap[0] > 0.02 and gap[1] < 0.85 * gap[0]
+    assert speed_gap[1] < speed_gap[0]
     np.testing.assert_allclose(
-        tried[1].aim, tried[0].aim + (models.to_world(models.target(task)) - first.landing)[:2]
+        tried[1].correction[1:4], task.rehearsal_racket_gain * (hit.racket_position - tried[0].reached[:3])
     )

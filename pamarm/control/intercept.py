@@ -18,17 +18,20 @@ ball's radius plus half the racket's thickness, ``n`` the normal facing the ball
 ``x = (v_r, q4)`` (racket velocity, DoF4's angle) solve, in the least-squares sense,
 
     landing_xy(p_k, impact(v_k, w_k, v_r, n(q4))) = target_xy,
-    c (landing_t(...) - T) → small,   λ |dq_i / dq_limit_i| → small,
+    c (landing_t(...) - T) → small,   λ (s_i, ρ_i) → small,   max(0, m - clearance) → small,
 
-with ``T`` the preferred flight time from racket to table (the shot's pace: short for a smash),
-weighted by ``c = 0.1`` m/s: the landing point is what the shot needs, the pace what it prefers
-(a frictionless face turned by DoF4 alone cannot set all three). DoF1-3's velocity follows from
-``J(q) dq = v_r`` (:func:`pamarm.robot.kinematics.jacobian`); the small term ``λ`` picks, among the
-racket states that land the ball, the one that asks least of the joints against their limits.
+with ``(s_i, ρ_i)`` the joints' share of their speed and of their swing room (:func:`demand_terms`,
+DoF1-3), weighted by ``λ`` (m), and the ball's clearance over the net (``clearance``, optional)
+kept above the margin ``m``. ``T`` is the preferred flight time from racket to table, weighted by
+``c`` (m/s, ``Aim.pace_weight``): with ``c = 0`` the pace is free and, among the racket states
+that land the ball on the target (two equations, four unknowns), the search takes the one that
+asks least of the arm; ``T`` then only seeds it. A smash keeps its short ``T`` with ``c > 0``.
+DoF1-3's velocity follows from ``J(q) dq = v_r`` (:func:`pamarm.robot.kinematics.jacobian`).
 Among the samples the racket can reach within the joint limits, the hit asks the least of the
 arm (:func:`demand`: joint speed against the ballistic peaks and the room a swing needs against
-the room to the limits); it is ``feasible`` when that is at most 1. The search itself adds
-``max(0, demand - 0.8)`` to its residuals, so it prefers the racket states the arm can swing.
+the room to the limits); it is ``feasible`` when that is at most 1, the landing error at most the
+tolerance and the net cleared. The search adds ``max(0, demand - 0.8)`` to its residuals, so it
+prefers the racket states the arm can swing.
 """
 
 from __future__ import annotations
@@ -50,7 +53,7 @@ Clearance = Callable[[np.ndarray, np.ndarray, np.ndarray], float]
 MAX_RACKET_SPEED = 40.0
 """m/s per axis: the search's box for the racket velocity (four times what the arm reaches)."""
 PACE_WEIGHT = 0.1
-"""m/s: the weight ``c`` of the flight time's error against the landing point's (module docstring)."""
+"""m/s: the default weight ``c`` of the flight time's error against the landing point's (module docstring)."""
 
 
 @dataclass(frozen=True)
@@ -173,15 +176,16 @@ class Hit:
 
 
 def racket_pose(
-    ball_position: np.ndarray, q4: float, geometry: RacketGeometry
+    ball_position: np.ndarray, q4: float, geometry: RacketGeometry, side: float = 1.0
 ) -> tuple[np.ndarray, np.ndarray] | None:
-    """Joint angles (4,) and face normal (3,) that touch the ball at ``ball_position`` with DoF4 at ``q4``.
+    """Joint angles (4,) and face normal ``n`` (3,) that touch the ball at ``ball_position`` with DoF4 at
+    ``q4``, the ball on the face's ``side`` (``+1``: at ``+r n`` from the racket's centre, ``-1``: at
+    ``-r n``; ``r`` the standoff).
 
     The racket's centre sits one standoff behind the ball along the normal, which itself depends
     on the arm's pose: three fixed-point passes of IK (the normal moves by about ``r / |p|`` rad
     between them). Of the two elbow branches, the one inside the joint limits with the smaller
-    largest angle. The normal is the face's; its sign toward the ball is the caller's. None when
-    the point is out of reach or outside the limits on both branches.
+    largest angle. None when the point is out of reach or outside the limits on both branches.
     """
     best = None
     for elbow in (1.0, -1.0):
@@ -192,10 +196,7 @@ def racket_pose(
             if q123 is None:
                 break
             q = np.append(q123, q4)
-            n = kinematics.face_normal(q)
-            # the ball touches the face on the side it comes from; the centre is behind it
-            side = np.sign(np.dot(ball_position - kinematics.forward(q, geometry.length), n)) or 1.0
-            centre = ball_position - side * geometry.standoff * n
+            centre = ball_position - side * geometry.standoff * kinematics.face_normal(q)
         else:
             if np.all(np.abs(q[:3]) <= geometry.q_limit[:3]) and (
                 best is None or np.abs(q).max() < np.abs(best).max()
@@ -204,11 +205,6 @@ def racket_pose(
     if best is None:
         return None
     return best, kinematics.face_normal(best)
-
-
-def _facing(normal: np.ndarray, v_ball: np.ndarray, v_racket: np.ndarray) -> np.ndarray:
-    """The normal's sign that faces the incoming ball: ``(v_ball - v_racket) · n < 0``."""
-    return normal if np.dot(v_ball - v_racket, normal) < 0.0 else -normal
 
 
 def plan_at(
@@ -254,10 +250,13 @@ def plan_at(
 
     def state(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
         pose = racket_pose(p, float(x[3]), geometry)
+        if pose is not None and np.dot(v - x[:3], pose[1]) > 0.0:
+            # the ball comes at the face's other side: the centre goes behind the ball on that side
+            pose = racket_pose(p, float(x[3]), geometry, side=-1.0)
+            pose = None if pose is None else (pose[0], -pose[1])
         if pose is None:
             return None
         q, n = pose
-        n = _facing(n, v, x[:3])
         v_out, w_out = impact(v, w, x[:3], n)
         jac = kinematics.jacobian(q, geometry.length)[:, :3]
         dq = np.append(np.linalg.lstsq(jac, x[:3], rcond=None)[0], 0.0)

@@ -10,10 +10,11 @@ One ball (``docs/table-tennis.md``):
    (:func:`pamarm.world.scene.to_arm_frame`);
 3. **plan** where, when and how to meet it (:func:`pamarm.control.intercept.plan_hit`), inverting
    the racket impact of the world (:func:`pamarm.world.racket.impact`, called, not copied) and the
-   flight to the table (:func:`landing`);
+   flight to the table and over the net (:meth:`ShotModels.flight`);
 4. **stroke**: a joint trajectory through the hit (:func:`pamarm.control.stroke.stroke`), tracked
    by the paper's controller through the ordinary rollout (:func:`pamarm.control.rollout.rollout`)
-   on any robot, in process or served;
+   on any robot, in process or served; with a model of the arm, the strokes of the best hits are
+   first learned and tried on it against the predicted ball and re-planned (:func:`rehearse`);
 5. **judge**: the ball's world (:class:`pamarm.world.world.World`) is stepped over the arm's
    reported joint angles, period by period, from the launch on: where the ball met the racket,
    the net and the table (:func:`judge`).
@@ -93,7 +94,8 @@ class ReturnConfig:
         unit="s",
         lo=0.1,
         hi=2.0,
-        source="measured: 52 recorded flights, 0.55 / 1.2 / 1.5 s (docs/results/returns/README.md)",
+        source="the free pace's starting guess; a preferred pace when pace_weight_mps > 0 (measured: 52 "
+        "recorded flights, 0.55 / 1.2 / 1.5 s, docs/results/returns/README.md)",
     )
     smash_flight_time_s: float = param(0.25, unit="s", lo=0.05, hi=2.0, source=_CHOICE + "; about 12 m/s out")
     pace_weight_mps: float = param(

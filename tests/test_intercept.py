@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pamarm.control.intercept import Aim, BallPrediction, RacketGeometry, plan_hit, racket_pose
+from pamarm.control.intercept import Aim, BallPrediction, RacketGeometry, plan_hit, plan_hits, racket_pose
 from pamarm.control.stroke import StrokeConfig, stroke, swing_times
 from pamarm.control.trajectories import hermite_points, via_points
 from pamarm.robot import kinematics
@@ -203,3 +203,32 @@ def test_swing_times_shorten_a_fast_swing_to_stay_inside_the_limits():
     assert t_follow < cfg.follow_through_s and t_swing == cfg.swing_s
     assert np.all(np.abs(q_hit + 0.5 * t_follow * dq_hit) <= cfg.q_limit + 1e-12)
     assert np.all(np.abs(q_hit - 0.5 * t_swing * dq_hit) <= cfg.q_limit + 1e-12)
+
+
+def test_racket_pose_puts_the_ball_on_the_asked_side_of_the_face():
+    geometry = RacketGeometry(
+        LENGTH, 0.025, np.deg2rad([78.0] * 4), np.deg2rad([2000.0] * 4), np.deg2rad([1e5] * 4)
+    )
+    ball = kinematics.forward(np.array([0.3, 0.6, 0.8, 0.0]), LENGTH)
+    for side in (1.0, -1.0):
+        q, n = racket_pose(ball, 0.4, geometry, side=side)
+        offset = ball - kinematics.forward(q, LENGTH)
+        np.testing.assert_allclose(offset, side * 0.025 * n, atol=1e-4)
+
+
+def test_a_plan_meets_the_ball_on_the_face_it_comes_at():
+    """The ball comes at the face the impact was solved for: it lies along the facing normal from the
+    racket's centre and closes in on it (the centre is not on the ball's far side)."""
+    pred = _prediction()
+    pred.velocity[0, 2] = -1.0
+    geometry = RacketGeometry(
+        LENGTH, 0.02, np.deg2rad([78.0] * 4), np.deg2rad([2000.0] * 4), np.deg2rad([1e5] * 4)
+    )
+    aim = Aim(target=np.array([0.4, 2.25, -0.435]), flight_time=0.6, pace_weight=0.0)
+    landing, impact = _vacuum_landing(-0.435), _mirror(0.8)
+    hits = plan_hits(pred, aim, geometry, impact, landing, _mirror_inverse(0.8), 0.1)
+    assert hits
+    for hit in hits:
+        offset = hit.ball_position - hit.racket_position
+        assert offset @ hit.normal == pytest.approx(0.02, abs=1e-4)
+        assert (hit.ball_velocity - hit.racket_velocity) @ hit.normal < 0.0

@@ -101,6 +101,8 @@ def run_twin(index: int, settings: AdaptConfig, budget: int, run_dir: Path) -> d
         "aborts": result["aborts"] + result["scratch"]["aborts"],
         "excite_faults": result["excite_faults"],
         "trust": result["trust"],
+        "theta_chosen": result["theta_search"]["chosen"],
+        "theta_model_rmse_sum_deg": result["theta_search"]["model_rmse_sum_deg"],
         "fit_prediction_rmse_deg": result["stages"]["fit"]["rmse_deg"],
         "frozen_dofs": frozen_dofs(hit, settings.twins.frozen_range_deg),
         "rollouts": result["rollouts"],

@@ -47,11 +47,13 @@ from pamarm.experiments.identify import identify
 from pamarm.experiments.ilc import FEEDFORWARD, load_feedforward, make_ilc_problem, run_ilc
 from pamarm.learning.adapt import (
     AdaptConfig,
+    choose_theta,
     hit_rmse,
     identification_settings,
     load_adapt_config,
     prediction_rmse,
     rollouts_to_beat,
+    theta_candidates,
     trust,
 )
 from pamarm.learning.episodes import read_episode
@@ -111,6 +113,35 @@ def fit_stage(
         return json.loads(done.read_text())
     out.mkdir(parents=True, exist_ok=True)
     return identify([logs], out, model, identification, list(params), workers=workers, progress=True)
+
+
+def theta_stage(
+    out: Path, fitted: ArmConfig, control: ControlConfig, settings: AdaptConfig, seed: int
+) -> dict[str, Any]:
+    """Stage 3a: ILC of the hit on the fitted model under each θ of :func:`theta_candidates`
+    (``search_iterations`` trials each, no arm rollout; every run kept and resumed in ``out/NAME``); the
+    chosen θ (:func:`choose_theta`): ``{"chosen", "theta", "model_rmse_sum_deg": {name: sum}}``."""
+    stages = settings.stages
+    theta = control.manual.array()
+    if stages.search_iterations == 0 or not stages.search_gains or not stages.search_factors:
+        return {"chosen": "theta_man", "theta": theta.tolist(), "model_rmse_sum_deg": {}}
+    candidates = theta_candidates(theta, stages.search_gains, stages.search_factors, control.bounds.arrays())
+    sums = {}
+    for i, (name, candidate) in enumerate(candidates.items()):
+        interrupt.check()
+        result = run_ilc(
+            out / f"theta-{i:02d}",
+            stages.search_iterations,
+            seed,
+            theta=candidate,
+            theta_source=name,
+            control=control,
+            arm=fitted,
+            progress=False,
+        )
+        sums[name] = float(np.sum(result["rmse_final_deg"]))
+    chosen = choose_theta(sums, stages.search_margin)
+    return {"chosen": chosen, "theta": candidates[chosen].tolist(), "model_rmse_sum_deg": sums}
 
 
 def arm_config_of(problem: IlcProblem, control: ControlConfig, seed: int, stage: str) -> dict[str, Any]:
@@ -183,7 +214,6 @@ def adapt(
         identification.parameters, settings.fit.params
     )  # a pattern matching nothing: refused before the arm moves
     dt = model.physics.control_period
-    theta = control.manual.array()
 
     excited = excite_stage(robot, out / "excite", identification, control, seed)
     interrupt.hook("stage")
@@ -194,8 +224,19 @@ def adapt(
     fitted = load_arm_config(out / "identify" / "fitted.toml")
     interrupt.hook("stage")
     interrupt.check()
+    search = theta_stage(out / "theta-search", fitted, control, settings, seed)
+    theta = np.array(search["theta"])
+    interrupt.hook("stage")
+    interrupt.check()
     model_result = run_ilc(
-        out / "model-ilc", settings.stages.model_iterations, seed, control=control, arm=fitted, progress=True
+        out / "model-ilc",
+        settings.stages.model_iterations,
+        seed,
+        theta=theta,
+        theta_source=search["chosen"],
+        control=control,
+        arm=fitted,
+        progress=True,
     )
     f_model, _ = load_feedforward(out / "model-ilc")
     interrupt.hook("stage")
@@ -215,11 +256,12 @@ def adapt(
     scratch = None
     if baseline:
         interrupt.check()
-        plain = make_ilc_problem(control, fitted, theta, budget, seed)
+        plain = make_ilc_problem(control, fitted, control.manual.array(), budget, seed)
         scratch = arm_ilc(robot, plain, out / "scratch-ilc", arm_config_of(plain, control, seed, "scratch"))
     result = summary(
         budget, excited, fitted_result, model_result, manual, predicted, tau, curve, aborts, scratch, out
     )
+    result["theta_search"] = search
     (out / RESULT_NAME).write_text(json.dumps(result, indent=1, default=str))
     return result
 

@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from pamarm.config import load, param
+from pamarm.control.controller import THETA_NAMES
 from pamarm.control.trajectories import Reference
 from pamarm.learning.episodes import Episode
 from pamarm.learning.identification import perturbed
@@ -76,6 +77,23 @@ class StageSettings:
     min_trust: float = param(
         0.3, unit="1", lo=0.0, hi=1.0, source="design: the arm starts from at least this share of f_model"
     )
+    search_gains: tuple[str, ...] = param(
+        ("kp", "kd", "kvel"),
+        source="docs/adapt.md: on twin 2 halving kp or doubling kd lowered ILC's floor by a quarter",
+    )
+    search_factors: tuple[float, ...] = param(
+        (0.5, 2.0), unit="1", lo=0.0, hi=10.0, source="design: one halving and one doubling per gain"
+    )
+    search_iterations: int = param(
+        15, unit="1", lo=0, hi=100_000, source="docs/adapt.md: ILC on a twin settles within 10-15 trials"
+    )
+    search_margin: float = param(
+        0.05,
+        unit="1",
+        lo=0.0,
+        hi=1.0,
+        source="design: a candidate must beat θ_man on the model by this share",
+    )
 
 
 @dataclass(frozen=True)
@@ -117,6 +135,36 @@ def identification_settings(
         excite=dataclasses.replace(identification.excite, experiments=settings.excite.experiments),
         fit=dataclasses.replace(identification.fit, **budget),
     )
+
+
+def theta_candidates(
+    theta: np.ndarray,
+    gains: tuple[str, ...],
+    factors: tuple[float, ...],
+    bounds: tuple[np.ndarray, np.ndarray],
+) -> dict[str, np.ndarray]:
+    """The θ searched on the fitted model: ``theta`` (4, 7) itself (``"theta_man"``) and, for each gain
+    and factor, ``theta`` with that gain's column times the factor on every DoF (``"kp x0.5"``), clipped
+    to ``bounds`` (θ_lim, (4, 7) each); duplicates of an earlier candidate are left out."""
+    lower, upper = bounds
+    candidates = {"theta_man": np.array(theta, dtype=float)}
+    for gain in gains:
+        if gain not in THETA_NAMES:
+            raise ValueError(f"search_gains: {gain!r} is not one of {list(THETA_NAMES)}")
+        column = THETA_NAMES.index(gain)
+        for factor in factors:
+            candidate = np.array(theta, dtype=float)
+            candidate[:, column] = np.clip(candidate[:, column] * factor, lower[:, column], upper[:, column])
+            if not any(np.array_equal(candidate, c) for c in candidates.values()):
+                candidates[f"{gain} x{factor:g}"] = candidate
+    return candidates
+
+
+def choose_theta(model_sums: dict[str, float], margin: float, default: str = "theta_man") -> str:
+    """The candidate with the lowest RMSE sum on the fitted model if it is below ``(1 - margin)`` times
+    ``default``'s, else ``default`` (the model's ranking is trusted only for a clear gain)."""
+    best = min(model_sums, key=model_sums.__getitem__)
+    return best if model_sums[best] < (1.0 - margin) * model_sums[default] else default
 
 
 def hit_rmse(episode: Episode, reference: Reference) -> np.ndarray:

@@ -17,8 +17,8 @@ Training (``--train``): Stable-Baselines3 PPO on the residual env through the na
 tracking errors in the observation (:data:`TRAIN_OPTIONS`, :mod:`pamarm.envs.reward`),
 observations and rewards normalized by ``VecNormalize`` (running mean/std, clip 10, reward
 scaled by the discounted return's std), for ``--steps`` environment steps per run; runs for each
-of ``--seeds`` x ``--configs`` (``plain``; ``randomized``: ``arm_randomization`` within
-:data:`RANDOMIZATION_FRACTION` of the default arm's value of every parameter of
+of ``--seeds`` x ``--configs`` (``plain``; ``randomized``, ``randomized_per_arm``: :data:`CONFIGS`,
+``arm_randomization`` within :data:`RANDOMIZATION_FRACTION` of the default arm's value of every parameter of
 ``identification.toml``, inside its box), one process per run. Every ``--eval-every`` steps the deterministic
 policy runs one episode on each of 5 noise seeds never used in training and the run writes a
 checkpoint (``policies/<name>/``) and its learning curve; a run started again on the same
@@ -75,8 +75,15 @@ EVAL_SEEDS = tuple(range(1_000_000, 1_000_005))
 """Noise seeds of the evaluations (training arms are seeded from ``1000 (seed + 1)``: never these)."""
 TWIN_SEED = 11
 """The perturbed twin of ``benchmarks/identify.py``."""
-CONFIGS = {"plain": False, "randomized": True}
-"""Training runs per seed: without and with ``arm_randomization`` (:func:`randomization`)."""
+CONFIGS: dict[str, dict[str, bool]] = {
+    "plain": {},
+    "randomized": {"arm_randomization": True},
+    "randomized_per_arm": {"arm_randomization": True, "reward_per_arm": True},
+}
+"""Training runs per seed: without ``arm_randomization``, with it (:func:`randomization`), and with it
+and each drawn arm's reward normalized by ``θ_man``'s own error on that arm (``reward_per_arm``: at
+40 % the default arm's scales spread ``θ_man``'s return over -9 000 to -2 700 000 across the family,
+docs/results/rl/README.md)."""
 RANDOMIZATION_FRACTION = 0.4
 """Half-width of the randomized runs' boxes, relative to the default arm's values: the twin's
 parameters lie 20-40 % off them (:func:`pamarm.learning.identification.perturbed`). The whole boxes
@@ -198,6 +205,14 @@ def randomization() -> dict[str, tuple[float, float]]:
     return relative_boxes(load_arm_config(), parameters, RANDOMIZATION_FRACTION)
 
 
+def config_options(config: str) -> dict[str, Any]:
+    """The env options a training configuration of :data:`CONFIGS` adds to :data:`TRAIN_OPTIONS`."""
+    options: dict[str, Any] = dict(CONFIGS[config])
+    if options.get("arm_randomization"):
+        options["arm_randomization"] = randomization()
+    return options
+
+
 def _save_checkpoint(folder: Path, model: Any, venv: Any, options: dict[str, Any]) -> None:
     """The policy folder (:func:`save_policy`) and ``VecNormalize``'s state, written beside and then
     moved into place, so that a run stopped at any moment leaves its last whole checkpoint."""
@@ -211,7 +226,7 @@ def _save_checkpoint(folder: Path, model: Any, venv: Any, options: dict[str, Any
 
 
 def train_run(job: dict[str, Any]) -> dict[str, Any]:
-    """One PPO run (``job``: name, seed, randomized, steps, envs, eval_every, stop_at, quick, out):
+    """One PPO run (``job``: name, seed, config, steps, envs, eval_every, stop_at, quick, out):
     resumes from its checkpoint if there is one, saves the policy and its learning curve at every
     evaluation point, stops at ``steps`` environment steps or the wall-clock time ``stop_at``
     (Unix seconds, None: no limit), and returns the curve."""
@@ -223,7 +238,7 @@ def train_run(job: dict[str, Any]) -> dict[str, Any]:
     from pamarm.envs.sb3 import SB3VecEnv
 
     torch.set_num_threads(1)
-    options = TRAIN_OPTIONS | ({"arm_randomization": randomization()} if job["randomized"] else {})
+    options = TRAIN_OPTIONS | config_options(job["config"])
     venv = SB3VecEnv.make(RESIDUAL, n_envs=job["envs"], parallel=False, **options)
     folder = Path(job["out"]) / "policies" / job["name"]
     curve_file = folder.parent / f"{job['name']}_curve.json"
@@ -461,7 +476,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         {
             "name": f"{config}_seed{seed}",
             "seed": seed,
-            "randomized": CONFIGS[config],
+            "config": config,
             "steps": args.steps,
             "envs": args.envs,
             "eval_every": args.eval_every,

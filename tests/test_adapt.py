@@ -189,3 +189,23 @@ def test_ilc_starts_from_another_runs_feedforward(tmp_path: Path, capsys: pytest
     with IlcStore.open(second, read_only=True) as store:
         assert np.array_equal(np.array(store.config["initial"]), load_feedforward(first)[0])
     assert cli.main(["ilc", "--out", str(tmp_path / "bad"), "--feedforward-from", str(tmp_path)]) == 2
+
+
+def test_theta_candidates_scale_one_gain_inside_the_bounds_and_the_model_must_clearly_prefer_one() -> None:
+    from pamarm.learning.adapt import choose_theta, theta_candidates
+
+    control = load_control_config()
+    manual = control.manual.array()
+    lower, upper = control.bounds.arrays()
+    candidates = theta_candidates(manual, ("kp", "kvel"), (0.5, 2.0, 1.0), (lower, upper))
+    assert list(candidates) == ["theta_man", "kp x0.5", "kp x2", "kvel x0.5", "kvel x2"]  # x1: a duplicate
+    assert np.array_equal(candidates["kp x0.5"][:, 0], manual[:, 0] * 0.5)
+    assert np.array_equal(candidates["kp x0.5"][:, 1:], manual[:, 1:])
+    tight = upper.copy()
+    tight[:, 4] = 0.3
+    assert candidates["kvel x2"][:, 4].tolist() == (manual[:, 4] * 2).tolist()
+    assert theta_candidates(manual, ("kvel",), (2.0,), (lower, tight))["kvel x2"][:, 4].max() == 0.3
+    with pytest.raises(ValueError, match="kq"):
+        theta_candidates(manual, ("kq",), (2.0,), (lower, upper))
+    assert choose_theta({"theta_man": 10.0, "a": 9.6, "b": 9.4}, 0.05) == "b"
+    assert choose_theta({"theta_man": 10.0, "a": 9.6}, 0.05) == "theta_man"  # within the margin

@@ -26,7 +26,7 @@ def _job(out: Path, steps: int) -> dict:
     return {
         "name": "plain_seed0",
         "seed": 0,
-        "randomized": False,
+        "config": "plain",
         "steps": steps,
         "envs": 2,
         "eval_every": 10**9,

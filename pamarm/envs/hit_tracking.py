@@ -36,7 +36,7 @@ resets.
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -48,7 +48,7 @@ from pamarm.control.compiled_loop import SAFE, ClosedLoops
 from pamarm.control.params import ControlConfig, load_control_config
 from pamarm.control.tasks import TaskBuilder, TaskContext, preview_table, task_builder
 from pamarm.control.trajectories import Reference
-from pamarm.envs.randomization import ArmRandomization
+from pamarm.envs.randomization import ArmRandomization, manual_rms_deg
 from pamarm.envs.reward import (
     ScaleOption,
     abort_charge,
@@ -144,21 +144,38 @@ class Readout:
     ``error_obs``, the tracking errors ``[q_des - q, q̇_des - q̇]`` (8,) of the tick appended; with
     ``time_obs``, then the episode's elapsed fraction ``k / (N - 1)``) and the rewards (minus the
     loop's per-sample loss, or with ``reward_scale`` the per-DoF normalized reward of
-    :mod:`pamarm.envs.reward`)."""
+    :mod:`pamarm.envs.reward`; with ``per_arm``, each arm's scales those :meth:`rescale` last set)."""
 
     def __init__(
-        self, loops: ClosedLoops, reward_scale: ScaleOption, error_obs: bool, time_obs: bool = False
+        self,
+        loops: ClosedLoops,
+        reward_scale: ScaleOption,
+        error_obs: bool,
+        time_obs: bool = False,
+        per_arm: bool = False,
     ) -> None:
-        for name, value in (("error_obs", error_obs), ("time_obs", time_obs)):
+        for name, value in (("error_obs", error_obs), ("time_obs", time_obs), ("reward_per_arm", per_arm)):
             if not isinstance(value, bool):
                 raise ValueError(f"{name} must be True or False, got {value!r}")
         self.loops = loops
         self.reward_scale = reward_scale_of(reward_scale)
         if self.reward_scale is not None and not hasattr(loops.task, "weights"):
             raise ValueError(f"reward_scale needs the hit_tracking task, got {type(loops.task).__name__}")
+        if per_arm and self.reward_scale is None:
+            raise ValueError("reward_per_arm needs reward_scale (the per-DoF normalized reward)")
         self.error_obs = error_obs
         self.time_obs = time_obs
         self.size = loops.observations.shape[1] + (2 * N_DOF if error_obs else 0) + int(time_obs)
+        self.dof_weights = (
+            np.tile(self.reward_scale.weights(), (len(loops.arms), 1))
+            if per_arm and self.reward_scale
+            else None
+        )
+
+    def rescale(self, i: int, rms_deg: np.ndarray) -> None:
+        """Normalize arm ``i``'s reward by its own RMSE per DoF ``rms_deg`` (4,) (``reward_per_arm``)."""
+        assert self.dof_weights is not None
+        self.dof_weights[i] = 1.0 / np.deg2rad(np.maximum(rms_deg, 1e-6)) ** 2
 
     def _errors(self) -> np.ndarray:
         loops, reference = self.loops.loops, self.loops.reference
@@ -186,7 +203,9 @@ class Readout:
             excess = excess + excess_of(self.loops.loops["u_raw"])
         reward = np.where(
             np.isfinite(plain),
-            normalized_reward(self._errors(), excess, self.loops.task.weights, self.reward_scale),
+            normalized_reward(
+                self._errors(), excess, self.loops.task.weights, self.reward_scale, self.dof_weights
+            ),
             -np.inf,
         )
         left = self.loops.n - 1 - self.loops.loops["k"]
@@ -225,15 +244,52 @@ def check_actions(actions: Any, shape: tuple[int, ...]) -> np.ndarray:
     return a
 
 
+def readout_and_resets(
+    loops: ClosedLoops,
+    base: ArmConfig,
+    arm_randomization: Randomization,
+    reward_scale: ScaleOption,
+    error_obs: bool,
+    time_obs: bool,
+    reward_per_arm: bool,
+    control_config: ControlConfig | str | Path | None,
+    theta: np.ndarray | None,
+) -> tuple[Readout, ArmResets]:
+    """The envs' :class:`Readout` and :class:`ArmResets`; with ``reward_per_arm``, every randomized draw
+    measures the arm's own scale, the RMSE per DoF of the controller ``theta`` ((4, 7) or one per arm
+    (N, 4, 7); None: ``θ_man``) alone
+    on the reference (:func:`~pamarm.envs.randomization.manual_rms_deg`, one rollout per reset), so
+    that the controller scores 1 per DoF and tick on every arm of the family."""
+    readout = Readout(loops, reward_scale, error_obs, time_obs, reward_per_arm)
+    on_draw = None
+    if reward_per_arm:
+        control = _control(control_config)
+        controller = control.manual.array() if theta is None else np.asarray(theta, dtype=float)
+        monitor = control.safety.monitor()
+
+        def on_draw(i: int) -> None:
+            theta_i = controller[i] if controller.ndim == 3 else controller  # one θ per arm or all alike
+            readout.rescale(i, manual_rms_deg(loops.arms[i], theta_i, loops.reference, monitor))
+
+    return readout, ArmResets(loops, base, arm_randomization, on_draw)
+
+
 class ArmResets:
     """Resets of the arms of a :class:`ClosedLoops`: seeds, randomization generators, start checks."""
 
-    def __init__(self, loops: ClosedLoops, base: ArmConfig, arm_randomization: Randomization) -> None:
+    def __init__(
+        self,
+        loops: ClosedLoops,
+        base: ArmConfig,
+        arm_randomization: Randomization,
+        on_draw: Callable[[int], None] | None = None,
+    ) -> None:
         self.loops = loops
         self.base = base
         self.randomization = ArmRandomization.of(arm_randomization) if arm_randomization else None
         if self.randomization is not None:
             self.randomization.check(base)
+        self.on_draw = on_draw
         self._rngs = [np.random.default_rng((RANDOMIZATION_STREAM, 0)) for _ in loops.arms]
 
     def reset(self, i: int, seed: int | None) -> None:
@@ -242,6 +298,8 @@ class ArmResets:
             self._rngs[i] = np.random.default_rng((RANDOMIZATION_STREAM, int(seed)))
         if self.randomization is not None:
             self.randomization.draw(self.base, self._rngs[i], self.loops.arms[i].configure)
+            if self.on_draw is not None:
+                self.on_draw(i)
         if self.loops.reset(i, seed) != SAFE:
             raise RuntimeError(f"the safety monitor refuses the start state: {self.loops.reason(i)}")
 
@@ -271,6 +329,9 @@ class HitTrackingEnv(gymnasium.Env):
         error_obs: append the tracking errors ``[q_des - q, q̇_des - q̇]`` (8, rad and rad/s) to
             the observation.
         time_obs: append the elapsed fraction of the episode, ``k / (N - 1)`` in [0, 1] (:func:`elapsed`).
+        reward_per_arm: with ``reward_scale`` and ``arm_randomization``, normalize each drawn arm's
+            reward by the controller's own RMSE per DoF on that arm instead of the default arm's
+            (one rollout of the controller alone per reset, :func:`readout_and_resets`).
         task: the compiled task (:mod:`pamarm.control.tasks`): a name of ``TASKS`` (``"hit_tracking"``,
             this module's; ``"hold_pose"``, the toy of ``docs/envs.md``) or a task builder; the
             observation's features and the plain reward are the task's (``reward_scale`` and
@@ -294,6 +355,7 @@ class HitTrackingEnv(gymnasium.Env):
         reward_scale: ScaleOption = None,
         error_obs: bool = False,
         time_obs: bool = False,
+        reward_per_arm: bool = False,
         task: str | TaskBuilder = "hit_tracking",
         **options: Any,
     ) -> None:
@@ -309,8 +371,17 @@ class HitTrackingEnv(gymnasium.Env):
             task=task,
             **options,
         )
-        self._resets = ArmResets(self.loops, base, arm_randomization)
-        self._readout = Readout(self.loops, reward_scale, error_obs, time_obs)
+        self._readout, self._resets = readout_and_resets(
+            self.loops,
+            base,
+            arm_randomization,
+            reward_scale,
+            error_obs,
+            time_obs,
+            reward_per_arm,
+            control_config,
+            options.get("theta"),
+        )
         self.robot = self.loops.arms[0]
         self.reference = self.loops.reference
         self.metadata = {  # type: ignore[misc]

@@ -7,6 +7,11 @@ the family contains the arms an identification would consider, the perturbed twi
 independently, from the environment's generator; a draw that the stability check refuses
 (:func:`pamarm.robot.stability.check_stability`) is drawn again. :func:`relative_boxes` gives
 narrower boxes: each constant within a fraction of the default arm's value (inside its box).
+
+Across such a family the hitting error under one controller spans orders of magnitude (``θ_man``'s
+RMSE sum on arms within 40 % of the default: 10-70 deg, docs/results/rl/README.md), so a reward
+normalized by the default arm's error weighs the hardest arms a thousandfold.
+:func:`manual_rms_deg` measures a drawn arm's own scale (the envs' ``reward_per_arm``).
 """
 
 from __future__ import annotations
@@ -18,13 +23,19 @@ from pathlib import Path
 import numpy as np
 
 from pamarm.config import ConfigError
+from pamarm.control.controller import PIDFF
+from pamarm.control.rollout import rollout
+from pamarm.control.safety import SafetyMonitor
+from pamarm.control.trajectories import Reference
 from pamarm.learning.identification_config import (
     Parameter,
     get_value,
     load_identification_config,
     with_values,
 )
+from pamarm.learning.losses import rmse_deg
 from pamarm.robot.arm_config import ArmConfig
+from pamarm.robot.interface import Robot
 
 
 def relative_boxes(
@@ -94,3 +105,11 @@ class ArmRandomization:
                 continue
             return arm
         raise ConfigError(f"arm_randomization: no stable arm in {MAX_DRAWS} draws from the boxes {names}")
+
+
+def manual_rms_deg(
+    robot: Robot, theta: np.ndarray, reference: Reference, monitor: SafetyMonitor
+) -> np.ndarray:
+    """(4,) RMSE per DoF (deg) of the controller ``theta`` (4, 7) alone tracking ``reference`` on ``robot``:
+    one rollout, the robot's noise streams continued (an aborted rollout: over its ticks)."""
+    return rmse_deg(rollout(robot, PIDFF(theta, robot.dt), reference, monitor=monitor))

@@ -111,16 +111,21 @@ def excess_of(x: np.ndarray) -> np.ndarray:
 
 
 def normalized_reward(
-    error: np.ndarray, excess: np.ndarray, loss_weights: np.ndarray, scale: RewardScale
+    error: np.ndarray,
+    excess: np.ndarray,
+    loss_weights: np.ndarray,
+    scale: RewardScale,
+    dof_weights: np.ndarray | None = None,
 ) -> np.ndarray:
     """(N,) the normalized reward (module docstring) of (N, 8) errors ``[e, ė]`` (rad, rad/s) of the
     new tick and (N,) command excess ``x``; ``loss_weights`` ``[w_pos, w_vel, w_act]`` (those of
-    :class:`~pamarm.control.params.LossWeights`; ``w_vel`` is replaced by ``scale.w_vel``)."""
+    :class:`~pamarm.control.params.LossWeights`; ``w_vel`` is replaced by ``scale.w_vel``);
+    ``dof_weights`` (N, 4) ``1 / s_j`` of each arm in 1/rad² (None: ``scale.weights()`` for all)."""
     w_pos, _, w_act = loss_weights
-    dof_weights = scale.weights()
+    weights = np.broadcast_to(scale.weights() if dof_weights is None else dof_weights, error[:, :N_DOF].shape)
     e, de = error[:, :N_DOF], error[:, N_DOF:]
-    tracking = ((w_pos * e * e + scale.w_vel * de * de) * dof_weights).sum(axis=1)
-    return -(tracking + w_act * excess / float(np.mean(1.0 / dof_weights)))
+    tracking = ((w_pos * e * e + scale.w_vel * de * de) * weights).sum(axis=1)
+    return -(tracking + w_act * excess / np.mean(1.0 / weights, axis=1))
 
 
 def abort_charge(

@@ -38,12 +38,11 @@ from pamarm.control.params import ControlConfig
 from pamarm.control.tasks import TaskBuilder
 from pamarm.control.trajectories import Reference
 from pamarm.envs.hit_tracking import (
-    ArmResets,
     Randomization,
-    Readout,
     check_actions,
     check_options,
     hit_tracking_loops,
+    readout_and_resets,
     spaces_of,
 )
 from pamarm.envs.reward import ScaleOption
@@ -61,7 +60,7 @@ class HitTrackingVectorEnv(VectorEnv):
         render_arm: the arm ``render()`` draws, in [0, num_envs).
         parallel: step the arms on every core; False: one thread.
         reference, arm_config, control_config, preview, preview_stride, width, height,
-        arm_randomization, reward_scale, error_obs, time_obs, task:
+        arm_randomization, reward_scale, error_obs, time_obs, reward_per_arm, task:
             as :class:`~pamarm.envs.hit_tracking.HitTrackingEnv`
             (the same for every arm; randomization draws each arm's own constants).
     """
@@ -91,6 +90,7 @@ class HitTrackingVectorEnv(VectorEnv):
         reward_scale: ScaleOption = None,
         error_obs: bool = False,
         time_obs: bool = False,
+        reward_per_arm: bool = False,
         parallel: bool = True,
         task: str | TaskBuilder = "hit_tracking",
         **options: Any,
@@ -120,8 +120,17 @@ class HitTrackingVectorEnv(VectorEnv):
             task=task,
             **options,
         )
-        self._resets = ArmResets(self.loops, base, arm_randomization)
-        self._readout = Readout(self.loops, reward_scale, error_obs, time_obs)
+        self._readout, self._resets = readout_and_resets(
+            self.loops,
+            base,
+            arm_randomization,
+            reward_scale,
+            error_obs,
+            time_obs,
+            reward_per_arm,
+            control_config,
+            options.get("theta"),
+        )
         self.reference = self.loops.reference
         self.num_envs = num_envs
         self.autoreset_mode = mode

@@ -1,0 +1,52 @@
+"""Randomized training's reward: each drawn arm normalized by the controller's own error on it."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import pamarm.envs
+from pamarm.control.params import load_control_config
+from pamarm.envs.randomization import manual_rms_deg, relative_boxes
+from pamarm.learning.identification_config import load_identification_config
+from pamarm.robot.arm_config import load_arm_config
+from pamarm.robot.sim import SimulatedArm
+
+RESIDUAL = pamarm.envs.ENV_IDS[1]
+OPTIONS = {"reward_scale": True, "error_obs": True, "time_obs": True}
+
+
+def _zero_returns(n: int, **options) -> np.ndarray:
+    env = gym.make_vec(
+        RESIDUAL, num_envs=n, vectorization_mode="vector_entry_point", parallel=False, **options
+    )
+    env.reset(seed=list(range(n)))
+    returns, running = np.zeros(n), np.ones(n, dtype=bool)
+    while running.any():
+        _, reward, terminated, truncated, _ = env.step(np.zeros((n, 8), dtype=np.float32))
+        returns += np.where(running, reward, 0.0)
+        running &= ~(terminated | truncated)
+    env.close()
+    return returns
+
+
+def test_per_arm_scales_give_the_controller_the_same_return_on_every_arm_of_the_family() -> None:
+    boxes = relative_boxes(load_arm_config(), load_identification_config().parameters, 0.4)
+    shared = _zero_returns(6, arm_randomization=boxes, **OPTIONS)
+    own = _zero_returns(6, arm_randomization=boxes, reward_per_arm=True, **OPTIONS)
+    assert shared.max() / shared.min() < 0.2  # the default arm's scales: returns an order of magnitude apart
+    n_ticks = load_control_config().hitting.reference(0.01).t.size - 1
+    # θ_man scores about 1 per DoF and tick on each arm (its own noise draw against the measured one)
+    np.testing.assert_allclose(own, -4 * n_ticks, rtol=0.1)
+    default = _zero_returns(2, reward_per_arm=True, **OPTIONS)  # no randomization: the default scales
+    np.testing.assert_array_equal(default, _zero_returns(2, **OPTIONS))
+
+
+def test_the_manual_scale_is_the_controllers_rmse_and_per_arm_needs_the_normalized_reward() -> None:
+    control = load_control_config()
+    robot = SimulatedArm()
+    rms = manual_rms_deg(
+        robot, control.manual.array(), control.hitting.reference(robot.dt), control.safety.monitor()
+    )
+    np.testing.assert_allclose(rms, [1.43, 4.50, 4.29, 0.26], atol=0.05)  # RewardScale's defaults
+    with pytest.raises(ValueError, match="reward_per_arm needs reward_scale"):
+        gym.make(RESIDUAL, reward_per_arm=True)

@@ -30,12 +30,15 @@ policies, median over seeds, with ``θ_man`` (RMSE ratio per DoF, target < 1 on 
 perturbed twin of ``benchmarks/identify.py`` (all declared parameters, seed 11). ``--report``
 rebuilds the table and figure from the checkpoints in ``--out`` (finished, stopped or still
 running) into ``--report-out``. ``--ppo-speed``: PPO's environment steps per CPU second with
-the chosen settings and the previous ones, from one run (:func:`ppo_speeds`).
+the chosen settings and the previous ones, from one run (:func:`ppo_speeds`). ``--transfer N``: the
+plain and randomized policies of ``--out`` and ``θ_man`` on N twin arms of ``benchmarks/twins.py``
+(never seen in training) and the default arm, ``transfer.json`` (:func:`transfer`).
 
     python benchmarks/rl.py [--json] [--quick]
     python benchmarks/rl.py --ppo-speed [--json]
     python benchmarks/rl.py --train --run RUN_DIR [--steps 2000000] [--seeds 0 1 2] [--out DIR]
     python benchmarks/rl.py --report --run RUN_DIR --out DIR [--report-out DOCS_DIR]
+    python benchmarks/rl.py --transfer 20 --out DIR [--seeds 0 1 2] [--report-out DOCS_DIR]
 """
 
 from __future__ import annotations
@@ -198,18 +201,19 @@ def _ppo_settings(quick: bool) -> dict[str, Any]:
     }
 
 
-def randomization() -> dict[str, tuple[float, float]]:
+def randomization(fraction: float = RANDOMIZATION_FRACTION) -> dict[str, tuple[float, float]]:
     """The randomized runs' ``arm_randomization``: every parameter of ``identification.toml``
-    within :data:`RANDOMIZATION_FRACTION` of its default value (:func:`relative_boxes`)."""
+    within ``fraction`` of its default value (:func:`relative_boxes`)."""
     parameters = load_identification_config().parameters
-    return relative_boxes(load_arm_config(), parameters, RANDOMIZATION_FRACTION)
+    return relative_boxes(load_arm_config(), parameters, fraction)
 
 
-def config_options(config: str) -> dict[str, Any]:
-    """The env options a training configuration of :data:`CONFIGS` adds to :data:`TRAIN_OPTIONS`."""
+def config_options(config: str, fraction: float = RANDOMIZATION_FRACTION) -> dict[str, Any]:
+    """The env options a training configuration of :data:`CONFIGS` adds to :data:`TRAIN_OPTIONS`
+    (randomized: boxes of half-width ``fraction``)."""
     options: dict[str, Any] = dict(CONFIGS[config])
     if options.get("arm_randomization"):
-        options["arm_randomization"] = randomization()
+        options["arm_randomization"] = randomization(fraction)
     return options
 
 
@@ -238,7 +242,7 @@ def train_run(job: dict[str, Any]) -> dict[str, Any]:
     from pamarm.envs.sb3 import SB3VecEnv
 
     torch.set_num_threads(1)
-    options = TRAIN_OPTIONS | config_options(job["config"])
+    options = TRAIN_OPTIONS | config_options(job["config"], job.get("width", RANDOMIZATION_FRACTION))
     venv = SB3VecEnv.make(RESIDUAL, n_envs=job["envs"], parallel=False, **options)
     folder = Path(job["out"]) / "policies" / job["name"]
     curve_file = folder.parent / f"{job['name']}_curve.json"
@@ -413,6 +417,80 @@ def report(out: Path, run: Path | None, seeds: list[int], dest: Path | None = No
     return summary
 
 
+def transfer(
+    out: Path, seeds: list[int], n_twins: int, config: str, dest: Path, command: str
+) -> dict[str, Any]:
+    """The policies of ``config`` and ``plain`` (``out/policies``, ``seeds``) and ``θ_man`` on the twin
+    arms of
+    ``benchmarks/twins.py`` (:func:`pamarm.learning.adapt.twin`, seeds 1000 on, never used in training)
+    and the default arm, RMSE per DoF mean over :data:`EVAL_SEEDS`, each policy row the median over the
+    training seeds; ``transfer.json`` in ``dest`` (issue 35): ``twins``,
+    ``randomized_beats_manual_every_dof_fraction``, ``randomized_default_sum_deg``,
+    ``plain_default_sum_deg``, the plain policy's fraction, aborts, and per twin the rows."""
+    from pamarm.learning.adapt import load_adapt_config, twin
+
+    zero = lambda obs: np.zeros((obs.shape[0], N_MUSCLES), dtype=np.float32)  # noqa: E731
+    base, identification = load_arm_config(), load_identification_config()
+    settings = load_adapt_config().twins
+    arms = {"default": base} | {f"twin {i}": twin(base, identification, settings, i) for i in range(n_twins)}
+    policies = {
+        name: [load_policy(out / "policies" / f"{name}_seed{s}") for s in seeds]
+        for name in dict.fromkeys(("plain", config))
+    }
+    rows: dict[str, dict[str, Any]] = {}
+    aborts = dict.fromkeys(policies, 0)
+    for where, arm in arms.items():
+        row: dict[str, Any] = {
+            "manual_deg": evaluate(zero, RESIDUAL, EVAL_SEEDS, arm_config=arm, **TRAIN_OPTIONS)
+            .rmse_deg.mean(axis=0)
+            .tolist()
+        }
+        for name, loaded in policies.items():
+            per_seed = []
+            for policy in loaded:
+                options = {k: v for k, v in policy.env_options.items() if k != "arm_randomization"}
+                result = evaluate(policy.act, RESIDUAL, EVAL_SEEDS, arm_config=arm, **options)
+                per_seed.append(result.rmse_deg.mean(axis=0))
+                aborts[name] += int(result.aborted.sum())
+            row[f"{name}_deg"] = np.median(per_seed, axis=0).tolist()
+            row[f"{name}_per_seed_deg"] = np.array(per_seed).tolist()
+            row[f"{name}_beats_manual_every_dof"] = bool(
+                np.all(row[f"{name}_deg"] < np.array(row["manual_deg"]))
+            )
+        rows[where] = row
+        print(
+            f"{where}: "
+            + ", ".join(
+                f"{k} {sum(v):.2f}" for k, v in row.items() if k.endswith("_deg") and "per_seed" not in k
+            ),
+            file=sys.stderr,
+        )
+    twins = [rows[w] for w in arms if w != "default"]
+    fraction = lambda name: float(np.mean([r[f"{name}_beats_manual_every_dof"] for r in twins]))  # noqa: E731
+    result = {
+        "command": command,
+        "twins": n_twins,
+        "config": config,
+        "seeds": seeds,
+        "randomized_beats_manual_every_dof_fraction": fraction(config),
+        "randomized_default_sum_deg": float(np.sum(rows["default"][f"{config}_deg"])),
+        "plain_default_sum_deg": float(np.sum(rows["default"]["plain_deg"])),
+        "plain_beats_manual_every_dof_fraction": fraction("plain"),
+        "randomized_twin_sum_median_deg": float(np.median([np.sum(r[f"{config}_deg"]) for r in twins])),
+        "plain_twin_sum_median_deg": float(np.median([np.sum(r["plain_deg"]) for r in twins])),
+        "manual_twin_sum_median_deg": float(np.median([np.sum(r["manual_deg"]) for r in twins])),
+        "aborts": aborts,
+        "eval_seeds": list(EVAL_SEEDS),
+        "per_arm": rows,
+    }
+    result["randomized_default_vs_plain"] = (
+        result["randomized_default_sum_deg"] / result["plain_default_sum_deg"]
+    )
+    dest.mkdir(parents=True, exist_ok=True)
+    (dest / "transfer.json").write_text(json.dumps(result, indent=1, ensure_ascii=False) + "\n")
+    return result
+
+
 def table(rows: dict[str, dict[str, Any]], summary: dict[str, Any]) -> str:
     """The Markdown table of the RMSE per DoF, the runs' lengths and the target ratios."""
     lines = [
@@ -538,6 +616,19 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--train", action="store_true", help="train PPO (see the module docstring)")
     p.add_argument("--ppo-speed", action="store_true", help="PPO steps per CPU second, chosen vs previous")
     p.add_argument("--report", action="store_true", help="only rebuild the table and figure of --out")
+    p.add_argument(
+        "--transfer",
+        type=int,
+        default=None,
+        metavar="N",
+        help="the policies of --out on N twins of benchmarks/twins.py: transfer.json in --report-out",
+    )
+    p.add_argument(
+        "--transfer-config",
+        choices=[c for c in CONFIGS if c != "plain"],
+        default="randomized_per_arm",
+        help="--transfer: the randomized configuration judged (beside plain)",
+    )
     p.add_argument("--run", type=Path, default=None, help="a pamarm tune run: θ_opt to compare with")
     p.add_argument("--steps", type=int, default=2_000_000, help="environment steps per training run, >= 1")
     p.add_argument("--envs", type=int, default=TRAIN_ENVS, help="arms PPO collects from, >= 1")
@@ -580,6 +671,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         if not a.json:
             for key, value in summary.items():
                 print(f"{key}: {value:.3g}")
+    elif a.transfer is not None:
+        command = "python benchmarks/rl.py " + " ".join(sys.argv[1:] if argv is None else argv)
+        summary = transfer(a.out, a.seeds, a.transfer, a.transfer_config, a.report_out or a.out, command)
     elif a.train or a.report:
         summary = train(a) if a.train else report(a.out, a.run, a.seeds, a.report_out)
         if not a.json:

@@ -68,3 +68,23 @@ def test_an_update_collects_whole_episodes_of_the_hit(rl) -> None:
     assert env.unwrapped.reference.t.size - 1 == rl.EPISODE_STEPS
     assert rl._ppo_settings(False)["n_steps"] == rl.EPISODE_STEPS
     assert rl.TRAIN_OPTIONS["time_obs"] and rl.TRAIN_OPTIONS["error_obs"]
+
+
+def test_transfer_judges_the_policies_and_theta_man_on_the_twins_and_the_default_arm(rl, tmp_path) -> None:
+    import shutil
+
+    rl.train_run(_job(tmp_path, 64))
+    policies = tmp_path / "policies"
+    shutil.copytree(policies / "plain_seed0", policies / "randomized_per_arm_seed0")  # the same policy twice
+    result = rl.transfer(tmp_path, [0], 1, "randomized_per_arm", tmp_path / "docs", "cmd")
+    saved = json.loads((tmp_path / "docs" / "transfer.json").read_text())
+    assert (
+        saved["twins"] == 1 and saved["command"] == "cmd" and list(saved["per_arm"]) == ["default", "twin 0"]
+    )
+    assert result["randomized_default_sum_deg"] == result["plain_default_sum_deg"] > 0.0
+    assert result["randomized_beats_manual_every_dof_fraction"] in (0.0, 1.0)
+    twin = saved["per_arm"]["twin 0"]
+    assert twin["manual_deg"] != saved["per_arm"]["default"]["manual_deg"]  # another arm
+    assert twin["plain_beats_manual_every_dof"] == bool(
+        np.all(np.array(twin["plain_deg"]) < twin["manual_deg"])
+    )

@@ -82,11 +82,13 @@ CONFIGS: dict[str, dict[str, bool]] = {
     "plain": {},
     "randomized": {"arm_randomization": True},
     "randomized_per_arm": {"arm_randomization": True, "reward_per_arm": True},
+    "randomized_integral": {"arm_randomization": True, "reward_per_arm": True, "integral_obs": True},
 }
 """Training runs per seed: without ``arm_randomization``, with it (:func:`randomization`), and with it
 and each drawn arm's reward normalized by ``θ_man``'s own error on that arm (``reward_per_arm``: at
 40 % the default arm's scales spread ``θ_man``'s return over -9 000 to -2 700 000 across the family,
-docs/results/rl/README.md)."""
+docs/results/rl/README.md); ``randomized_integral`` also observes the controller's error integral, the
+episode's summary that tells the arms apart (``integral_obs``)."""
 RANDOMIZATION_FRACTION = 0.4
 """Half-width of the randomized runs' boxes, relative to the default arm's values: the twin's
 parameters lie 20-40 % off them (:func:`pamarm.learning.identification.perturbed`). The whole boxes

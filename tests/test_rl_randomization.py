@@ -50,3 +50,29 @@ def test_the_manual_scale_is_the_controllers_rmse_and_per_arm_needs_the_normaliz
     np.testing.assert_allclose(rms, [1.43, 4.50, 4.29, 0.26], atol=0.05)  # RewardScale's defaults
     with pytest.raises(ValueError, match="reward_per_arm needs reward_scale"):
         gym.make(RESIDUAL, reward_per_arm=True)
+
+
+def test_the_integral_observation_is_the_controllers_state_in_the_env_and_on_any_robot() -> None:
+    from pamarm.control.trajectories import sine
+    from pamarm.envs.policy import residual_rollout
+
+    def act(obs: np.ndarray) -> np.ndarray:  # depends on the integral: a mismatch changes the motion
+        return np.tanh(10.0 * obs[:, 16:24] + 50.0 * np.tile(obs[:, -4:], 2)).astype(np.float32)
+
+    reference = sine(1.0, np.full(4, 0.2), np.zeros(4), 0.3, dt=0.01)
+    control = load_control_config()
+    env = gym.make(RESIDUAL, reference=reference, integral_obs=True, error_obs=True)
+    obs, _ = env.reset(seed=9)
+    assert env.observation_space.shape == (obs.size,) and np.array_equal(obs[-4:], np.zeros(4))
+    observations = [obs]
+    for _ in range(reference.t.size - 1):
+        obs = env.step(act(obs[None])[0])[0]
+        observations.append(obs)
+    observations = np.array(observations)
+    assert np.abs(observations[-1, -4:]).max() > 0.0
+    trace, _ = residual_rollout(
+        SimulatedArm(), act, control.manual.array(), reference, control, 5, 5, 0.1, 9, True, False, True
+    )
+    np.testing.assert_array_equal(trace.q, observations[:, :4])
+    with pytest.raises(ValueError, match="integral_obs needs the residual env"):
+        gym.make(pamarm.envs.ENV_IDS[0], integral_obs=True)

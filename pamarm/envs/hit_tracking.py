@@ -142,7 +142,10 @@ def hit_tracking_loops(
 class Readout:
     """What the envs hand out for the arms of a :class:`ClosedLoops`: the observation rows (with
     ``error_obs``, the tracking errors ``[q_des - q, q̇_des - q̇]`` (8,) of the tick appended; with
-    ``time_obs``, then the episode's elapsed fraction ``k / (N - 1)``) and the rewards (minus the
+    ``time_obs``, then the episode's elapsed fraction ``k / (N - 1)``; with ``integral_obs``, then the
+    residual's controller's error integral ``∫ e dt`` (4, rad s, :class:`~pamarm.control.controller.PIDFF`'s
+    state as of the tick's command, reset with the arm): a summary of the episode so far that tells
+    arms of a randomized family apart) and the rewards (minus the
     loop's per-sample loss, or with ``reward_scale`` the per-DoF normalized reward of
     :mod:`pamarm.envs.reward`; with ``per_arm``, each arm's scales those :meth:`rescale` last set)."""
 
@@ -153,10 +156,19 @@ class Readout:
         error_obs: bool,
         time_obs: bool = False,
         per_arm: bool = False,
+        integral_obs: bool = False,
     ) -> None:
-        for name, value in (("error_obs", error_obs), ("time_obs", time_obs), ("reward_per_arm", per_arm)):
+        flags = (
+            ("error_obs", error_obs),
+            ("time_obs", time_obs),
+            ("reward_per_arm", per_arm),
+            ("integral_obs", integral_obs),
+        )
+        for name, value in flags:
             if not isinstance(value, bool):
                 raise ValueError(f"{name} must be True or False, got {value!r}")
+        if integral_obs and loops.residual_scale <= 0.0:
+            raise ValueError("integral_obs needs the residual env (the controller's error integral)")
         self.loops = loops
         self.reward_scale = reward_scale_of(reward_scale)
         if self.reward_scale is not None and not hasattr(loops.task, "weights"):
@@ -165,7 +177,13 @@ class Readout:
             raise ValueError("reward_per_arm needs reward_scale (the per-DoF normalized reward)")
         self.error_obs = error_obs
         self.time_obs = time_obs
-        self.size = loops.observations.shape[1] + (2 * N_DOF if error_obs else 0) + int(time_obs)
+        self.integral_obs = integral_obs
+        self.size = (
+            loops.observations.shape[1]
+            + (2 * N_DOF if error_obs else 0)
+            + int(time_obs)
+            + (N_DOF if integral_obs else 0)
+        )
         self.dof_weights = (
             np.tile(self.reward_scale.weights(), (len(loops.arms), 1))
             if per_arm and self.reward_scale
@@ -184,13 +202,15 @@ class Readout:
 
     def observations(self) -> np.ndarray:
         """(N, size) the arms' latest observations (a new array)."""
-        if not (self.error_obs or self.time_obs):
+        if not (self.error_obs or self.time_obs or self.integral_obs):
             return self.loops.observations.copy()
         blocks = [self.loops.observations]
         if self.error_obs:
             blocks.append(self._errors())
         if self.time_obs:
             blocks.append(elapsed(self.loops.loops["k"], self.loops.n)[:, None])
+        if self.integral_obs:
+            blocks.append(self.loops.loops["integral"])
         return np.concatenate(blocks, axis=1)
 
     def rewards(self, actions: np.ndarray) -> np.ndarray:
@@ -254,13 +274,14 @@ def readout_and_resets(
     reward_per_arm: bool,
     control_config: ControlConfig | str | Path | None,
     theta: np.ndarray | None,
+    integral_obs: bool = False,
 ) -> tuple[Readout, ArmResets]:
     """The envs' :class:`Readout` and :class:`ArmResets`; with ``reward_per_arm``, every randomized draw
     measures the arm's own scale, the RMSE per DoF of the controller ``theta`` ((4, 7) or one per arm
     (N, 4, 7); None: ``θ_man``) alone
     on the reference (:func:`~pamarm.envs.randomization.manual_rms_deg`, one rollout per reset), so
     that the controller scores 1 per DoF and tick on every arm of the family."""
-    readout = Readout(loops, reward_scale, error_obs, time_obs, reward_per_arm)
+    readout = Readout(loops, reward_scale, error_obs, time_obs, reward_per_arm, integral_obs)
     on_draw = None
     if reward_per_arm:
         control = _control(control_config)
@@ -332,6 +353,8 @@ class HitTrackingEnv(gymnasium.Env):
         reward_per_arm: with ``reward_scale`` and ``arm_randomization``, normalize each drawn arm's
             reward by the controller's own RMSE per DoF on that arm instead of the default arm's
             (one rollout of the controller alone per reset, :func:`readout_and_resets`).
+        integral_obs: (residual env) append the controller's error integral ``∫ e dt`` (4, rad s) as
+            of the tick's command (:class:`Readout`).
         task: the compiled task (:mod:`pamarm.control.tasks`): a name of ``TASKS`` (``"hit_tracking"``,
             this module's; ``"hold_pose"``, the toy of ``docs/envs.md``) or a task builder; the
             observation's features and the plain reward are the task's (``reward_scale`` and
@@ -356,6 +379,7 @@ class HitTrackingEnv(gymnasium.Env):
         error_obs: bool = False,
         time_obs: bool = False,
         reward_per_arm: bool = False,
+        integral_obs: bool = False,
         task: str | TaskBuilder = "hit_tracking",
         **options: Any,
     ) -> None:
@@ -381,6 +405,7 @@ class HitTrackingEnv(gymnasium.Env):
             reward_per_arm,
             control_config,
             options.get("theta"),
+            integral_obs,
         )
         self.robot = self.loops.arms[0]
         self.reference = self.loops.reference

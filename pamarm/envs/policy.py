@@ -143,12 +143,14 @@ def residual_rollout(
     seed: int | None,
     error_obs: bool = False,
     time_obs: bool = False,
+    integral_obs: bool = False,
 ) -> tuple[Trace, np.ndarray]:
     """The residual policy ``act`` on ``robot`` along ``reference``: the ticks of :class:`ClosedLoop`
     under ``theta`` (4, 7), the action correcting the PID pressures as
     :class:`~pamarm.envs.hit_tracking.HitTrackingResidualEnv` does; the trace's ``u_raw``/``u``
-    are the controller's, ``p_des`` what was sent; ``error_obs`` and ``time_obs`` as the env's options
-    (the tracking errors, the elapsed fraction of the episode appended to the observation). Also
+    are the controller's, ``p_des`` what was sent; ``error_obs``, ``time_obs`` and ``integral_obs`` as
+    the env's options (the tracking errors, the elapsed fraction of the episode, the controller's error
+    integral appended to the observation). Also
     (n, 4) the pose to draw per tick: the true joint angles where the robot tells them (``q_true``
     of a simulated arm), else the measured."""
     loop = ClosedLoop(robot, PIDFF(theta, robot.dt), reference, adapted, control.safety.monitor())
@@ -165,12 +167,15 @@ def residual_rollout(
         if reason:
             status, n = Status.ABORTED, k
             break
+        integral = loop.controller.integral.copy()  # as of the last command, as the env observes it
         u_raw, u, p_pid = loop.control()
         row = [obs.q, obs.dq, obs.p, features[k]]
         if error_obs:
             row += [reference.q[k] - obs.q, reference.dq[k] - obs.dq]
         if time_obs:
             row.append(elapsed(k, loop.n)[None])
+        if integral_obs:
+            row.append(integral)
         a = np.asarray(act(np.concatenate(row)[None]), dtype=float)[0]
         correction = residual_scale * span * sat(a, -1.0, 1.0)
         p_des = np.minimum(np.maximum(p_pid + correction, robot.p_min), robot.p_max)

@@ -60,7 +60,7 @@ class HitTrackingVectorEnv(VectorEnv):
         render_arm: the arm ``render()`` draws, in [0, num_envs).
         parallel: step the arms on every core; False: one thread.
         reference, arm_config, control_config, preview, preview_stride, width, height,
-        arm_randomization, reward_scale, error_obs, time_obs, reward_per_arm, task:
+        arm_randomization, reward_scale, error_obs, time_obs, reward_per_arm, integral_obs, task:
             as :class:`~pamarm.envs.hit_tracking.HitTrackingEnv`
             (the same for every arm; randomization draws each arm's own constants).
     """
@@ -91,6 +91,7 @@ class HitTrackingVectorEnv(VectorEnv):
         error_obs: bool = False,
         time_obs: bool = False,
         reward_per_arm: bool = False,
+        integral_obs: bool = False,
         parallel: bool = True,
         task: str | TaskBuilder = "hit_tracking",
         **options: Any,
@@ -130,6 +131,7 @@ class HitTrackingVectorEnv(VectorEnv):
             reward_per_arm,
             control_config,
             options.get("theta"),
+            integral_obs,
         )
         self.reference = self.loops.reference
         self.num_envs = num_envs

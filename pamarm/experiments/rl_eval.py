@@ -61,6 +61,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         args.seed,
         options.get("error_obs", False),
         options.get("time_obs", False),
+        options.get("integral_obs", False),
     )
     end_motion(robot)  # a realtime served arm rests vented until the baseline's reset
     manual = rollout(

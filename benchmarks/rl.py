@@ -557,6 +557,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             "name": f"{config}_seed{seed}",
             "seed": seed,
             "config": config,
+            "width": args.width,
             "steps": args.steps,
             "envs": args.envs,
             "eval_every": args.eval_every,
@@ -647,6 +648,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--epochs", type=int, default=None, help="PPO epochs per update, >= 1 (10)")
     p.add_argument("--lr", type=float, default=None, help="PPO learning rate, in (0, 1) (1e-3)")
     p.add_argument("--workers", type=int, default=6, help="training runs at a time, >= 1")
+    p.add_argument(
+        "--width",
+        type=float,
+        default=RANDOMIZATION_FRACTION,
+        help=f"randomized runs: half-width of the boxes, relative to the default arm, in (0, 1) "
+        f"({RANDOMIZATION_FRACTION})",
+    )
     p.add_argument("--out", type=Path, default=Path("results/benchmarks/rl"), help="output folder")
     p.add_argument(
         "--report-out", type=Path, default=None, help="--report: write the table there (default --out)"
@@ -665,6 +673,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ):
         if value is not None and value < lo:
             p.error(f"--{name} must be >= {lo}, got {value}")
+    if not 0.0 < a.width < 1.0:
+        p.error(f"--width must lie in (0, 1), got {a.width}")
     if a.lr is not None and not 0.0 < a.lr < 1.0:
         p.error(f"--lr must lie in (0, 1), got {a.lr}")
     a.out.mkdir(parents=True, exist_ok=True)

@@ -12,7 +12,8 @@ Figures (the issue's targets): ``ratio_to_manual_median`` (adapt's RMSE sum / ``
 twin; target <= 0.4), ``ratio_to_ilc_scratch_median`` (/ ILC from scratch; <= 0.9),
 ``rollouts_to_beat_manual_median`` (arm rollouts, excitation included, until below ``θ_man`` on
 every DoF; a twin that never gets there counts as beyond the budget; <= 10), ``aborts`` (0),
-``per_twin`` (with ``frozen_dofs``: the DoFs that do not move in ``θ_man``'s hit on that twin),
+``per_twin`` (with ``frozen_dofs``: the DoFs that do not move in ``θ_man``'s hit on that twin;
+``theta_chosen`` and ``theta_model_rmse_sum_deg``: adapt's θ search on the fitted model),
 ``movable`` (the medians over the twins without a frozen DoF). Every twin's run is kept in
 ``--out`` (resumable: a finished twin is read back from its ``twin.json``), and the summary is
 rewritten after each twin (``--result``), so ``--time-limit-s`` ends the run between twins with

@@ -423,10 +423,10 @@ def transfer(
     out: Path, seeds: list[int], n_twins: int, config: str, dest: Path, command: str
 ) -> dict[str, Any]:
     """The policies of ``config`` and ``plain`` (``out/policies``, ``seeds``) and ``θ_man`` on the twin
-    arms of
-    ``benchmarks/twins.py`` (:func:`pamarm.learning.adapt.twin`, seeds 1000 on, never used in training)
-    and the default arm, RMSE per DoF mean over :data:`EVAL_SEEDS`, each policy row the median over the
-    training seeds; ``transfer.json`` in ``dest`` (issue 35): ``twins``,
+    arms of ``benchmarks/twins.py`` (:func:`pamarm.learning.adapt.twin`, seeds 1000 on, never used in
+    training) and the default arm, all in one vector env per policy; RMSE per DoF mean over
+    :data:`EVAL_SEEDS`, each policy row the median over the training seeds; ``transfer.json`` in
+    ``dest`` (issue 35): ``twins``,
     ``randomized_beats_manual_every_dof_fraction``, ``randomized_default_sum_deg``,
     ``plain_default_sum_deg``, the plain policy's fraction, aborts, and per twin the rows."""
     from pamarm.learning.adapt import load_adapt_config, twin
@@ -439,34 +439,37 @@ def transfer(
         name: [load_policy(out / "policies" / f"{name}_seed{s}") for s in seeds]
         for name in dict.fromkeys(("plain", config))
     }
-    rows: dict[str, dict[str, Any]] = {}
-    aborts = dict.fromkeys(policies, 0)
-    for where, arm in arms.items():
-        row: dict[str, Any] = {
-            "manual_deg": evaluate(zero, RESIDUAL, EVAL_SEEDS, arm_config=arm, **TRAIN_OPTIONS)
-            .rmse_deg.mean(axis=0)
-            .tolist()
-        }
-        for name, loaded in policies.items():
-            per_seed = []
-            for policy in loaded:
-                options = {k: v for k, v in policy.env_options.items() if k != "arm_randomization"}
-                result = evaluate(policy.act, RESIDUAL, EVAL_SEEDS, arm_config=arm, **options)
-                per_seed.append(result.rmse_deg.mean(axis=0))
-                aborts[name] += int(result.aborted.sum())
-            row[f"{name}_deg"] = np.median(per_seed, axis=0).tolist()
-            row[f"{name}_per_seed_deg"] = np.array(per_seed).tolist()
-            row[f"{name}_beats_manual_every_dof"] = bool(
-                np.all(row[f"{name}_deg"] < np.array(row["manual_deg"]))
-            )
-        rows[where] = row
-        print(
-            f"{where}: "
-            + ", ".join(
-                f"{k} {sum(v):.2f}" for k, v in row.items() if k.endswith("_deg") and "per_seed" not in k
-            ),
-            file=sys.stderr,
+    names = list(arms)
+    configs = [arms[w] for w in names for _ in EVAL_SEEDS]  # one vector env: every arm x every seed
+    noise = list(EVAL_SEEDS) * len(names)
+
+    def per_arm(act: Any, options: dict[str, Any]) -> tuple[np.ndarray, int]:
+        """(arms, 4) RMSE per DoF, mean over the evaluation seeds, and the aborted episodes."""
+        result = evaluate(act, RESIDUAL, noise, arm_configs=configs, **options)
+        return result.rmse_deg.reshape(len(names), len(EVAL_SEEDS), N_DOF).mean(axis=1), int(
+            result.aborted.sum()
         )
+
+    manual, _ = per_arm(zero, TRAIN_OPTIONS)
+    rows: dict[str, dict[str, Any]] = {w: {"manual_deg": manual[i].tolist()} for i, w in enumerate(names)}
+    aborts = dict.fromkeys(policies, 0)
+    for name, loaded in policies.items():
+        per_seed = []
+        for policy in loaded:
+            options = {k: v for k, v in policy.env_options.items() if k != "arm_randomization"}
+            rmse, aborted = per_arm(policy.act, options)
+            per_seed.append(rmse)
+            aborts[name] += aborted
+        median = np.median(per_seed, axis=0)
+        for i, where in enumerate(names):
+            rows[where][f"{name}_deg"] = median[i].tolist()
+            rows[where][f"{name}_per_seed_deg"] = [r[i].tolist() for r in per_seed]
+            rows[where][f"{name}_beats_manual_every_dof"] = bool(np.all(median[i] < manual[i]))
+    for where, row in rows.items():
+        sums = ", ".join(
+            f"{k} {sum(v):.2f}" for k, v in row.items() if k.endswith("_deg") and "seed" not in k
+        )
+        print(f"{where}: {sums}", file=sys.stderr)
     twins = [rows[w] for w in arms if w != "default"]
     fraction = lambda name: float(np.mean([r[f"{name}_beats_manual_every_dof"] for r in twins]))  # noqa: E731
     result = {

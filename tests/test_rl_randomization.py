@@ -76,3 +76,18 @@ def test_the_integral_observation_is_the_controllers_state_in_the_env_and_on_any
     np.testing.assert_array_equal(trace.q, observations[:, :4])
     with pytest.raises(ValueError, match="integral_obs needs the residual env"):
         gym.make(pamarm.envs.ENV_IDS[0], integral_obs=True)
+
+
+def test_one_vector_env_judges_many_arms_as_one_env_per_arm_does() -> None:
+    from pamarm.envs.policy import evaluate
+    from pamarm.learning.adapt import load_adapt_config, twin
+
+    base = load_arm_config()
+    other = twin(base, load_identification_config(), load_adapt_config().twins, 0)
+    zero = lambda obs: np.zeros((obs.shape[0], 8), dtype=np.float32)  # noqa: E731
+    both = evaluate(zero, RESIDUAL, [7, 7], arm_configs=[base, other], **OPTIONS)
+    alone = evaluate(zero, RESIDUAL, [7], arm_config=other, **OPTIONS)
+    np.testing.assert_array_equal(both.rmse_deg[1], alone.rmse_deg[0])
+    np.testing.assert_array_equal(both.rmse_deg[0], evaluate(zero, RESIDUAL, [7], **OPTIONS).rmse_deg[0])
+    with pytest.raises(ValueError, match="one configuration per seed"):
+        evaluate(zero, RESIDUAL, [7, 8], arm_configs=[base], **OPTIONS)

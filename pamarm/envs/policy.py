@@ -30,6 +30,7 @@ from pamarm.control.rollout import ClosedLoop, trace_of, trace_rows
 from pamarm.control.trace import Status, Trace
 from pamarm.control.trajectories import Reference
 from pamarm.envs.hit_tracking import elapsed, preview_table
+from pamarm.robot.arm_config import ArmConfig
 from pamarm.robot.interface import N_DOF, Robot
 
 POLICY_FILE, NORMALIZATION_FILE, META_FILE = "policy.zip", "normalization.npz", "policy.json"
@@ -107,13 +108,28 @@ class Evaluation:
     aborted: np.ndarray
 
 
-def evaluate(act: Act, env_id: str, seeds: Sequence[int], **env_options: Any) -> Evaluation:
+def evaluate(
+    act: Act,
+    env_id: str,
+    seeds: Sequence[int],
+    arm_configs: Sequence[ArmConfig] | None = None,
+    **env_options: Any,
+) -> Evaluation:
     """Run ``act`` for one episode on each noise seed (arm ``i`` seeded ``seeds[i]``) of the native
     vector env ``env_id`` with ``env_options``; RMSE of the observed ``q`` against ``q_des`` over
-    the episode's ticks (as :func:`pamarm.learning.losses.rmse_deg` of a rollout's trace)."""
+    the episode's ticks (as :func:`pamarm.learning.losses.rmse_deg` of a rollout's trace).
+    ``arm_configs``: arm ``i``'s own configuration (one per seed; None: ``env_options``' arm), so
+    that one vector env, one policy call per tick, judges many arms at once."""
     env = gym.make_vec(
         env_id, num_envs=len(seeds), vectorization_mode="vector_entry_point", parallel=False, **env_options
     )
+    if arm_configs is not None:
+        if len(arm_configs) != len(seeds):
+            raise ValueError(
+                f"arm_configs needs one configuration per seed ({len(seeds)}), got {len(arm_configs)}"
+            )
+        for arm, config in zip(env.unwrapped.loops.arms, arm_configs, strict=True):
+            arm.configure(config)
     obs, _ = env.reset(seed=[int(s) for s in seeds])
     first = 4 * N_DOF
     errors, returns = [obs[:, first : first + N_DOF] - obs[:, :N_DOF]], np.zeros(len(seeds))

@@ -30,6 +30,7 @@ from pamarm.control.rollout import ClosedLoop, trace_of, trace_rows
 from pamarm.control.trace import Status, Trace
 from pamarm.control.trajectories import Reference
 from pamarm.envs.hit_tracking import elapsed, preview_table
+from pamarm.robot.arm_config import ArmConfig
 from pamarm.robot.interface import N_DOF, Robot
 
 POLICY_FILE, NORMALIZATION_FILE, META_FILE = "policy.zip", "normalization.npz", "policy.json"
@@ -107,13 +108,28 @@ class Evaluation:
     aborted: np.ndarray
 
 
-def evaluate(act: Act, env_id: str, seeds: Sequence[int], **env_options: Any) -> Evaluation:
+def evaluate(
+    act: Act,
+    env_id: str,
+    seeds: Sequence[int],
+    arm_configs: Sequence[ArmConfig] | None = None,
+    **env_options: Any,
+) -> Evaluation:
     """Run ``act`` for one episode on each noise seed (arm ``i`` seeded ``seeds[i]``) of the native
     vector env ``env_id`` with ``env_options``; RMSE of the observed ``q`` against ``q_des`` over
-    the episode's ticks (as :func:`pamarm.learning.losses.rmse_deg` of a rollout's trace)."""
+    the episode's ticks (as :func:`pamarm.learning.losses.rmse_deg` of a rollout's trace).
+    ``arm_configs``: arm ``i``'s own configuration (one per seed; None: ``env_options``' arm), so
+    that one vector env, one policy call per tick, judges many arms at once."""
     env = gym.make_vec(
         env_id, num_envs=len(seeds), vectorization_mode="vector_entry_point", parallel=False, **env_options
     )
+    if arm_configs is not None:
+        if len(arm_configs) != len(seeds):
+            raise ValueError(
+                f"arm_configs needs one configuration per seed ({len(seeds)}), got {len(arm_configs)}"
+            )
+        for arm, config in zip(env.unwrapped.loops.arms, arm_configs, strict=True):
+            arm.configure(config)
     obs, _ = env.reset(seed=[int(s) for s in seeds])
     first = 4 * N_DOF
     errors, returns = [obs[:, first : first + N_DOF] - obs[:, :N_DOF]], np.zeros(len(seeds))
@@ -143,12 +159,14 @@ def residual_rollout(
     seed: int | None,
     error_obs: bool = False,
     time_obs: bool = False,
+    integral_obs: bool = False,
 ) -> tuple[Trace, np.ndarray]:
     """The residual policy ``act`` on ``robot`` along ``reference``: the ticks of :class:`ClosedLoop`
     under ``theta`` (4, 7), the action correcting the PID pressures as
     :class:`~pamarm.envs.hit_tracking.HitTrackingResidualEnv` does; the trace's ``u_raw``/``u``
-    are the controller's, ``p_des`` what was sent; ``error_obs`` and ``time_obs`` as the env's options
-    (the tracking errors, the elapsed fraction of the episode appended to the observation). Also
+    are the controller's, ``p_des`` what was sent; ``error_obs``, ``time_obs`` and ``integral_obs`` as
+    the env's options (the tracking errors, the elapsed fraction of the episode, the controller's error
+    integral appended to the observation). Also
     (n, 4) the pose to draw per tick: the true joint angles where the robot tells them (``q_true``
     of a simulated arm), else the measured."""
     loop = ClosedLoop(robot, PIDFF(theta, robot.dt), reference, adapted, control.safety.monitor())
@@ -165,12 +183,15 @@ def residual_rollout(
         if reason:
             status, n = Status.ABORTED, k
             break
+        integral = loop.controller.integral.copy()  # as of the last command, as the env observes it
         u_raw, u, p_pid = loop.control()
         row = [obs.q, obs.dq, obs.p, features[k]]
         if error_obs:
             row += [reference.q[k] - obs.q, reference.dq[k] - obs.dq]
         if time_obs:
             row.append(elapsed(k, loop.n)[None])
+        if integral_obs:
+            row.append(integral)
         a = np.asarray(act(np.concatenate(row)[None]), dtype=float)[0]
         correction = residual_scale * span * sat(a, -1.0, 1.0)
         p_des = np.minimum(np.maximum(p_pid + correction, robot.p_min), robot.p_max)

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -109,11 +110,29 @@ def _ticks(dt: np.ndarray, guess: float) -> tuple[np.ndarray, float]:
     return np.maximum(np.rint(dt / tick), 0.0).astype(int), tick
 
 
-def _intervals(samples: np.ndarray, window: int) -> np.ndarray:
-    """``dt_i``, s, of the module docstring; ``samples`` shape ``(n, 6)``, result ``(n - 1,)``."""
+def bounces(z: np.ndarray, depth: float) -> np.ndarray:
+    """The samples at a bounce, ``z`` (n,) m: a lowest sample (the first of a near-duplicate pair)
+    that the samples two away on either side lie more than ``depth`` m above."""
+    i = np.arange(2, len(z) - 2)
+    low = (z[i] <= z[i - 1]) & (z[i] <= z[i + 1]) & (z[i - 2] - z[i] > depth) & (z[i + 2] - z[i] > depth)
+    first = low & ~np.concatenate([[False], low[:-1]])
+    return i[first]
+
+
+def _intervals(samples: np.ndarray, window: int, depth: float) -> np.ndarray:
+    """``dt_i``, s, of the module docstring; ``samples`` shape ``(n, 6)``, result ``(n - 1,)``.
+
+    The running median does not reach across a bounce (:func:`bounces`, ``depth`` m): the
+    horizontal speed drops there by a quarter, which would shorten the intervals after it.
+    """
     half = window // 2
     v = samples[:, 3:5]
-    vm = np.array([np.median(v[max(0, i - half) : i + half + 1], axis=0) for i in range(len(v))])
+    edges = [0, *bounces(samples[:, 2], depth).tolist(), len(v) - 1]
+    segment = np.searchsorted(edges[1:-1], np.arange(len(v)), side="right")
+    vm = np.empty_like(v)
+    for i in range(len(v)):
+        lo, hi = edges[segment[i]], edges[segment[i] + 1]
+        vm[i] = np.median(v[max(lo, i - half) : min(hi, i + half) + 1], axis=0)
     dp = np.diff(samples[:, :2], axis=0)
     vbar = 0.5 * (vm[1:] + vm[:-1])
     return np.einsum("ij,ij->i", dp, vbar) / np.maximum(np.einsum("ij,ij->i", vbar, vbar), 1e-12)
@@ -143,7 +162,7 @@ def load_flight(path: str | Path, config: RecordingConfig | None = None) -> Flig
     samples, index = samples[keep], index[keep]
     if len(samples) < 3:
         raise RecordingError(f"{path}: {len(flags)} of {len(keep)} samples beyond recording.max_speed")
-    ticks, tick = _ticks(_intervals(samples, config.velocity_window), config.tick_guess)
+    ticks, tick = _ticks(_intervals(samples, config.velocity_window, config.bounce_depth), config.tick_guess)
     distinct = np.concatenate([[True], ticks > 0])
     duplicates = int(np.count_nonzero(~distinct))
     samples, index = samples[distinct], index[distinct]
@@ -188,8 +207,23 @@ def load_flight(path: str | Path, config: RecordingConfig | None = None) -> Flig
     )
 
 
+def _json_files(folder: Path) -> list[Path]:
+    """The ``*.json`` files under ``folder``, symbolic links to folders followed (each real folder once:
+    ``Path.rglob`` before Python 3.13 does not enter linked folders)."""
+    seen: set[str] = set()
+    found: list[Path] = []
+    for root, dirs, names in os.walk(folder, followlinks=True):
+        real = os.path.realpath(root)
+        if real in seen:
+            dirs.clear()
+            continue
+        seen.add(real)
+        found += [Path(root) / n for n in names if n.endswith(".json")]
+    return sorted(found)
+
+
 def flight_files(paths: list[str | Path]) -> list[Path]:
-    """The ``*.json`` files of ``paths`` (files, or folders searched recursively), sorted.
+    """The ``*.json`` files of ``paths`` (files, or folders searched recursively, links followed), sorted.
 
     Raises:
         RecordingError: a path does not exist, or holds no ``*.json`` file.
@@ -198,7 +232,7 @@ def flight_files(paths: list[str | Path]) -> list[Path]:
     for raw in paths:
         path = Path(raw)
         if path.is_dir():
-            found = sorted(path.rglob("*.json"))
+            found = _json_files(path)
             if not found:
                 raise RecordingError(f"{path}: no recorded flights (*.json) in this folder")
             files.extend(found)

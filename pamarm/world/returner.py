@@ -10,10 +10,11 @@ One ball (``docs/table-tennis.md``):
    (:func:`pamarm.world.scene.to_arm_frame`);
 3. **plan** where, when and how to meet it (:func:`pamarm.control.intercept.plan_hit`), inverting
    the racket impact of the world (:func:`pamarm.world.racket.impact`, called, not copied) and the
-   flight to the table (:func:`landing`);
+   flight to the table and over the net (:meth:`ShotModels.flight`);
 4. **stroke**: a joint trajectory through the hit (:func:`pamarm.control.stroke.stroke`), tracked
    by the paper's controller through the ordinary rollout (:func:`pamarm.control.rollout.rollout`)
-   on any robot, in process or served;
+   on any robot, in process or served; with a model of the arm, the strokes of the best hits are
+   first learned and tried on it against the predicted ball and re-planned (:func:`rehearse`);
 5. **judge**: the ball's world (:class:`pamarm.world.world.World`) is stepped over the arm's
    reported joint angles, period by period, from the launch on: where the ball met the racket,
    the net and the table (:func:`judge`).
@@ -55,6 +56,8 @@ from pamarm.control.stroke import StrokeConfig, stroke
 from pamarm.control.trace import Trace
 from pamarm.control.trajectories import Reference, via_points
 from pamarm.learning.ilc import IlcProblem, learn_feedforward
+from pamarm.learning.seeding import derived_seed
+from pamarm.robot import kinematics
 from pamarm.robot.interface import N_DOF, Robot
 from pamarm.robot.kinematics import D4, jacobian
 from pamarm.world import ball
@@ -66,6 +69,11 @@ from pamarm.world.world import NET, RACKET, TABLE, World
 _CHOICE = "choice: docs/table-tennis.md, The return"
 MAX_FLIGHT_S = 10.0
 """s: the longest a judged ball is followed (one that neither lands nor falls)."""
+REHEARSAL_STREAM = 5
+"""The noise stream of a rehearsal's rollout on the model (:func:`pamarm.learning.seeding.derived_seed`;
+the ILC's are 3 and 4): never the played ball's noise."""
+MAX_FIX = 2.0
+"""m and m/s: the largest racket offset a rehearsal's correction may add per component (a runaway guard)."""
 
 
 @dataclass(frozen=True)
@@ -86,9 +94,30 @@ class ReturnConfig:
         unit="s",
         lo=0.1,
         hi=2.0,
-        source="measured: 52 recorded flights, 0.55 / 1.2 / 1.5 s (docs/results/returns/README.md)",
+        source="the free pace's starting guess; a preferred pace when pace_weight_mps > 0 (measured: 52 "
+        "recorded flights, 0.55 / 1.2 / 1.5 s, docs/results/returns/README.md)",
     )
     smash_flight_time_s: float = param(0.25, unit="s", lo=0.05, hi=2.0, source=_CHOICE + "; about 12 m/s out")
+    pace_weight_mps: float = param(
+        0.0,
+        unit="m/s",
+        lo=0.0,
+        hi=10.0,
+        source=_CHOICE + "; the flight time's weight against the landing point's; 0: the pace is free, "
+        "the plan asks least of the arm",
+    )
+    smash_pace_weight_mps: float = param(0.1, unit="m/s", lo=0.0, hi=10.0, source=_CHOICE)
+    effort_weight: float = param(
+        0.05,
+        unit="m",
+        lo=0.0,
+        hi=1.0,
+        source=_CHOICE
+        + "; the joints' share of their speed and swing room against the landing point's error",
+    )
+    net_margin_m: float = param(
+        0.05, unit="m", lo=0.0, hi=1.0, source=_CHOICE + "; the planned ball's bottom over the net's top"
+    )
     t_plan_s: float = param(
         0.3, unit="s", lo=0.02, hi=2.0, source=_CHOICE + "; the crude check of issue 33 observed 0.2 s"
     )
@@ -103,6 +132,48 @@ class ReturnConfig:
         lo=0,
         hi=100,
         source=_CHOICE + "; ILC trials per planned stroke on the arm's model before it is played; 0: none",
+    )
+    rehearsals: int = param(
+        2,
+        unit="1",
+        lo=0,
+        hi=20,
+        source=_CHOICE + "; re-plans judged on the arm's model against the predicted ball (rehearse)",
+    )
+    rehearsal_ilc_iterations: int = param(
+        4,
+        unit="1",
+        lo=1,
+        hi=100,
+        source=_CHOICE + "; ILC trials of a re-planned stroke, from its predecessor's",
+    )
+    rehearsal_aim_gain: float = param(
+        0.5,
+        unit="1",
+        lo=0.0,
+        hi=2.0,
+        source=_CHOICE + "; the share of a rehearsal's landing miss the aim moves by",
+    )
+    rehearsal_racket_gain: float = param(
+        0.5,
+        unit="1",
+        lo=0.0,
+        hi=2.0,
+        source=_CHOICE + "; the share of the racket state a rehearsal fell short of the next hit adds",
+    )
+    rehearsal_candidates: int = param(
+        3,
+        unit="1",
+        lo=1,
+        hi=20,
+        source=_CHOICE + "; the best feasible hits whose strokes are each rehearsed once on the model",
+    )
+    rehearsal_tolerance_m: float = param(
+        0.05,
+        unit="m",
+        lo=0.0,
+        hi=3.0,
+        source=_CHOICE + "; a rehearsal landing this near the target ends the loop",
     )
     correction: tuple[float, ...] = param(
         (0.0,) * 7,
@@ -120,15 +191,21 @@ def load_return_config(path: str | Path | None = None) -> ReturnConfig:
 
 
 @njit(cache=True, error_model="numpy")
-def _landing(s0: np.ndarray, p: np.ndarray, h: float, t_max: float) -> np.ndarray:
-    """(t, x, y, z) of free flight from ``s0`` (9,) to the ball's bottom reaching the table's plane
-    moving down, linearly interpolated inside the step ``h``; ``t = inf`` if not within ``t_max``."""
+def _flight(s0: np.ndarray, p: np.ndarray, h: float, t_max: float) -> np.ndarray:
+    """(t, x, y, z, c) of free flight from ``s0`` (9,) to the ball's bottom reaching the table's plane
+    moving down, linearly interpolated inside the step ``h`` (``t = inf`` if not within ``t_max``), and
+    ``c``, m, the ball's bottom above the net's top where its centre crosses the net's plane
+    (``inf`` when it does not cross it before landing)."""
     s, nxt = s0.copy(), np.empty(ball.STATE_SIZE)
     plane = p[ball.P_TABLE_Z] + p[ball.P_RADIUS]
     t = 0.0
-    out = np.empty(4)
+    out = np.empty(5)
+    out[4] = math.inf
     while t < t_max:
         ball.flight(s, p, h, nxt)
+        if (s[1] - p[ball.P_NET_Y]) * (nxt[1] - p[ball.P_NET_Y]) <= 0.0 and s[1] != nxt[1]:
+            g = (p[ball.P_NET_Y] - s[1]) / (nxt[1] - s[1])
+            out[4] = min(out[4], s[2] + g * (nxt[2] - s[2]) - p[ball.P_RADIUS] - p[ball.P_NET_TOP])
         if nxt[2] <= plane and nxt[5] < 0.0 and s[2] > plane:
             f = (s[2] - plane) / (s[2] - nxt[2])
             out[0] = t + f * h
@@ -138,8 +215,14 @@ def _landing(s0: np.ndarray, p: np.ndarray, h: float, t_max: float) -> np.ndarra
         s[:] = nxt
         t += h
     out[0] = math.inf
-    out[1:] = s[:3]
+    out[1:4] = s[:3]
     return out
+
+
+@njit(cache=True, error_model="numpy")
+def _landing(s0: np.ndarray, p: np.ndarray, h: float, t_max: float) -> np.ndarray:
+    """(t, x, y, z) of :func:`_flight`: where and when the ball first comes down to the table's plane."""
+    return _flight(s0, p, h, t_max)[:4]
 
 
 class ShotModels:
@@ -171,16 +254,27 @@ class ShotModels:
         y = np.asarray(x, dtype=float) @ self.rotation.T
         return y + self.base if point else y
 
-    def landing(
+    def flight(
         self, position: np.ndarray, velocity: np.ndarray, spin: np.ndarray
-    ) -> tuple[float, np.ndarray]:
+    ) -> tuple[float, np.ndarray, float]:
         """Time (s) and point (3,) where the ball from this arm-frame state first comes down to the
-        table's plane, in free flight (``intercept.Landing``)."""
+        table's plane in free flight, and its clearance over the net, m (``intercept.Flight``)."""
         s = np.concatenate(
             [self.to_world(position), self.to_world(velocity, point=False), self.to_world(spin, point=False)]
         )
-        out = _landing(s, self.p, self.dt, 3.0)
-        return float(out[0]), self.to_arm(out[1:])
+        out = _flight(s, self.p, self.dt, 3.0)
+        return float(out[0]), self.to_arm(out[1:4]), float(out[4])
+
+    def landing(
+        self, position: np.ndarray, velocity: np.ndarray, spin: np.ndarray
+    ) -> tuple[float, np.ndarray]:
+        """The time and point of :meth:`flight` (``intercept.Landing``)."""
+        t, point, _ = self.flight(position, velocity, spin)
+        return t, point
+
+    def clearance(self, position: np.ndarray, velocity: np.ndarray, spin: np.ndarray) -> float:
+        """The clearance of :meth:`flight` over the net, m (``intercept.Clearance``)."""
+        return self.flight(position, velocity, spin)[2]
 
     def impact(
         self, v_ball: np.ndarray, w_ball: np.ndarray, v_racket: np.ndarray, normal: np.ndarray
@@ -263,7 +357,11 @@ def candidate_hits(
     """The hits of :func:`~pamarm.control.intercept.plan_hits`, best first, for a ball whose filtered
     state (recordings' frame) at ``t_state`` s is ``state``."""
     prediction = models.predict(state, t_state, task.horizon_s - t_state, step)
-    aim = Aim(models.target(task), task.smash_flight_time_s if smash else task.flight_time_s)
+    aim = Aim(
+        models.target(task),
+        task.smash_flight_time_s if smash else task.flight_time_s,
+        task.smash_pace_weight_mps if smash else task.pace_weight_mps,
+    )
     return plan_hits(
         prediction,
         aim,
@@ -273,7 +371,56 @@ def candidate_hits(
         models.inverse,
         t_state + config.min_swing_s,
         task.candidates,
+        regularization=task.effort_weight,
+        clearance=models.clearance,
+        net_margin=task.net_margin_m,
     )
+
+
+def strokes_for(
+    hits: list[Hit],
+    t_state: float,
+    models: ShotModels,
+    task: ReturnConfig,
+    config: StrokeConfig,
+    dt: float,
+    correction: Correction | None = None,
+    *,
+    lag: float = 0.0,
+    limit: int = 1,
+) -> list[ReturnPlan]:
+    """Up to ``limit`` plans, best first: the feasible hits of ``hits`` whose strokes keep the limits,
+    each moved by the learned ``correction`` (:func:`~pamarm.control.intercept.corrected`) if any.
+    When there is none, one plan without a stroke whose ``reason`` says why.
+
+    ``lag``, s: how late the arm's reports describe it (``feedback_delay_cycles`` periods). The
+    controller makes the *reported* angles follow the reference, so the arm itself runs ``lag``
+    ahead of it: the stroke passes the hit ``lag`` after the hit's time, and the arm at the hit's.
+    """
+    reason = "the ball never passes within the racket's reach"
+    if hits and not hits[0].feasible:
+        h = hits[0]
+        reason = (
+            f"no feasible hit: the best asks {h.demand:.2f} x what the arm has (joint speed "
+            f"{h.speed_ratio:.2f} x its peak; "
+            f"racket {np.linalg.norm(h.racket_velocity):.2f} m/s) and lands {h.landing_error:.3f} m off"
+        )
+    geometry = models.geometry(config)
+    plans = []
+    for planned in (h for h in hits if h.feasible):
+        hit = planned if correction is None else corrected(planned, correction, geometry)
+        if hit is None:
+            reason = "the corrected hit is out of reach"
+            continue
+        try:
+            swing = stroke(dataclasses.replace(hit, t=hit.t + lag), config, t_state, task.duration_s, dt)
+        except ValueError as err:
+            reason = str(err)
+            continue
+        plans.append(ReturnPlan(hit, swing, "", len(hits)))
+        if len(plans) == limit:
+            break
+    return plans or [ReturnPlan(hits[0] if hits else None, None, reason, len(hits))]
 
 
 def stroke_for(
@@ -284,28 +431,11 @@ def stroke_for(
     config: StrokeConfig,
     dt: float,
     correction: Correction | None = None,
+    *,
+    lag: float = 0.0,
 ) -> ReturnPlan:
-    """The best feasible hit of ``hits`` whose stroke keeps the limits, moved by the learned
-    ``correction`` (:func:`~pamarm.control.intercept.corrected`) if any."""
-    reason = "the ball never passes within the racket's reach"
-    if hits and not hits[0].feasible:
-        h = hits[0]
-        reason = (
-            f"no feasible hit: the best asks {h.demand:.2f} x what the arm has (joint speed "
-            f"{h.speed_ratio:.2f} x its peak; "
-            f"racket {np.linalg.norm(h.racket_velocity):.2f} m/s) and lands {h.landing_error:.3f} m off"
-        )
-    geometry = models.geometry(config)
-    for planned in (h for h in hits if h.feasible):
-        hit = planned if correction is None else corrected(planned, correction, geometry)
-        if hit is None:
-            reason = "the corrected hit is out of reach"
-            continue
-        try:
-            return ReturnPlan(hit, stroke(hit, config, t_state, task.duration_s, dt), "", len(hits))
-        except ValueError as err:
-            reason = str(err)
-    return ReturnPlan(hits[0] if hits else None, None, reason, len(hits))
+    """The best of :func:`strokes_for`: the first feasible hit whose stroke keeps the limits."""
+    return strokes_for(hits, t_state, models, task, config, dt, correction, lag=lag)[0]
 
 
 def plan_return(
@@ -318,10 +448,11 @@ def plan_return(
     *,
     smash: bool = False,
     correction: Correction | None = None,
+    lag: float = 0.0,
 ) -> ReturnPlan:
     """:func:`candidate_hits`, then :func:`stroke_for`: the stroke for the ball seen in ``state``."""
     hits = candidate_hits(state, t_state, models, task, config, smash=smash)
-    return stroke_for(hits, t_state, models, task, config, dt, correction)
+    return stroke_for(hits, t_state, models, task, config, dt, correction, lag=lag)
 
 
 @dataclass(frozen=True)
@@ -454,6 +585,11 @@ class Ball:
     seen_t: np.ndarray
     seen: np.ndarray
 
+    def handover_tick(self, dt: float) -> int:
+        """The first control tick (period ``dt`` s) at or after the handover, where the world takes the
+        ball."""
+        return math.ceil(self.t[self.handover] / dt - 1e-9)
+
 
 @dataclass(frozen=True, eq=False)  # holds a robot
 class StrokeLearning:
@@ -478,20 +614,158 @@ class StrokeLearning:
     iterations: int
 
     def feedforward(
-        self, reference: Reference, theta: np.ndarray, monitor: SafetyMonitor, seed: int
+        self,
+        reference: Reference,
+        theta: np.ndarray,
+        monitor: SafetyMonitor,
+        seed: int,
+        *,
+        initial: np.ndarray | None = None,
+        iterations: int | None = None,
     ) -> tuple[np.ndarray | None, float]:
         """The feedforward (N, 4) to play ``reference`` with and its trial's summed RMSE, deg;
-        ``(None, inf)`` when every trial aborted on the model."""
-        problem = IlcProblem(reference, theta, self.law, self.iterations, seed, monitor)
+        ``(None, inf)`` when every trial aborted on the model. ``initial``: the first trial's
+        feedforward (a re-planned stroke starts from its predecessor's); ``iterations``: trials
+        (default ``self.iterations``)."""
+        problem = IlcProblem(
+            reference, theta, self.law, iterations or self.iterations, seed, monitor, initial=initial
+        )
         trials = learn_feedforward(lambda: self.model, problem)
         n = reference.t.size
-        tried = [np.zeros((n, N_DOF))] + [t.feedforward for t in trials[:-1]]
+        tried = [problem.first_feedforward()] + [t.feedforward for t in trials[:-1]]
         best, best_rmse = None, math.inf
         for f, trial in zip(tried, trials, strict=True):
             rmse = float(np.sum(trial.rmse_deg))
             if trial.status != "aborted" and rmse < best_rmse:
                 best, best_rmse = f, rmse
-        return best, best_rmse
+        return (best if best is None else best.reshape(n, N_DOF)), best_rmse
+
+
+@dataclass(frozen=True, eq=False)  # holds arrays
+class Rehearsal:
+    """A stroke tried on the arm's model against the *predicted* ball (:func:`rehearse`).
+
+    Attributes:
+        plan: the plan the stroke was made from; feedforward: its learned feedforward (N, 4).
+        outcome: the predicted ball judged over the model's trace.
+        aim: (2,) m, the landing point the plan aimed at (the target shifted by earlier misses).
+        correction: (7,) the :class:`~pamarm.control.intercept.Correction` the plan's hit was moved by.
+        reached: (6,) m, m/s: the racket centre and velocity on the model at the hit's time.
+    """
+
+    plan: ReturnPlan
+    feedforward: np.ndarray
+    outcome: BallRecord
+    aim: np.ndarray
+    correction: np.ndarray
+    reached: np.ndarray
+
+    def score(self) -> tuple[bool, bool, bool, float]:
+        """Larger is better: not aborted, returned, hit, then minus the landing error (returned), the
+        closest distance (missed) or 3 m (hit, not returned)."""
+        o = self.outcome
+        miss = o.landing_error_m if o.returned else (o.closest_m if not o.hit else 3.0)
+        return not o.aborted, o.returned, o.hit, -miss
+
+
+def rehearse(
+    plan: ReturnPlan,
+    state: np.ndarray,
+    learning: StrokeLearning,
+    controller: PIDFF,
+    models: ShotModels,
+    world: World,
+    task: ReturnConfig,
+    config: StrokeConfig,
+    monitor: SafetyMonitor,
+    *,
+    delay: int,
+    smash: bool,
+    correction: Correction | None,
+    seed: int,
+    start: Rehearsal | None = None,
+) -> list[Rehearsal]:
+    """The stroke's ILC on the model, then up to ``task.rehearsals`` re-plans judged on the model: the
+    loop of the plan closed on the arm's model and the predicted ball, spending no ball.
+
+    A rehearsal learns the stroke's feedforward on ``learning.model`` (``learning.iterations`` trials;
+    a re-plan ``task.rehearsal_ilc_iterations`` from its predecessor's feedforward), rolls it out there
+    once and judges the ball predicted from ``state`` (the filter's, recordings' frame, at ``t_plan``)
+    over that trace (:func:`judge`). A rehearsal that lands ``m`` (2,) away from the target ``x*``
+    moves the next plan's aim, ``a_{j+1} = a_j + g_a (x* - m)``, and the racket state ``s`` (centre,
+    velocity) the model fell short of at the hit moves the next hit, ``c_{j+1} = c_j + g_r (s_plan -
+    s_model)`` (a :class:`~pamarm.control.intercept.Correction`; ``g_a``, ``g_r`` the task's gains).
+    The loop stops at a return within ``task.rehearsal_tolerance_m`` or an abort on the model.
+    ``start``: an earlier rehearsal of ``plan`` to go on from (not repeated in the result).
+    Every new rehearsal, in order (the caller plays the best, :meth:`Rehearsal.score`); empty when
+    every ILC trial of the first stroke aborted on the model.
+    """
+    dt = learning.model.dt
+    k_plan = round(task.t_plan_s / dt)
+    target = models.to_world(models.target(task))
+    geometry = models.geometry(config)
+
+    def attempt(plan: ReturnPlan, previous: Rehearsal | None, j: int, aim: np.ndarray, fix: np.ndarray):
+        f0 = None if previous is None else previous.feedforward
+        f, _ = learning.feedforward(
+            plan.reference,
+            controller.theta,
+            monitor,
+            seed,
+            initial=f0,
+            iterations=None if f0 is None else task.rehearsal_ilc_iterations,
+        )
+        if f is None:
+            return None
+        trace = rollout(
+            learning.model,
+            controller,
+            plan.reference,
+            monitor=monitor,
+            seed=derived_seed(seed, REHEARSAL_STREAM, j),
+            feedforward=f,
+        )
+        outcome = judge(
+            world, models, state, k_plan, trace.q, trace.dq, target, delay=delay, aborted=trace.aborted
+        )
+        k = min(round(plan.hit.t / dt) + delay, trace.q.shape[0] - 1)
+        reached = np.concatenate(
+            [
+                kinematics.forward(trace.q[k], geometry.length),
+                jacobian(trace.q[k], geometry.length) @ trace.dq[k],
+            ]
+        )
+        return Rehearsal(plan, f, outcome, aim, fix, reached)
+
+    fix0 = np.zeros(7) if correction is None else correction.vector()
+    current = start or attempt(plan, None, 0, np.array(task.target, dtype=float), fix0)
+    if current is None:
+        return []
+    done = [] if start is not None else [current]
+    for j in range(1, task.rehearsals + 1):
+        o, hit = current.outcome, current.plan.hit
+        if o.aborted or (o.returned and o.landing_error_m <= task.rehearsal_tolerance_m):
+            break
+        aim = current.aim
+        if o.hit and np.isfinite(o.landing[0]):
+            aim = aim + task.rehearsal_aim_gain * (target[:2] - o.landing[:2])
+        short = np.concatenate(
+            [[0.0], hit.racket_position - current.reached[:3], hit.racket_velocity - current.reached[3:]]
+        )
+        fix = current.correction + task.rehearsal_racket_gain * short
+        fix[1:] = np.clip(fix[1:], -MAX_FIX, MAX_FIX)
+        shifted = dataclasses.replace(task, target=tuple(aim))
+        hits = candidate_hits(state, task.t_plan_s, models, shifted, config, smash=smash)
+        plan = stroke_for(
+            hits, task.t_plan_s, models, shifted, config, dt, Correction.of(fix), lag=delay * dt
+        )
+        if plan.reference is None:
+            break
+        nxt = attempt(plan, current, j, aim, fix)
+        if nxt is None:
+            break
+        done.append(current := nxt)
+    return done
 
 
 Estimate = Callable[[Ball, float], np.ndarray]
@@ -500,12 +774,14 @@ Estimate = Callable[[Ball, float], np.ndarray]
 
 @dataclass(frozen=True)
 class Played:
-    """One ball played: the plan, the arm's trace and the outcome."""
+    """One ball played: the plan, the arm's trace and the outcome; ``rehearsals``: the strokes tried
+    on the arm's model first (:func:`rehearse`; empty without ``learning``), the played one the best."""
 
     plan: ReturnPlan
     trace: Trace
     outcome: BallRecord
     racket_speed_reached_mps: float
+    rehearsals: tuple[Rehearsal, ...] = ()
 
 
 def play_ball(
@@ -531,28 +807,76 @@ def play_ball(
     ``hits``: the ball's :func:`candidate_hits` when known (a learner replays the same ball with
     other corrections; the plan depends on the ball and the model only). Without a stroke (no
     reachable or feasible hit) the arm holds its ready pose and the ball is judged all the same (a
-    miss, its closest distance to the racket kept). ``learning``: the stroke's feedforward is first
-    learned on the arm's model (:class:`StrokeLearning`); None: the controller alone.
+    miss, its closest distance to the racket kept). ``learning``: the strokes of the
+    ``task.rehearsal_candidates`` best hits are each learned and tried once on the arm's model
+    (:class:`StrokeLearning`, :func:`rehearse`), the best of them is re-planned ``task.rehearsals``
+    times, and the best rehearsal is played; None: the first stroke under the controller alone.
     """
     dt = robot.dt
+    state = estimate(item, task.t_plan_s)
     if hits is None:
-        state = estimate(item, task.t_plan_s)
         hits = candidate_hits(state, task.t_plan_s, models, task, config, smash=smash)
-    plan = stroke_for(hits, task.t_plan_s, models, task, config, dt, correction)
-    f = None
+    plans = strokes_for(
+        hits,
+        task.t_plan_s,
+        models,
+        task,
+        config,
+        dt,
+        correction,
+        lag=delay * dt,
+        limit=task.rehearsal_candidates if learning is not None else 1,
+    )
+    plan, f, rehearsals = plans[0], None, []
     if learning is not None and plan.reference is not None:
-        f, _ = learning.feedforward(plan.reference, controller.theta, monitor, 0 if seed is None else seed)
-        if f is None:
+        for candidate in plans:  # each candidate's stroke tried once on the model, the best corrected
+            rehearsals += rehearse(
+                candidate,
+                state,
+                learning,
+                controller,
+                models,
+                world,
+                dataclasses.replace(task, rehearsals=0),
+                config,
+                monitor,
+                delay=delay,
+                smash=smash,
+                correction=correction,
+                seed=0 if seed is None else seed,
+            )
+        if rehearsals and task.rehearsals > 0:
+            first = max(rehearsals, key=Rehearsal.score)
+            rehearsals += rehearse(
+                first.plan,
+                state,
+                learning,
+                controller,
+                models,
+                world,
+                task,
+                config,
+                monitor,
+                delay=delay,
+                smash=smash,
+                correction=correction,
+                seed=0 if seed is None else seed,
+                start=first,
+            )
+        if not rehearsals:
             plan = dataclasses.replace(
                 plan, reference=None, reason="refused: every ILC trial of the stroke aborts on the model"
             )
+        else:
+            best = max(rehearsals, key=Rehearsal.score)
+            plan, f = best.plan, best.feedforward
     reference = plan.reference
     if reference is None:
         ready = np.array([config.ready, config.ready])
         reference = via_points(np.array([0.0, round(task.duration_s / dt) * dt]), ready, dt)
     trace = rollout(robot, controller, reference, monitor=monitor, seed=seed, feedforward=f)
     step = float(item.t[1] - item.t[0])
-    k0 = math.ceil(item.t[item.handover] / dt - 1e-9)
+    k0 = item.handover_tick(dt)
     row = min(round(k0 * dt / step), item.t.shape[0] - 1)
     target = models.to_world(models.target(task))
     outcome = judge(
@@ -572,4 +896,4 @@ def play_ball(
         k = min(round(plan.hit.t / dt) + delay, trace.q.shape[0] - 1)
         geometry = models.geometry(config)
         reached = float(np.linalg.norm(jacobian(trace.q[k], geometry.length) @ trace.dq[k]))
-    return Played(plan, trace, outcome, reached)
+    return Played(plan, trace, outcome, reached, tuple(rehearsals))

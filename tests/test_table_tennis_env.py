@@ -88,9 +88,9 @@ def test_the_vector_env_is_the_single_env_arm_for_arm_through_autoresets() -> No
     venv.close()
 
 
-HIT_SEED = 24
-"""A launcher ball the model-based stroke touches (reset seed of the residual env, zero action); the
-arm aborts after the touch, before the ball lands (found by trying seeds 0-24)."""
+HIT_SEED = 2
+"""A launcher ball the model-based stroke touches (reset seed of the residual env, zero action) and
+the arm does not abort (found by trying seeds 0-9 with the planner of main at 56236f3)."""
 
 
 def test_the_ball_of_an_episode_is_judged_as_judge_judges_it_and_paid_the_groups_reward() -> None:
@@ -108,7 +108,8 @@ def test_the_ball_of_an_episode_is_judged_as_judge_judges_it_and_paid_the_groups
     assert record.racket_hits == judged.racket_hits == 1 and info["hit"]
     assert record.closest_m == judged.closest_m
     assert record.speed_out_mps == judged.speed_out_mps
-    assert record.aborted and info["aborted"] and info["reason"]
+    np.testing.assert_array_equal(record.landing, judged.landing)
+    assert record.returned == judged.returned and not record.aborted and not info["aborted"]
     ready = env._resets.ready.q  # a planned stroke leaves the ready pose's rows as they were
     assert env._resets.planned[0] and np.all(ready == setup.control.stroke.ready)
     assert not np.allclose(env.loops.command.q[0], ready)

@@ -7,7 +7,10 @@ robot noise ``derived_seed(s, k)``. The objectives are the DoF's ``(L_pos, L_vel
 trials are judged as a front by the normalized hypervolume against the reference point
 ``10 L(θ_man)`` (:mod:`pamarm.learning.fronts`). Methods:
 
-* ``qlognehvi``: this project's :class:`~pamarm.learning.mobo.MultiObjectiveBO`;
+* ``qlognehvi``: this project's :class:`~pamarm.learning.mobo.MultiObjectiveBO`, its last
+  ``[pareto] exploit_fraction`` of the budget (24 of 60) spent on the paper's weighted sum
+  ``w_pos L_pos + w_vel L_vel`` (:func:`~pamarm.learning.fronts.exploitation`), as ``pamarm tune
+  --objectives`` does;
 * ``alg1``: Algorithm 1's optimizer (``bo``) on the scalar loss ``w_pos L_pos + w_vel L_vel +
   w_act L_act``, its trials seen as a front afterwards (the paper's ``fig:pareto``);
 * ``optuna_gp``: Optuna's ``GPSampler`` with two objectives (log-EHVI);
@@ -24,7 +27,8 @@ each rolled out once (other DoFs on ``θ_man``, the evaluation seed), compared b
 
 Time per proposal at N = 200: both GP methods are told Algorithm 1's first 199 trials (seed 0,
 per DoF), asked once (which fits their models; ours, its chain of hyperparameter fits), told the
-200th and asked again; that ask is timed, one method after the other in this process.
+200th and asked again; that ask (ours: a qLogNEHVI proposal, no exploitation) is timed, one
+method after the other in this process.
 
     python benchmarks/mobo.py [--quick] [--seeds 10] [--dofs 1 2 3 4] [--budgets qlognehvi=60 ...]
         [--methods ...] [--no-timing] [--workers 2] [--out DIR] [--json]
@@ -52,7 +56,12 @@ from pamarm.control.params import load_control_config
 from pamarm.errors import require
 from pamarm.experiments.paper import P0_BAND
 from pamarm.learning.analysis import P0_BAND_QUANTILES, P0_BAND_REL_TOL
-from pamarm.learning.fronts import normalized_hypervolume, normalized_hypervolume_trace, reference_point
+from pamarm.learning.fronts import (
+    exploitation,
+    normalized_hypervolume,
+    normalized_hypervolume_trace,
+    reference_point,
+)
 from pamarm.learning.losses import losses, rmse_deg
 from pamarm.learning.optimizers import make_optimizer
 from pamarm.learning.pareto import p0_band, pareto_front
@@ -113,10 +122,11 @@ class OptunaMultiObjective:
             self._study.tell(trial, [float(v) for v in y])  # type: ignore[union-attr]
 
 
-def make_method(name: str, bounds: np.ndarray, seed: int):  # type: ignore[no-untyped-def]
-    """A fresh optimizer of method ``name`` (module docstring)."""
+def make_method(name: str, bounds: np.ndarray, seed: int, exploit: dict | None = None):  # type: ignore[no-untyped-def, type-arg]
+    """A fresh optimizer of method ``name`` (module docstring); ``exploit``: qLogNEHVI's
+    :func:`~pamarm.learning.fronts.exploitation` options (None: every proposal is qLogNEHVI's)."""
     if name == "qlognehvi":
-        return make_optimizer("qlognehvi", bounds, seed, n_objectives=len(OBJECTIVES))
+        return make_optimizer("qlognehvi", bounds, seed, n_objectives=len(OBJECTIVES), **(exploit or {}))
     if name == "alg1":
         return make_optimizer("bo", bounds, seed)
     if name == "random":
@@ -144,9 +154,9 @@ def run_job(job: tuple[str, int, int, int], setting: tuple, out: Path) -> tuple[
     if path.exists():
         with np.load(path) as cached:
             return cached["x"], cached["y"]
-    theta_manual, lower, upper, weights, reference = setting
+    theta_manual, lower, upper, weights, reference, fraction = setting
     bounds = np.stack([lower[dof], upper[dof]], 1)
-    opt = make_method(name, bounds, seed)
+    opt = make_method(name, bounds, seed, exploitation(OBJECTIVES, weights, budget, fraction))
     rows = np.full((budget, len(OBJECTIVES)), np.nan)
     points = np.full((budget, bounds.shape[0]), np.nan)
     with BatchRollout(functools.partial(SimulatedArm, None), reference, workers=1) as batch:
@@ -170,7 +180,7 @@ def run_job(job: tuple[str, int, int, int], setting: tuple, out: Path) -> tuple[
 def time_proposals(dof: int, setting: tuple, out: Path, n: int = TIMED_N) -> dict[str, float]:  # type: ignore[type-arg]
     """Seconds of one warm ask at N = ``n`` for qLogNEHVI and Optuna's GPSampler, both told
     Algorithm 1's first ``n`` trials of seed 0 (its job)."""
-    _, lower, upper, _, _ = setting
+    _, lower, upper, _, _, _ = setting
     bounds = np.stack([lower[dof], upper[dof]], 1)
     points, rows = run_job(("alg1", dof, 0, n), setting, out)
     xs = list(points)
@@ -214,7 +224,7 @@ def scalarized_best(points: np.ndarray, rows: np.ndarray, n: int, weights: Weigh
 
 def rmse_of(theta_i: np.ndarray, dof: int, setting: tuple) -> float:  # type: ignore[type-arg]
     """The DoF's RMSE (deg) of ``θ_i`` (others on ``θ_man``) on the evaluation rollout."""
-    theta_manual, _, _, _, reference = setting
+    theta_manual, _, _, _, reference, _ = setting
     full = theta_manual.copy()
     full[dof] = theta_i
     with BatchRollout(functools.partial(SimulatedArm, None), reference, workers=1) as batch:
@@ -318,7 +328,7 @@ def main() -> None:
     lower, upper = cfg.bounds.arrays()
     weights = Weights.of(cfg.weights)
     reference = cfg.hitting.reference(SimulatedArm().dt)
-    setting = (cfg.manual.array(), lower, upper, weights, reference)
+    setting = (cfg.manual.array(), lower, upper, weights, reference, cfg.pareto.exploit_fraction)
     with BatchRollout(functools.partial(SimulatedArm, None), reference, workers=1) as batch:
         (manual_trace,) = batch.run(cfg.manual.array()[None], [derived_seed(0, EVALUATION_STREAM)])
     manual = losses(manual_trace)

@@ -14,6 +14,7 @@ from botorch.utils.multi_objective.hypervolume import Hypervolume, infer_referen
 from test_tuning import CrashError, crashing_factory, toy_factory, toy_problem
 
 from pamarm.cli import main
+from pamarm.learning.acquisition import PosteriorLogNEHVI, front_frequency_2d, nondominated_cells_2d
 from pamarm.learning.fronts import (
     check_objectives,
     front_summary,
@@ -132,6 +133,48 @@ def test_the_acquisition_is_botorchs_qlognehvi_with_its_own_baseline_pruning() -
     # the improvement is largest between the observed front and the true one, smallest far behind it
     front_u = to_unit(np.array([[0.5, 0.5, 0.5]]), np.array([[0.0, 1.0]] * 3))
     assert ours(front_u)[0] > ours(np.array([[1.0, 0.0, 1.0]]))[0]
+
+
+def test_posterior_log_nehvi_is_botorchs_qlognehvi_with_its_gradient() -> None:
+    """The compiled acquisition on the exact posteriors = BoTorch's qLogNEHVI on the same baseline."""
+    opt = told(24, seed=1)
+    posteriors = opt.posteriors()
+    z = np.concatenate([p.train_z.numpy() for p in posteriors], axis=1)
+    ref = infer_reference_point(-torch.from_numpy(z[pareto_mask(z)]))
+    index = np.arange(0, 24, 3)
+    ours = PosteriorLogNEHVI(posteriors, index, ref.numpy(), mc_samples=64, seed=7)
+    reference = qLogNoisyExpectedHypervolumeImprovement(
+        ModelListGP(*[p.model() for p in posteriors]),
+        ref_point=ref,
+        X_baseline=posteriors[0].train_u[torch.from_numpy(index)],
+        sampler=SobolQMCNormalSampler(torch.Size([64]), seed=7),
+        objective=GenericMCMultiOutputObjective(lambda samples, X=None: -samples),
+    )
+    # random points and training points off the baseline (at a baseline point the candidate's
+    # conditional variance cancels to rounding in both, and which jitter it gets is rounding's choice)
+    off = np.setdiff1d(np.arange(24), index)
+    u = np.concatenate([np.random.default_rng(3).random((24, 3)), posteriors[0].train_u.numpy()[off]])
+    x = torch.from_numpy(u).unsqueeze(-2).requires_grad_(True)
+    expected = reference(x)
+    (expected_grad,) = torch.autograd.grad(expected.sum(), x)
+    np.testing.assert_allclose(ours(u), expected.detach().numpy(), rtol=1e-8)
+    value, grad = ours.value_and_gradient(u)
+    np.testing.assert_allclose(value, expected.detach().numpy(), rtol=1e-8)
+    np.testing.assert_allclose(grad, expected_grad.squeeze(-2).numpy(), rtol=1e-6, atol=1e-8)
+
+
+def test_cells_and_front_frequency_of_hand_made_samples() -> None:
+    # sample 0: front (3, 1), (2, 2), (1, 3) (maximized) above r = (0, 0); (1, 1) dominated, (-1, 5) below r
+    y = np.array([[[1.0, 3.0], [2.0, 2.0], [1.0, 1.0], [3.0, 1.0], [-1.0, 5.0]]])
+    lower, log_length, n_cells = nondominated_cells_2d(y, np.zeros(2))
+    assert n_cells[0] == 4
+    np.testing.assert_array_equal(lower[0, :4], [[0, 3], [1, 2], [2, 1], [3, 0]])
+    np.testing.assert_allclose(np.exp(log_length[0, :4, 0]), [1, 1, 1, 1e10 - 3])
+    frequency = front_frequency_2d(np.concatenate([y, -y]), np.zeros(2))
+    np.testing.assert_allclose(frequency, [0.5, 0.5, 0, 0.5, 0])
+    # no point above the reference: one cell, the whole quadrant
+    lower, _, n_cells = nondominated_cells_2d(-y, np.zeros(2))
+    assert n_cells[0] == 1 and np.array_equal(lower[0, 0], [0.0, 0.0])
 
 
 # ------------------------------------------------------------------ optimizer

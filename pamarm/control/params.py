@@ -289,7 +289,8 @@ class TuningConfig:
 
 @dataclass(frozen=True)
 class ParetoConfig:
-    """The reference point of the hypervolume of a multi-objective run (:mod:`pamarm.learning.fronts`)."""
+    """The reference point of the hypervolume of a multi-objective run and the share of its trials
+    spent on the weighted sum (:mod:`pamarm.learning.fronts`)."""
 
     reference_factor: float = param(
         10.0,
@@ -297,6 +298,16 @@ class ParetoConfig:
         lo=1.0,
         hi=1e6,
         source="choice (issue 36): a trial counts towards the front within 10x theta_man's losses",
+    )
+    exploit_fraction: float = param(
+        0.4,
+        unit="1",
+        lo=0.0,
+        hi=1.0,
+        source=(
+            "choice (issue 36, benchmarks/mobo.py): the last 40% of a DoF's multi-objective trials "
+            "minimize the weighted sum of its objectives (15 or 25 of 60 did as well on seeds 0-1)"
+        ),
     )
 
 

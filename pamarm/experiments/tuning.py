@@ -63,7 +63,7 @@ from pamarm.experiments.common import (
 from pamarm.experiments.tuning_figures import plot_botrack, plot_mintrace, plot_pareto
 from pamarm.experiments.tuning_summary import result_dict
 from pamarm.experiments.tuning_table import write_perfcomp
-from pamarm.learning.fronts import OBJECTIVES, check_objectives, front_summary, reference_point
+from pamarm.learning.fronts import OBJECTIVES, check_objectives, exploitation, front_summary, reference_point
 from pamarm.learning.losses import losses, rmse_deg
 from pamarm.learning.optimizers import MULTI_OBJECTIVE, OPTIMIZERS
 from pamarm.learning.store import DB_NAME, RESULT_NAME, TrialStore
@@ -150,16 +150,29 @@ def make_problem(
     :attr:`~pamarm.learning.tuning.TuningProblem.objectives`.
     """
     lower, upper = control.bounds.arrays()
+    weights = Weights.of(control.weights)
+    front_search = optimizer_factory is None and optimizer in MULTI_OBJECTIVE
+    options = (
+        exploitation(
+            DEFAULT_OBJECTIVES if objectives is None else objectives,
+            weights,
+            iterations,
+            control.pareto.exploit_fraction,
+        )
+        if front_search
+        else {}
+    )
     return TuningProblem(
         reference=control.hitting.reference(arm.physics.control_period),
         theta_manual=control.manual.array(),
         lower=lower,
         upper=upper,
-        weights=Weights.of(control.weights),
+        weights=weights,
         iterations=iterations,
         seed=seed,
         monitor=control.safety.monitor(),
         optimizer_name=optimizer,
+        optimizer_options=options,
         optimizer_factory=optimizer_factory,
         objectives=objectives,
     )

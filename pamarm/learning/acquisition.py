@@ -25,6 +25,7 @@ import torch
 from botorch.acquisition import LogExpectedImprovement
 from botorch.models.model import Model
 from numba import njit, types
+from scipy.linalg.lapack import dpotrf, dtrtrs
 from torch.quasirandom import SobolEngine
 
 from pamarm.learning.gp import ExactPosterior
@@ -234,3 +235,380 @@ def optimize_acquisition(
     values = acqf(cands)
     best = int(np.argmax(values))
     return cands[best], float(values[best])
+
+
+# ------------------------------------------------------------------ multi-objective (issue 36)
+
+TAU_RELU = 1e-6
+"""Temperature of the smoothed ReLU of qLogNEHVI (BoTorch's ``TAU_RELU``)."""
+
+TAU_MAX = 1e-3
+"""Temperature of the smoothed minimum of qLogNEHVI (the default ``tau_max`` of BoTorch's
+``qLogNoisyExpectedHypervolumeImprovement``)."""
+
+CELL_UPPER_CLAMP = 1e10
+"""Cell upper bounds (infinite on the open side) are clamped here before their log length (BoTorch's)."""
+
+CHOLESKY_JITTER = (1e-8, 6)
+"""``(first jitter, tries)`` of the jittered Cholesky (``psd_safe_cholesky`` in float64): where a
+factor fails, ``1e-8``, then ``1e-7``, ... up to ``1e-3`` is added to its diagonal."""
+
+
+def _safe_cholesky(cov: np.ndarray) -> np.ndarray:
+    """Lower Cholesky factor of ``cov`` (K, K), jittered as ``psd_safe_cholesky``
+    (:data:`CHOLESKY_JITTER`)."""
+    jitter, tries = CHOLESKY_JITTER
+    chol, info = dpotrf(cov, lower=1, clean=1)
+    a, previous = cov.copy(), 0.0
+    for i in range(tries):
+        if info == 0:
+            return chol
+        new = jitter * 10.0**i
+        a.flat[:: a.shape[0] + 1] += new - previous
+        previous = new
+        chol, info = dpotrf(a, lower=1, clean=1)
+    if info != 0:
+        raise np.linalg.LinAlgError("the baseline's posterior covariance is not positive definite")
+    return chol
+
+
+def _jittered_variance(variance: np.ndarray) -> np.ndarray:
+    """``variance`` (b,) with the jitter of :func:`_safe_cholesky` added where it is not positive."""
+    jitter, tries = CHOLESKY_JITTER
+    out, previous = variance.copy(), np.zeros_like(variance)
+    for i in range(tries):
+        bad = ~(out > 0.0)
+        if not bad.any():
+            break
+        new = jitter * 10.0**i
+        out[bad] += new - previous[bad]
+        previous[bad] = new
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def _front_2d(y: np.ndarray, reference: np.ndarray, front: np.ndarray, members: np.ndarray) -> int:
+    """The front of the points ``y`` (K, 2) better than ``reference`` (2,) in both objectives,
+    maximized: writes it to ``front`` (k, 2) by the first objective descending (duplicates once)
+    and its rows of ``y`` to ``members`` (k,); returns ``k``."""
+    order = np.argsort(-y[:, 0], kind="mergesort")
+    k = 0
+    best1 = -np.inf
+    for j in order:  # first objective descending: a point is on the front if its second beats all before
+        if y[j, 0] > reference[0] and y[j, 1] > reference[1]:
+            if k > 0 and y[j, 0] == front[k - 1, 0]:  # a tie in the first: keep the better second
+                if y[j, 1] > front[k - 1, 1]:
+                    front[k - 1, 1] = y[j, 1]
+                    members[k - 1] = j
+                    best1 = max(best1, y[j, 1])
+                continue
+            if y[j, 1] > best1:
+                front[k, 0], front[k, 1] = y[j, 0], y[j, 1]
+                members[k] = j
+                best1 = y[j, 1]
+                k += 1
+    return k
+
+
+@njit(cache=True, error_model="numpy")
+def front_frequency_2d(objectives: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """(K,) the fraction of the samples ``objectives`` (S, K, 2) (maximized) in which each point is
+    on the front of the points better than ``reference`` (2,) (:func:`_front_2d`)."""
+    n_samples, k_points, _ = objectives.shape
+    counts = np.zeros(k_points)
+    front = np.empty((k_points, 2))
+    members = np.empty(k_points, dtype=np.int64)
+    for s in range(n_samples):
+        k = _front_2d(objectives[s], reference, front, members)
+        for i in range(k):
+            counts[members[i]] += 1.0
+    return counts / n_samples
+
+
+@njit(cache=True, error_model="numpy")
+def nondominated_cells_2d(
+    objectives: np.ndarray, reference: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The region not dominated by each sample's front, as cells: two objectives, maximized.
+
+    For each sample ``s`` of ``objectives`` (S, K, 2): the front ``p_1 .. p_k`` of the points
+    better than ``reference`` (2,) (:func:`_front_2d`) sorted by the first objective (ascending,
+    so the second descends), and the ``k + 1`` cells that tile ``{y >= r}`` minus the dominated
+    region (BoTorch's ``compute_non_dominated_hypercell_bounds_2d``): lower corners ``(r_0,
+    p_1[1]), (p_1[0], p_2[1]), ..., (p_k[0], r_1)``, upper ``(p_1[0], inf), ..., (inf, inf)``.
+    Returns ``lower`` (S, K + 1, 2), ``log_length`` (S, K + 1, 2) ``log(min(upper, 1e10) - lower)``
+    and ``n_cells`` (S,) (the rows past ``n_cells[s]`` are unused).
+    """
+    n_samples, k_points, _ = objectives.shape
+    lower = np.zeros((n_samples, k_points + 1, 2))
+    log_length = np.zeros((n_samples, k_points + 1, 2))
+    n_cells = np.zeros(n_samples, dtype=np.int64)
+    front = np.empty((k_points, 2))
+    members = np.empty(k_points, dtype=np.int64)
+    for s in range(n_samples):
+        k = _front_2d(objectives[s], reference, front, members)
+        # front[k - 1] has the smallest first objective: walk it ascending
+        x_prev, c = reference[0], 0
+        for i in range(k - 1, -1, -1):
+            lower[s, c, 0], lower[s, c, 1] = x_prev, front[i, 1]
+            log_length[s, c, 0] = math.log(front[i, 0] - x_prev)
+            log_length[s, c, 1] = math.log(CELL_UPPER_CLAMP - front[i, 1])
+            x_prev = front[i, 0]
+            c += 1
+        lower[s, c, 0], lower[s, c, 1] = x_prev, reference[1]
+        log_length[s, c, 0] = math.log(CELL_UPPER_CLAMP - x_prev)
+        log_length[s, c, 1] = math.log(CELL_UPPER_CLAMP - reference[1])
+        n_cells[s] = c + 1
+    return lower, log_length, n_cells
+
+
+def joint_samples(
+    posteriors: list[ExactPosterior], index: np.ndarray, base: np.ndarray
+) -> tuple[np.ndarray, list[np.ndarray], list[np.ndarray]]:
+    """Joint posterior samples ``f = mu + L w`` (S, K, M) at the training inputs ``index`` (K,) from
+    base samples ``base`` (S, K, M), with each objective's factor ``L`` (K, K) (the posterior
+    covariance ``s_z^2 (k(X_b, X_b) - k(X_b, U) K^-1 k(U, X_b))``, jittered Cholesky) and
+    ``K^-1 k(U, X_b)`` (n, K)."""
+    train_u = posteriors[0].train_u.numpy()
+    baseline_u = train_u[index]
+    samples = np.empty(base.shape)
+    factors, solves = [], []
+    for m, post in enumerate(posteriors):
+        k_bu, _ = post.prior_cross(baseline_u)  # (K, n)
+        k_inv_k = post.solve(k_bu.T)  # (n, K)
+        cov = post.target_scale**2 * (k_bu[:, index] - k_bu @ k_inv_k)
+        chol = _safe_cholesky(0.5 * (cov + cov.T))
+        samples[:, :, m] = post.mean_and_variance(baseline_u)[0] + base[:, :, m] @ chol.T
+        factors.append(chol)
+        solves.append(k_inv_k)
+    return samples, factors, solves
+
+
+def sobol_normal(n_samples: int, shape: tuple[int, ...], seed: int) -> np.ndarray:
+    """(n_samples, *shape) scrambled-Sobol normal samples, BoTorch's ``draw_sobol_normal_samples``
+    of dimension ``prod(shape)`` (what its ``SobolQMCNormalSampler(n_samples, seed)`` draws)."""
+    from botorch.utils.sampling import draw_sobol_normal_samples
+
+    draw = draw_sobol_normal_samples(math.prod(shape), n_samples, seed=seed, dtype=torch.float64)
+    return draw.numpy().reshape(n_samples, *shape)
+
+
+def prune_baseline_2d(
+    posteriors: list[ExactPosterior], ref_point: np.ndarray, *, n_samples: int, seed: int
+) -> np.ndarray:
+    """Indices (K,) of the training inputs on the front of at least one of ``n_samples`` joint
+    posterior samples of two objectives (maximized ``-z``, better than ``ref_point``): the rule of
+    BoTorch's ``prune_inferior_points_multi_objective`` on the exact posterior, with
+    :func:`sobol_normal` base samples seeded by ``seed``."""
+    n = posteriors[0].train_u.shape[0]
+    index = np.arange(n)
+    samples, _, _ = joint_samples(posteriors, index, sobol_normal(n_samples, (n, 2), seed))
+    return np.flatnonzero(front_frequency_2d(-samples, np.asarray(ref_point, dtype=np.float64)) > 0)
+
+
+@njit(cache=True, error_model="numpy")
+def _softplus(t: float) -> float:
+    """``log(1 + e^t)`` as BoTorch's fused kernel (``t`` above 20: ``t``; below -20: ``e^t``), with
+    ``e^t`` = 0 below -745 (where it underflows) computed without calling ``exp``."""
+    if t > 20.0:
+        return t
+    if t < -20.0:
+        return math.exp(t) if t > -745.0 else 0.0
+    return math.log1p(math.exp(t))
+
+
+@njit(cache=True, error_model="numpy")
+def _sigmoid(t: float) -> float:
+    """``1 / (1 + e^-t)``, without calling ``exp`` where it under- or overflows."""
+    if t >= 0.0:
+        return 1.0 / (1.0 + math.exp(-t)) if t < 745.0 else 1.0
+    e = math.exp(t) if t > -745.0 else 0.0
+    return e / (1.0 + e)
+
+
+@njit(cache=True, error_model="numpy")
+def _log1p_small(x: float) -> float:
+    """``log(1 + x)`` for ``x >= 0``; below 1e-5 its series to ``x^3`` (error below ``x^4 / 4``)."""
+    if x < 1e-5:
+        return x - 0.5 * (x * x) + (x * x * x) / 3.0
+    return math.log1p(x)
+
+
+@njit(cache=True, error_model="numpy")
+def log_hvi(
+    y: np.ndarray,
+    lower: np.ndarray,
+    log_length: np.ndarray,
+    n_cells: np.ndarray,
+    tau_relu: float,
+    tau_max: float,
+    with_gradient: bool,
+) -> tuple[np.ndarray, np.ndarray]:
+    """qLogNEHVI for one point per batch from its samples: ``alpha`` (b,) and ``d alpha / d y`` (b, S, M).
+
+    With ``y`` (b, S, M) the sampled (maximized) objectives of each candidate under each of the
+    ``S`` samples and the cells of each sample's baseline front (:func:`nondominated_cells_2d`),
+
+        a_scm = log fatplus(y_sm - l_scm),   A_sc = sum_m fatmin(a_scm, log len_scm),
+        alpha = log mean_s exp(logsumexp_c A_sc),
+
+    the smoothed ``log E_s[HVI]`` (Daulton et al. 2021; Ament et al. 2023): ``fatplus(x) = tau (
+    softplus(x / tau) + 0.1 / (1 + (x / tau)^2))`` (``tau_relu``), ``fatmin(a, b) = m - tau
+    log(sum_j 2 / (2 + 2 z_j + z_j^2))``, ``z_j = (x_j - m) / tau``, ``m = min(a, b)`` (``tau_max``),
+    the formulas of BoTorch's fused kernel (``logei_fused.cpp``). The gradient (zeros (0, 0, 0)
+    unless ``with_gradient``) by the chain rule.
+    """
+    b, n_samples, m_obj = y.shape
+    value = np.empty(b)
+    grad = np.zeros((b, n_samples, m_obj) if with_gradient else (0, 0, 0))
+    max_cells = lower.shape[1]
+    areas = np.empty(max_cells)
+    slopes = np.empty((max_cells, m_obj))
+    per_sample = np.empty(n_samples)
+    inv_relu, inv_max = 1.0 / tau_relu, 1.0 / tau_max
+    for p in range(b):
+        for s in range(n_samples):
+            nc = n_cells[s]
+            for c in range(nc):
+                area = 0.0
+                for m in range(m_obj):
+                    t = (y[p, s, m] - lower[s, c, m]) * inv_relu
+                    cauchy = 1.0 / (1.0 + t * t)
+                    fat = _softplus(t) + 0.1 * cauchy
+                    a = math.log(tau_relu * fat)
+                    ell = log_length[s, c, m]
+                    low, high = (a, ell) if a <= ell else (ell, a)
+                    z = (high - low) * inv_max
+                    d = 2.0 + 2.0 * z + z * z
+                    x = 2.0 / d
+                    area += low - tau_max * _log1p_small(x)
+                    if with_gradient:
+                        pareto_slope = -2.0 * (2.0 + 2.0 * z) / (d * d)
+                        # d fatmin / d a: a the minimum, or the other one
+                        by_a = 1.0 + pareto_slope / (1.0 + x) if a <= ell else -pareto_slope / (1.0 + x)
+                        by_y = (_sigmoid(t) - 0.2 * t * cauchy * cauchy) / (tau_relu * fat)
+                        slopes[c, m] = by_a * by_y
+                areas[c] = area
+            top = areas[:nc].max()
+            total_area = 0.0
+            for c in range(nc):
+                areas[c] = math.exp(areas[c] - top)
+                total_area += areas[c]
+            per_sample[s] = top + math.log(total_area)
+            if with_gradient:
+                for m in range(m_obj):
+                    acc = 0.0
+                    for c in range(nc):
+                        acc += areas[c] * slopes[c, m]
+                    grad[p, s, m] = acc / total_area
+        top = per_sample.max()
+        weights = np.exp(per_sample - top)
+        total = weights.sum()
+        value[p] = top + math.log(total / n_samples)
+        if with_gradient:
+            for s in range(n_samples):
+                for m in range(m_obj):
+                    grad[p, s, m] *= weights[s] / total
+    return value, grad
+
+
+class PosteriorLogNEHVI:
+    """BoTorch's ``qLogNoisyExpectedHypervolumeImprovement`` (``q = 1``, two objectives, minimized
+    ``z``, maximized ``-z``) on the objectives' :class:`~pamarm.learning.gp.ExactPosterior`.
+
+    Same values (``tests/test_mobo.py`` compares them with BoTorch's to 1e-8) and their gradient in
+    closed form, at a fraction of the cost: the joint posterior of the baseline ``X_b`` (K points
+    of the training inputs, ``baseline_index``) and a candidate ``u`` is never formed. Per objective,
+    with ``Sigma_bb = L_b L_b^T`` the baseline's posterior covariance (jittered Cholesky, as
+    BoTorch's cached root), the baseline's samples are ``f_b = mu_b + L_b w_b`` and the
+    candidate's (BoTorch's ``sample_cached_cholesky``)
+
+        f(u) = mu(u) + l(u)^T w_b + sqrt(sigma^2(u) - |l(u)|^2) w_u,
+        l(u) = L_b^-1 Sigma_b(u) = C^T k_*(u),   C = s_z^2 (E_b - K^-1 k(U, X_b)) L_b^-T  (n, K),
+
+    ``E_b`` selecting the baseline's columns, so a candidate costs its cross-kernel and one (n, K)
+    product. ``w_b`` (S, K), ``w_u`` (S,) are the scrambled-Sobol normal base samples BoTorch's
+    ``SobolQMCNormalSampler(S, seed)`` draws (the baseline's, then row K of a (K + 1)-row draw).
+    The cells of each sample's front are computed once (:func:`nondominated_cells_2d`); ``alpha``
+    and ``d alpha / d y`` by :func:`log_hvi`. Points (b, D) in the unit cube, float64.
+
+    Args:
+        posteriors: the two objectives' posteriors on the same training inputs (n, D).
+        baseline_index: (K,) indices of the baseline among the training inputs.
+        ref_point: (2,) reference point in the maximized space.
+        mc_samples: ``S``.
+        seed: the sampler's seed.
+    """
+
+    def __init__(
+        self,
+        posteriors: list[ExactPosterior],
+        baseline_index: np.ndarray,
+        ref_point: np.ndarray,
+        *,
+        mc_samples: int,
+        seed: int,
+    ) -> None:
+        if len(posteriors) != 2:
+            raise ValueError(f"PosteriorLogNEHVI takes two objectives, got {len(posteriors)}")
+        self.posteriors = posteriors
+        index = np.asarray(baseline_index, dtype=np.int64)
+        k = index.size
+        self._train_u = posteriors[0].train_u.numpy()
+        self._w_b = sobol_normal(mc_samples, (k, 2), seed)
+        self._w_u = sobol_normal(mc_samples, (k + 1, 2), seed)[:, k, :]
+        samples, factors, solves = joint_samples(posteriors, index, self._w_b)
+        self._c = []
+        for post, chol, k_inv_k in zip(posteriors, factors, solves, strict=True):
+            selector = -k_inv_k
+            selector[index, np.arange(k)] += 1.0
+            # C = s_z^2 (E_b - K^-1 k(U, X_b)) L_b^-T: solve L_b C^T = s_z^2 (E_b - ...)^T
+            self._c.append(post.target_scale**2 * dtrtrs(chol, selector.T, lower=1)[0].T)
+        self._lower, self._log_length, self._n_cells = nondominated_cells_2d(
+            -samples, np.asarray(ref_point, dtype=np.float64)
+        )
+
+    def _samples(self, u: np.ndarray, with_gradient: bool):  # type: ignore[no-untyped-def]
+        """Candidate samples ``f`` (b, S, M) and, with the gradient, the pieces of its chain rule."""
+        n_obj = len(self.posteriors)
+        f = np.empty((u.shape[0], self._w_b.shape[0], n_obj))
+        parts = []
+        for m, post in enumerate(self.posteriors):
+            if with_gradient:
+                mean, variance, d_mean, d_variance = post.mean_and_variance_with_gradient(u)
+            else:
+                (mean, variance), d_mean, d_variance = post.mean_and_variance(u), None, None
+            k_star, g = post.prior_cross(u, with_gradient)
+            ell = k_star @ self._c[m]  # (b, K)
+            residual = np.sqrt(_jittered_variance(variance - np.square(ell).sum(1)))
+            f[:, :, m] = mean[:, None] + ell @ self._w_b[:, :, m].T + np.outer(residual, self._w_u[:, m])
+            parts.append((d_mean, d_variance, g, ell, residual))
+        return f, parts
+
+    def __call__(self, u: np.ndarray) -> np.ndarray:
+        """``alpha`` (b,) at points ``u`` (b, D)."""
+        f, _ = self._samples(np.asarray(u, dtype=np.float64), False)
+        return log_hvi(-f, self._lower, self._log_length, self._n_cells, TAU_RELU, TAU_MAX, False)[0]
+
+    def value_and_gradient(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``alpha`` (b,) at points ``u`` (b, D) and its gradient (b, D).
+
+        With ``G = d alpha / d f`` (b, S, M): per objective ``sum_s G_s (d mu + dl^T w_b,s +
+        d r w_u,s)``, ``r = sqrt(sigma^2 - |l|^2)``, ``d r = (d sigma^2 - 2 l^T dl) / (2 r)`` and
+        ``dl_k = -sum_j C_jk g_j (u - u_j) / l^2`` (:meth:`~pamarm.learning.gp.ExactPosterior.prior_cross`).
+        """
+        u = np.asarray(u, dtype=np.float64)
+        f, parts = self._samples(u, True)
+        value, by_y = log_hvi(-f, self._lower, self._log_length, self._n_cells, TAU_RELU, TAU_MAX, True)
+        grad = np.zeros_like(u)
+        for m, (d_mean, d_variance, g, ell, residual) in enumerate(parts):
+            by_f = -by_y[:, :, m]  # (b, S)
+            by_w = by_f @ self._w_b[:, :, m]  # (b, K): sum_s G_s w_b,s
+            by_r = by_f @ self._w_u[:, m]  # (b,)
+            q = by_w - (by_r / residual)[:, None] * ell  # coefficient of dl (r's share folded in)
+            h = (q @ self._c[m].T) * g  # (b, n)
+            d_ell = -(h.sum(1)[:, None] * u - h @ self._train_u) / np.square(
+                self.posteriors[m].hyperparameters.lengthscale
+            )
+            grad += by_f.sum(1)[:, None] * d_mean + d_ell + (by_r / (2.0 * residual))[:, None] * d_variance
+        return value, grad

@@ -22,6 +22,7 @@ the region near the hand tuning and better.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -29,6 +30,9 @@ from pamarm.control.controller import THETA_NAMES
 from pamarm.learning.losses import Losses
 from pamarm.learning.pareto import hypervolume, hypervolume_trace, pareto_mask
 from pamarm.learning.store import Trial
+
+if TYPE_CHECKING:
+    from pamarm.learning.tuning import Weights
 
 OBJECTIVES = {"position": "pos", "velocity": "vel", "action": "act"}
 """Objective name (``--objectives``) -> field of :class:`~pamarm.learning.losses.Losses`."""
@@ -48,6 +52,21 @@ def check_objectives(names: Sequence[str]) -> tuple[str, ...]:
 def objective_values(losses: Losses, dof: int, objectives: Sequence[str]) -> np.ndarray:
     """(M,) the losses of DoF ``dof`` named by ``objectives`` (:data:`OBJECTIVES`)."""
     return np.array([getattr(losses, OBJECTIVES[name])[dof] for name in objectives], dtype=float)
+
+
+def exploitation(
+    objectives: Sequence[str], weights: Weights, budget: int, fraction: float
+) -> dict[str, object]:
+    """The options of :class:`~pamarm.learning.mobo.MultiObjectiveBO` that spend the last
+    ``round(fraction * budget)`` of a DoF's ``budget`` trials on the paper's weighted sum of the
+    ``objectives`` (``w_pos L_pos + w_vel L_vel [+ w_act L_act]``, Algorithm 1's LogEI on the same
+    trials), after the front is searched: ``{"weights": (M,), "exploit_from": int}``.
+    """
+    by_name = {"position": weights.w_pos, "velocity": weights.w_vel, "action": weights.w_act}
+    return {
+        "weights": tuple(float(by_name[name]) for name in objectives),
+        "exploit_from": budget - round(fraction * budget),
+    }
 
 
 def reference_point(manual: Losses, dof: int, objectives: Sequence[str], factor: float) -> np.ndarray:

@@ -617,6 +617,30 @@ class ExactPosterior:
         variance = self._z_std**2 * (hp.outputscale - np.square(v).sum(0))
         return mean, variance, g, v
 
+    @property
+    def target_scale(self) -> float:
+        """``s_z``: the standard deviation of ``train_z`` that ``Standardize`` divides by."""
+        return self._z_std
+
+    def prior_cross(self, u: np.ndarray, with_slope: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Prior covariances ``k_* = s_f k_l(u, U)`` (b, n) of points ``u`` (b, D) with the training
+        inputs (standardized scale) and their slopes ``g`` (b, n), ``dk_*j / du = -g_j (u - u_j) / l^2``
+        (:func:`matern52_cross`; ``g`` is (0, 0) unless ``with_slope``)."""
+        hp = self.hyperparameters
+        return matern52_cross(
+            np.asarray(u, dtype=np.float64),
+            self._center,
+            hp.lengthscale,
+            self._scaled_t,
+            self._scaled_sq,
+            hp.outputscale,
+            with_slope,
+        )
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        """``K^-1 rhs`` (n, r) for ``rhs`` (n, r), ``K = s_f k_l(U, U) + s_n I`` (the model's factor)."""
+        return dpotrs(self._chol_np, np.asarray(rhs, dtype=np.float64), lower=1)[0]
+
     def mean_and_variance(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Posterior mean and variance (b,) at points ``u`` (b, D), on the warped-target scale.
 

@@ -41,6 +41,7 @@ returns the same point.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -54,7 +55,12 @@ from botorch.sampling import SobolQMCNormalSampler
 from botorch.utils.multi_objective.hypervolume import infer_reference_point
 from torch.quasirandom import SobolEngine
 
-from pamarm.learning.acquisition import initial_conditions, optimize_acquisition
+from pamarm.learning.acquisition import (
+    PosteriorLogNEHVI,
+    initial_conditions,
+    optimize_acquisition,
+    prune_baseline_2d,
+)
 from pamarm.learning.bo import N_BEST_CENTERS, BayesianOptimizer, BOSettings, _threads, _validate_bounds
 from pamarm.learning.gp import ExactPosterior, from_unit, unwarp_targets
 from pamarm.learning.pareto import pareto_mask
@@ -119,6 +125,26 @@ class BotorchAcquisition:
         return value.detach().numpy(), grad.squeeze(-2).numpy()
 
 
+def reference_and_baseline(
+    posteriors: list[ExactPosterior], *, prune_samples: int, seed: int
+) -> tuple[torch.Tensor, np.ndarray]:
+    """The acquisition's reference point (M,) (maximized space) and baseline: indices (K,) of the
+    training inputs that are on the sampled front in at least one of ``prune_samples`` posterior
+    samples (BoTorch's ``prune_inferior_points_multi_objective``, seeded by ``seed``; torch's global
+    generator is restored)."""
+    u = posteriors[0].train_u
+    z = torch.cat([p.train_z for p in posteriors], dim=-1)  # (n, M), minimized
+    ref_point = infer_reference_point(-z[torch.from_numpy(pareto_mask(z.numpy()))])
+    model = ModelListGP(*[p.model() for p in posteriors])
+    with torch.random.fork_rng():
+        torch.manual_seed(seed)
+        baseline = prune_inferior_points_multi_objective(
+            model, u, ref_point, objective=GenericMCMultiOutputObjective(_negate), num_samples=prune_samples
+        )
+    index = np.flatnonzero((u.numpy()[:, None, :] == baseline.numpy()[None]).all(-1).any(1))
+    return ref_point, index
+
+
 def log_nehvi(
     posteriors: list[ExactPosterior], *, mc_samples: int, prune_samples: int, seed: int
 ) -> qLogNoisyExpectedHypervolumeImprovement:
@@ -127,28 +153,35 @@ def log_nehvi(
     Args:
         posteriors: one per objective, all on the same training inputs (n, D), warped targets (n, 1).
         mc_samples: QMC samples of the joint posterior.
-        prune_samples: samples of the baseline pruning (the observed points that are on the
-            sampled front in none of them are left out of ``X_baseline``).
-        seed: seeds the sampler and the baseline pruning (torch's global generator is restored).
+        prune_samples: samples of the baseline pruning (:func:`reference_and_baseline`).
+        seed: seeds the sampler and the baseline pruning.
     """
-    u = posteriors[0].train_u
-    z = torch.cat([p.train_z for p in posteriors], dim=-1)  # (n, M), minimized
-    model = ModelListGP(*[p.model() for p in posteriors])
-    maximized = -z
-    ref_point = infer_reference_point(maximized[torch.from_numpy(pareto_mask(z.numpy()))])
-    objective = GenericMCMultiOutputObjective(_negate)
-    with torch.random.fork_rng():
-        torch.manual_seed(seed)
-        baseline = prune_inferior_points_multi_objective(
-            model, u, ref_point, objective=objective, num_samples=prune_samples
+    ref_point, index = reference_and_baseline(posteriors, prune_samples=prune_samples, seed=seed)
+    return qLogNoisyExpectedHypervolumeImprovement(
+        ModelListGP(*[p.model() for p in posteriors]),
+        ref_point=ref_point,
+        X_baseline=posteriors[0].train_u[torch.from_numpy(index)],
+        sampler=SobolQMCNormalSampler(torch.Size([mc_samples]), seed=seed),
+        objective=GenericMCMultiOutputObjective(_negate),
+    )
+
+
+def acquisition(
+    posteriors: list[ExactPosterior], *, mc_samples: int, prune_samples: int, seed: int
+) -> PosteriorLogNEHVI | BotorchAcquisition:
+    """The acquisition ``ask`` maximizes: :func:`log_nehvi`'s function. For two objectives it is
+    computed by :class:`~pamarm.learning.acquisition.PosteriorLogNEHVI` (the same values, a
+    fraction of the cost) on the baseline of
+    :func:`~pamarm.learning.acquisition.prune_baseline_2d` (BoTorch's pruning rule on the exact
+    posterior); for more, by BoTorch (:class:`BotorchAcquisition`)."""
+    if len(posteriors) != 2:
+        return BotorchAcquisition(
+            log_nehvi(posteriors, mc_samples=mc_samples, prune_samples=prune_samples, seed=seed)
         )
-        return qLogNoisyExpectedHypervolumeImprovement(
-            model,
-            ref_point=ref_point,
-            X_baseline=baseline,
-            sampler=SobolQMCNormalSampler(torch.Size([mc_samples]), seed=seed),
-            objective=objective,
-        )
+    z = np.concatenate([p.train_z.numpy() for p in posteriors], axis=1)
+    ref_point = infer_reference_point(-torch.from_numpy(z[pareto_mask(z)])).numpy()
+    index = prune_baseline_2d(posteriors, ref_point, n_samples=prune_samples, seed=seed)
+    return PosteriorLogNEHVI(posteriors, index, ref_point, mc_samples=mc_samples, seed=seed)
 
 
 class MultiObjectiveBO:
@@ -173,6 +206,8 @@ class MultiObjectiveBO:
         n_objectives: int = 2,
         *,
         settings: MOBOSettings | None = None,
+        weights: Sequence[float] | None = None,
+        exploit_from: int | None = None,
         **changes: Any,
     ) -> None:
         self.bounds = _validate_bounds(bounds)
@@ -189,6 +224,22 @@ class MultiObjectiveBO:
         self.seed = self.models[0].seed
         self.n_objectives = n_objectives
         self.settings = dataclasses.replace(merged, n_initial=self.models[0].n_initial)
+        if (weights is None) != (exploit_from is None):
+            raise ValueError("weights and exploit_from go together: name both or neither")
+        self.weights = None if weights is None else np.asarray(weights, dtype=np.float64)
+        if self.weights is not None and (
+            self.weights.shape != (n_objectives,)
+            or not (np.isfinite(self.weights) & (self.weights >= 0)).all()
+        ):
+            raise ValueError(f"weights must be {n_objectives} finite values >= 0, got {weights!r}")
+        if exploit_from is not None and not (isinstance(exploit_from, int) and exploit_from >= 0):
+            raise ValueError(f"exploit_from must be an integer >= 0, got {exploit_from!r}")
+        self.exploit_from = exploit_from
+        self.scalarized = (
+            None
+            if self.weights is None
+            else BayesianOptimizer(self.bounds, seed, settings=merged.model_settings())
+        )
 
     @property
     def X(self) -> np.ndarray:  # noqa: N802  (the conventional name of a design matrix)
@@ -216,6 +267,9 @@ class MultiObjectiveBO:
         self.models[0]._check_x(x, "x")  # validate before any model is told
         for model, value in zip(self.models, values, strict=True):
             model.tell(x, value, failed=failed)
+        if self.scalarized is not None:
+            scalar = None if failed else float(self.weights @ np.asarray(values))  # type: ignore[operator]
+            self.scalarized.tell(x, scalar, failed=failed)
 
     def posteriors(self, n: int | None = None) -> list[ExactPosterior]:
         """Each objective's GP posterior on the first ``n`` told trials (default all; needs two finite)."""
@@ -227,6 +281,8 @@ class MultiObjectiveBO:
         n = len(first.y)
         if n < first.n_initial or int((~first.failed).sum()) < 2:
             return first.design_point(n)
+        if self.scalarized is not None and n >= self.exploit_from:  # type: ignore[operator]
+            return self.scalarized.ask()
         with _threads(self.settings.num_threads):
             u = self._model_point(n)
         return from_unit(u, self.bounds)
@@ -234,13 +290,11 @@ class MultiObjectiveBO:
     def _model_point(self, n: int) -> np.ndarray:
         """Maximiser (D,) in the unit cube of qLogNEHVI under the models on the first ``n`` trials."""
         posteriors = self.posteriors(n)
-        acqf = BotorchAcquisition(
-            log_nehvi(
-                posteriors,
-                mc_samples=self.settings.mc_samples,
-                prune_samples=self.settings.prune_samples,
-                seed=derived_seed(self.seed, n, 3),
-            )
+        acqf = acquisition(
+            posteriors,
+            mc_samples=self.settings.mc_samples,
+            prune_samples=self.settings.prune_samples,
+            seed=derived_seed(self.seed, n, 3),
         )
         z = np.concatenate([p.train_z.numpy() for p in posteriors], axis=1)
         front = np.flatnonzero(pareto_mask(z))

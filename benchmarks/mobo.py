@@ -298,6 +298,13 @@ def main() -> None:
         metavar="METHOD=N",
         help="a smaller budget for some methods (e.g. qlognehvi=60 optuna_gp=60)",
     )
+    parser.add_argument(
+        "--method-seeds",
+        nargs="*",
+        default=[],
+        metavar="METHOD=N",
+        help="fewer seeds for some methods (e.g. optuna_gp=6): their medians are over their first N",
+    )
     parser.add_argument("--workers", type=int, default=None, help="processes (default: every core)")
     parser.add_argument("--out", type=Path, default=Path("results/benchmarks/mobo"), help="output folder")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -320,6 +327,19 @@ def main() -> None:
         if name not in METHODS or not n.isdigit() or int(n) < 1:
             parser.error(f"--budgets: expected METHOD=N with METHOD in {list(METHODS)}, got {item!r}")
         budgets[name] = min(int(n), args.budget)
+    seeds = dict.fromkeys(METHODS, args.seeds)
+    for item in args.method_seeds:
+        name, _, n = item.partition("=")
+        if (
+            name not in set(METHODS) - {"qlognehvi", "alg1"}
+            or not n.isdigit()
+            or not 1 <= int(n) <= args.seeds
+        ):
+            parser.error(
+                f"--method-seeds: expected METHOD=N, METHOD other than qlognehvi and alg1 and N in "
+                f"[1, --seeds], got {item!r}"
+            )
+        seeds[name] = int(n)
     read_at = READ_AT
     if args.quick:
         args.seeds, args.dofs, budgets, read_at = 2, [4], dict.fromkeys(METHODS, 20), (5, 10, 20)
@@ -334,7 +354,13 @@ def main() -> None:
     manual = losses(manual_trace)
     refs = {d: reference_point(manual, d, OBJECTIVES, cfg.pareto.reference_factor) for d in dofs}
     # seed by seed (an interrupted run leaves whole seeds in the cache), slowest methods first
-    jobs = [(name, dof, s, budgets[name]) for s in range(args.seeds) for name in methods for dof in dofs]
+    jobs = [
+        (name, dof, s, budgets[name])
+        for s in range(args.seeds)
+        for name in methods
+        for dof in dofs
+        if s < seeds[name]
+    ]
     cpus = args.workers or os.cpu_count() or 1
     start = time.perf_counter()
     with tqdm(total=len(jobs), desc="mobo", file=sys.stderr) as bar:
@@ -347,7 +373,7 @@ def main() -> None:
     thetas = {(name, dof, s): r[0] for (name, dof, s, _), r in zip(jobs, done, strict=True)}
     curves = {
         (name, dof): np.stack(
-            [normalized_hypervolume_trace(rows[(name, dof, s)], refs[dof]) for s in range(args.seeds)]
+            [normalized_hypervolume_trace(rows[(name, dof, s)], refs[dof]) for s in range(seeds[name])]
         )
         for name in methods
         for dof in dofs
@@ -356,7 +382,7 @@ def main() -> None:
     for dof in dofs:
         hv = {
             name: {
-                str(key): _median([hv_at(rows[(name, dof, s)], refs[dof], n) for s in range(args.seeds)])
+                str(key): _median([hv_at(rows[(name, dof, s)], refs[dof], n) for s in range(seeds[name])])
                 for key, n in zip(READ_AT, read_at, strict=True)
             }
             for name in methods
@@ -365,6 +391,13 @@ def main() -> None:
             "reference_point": refs[dof].tolist(),
             "median_hypervolume": hv,
             "hv_qlognehvi_60_over_alg1_200": _ratio(hv["qlognehvi"]["60"], hv["alg1"]["200"]),
+            "hv_qlognehvi_60_over_alg1_200_per_seed": [
+                _ratio(
+                    hv_at(rows[("qlognehvi", dof, s)], refs[dof], read_at[1]),
+                    hv_at(rows[("alg1", dof, s)], refs[dof], read_at[2]),
+                )
+                for s in range(args.seeds)
+            ],
             "hv_qlognehvi_60_over_optuna_60": _ratio(
                 hv["qlognehvi"]["60"], hv.get("optuna_gp", {}).get("60")
             ),
@@ -397,6 +430,7 @@ def main() -> None:
     ratios_optuna = [per_dof[DOF_LABELS[d]]["hv_qlognehvi_60_over_optuna_60"] for d in dofs]
     result = {
         "seeds": args.seeds,
+        "seeds_per_method": {name: seeds[name] for name in methods},
         "budgets": {name: budgets[name] for name in methods},
         "objectives": list(OBJECTIVES),
         "reference_factor": cfg.pareto.reference_factor,

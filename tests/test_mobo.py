@@ -14,6 +14,8 @@ from botorch.utils.multi_objective.hypervolume import Hypervolume, infer_referen
 from test_tuning import CrashError, crashing_factory, toy_factory, toy_problem
 
 from pamarm.cli import main
+from pamarm.control.params import load_control_config
+from pamarm.experiments.tuning import make_problem
 from pamarm.learning.acquisition import PosteriorLogNEHVI, front_frequency_2d, nondominated_cells_2d
 from pamarm.learning.fronts import (
     check_objectives,
@@ -30,6 +32,7 @@ from pamarm.learning.optimizers import make_optimizer
 from pamarm.learning.pareto import hypervolume, hypervolume_trace, pareto_mask
 from pamarm.learning.store import TrialStore
 from pamarm.learning.tuning import tune
+from pamarm.robot.arm_config import load_arm_config
 
 CHEAP_MOBO = {
     "n_initial": 4,
@@ -209,6 +212,26 @@ def test_design_then_model_and_failed_trials() -> None:
         opt.tell(x, np.array([1.0, 2.0]), failed=True)
     with pytest.raises(ValueError, match="n_objectives"):
         MultiObjectiveBO(np.array([[0.0, 1.0]]), 0, n_objectives=1)
+
+
+def test_the_last_trials_minimize_the_weighted_sum_by_algorithm_1s_acquisition() -> None:
+    opt = told(8, weights=(2.0, 0.5), exploit_from=10)
+    single_settings = {k: v for k, v in CHEAP_MOBO.items() if k not in ("mc_samples", "prune_samples")}
+    single = make_optimizer("bo", np.array([[0.0, 1.0]] * 3), 0, **single_settings)
+    for x, y in zip(opt.X, opt.Y, strict=True):
+        single.tell(x, float(np.array([2.0, 0.5]) @ y))
+    for n in range(8, 12):  # front search until trial 10, then the weighted sum's LogEI on the same trials
+        x = opt.ask()
+        assert np.array_equal(x, single.ask()) == (n >= 10)
+        y = two_objectives(x)
+        opt.tell(x, y)
+        single.tell(x, float(np.array([2.0, 0.5]) @ y))
+    with pytest.raises(ValueError, match="go together"):
+        told(2, weights=(1.0, 1.0))
+    with pytest.raises(ValueError, match="weights must be 2"):
+        told(2, weights=(1.0,), exploit_from=3)
+    problem = make_problem(load_control_config(), load_arm_config(), 20, 0, optimizer="qlognehvi")
+    assert problem.optimizer(0).exploit_from == 12  # [pareto] exploit_fraction = 0.4 of 20
 
 
 def test_the_model_front_is_non_dominated_and_near_the_true_front() -> None:

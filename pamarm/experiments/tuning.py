@@ -20,7 +20,10 @@ makes the run multi-objective (issue 36): each DoF's optimizer (``qlognehvi`` by
 front (``front``: ``[objectives..., p0]`` of the non-dominated trials), its normalized ``hypervolume``
 against ``[pareto] reference_factor`` times ``θ_man``'s losses (:mod:`pamarm.learning.fronts`), and
 under ``pareto`` the hypervolume after each trial, the model's front and ``p0`` along the front;
-``θ_opt`` is the front's scalarized best for the configured weights.
+``θ_opt`` is the front's scalarized best for the configured weights. The last ``[pareto]
+exploit_fraction`` of each DoF's iterations (40 %) minimize that weighted sum of the objectives by
+Algorithm 1's acquisition on the same trials (:func:`~pamarm.learning.fronts.exploitation`), so
+the front is searched first and its scalarized best refined last.
 
 ``--optimizer`` picks the tuner by name from :mod:`pamarm.learning.optimizers` (``bo``, Algorithm 1's,
 by default; ``cmaes``, ``random``, ``tpe`` for comparison): the same store, scoring and resume; the

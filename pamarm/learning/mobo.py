@@ -27,10 +27,19 @@ differs:
   front in model space: its nadir moved outward by 10 % of its range (Ax's default when no
   objective thresholds are given). The hypervolume *reported* for a run is measured against a
   fixed reference in loss units instead (:mod:`pamarm.learning.fronts`).
+* **Computation.** For two objectives the acquisition is
+  :class:`~pamarm.learning.acquisition.PosteriorLogNEHVI`: BoTorch's values (``tests/test_mobo.py``
+  compares them to 1e-8) computed on the objectives' exact posteriors, compiled, with the
+  gradient in closed form; its baseline is pruned by BoTorch's rule on the same posterior
+  (:func:`~pamarm.learning.acquisition.prune_baseline_2d`). For three, BoTorch's own function
+  (:func:`log_nehvi`, autograd).
 * **Optimization.** The same starts (:func:`~pamarm.learning.acquisition.initial_conditions`, the
   observed front's points as local centers) and the same batched L-BFGS-B
-  (:func:`~pamarm.learning.acquisition.optimize_acquisition`) as the single-objective optimizer;
-  value and gradient by autograd through BoTorch.
+  (:func:`~pamarm.learning.acquisition.optimize_acquisition`) as the single-objective optimizer.
+* **Exploitation** (optional, ``weights`` and ``exploit_from``): from trial ``exploit_from`` on,
+  ``ask`` is that of a :class:`~pamarm.learning.bo.BayesianOptimizer` told the same trials'
+  weighted sums ``w . y`` (Algorithm 1's LogEI), so a run that searched the front refines its
+  scalarized best for the weights ``w`` in its last trials.
 
 ``ask`` is a pure function of ``(seed, told trials)``: every random draw (the samplers, the
 baseline pruning) is seeded from ``(seed, n)`` inside a forked torch generator, so a rebuilt
@@ -77,14 +86,12 @@ class MOBOSettings(BOSettings):
 
     Attributes:
         acq_maxiter: L-BFGS-B iterations of each acquisition start (20, not the single-objective
-            50: every round is one BoTorch posterior call, about 15 ms whatever the batch, and at
-            N = 200 on DoF4's trials 20 iterations reached log-acquisition -2.878 against -2.876
-            with 50, in two thirds of the time; 10 reached -2.98).
+            50: at N = 200 on DoF4's trials 20 iterations reached log-acquisition -2.878 against
+            -2.876 with 50, measured with BoTorch's evaluation; 10 reached -2.98).
         mc_samples: quasi-Monte-Carlo samples of the joint posterior (128, BoTorch's default for
             qLogNEHVI).
         prune_samples: posterior samples that decide which observed points can be on the front
-            (``prune_inferior_points_multi_objective``; BoTorch's default 2048 took 0.2 s of a
-            0.5 s proposal at N = 200, D = 7, two objectives).
+            (BoTorch's ``prune_inferior_points_multi_objective`` rule; its default is 2048).
     """
 
     acq_maxiter: int = 20
@@ -192,11 +199,16 @@ class MultiObjectiveBO:
         seed: seeds the design and every random choice of ``ask``.
         n_objectives: ``M >= 2``.
         settings: :class:`MOBOSettings` (default its defaults); ``**changes`` replaces fields by name.
+        weights: (M,) weights >= 0 of the objectives' sum that the asks from ``exploit_from`` on
+            minimize (module docstring); with ``exploit_from``, or neither.
+        exploit_from: the first trial (0-based) of the exploitation.
 
     Attributes:
         settings: the validated settings, ``n_initial`` resolved.
         models: one :class:`~pamarm.learning.bo.BayesianOptimizer` per objective (its data, model
             and fits; its own ``ask`` is not used).
+        scalarized: with ``weights``, the :class:`~pamarm.learning.bo.BayesianOptimizer` of the
+            weighted sum (asked from ``exploit_from`` on), else None.
     """
 
     def __init__(

@@ -166,6 +166,23 @@ def test_posterior_log_nehvi_is_botorchs_qlognehvi_with_its_gradient() -> None:
     np.testing.assert_allclose(grad, expected_grad.squeeze(-2).numpy(), rtol=1e-6, atol=1e-8)
 
 
+def test_posterior_log_nehvi_without_a_baseline_is_botorchs() -> None:
+    """No observed point on any sampled front (an empty baseline): the whole quadrant above r counts."""
+    posteriors = told(12, seed=2).posteriors()
+    ref = torch.tensor([5.0, 5.0], dtype=torch.float64)  # maximized -z: no point is above it
+    ours = PosteriorLogNEHVI(posteriors, np.empty(0, dtype=int), ref.numpy(), mc_samples=32, seed=3)
+    reference = qLogNoisyExpectedHypervolumeImprovement(
+        ModelListGP(*[p.model() for p in posteriors]),
+        ref_point=ref,
+        X_baseline=posteriors[0].train_u[:0],
+        sampler=SobolQMCNormalSampler(torch.Size([32]), seed=3),
+        objective=GenericMCMultiOutputObjective(lambda samples, X=None: -samples),
+    )
+    u = np.random.default_rng(4).random((8, 3))
+    expected = reference(torch.from_numpy(u).unsqueeze(-2)).detach().numpy()
+    np.testing.assert_allclose(ours(u), expected, rtol=1e-8)
+
+
 def test_cells_and_front_frequency_of_hand_made_samples() -> None:
     # sample 0: front (3, 1), (2, 2), (1, 3) (maximized) above r = (0, 0); (1, 1) dominated, (-1, 5) below r
     y = np.array([[[1.0, 3.0], [2.0, 2.0], [1.0, 1.0], [3.0, 1.0], [-1.0, 5.0]]])

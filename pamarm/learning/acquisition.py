@@ -555,8 +555,15 @@ class PosteriorLogNEHVI:
         index = np.asarray(baseline_index, dtype=np.int64)
         k = index.size
         self._train_u = posteriors[0].train_u.numpy()
-        self._w_b = sobol_normal(mc_samples, (k, 2), seed)
         self._w_u = sobol_normal(mc_samples, (k + 1, 2), seed)[:, k, :]
+        if k == 0:  # no baseline (no observed point on a sampled front): one cell, the quadrant above r
+            self._w_b = np.empty((mc_samples, 0, 2))
+            self._c = [np.empty((self._train_u.shape[0], 0))] * 2
+            self._lower, self._log_length, self._n_cells = nondominated_cells_2d(
+                self._w_b, np.asarray(ref_point, dtype=np.float64)
+            )
+            return
+        self._w_b = sobol_normal(mc_samples, (k, 2), seed)
         samples, factors, solves = joint_samples(posteriors, index, self._w_b)
         self._c = []
         for post, chol, k_inv_k in zip(posteriors, factors, solves, strict=True):

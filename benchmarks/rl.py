@@ -17,8 +17,8 @@ Training (``--train``): Stable-Baselines3 PPO on the residual env through the na
 tracking errors in the observation (:data:`TRAIN_OPTIONS`, :mod:`pamarm.envs.reward`),
 observations and rewards normalized by ``VecNormalize`` (running mean/std, clip 10, reward
 scaled by the discounted return's std), for ``--steps`` environment steps per run; runs for each
-of ``--seeds`` x ``--configs`` (``plain``; ``randomized``: ``arm_randomization`` within
-:data:`RANDOMIZATION_FRACTION` of the default arm's value of every parameter of
+of ``--seeds`` x ``--configs`` (``plain``; ``randomized``, ``randomized_per_arm``: :data:`CONFIGS`,
+``arm_randomization`` within :data:`RANDOMIZATION_FRACTION` of the default arm's value of every parameter of
 ``identification.toml``, inside its box), one process per run. Every ``--eval-every`` steps the deterministic
 policy runs one episode on each of 5 noise seeds never used in training and the run writes a
 checkpoint (``policies/<name>/``) and its learning curve; a run started again on the same
@@ -30,12 +30,15 @@ policies, median over seeds, with ``θ_man`` (RMSE ratio per DoF, target < 1 on 
 perturbed twin of ``benchmarks/identify.py`` (all declared parameters, seed 11). ``--report``
 rebuilds the table and figure from the checkpoints in ``--out`` (finished, stopped or still
 running) into ``--report-out``. ``--ppo-speed``: PPO's environment steps per CPU second with
-the chosen settings and the previous ones, from one run (:func:`ppo_speeds`).
+the chosen settings and the previous ones, from one run (:func:`ppo_speeds`). ``--transfer N``: the
+plain and randomized policies of ``--out`` and ``θ_man`` on N twin arms of ``benchmarks/twins.py``
+(never seen in training) and the default arm, ``transfer.json`` (:func:`transfer`).
 
     python benchmarks/rl.py [--json] [--quick]
     python benchmarks/rl.py --ppo-speed [--json]
     python benchmarks/rl.py --train --run RUN_DIR [--steps 2000000] [--seeds 0 1 2] [--out DIR]
     python benchmarks/rl.py --report --run RUN_DIR --out DIR [--report-out DOCS_DIR]
+    python benchmarks/rl.py --transfer 20 --out DIR [--seeds 0 1 2] [--report-out DOCS_DIR]
 """
 
 from __future__ import annotations
@@ -75,8 +78,17 @@ EVAL_SEEDS = tuple(range(1_000_000, 1_000_005))
 """Noise seeds of the evaluations (training arms are seeded from ``1000 (seed + 1)``: never these)."""
 TWIN_SEED = 11
 """The perturbed twin of ``benchmarks/identify.py``."""
-CONFIGS = {"plain": False, "randomized": True}
-"""Training runs per seed: without and with ``arm_randomization`` (:func:`randomization`)."""
+CONFIGS: dict[str, dict[str, bool]] = {
+    "plain": {},
+    "randomized": {"arm_randomization": True},
+    "randomized_per_arm": {"arm_randomization": True, "reward_per_arm": True},
+    "randomized_integral": {"arm_randomization": True, "reward_per_arm": True, "integral_obs": True},
+}
+"""Training runs per seed: without ``arm_randomization``, with it (:func:`randomization`), and with it
+and each drawn arm's reward normalized by ``θ_man``'s own error on that arm (``reward_per_arm``: at
+40 % the default arm's scales spread ``θ_man``'s return over -9 000 to -2 700 000 across the family,
+docs/results/rl/README.md); ``randomized_integral`` also observes the controller's error integral, the
+episode's summary that tells the arms apart (``integral_obs``)."""
 RANDOMIZATION_FRACTION = 0.4
 """Half-width of the randomized runs' boxes, relative to the default arm's values: the twin's
 parameters lie 20-40 % off them (:func:`pamarm.learning.identification.perturbed`). The whole boxes
@@ -191,11 +203,20 @@ def _ppo_settings(quick: bool) -> dict[str, Any]:
     }
 
 
-def randomization() -> dict[str, tuple[float, float]]:
+def randomization(fraction: float = RANDOMIZATION_FRACTION) -> dict[str, tuple[float, float]]:
     """The randomized runs' ``arm_randomization``: every parameter of ``identification.toml``
-    within :data:`RANDOMIZATION_FRACTION` of its default value (:func:`relative_boxes`)."""
+    within ``fraction`` of its default value (:func:`relative_boxes`)."""
     parameters = load_identification_config().parameters
-    return relative_boxes(load_arm_config(), parameters, RANDOMIZATION_FRACTION)
+    return relative_boxes(load_arm_config(), parameters, fraction)
+
+
+def config_options(config: str, fraction: float = RANDOMIZATION_FRACTION) -> dict[str, Any]:
+    """The env options a training configuration of :data:`CONFIGS` adds to :data:`TRAIN_OPTIONS`
+    (randomized: boxes of half-width ``fraction``)."""
+    options: dict[str, Any] = dict(CONFIGS[config])
+    if options.get("arm_randomization"):
+        options["arm_randomization"] = randomization(fraction)
+    return options
 
 
 def _save_checkpoint(folder: Path, model: Any, venv: Any, options: dict[str, Any]) -> None:
@@ -211,7 +232,7 @@ def _save_checkpoint(folder: Path, model: Any, venv: Any, options: dict[str, Any
 
 
 def train_run(job: dict[str, Any]) -> dict[str, Any]:
-    """One PPO run (``job``: name, seed, randomized, steps, envs, eval_every, stop_at, quick, out):
+    """One PPO run (``job``: name, seed, config, steps, envs, eval_every, stop_at, quick, out):
     resumes from its checkpoint if there is one, saves the policy and its learning curve at every
     evaluation point, stops at ``steps`` environment steps or the wall-clock time ``stop_at``
     (Unix seconds, None: no limit), and returns the curve."""
@@ -223,7 +244,7 @@ def train_run(job: dict[str, Any]) -> dict[str, Any]:
     from pamarm.envs.sb3 import SB3VecEnv
 
     torch.set_num_threads(1)
-    options = TRAIN_OPTIONS | ({"arm_randomization": randomization()} if job["randomized"] else {})
+    options = TRAIN_OPTIONS | config_options(job["config"], job.get("width", RANDOMIZATION_FRACTION))
     venv = SB3VecEnv.make(RESIDUAL, n_envs=job["envs"], parallel=False, **options)
     folder = Path(job["out"]) / "policies" / job["name"]
     curve_file = folder.parent / f"{job['name']}_curve.json"
@@ -398,6 +419,83 @@ def report(out: Path, run: Path | None, seeds: list[int], dest: Path | None = No
     return summary
 
 
+def transfer(
+    out: Path, seeds: list[int], n_twins: int, config: str, dest: Path, command: str
+) -> dict[str, Any]:
+    """The policies of ``config`` and ``plain`` (``out/policies``, ``seeds``) and ``θ_man`` on the twin
+    arms of ``benchmarks/twins.py`` (:func:`pamarm.learning.adapt.twin`, seeds 1000 on, never used in
+    training) and the default arm, all in one vector env per policy; RMSE per DoF mean over
+    :data:`EVAL_SEEDS`, each policy row the median over the training seeds; ``transfer.json`` in
+    ``dest`` (issue 35): ``twins``,
+    ``randomized_beats_manual_every_dof_fraction``, ``randomized_default_sum_deg``,
+    ``plain_default_sum_deg``, the plain policy's fraction, aborts, and per twin the rows."""
+    from pamarm.learning.adapt import load_adapt_config, twin
+
+    zero = lambda obs: np.zeros((obs.shape[0], N_MUSCLES), dtype=np.float32)  # noqa: E731
+    base, identification = load_arm_config(), load_identification_config()
+    settings = load_adapt_config().twins
+    arms = {"default": base} | {f"twin {i}": twin(base, identification, settings, i) for i in range(n_twins)}
+    policies = {
+        name: [load_policy(out / "policies" / f"{name}_seed{s}") for s in seeds]
+        for name in dict.fromkeys(("plain", config))
+    }
+    names = list(arms)
+    configs = [arms[w] for w in names for _ in EVAL_SEEDS]  # one vector env: every arm x every seed
+    noise = list(EVAL_SEEDS) * len(names)
+
+    def per_arm(act: Any, options: dict[str, Any]) -> tuple[np.ndarray, int]:
+        """(arms, 4) RMSE per DoF, mean over the evaluation seeds, and the aborted episodes."""
+        result = evaluate(act, RESIDUAL, noise, arm_configs=configs, **options)
+        return result.rmse_deg.reshape(len(names), len(EVAL_SEEDS), N_DOF).mean(axis=1), int(
+            result.aborted.sum()
+        )
+
+    manual, _ = per_arm(zero, TRAIN_OPTIONS)
+    rows: dict[str, dict[str, Any]] = {w: {"manual_deg": manual[i].tolist()} for i, w in enumerate(names)}
+    aborts = dict.fromkeys(policies, 0)
+    for name, loaded in policies.items():
+        per_seed = []
+        for policy in loaded:
+            options = {k: v for k, v in policy.env_options.items() if k != "arm_randomization"}
+            rmse, aborted = per_arm(policy.act, options)
+            per_seed.append(rmse)
+            aborts[name] += aborted
+        median = np.median(per_seed, axis=0)
+        for i, where in enumerate(names):
+            rows[where][f"{name}_deg"] = median[i].tolist()
+            rows[where][f"{name}_per_seed_deg"] = [r[i].tolist() for r in per_seed]
+            rows[where][f"{name}_beats_manual_every_dof"] = bool(np.all(median[i] < manual[i]))
+    for where, row in rows.items():
+        sums = ", ".join(
+            f"{k} {sum(v):.2f}" for k, v in row.items() if k.endswith("_deg") and "seed" not in k
+        )
+        print(f"{where}: {sums}", file=sys.stderr)
+    twins = [rows[w] for w in arms if w != "default"]
+    fraction = lambda name: float(np.mean([r[f"{name}_beats_manual_every_dof"] for r in twins]))  # noqa: E731
+    result = {
+        "command": command,
+        "twins": n_twins,
+        "config": config,
+        "seeds": seeds,
+        "randomized_beats_manual_every_dof_fraction": fraction(config),
+        "randomized_default_sum_deg": float(np.sum(rows["default"][f"{config}_deg"])),
+        "plain_default_sum_deg": float(np.sum(rows["default"]["plain_deg"])),
+        "plain_beats_manual_every_dof_fraction": fraction("plain"),
+        "randomized_twin_sum_median_deg": float(np.median([np.sum(r[f"{config}_deg"]) for r in twins])),
+        "plain_twin_sum_median_deg": float(np.median([np.sum(r["plain_deg"]) for r in twins])),
+        "manual_twin_sum_median_deg": float(np.median([np.sum(r["manual_deg"]) for r in twins])),
+        "aborts": aborts,
+        "eval_seeds": list(EVAL_SEEDS),
+        "per_arm": rows,
+    }
+    result["randomized_default_vs_plain"] = (
+        result["randomized_default_sum_deg"] / result["plain_default_sum_deg"]
+    )
+    dest.mkdir(parents=True, exist_ok=True)
+    (dest / "transfer.json").write_text(json.dumps(result, indent=1, ensure_ascii=False) + "\n")
+    return result
+
+
 def table(rows: dict[str, dict[str, Any]], summary: dict[str, Any]) -> str:
     """The Markdown table of the RMSE per DoF, the runs' lengths and the target ratios."""
     lines = [
@@ -461,7 +559,8 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         {
             "name": f"{config}_seed{seed}",
             "seed": seed,
-            "randomized": CONFIGS[config],
+            "config": config,
+            "width": args.width,
             "steps": args.steps,
             "envs": args.envs,
             "eval_every": args.eval_every,
@@ -523,6 +622,19 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--train", action="store_true", help="train PPO (see the module docstring)")
     p.add_argument("--ppo-speed", action="store_true", help="PPO steps per CPU second, chosen vs previous")
     p.add_argument("--report", action="store_true", help="only rebuild the table and figure of --out")
+    p.add_argument(
+        "--transfer",
+        type=int,
+        default=None,
+        metavar="N",
+        help="the policies of --out on N twins of benchmarks/twins.py: transfer.json in --report-out",
+    )
+    p.add_argument(
+        "--transfer-config",
+        choices=[c for c in CONFIGS if c != "plain"],
+        default="randomized_per_arm",
+        help="--transfer: the randomized configuration judged (beside plain)",
+    )
     p.add_argument("--run", type=Path, default=None, help="a pamarm tune run: θ_opt to compare with")
     p.add_argument("--steps", type=int, default=2_000_000, help="environment steps per training run, >= 1")
     p.add_argument("--envs", type=int, default=TRAIN_ENVS, help="arms PPO collects from, >= 1")
@@ -539,6 +651,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--epochs", type=int, default=None, help="PPO epochs per update, >= 1 (10)")
     p.add_argument("--lr", type=float, default=None, help="PPO learning rate, in (0, 1) (1e-3)")
     p.add_argument("--workers", type=int, default=6, help="training runs at a time, >= 1")
+    p.add_argument(
+        "--width",
+        type=float,
+        default=RANDOMIZATION_FRACTION,
+        help=f"randomized runs: half-width of the boxes, relative to the default arm, in (0, 1) "
+        f"({RANDOMIZATION_FRACTION})",
+    )
     p.add_argument("--out", type=Path, default=Path("results/benchmarks/rl"), help="output folder")
     p.add_argument(
         "--report-out", type=Path, default=None, help="--report: write the table there (default --out)"
@@ -557,6 +676,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ):
         if value is not None and value < lo:
             p.error(f"--{name} must be >= {lo}, got {value}")
+    if not 0.0 < a.width < 1.0:
+        p.error(f"--width must lie in (0, 1), got {a.width}")
     if a.lr is not None and not 0.0 < a.lr < 1.0:
         p.error(f"--lr must lie in (0, 1), got {a.lr}")
     a.out.mkdir(parents=True, exist_ok=True)
@@ -565,6 +686,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         if not a.json:
             for key, value in summary.items():
                 print(f"{key}: {value:.3g}")
+    elif a.transfer is not None:
+        command = "python benchmarks/rl.py " + " ".join(sys.argv[1:] if argv is None else argv)
+        summary = transfer(a.out, a.seeds, a.transfer, a.transfer_config, a.report_out or a.out, command)
     elif a.train or a.report:
         summary = train(a) if a.train else report(a.out, a.run, a.seeds, a.report_out)
         if not a.json:

@@ -327,6 +327,9 @@ def main() -> None:
         if name not in METHODS or not n.isdigit() or int(n) < 1:
             parser.error(f"--budgets: expected METHOD=N with METHOD in {list(METHODS)}, got {item!r}")
         budgets[name] = min(int(n), args.budget)
+    read_at = READ_AT
+    if args.quick:
+        args.seeds, args.dofs, budgets, read_at = 2, [4], dict.fromkeys(METHODS, 20), (5, 10, 20)
     seeds = dict.fromkeys(METHODS, args.seeds)
     for item in args.method_seeds:
         name, _, n = item.partition("=")
@@ -340,9 +343,6 @@ def main() -> None:
                 f"[1, --seeds], got {item!r}"
             )
         seeds[name] = int(n)
-    read_at = READ_AT
-    if args.quick:
-        args.seeds, args.dofs, budgets, read_at = 2, [4], dict.fromkeys(METHODS, 20), (5, 10, 20)
     dofs = [d - 1 for d in args.dofs]
     cfg = load_control_config()
     lower, upper = cfg.bounds.arrays()

@@ -14,6 +14,9 @@ from botorch.utils.multi_objective.hypervolume import Hypervolume, infer_referen
 from test_tuning import CrashError, crashing_factory, toy_factory, toy_problem
 
 from pamarm.cli import main
+from pamarm.control.params import load_control_config
+from pamarm.experiments.tuning import make_problem
+from pamarm.learning.acquisition import PosteriorLogNEHVI, front_frequency_2d, nondominated_cells_2d
 from pamarm.learning.fronts import (
     check_objectives,
     front_summary,
@@ -29,6 +32,7 @@ from pamarm.learning.optimizers import make_optimizer
 from pamarm.learning.pareto import hypervolume, hypervolume_trace, pareto_mask
 from pamarm.learning.store import TrialStore
 from pamarm.learning.tuning import tune
+from pamarm.robot.arm_config import load_arm_config
 
 CHEAP_MOBO = {
     "n_initial": 4,
@@ -134,6 +138,65 @@ def test_the_acquisition_is_botorchs_qlognehvi_with_its_own_baseline_pruning() -
     assert ours(front_u)[0] > ours(np.array([[1.0, 0.0, 1.0]]))[0]
 
 
+def test_posterior_log_nehvi_is_botorchs_qlognehvi_with_its_gradient() -> None:
+    """The compiled acquisition on the exact posteriors = BoTorch's qLogNEHVI on the same baseline."""
+    opt = told(24, seed=1)
+    posteriors = opt.posteriors()
+    z = np.concatenate([p.train_z.numpy() for p in posteriors], axis=1)
+    ref = infer_reference_point(-torch.from_numpy(z[pareto_mask(z)]))
+    index = np.arange(0, 24, 3)
+    ours = PosteriorLogNEHVI(posteriors, index, ref.numpy(), mc_samples=64, seed=7)
+    reference = qLogNoisyExpectedHypervolumeImprovement(
+        ModelListGP(*[p.model() for p in posteriors]),
+        ref_point=ref,
+        X_baseline=posteriors[0].train_u[torch.from_numpy(index)],
+        sampler=SobolQMCNormalSampler(torch.Size([64]), seed=7),
+        objective=GenericMCMultiOutputObjective(lambda samples, X=None: -samples),
+    )
+    # random points and training points off the baseline (at a baseline point the candidate's
+    # conditional variance cancels to rounding in both, and which jitter it gets is rounding's choice)
+    off = np.setdiff1d(np.arange(24), index)
+    u = np.concatenate([np.random.default_rng(3).random((24, 3)), posteriors[0].train_u.numpy()[off]])
+    x = torch.from_numpy(u).unsqueeze(-2).requires_grad_(True)
+    expected = reference(x)
+    (expected_grad,) = torch.autograd.grad(expected.sum(), x)
+    np.testing.assert_allclose(ours(u), expected.detach().numpy(), rtol=1e-8)
+    value, grad = ours.value_and_gradient(u)
+    np.testing.assert_allclose(value, expected.detach().numpy(), rtol=1e-8)
+    np.testing.assert_allclose(grad, expected_grad.squeeze(-2).numpy(), rtol=1e-6, atol=1e-8)
+
+
+def test_posterior_log_nehvi_without_a_baseline_is_botorchs() -> None:
+    """No observed point on any sampled front (an empty baseline): the whole quadrant above r counts."""
+    posteriors = told(12, seed=2).posteriors()
+    ref = torch.tensor([5.0, 5.0], dtype=torch.float64)  # maximized -z: no point is above it
+    ours = PosteriorLogNEHVI(posteriors, np.empty(0, dtype=int), ref.numpy(), mc_samples=32, seed=3)
+    reference = qLogNoisyExpectedHypervolumeImprovement(
+        ModelListGP(*[p.model() for p in posteriors]),
+        ref_point=ref,
+        X_baseline=posteriors[0].train_u[:0],
+        sampler=SobolQMCNormalSampler(torch.Size([32]), seed=3),
+        objective=GenericMCMultiOutputObjective(lambda samples, X=None: -samples),
+    )
+    u = np.random.default_rng(4).random((8, 3))
+    expected = reference(torch.from_numpy(u).unsqueeze(-2)).detach().numpy()
+    np.testing.assert_allclose(ours(u), expected, rtol=1e-8)
+
+
+def test_cells_and_front_frequency_of_hand_made_samples() -> None:
+    # sample 0: front (3, 1), (2, 2), (1, 3) (maximized) above r = (0, 0); (1, 1) dominated, (-1, 5) below r
+    y = np.array([[[1.0, 3.0], [2.0, 2.0], [1.0, 1.0], [3.0, 1.0], [-1.0, 5.0]]])
+    lower, log_length, n_cells = nondominated_cells_2d(y, np.zeros(2))
+    assert n_cells[0] == 4
+    np.testing.assert_array_equal(lower[0, :4], [[0, 3], [1, 2], [2, 1], [3, 0]])
+    np.testing.assert_allclose(np.exp(log_length[0, :4, 0]), [1, 1, 1, 1e10 - 3])
+    frequency = front_frequency_2d(np.concatenate([y, -y]), np.zeros(2))
+    np.testing.assert_allclose(frequency, [0.5, 0.5, 0, 0.5, 0])
+    # no point above the reference: one cell, the whole quadrant
+    lower, _, n_cells = nondominated_cells_2d(-y, np.zeros(2))
+    assert n_cells[0] == 1 and np.array_equal(lower[0, 0], [0.0, 0.0])
+
+
 # ------------------------------------------------------------------ optimizer
 
 
@@ -166,6 +229,26 @@ def test_design_then_model_and_failed_trials() -> None:
         opt.tell(x, np.array([1.0, 2.0]), failed=True)
     with pytest.raises(ValueError, match="n_objectives"):
         MultiObjectiveBO(np.array([[0.0, 1.0]]), 0, n_objectives=1)
+
+
+def test_the_last_trials_minimize_the_weighted_sum_by_algorithm_1s_acquisition() -> None:
+    opt = told(8, weights=(2.0, 0.5), exploit_from=10)
+    single_settings = {k: v for k, v in CHEAP_MOBO.items() if k not in ("mc_samples", "prune_samples")}
+    single = make_optimizer("bo", np.array([[0.0, 1.0]] * 3), 0, **single_settings)
+    for x, y in zip(opt.X, opt.Y, strict=True):
+        single.tell(x, float(np.array([2.0, 0.5]) @ y))
+    for n in range(8, 12):  # front search until trial 10, then the weighted sum's LogEI on the same trials
+        x = opt.ask()
+        assert np.array_equal(x, single.ask()) == (n >= 10)
+        y = two_objectives(x)
+        opt.tell(x, y)
+        single.tell(x, float(np.array([2.0, 0.5]) @ y))
+    with pytest.raises(ValueError, match="go together"):
+        told(2, weights=(1.0, 1.0))
+    with pytest.raises(ValueError, match="weights must be 2"):
+        told(2, weights=(1.0,), exploit_from=3)
+    problem = make_problem(load_control_config(), load_arm_config(), 20, 0, optimizer="qlognehvi")
+    assert problem.optimizer(0).exploit_from == 12  # [pareto] exploit_fraction = 0.4 of 20
 
 
 def test_the_model_front_is_non_dominated_and_near_the_true_front() -> None:

@@ -20,7 +20,10 @@ makes the run multi-objective (issue 36): each DoF's optimizer (``qlognehvi`` by
 front (``front``: ``[objectives..., p0]`` of the non-dominated trials), its normalized ``hypervolume``
 against ``[pareto] reference_factor`` times ``θ_man``'s losses (:mod:`pamarm.learning.fronts`), and
 under ``pareto`` the hypervolume after each trial, the model's front and ``p0`` along the front;
-``θ_opt`` is the front's scalarized best for the configured weights.
+``θ_opt`` is the front's scalarized best for the configured weights. The last ``[pareto]
+exploit_fraction`` of each DoF's iterations (40 %) minimize that weighted sum of the objectives by
+Algorithm 1's acquisition on the same trials (:func:`~pamarm.learning.fronts.exploitation`), so
+the front is searched first and its scalarized best refined last.
 
 ``--optimizer`` picks the tuner by name from :mod:`pamarm.learning.optimizers` (``bo``, Algorithm 1's,
 by default; ``cmaes``, ``random``, ``tpe`` for comparison): the same store, scoring and resume; the
@@ -63,7 +66,7 @@ from pamarm.experiments.common import (
 from pamarm.experiments.tuning_figures import plot_botrack, plot_mintrace, plot_pareto
 from pamarm.experiments.tuning_summary import result_dict
 from pamarm.experiments.tuning_table import write_perfcomp
-from pamarm.learning.fronts import OBJECTIVES, check_objectives, front_summary, reference_point
+from pamarm.learning.fronts import OBJECTIVES, check_objectives, exploitation, front_summary, reference_point
 from pamarm.learning.losses import losses, rmse_deg
 from pamarm.learning.optimizers import MULTI_OBJECTIVE, OPTIMIZERS
 from pamarm.learning.store import DB_NAME, RESULT_NAME, TrialStore
@@ -150,16 +153,29 @@ def make_problem(
     :attr:`~pamarm.learning.tuning.TuningProblem.objectives`.
     """
     lower, upper = control.bounds.arrays()
+    weights = Weights.of(control.weights)
+    front_search = optimizer_factory is None and optimizer in MULTI_OBJECTIVE
+    options = (
+        exploitation(
+            DEFAULT_OBJECTIVES if objectives is None else objectives,
+            weights,
+            iterations,
+            control.pareto.exploit_fraction,
+        )
+        if front_search
+        else {}
+    )
     return TuningProblem(
         reference=control.hitting.reference(arm.physics.control_period),
         theta_manual=control.manual.array(),
         lower=lower,
         upper=upper,
-        weights=Weights.of(control.weights),
+        weights=weights,
         iterations=iterations,
         seed=seed,
         monitor=control.safety.monitor(),
         optimizer_name=optimizer,
+        optimizer_options=options,
         optimizer_factory=optimizer_factory,
         objectives=objectives,
     )

@@ -83,7 +83,7 @@ class Court:
             found, _ = recorded_balls(
                 folder,
                 self.model,
-                float(np.linalg.norm(self.model.config.placement.base)) + 1.0,
+                self.model.config.placement.handover_reach_m,
                 self.task.duration_s,
             )
             balls += found

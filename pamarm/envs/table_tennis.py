@@ -86,7 +86,7 @@ class Balls:
         from pamarm.experiments.return_balls import filter_estimate, recorded_balls
 
         self.model, self.task = model, task
-        self.reach = float(np.linalg.norm(model.config.placement.base)) + 1.0  # as pamarm return-balls
+        self.reach = model.config.placement.handover_reach_m
         self.recorded: list[Ball] = []
         if launches is not None:
             if not Path(launches).is_dir():

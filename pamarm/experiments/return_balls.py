@@ -467,7 +467,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         require("imageio.v2", "gym")
         require("imageio_ffmpeg", "gym")
     out = prepare_out(args.out, args.command, args.force)
-    reach = float(np.linalg.norm(model.config.placement.base)) + 1.0
+    reach = model.config.placement.handover_reach_m
     if args.launches is not None:
         balls, refused = recorded_balls(args.launches, model, reach, task.duration_s)
         launcher_of = {b.name: b.name.split("/")[0] for b in balls}

@@ -12,8 +12,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from pamarm.control.params import load_control_config
 from pamarm.experiments.return_balls import (
     plot_landings,
@@ -43,7 +41,7 @@ def run_returns_section(
     model = load_model() if model is None else model
     arm = load_arm_config() if arm is None else arm
     task, control = load_return_config(), load_control_config()
-    reach = float(np.linalg.norm(model.config.placement.base)) + 1.0
+    reach = model.config.placement.handover_reach_m
     balls = []
     for folder in sorted(p for p in data.iterdir() if p.is_dir()):
         found, _ = recorded_balls(folder, model, reach, task.duration_s)

@@ -11,6 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from pamarm.config import load, param
 
 DOC = "docs/ball.md"
@@ -267,6 +269,20 @@ class PlacementConfig:
         source=f"chosen: the recorded balls pass through this arm's racket reach ({DOC}, Placement)",
     )
     yaw_deg: float = param(0.0, unit="deg", lo=-180.0, hi=180.0, source=f"chosen ({DOC}, Placement)")
+    handover_margin_m: float = param(
+        1.0,
+        unit="m",
+        lo=0.0,
+        hi=5.0,
+        source="chosen: about the arm's reach with the racket; a recorded flight is replayed until it comes "
+        "within |base| + this of the recordings' origin, then simulated (docs/table-tennis.md)",
+    )
+
+    @property
+    def handover_reach_m(self) -> float:
+        """m: the distance from the recordings' origin within which a replayed flight is handed over
+        to the model (:func:`pamarm.world.launcher.replay`'s ``reach``)."""
+        return float(np.linalg.norm(self.base)) + self.handover_margin_m
 
 
 @dataclass(frozen=True)

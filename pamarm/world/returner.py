@@ -34,6 +34,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -223,6 +224,16 @@ def _flight(s0: np.ndarray, p: np.ndarray, h: float, t_max: float) -> np.ndarray
 def _landing(s0: np.ndarray, p: np.ndarray, h: float, t_max: float) -> np.ndarray:
     """(t, x, y, z) of :func:`_flight`: where and when the ball first comes down to the table's plane."""
     return _flight(s0, p, h, t_max)[:4]
+
+
+def landing_point(
+    before: np.ndarray, now: np.ndarray, p: np.ndarray, period: float, n_steps: int
+) -> np.ndarray:
+    """(3,) m: where a ball that met the table during a control period came down, the table-plane
+    crossing of its free flight from the period's start state ``before`` (ball state, recordings'
+    frame) at the plant's step ``period / n_steps``; ``now``'s position where none is found."""
+    out = _landing(before, p, period / n_steps, 2.0 * period)
+    return out[1:] if np.isfinite(out[0]) else now[:3].copy()
 
 
 class ShotModels:
@@ -486,6 +497,29 @@ class BallRecord:
     def hit(self) -> bool:
         return self.racket_hits == 1
 
+    @classmethod
+    def of(
+        cls, *, hits: int, net: bool, landing: np.ndarray, target: np.ndarray, p: np.ndarray, **rest: Any
+    ) -> BallRecord:
+        """The record of a ball touched ``hits`` times that came down at ``landing`` (3,) (NaN: it did
+        not): returned when touched once, no net after it and ``landing`` on the opponent's half of
+        the table of ``p`` (:func:`pamarm.world.ball.physics_params`); ``target`` (3,) the landing
+        target; ``rest`` the speeds, ``closest_m``, ``aborted`` and ``reason``."""
+        landed = bool(np.isfinite(landing[0]))
+        on_half = (
+            landed
+            and p[ball.P_TABLE_X0] <= landing[0] <= p[ball.P_TABLE_X1]
+            and p[ball.P_NET_Y] <= landing[1] <= p[ball.P_TABLE_Y1]
+        )
+        return cls(
+            racket_hits=hits,
+            returned=bool(hits == 1 and not net and on_half),
+            landing=landing,
+            landing_error_m=float(np.linalg.norm(landing[:2] - target[:2])) if landed else math.nan,
+            net=net,
+            **rest,
+        )
+
 
 def judge(
     world: World,
@@ -539,26 +573,19 @@ def judge(
             top = max(top, float(np.linalg.norm(world.ball[3:6])))
             net = net or bool(events & NET)
         if events & TABLE and hits:  # a bounce before the hit is the serve's, on the arm's half
-            out = _landing(before, p, world.period / world.n_steps, 2.0 * world.period)
-            landing = out[1:] if np.isfinite(out[0]) else world.ball[:3].copy()
+            landing = landing_point(before, world.ball, p, world.period, world.n_steps)
             break
         if world.ball[2] < p[ball.P_TABLE_Z] - 0.3:
             break  # below the table's top: the ball is gone
-    on_half = bool(
-        np.isfinite(landing[0])
-        and p[ball.P_TABLE_X0] <= landing[0] <= p[ball.P_TABLE_X1]
-        and p[ball.P_NET_Y] <= landing[1] <= p[ball.P_TABLE_Y1]
-    )
-    error = float(np.linalg.norm(landing[:2] - target[:2])) if np.isfinite(landing[0]) else math.nan
-    return BallRecord(
-        racket_hits=hits,
-        returned=bool(hits == 1 and not net and on_half),
+    return BallRecord.of(
+        hits=hits,
+        net=net,
         landing=landing,
-        landing_error_m=error,
+        target=target,
+        p=p,
         speed_out_mps=speed_out,
         top_speed_mps=top,
         closest_m=closest,
-        net=net,
         aborted=aborted,
         reason=reason,
     )

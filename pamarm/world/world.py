@@ -79,7 +79,7 @@ def _hermite(joints: np.ndarray, period: float, s: float, q: np.ndarray) -> None
 
 
 @njit(cache=True, error_model="numpy")
-def _face(
+def racket_face(
     joints: np.ndarray, period: float, s: float, w: np.ndarray, centre: np.ndarray, normal: np.ndarray
 ) -> np.ndarray:
     """The blade's centre and face normal (+y of the hand) in the recordings' frame at ``s``; returns
@@ -143,7 +143,7 @@ def _racket_contact(
     for _ in range(8):
         f = lo + (hi - lo) * glo / (glo - ghi)
         flight(s, p, f * h, trial)
-        _face(joints, period, s0 + f * (s1 - s0), w, c, n)
+        racket_face(joints, period, s0 + f * (s1 - s0), w, c, n)
         g = side * _distance(trial, c, n) - radius - thick
         if abs(g) < 1e-10:
             break
@@ -156,12 +156,12 @@ def _racket_contact(
     # The face's velocity at the contact point (fixed in the hand), by a central difference in time.
     t_c = s0 + f * (s1 - s0)
     face = side * n
-    rot = _face(joints, period, t_c, w, c, n)
+    rot = racket_face(joints, period, t_c, w, c, n)
     local = rot.T @ (trial[:3] - radius * face - c)
     ds = DIFFERENCE_S / period
     cp, cm = np.empty(3), np.empty(3)
-    rot_p = _face(joints, period, t_c + ds, w, cp, n)
-    rot_m = _face(joints, period, t_c - ds, w, cm, n)
+    rot_p = racket_face(joints, period, t_c + ds, w, cp, n)
+    rot_m = racket_face(joints, period, t_c - ds, w, cm, n)
     v_c = ((cp + rot_p @ local) - (cm + rot_m @ local)) / (2.0 * DIFFERENCE_S)
     if (trial[3] - v_c[0]) * face[0] + (trial[4] - v_c[1]) * face[1] + (trial[5] - v_c[2]) * face[2] >= 0.0:
         return False
@@ -195,8 +195,8 @@ def advance(
     h = period / n_steps
     radius, thick = p[P_RADIUS], w[R_HALF_THICKNESS]
     c, n, c1 = np.empty(3), np.empty(3), np.empty(3)
-    _face(joints, period, 1.0, w, c1, n)
-    _face(joints, period, 0.0, w, c, n)
+    racket_face(joints, period, 1.0, w, c1, n)
+    racket_face(joints, period, 0.0, w, c, n)
     # Far from the racket for the whole period (the ball's and the blade's travel bounded by their
     # chords plus FAR_MARGIN_M): plain flight steps.
     travel, gap = 0.0, 0.0
@@ -217,7 +217,7 @@ def advance(
         s0, s1 = k / n_steps, (k + 1) / n_steps
         before[:] = s
         event = step(s, p, h)
-        _face(joints, period, s1, w, c, n)
+        racket_face(joints, period, s1, w, c, n)
         d1 = _distance(s, c, n)
         side = 1.0 if d0 >= 0.0 else -1.0
         g0, g1 = side * d0 - radius - thick, side * d1 - radius - thick
@@ -305,5 +305,5 @@ class World:
         joints = np.zeros((4, N_DOF))
         joints[Q0] = joints[Q1] = q
         centre, normal = np.empty(3), np.empty(3)
-        _face(joints, self.period, 0.0, self._w, centre, normal)
+        racket_face(joints, self.period, 0.0, self._w, centre, normal)
         return centre, normal

@@ -39,7 +39,7 @@ from pamarm.control.tasks.base import compiled_task
 from pamarm.robot import kernel
 from pamarm.robot.interface import N_DOF
 from pamarm.world import ball
-from pamarm.world.world import DQ1, NET, Q1, RACKET, TABLE, _face, advance
+from pamarm.world.world import DQ1, NET, Q1, RACKET, TABLE, advance, racket_face
 
 RETURN_STATE = np.dtype(
     [
@@ -122,7 +122,7 @@ def _advance(task, i, arm, loop) -> None:  # type: ignore[no-untyped-def]
     events = advance(st.ball, task.p, task.w, st.joints, q, dq, period, n_steps)
     if st.hits == 0:  # judge's closest: the ball and the blade at the period's start
         centre, normal = np.empty(3), np.empty(3)
-        _face(st.joints, period, 0.0, task.w, centre, normal)
+        racket_face(st.joints, period, 0.0, task.w, centre, normal)
         d = 0.0
         for a in range(3):
             d += (st.before[a] - centre[a]) ** 2
@@ -264,29 +264,21 @@ class TableTennisReturn(NamedTuple):
         table-plane crossing of the free flight from the landing period's start; returned when
         touched once, no net after it and its first table contact on the opponent's half; ``target``
         (3,) the landing target (recordings' frame)."""
-        from pamarm.world.returner import BallRecord, _landing  # the returner's rollout imports the tick
+        from pamarm.world.returner import BallRecord, landing_point  # the returner's rollout imports the tick
 
         st, p, c = self.state[i], self.p, self.constants
         landing = np.full(3, math.nan)
         if st["landed"]:
-            out = _landing(st["before"], p, c[C_PERIOD] / c[C_STEPS], 2.0 * c[C_PERIOD])
-            landing = out[1:] if np.isfinite(out[0]) else st["ball"][:3].copy()
-        hits = int(st["hits"])
-        landed = bool(np.isfinite(landing[0]))
-        on_half = bool(
-            landed
-            and p[ball.P_TABLE_X0] <= landing[0] <= p[ball.P_TABLE_X1]
-            and p[ball.P_NET_Y] <= landing[1] <= p[ball.P_TABLE_Y1]
-        )
-        return BallRecord(
-            racket_hits=hits,
-            returned=bool(hits == 1 and not st["net"] and on_half),
+            landing = landing_point(st["before"], st["ball"], p, c[C_PERIOD], int(c[C_STEPS]))
+        return BallRecord.of(
+            hits=int(st["hits"]),
+            net=bool(st["net"]),
             landing=landing,
-            landing_error_m=float(np.linalg.norm(landing[:2] - target[:2])) if landed else math.nan,
+            target=target,
+            p=p,
             speed_out_mps=float(st["speed_out"]),
             top_speed_mps=float(st["top_speed"]),
             closest_m=float(st["closest"]),
-            net=bool(st["net"]),
             aborted=aborted,
             reason=reason,
         )

@@ -35,12 +35,12 @@ import numpy as np
 from pamarm.control.controller import PIDFF
 from pamarm.control.intercept import Correction
 from pamarm.control.params import load_control_config
-from pamarm.experiments.return_balls import filter_estimate, recorded_balls
 from pamarm.learning.returns import LearningCurve, learn
 from pamarm.plots import new_figure, save
 from pamarm.robot.arm_config import load_arm_config
 from pamarm.robot.sim import SimulatedArm
 from pamarm.world.fit import load_model
+from pamarm.world.launches import filter_estimate, recorded_balls
 from pamarm.world.racket import racket_geoms
 from pamarm.world.returner import (
     Ball,

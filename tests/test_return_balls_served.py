@@ -24,11 +24,12 @@ from pamarm.cli import main
 from pamarm.errors import UsageError
 from pamarm.experiments import return_balls
 from pamarm.experiments.common import REMOTE_TIMEOUT_S, end_effector_geoms
-from pamarm.experiments.return_balls import check_served_racket, recorded_balls
+from pamarm.experiments.return_balls import check_served_racket
 from pamarm.robot.backend import describe_end_effector
 from pamarm.robot.remote import RemoteArm, connect
 from pamarm.world.config import load_table_tennis_config
 from pamarm.world.fit import load_model
+from pamarm.world.launches import recorded_balls
 from pamarm.world.returner import load_return_config
 
 DATA = Path(__file__).parent / "data" / "ball-trajectories"

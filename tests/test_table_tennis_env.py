@@ -13,8 +13,8 @@ from gymnasium.utils.env_checker import check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import pamarm.envs
-from pamarm.experiments.return_balls import launched_balls
 from pamarm.learning.returns import reward
+from pamarm.world.launches import launched_balls
 from pamarm.world.returner import ReturnConfig, judge
 from pamarm.world.world import World
 

@@ -59,6 +59,7 @@ from pamarm.robot.render import check_size
 from pamarm.robot.sim import SimulatedArm
 from pamarm.world.fit import BallModel, load_model
 from pamarm.world.launcher import BallPath, ParametricLauncher
+from pamarm.world.launches import MAX_BALLS, filter_estimate, recorded_balls
 from pamarm.world.racket import racket_geoms
 from pamarm.world.returner import Ball, ReturnConfig, ShotModels, load_return_config, plan_return
 from pamarm.world.tracker import Observation, Tracker
@@ -83,8 +84,6 @@ class Balls:
     the parametric launcher of ``model``; :meth:`draw` gives one ball from a generator."""
 
     def __init__(self, model: BallModel, task: ReturnConfig, launches: str | Path | None) -> None:
-        from pamarm.experiments.return_balls import filter_estimate, recorded_balls
-
         self.model, self.task = model, task
         self.reach = model.config.placement.handover_reach_m
         self.recorded: list[Ball] = []
@@ -105,9 +104,6 @@ class Balls:
         """The next ball of the stream ``rng``: a recorded flight, or the launcher's ball ``b`` of a
         launcher position (both drawn from ``rng``), the ball ``pamarm return-balls --balls 1 --seed b
         --launcher NAME`` plays."""
-        # return-balls seeds the tracker of its ball i of seed s with s MAX_BALLS + i
-        from pamarm.experiments.return_balls import MAX_BALLS
-
         if self.recorded:
             return self.recorded[int(rng.integers(len(self.recorded)))]
         name = self.launchers[int(rng.integers(len(self.launchers)))]

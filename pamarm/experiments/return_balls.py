@@ -67,16 +67,12 @@ from pamarm.experiments.returns_video import (
 from pamarm.plots import new_figure, save
 from pamarm.robot.backend import describe_end_effector
 from pamarm.robot.interface import Robot
-from pamarm.world import ball
 from pamarm.world.config import RacketConfig, load_table_tennis_config
-from pamarm.world.filter import BallFilter
-from pamarm.world.fit import DT, BallModel, load_model
-from pamarm.world.launcher import BallPath, ParametricLauncher, replay
+from pamarm.world.fit import BallModel, load_model
+from pamarm.world.launches import MAX_BALLS, filter_estimate, launched_balls, recorded_balls
 from pamarm.world.racket import racket_geoms
-from pamarm.world.recordings import load_flights
 from pamarm.world.returner import (
     Ball,
-    Estimate,
     Played,
     ReturnConfig,
     ShotModels,
@@ -84,10 +80,7 @@ from pamarm.world.returner import (
     load_return_config,
     play_ball,
 )
-from pamarm.world.tracker import Tracker, recorded_observations
 from pamarm.world.world import World
-
-MAX_BALLS = 100_000
 
 
 def _target(text: str) -> tuple[float, float]:
@@ -206,18 +199,6 @@ def check_served_racket(description: dict[str, Any], racket: RacketConfig, addre
     )
 
 
-def _ball(name: str, path: BallPath, seen: list[Any]) -> Ball:
-    return Ball(
-        name=name,
-        t=path.t,
-        states=path.states,
-        handover=path.handover,
-        seen_available=np.array([o.available for o in seen]),
-        seen_t=np.array([o.t for o in seen]),
-        seen=np.array([o.position for o in seen]).reshape(-1, 3),
-    )
-
-
 def refusal(path: Path, why: str) -> str:
     """Why the recorded flight ``path`` was refused, a broken symbolic link named as such."""
     if path.is_symlink() and not path.exists():
@@ -226,50 +207,6 @@ def refusal(path: Path, why: str) -> str:
             "(a relative link is read from the link's own folder)"
         )
     return why
-
-
-def recorded_balls(
-    folder: Path, model: BallModel, reach: float, duration: float
-) -> tuple[list[Ball], list[Any]]:
-    """Every flight under ``folder`` replayed, with its own samples as the tracked positions;
-    ``(balls, refused)``."""
-    flights, refused = load_flights([folder])
-    balls = [
-        _ball(f.name, replay(f, model, reach, duration), recorded_observations(f, model.config.tracker))
-        for f in flights
-    ]
-    return balls, refused
-
-
-def launched_balls(model: BallModel, launcher: str, n: int, seed: int, duration: float) -> list[Ball]:
-    """``n`` fresh balls of the parametric launcher (seed ``seed``), seen by the simulated tracker."""
-    gun = ParametricLauncher(model.prior(launcher), seed=seed)
-    balls = []
-    for i in range(n):
-        path = gun.launch(model, duration)
-        tracker = Tracker(model.config.tracker, seed=seed * MAX_BALLS + i)
-        seen = [o for t, s in zip(path.t, path.states, strict=True) for o in tracker.step(float(t), s[:3])]
-        balls.append(_ball(f"{launcher}#{i}", path, seen))
-    return balls
-
-
-def filter_estimate(model: BallModel, launcher_of: dict[str, str]) -> Estimate:
-    """``estimate(ball, t)`` (:data:`pamarm.world.returner.Estimate`) by the ball world's filter with
-    the ball's launcher's spin prior, fed the positions available by ``t``."""
-    p = ball.physics_params(model.config)
-
-    def estimate(item: Ball, t: float) -> np.ndarray:
-        prior = model.prior(launcher_of[item.name])
-        filt = BallFilter(p, model.config.filter, prior.spin_mean, prior.spin_cov, DT)
-        for t_seen, z in zip(
-            item.seen_t[item.seen_available <= t], item.seen[item.seen_available <= t], strict=True
-        ):
-            filt.update(float(t_seen), z)
-        if not filt.ready:
-            raise RuntimeError(f"{item.name}: fewer than two tracked positions by t = {t} s")
-        return filt.state_at(t)
-
-    return estimate
 
 
 def record(item: Ball, played: Played) -> dict[str, Any]:

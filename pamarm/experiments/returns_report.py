@@ -16,13 +16,13 @@ from pamarm.control.params import load_control_config
 from pamarm.experiments.return_balls import (
     plot_landings,
     plot_speeds,
-    recorded_balls,
     run_returns,
     summarize,
 )
 from pamarm.robot.arm_config import ArmConfig, load_arm_config
 from pamarm.robot.sim import SimulatedArm
 from pamarm.world.fit import BallModel, load_model
+from pamarm.world.launches import recorded_balls
 from pamarm.world.racket import racket_geoms
 from pamarm.world.returner import ShotModels, load_return_config
 

@@ -1,0 +1,79 @@
+"""The balls a return plays: recorded flights replayed (the ball world's launcher (a)), fresh balls
+of the parametric launcher (b), each with what the tracker saw of it, and the filter's estimate
+from those observations (``docs/table-tennis.md``); shared by ``pamarm return-balls``, the return
+task's environments and ``benchmarks/returns.py``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pamarm.world import ball
+from pamarm.world.filter import BallFilter
+from pamarm.world.fit import DT, BallModel
+from pamarm.world.launcher import BallPath, ParametricLauncher, replay
+from pamarm.world.recordings import load_flights
+from pamarm.world.returner import Ball, Estimate
+from pamarm.world.tracker import Tracker, recorded_observations
+
+MAX_BALLS = 100_000
+"""The most fresh balls of one seed: ball ``i`` of seed ``s`` is tracked with the noise seed
+``s MAX_BALLS + i``."""
+
+
+def _ball(name: str, path: BallPath, seen: list[Any]) -> Ball:
+    return Ball(
+        name=name,
+        t=path.t,
+        states=path.states,
+        handover=path.handover,
+        seen_available=np.array([o.available for o in seen]),
+        seen_t=np.array([o.t for o in seen]),
+        seen=np.array([o.position for o in seen]).reshape(-1, 3),
+    )
+
+
+def recorded_balls(
+    folder: Path, model: BallModel, reach: float, duration: float
+) -> tuple[list[Ball], list[Any]]:
+    """Every flight under ``folder`` replayed, with its own samples as the tracked positions;
+    ``(balls, refused)``."""
+    flights, refused = load_flights([folder])
+    balls = [
+        _ball(f.name, replay(f, model, reach, duration), recorded_observations(f, model.config.tracker))
+        for f in flights
+    ]
+    return balls, refused
+
+
+def launched_balls(model: BallModel, launcher: str, n: int, seed: int, duration: float) -> list[Ball]:
+    """``n`` fresh balls of the parametric launcher (seed ``seed``), seen by the simulated tracker."""
+    gun = ParametricLauncher(model.prior(launcher), seed=seed)
+    balls = []
+    for i in range(n):
+        path = gun.launch(model, duration)
+        tracker = Tracker(model.config.tracker, seed=seed * MAX_BALLS + i)
+        seen = [o for t, s in zip(path.t, path.states, strict=True) for o in tracker.step(float(t), s[:3])]
+        balls.append(_ball(f"{launcher}#{i}", path, seen))
+    return balls
+
+
+def filter_estimate(model: BallModel, launcher_of: dict[str, str]) -> Estimate:
+    """``estimate(ball, t)`` (:data:`pamarm.world.returner.Estimate`) by the ball world's filter with
+    the ball's launcher's spin prior, fed the positions available by ``t``."""
+    p = ball.physics_params(model.config)
+
+    def estimate(item: Ball, t: float) -> np.ndarray:
+        prior = model.prior(launcher_of[item.name])
+        filt = BallFilter(p, model.config.filter, prior.spin_mean, prior.spin_cov, DT)
+        for t_seen, z in zip(
+            item.seen_t[item.seen_available <= t], item.seen[item.seen_available <= t], strict=True
+        ):
+            filt.update(float(t_seen), z)
+        if not filt.ready:
+            raise RuntimeError(f"{item.name}: fewer than two tracked positions by t = {t} s")
+        return filt.state_at(t)
+
+    return estimate

@@ -52,14 +52,14 @@ from pamarm.control.params import ControlConfig, load_control_config
 from pamarm.control.tasks import TaskContext, table_tennis_return
 from pamarm.control.trajectories import Reference, via_points
 from pamarm.envs.hit_tracking import HitTrackingEnv, check_options, spaces_of
-from pamarm.envs.vector import HitTrackingVectorEnv
+from pamarm.envs.vector import HitTrackingVectorEnv, vector_mode
 from pamarm.learning.returns import reward
 from pamarm.robot.arm_config import ArmConfig, load_arm_config
 from pamarm.robot.render import check_size
 from pamarm.robot.sim import SimulatedArm
 from pamarm.world.fit import BallModel, load_model
 from pamarm.world.launcher import BallPath, ParametricLauncher
-from pamarm.world.launches import MAX_BALLS, filter_estimate, recorded_balls
+from pamarm.world.launches import MAX_BALLS, ball_of, filter_estimate, recorded_balls
 from pamarm.world.racket import racket_geoms
 from pamarm.world.returner import Ball, ReturnConfig, ShotModels, load_return_config, plan_return
 from pamarm.world.tracker import Observation, Tracker
@@ -112,15 +112,7 @@ class Balls:
         path = gun.launch(self.model, self.task.duration_s)
         seen = tracked(path, Tracker(self.model.config.tracker, seed=b * MAX_BALLS))
         self.launcher_of[f"{name}#{b}"] = name
-        return Ball(
-            name=f"{name}#{b}",
-            t=path.t,
-            states=path.states,
-            handover=path.handover,
-            seen_available=np.array([o.available for o in seen]),
-            seen_t=np.array([o.t for o in seen]),
-            seen=np.array([o.position for o in seen]).reshape(-1, 3),
-        )
+        return ball_of(f"{name}#{b}", path, seen)
 
     def estimate(self, item: Ball, t: float) -> np.ndarray:
         """The filter's state (9,) at ``t`` s from the tracker's rows of ``item`` available by then."""
@@ -417,14 +409,7 @@ class TableTennisReturnVectorEnv(HitTrackingVectorEnv):
     ) -> None:
         from gymnasium.vector.utils import batch_space
 
-        if not (isinstance(num_envs, int) and not isinstance(num_envs, bool) and num_envs >= 1):
-            raise ValueError(f"num_envs must be an integer >= 1 (arms), got {num_envs!r}")
-        try:
-            mode = AutoresetMode(autoreset_mode)
-        except ValueError as err:
-            raise ValueError(
-                f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, got {autoreset_mode!r}"
-            ) from err
+        mode = vector_mode(num_envs, autoreset_mode)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode of a vector env must be None or 'rgb_array', got {render_mode!r}")
         check_size(width, height)

@@ -50,6 +50,22 @@ from pamarm.robot.arm_config import ArmConfig
 from pamarm.robot.interface import N_MUSCLES
 
 
+def vector_mode(num_envs: Any, autoreset_mode: AutoresetMode | str) -> AutoresetMode:
+    """The autoreset mode of a vector env of ``num_envs`` arms, both checked.
+
+    Raises:
+        ValueError: ``num_envs`` not an integer >= 1, or an unknown ``autoreset_mode``.
+    """
+    if not (isinstance(num_envs, int) and not isinstance(num_envs, bool) and num_envs >= 1):
+        raise ValueError(f"num_envs must be an integer >= 1 (arms), got {num_envs!r}")
+    try:
+        return AutoresetMode(autoreset_mode)
+    except ValueError as err:
+        raise ValueError(
+            f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, got {autoreset_mode!r}"
+        ) from err
+
+
 class HitTrackingVectorEnv(VectorEnv):
     """``num_envs`` arms of ``pamarm/HitTracking-v0`` (action: the 8 desired pressures per arm).
 
@@ -96,14 +112,7 @@ class HitTrackingVectorEnv(VectorEnv):
         task: str | TaskBuilder = "hit_tracking",
         **options: Any,
     ) -> None:
-        if not (isinstance(num_envs, int) and not isinstance(num_envs, bool) and num_envs >= 1):
-            raise ValueError(f"num_envs must be an integer >= 1 (arms), got {num_envs!r}")
-        try:
-            mode = AutoresetMode(autoreset_mode)
-        except ValueError as err:
-            raise ValueError(
-                f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, got {autoreset_mode!r}"
-            ) from err
+        mode = vector_mode(num_envs, autoreset_mode)
         check_options(preview, preview_stride, render_mode, width, height)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode of a vector env must be None or 'rgb_array', got {render_mode!r}")

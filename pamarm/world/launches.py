@@ -23,7 +23,8 @@ MAX_BALLS = 100_000
 ``s MAX_BALLS + i``."""
 
 
-def _ball(name: str, path: BallPath, seen: list[Any]) -> Ball:
+def ball_of(name: str, path: BallPath, seen: list[Any]) -> Ball:
+    """The ball ``name`` on its true ``path`` with the observations ``seen`` of it (time order)."""
     return Ball(
         name=name,
         t=path.t,
@@ -42,7 +43,7 @@ def recorded_balls(
     ``(balls, refused)``."""
     flights, refused = load_flights([folder])
     balls = [
-        _ball(f.name, replay(f, model, reach, duration), recorded_observations(f, model.config.tracker))
+        ball_of(f.name, replay(f, model, reach, duration), recorded_observations(f, model.config.tracker))
         for f in flights
     ]
     return balls, refused
@@ -56,7 +57,7 @@ def launched_balls(model: BallModel, launcher: str, n: int, seed: int, duration:
         path = gun.launch(model, duration)
         tracker = Tracker(model.config.tracker, seed=seed * MAX_BALLS + i)
         seen = [o for t, s in zip(path.t, path.states, strict=True) for o in tracker.step(float(t), s[:3])]
-        balls.append(_ball(f"{launcher}#{i}", path, seen))
+        balls.append(ball_of(f"{launcher}#{i}", path, seen))
     return balls
 
 

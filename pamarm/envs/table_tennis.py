@@ -429,18 +429,7 @@ class TableTennisReturnVectorEnv(HitTrackingVectorEnv):
         )
         self._resets = BallResets(self.loops, setup, self.residual)  # type: ignore[assignment]
         self._readout = ReturnReadout(self.loops, setup)  # type: ignore[assignment]
-        self.reference = self.loops.reference
-        self.num_envs = num_envs
-        self.autoreset_mode = mode
-        self.metadata = {  # type: ignore[misc]
-            **type(self).metadata,
-            "render_fps": round(1.0 / self.loops.arms[0].dt),
-            "autoreset_mode": mode,
-        }
-        self.render_mode = render_mode
-        self.render_arm = render_arm
-        self._size = (width, height)
-        self._renderer = None
+        self._settle(num_envs, mode, render_mode, render_arm, (width, height))
         self.single_action_space, self.single_observation_space = spaces_of(self._readout)  # type: ignore[arg-type]
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.observation_space = batch_space(self.single_observation_space, num_envs)

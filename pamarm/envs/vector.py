@@ -142,6 +142,22 @@ class HitTrackingVectorEnv(VectorEnv):
             options.get("theta"),
             integral_obs,
         )
+        self._settle(num_envs, mode, render_mode, render_arm, (width, height))
+        self.single_action_space, self.single_observation_space = spaces_of(self._readout)
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self._pending = np.zeros(num_envs, dtype=bool)  # NEXT_STEP: arms to reset at the next step
+        self._started = np.zeros(num_envs, dtype=bool)
+
+    def _settle(
+        self,
+        num_envs: int,
+        mode: AutoresetMode,
+        render_mode: str | None,
+        render_arm: int,
+        size: tuple[int, int],
+    ) -> None:
+        """The vector env's Gymnasium attributes, once its loops are built."""
         self.reference = self.loops.reference
         self.num_envs = num_envs
         self.autoreset_mode = mode
@@ -152,13 +168,8 @@ class HitTrackingVectorEnv(VectorEnv):
         }
         self.render_mode = render_mode
         self.render_arm = render_arm
-        self._size = (width, height)
+        self._size = size
         self._renderer: Any = None
-        self.single_action_space, self.single_observation_space = spaces_of(self._readout)
-        self.action_space = batch_space(self.single_action_space, num_envs)
-        self.observation_space = batch_space(self.single_observation_space, num_envs)
-        self._pending = np.zeros(num_envs, dtype=bool)  # NEXT_STEP: arms to reset at the next step
-        self._started = np.zeros(num_envs, dtype=bool)
 
     def reset(
         self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None

@@ -33,11 +33,11 @@ from pamarm.config import ConfigError, to_dict
 from pamarm.control.params import ControlConfig, load_control_config
 from pamarm.errors import UsageError
 from pamarm.experiments.common import (
+    add_config_file,
     add_number,
     add_out_option,
     add_robot_options,
     bounded_int,
-    config_file,
     control_config,
     prepare_out,
     robot_factory,
@@ -395,20 +395,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         DEFAULT_BUDGET,
         "rollouts on the arm, excitation included (one per experiment)",
     )
-    parser.add_argument(
-        "--model",
-        type=config_file(load_arm_config),
-        default=None,
-        metavar="TOML",
-        help="arm model the fit starts from (default: the packaged pamarm/configs/arm.toml)",
-    )
-    parser.add_argument(
-        "--adapt-config",
-        type=config_file(load_adapt_config),
-        default=None,
-        metavar="TOML",
-        help="adapt configuration (default: the packaged pamarm/configs/adapt.toml)",
-    )
+    add_config_file(parser, "--model", load_arm_config, "arm model the fit starts from", "arm.toml")
+    add_config_file(parser, "--adapt-config", load_adapt_config, "adapt configuration", "adapt.toml")
     add_identification_config_option(parser)
     parser.add_argument(
         "--no-baseline",

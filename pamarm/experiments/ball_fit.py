@@ -19,11 +19,11 @@ from tqdm import tqdm
 
 from pamarm.errors import UsageError
 from pamarm.experiments.common import (
+    add_config_file,
     add_number,
     add_out_option,
     bounded_float,
     bounded_int,
-    config_file,
     prepare_out,
 )
 from pamarm.plots import new_figure, save
@@ -93,12 +93,12 @@ def flagged_of(flights: list[Flight]) -> list[dict[str, Any]]:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_flights_argument(parser)
     add_out_option(parser, "results/ball-fit")
-    parser.add_argument(
+    add_config_file(
+        parser,
         "--config",
-        type=config_file(load_table_tennis_config),
-        default=None,
-        metavar="TOML",
-        help="the world's constants to start from (default: the packaged pamarm/configs/table_tennis.toml)",
+        load_table_tennis_config,
+        "the world's constants to start from",
+        "table_tennis.toml",
     )
     add_number(parser, "--folds", bounded_int(2, 50), 5, "cross-validation folds, by flight")
     add_number(parser, "--seed", bounded_int(0, 2**31 - 1), 0, "seed of the folds")

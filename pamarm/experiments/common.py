@@ -109,6 +109,15 @@ def config_file(load: Callable[[Path], Any]) -> Callable[[str], Path]:
     return parse
 
 
+def add_config_file(
+    parser: argparse.ArgumentParser, flag: str, load: Callable[[Path], Any], what: str, packaged: str
+) -> None:
+    """Add ``flag``: a TOML file of ``what`` that ``load`` accepts (default None: ``packaged`` of
+    ``pamarm/configs/``)."""
+    help = f"{what} (default: the packaged pamarm/configs/{packaged})"
+    parser.add_argument(flag, type=config_file(load), default=None, metavar="TOML", help=help)
+
+
 def output_path(text: str) -> Path:
     """An argparse ``type`` for ``--out``: a non-empty path (checked further by :func:`prepare_out`)."""
     if not text.strip():
@@ -150,20 +159,10 @@ def add_robot_options(
 
 def add_config_options(parser: argparse.ArgumentParser, *, control: bool) -> None:
     """Add ``--arm-config`` and (``control``) ``--control-config``."""
-    parser.add_argument(
-        "--arm-config",
-        type=config_file(load_arm_config),
-        default=None,
-        metavar="TOML",
-        help="arm configuration (default: the packaged pamarm/configs/arm.toml)",
-    )
+    add_config_file(parser, "--arm-config", load_arm_config, "arm configuration", "arm.toml")
     if control:
-        parser.add_argument(
-            "--control-config",
-            type=config_file(load_control_config),
-            default=None,
-            metavar="TOML",
-            help="control configuration (default: the packaged pamarm/configs/control.toml)",
+        add_config_file(
+            parser, "--control-config", load_control_config, "control configuration", "control.toml"
         )
 
 

@@ -28,9 +28,9 @@ from pamarm.control.params import ControlConfig
 from pamarm.control.rollout import rollout
 from pamarm.errors import UsageError
 from pamarm.experiments.common import (
+    add_config_file,
     add_out_option,
     add_robot_options,
-    config_file,
     control_config,
     prepare_out,
     robot_factory,
@@ -164,12 +164,12 @@ def excite(
 
 def add_identification_config_option(parser: argparse.ArgumentParser) -> None:
     """Add ``--identification-config`` (``excite`` and ``identify``)."""
-    parser.add_argument(
+    add_config_file(
+        parser,
         "--identification-config",
-        type=config_file(load_identification_config),
-        default=None,
-        metavar="TOML",
-        help="identification configuration (default: the packaged pamarm/configs/identification.toml)",
+        load_identification_config,
+        "identification configuration",
+        "identification.toml",
     )
 
 

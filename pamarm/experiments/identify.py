@@ -28,7 +28,13 @@ import numpy as np
 
 from pamarm.config import ConfigError, to_toml
 from pamarm.errors import UsageError
-from pamarm.experiments.common import add_number, add_out_option, bounded_int, config_file, prepare_out
+from pamarm.experiments.common import (
+    add_config_file,
+    add_number,
+    add_out_option,
+    bounded_int,
+    prepare_out,
+)
 from pamarm.experiments.excite import add_identification_config_option
 from pamarm.learning.episodes import Episode, LogRefusedError, read_episode
 from pamarm.learning.identification import FitResult, fit
@@ -238,12 +244,8 @@ def identify(
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("logs", nargs="+", type=Path, metavar="LOG", help="episode logs or folders of them")
     add_out_option(parser, "runs/identify")
-    parser.add_argument(
-        "--arm-config",
-        type=config_file(load_arm_config),
-        default=None,
-        metavar="TOML",
-        help="arm configuration the fit starts from (default: the packaged pamarm/configs/arm.toml)",
+    add_config_file(
+        parser, "--arm-config", load_arm_config, "arm configuration the fit starts from", "arm.toml"
     )
     parser.add_argument(
         "--params",

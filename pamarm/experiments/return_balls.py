@@ -48,12 +48,12 @@ from pamarm.control.controller import PIDFF
 from pamarm.control.intercept import Correction
 from pamarm.errors import UsageError, require
 from pamarm.experiments.common import (
+    add_config_file,
     add_number,
     add_out_option,
     add_robot_options,
     arm_config,
     bounded_int,
-    config_file,
     control_config,
     prepare_out,
 )
@@ -141,27 +141,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "played (default: rehearsals of returns.toml; needs --ilc > 0)",
     )
     parser.add_argument("--smash", action="store_true", help="aim for the shorter flight time of a smash")
-    parser.add_argument(
-        "--ball-model",
-        type=config_file(load_model),
-        default=None,
-        metavar="TOML",
-        help="the fitted ball model (default: the packaged pamarm/configs/ball.toml)",
+    add_config_file(parser, "--ball-model", load_model, "the fitted ball model", "ball.toml")
+    add_config_file(
+        parser, "--world-config", load_table_tennis_config, "the table-tennis world", "table_tennis.toml"
     )
-    parser.add_argument(
-        "--world-config",
-        type=config_file(load_table_tennis_config),
-        default=None,
-        metavar="TOML",
-        help="the table-tennis world (default: pamarm/configs/table_tennis.toml)",
-    )
-    parser.add_argument(
-        "--return-config",
-        type=config_file(load_return_config),
-        default=None,
-        metavar="TOML",
-        help="the return task (default: pamarm/configs/returns.toml)",
-    )
+    add_config_file(parser, "--return-config", load_return_config, "the return task", "returns.toml")
     add_number(
         parser,
         "--video",

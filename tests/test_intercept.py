@@ -5,13 +5,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pamarm.control.intercept import Aim, BallPrediction, RacketGeometry, plan_hit, plan_hits, racket_pose
+from pamarm.control.intercept import Aim, BallPrediction, Hit, RacketGeometry, plan_hits, racket_pose
 from pamarm.control.stroke import StrokeConfig, stroke, swing_times
 from pamarm.control.trajectories import hermite_points, via_points
 from pamarm.robot import kinematics
 
 G = 9.81
 LENGTH = 0.35
+
+
+def _best_hit(*args: object, **options: object) -> Hit | None:
+    """The best of :func:`plan_hits`, None when there is none."""
+    hits = plan_hits(*args, **options)
+    return hits[0] if hits else None
 
 
 def test_inverse_is_forward_inverse_on_both_elbows():
@@ -110,7 +116,7 @@ def test_plan_hit_lands_the_ball_on_the_target_under_its_models():
     )
     aim = Aim(target=np.array([0.4, 2.25, -0.435]), flight_time=0.6)
     landing, impact = _vacuum_landing(-0.435), _mirror(0.8)
-    hit = plan_hit(pred, aim, geometry, impact, landing, _mirror_inverse(0.8), t_earliest=0.1)
+    hit = _best_hit(pred, aim, geometry, impact, landing, _mirror_inverse(0.8), t_earliest=0.1)
     assert hit is not None and hit.feasible, hit
     assert hit.landing_error < 0.01
     # the plan is self-consistent: its arm pose puts the racket at the ball, its joint speeds give v_r
@@ -127,7 +133,7 @@ def test_plan_hit_reports_an_arm_too_slow():
     pred = _prediction()
     pred.velocity[0, 2] = -1.0
     slow = RacketGeometry(LENGTH, 0.02, np.deg2rad([78.0] * 4), np.deg2rad([20.0] * 4), np.deg2rad([1e5] * 4))
-    hit = plan_hit(
+    hit = _best_hit(
         pred,
         Aim(np.array([0.4, 2.25, -0.435]), 0.6),
         slow,
@@ -146,7 +152,7 @@ def test_plan_hit_none_out_of_reach():
         LENGTH, 0.02, np.deg2rad([78.0] * 4), np.deg2rad([2000.0] * 4), np.deg2rad([1e5] * 4)
     )
     assert (
-        plan_hit(
+        _best_hit(
             far,
             Aim(np.zeros(3), 0.5),
             geometry,
@@ -166,7 +172,7 @@ def test_stroke_passes_the_hit_within_the_limits():
     pred.velocity[0, 2] = -1.0
     cfg = StrokeConfig(swing_s=0.1, limit_deg=80.0)
     geometry = RacketGeometry(LENGTH, 0.02, cfg.q_limit, cfg.dq_limit, cfg.ddq_limit)
-    hit = plan_hit(
+    hit = _best_hit(
         pred,
         Aim(np.array([0.4, 2.25, -0.435]), 0.6),
         geometry,

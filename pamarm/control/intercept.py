@@ -343,22 +343,6 @@ def plan_hits(
     return sorted(hits, key=lambda h: (not h.feasible, h.demand, h.landing_error))
 
 
-def plan_hit(
-    prediction: BallPrediction,
-    aim: Aim,
-    geometry: RacketGeometry,
-    impact: Impact,
-    landing: Landing,
-    inverse: Inverse,
-    t_earliest: float,
-    candidates: int = 6,
-    **options: float | Clearance | None,
-) -> Hit | None:
-    """The best of :func:`plan_hits`, None when there is none."""
-    hits = plan_hits(prediction, aim, geometry, impact, landing, inverse, t_earliest, candidates, **options)
-    return hits[0] if hits else None
-
-
 @dataclass(frozen=True)
 class Correction:
     """A learned correction of a planned hit (the learners' parameters, ``docs/table-tennis.md``).

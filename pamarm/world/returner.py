@@ -8,7 +8,7 @@ One ball (``docs/table-tennis.md``):
 2. **predict** the flight from the filter's state with the ball's model
    (:func:`pamarm.world.ball.simulate`, table bounce included), in the arm's frame
    (:func:`pamarm.world.scene.to_arm_frame`);
-3. **plan** where, when and how to meet it (:func:`pamarm.control.intercept.plan_hit`), inverting
+3. **plan** where, when and how to meet it (:func:`pamarm.control.intercept.plan_hits`), inverting
    the racket impact of the world (:func:`pamarm.world.racket.impact`, called, not copied) and the
    flight to the table and over the net (:meth:`ShotModels.flight`);
 4. **stroke**: a joint trajectory through the hit (:func:`pamarm.control.stroke.stroke`), tracked

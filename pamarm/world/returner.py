@@ -31,6 +31,7 @@ arm's trace up to there is the one the first stroke gives, so that is causal too
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 from collections.abc import Callable
@@ -66,6 +67,7 @@ from pamarm.robot.interface import N_DOF, Robot
 from pamarm.robot.kinematics import D4
 from pamarm.world import ball
 from pamarm.world.config import TableTennisConfig
+from pamarm.world.prediction_shift import PredictionShift
 from pamarm.world.racket import blade_offset, half_thickness, impact, racket_velocity_for
 from pamarm.world.scene import placement_rotation
 from pamarm.world.world import NET, RACKET, TABLE, World
@@ -232,6 +234,25 @@ class ReturnConfig:
         "(pamarm.learning.returns; docs/results/returns/README.md)",
         length=2,
     )
+    prediction_shift_m: tuple[float, ...] = param(
+        (0.0, 0.0, 0.0),
+        unit="m",
+        lo=-0.5,
+        hi=0.5,
+        source="learned on DIR's balls (pamarm.world.prediction_shift.fit_shift; "
+        "docs/results/returns/README.md, ninth pass): the offset b of the shift b + G s of the "
+        "predicted ball after the bounce, s the filter's state at t_plan_s; 0 with a zero gain: none",
+        length=3,
+    )
+    prediction_shift_gain: tuple[float, ...] = param(
+        (0.0,) * 27,
+        unit="m per m, m/s, rad/s",
+        lo=-10.0,
+        hi=10.0,
+        source="learned with prediction_shift_m: the gain G (3 x 9, row-major) of the shift on the "
+        "filter's state (position, velocity, spin; recordings' frame)",
+        length=27,
+    )
     correction: tuple[float, ...] = param(
         (0.0,) * 7,
         unit="s, m, m/s",
@@ -308,15 +329,27 @@ class ShotModels:
     Args:
         config: the table-tennis world.
         dt: the flight's step, s (the plant's rate).
+        shift: the learned shift of the predicted ball after the bounce
+            (:class:`~pamarm.world.prediction_shift.PredictionShift`; None: none).
     """
 
-    def __init__(self, config: TableTennisConfig, dt: float = 1e-3) -> None:
-        self.config, self.dt = config, dt
+    def __init__(
+        self, config: TableTennisConfig, dt: float = 1e-3, shift: PredictionShift | None = None
+    ) -> None:
+        self.config, self.dt, self.shift = config, dt, shift
         self.p = ball.physics_params(config)
         self.rotation = placement_rotation(config.placement)
         self.base = np.array(config.placement.base, dtype=float)
         racket = config.racket
         self.restitution, self.friction = racket.restitution, racket.friction
+
+    def shifted(self, shift: PredictionShift | None) -> ShotModels:
+        """These models with the predicted ball shifted after the bounce by ``shift`` (None: none)."""
+        if shift is self.shift:
+            return self
+        other = copy.copy(self)
+        other.shift = shift
+        return other
 
     def to_arm(self, x: np.ndarray, *, point: bool = True) -> np.ndarray:
         """Points (``point``) or vectors (..., 3) of the recordings' frame in the arm's."""
@@ -377,15 +410,42 @@ class ShotModels:
 
     def predict(self, state: np.ndarray, t0: float, horizon: float, step: float) -> BallPrediction:
         """The flight from the recordings'-frame ``state`` (9,) at ``t0`` s, sampled every ``step`` s for
-        ``horizon`` s (table and net included), in the arm's frame."""
+        ``horizon`` s (table and net included), in the arm's frame; with a :attr:`shift`, every
+        position after the first bounce (:meth:`BallPrediction.after_bounce`) moved by
+        ``shift(state)``."""
         t = np.arange(0.0, horizon + 1e-12, step)
         states = ball.simulate(np.asarray(state, float), self.p, t, self.dt)
-        return BallPrediction(
+        prediction = BallPrediction(
             t=t + t0,
             position=self.to_arm(states[:, 0:3]),
             velocity=self.to_arm(states[:, 3:6], point=False),
             spin=self.to_arm(states[:, 6:9], point=False),
         )
+        if self.shift is None:
+            return prediction
+        moved = self.to_arm(self.shift(state), point=False)
+        position = prediction.position + prediction.after_bounce()[:, None] * moved
+        return dataclasses.replace(prediction, position=position)
+
+    def rehearsal_ball(
+        self, state: np.ndarray, t0: float, dt: float, horizon: float
+    ) -> tuple[int, np.ndarray]:
+        """The tick (period ``dt`` s) and the recordings'-frame ball state (9,) a rehearsal's world
+        flies the predicted ball from: ``state`` (the filter's at ``t0`` s) at ``round(t0 / dt)``;
+        with a :attr:`shift`, the ball :meth:`predict` gives at its first tick after the bounce
+        (within ``horizon`` s), its position moved by ``shift(state)``: the world then flies the
+        shifted path (no table contact before the racket)."""
+        k0 = round(t0 / dt)
+        if self.shift is None:
+            return k0, state
+        t = np.arange(0.0, horizon + 1e-12, dt)
+        states = ball.simulate(np.asarray(state, float), self.p, t, self.dt)
+        up = np.flatnonzero((states[1:, 5] > 0.0) & (states[:-1, 5] <= 0.0))
+        if not up.size:
+            return k0, state
+        moved = states[up[0] + 1].copy()
+        moved[:3] += self.shift(state)
+        return k0 + int(up[0]) + 1, moved
 
     def geometry(self, stroke: StrokeConfig) -> RacketGeometry:
         """The racket as the planner sees it: its centre ``D4 + blade_offset`` beyond DoF3, the
@@ -806,6 +866,7 @@ def rehearse(
     """
     dt = learning.model.dt
     k_plan = round(task.t_plan_s / dt)
+    k_ball, ball_state = models.rehearsal_ball(state, task.t_plan_s, dt, task.horizon_s - task.t_plan_s)
     target = models.to_world(models.target(task))
     geometry = models.geometry(config)
 
@@ -832,7 +893,7 @@ def rehearse(
             feedforward=f,
         )
         outcome = judge(
-            world, models, state, k_plan, trace.q, trace.dq, target, delay=delay, aborted=trace.aborted
+            world, models, ball_state, k_ball, trace.q, trace.dq, target, delay=delay, aborted=trace.aborted
         )
         k = min(round(plan.hit.t / dt) + delay, trace.q.shape[0] - 1)
         reached = contact_state(trace.q[k], trace.dq[k], geometry, plan.hit.contact)
@@ -1029,9 +1090,11 @@ def play_ball(
     """Observe, plan, stroke and judge one ball (module docstring) on ``robot``.
 
     The plan aims at ``task.target`` moved by the learned ``task.aim_offset`` (:func:`aimed`), the
-    ball is judged against ``task.target``. ``hits``: the ball's :func:`candidate_hits` for that aim
-    when known (a learner replays the same ball with other corrections; the plan depends on the ball
-    and the model only). Without a stroke (no
+    ball is judged against ``task.target``; the predicted ball is shifted after the bounce by the
+    learned ``task.prediction_shift_m`` and ``prediction_shift_gain``
+    (:mod:`pamarm.world.prediction_shift`, :meth:`ShotModels.shifted`). ``hits``: the ball's
+    :func:`candidate_hits` for that aim and shift when known (a learner replays the same ball with
+    other corrections; the plan depends on the ball and the model only). Without a stroke (no
     reachable or feasible hit) the arm holds its ready pose and the ball is judged all the same (a
     miss, its closest distance to the racket kept). ``learning``: the strokes of the
     ``task.rehearsal_candidates`` best hits are each learned and tried once on the arm's model
@@ -1045,6 +1108,7 @@ def play_ball(
     and the best is played; without a feasible or rehearsed re-plan the first stroke plays on.
     """
     dt = robot.dt
+    models = models.shifted(PredictionShift.of(task.prediction_shift_m, task.prediction_shift_gain))
     state = estimate(item, task.t_plan_s)
     judged, task = task, aimed(task)
     if hits is None:

@@ -9,7 +9,7 @@ import pytest
 
 from pamarm.world import ball
 from pamarm.world.config import load_table_tennis_config
-from pamarm.world.prediction_shift import PredictionShift, fit_shift, hit_errors, ridge
+from pamarm.world.prediction_shift import PredictionShift, fit_shift, hit_errors, mean_shift, ridge
 from pamarm.world.returner import Ball, ShotModels, load_return_config
 
 # a recorded launch (ball_gun_pos_2/20190715-190643.json, its first sample: position m, velocity m/s)
@@ -33,11 +33,18 @@ def _state_at(models: ShotModels, launch: np.ndarray, t: float) -> np.ndarray:
 
 
 def test_a_zero_shift_is_none_and_leaves_the_models_as_they_are(models):
-    task = load_return_config()
-    shift = PredictionShift.of(task.prediction_shift_m, task.prediction_shift_gain)
+    shift = PredictionShift.of((0.0, 0.0, 0.0), (0.0,) * 27)
     assert shift is None
     assert models.shifted(shift) is models
-    assert models.rehearsal_ball(LAUNCH, T_PLAN, 0.002, 1.0)[0] == 150
+    k, state = models.rehearsal_ball(LAUNCH, T_PLAN, 0.002, 1.0)
+    assert k == 150 and state is LAUNCH
+
+
+def test_the_packaged_shift_is_a_constant_offset(models):
+    task = load_return_config()
+    shift = PredictionShift.of(task.prediction_shift_m, task.prediction_shift_gain)
+    assert shift is not None and not shift.gain.any()
+    np.testing.assert_allclose(shift(LAUNCH), task.prediction_shift_m)
 
 
 def test_the_predicted_ball_moves_by_the_shift_after_the_bounce_only(models):
@@ -101,3 +108,10 @@ def test_a_shift_learned_from_balls_is_the_one_their_true_paths_carry(models):
     np.testing.assert_allclose(d, np.array([truth(s) for s in x]), atol=3e-3)
     learned, _ = fit_shift(x, d, penalties=(1e-6,))
     np.testing.assert_allclose(np.array([learned(s) for s in x]), d, atol=1e-3)
+
+
+def test_the_mean_shift_is_the_mean_error_and_no_gain():
+    errors = np.array([[0.0, 0.03, 0.01], [0.01, 0.05, 0.0], [-0.01, 0.04, 0.02]])
+    shift = mean_shift(errors)
+    np.testing.assert_allclose(shift(LAUNCH), [0.0, 0.04, 0.01])
+    assert not shift.gain.any()

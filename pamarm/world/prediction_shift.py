@@ -7,9 +7,11 @@ planned hit is off by ``d = x_true - x_pred`` (0.043 m median over the 203 recor
 
     d̂(s) = b + G s        (b (3,) m, G (3, 9) m per unit of s)
 
-is a ridge regression of ``d`` on ``s`` over the balls of one ``return-balls`` run (the training
-set: DIR's), each feature standardized, the penalty ``λ`` by leave-one-out (:func:`fit_shift`). The
-planner moves every predicted position after the first bounce by ``d̂(s)``
+is learned from the balls of one ``return-balls`` run (the training set: DIR's 52): the packaged
+shift is their mean error, ``G = 0`` (:func:`mean_shift`); :func:`fit_shift` is the ridge regression
+of ``d`` on ``s``, each feature standardized, the penalty ``λ`` by leave-one-out (measured, not
+packaged: it predicts ``d`` better on held-out balls but returned fewer; ``docs/results/returns/README.md``,
+ninth pass). The planner moves every predicted position after the first bounce by ``d̂(s)``
 (:meth:`pamarm.world.returner.ShotModels.predict`): the hits, the rehearsals' ball and the second
 look all read that prediction. ``b = 0, G = 0`` is no shift.
 """
@@ -53,6 +55,11 @@ class PredictionShift:
     def __call__(self, state: np.ndarray) -> np.ndarray:
         """(3,) m: the shift of the ball predicted from the filter's ``state`` (9,)."""
         return self.offset + self.gain @ np.asarray(state, float)
+
+
+def mean_shift(errors: np.ndarray) -> PredictionShift:
+    """The constant shift ``b = mean(d)``, ``G = 0``, of the errors (n, 3), m."""
+    return PredictionShift(np.asarray(errors, float).mean(0), np.zeros((3, STATE)))
 
 
 def ridge(x: np.ndarray, y: np.ndarray, penalty: float) -> PredictionShift:

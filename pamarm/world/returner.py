@@ -235,13 +235,14 @@ class ReturnConfig:
         length=2,
     )
     prediction_shift_m: tuple[float, ...] = param(
-        (0.0, 0.0, 0.0),
+        (0.0033, 0.038378, 0.010327),
         unit="m",
         lo=-0.5,
         hi=0.5,
-        source="learned on DIR's balls (pamarm.world.prediction_shift.fit_shift; "
-        "docs/results/returns/README.md, ninth pass): the offset b of the shift b + G s of the "
-        "predicted ball after the bounce, s the filter's state at t_plan_s; 0 with a zero gain: none",
+        source="learned on DIR's 52 balls, their mean error at the planned hit "
+        "(pamarm.world.prediction_shift.mean_shift; docs/results/returns/README.md, ninth pass): the "
+        "offset b of the shift b + G s of the predicted ball after the bounce, s the filter's state at "
+        "t_plan_s; 0 with a zero gain: none",
         length=3,
     )
     prediction_shift_gain: tuple[float, ...] = param(
@@ -250,7 +251,8 @@ class ReturnConfig:
         lo=-10.0,
         hi=10.0,
         source="learned with prediction_shift_m: the gain G (3 x 9, row-major) of the shift on the "
-        "filter's state (position, velocity, spin; recordings' frame)",
+        "filter's state (position, velocity, spin; recordings' frame); 0: the mean shift (the ridge "
+        "fit_shift returned 191 of the 203 recorded flights against the mean's 195, ninth pass)",
         length=27,
     )
     correction: tuple[float, ...] = param(

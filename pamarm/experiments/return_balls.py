@@ -3,6 +3,9 @@
 Every ball (``docs/table-tennis.md``) is a recorded flight of ``--launches DIR`` replayed as the
 ball world's launcher does (the recorded positions until the ball nears the arm, the fitted
 model from there), or one of ``--balls N`` fresh balls of the parametric launcher (``--seed``).
+The learned shift of the predicted ball after the bounce (``prediction_shift_m`` of ``returns.toml``,
+the real ball's departure from the model) is the planner's for recorded flights only: the parametric
+launcher's balls fly the planner's own model (:func:`for_balls`).
 The arm sees the ball only through the tracker (a recorded flight's own samples, or the
 simulated tracker's) and its filter; it plans a hit (:mod:`pamarm.control.intercept`), swings the
 stroke (:mod:`pamarm.control.stroke`) under the paper's controller (``θ_man`` of
@@ -378,6 +381,16 @@ def run_returns(
     return records
 
 
+def for_balls(task: ReturnConfig, recorded: bool) -> ReturnConfig:
+    """``task`` for recorded flights (``recorded``), or without its learned prediction shift for the
+    parametric launcher's balls, which the model itself flies (the shift, learned against the real
+    ball, moved 30 of them 4 cm off: 28 returned against 30; docs/results/returns/README.md, ninth
+    pass)."""
+    if recorded:
+        return task
+    return dataclasses.replace(task, prediction_shift_m=(0.0,) * 3, prediction_shift_gain=(0.0,) * 27)
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
     if args.launches is None and args.balls is None:
         raise UsageError("give the balls: --launches DIR (recorded flights) or --balls N (the launcher's)")
@@ -390,6 +403,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     if args.rehearsals is not None:
         task = dataclasses.replace(task, rehearsals=args.rehearsals)
     task, correction = load_policy(args.policy, task)
+    task = for_balls(task, args.launches is not None)
     world_config = load_table_tennis_config(args.world_config)
     model = load_model(args.ball_model, world_config)
     arm = arm_config(args)

@@ -5,6 +5,8 @@ error ``θ_v`` among the 60 and
 
 * **rolled out**: ``θ_v`` with only ``kp`` scaled by each of :data:`KP_SCALES` (the other DoFs on
   ``θ_man``, noise seed ``derived_seed(seed, PROBE_STREAM)``), its ``(L_pos / r_pos, L_vel / r_vel)``;
+* **what it would add**: the DoF's hypervolume ratio to Algorithm 1's 200 (its job in ``--jobs``)
+  of the 60 trials, and of the 60 with the lowered-``kp`` rollouts (``KP_SCALES`` below 1) added;
 * **as the search saw it**: the shipped optimizer told the job's first ``n`` trials (each of
   ``--at``), the velocity model's posterior (warped mean and standard deviation) and the qLogNEHVI
   value (log) along the line from that ``n``'s velocity-end trial to ``kp`` = 0.1 of its range
@@ -24,6 +26,7 @@ import numpy as np
 import screen_round4 as screen
 
 from pamarm.control.batch import BatchRollout
+from pamarm.learning.fronts import normalized_hypervolume
 from pamarm.learning.gp import to_unit
 from pamarm.learning.mobo import acquisition
 from pamarm.learning.seeding import derived_seed
@@ -71,6 +74,13 @@ def main() -> None:
                         "v": float(values[1] / ref[1]),
                     }
                 )
+            with np.load(args.jobs / f"alg1-dof{DOF + 1}-seed{seed}-n200.npz") as job:
+                alg1_hv = normalized_hypervolume(job["y"], ref)
+            added = np.array([[r["p"], r["v"]] for r in rolled[1:]]) * ref
+            hv_ratio = {
+                "trials_60": normalized_hypervolume(y, ref) / alg1_hv,
+                "trials_60_and_lowered_kp": normalized_hypervolume(np.vstack([y, added]), ref) / alg1_hv,
+            }
             seen = []
             for n in args.at:
                 opt = screen.bench.make_method("qlognehvi", s, DOF, seed, 60)
@@ -103,6 +113,7 @@ def main() -> None:
                 )
             result["seeds"][str(seed)] = {
                 "velocity_end_trial": end,
+                "hv_over_alg1_200": hv_ratio,
                 "kp_line_rolled_out": rolled,
                 "model_along_kp_line": seen,
             }

@@ -15,7 +15,9 @@ per variant, ``OUT/jobs/`` its trials. Variants: the names of :data:`PATTERNS` (
 proposes each of the 24 exploitation trials: ``ws`` the weighted sum's LogEI, 0 / 1 LogEI of
 ``L_pos`` / ``L_vel`` alone on that objective's own model, ``hvi`` qLogNEHVI), and ``warpqQ``
 (every model's log warp with ``delta`` the ``Q``-quantile of the gaps ``y - min y`` instead of the
-median, from trial 14 on; one per process: it replaces ``log_warp_scale``).
+median, from trial 14 on; one per process: it replaces ``log_warp_scale``), and ``lsxF`` (every
+model's lengthscale prior with its mode ``F`` times the shipped one, from trial 14 on; one per
+process: it replaces ``gp_priors`` before the first fit).
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from __future__ import annotations
 import argparse
 import functools
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -79,6 +82,19 @@ def patch_warp(q: float) -> None:
     mobo_module.log_warp_scale = scale
 
 
+def patch_lengthscale_prior(factor: float) -> None:
+    """Every model's lengthscale prior ``LogNormal(sqrt(2) + log(D)/2 + log(factor), sqrt(3))``:
+    its mode (and median) ``factor`` times the shipped one (Hvarfner et al.'s)."""
+    shipped = gp_module.gp_priors
+
+    def priors(dim: int):  # type: ignore[no-untyped-def]
+        lengthscale, signal, noise = shipped(dim)
+        loc = lengthscale.base_dist.loc + math.log(factor)
+        return type(lengthscale)(loc, lengthscale.base_dist.scale), signal, noise
+
+    gp_module.gp_priors = priors
+
+
 def setting() -> bench.Setting:
     """The benchmark's setting (``benchmarks/mobo.py``'s ``main``)."""
     cfg = load_control_config()
@@ -96,7 +112,7 @@ def setting() -> bench.Setting:
 def variant_optimizer(variant: str, s: bench.Setting, dof: int, seed: int):  # type: ignore[no-untyped-def]
     """``(optimizer, first changed trial)`` of ``variant`` for (``dof``, ``seed``)."""
     opt = bench.make_method("qlognehvi", s, dof, seed, BUDGET)
-    if variant.startswith("warpq"):
+    if variant.startswith(("warpq", "lsx")):
         return opt, opt.settings.n_initial
     pattern, shipped_ask, n_exploit = PATTERNS[variant], opt.ask, BUDGET - opt.exploit_from
 
@@ -157,6 +173,8 @@ def main() -> None:
     for variant in args.variants:
         if variant.startswith("warpq"):
             patch_warp(float(variant[5:]))
+        if variant.startswith("lsx"):
+            patch_lengthscale_prior(float(variant[3:]))
         wall, cpu = time.perf_counter(), time.process_time()
         result = {"variant": variant, "seeds": list(SEEDS), "per_dof": {}}
         for dof in range(4):

@@ -853,8 +853,9 @@ def rehearse(
 
     A rehearsal learns the stroke's feedforward on ``learning.model`` (``learning.iterations`` trials;
     a re-plan ``task.rehearsal_ilc_iterations`` from its predecessor's feedforward), rolls it out there
-    once and judges the ball predicted from ``state`` (the filter's, recordings' frame, at ``t_plan``)
-    over that trace (:func:`judge`). A rehearsal that lands ``m`` (2,) away from the target ``x*``
+    once and judges the ball predicted from ``state`` (the filter's, recordings' frame, at ``t_plan``;
+    shifted after the bounce as the hits', :meth:`ShotModels.rehearsal_ball`) over that trace
+    (:func:`judge`). A rehearsal that lands ``m`` (2,) away from the target ``x*``
     moves the next plan's aim, ``a_{j+1} = a_j + g_a (x* - m)``, and the racket state ``s`` (centre,
     velocity) the model fell short of at the hit moves the next hit, ``c_{j+1} = c_j + g_r (s_plan -
     s_model)`` (a :class:`~pamarm.control.intercept.Correction`; ``g_a``, ``g_r`` the task's gains).

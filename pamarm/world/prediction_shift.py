@@ -108,7 +108,8 @@ def hit_errors(
     """Per planned ball of a run (``records``: its ``balls.json`` by name): the filter's state (9,) at
     ``t_plan`` s and the error ``d = x_true - x_pred`` (3,) m, recordings' frame, of the ball
     ``models`` predict from it at the record's hit time against the ball's true path there;
-    ``(names, states (n, 9), errors (n, 3))``."""
+    ``(names, states (n, 9), errors (n, 3))``; to learn a shift, ``models`` without one and the
+    records of a run without one."""
     names, states, errors = [], [], []
     for b in balls:
         plan = records[b.name]["plan"]

@@ -74,13 +74,11 @@ def test_return_balls_refuses_a_bad_target(tmp_path, capsys):
 def test_the_launchers_balls_are_planned_without_the_real_balls_shift():
     """The learned shift of the predicted ball is the real ball's departure from the model: kept for
     recorded flights, dropped for the parametric launcher's balls, which the model itself flies."""
-    from pamarm.experiments.return_balls import for_balls
-    from pamarm.world.prediction_shift import PredictionShift
-    from pamarm.world.returner import load_return_config
+    from pamarm.world.returner import for_balls, load_return_config, prediction_shift
 
     task = load_return_config()
-    assert PredictionShift.of(task.prediction_shift_m, task.prediction_shift_gain) is not None
+    assert prediction_shift(task) is not None
     assert for_balls(task, recorded=True) is task
     launched = for_balls(task, recorded=False)
-    assert PredictionShift.of(launched.prediction_shift_m, launched.prediction_shift_gain) is None
+    assert prediction_shift(launched) is None
     assert launched.target == task.target and launched.t_plan_s == task.t_plan_s

@@ -78,8 +78,10 @@ from pamarm.world.returner import (
     ReturnConfig,
     ShotModels,
     aimed,
+    for_balls,
     load_return_config,
     plan_return,
+    prediction_shift,
 )
 
 BALL_STREAM = 2
@@ -191,7 +193,8 @@ class ReturnSetup:
             if isinstance(control_config, ControlConfig)
             else load_control_config(control_config)
         )
-        models = ShotModels(model.config)
+        task = for_balls(task, launches is not None)  # the real ball's shift, as return-balls plans
+        models = ShotModels(model.config).shifted(prediction_shift(task))
         balls = Balls(model, task, launches)
         if book is not None:
             missing = sorted({b.name for b in balls.recorded} - set(book.names))

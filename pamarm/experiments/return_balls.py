@@ -5,7 +5,7 @@ ball world's launcher does (the recorded positions until the ball nears the arm,
 model from there), or one of ``--balls N`` fresh balls of the parametric launcher (``--seed``).
 The learned shift of the predicted ball after the bounce (``prediction_shift_m`` of ``returns.toml``,
 the real ball's departure from the model) is the planner's for recorded flights only: the parametric
-launcher's balls fly the planner's own model (:func:`for_balls`).
+launcher's balls fly the planner's own model (:func:`~pamarm.world.returner.for_balls`).
 The arm sees the ball only through the tracker (a recorded flight's own samples, or the
 simulated tracker's) and its filter; it plans a hit (:mod:`pamarm.control.intercept`), swings the
 stroke (:mod:`pamarm.control.stroke`) under the paper's controller (``θ_man`` of
@@ -82,6 +82,7 @@ from pamarm.world.returner import (
     ReturnConfig,
     ShotModels,
     StrokeLearning,
+    for_balls,
     load_return_config,
     play_ball,
 )
@@ -379,16 +380,6 @@ def run_returns(
         if on_played is not None:
             on_played(i, item, played, records[-1])
     return records
-
-
-def for_balls(task: ReturnConfig, recorded: bool) -> ReturnConfig:
-    """``task`` for recorded flights (``recorded``), or without its learned prediction shift for the
-    parametric launcher's balls, which the model itself flies (the shift, learned against the real
-    ball, moved 30 of them 4 cm off: 28 returned against 30; docs/results/returns/README.md, ninth
-    pass)."""
-    if recorded:
-        return task
-    return dataclasses.replace(task, prediction_shift_m=(0.0,) * 3, prediction_shift_gain=(0.0,) * 27)
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:

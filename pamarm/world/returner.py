@@ -1052,6 +1052,22 @@ def aimed(task: ReturnConfig) -> ReturnConfig:
     )
 
 
+def prediction_shift(task: ReturnConfig) -> PredictionShift | None:
+    """The learned shift of the predicted ball after the bounce, ``task.prediction_shift_m`` and
+    ``prediction_shift_gain`` (:mod:`pamarm.world.prediction_shift`; None: none)."""
+    return PredictionShift.of(task.prediction_shift_m, task.prediction_shift_gain)
+
+
+def for_balls(task: ReturnConfig, recorded: bool) -> ReturnConfig:
+    """``task`` for recorded flights (``recorded``), or without its learned prediction shift for the
+    parametric launcher's balls, which the model itself flies (the shift, learned against the real
+    ball, moved 30 of them 4 cm off: 28 returned against 30; docs/results/returns/README.md, ninth
+    pass)."""
+    if recorded:
+        return task
+    return dataclasses.replace(task, prediction_shift_m=(0.0,) * 3, prediction_shift_gain=(0.0,) * 27)
+
+
 Estimate = Callable[[Ball, float], np.ndarray]
 """``estimate(ball, t)``: the filter's state (9,) at ``t`` s from the positions available by then."""
 
@@ -1094,8 +1110,8 @@ def play_ball(
 
     The plan aims at ``task.target`` moved by the learned ``task.aim_offset`` (:func:`aimed`), the
     ball is judged against ``task.target``; the predicted ball is shifted after the bounce by the
-    learned ``task.prediction_shift_m`` and ``prediction_shift_gain``
-    (:mod:`pamarm.world.prediction_shift`, :meth:`ShotModels.shifted`). ``hits``: the ball's
+    learned :func:`prediction_shift` (:meth:`ShotModels.shifted`; :func:`for_balls` drops it for
+    the parametric launcher's balls). ``hits``: the ball's
     :func:`candidate_hits` for that aim and shift when known (a learner replays the same ball with
     other corrections; the plan depends on the ball and the model only). Without a stroke (no
     reachable or feasible hit) the arm holds its ready pose and the ball is judged all the same (a
@@ -1111,7 +1127,7 @@ def play_ball(
     and the best is played; without a feasible or rehearsed re-plan the first stroke plays on.
     """
     dt = robot.dt
-    models = models.shifted(PredictionShift.of(task.prediction_shift_m, task.prediction_shift_gain))
+    models = models.shifted(prediction_shift(task))
     state = estimate(item, task.t_plan_s)
     judged, task = task, aimed(task)
     if hits is None:

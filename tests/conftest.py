@@ -18,8 +18,14 @@ starts last and leaves one worker idle (xdist's own order, by number of tests, p
 benchmark files at the end). The unit of scheduling is the file (``--dist loadgroup`` with one
 ``xdist_group`` per file), except that the files using :func:`local_ray` form one group: they run in
 one worker and share its Ray instance (a local Ray takes seconds to start and to stop).
+
+Each process of the suite, and each subprocess it starts, runs its OpenMP and BLAS pools (torch,
+MKL, OpenBLAS) on one thread (``OMP_NUM_THREADS=1`` unless set): three workers share two cores, and
+a pool of two threads per worker spent its waits spinning (``tests/test_mobo.py`` 29 → 12 CPU-s on
+the loaded machine). numba's ``prange`` keeps its own ``NUMBA_NUM_THREADS``.
 """
 
+import os
 import sys
 from collections import Counter
 
@@ -29,6 +35,8 @@ RAY_GROUP = "ray"
 """The ``xdist_group`` of every file with a test that uses :func:`local_ray`."""
 ON_RAY = pytest.StashKey[set[str]]()
 """The files of :data:`RAY_GROUP`."""
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # before any test module imports torch or numpy
 
 
 def pytest_configure(config: pytest.Config) -> None:

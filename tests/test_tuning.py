@@ -388,11 +388,7 @@ def test_sigkilled_run_loses_no_committed_trial_and_resumes_to_the_uninterrupted
 WRITER = """
 import sys, time
 from pathlib import Path
-sys.path.insert(0, {tests!r})
-from test_tuning import toy_problem
-from toy_robot import ToyArm
 from pamarm.learning.store import StoreError, TrialStore
-from pamarm.learning.tuning import tune
 run, go = Path(sys.argv[1]), Path(sys.argv[2])
 try:
     store = TrialStore.open(run)
@@ -400,6 +396,10 @@ except StoreError as err:
     print("refused:", err, flush=True)
     sys.exit(3)
 print("locked", flush=True)
+sys.path.insert(0, {tests!r})
+from test_tuning import toy_problem  # the tuning's imports (4 CPU-s) in the writer that holds the lock only
+from toy_robot import ToyArm
+from pamarm.learning.tuning import tune
 deadline = time.monotonic() + 60.0
 while not go.exists() and time.monotonic() < deadline:
     time.sleep(0.01)

@@ -63,6 +63,16 @@ def _terminal_sigint() -> None:
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 
 
+def resumed(*argv: str, capsys: pytest.CaptureFixture[str]) -> dict:
+    """``pamarm ARGV`` run to its end in this process (the resume is not about the process: the
+    interrupt was), status 0; its ``--json`` object."""
+    capsys.readouterr()
+    code = cli.main(list(argv))
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    return json.loads(out)
+
+
 def pamarm(*argv: str, cwd: Path, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
     """``pamarm ARGV`` to its end (no hook), in its own process group."""
     return subprocess.run(
@@ -168,16 +178,17 @@ def test_tune_interrupted_in_a_rollout_keeps_that_trial_and_stops_before_the_nex
     assert_writable(run)
 
 
-def test_tune_interrupted_inside_a_numba_compile_stops_cleanly_and_resumes(tmp_path: Path) -> None:
+def test_tune_interrupted_inside_a_numba_compile_stops_cleanly_and_resumes(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     """SIGINT inside llvmlite's ctypes cache callback: nothing is raised there; the exit is forced in time."""
     run = tmp_path / "run"
     env = empty_numba_cache("compile", tmp_path)
     outcome = interrupted("compile", "tune", "--iterations", "1", "--out", str(run), cwd=tmp_path, env=env)
     assert_clean(outcome, "tune")
     assert trials_in(run) == 0
-    resumed = pamarm("--json", "tune", "--resume", str(run), cwd=tmp_path)  # the project's numba cache
-    assert resumed.returncode == 0, resumed.stderr
-    assert trials_in(run) == 4 and json.loads(resumed.stdout)["iterations"] == 1
+    assert resumed("--json", "tune", "--resume", str(run), capsys=capsys)["iterations"] == 1
+    assert trials_in(run) == 4
 
 
 def test_a_tune_run_interrupted_before_its_store_resumes_from_the_start(
@@ -217,18 +228,20 @@ def test_reproduce_interrupted_stops_the_tuning_and_the_process_beside_it(point:
 @pytest.mark.parametrize(
     ("point", "workers"), [("pool-task", "2"), ("child-start", "2"), ("compile", "2"), ("trial", "1")]
 )
-def test_study_interrupted_stops_its_workers_and_resumes(point: str, workers: str, tmp_path: Path) -> None:
+def test_study_interrupted_stops_its_workers_and_resumes(
+    point: str, workers: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     out = tmp_path / "st"
     argv = ("study", "--seeds", "0-1", "--iterations", "1", "--workers", workers, "--out", str(out))
     assert_clean(interrupted(point, *argv, cwd=tmp_path, env=empty_numba_cache(point, tmp_path)), "study")
     if point != "trial":
         return
-    resumed = pamarm("--json", *argv, cwd=tmp_path)
-    assert resumed.returncode == 0, resumed.stderr
-    assert json.loads(resumed.stdout)["seeds"] == [0, 1]
+    assert resumed("--json", *argv, capsys=capsys)["seeds"] == [0, 1]
 
 
-def test_a_ray_address_that_does_not_answer_is_refused_in_seconds(tmp_path: Path) -> None:
+def test_a_ray_address_that_does_not_answer_is_refused_in_seconds(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     start = time.monotonic()
     out = tmp_path / "st"
     argv = ("study", "--seeds", "0", "--iterations", "1", "--backend", "ray", "--ray-address", "127.0.0.1:1")
@@ -236,20 +249,20 @@ def test_a_ray_address_that_does_not_answer_is_refused_in_seconds(tmp_path: Path
     assert result.returncode == 1 and time.monotonic() - start < 30.0
     assert result.stderr.count("\n") == 1 and "--ray-address 127.0.0.1:1" in result.stderr
     assert not out.exists()
-    bad = pamarm(*argv[:-1], "nohost", "--out", str(out), cwd=tmp_path)
-    assert bad.returncode == 2 and "HOST:PORT" in bad.stderr and not out.exists()
+    assert cli.main([*argv[:-1], "nohost", "--out", str(out)]) == 2  # a usage error, before Ray: in-process
+    assert "HOST:PORT" in capsys.readouterr().err and not out.exists()
 
 
 # --------------------------------------------------------------------------- ilc
 
 
-def test_ilc_interrupted_between_iterations_stops_cleanly_and_resumes(tmp_path: Path) -> None:
+def test_ilc_interrupted_between_iterations_stops_cleanly_and_resumes(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     out = tmp_path / "ilc"
     argv = ("ilc", "--iterations", "3", "--out", str(out))
     assert_clean(interrupted("iteration", *argv, cwd=tmp_path), "ilc")
-    resumed = pamarm("--json", *argv, cwd=tmp_path)
-    assert resumed.returncode == 0, resumed.stderr
-    assert json.loads(resumed.stdout)["resumed_iterations"] == 1
+    assert resumed("--json", *argv, capsys=capsys)["resumed_iterations"] == 1
 
 
 # --------------------------------------------------------------------------- identify

@@ -1,6 +1,7 @@
 """PPO on the table-tennis return, quick mode: it learns from the balls it plays, logs every one and
 reports the learners' schema; ``--report`` gathers the run."""
 
+import functools
 import importlib.util
 import json
 import types
@@ -12,6 +13,7 @@ from quick_benchmark import quick
 heavy = pytest.mark.heavy
 
 
+@functools.cache
 def _benchmark():  # type: ignore[no-untyped-def]
     spec = importlib.util.spec_from_file_location(
         "returns_ppo", Path(__file__).resolve().parent.parent / "benchmarks" / "returns_ppo.py"
@@ -19,6 +21,19 @@ def _benchmark():  # type: ignore[no-untyped-def]
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+def here(*args: str) -> dict:
+    """``benchmarks/returns_ppo.py ARGS`` in this process: the report and the usage errors, which
+    train nothing (a fresh interpreter would import torch and stable-baselines3 again for them)."""
+    return _benchmark().main(list(args))
+
+
+def refused(*args: str) -> None:
+    """``benchmarks/returns_ppo.py ARGS`` is a usage error: argparse's exit status 2."""
+    with pytest.raises(SystemExit) as exit_:
+        here(*args)
+    assert exit_.value.code == 2
 
 
 def test_the_curriculum_doubles_its_flights_when_a_stage_is_hit_often_enough() -> None:
@@ -55,7 +70,7 @@ def test_returns_ppo_quick_learns_from_its_balls_and_reports_the_learners_schema
     run = json.loads((tmp_path / "ppo_scratch.json").read_text())
     assert run["finished"] and len(run["balls"]["hit"]) == result["balls"]
     assert all(0 <= b < len(run["balls"]["names"]) for b in run["balls"]["ball"])
-    report, _ = quick("returns_ppo.py", "--report", "--out", str(tmp_path))
+    report = here("--report", "--out", str(tmp_path))
     entry = report["learners"]["ppo_scratch"]
     assert entry["balls"] == result["balls"] and entry["seeds"] == [0]
     assert (tmp_path / "ppo_curves.png").is_file() and (tmp_path / "ppo_scratch.png").is_file()
@@ -65,11 +80,10 @@ def test_returns_ppo_quick_learns_from_its_balls_and_reports_the_learners_schema
     )
     held = json.loads((tmp_path / "eval_ppo_scratch.json").read_text())
     assert played["balls"] >= 3 and held["ppo"] is None and held["evaluate"] == str(policy)
-    report, _ = quick("returns_ppo.py", "--report", "--out", str(tmp_path))
+    report = here("--report", "--out", str(tmp_path))
     assert report["learners"]["eval_ppo_scratch"]["balls"] == played["balls"]
     assert report["learners"]["ppo_scratch"]["balls"] == result["balls"]  # not the evaluation's balls
-    with pytest.raises(Exception, match="returned non-zero"):  # a usage error: no saved policy there
-        quick("returns_ppo.py", "--evaluate", str(tmp_path / "none.zip"), "--out", str(tmp_path))
+    refused("--evaluate", str(tmp_path / "none.zip"), "--out", str(tmp_path))  # no saved policy there
 
 
 @heavy
@@ -97,7 +111,6 @@ def test_returns_ppo_zero_action_plays_the_stroke_book_and_reports_it(tmp_path: 
     run = json.loads((tmp_path / "zero_residual_ilc.json").read_text())
     assert result["balls"] >= 3 and run["ppo"] is None and run["strokes"] == str(path)
     assert set(run["balls"]["names"]) <= set(names) and result["aborts"] == 0
-    report, _ = quick("returns_ppo.py", "--report", "--out", str(tmp_path))
+    report = here("--report", "--out", str(tmp_path))
     assert report["learners"]["zero_residual_ilc"]["balls"] == result["balls"]
-    with pytest.raises(Exception, match="returned non-zero"):  # a usage error: no --strokes
-        quick("returns_ppo.py", "--variant", "residual_ilc", "--out", str(tmp_path))
+    refused("--variant", "residual_ilc", "--out", str(tmp_path))  # no --strokes

@@ -214,6 +214,9 @@ def test_a_tune_run_interrupted_before_its_store_resumes_from_the_start(
 
 @pytest.mark.parametrize("point", ["child-start", "trial", "compile"])
 def test_reproduce_interrupted_stops_the_tuning_and_the_process_beside_it(point: str, tmp_path: Path) -> None:
+    """Ctrl-C to the whole process group, as from a terminal: status 130 in one line, the process
+    beside the tuning (and the pool's resource tracker) gone with it; ``trial`` interrupts after the
+    tuning's first stored trial."""
     out = tmp_path / "rep"
     argv = ("reproduce", "--iterations", "2", "--out", str(out))
     outcome = interrupted(point, *argv, cwd=tmp_path, env=empty_numba_cache(point, tmp_path))

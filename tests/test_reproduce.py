@@ -1,12 +1,6 @@
 """`pamarm reproduce` end to end with a tiny tuning budget: every section lands in report.md."""
 
-import contextlib
 import json
-import os
-import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 from typing import ClassVar
 
@@ -19,7 +13,6 @@ from pamarm.errors import UsageError
 from pamarm.experiments import paper
 from pamarm.experiments.reproduce import reproduce
 from pamarm.learning.bo import BayesianOptimizer
-from pamarm.learning.store import DB_NAME
 
 pytestmark = pytest.mark.heavy
 
@@ -78,45 +71,6 @@ def test_reproduce_writes_a_report_with_every_experiment(tmp_path: Path) -> None
     with pytest.raises(UsageError, match="iterations"):
         reproduce(tmp_path, iterations=3, progress=False, video_size=None)
     assert tree(tmp_path) == before
-
-
-def test_ctrl_c_stops_the_tuning_and_the_process_beside_it_in_one_line(tmp_path: Path) -> None:
-    """Ctrl-C reaches the whole process group, as from a terminal: status 130, no process left."""
-    out = tmp_path / "rep"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "pamarm", "reproduce", "--iterations", "50", "--out", str(out)],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-        process_group=0,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
-    )
-    try:
-        deadline = time.monotonic() + 180.0
-        while not (out / "tune" / DB_NAME).exists() and proc.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert proc.poll() is None, "the run ended before it was interrupted"
-        os.killpg(proc.pid, signal.SIGINT)
-        _, err = proc.communicate(timeout=60)
-    finally:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait()
-    assert proc.returncode == 130
-    lines = [line for line in err.splitlines() if line.strip()]
-    assert "Traceback" not in err and lines[-1] == "pamarm reproduce: interrupted"
-    deadline = time.monotonic() + 30.0  # the pool's worker and the resource tracker end with their parent
-    while _group_alive(proc.pid) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert not _group_alive(proc.pid)
-
-
-def _group_alive(group: int) -> bool:
-    try:
-        os.killpg(group, 0)
-    except ProcessLookupError:
-        return False
-    return True
 
 
 def test_the_returns_section_runs_by_default_on_the_shared_flights_unless_left_out(

@@ -47,6 +47,7 @@ def test_a_perfectly_tracked_stroke_returns_the_ball_onto_the_target(setting):
     assert record.hit and record.returned and not record.net
     assert record.landing_error_m < 0.02
     assert record.speed_out_mps > 2.0
+    assert config.racket.blade_radius - 0.01 < record.edge_m <= config.racket.blade_radius  # at the centre
 
 
 def test_a_perfectly_tracked_off_centre_stroke_returns_the_ball_onto_the_target(setting):
@@ -68,6 +69,7 @@ def test_a_perfectly_tracked_off_centre_stroke_returns_the_ball_onto_the_target(
     record = judge(World(config), models, LAUNCH, 0, plan.reference.q, plan.reference.dq, target, delay=0)
     assert record.hit and record.returned and not record.net
     assert record.landing_error_m < 0.03
+    assert record.edge_m == pytest.approx(config.racket.blade_radius - 0.04, abs=0.01)  # met at the point
 
 
 def test_an_arm_at_rest_misses(setting):
@@ -76,7 +78,7 @@ def test_an_arm_at_rest_misses(setting):
     q = np.tile(np.deg2rad([-80.0, 0.0, 0.0, 0.0]), (n, 1))
     record = judge(World(config), models, LAUNCH, 0, q, np.zeros_like(q), np.zeros(3), delay=1)
     assert record.racket_hits == 0 and not record.returned and not record.hit
-    assert np.isnan(record.landing_error_m) and record.closest_m > 0.1
+    assert np.isnan(record.landing_error_m) and record.closest_m > 0.1 and np.isnan(record.edge_m)
 
 
 @pytest.fixture(scope="module")
@@ -447,3 +449,49 @@ def test_a_ball_whose_prediction_moves_is_replanned_from_the_stroke_being_played
     once = play(0.01, replan_s=0.0)  # no second look: the first stroke, as with the move tolerated
     assert not once.replanned and np.isnan(once.prediction_moved_m)
     np.testing.assert_array_equal(once.trace.q, kept.trace.q)
+
+
+def _rehearsal(returned: bool, landing_error_m: float, edge_m: float, aborted: bool = False):
+    from pamarm.world.returner import BallRecord, Rehearsal
+
+    outcome = BallRecord(
+        racket_hits=1,
+        returned=returned,
+        landing=np.zeros(3),
+        landing_error_m=landing_error_m,
+        speed_out_mps=3.0,
+        top_speed_mps=3.0,
+        closest_m=0.01,
+        net=False,
+        aborted=aborted,
+        reason="",
+        edge_m=edge_m,
+    )
+    return Rehearsal(None, np.zeros((1, 4)), outcome, np.zeros(2), np.zeros(7), np.zeros(6))
+
+
+def test_the_edge_margin_ranks_a_return_met_inside_the_blade_above_one_near_its_edge(setting):
+    """Off (margin 0): the old order, the smaller landing error first whatever the edge; on: a return
+    met at least the margin inside the blade's edge ranks above a nearer landing met beside it; two
+    returns both within the margin of the edge, or both inside, are ranked by their landing error; an
+    abort is last."""
+    import dataclasses
+
+    from pamarm.world.returner import best_rehearsal
+
+    _, _, task, _ = setting
+    near_edge = _rehearsal(True, 0.05, edge_m=0.01)  # met 6.6 cm from the centre
+    inside = _rehearsal(True, 0.15, edge_m=0.06)  # met 1.6 cm from the centre
+    missed = _rehearsal(False, float("nan"), edge_m=0.07)
+    aborted = _rehearsal(True, 0.01, edge_m=0.07, aborted=True)
+    every = [missed, aborted, near_edge, inside]
+    off = dataclasses.replace(task, rehearsal_edge_margin_m=0.0)
+    on = dataclasses.replace(task, rehearsal_edge_margin_m=0.03)
+    assert best_rehearsal(every, off) is near_edge
+    assert sorted(every, key=lambda r: r.score(), reverse=True) == [near_edge, inside, missed, aborted]
+    assert best_rehearsal(every, on) is inside
+    assert sorted(every, key=lambda r: r.score(0.03), reverse=True) == [inside, near_edge, missed, aborted]
+    assert not near_edge.kept(0.03) and near_edge.kept(0.0) and inside.kept(0.03) and not missed.kept()
+    also_near = _rehearsal(True, 0.02, edge_m=0.02)
+    assert best_rehearsal([near_edge, also_near], on) is also_near
+    assert best_rehearsal([inside, _rehearsal(True, 0.1, edge_m=0.05)], on).outcome.landing_error_m == 0.1

@@ -134,7 +134,7 @@ def learn_strokes(setup: Any, arm_config: Any = None, *, seed: int = 0, progress
     from pamarm.robot.arm_config import ArmConfig, load_arm_config
     from pamarm.robot.sim import SimulatedArm
     from pamarm.world.racket import racket_geoms
-    from pamarm.world.returner import Rehearsal
+    from pamarm.world.returner import best_rehearsal
 
     balls = setup.balls.recorded
     if not balls:
@@ -161,7 +161,7 @@ def learn_strokes(setup: Any, arm_config: Any = None, *, seed: int = 0, progress
         planned[b] = True
         q[b], dq[b], ddq[b] = reference.q, reference.dq, reference.ddq
         if played.rehearsals:  # play_ball plays the best rehearsal's feedforward
-            ff[b] = max(played.rehearsals, key=Rehearsal.score).feedforward
+            ff[b] = best_rehearsal(list(played.rehearsals), setup.task).feedforward
 
     delay = arm.report_delay_cycles
     start = time.process_time()

@@ -221,6 +221,7 @@ def record(item: Ball, played: Played) -> dict[str, Any]:
         "speed_out_mps": None if math.isnan(o.speed_out_mps) else o.speed_out_mps,
         "top_speed_mps": None if math.isnan(o.top_speed_mps) else o.top_speed_mps,
         "closest_m": o.closest_m,
+        "edge_m": None if math.isnan(o.edge_m) else o.edge_m,
         "net": o.net,
         "aborted": o.aborted,
         "reason": o.reason,
@@ -253,6 +254,7 @@ def record(item: Ball, played: Played) -> dict[str, Any]:
                 if math.isnan(r.outcome.landing_error_m)
                 else r.outcome.landing_error_m,
                 "closest_m": r.outcome.closest_m,
+                "edge_m": None if math.isnan(r.outcome.edge_m) else r.outcome.edge_m,
                 "contact_m": list(r.plan.hit.contact),
             }
             for r in played.rehearsals

@@ -225,6 +225,16 @@ class ReturnConfig:
         hi=3.0,
         source=_CHOICE + "; a rehearsal landing this near the target ends the loop",
     )
+    rehearsal_edge_margin_m: float = param(
+        0.0,
+        unit="m",
+        lo=0.0,
+        hi=0.07,
+        source=_CHOICE + "; a rehearsal counts as returning the predicted ball only when it met it at "
+        "least this far inside the blade's edge (BallRecord.edge_m; the blade's radius is 0.076 m): "
+        "the real ball is met that much off the predicted one, p90 0.03 m in the blade's plane "
+        "(docs/results/returns/README.md, ninth and tenth passes); 0: any return counts",
+    )
     aim_offset: tuple[float, ...] = param(
         (0.0, 0.0),
         unit="m",
@@ -320,6 +330,27 @@ def landing_point(
     frame) at the plant's step ``period / n_steps``; ``now``'s position where none is found."""
     out = _landing(before, p, period / n_steps, 2.0 * period)
     return out[1:] if np.isfinite(out[0]) else now[:3].copy()
+
+
+def met_at(
+    before: np.ndarray, c0: np.ndarray, c1: np.ndarray, n: np.ndarray, gap: float, period: float
+) -> np.ndarray:
+    """(3,) m: where on the blade's plane, from its centre, a ball that met the racket during a control
+    period touched it.
+
+    The ball ``before`` (9,) at the period's start and the blade's centre moving from ``c0`` to ``c1``
+    (3,) over the ``period`` s with the face's normal ``n`` (3,) held: the ball's position relative to
+    the centre ``r`` meets the face (``|r·n| = gap``, the ball's radius plus the blade's half
+    thickness) ``τ = (|r·n| - gap) / |v_r·n|`` later along the relative velocity ``v_r = v - (c1 -
+    c0) / period``, at ``r + τ v_r``, whose part in the plane is returned (the turn of the face
+    within the period neglected: 10 ms)."""
+    r = before[:3] - c0
+    v = before[3:6] - (c1 - c0) / period
+    side = 1.0 if r @ n >= 0.0 else -1.0
+    closing = -side * (v @ n)
+    tau = max(side * (r @ n) - gap, 0.0) / closing if closing > 0.0 else 0.0
+    x = r + tau * v
+    return x - (x @ n) * n
 
 
 class ShotModels:
@@ -614,6 +645,9 @@ class BallRecord:
         closest_m: the ball centre's least distance to the blade's centre before any hit.
         net: the ball met the net after the hit.
         aborted: the safety monitor stopped the arm; reason: why.
+        edge_m: how far inside the blade's edge the ball was met, ``R - |c|`` (``R`` the blade's
+            radius, ``c`` the contact point in the blade's plane from its centre, :func:`met_at`;
+            NaN without a hit or where the judge does not know it).
     """
 
     racket_hits: int
@@ -626,6 +660,7 @@ class BallRecord:
     net: bool
     aborted: bool
     reason: str
+    edge_m: float = math.nan
 
     @property
     def hit(self) -> bool:
@@ -688,17 +723,21 @@ def judge(
 
     p = models.p
     world.reset(state, *report(k0))
-    hits, closest, net = 0, math.inf, False
+    hits, closest, net, edge = 0, math.inf, False, math.nan
     landing, speed_out, top = np.full(3, np.nan), math.nan, math.nan
     k, k_end = k0, k0 + round(MAX_FLIGHT_S / world.period)
+    gap = p[ball.P_RADIUS] + half_thickness(world.config.racket)
     while k < k_end:
         before = world.ball.copy()
         if hits == 0:
-            centre, _ = world.racket(report(k)[0])
+            centre, normal = world.racket(report(k)[0])
             closest = min(closest, float(np.linalg.norm(before[:3] - centre)))
         events = world.step(*report(k + 1))
         k += 1
         if events & RACKET:
+            if hits == 0:
+                c = met_at(before, centre, world.racket(report(k)[0])[0], normal, gap, world.period)
+                edge = world.config.racket.blade_radius - float(np.linalg.norm(c))
             hits += 1
             speed_out = float(np.linalg.norm(world.ball[3:6]))
             top = speed_out
@@ -722,6 +761,7 @@ def judge(
         closest_m=closest,
         aborted=aborted,
         reason=reason,
+        edge_m=edge,
     )
 
 
@@ -821,12 +861,25 @@ class Rehearsal:
     correction: np.ndarray
     reached: np.ndarray
 
-    def score(self) -> tuple[bool, bool, bool, float]:
-        """Larger is better: not aborted, returned, hit, then minus the landing error (returned), the
-        closest distance (missed) or 3 m (hit, not returned)."""
+    def kept(self, margin_m: float = 0.0) -> bool:
+        """Returned the predicted ball, and (``margin_m`` > 0) met it at least ``margin_m`` m inside the
+        blade's edge (``outcome.edge_m``): the real ball, met off the predicted one by the prediction's
+        error, is then still met."""
+        o = self.outcome
+        return o.returned and (margin_m <= 0.0 or o.edge_m >= margin_m)
+
+    def score(self, margin_m: float = 0.0) -> tuple[bool, bool, bool, bool, float]:
+        """Larger is better: not aborted, :meth:`kept` with the edge margin ``margin_m`` m (the
+        task's ``rehearsal_edge_margin_m``; 0: returned), returned, hit, then minus the landing error
+        (returned), the closest distance (missed) or 3 m (hit, not returned)."""
         o = self.outcome
         miss = o.landing_error_m if o.returned else (o.closest_m if not o.hit else 3.0)
-        return not o.aborted, o.returned, o.hit, -miss
+        return not o.aborted, self.kept(margin_m), o.returned, o.hit, -miss
+
+
+def best_rehearsal(rehearsals: list[Rehearsal], task: ReturnConfig) -> Rehearsal:
+    """The best of ``rehearsals`` (non-empty) by :meth:`Rehearsal.score` with ``task``'s edge margin."""
+    return max(rehearsals, key=lambda r: r.score(task.rehearsal_edge_margin_m))
 
 
 def rehearse(
@@ -859,7 +912,8 @@ def rehearse(
     moves the next plan's aim, ``a_{j+1} = a_j + g_a (x* - m)``, and the racket state ``s`` (centre,
     velocity) the model fell short of at the hit moves the next hit, ``c_{j+1} = c_j + g_r (s_plan -
     s_model)`` (a :class:`~pamarm.control.intercept.Correction`; ``g_a``, ``g_r`` the task's gains).
-    The loop stops at a return within ``task.rehearsal_tolerance_m`` or an abort on the model.
+    The loop stops at a return (:meth:`Rehearsal.kept`) within ``task.rehearsal_tolerance_m`` or an
+    abort on the model.
     ``start``: an earlier rehearsal of ``plan`` to go on from (not repeated in the result).
     ``after``, ``played``: a re-plan at ``task.t_plan_s`` of the stroke ``after`` being played with
     the feedforward ``played`` (N, 4): the strokes go on from ``after`` there, their ILC starts from
@@ -909,7 +963,9 @@ def rehearse(
     done = [] if start is not None else [current]
     for j in range(1, task.rehearsals + 1):
         o, hit = current.outcome, current.plan.hit
-        if o.aborted or (o.returned and o.landing_error_m <= task.rehearsal_tolerance_m):
+        if o.aborted or (
+            current.kept(task.rehearsal_edge_margin_m) and o.landing_error_m <= task.rehearsal_tolerance_m
+        ):
             break
         aim = current.aim
         if o.hit and np.isfinite(o.landing[0]):
@@ -981,11 +1037,11 @@ class Rehearsing:
 def rehearse_off_centre(
     rehearsing: Rehearsing, task: ReturnConfig, *, tried: list[Rehearsal] = ()
 ) -> list[Rehearsal]:
-    """When no rehearsal returned the predicted ball: the strokes of the ``task.rehearsal_candidates``
-    best feasible hits off the blade's centre (:func:`contact_points`, planned whatever the centre's
-    demand) each tried once on the model (:func:`rehearse` without re-plans), moved by the learned
-    ``correction`` as the centre's, but those ``tried`` already (the same hit time and contact point);
-    empty without such a hit.
+    """When no rehearsal returned the predicted ball (:meth:`Rehearsal.kept`, the task's edge
+    margin): the strokes of the ``task.rehearsal_candidates`` best feasible hits off the blade's
+    centre (:func:`contact_points`, planned whatever the centre's demand) each tried once on the
+    model (:func:`rehearse` without re-plans), moved by the learned ``correction`` as the centre's,
+    but those ``tried`` already (the same hit time and contact point); empty without such a hit.
     """
     if not contact_points(task):
         return []
@@ -1020,16 +1076,16 @@ def rehearse_off_centre(
 def rehearse_plans(rehearsing: Rehearsing, plans: list[ReturnPlan], task: ReturnConfig) -> list[Rehearsal]:
     """Every rehearsal of one look at the ball: each of ``plans``' strokes tried once on the model,
     the best of them re-planned ``task.rehearsals`` times (:func:`rehearse`), and the off-centre
-    strokes when none returned the predicted ball (:func:`rehearse_off_centre`); empty when every ILC
-    trial of every stroke aborted on the model."""
+    strokes when none returned the predicted ball (:meth:`Rehearsal.kept`,
+    :func:`rehearse_off_centre`); empty when every ILC trial of every stroke aborted on the model."""
     once = dataclasses.replace(task, rehearsals=0)
     rehearsals: list[Rehearsal] = []
     for candidate in plans:
         rehearsals += rehearsing.stroke(candidate, once)
     if rehearsals and task.rehearsals > 0:
-        first = max(rehearsals, key=Rehearsal.score)
+        first = best_rehearsal(rehearsals, task)
         rehearsals += rehearsing.stroke(first.plan, task, start=first)
-    if rehearsals and not any(r.outcome.returned for r in rehearsals):
+    if rehearsals and not any(r.kept(task.rehearsal_edge_margin_m) for r in rehearsals):
         rehearsals += rehearse_off_centre(rehearsing, task, tried=rehearsals)
     return rehearsals
 
@@ -1155,7 +1211,7 @@ def play_ball(
                 plan, reference=None, reason="refused: every ILC trial of the stroke aborts on the model"
             )
         else:
-            best = max(rehearsals, key=Rehearsal.score)
+            best = best_rehearsal(rehearsals, task)
             plan, f = best.plan, best.feedforward
     t_re = round(task.replan_s / dt) * dt
     if learning is not None and plan.reference is not None and t_re > task.t_plan_s + 1e-9:
@@ -1184,7 +1240,7 @@ def play_ball(
                 looked = dataclasses.replace(rehearsing, state=later, after=plan.reference, played=f)
                 more = rehearse_plans(looked, again, second)
                 if more:
-                    best = max(more, key=Rehearsal.score)
+                    best = best_rehearsal(more, second)
                     plan, f, replanned = best.plan, best.feedforward, True
                     rehearsals += more
     reference = plan.reference

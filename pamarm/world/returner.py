@@ -226,14 +226,16 @@ class ReturnConfig:
         source=_CHOICE + "; a rehearsal landing this near the target ends the loop",
     )
     rehearsal_edge_margin_m: float = param(
-        0.0,
+        0.03,
         unit="m",
         lo=0.0,
         hi=0.07,
         source=_CHOICE + "; a rehearsal counts as returning the predicted ball only when it met it at "
         "least this far inside the blade's edge (BallRecord.edge_m; the blade's radius is 0.076 m): "
-        "the real ball is met that much off the predicted one, p90 0.03 m in the blade's plane "
-        "(docs/results/returns/README.md, ninth and tenth passes); 0: any return counts",
+        "the real ball is met off the predicted one by the prediction's in-plane error, sigma 0.012-"
+        "0.014 m on DIR's 52 balls (median 0.0141, p90 0.0291 m), and 0.03 m is about 2.3 sigma, a "
+        "contact there met with P 0.98-0.99; on DIR 0.02-0.05 m all returned 50 of 52, at all 203 0.03 m "
+        "returned 196 against 195 without (docs/results/returns/README.md, tenth pass); 0: any return",
     )
     aim_offset: tuple[float, ...] = param(
         (0.0, 0.0),

@@ -26,15 +26,19 @@ def compile_kernels() -> None:
     from pamarm.control.controller import PIDFF
     from pamarm.control.params import load_control_config
     from pamarm.control.rollout import rollout
+    from pamarm.control.tick import LOOP, pidff_tick
     from pamarm.control.trajectories import Reference
     from pamarm.envs.hit_tracking import hit_tracking_loops
     from pamarm.envs.table_tennis import ReturnSetup, return_loops
     from pamarm.learning.acquisition import log_h
     from pamarm.learning.bo import BayesianOptimizer
+    from pamarm.learning.optimizers import make_optimizer
     from pamarm.robot.interface import N_DOF, N_MUSCLES
+    from pamarm.robot.muscle import force
     from pamarm.robot.sim import SimulatedArm
-    from pamarm.world.ball import simulate
-    from pamarm.world.filter import propagate
+    from pamarm.world.ball import first_contact, restitution_at, simulate
+    from pamarm.world.config import load_table_tennis_config
+    from pamarm.world.filter import BallFilter, propagate
     from pamarm.world.world import World
 
     control, arm = load_control_config(), SimulatedArm()
@@ -45,11 +49,31 @@ def compile_kernels() -> None:
     for array in arrays:
         array.flags.writeable = False
     read_only = Reference(*arrays)  # as a Ray worker receives it (zero-copy from the object store)
-    for ref, feedforward in itertools.product(
-        (reference, read_only), (None, np.zeros((reference.t.size, N_DOF)))
+    manual = control.manual.array()  # column-major (the config's columns stacked); a learner's are row-major
+    for theta, ref, feedforward in itertools.product(
+        (manual, np.ascontiguousarray(manual)),
+        (reference, read_only),
+        (None, np.zeros((reference.t.size, N_DOF))),
     ):
-        controller = PIDFF(control.manual.array(), arm.dt)
+        controller = PIDFF(theta, arm.dt)
         rollout(arm, controller, ref, monitor=control.safety.monitor(), seed=0, feedforward=feedforward)
+    loop = np.zeros(1, LOOP)[0]  # the compiled controller on its own, as PIDFF's twin
+    pidff_tick(manual, arm.dt, loop, *(np.zeros(N_DOF) for _ in range(3)))
+    pressures = (arm.p_min + arm.p_max) / 2
+    pressures.flags.writeable = False  # as a Ray worker receives them
+    arm.step(pressures)
+    mu = arm.config.muscle
+    force(
+        np.zeros(2),
+        np.zeros(2),
+        r0=mu.r0,
+        alpha0_deg=mu.alpha0_deg,
+        k=mu.k,
+        p_threshold_bar=mu.p_threshold,
+        k_elastic=mu.k_elastic,
+        k_extension=mu.k_extension,
+        stroke_max=mu.stroke_max,
+    )
     for n_arms, residual, task in [
         *itertools.product((1, 2), (False, True), ("hit_tracking",)),
         (1, False, "hold_pose"),
@@ -79,6 +103,18 @@ def compile_kernels() -> None:
     world.step(np.zeros(N_DOF), np.zeros(N_DOF))
     simulate(world.ball.copy(), world.params, np.array([0.0, 0.01]), 0.001)
     propagate(np.tile(world.ball, (3, 1)), world.params, 0.01, 0.001)
+    first_contact(world.ball.copy(), world.params, 0.001, 0.01)
+    restitution_at(world.params, -1.0)
+    config = load_table_tennis_config()
+    filt = BallFilter(world.params, config.filter, np.zeros(3), np.eye(3), 0.001)  # its sigma points
+    for t in (0.0, 0.01, 0.02):
+        filt.update(t, world.ball[:3] + t * world.ball[3:6])
+    filt.predict_to(0.03)
+    filt.state_at(0.04)
+    mobo = make_optimizer("qlognehvi", np.array([[0.0, 1.0]] * 2), seed=0)  # the Pareto front's loops
+    for _ in range(mobo.settings.n_initial + 2):
+        x = mobo.ask()
+        mobo.tell(x, np.array([((x - 0.3) ** 2).sum(), ((x - 0.7) ** 2).sum()]))
 
 
 if __name__ == "__main__":

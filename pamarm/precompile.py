@@ -39,6 +39,7 @@ def compile_kernels() -> None:
     from pamarm.world.ball import first_contact, restitution_at, simulate
     from pamarm.world.config import load_table_tennis_config
     from pamarm.world.filter import BallFilter, propagate
+    from pamarm.world.returner import ShotModels, landing_point
     from pamarm.world.world import World
 
     control, arm = load_control_config(), SimulatedArm()
@@ -111,6 +112,9 @@ def compile_kernels() -> None:
         filt.update(t, world.ball[:3] + t * world.ball[3:6])
     filt.predict_to(0.03)
     filt.state_at(0.04)
+    models = ShotModels(config)  # the return planner's free flights
+    models.landing(world.ball[:3], world.ball[3:6], world.ball[6:9])
+    landing_point(world.ball.copy(), world.ball.copy(), world.params, 0.01, 10)
     mobo = make_optimizer("qlognehvi", np.array([[0.0, 1.0]] * 2), seed=0)  # the Pareto front's loops
     for _ in range(mobo.settings.n_initial + 2):
         x = mobo.ask()

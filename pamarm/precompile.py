@@ -2,10 +2,13 @@
 
 numba compiles a ``cache=True`` function on its first call in a process that finds no cached machine
 code for it, and writes the result beside the source (``__pycache__``); in a fresh checkout that
-costs about 50 s of one core, paid by the first command (or by every process of a parallel run
+costs about a minute of one core, paid by the first command (or by every process of a parallel run
 that starts before the cache holds the kernel). ``make install`` runs ``python -m pamarm.precompile``
 once after installing, ``make test`` before the suite (a few seconds when the cache is current; a kernel
-whose source changed is compiled again there, not in every test process).
+whose source changed is compiled again there, not in every test process). A kernel is compiled once per
+signature (its arguments' types, an array's layout and writability included), so each is run here with
+the layouts its callers hand it; ``tests/test_precompile.py`` checks that the suite's own calls of a
+few kernels load from the cache.
 """
 
 from __future__ import annotations
@@ -17,40 +20,42 @@ import numpy as np
 
 
 def compile_kernels() -> None:
-    """Run each numba kernel once: the arm's control period, the compiled rollout (with and without a
-    feedforward, on a writable and on a read-only reference), the compiled ticks of the envs for one
-    and two arms, with pressures and with residual actions, the toy hold-pose task and the table-tennis
-    return, and the Gaussian
-    process's and LogEI's loops (a few proposals of a two-dimensional problem: hyperparameter fits, posterior,
-    acquisition), and the table-tennis world's ball flight, filter propagation and racket contact."""
+    """Run each numba kernel once, with every argument layout the suite and the commands hand it
+    (C- or Fortran-ordered, writable or read-only): the arm and its controller (:func:`_arm`), the
+    envs' compiled ticks (:func:`_envs`), the learners' loops (:func:`_learners`) and the table-tennis
+    world (:func:`_world`)."""
+    _arm()
+    _envs()
+    _learners()
+    _world()
+
+
+def _arm() -> None:
+    """The arm's control period (writable and read-only pressures), the compiled rollout (gains
+    column-major as the config gives them and row-major as a learner's candidate is; with and without a
+    feedforward; on a writable and on a read-only reference), the compiled controller on its own (PIDFF's
+    twin) and the muscle force law."""
     from pamarm.control.controller import PIDFF
     from pamarm.control.params import load_control_config
     from pamarm.control.rollout import rollout
     from pamarm.control.tick import LOOP, pidff_tick
     from pamarm.control.trajectories import Reference
-    from pamarm.envs.hit_tracking import hit_tracking_loops
-    from pamarm.envs.table_tennis import ReturnSetup, return_loops
-    from pamarm.learning.acquisition import log_h
-    from pamarm.learning.bo import BayesianOptimizer
-    from pamarm.learning.optimizers import make_optimizer
-    from pamarm.robot.interface import N_DOF, N_MUSCLES
+    from pamarm.robot.interface import N_DOF
     from pamarm.robot.muscle import force
     from pamarm.robot.sim import SimulatedArm
-    from pamarm.world.ball import first_contact, restitution_at, simulate
-    from pamarm.world.config import load_table_tennis_config
-    from pamarm.world.filter import BallFilter, propagate
-    from pamarm.world.returner import ShotModels, landing_point
-    from pamarm.world.world import World
 
     control, arm = load_control_config(), SimulatedArm()
     arm.reset(seed=0)
-    arm.step((arm.p_min + arm.p_max) / 2)
+    pressures = (arm.p_min + arm.p_max) / 2
+    arm.step(pressures)
+    pressures.flags.writeable = False  # as a Ray worker receives them (zero-copy from the object store)
+    arm.step(pressures)
     reference = control.hitting.reference(arm.dt)
     arrays = [getattr(reference, field.name).copy() for field in dataclasses.fields(reference)]
     for array in arrays:
         array.flags.writeable = False
-    read_only = Reference(*arrays)  # as a Ray worker receives it (zero-copy from the object store)
-    manual = control.manual.array()  # column-major (the config's columns stacked); a learner's are row-major
+    read_only = Reference(*arrays)
+    manual = control.manual.array()
     for theta, ref, feedforward in itertools.product(
         (manual, np.ascontiguousarray(manual)),
         (reference, read_only),
@@ -58,11 +63,7 @@ def compile_kernels() -> None:
     ):
         controller = PIDFF(theta, arm.dt)
         rollout(arm, controller, ref, monitor=control.safety.monitor(), seed=0, feedforward=feedforward)
-    loop = np.zeros(1, LOOP)[0]  # the compiled controller on its own, as PIDFF's twin
-    pidff_tick(manual, arm.dt, loop, *(np.zeros(N_DOF) for _ in range(3)))
-    pressures = (arm.p_min + arm.p_max) / 2
-    pressures.flags.writeable = False  # as a Ray worker receives them
-    arm.step(pressures)
+    pidff_tick(manual, arm.dt, np.zeros(1, LOOP)[0], *np.zeros((3, N_DOF)))
     mu = arm.config.muscle
     force(
         np.zeros(2),
@@ -75,6 +76,15 @@ def compile_kernels() -> None:
         k_extension=mu.k_extension,
         stroke_max=mu.stroke_max,
     )
+
+
+def _envs() -> None:
+    """The envs' compiled ticks for one and two arms, with pressures and with residual actions: the
+    hit-tracking and toy hold-pose tasks and the table-tennis return (and its batch of flights)."""
+    from pamarm.envs.hit_tracking import hit_tracking_loops
+    from pamarm.envs.table_tennis import ReturnSetup, return_loops
+    from pamarm.robot.interface import N_MUSCLES
+
     for n_arms, residual, task in [
         *itertools.product((1, 2), (False, True), ("hit_tracking",)),
         (1, False, "hold_pose"),
@@ -83,7 +93,7 @@ def compile_kernels() -> None:
         for i in range(n_arms):
             loops.reset(i, seed=i)
         loops.step(np.zeros((n_arms, N_MUSCLES)))
-    for n_arms, residual in itertools.product((1, 2), (False, True)):  # the table-tennis return's ticks
+    for n_arms, residual in itertools.product((1, 2), (False, True)):
         setup = ReturnSetup.of(
             launches=None, ball_model=None, return_config=None, control_config=None, target=None, smash=False
         )
@@ -93,32 +103,53 @@ def compile_kernels() -> None:
             loops.task.load(i, item.states, 0.0, item.seen_t, item.seen_available, item.seen)
             loops.reset(i, seed=i)
         loops.step(np.zeros((n_arms, N_MUSCLES)))
-    setup.balls.launch([setup.balls.pick(np.random.default_rng(0))], parallel=True)  # the batch of flights
-    optimizer = BayesianOptimizer(np.array([[0.0, 1.0]] * 2), seed=0)
+    setup.balls.launch([setup.balls.pick(np.random.default_rng(0))], parallel=True)
+
+
+def _learners() -> None:
+    """The Gaussian process's, LogEI's and the multi-objective optimizer's loops (a few proposals of a
+    two-dimensional problem each: hyperparameter fits, posterior, acquisition, the Pareto front's cells)."""
+    from pamarm.learning.acquisition import log_h
+    from pamarm.learning.bo import BayesianOptimizer
+    from pamarm.learning.optimizers import make_optimizer
+
+    bounds = np.array([[0.0, 1.0]] * 2)
+    optimizer = BayesianOptimizer(bounds, seed=0)
     for _ in range(optimizer.n_initial + 2):
         x = optimizer.ask()
         optimizer.tell(x, float(((x - 0.3) ** 2).sum()))
     log_h(np.zeros(1))
-    world = World()
-    world.reset(np.array([0.8, 2.0, 0.2, 0.0, -5.0, 0.0, 0.0, 0.0, 0.0]), np.zeros(N_DOF))
-    world.step(np.zeros(N_DOF), np.zeros(N_DOF))
-    simulate(world.ball.copy(), world.params, np.array([0.0, 0.01]), 0.001)
-    propagate(np.tile(world.ball, (3, 1)), world.params, 0.01, 0.001)
-    first_contact(world.ball.copy(), world.params, 0.001, 0.01)
-    restitution_at(world.params, -1.0)
-    config = load_table_tennis_config()
-    filt = BallFilter(world.params, config.filter, np.zeros(3), np.eye(3), 0.001)  # its sigma points
-    for t in (0.0, 0.01, 0.02):
-        filt.update(t, world.ball[:3] + t * world.ball[3:6])
-    filt.predict_to(0.03)
-    filt.state_at(0.04)
-    models = ShotModels(config)  # the return planner's free flights
-    models.landing(world.ball[:3], world.ball[3:6], world.ball[6:9])
-    landing_point(world.ball.copy(), world.ball.copy(), world.params, 0.01, 10)
-    mobo = make_optimizer("qlognehvi", np.array([[0.0, 1.0]] * 2), seed=0)  # the Pareto front's loops
+    mobo = make_optimizer("qlognehvi", bounds, seed=0)
     for _ in range(mobo.settings.n_initial + 2):
         x = mobo.ask()
         mobo.tell(x, np.array([((x - 0.3) ** 2).sum(), ((x - 0.7) ** 2).sum()]))
+
+
+def _world() -> None:
+    """The table-tennis world's step (ball flight, racket contact), the ball's simulated flight, first
+    table contact and restitution, the filter's propagation (its own sigma points, Fortran-ordered, and a
+    C-ordered batch) and the return planner's free flights."""
+    from pamarm.robot.interface import N_DOF
+    from pamarm.world.ball import first_contact, restitution_at, simulate
+    from pamarm.world.filter import BallFilter, propagate
+    from pamarm.world.returner import ShotModels, landing_point
+    from pamarm.world.world import World
+
+    world = World()
+    world.reset(np.array([0.8, 2.0, 0.2, 0.0, -5.0, 0.0, 0.0, 0.0, 0.0]), np.zeros(N_DOF))
+    world.step(np.zeros(N_DOF), np.zeros(N_DOF))
+    s, p = world.ball.copy(), world.params
+    simulate(s, p, np.array([0.0, 0.01]), 0.001)
+    first_contact(s, p, 0.001, 0.01)
+    restitution_at(p, -1.0)
+    propagate(np.tile(s, (3, 1)), p, 0.01, 0.001)
+    filt = BallFilter(p, world.config.filter, np.zeros(3), np.eye(3), 0.001)
+    for t in (0.0, 0.01, 0.02):
+        filt.update(t, s[:3] + t * s[3:6])
+    filt.predict_to(0.03)
+    filt.state_at(0.04)
+    ShotModels(world.config).landing(s[:3], s[3:6], s[6:9])
+    landing_point(s, s, p, 0.01, 10)
 
 
 if __name__ == "__main__":

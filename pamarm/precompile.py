@@ -13,10 +13,19 @@ few kernels load from the cache.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import itertools
+import tempfile
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+from pamarm.errors import MissingDependencyError
+
+if TYPE_CHECKING:
+    from pamarm.robot.sim import SimulatedArm
 
 
 def compile_kernels() -> None:
@@ -34,7 +43,7 @@ def _arm() -> None:
     """The arm's control period (writable and read-only pressures), the compiled rollout (gains
     column-major as the config gives them and row-major as a learner's candidate is; with and without a
     feedforward; on a writable and on a read-only reference), the compiled controller on its own (PIDFF's
-    twin) and the muscle force law."""
+    twin), the muscle force law and the replay of a logged episode (:func:`_replay`)."""
     from pamarm.control.controller import PIDFF
     from pamarm.control.params import load_control_config
     from pamarm.control.rollout import rollout
@@ -76,6 +85,25 @@ def _arm() -> None:
         k_extension=mu.k_extension,
         stroke_max=mu.stroke_max,
     )
+    with contextlib.suppress(MissingDependencyError):  # the episode log's Parquet: extras server or sysid
+        _replay(arm, pressures)
+
+
+def _replay(arm: SimulatedArm, pressures: np.ndarray) -> None:
+    """The identification's open-loop replay of a logged episode: a short episode written as the
+    server and ``pamarm excite`` log it and read back (its logged pressures a read-only, column-major
+    table, so each period's row is strided)."""
+    from pamarm.learning.episodes import UNITS, read_episode
+    from pamarm.learning.replay import replay
+    from pamarm.robot.log import EpisodeLog
+
+    log, obs = EpisodeLog({"dt": arm.dt, "units": UNITS}), arm.reset(seed=0)
+    for _ in range(3):
+        log.record(0.0, pressures, obs, False, "")
+        obs = arm.step(pressures)
+    with tempfile.TemporaryDirectory() as tmp:
+        episode = read_episode(log.write(Path(tmp) / "episode.parquet", "done"), arm.dt, 2)
+    replay(arm.config, episode, robot=arm)
 
 
 def _envs() -> None:

@@ -3,7 +3,9 @@ suite's tests call them finds each specialization in numba's cache wherever that
 
 numba's dispatcher counts, per signature, the loads from its cache (``stats.cache_hits``) and the
 compiles after a cache miss (``stats.cache_misses``). A kernel whose cache index is absent or stale (its
-source edited, precompile not run since) is not judged: it misses every signature, precompile or not.
+source or a callee's edited, precompile not run since; or never run by precompile at all) is not judged:
+it misses every signature, precompile or not. ``benchmarks/numba_signatures.py`` lists what the suite
+compiles beyond precompile's cache.
 Whether the index is current is read from numba's cache object (``Dispatcher._cache._cache_file``, the
 internals :mod:`pamarm.numba_cache` reads too; numba bounded below 1 in ``pyproject.toml``).
 """

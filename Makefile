@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml $(CONSTRAINTS)
 	# torch first, at its tested version: an unconstrained torch pulls a multi-GB CUDA build.
 	$(BIN)/pip install --quiet -c $(CONSTRAINTS) torch
 	$(BIN)/pip install --quiet -c $(CONSTRAINTS) -e '.[$(EXTRAS)]'
-	# compile the numba kernels once into numba's cache (~50 s), not in the first command or test run
+	# compile the numba kernels once into numba's cache (about a minute), not in the first command or test run
 	$(BIN)/python -m pamarm.precompile
 	touch $(STAMP)
 

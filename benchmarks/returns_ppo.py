@@ -48,6 +48,7 @@ import json
 import math
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -137,8 +138,8 @@ def curve_of(played: list[dict[str, Any]]) -> LearningCurve:
 
 def columns(played: list[dict[str, Any]]) -> dict[str, list[Any]]:
     """The balls ``played`` column by column (floats to 4 decimals, NaN as None; ``ball`` an index into
-    ``names``, the balls' names)."""
-    keys = ("arm", "hit", "returned", "aborted", "reward", "landing_error_m", "ball_speed_out_mps")
+    ``names``, the balls' names; ``reason`` the abort's, "" where none)."""
+    keys = ("arm", "hit", "returned", "aborted", "reward", "landing_error_m", "ball_speed_out_mps", "reason")
     names = sorted({str(p["ball"]) for p in played})
     index = {name: i for i, name in enumerate(names)}
     out: dict[str, list[Any]] = {"names": names, "ball": [index[str(p["ball"])] for p in played]}
@@ -146,10 +147,24 @@ def columns(played: list[dict[str, Any]]) -> dict[str, list[Any]]:
         values = [p[key] for p in played]
         if key in ("hit", "returned", "aborted"):
             values = [int(bool(v)) for v in values]
+        elif key == "reason":  # the safety monitor's words where it aborted the arm, "" otherwise
+            values = [str(v) for v in values]
         elif key != "arm":
             values = [None if v is None or math.isnan(v) else round(float(v), 4) for v in values]
         out[key] = values
     return out
+
+
+def abort_kind(reason: str) -> str:
+    """The safety monitor's rule and DoF of an abort's ``reason`` (:func:`pamarm.control.compiled_loop.
+    verdict_reason`'s words): ``"DoF2 margin"``, ``"DoF1 oscillation"``, ``"non-finite q"`` ..."""
+    words = reason.split(": ", 1)[-1]
+    dof = words.split(" ", 1)[0]
+    if "beyond the safety margin" in words:
+        return f"{dof} margin"
+    if "oscillation growing" in words:
+        return f"{dof} oscillation"
+    return " ".join(words.split(" ")[:2])
 
 
 def rows(balls: dict[str, list[Any]]) -> list[dict[str, Any]]:
@@ -157,15 +172,17 @@ def rows(balls: dict[str, list[Any]]) -> list[dict[str, Any]]:
     n, names = len(balls["hit"]), balls.get("names")
     keys = [k for k in balls if k not in ("names", "ball")]
     return [
-        {k: (math.nan if balls[k][i] is None else balls[k][i]) for k in keys}
+        {k: (math.nan if balls[k][i] is None else balls[k][i]) for k in keys if k != "reason"}
+        | {"reason": balls["reason"][i] if "reason" in balls else ""}
         | {"returned": bool(balls["returned"][i])}
         | {"ball": balls["ball"][i] if names is None else names[balls["ball"][i]]}
         for i in range(n)
     ]
 
 
-def summary(curve: LearningCurve) -> dict[str, Any]:
-    """``returns.json``'s learner entry, and the return rate after 100/1 000/10 000 balls."""
+def summary(curve: LearningCurve, reasons: list[str]) -> dict[str, Any]:
+    """``returns.json``'s learner entry, the return rate after 100/1 000/10 000 balls, and the aborts
+    counted by the monitor's rule and DoF (:func:`abort_kind` of every ball's ``reasons``, "": none)."""
     n = int(curve.returned.size)
     rate = curve.rate(WINDOW) if n else np.zeros(0)
     out: dict[str, Any] = {
@@ -173,6 +190,7 @@ def summary(curve: LearningCurve) -> dict[str, Any]:
     }
     out["return_rate_final"] = float(rate[-1]) if n else None
     out["aborts"] = int(curve.aborted.sum())
+    out["abort_reasons"] = dict(Counter(abort_kind(r) for r in reasons if r))
     out["balls"] = n
     for balls in (100, 1000, 10000):
         out[f"return_rate_after_{balls}"] = float(rate[balls - 1]) if n >= balls else None
@@ -231,7 +249,9 @@ def report(out: Path) -> dict[str, Any]:
             balls = result["balls"] if isinstance(result["balls"], dict) else columns(result["balls"])
             curve = curve_of(rows(balls))
             hits = np.array(balls["hit"], dtype=float)
-            entry = summary(curve) | {"hit_rate_final": float(hits[-WINDOW:].mean()) if hits.size else None}
+            entry = summary(curve, [r["reason"] for r in rows(balls)]) | {
+                "hit_rate_final": float(hits[-WINDOW:].mean()) if hits.size else None
+            }
             runs.append(entry | {k: result[k] for k in ("seed", "cpu_s", "wall_s", "steps", "finished")})
             x = np.arange(1, curve.returned.size + 1)
             label = f"{PREFIXES[prefix]} {variant}, seed {result['seed']}"
@@ -258,6 +278,8 @@ def _venv(args: argparse.Namespace) -> Any:
     from pamarm.envs.sb3 import SB3VecEnv
 
     options: dict[str, Any] = {"smash": args.smash}
+    if args.start_posture:
+        options["start_posture"] = True
     if args.launches is not None:
         options["launches"] = str(args.launches)
     if args.variant == "residual_ilc":
@@ -319,13 +341,14 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             "launches": None if args.launches is None else Path(args.launches).name,
             "ppo": None if model is None else settings,
             "curriculum": None if curriculum is None else curriculum.stages,
+            "start_posture": args.start_posture,
             "evaluate": args.evaluate,
             "strokes": None if args.strokes is None else str(args.strokes),
             "steps": played_steps[0] if model is None else int(model.num_timesteps),
             "wall_s": time.perf_counter() - start,
             "cpu_s": time.process_time() - cpu_start,
             "finished": final,
-            "summary": summary(curve),
+            "summary": summary(curve, [p["reason"] for p in env.played]),
             "balls": columns(env.played),
         }
         hits = [p["hit"] for p in env.played]
@@ -423,6 +446,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--log-std-init", type=float, default=None, help="PPO's initial log standard deviation")
     p.add_argument("--learning-rate", type=float, default=None, help="PPO's learning rate (default 3e-4)")
     p.add_argument("--curriculum", action="store_true", help="a growing share of the recorded flights")
+    p.add_argument(
+        "--start-posture",
+        action="store_true",
+        help="scratch: start facing the balls (return_env.toml), the action about the holding pressures",
+    )
     p.add_argument("--out", type=Path, default=Path("docs/results/returns/ppo"))
     p.add_argument("--report", action="store_true", help="gather the variants of --out (module docstring)")
     p.add_argument("--json", action="store_true")
@@ -444,6 +472,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         p.error("--curriculum needs --launches DIR and learning (not --zero or --evaluate)")
     if args.zero and args.evaluate is not None:
         p.error("--zero and --evaluate exclude each other")
+    if args.start_posture and args.variant != "scratch":
+        p.error(f"--start-posture is an option of --variant scratch, got --variant {args.variant}")
     if args.variant == "residual_ilc" and (args.strokes is None or args.launches is None):
         p.error("--variant residual_ilc needs --strokes FILE and --launches DIR")
     result = train(args)

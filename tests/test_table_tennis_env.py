@@ -317,3 +317,86 @@ def test_the_plain_residual_plays_the_stroke_return_balls_plays_without_ilc() ->
     assert plan.reference is not None and env._resets.planned[0]
     for field in ("q", "dq", "ddq"):
         np.testing.assert_array_equal(getattr(env.loops.command, field)[0], getattr(plan.reference, field))
+
+
+def test_an_aborted_ball_is_logged_with_the_monitors_reason() -> None:
+    env = gym.make(DIRECT, launches=LAUNCHES).unwrapped
+    slam = np.tile([-1.0, 1.0], 4)
+    *_, info, _, _ = _episode(env, lambda k: slam, 0)
+    assert env.played[-1]["aborted"] and env.played[-1]["reason"] == info["reason"] != ""
+    _episode(env, zero, 1)  # a ball the arm does not abort: no reason
+    assert not env.played[-1]["aborted"] and env.played[-1]["reason"] == ""
+
+
+def test_the_start_posture_holds_the_arm_facing_the_balls_under_the_zero_action() -> None:
+    from pamarm.envs.muscle_start import centred, load_return_env_config
+
+    start = load_return_env_config().start
+    env = gym.make(DIRECT, launches=LAUNCHES, start_posture=True).unwrapped
+    obs, _ = env.reset(seed=0)
+    np.testing.assert_allclose(obs[:4], start.posture, atol=1e-3)  # at rest there
+    np.testing.assert_array_equal(env.loops.reference.q, np.tile(start.posture, (env.loops.n, 1)))
+    c = env.centre
+    assert c.shape == (8,) and np.all(np.abs(c) < 1.0) and np.allclose(c[0::2], -c[1::2])  # symmetric pairs
+    p_min, p_max = env.robot.p_min, env.robot.p_max
+    for _ in range(60):
+        obs, _, terminated, truncated, info = env.step(np.zeros(8))
+        assert not (terminated or truncated)
+    np.testing.assert_allclose(info["p_des"], p_min + (c + 1.0) / 2.0 * (p_max - p_min))
+    # settled within 10 deg of the posture (DoF1's rest under the held pressures lies a few deg off)
+    assert np.max(np.abs(np.rad2deg(obs[:4] - start.posture))) < 10.0
+    default = gym.make(DIRECT, launches=LAUNCHES).unwrapped  # unchanged without the option
+    assert default.centre is None and np.all(default.loops.reference.q == env.setup.control.stroke.ready)
+    with pytest.raises(ValueError, match="start_posture"):
+        gym.make(RESIDUAL, launches=LAUNCHES, start_posture=True)
+    with pytest.raises(ValueError, match="start_posture"):
+        gym.make(DIRECT, launches=LAUNCHES, start_posture=3)
+    # the action is the change from the held pressure, clipped to the muscle's range
+    a = np.linspace(-1.0, 1.0, 9)[:, None] * np.ones(8)
+    u = centred(a, c)
+    assert np.array_equal(u[4], c) and np.array_equal(u, np.clip(c + a, -1.0, 1.0))
+    assert np.array_equal(centred(np.full((1, 8), 5.0), c)[0], np.clip(c + 1.0, -1.0, 1.0))
+
+
+def test_the_start_posture_config_is_refused_out_of_range(tmp_path: Path) -> None:
+    from pamarm.config import ConfigError
+    from pamarm.envs.muscle_start import load_return_env_config
+
+    bad = tmp_path / "return_env.toml"
+    bad.write_text("[start]\nposture_deg = [0.0, 95.0, 0.0, 0.0]\n")
+    with pytest.raises(ConfigError, match="posture_deg"):
+        load_return_env_config(bad)
+    bad.write_text("[start]\nhold_s = 0.2\naverage_s = 0.5\n")
+    with pytest.raises(ValueError, match="average_s"):
+        gym.make(DIRECT, launches=LAUNCHES, start_posture=bad)
+
+
+def test_the_vector_env_with_the_start_posture_is_the_single_env_arm_for_arm() -> None:
+    n, seed, ticks = 2, 3, 200
+    actions = np.random.default_rng(1).uniform(-0.3, 0.3, (ticks, n, 8))
+    venv = gym.make_vec(
+        DIRECT, num_envs=n, vectorization_mode="vector_entry_point", launches=LAUNCHES, start_posture=True
+    )
+    obs_v, _ = venv.reset(seed=seed)
+    rows, infos = [obs_v], []
+    for k in range(ticks):
+        obs_v, r, te, tr, _ = venv.step(actions[k])
+        rows.append(obs_v)
+        infos.append((r, te | tr))
+    assert any(done.any() for _, done in infos), "an arm finished a ball"
+    for i in range(n):
+        env = gym.make(DIRECT, launches=LAUNCHES, start_posture=True)
+        obs, _ = env.reset(seed=seed + i)
+        assert np.array_equal(obs, rows[0][i])
+        pending = False
+        for k in range(ticks):
+            if pending:
+                obs, _ = env.reset()
+                r, done = 0.0, False
+            else:
+                obs, r, te, tr, _ = env.step(actions[k, i])
+                done = te or tr
+            assert np.array_equal(obs, rows[k + 1][i]), (i, k)
+            assert r == infos[k][0][i] and done == infos[k][1][i], (i, k)
+            pending = done
+    venv.close()

@@ -42,7 +42,12 @@ distance without a touch, ``max(1 - (d / 3 m)^0.75, -0.2)`` with one (``d`` the 
 target, ``target`` of ``returns.toml``: the centre of the opponent's half), and with ``smash=True``
 that times the ball's top speed. ``info`` at the episode's end: ``hit``, ``returned``,
 ``landing_error_m``, ``ball_speed_out_mps``, ``aborted``; every ball played is logged in order in
-the env's ``played`` (``env.unwrapped.played``: outcome, ball name, arm, reward).
+the env's ``played`` (``env.unwrapped.played``: outcome, ball name, arm, reward, the abort's reason).
+
+``start_posture=True`` (muscle-space env only; :mod:`pamarm.envs.muscle_start`, ``[start]`` of
+``return_env.toml``): the arm starts at rest in a posture facing the balls, the monitor checks that
+posture held, and the action's zero is the pressures holding it (``-1`` still ``p_min``, ``+1``
+``p_max``, piecewise linear about it).
 """
 
 from __future__ import annotations
@@ -61,11 +66,13 @@ from pamarm.control.intercept import Correction
 from pamarm.control.params import ControlConfig, load_control_config
 from pamarm.control.tasks import TaskContext, table_tennis_return
 from pamarm.control.trajectories import Reference, via_points
-from pamarm.envs.hit_tracking import HitTrackingEnv, check_options, spaces_of
+from pamarm.envs.hit_tracking import HitTrackingEnv, check_actions, check_options, spaces_of
+from pamarm.envs.muscle_start import MuscleStart, centred, holding_pressures, start_of
 from pamarm.envs.return_strokes import StrokeBook
 from pamarm.envs.vector import HitTrackingVectorEnv, vector_mode
 from pamarm.learning.returns import reward
 from pamarm.robot.arm_config import ArmConfig, load_arm_config
+from pamarm.robot.interface import N_MUSCLES
 from pamarm.robot.render import check_size
 from pamarm.robot.sim import SimulatedArm
 from pamarm.world.ball import STATE_SIZE, physics_params, simulate
@@ -215,14 +222,15 @@ def return_loops(
     residual: bool,
     residual_scale: float,
     parallel: bool,
+    start: MuscleStart | None = None,
 ) -> ClosedLoops:
     """``n_arms`` closed loops of the task, each arm with the world's racket on its hand, along the
-    ready pose held for ``duration_s``."""
+    ready pose (or ``start``'s posture) held for ``duration_s``."""
     base = arm_config if isinstance(arm_config, ArmConfig) else load_arm_config(arm_config)
     geoms = racket_geoms(setup.model.config.racket)
     arms = [SimulatedArm(base, end_effector=geoms) for _ in range(n_arms)]
     dt = arms[0].dt
-    ready = np.array([setup.control.stroke.ready] * 2)
+    ready = np.array([setup.control.stroke.ready if start is None else start.posture] * 2)
     reference = via_points(np.array([0.0, round(setup.task.duration_s / dt) * dt]), ready, dt)
     task = table_tennis_return(TaskContext(n_arms, reference, setup.control), setup.model)
     if not (isinstance(residual_scale, int | float) and 0.0 < residual_scale <= 1.0):
@@ -360,14 +368,16 @@ class ReturnReadout:
 
     def finish(self, i: int, ball: Ball | None) -> dict[str, Any]:
         """Arm ``i``'s ball at its episode's end: its outcome (for ``info``), logged in :attr:`played`
-        (every ball in the order its episode ended, with its name, arm and reward)."""
-        row = self.outcome(i)
+        (every ball in the order its episode ended, with its name, arm, reward and, where the safety
+        monitor aborted the arm, its reason; "" otherwise)."""
+        row, record = self.outcome(i), self.record(i)
         self.played.append(
             row
             | {
                 "ball": None if ball is None else ball.name,
                 "arm": i,
-                "reward": reward(self.record(i), self.setup.smash),
+                "reward": reward(record, self.setup.smash),
+                "reason": record.reason,
             }
         )
         return row
@@ -403,6 +413,25 @@ class ReturnReadout:
             "ball_speed_out_mps": r.speed_out_mps,
             "aborted": r.aborted,
         }
+
+
+def _start(start_posture: bool | MuscleStart | str | Path, residual: bool) -> MuscleStart | None:
+    """The muscle-space env's start posture (:func:`~pamarm.envs.muscle_start.start_of`); the residual
+    env's arm waits in the stroke's ready pose."""
+    start = start_of(start_posture)
+    if start is not None and residual:
+        raise ValueError("start_posture is an option of the muscle-space env (TableTennisReturn-v0)")
+    return start
+
+
+def _centre(loops: ClosedLoops, setup: ReturnSetup, start: MuscleStart | None) -> np.ndarray | None:
+    """(8,) the action's zero with a start posture: the normalized pressures ``θ_man`` holds it with on
+    the env's arm and racket (:func:`~pamarm.envs.muscle_start.holding_pressures`, on a fresh arm, so
+    that the env's arms keep their noise streams); None without one."""
+    if start is None:
+        return None
+    arm = SimulatedArm(loops.arms[0].config, end_effector=racket_geoms(setup.model.config.racket))
+    return holding_pressures(arm, setup.control.manual.array(), start)
 
 
 def _setup(options: dict[str, Any]) -> ReturnSetup:
@@ -441,6 +470,7 @@ class TableTennisReturnEnv(HitTrackingEnv):
         width: int = 640,
         height: int = 480,
         residual_scale: float = 0.1,
+        start_posture: bool | MuscleStart | str | Path = False,
         **options: Any,
     ) -> None:
         check_options(0, 1, render_mode, width, height)
@@ -448,9 +478,17 @@ class TableTennisReturnEnv(HitTrackingEnv):
         if options:
             raise TypeError(f"unknown options {sorted(options)}")
         self.setup = setup
+        start = _start(start_posture, self.residual)
         self.loops = return_loops(
-            1, setup, arm_config, residual=self.residual, residual_scale=residual_scale, parallel=False
+            1,
+            setup,
+            arm_config,
+            residual=self.residual,
+            residual_scale=residual_scale,
+            parallel=False,
+            start=start,
         )
+        self.centre = _centre(self.loops, setup, start)
         self._resets = BallResets(self.loops, setup, self.residual)
         self._readout = ReturnReadout(self.loops, setup)
         self._settle(render_mode, (width, height), type(self).metadata["render_modes"])
@@ -462,6 +500,8 @@ class TableTennisReturnEnv(HitTrackingEnv):
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """One control period; at the episode's end the ball's reward and ``info``'s outcome."""
+        if self.centre is not None:  # the action about the start posture's holding pressures
+            action = centred(check_actions(action, (N_MUSCLES,))[None], self.centre)[0]
         obs, r, terminated, truncated, info = super().step(action)
         if terminated or truncated:
             info |= self._readout.finish(0, self._resets.current[0])
@@ -496,6 +536,7 @@ class TableTennisReturnVectorEnv(HitTrackingVectorEnv):
         height: int = 480,
         residual_scale: float = 0.1,
         parallel: bool = True,
+        start_posture: bool | MuscleStart | str | Path = False,
         **options: Any,
     ) -> None:
         from gymnasium.vector.utils import batch_space
@@ -510,6 +551,7 @@ class TableTennisReturnVectorEnv(HitTrackingVectorEnv):
         if options:
             raise TypeError(f"unknown options {sorted(options)}")
         self.setup = setup
+        start = _start(start_posture, self.residual)
         self.loops = return_loops(
             num_envs,
             setup,
@@ -517,7 +559,9 @@ class TableTennisReturnVectorEnv(HitTrackingVectorEnv):
             residual=self.residual,
             residual_scale=residual_scale,
             parallel=parallel,
+            start=start,
         )
+        self.centre = _centre(self.loops, setup, start)
         self._resets = BallResets(self.loops, setup, self.residual, parallel)  # type: ignore[assignment]
         self._readout = ReturnReadout(self.loops, setup)  # type: ignore[assignment]
         self._settle(num_envs, mode, render_mode, render_arm, (width, height))
@@ -531,6 +575,15 @@ class TableTennisReturnVectorEnv(HitTrackingVectorEnv):
     def played(self) -> list[dict[str, Any]]:
         """Every ball played, in the order the episodes ended (:meth:`ReturnReadout.finish`)."""
         return self._readout.played  # type: ignore[attr-defined]
+
+    def step(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """One control period of every arm (:class:`HitTrackingVectorEnv`), the actions about the start
+        posture's holding pressures where it has one."""
+        if self.centre is not None:
+            actions = centred(check_actions(actions, (self.num_envs, N_MUSCLES)), self.centre)
+        return super().step(actions)
 
     def _info(self, terminated: np.ndarray) -> dict[str, Any]:
         info = super()._info(terminated)

@@ -34,7 +34,11 @@ learning: the zero action, or the deterministic action of a policy a run saved
 ``OUT/eval_zero_<variant>.json`` or ``OUT/eval_ppo_<variant>.json`` (seed ``s`` > 0:
 ``..._seed<s>.json``; ``--report`` lists them as ``eval_zero_<variant>`` and ``eval_ppo_<variant>``).
 ``--log-std-init`` sets PPO's initial exploration (the log of the actions' standard deviation),
-``--learning-rate`` its step (both recorded in the run's ``ppo`` settings).
+``--learning-rate`` its step, ``--sde-sample-freq K`` Stable-Baselines3's generalized state-dependent
+exploration (gSDE, Raffin et al., CoRL 2021: the noise a linear function of the policy's features,
+its weights redrawn every ``K`` steps, so that it is smooth in time; all recorded in the run's
+``ppo`` settings). ``--start-posture`` (scratch) starts the arm facing the balls, the action the
+change from the pressures holding it (:mod:`pamarm.envs.muscle_start`).
 
 ``--curriculum`` (recorded flights only) draws the balls from a growing share of ``--launches``' flights
 (:class:`Curriculum`): one flight at first, twice as many whenever the hit rate of the stage's last
@@ -315,6 +319,10 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         settings["policy_kwargs"] = settings["policy_kwargs"] | {"log_std_init": args.log_std_init}
     if args.learning_rate is not None:
         settings["learning_rate"] = args.learning_rate
+    if (
+        args.sde_sample_freq is not None
+    ):  # gSDE: noise a function of the policy's features, redrawn every K steps
+        settings |= {"use_sde": True, "sde_sample_freq": args.sde_sample_freq}
     policy: Any = None
     if args.evaluate not in (None, "zero"):
         policy = PPO.load(args.evaluate, device="cpu")
@@ -445,6 +453,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     )
     p.add_argument("--log-std-init", type=float, default=None, help="PPO's initial log standard deviation")
     p.add_argument("--learning-rate", type=float, default=None, help="PPO's learning rate (default 3e-4)")
+    p.add_argument(
+        "--sde-sample-freq",
+        type=int,
+        default=None,
+        metavar="K",
+        help="gSDE: state-dependent exploration, its noise redrawn every K steps (-1: once per rollout)",
+    )
     p.add_argument("--curriculum", action="store_true", help="a growing share of the recorded flights")
     p.add_argument(
         "--start-posture",

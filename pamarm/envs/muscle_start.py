@@ -18,7 +18,7 @@ linear, so that exploration noise of mean zero about ``a = 0`` leaves the mean p
 DoF2's agonists and raised its antagonists on average and the arm sagged off the balls, touches
 152 of 320 balls under the zero action, 0 under the noise, ``docs/results/returns/ppo/README.md``).
 Each muscle reaches the bound on its holding side and ``1 - |c|`` of its range past ``c`` on the
-other (``|c|`` at most 0.82 at the packaged posture).
+other (``|c|`` at most 0.82 at the packaged posture, DoF3).
 """
 
 from __future__ import annotations
@@ -36,9 +36,9 @@ from pamarm.robot.interface import N_DOF
 from pamarm.robot.sim import SimulatedArm
 
 _CHOSEN = (
-    "chosen from the training flights' paths: the static blade centre within its radius of 56 % of "
-    "them, the holding pressures within 0.92 of their range (docs/results/returns/ppo/probes/"
-    "start_posture.py)"
+    "chosen from the training flights' paths: of the postures held within 0.85 of the pressures' range, "
+    "the one whose static blade centre passes within its radius of the most, 56 % "
+    "(docs/results/returns/ppo/probes/start_posture.py)"
 )
 
 
@@ -50,10 +50,19 @@ class MuscleStart:
         (45.0, 55.0, 60.0, 15.0), unit="deg", lo=-80.0, hi=80.0, length=N_DOF, source=_CHOSEN
     )
     hold_s: float = param(
-        2.0, unit="s", lo=0.1, hi=10.0, source="choice: θ_man settles within 0.3 deg of the posture"
+        2.0,
+        unit="s",
+        lo=0.1,
+        hi=10.0,
+        source="choice: θ_man holds DoF2-DoF4 within 0.7 deg by then, DoF1 (with the racket) in a bounded "
+        "oscillation of -15..+10 deg",
     )
     average_s: float = param(
-        0.5, unit="s", lo=0.01, hi=10.0, source="choice: the mean over the settled command's last 0.5 s"
+        0.5,
+        unit="s",
+        lo=0.01,
+        hi=10.0,
+        source="choice: the mean over the command's last 0.5 s, DoF1's cycles",
     )
 
     @property

@@ -114,3 +114,29 @@ def test_returns_ppo_zero_action_plays_the_stroke_book_and_reports_it(tmp_path: 
     report = here("--report", "--out", str(tmp_path))
     assert report["learners"]["zero_residual_ilc"]["balls"] == result["balls"]
     refused("--variant", "residual_ilc", "--out", str(tmp_path))  # no --strokes
+
+
+def test_every_balls_abort_reason_is_kept_and_counted_by_rule_and_dof() -> None:
+    import math
+
+    import numpy as np
+
+    bench = _benchmark()
+    margin = "t=1.030 s: DoF2 at 80.1 deg, beyond the safety margin [-80.0, 80.0] deg"
+    growing = "t=2.000 s: DoF1 oscillation growing over 3 windows of 0.5 s (RMS 1, 2, 4 deg), heading past"
+    assert bench.abort_kind(margin) == "DoF2 margin" and bench.abort_kind(growing) == "DoF1 oscillation"
+    assert bench.abort_kind("t=0.5 s: non-finite q at DoF3") == "non-finite q"
+    played = [
+        {"ball": "a", "arm": 0, "hit": False, "returned": False, "aborted": a, "reward": -0.3,
+         "landing_error_m": math.nan, "ball_speed_out_mps": math.nan, "reason": r}
+        for a, r in ((True, margin), (False, ""), (True, margin), (True, growing))
+    ]  # fmt: skip
+    balls = json.loads(json.dumps(bench.columns(played)))
+    assert balls["reason"] == [margin, "", margin, growing]
+    back = bench.rows(balls)
+    assert [b["reason"] for b in back] == balls["reason"]
+    curve = bench.curve_of(back)
+    summary = bench.summary(curve, [b["reason"] for b in back])
+    assert summary["aborts"] == 3 and summary["abort_reasons"] == {"DoF2 margin": 2, "DoF1 oscillation": 1}
+    del balls["reason"]  # runs written before the column: no reasons, none counted
+    assert [b["reason"] for b in bench.rows(balls)] == [""] * 4 and np.sum(curve.aborted) == 3

@@ -50,6 +50,7 @@ def test_the_wheel_holds_the_model_the_default_configuration_and_the_entry_point
         "ball.toml",
         "control.toml",
         "identification.toml",
+        "return_env.toml",
         "return_learning.toml",
         "returns.toml",
         "table_tennis.toml",

@@ -360,7 +360,9 @@ def test_the_start_posture_holds_the_arm_facing_the_balls_under_the_zero_action(
 
 def test_the_start_posture_config_is_refused_out_of_range(tmp_path: Path) -> None:
     from pamarm.config import ConfigError
-    from pamarm.envs.muscle_start import load_return_env_config
+    from pamarm.envs.muscle_start import ReturnEnvConfig, load_return_env_config
+
+    assert load_return_env_config() == ReturnEnvConfig()  # the packaged file holds the defaults
 
     bad = tmp_path / "return_env.toml"
     bad.write_text("[start]\nposture_deg = [0.0, 95.0, 0.0, 0.0]\n")

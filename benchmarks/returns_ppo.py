@@ -11,7 +11,7 @@ last 500 balls (:class:`pamarm.learning.returns.LearningCurve`), balls to 80/90/
 crossing (full windows). The run stops at ``--balls`` balls or at ``--stop-at`` (Unix seconds),
 whichever comes first, and writes ``OUT/ppo_<variant>.json`` (seed ``s`` > 0:
 ``ppo_<variant>_seed<s>.json``; the summary in ``returns.json``'s ``learners`` schema, the
-settings, CPU time, and every ball's outcome, column by column) and ``OUT/ppo_<variant>.png``
+settings, CPU time, and every ball's outcome and abort reason, column by column) and ``OUT/ppo_<variant>.png``
 (return rate against balls) as it goes (every ``--save-every`` balls), and at the end the policy
 beside it (``..._policy.zip``, ``..._normalization.pkl``).
 ``--report`` gathers the runs found in ``OUT`` (``ppo_<variant>.json``, more seeds as

@@ -132,13 +132,15 @@ def variant_optimizer(variant: str, s: bench.Setting, dof: int, seed: int):  # t
     return opt, opt.exploit_from
 
 
-def job(variant: str, s: bench.Setting, dof: int, seed: int, jobs: Path, out: Path):  # type: ignore[no-untyped-def]
-    """``(points (60, 7), objectives (60, 2))`` of one variant's run, cached in ``out/jobs``."""
+def job(variant: str, s: bench.Setting, dof: int, seed: int, jobs: Path, out: Path, make=None):  # type: ignore[no-untyped-def]
+    """``(points (60, 7), objectives (60, 2))`` of one variant's run, cached in ``out/jobs``;
+    ``make(variant, s, dof, seed) -> (optimizer, first changed trial)`` (default
+    :func:`variant_optimizer`)."""
     path = out / "jobs" / f"{variant}-dof{dof + 1}-seed{seed}.npz"
     if path.exists():
         with np.load(path) as cached:
             return cached["x"], cached["y"]
-    opt, start = variant_optimizer(variant, s, dof, seed)
+    opt, start = (variant_optimizer if make is None else make)(variant, s, dof, seed)
     with np.load(jobs / f"qlognehvi-dof{dof + 1}-seed{seed}-n{BUDGET}.npz") as shipped:
         told_x, told_y = shipped["x"], shipped["y"]
     points, rows = np.full((BUDGET, 7), np.nan), np.full((BUDGET, 2), np.nan)
@@ -160,6 +162,43 @@ def job(variant: str, s: bench.Setting, dof: int, seed: int, jobs: Path, out: Pa
     return points, rows
 
 
+def screen(variant: str, s: bench.Setting, jobs: Path, out: Path, make=None) -> dict:  # type: ignore[no-untyped-def, type-arg]
+    """One variant's 40 jobs (:func:`job`) judged against Algorithm 1's: ``OUT/VARIANT.json``'s record."""
+    alg1_rmse_path = out / "alg1_rmse.json"
+    alg1_rmse = json.loads(alg1_rmse_path.read_text()) if alg1_rmse_path.exists() else {}
+    wall, cpu = time.perf_counter(), time.process_time()
+    result = {"variant": variant, "seeds": list(SEEDS), "per_dof": {}}
+    for dof in range(4):
+        ref = s.fronts[dof]
+        rec: dict[str, list[float]] = {
+            k: [] for k in ("hv", "rmse", "p_end", "v_end", "alg1_p_end", "alg1_v_end")
+        }
+        for seed in SEEDS:
+            x, y = job(variant, s, dof, seed, jobs, out, make)
+            ax, ay = bench.run_job(("alg1", dof, seed, 200), s, jobs.parent)
+            key = f"{dof}-{seed}"
+            if key not in alg1_rmse:
+                alg1_rmse[key] = bench.rmse_of(bench.scalarized_best(ax, ay, 200, s.weights), dof, s)
+                alg1_rmse_path.write_text(json.dumps(alg1_rmse))
+            best = bench.scalarized_best(x, y, BUDGET, s.weights)
+            rec["hv"].append(normalized_hypervolume(y, ref) / normalized_hypervolume(ay, ref))
+            rec["rmse"].append(bench.rmse_of(best, dof, s) / alg1_rmse[key])
+            for name, rows in (("", y), ("alg1_", ay)):
+                ok = rows[np.isfinite(rows).all(axis=1)]
+                rec[f"{name}p_end"].append(float(ok[:, 0].min() / ref[0]))
+                rec[f"{name}v_end"].append(float(ok[:, 1].min() / ref[1]))
+        summary = {k: [round(float(v), 4) for v in values] for k, values in rec.items()}
+        summary.update(
+            {f"{k}_median": round(float(np.median(rec[k])), 4) for k in ("hv", "rmse", "p_end", "v_end")}
+        )
+        result["per_dof"][f"DoF{dof + 1}"] = summary
+    result["wall_s"] = round(time.perf_counter() - wall, 1)
+    result["cpu_s"] = round(time.process_time() - cpu, 1)
+    (out / f"{variant}.json").write_text(json.dumps(result))
+    print(variant, {d: (v["hv_median"], v["rmse_median"]) for d, v in result["per_dof"].items()}, flush=True)
+    return result
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--jobs", type=Path, required=True, help="the shipped run's OUT/jobs")
@@ -168,45 +207,12 @@ def main() -> None:
     args = parser.parse_args()
     s = setting()
     args.out.mkdir(parents=True, exist_ok=True)
-    alg1_rmse_path = args.out / "alg1_rmse.json"
-    alg1_rmse = json.loads(alg1_rmse_path.read_text()) if alg1_rmse_path.exists() else {}
     for variant in args.variants:
         if variant.startswith("warpq"):
             patch_warp(float(variant[5:]))
         if variant.startswith("lsx"):
             patch_lengthscale_prior(float(variant[3:]))
-        wall, cpu = time.perf_counter(), time.process_time()
-        result = {"variant": variant, "seeds": list(SEEDS), "per_dof": {}}
-        for dof in range(4):
-            ref = s.fronts[dof]
-            rec: dict[str, list[float]] = {
-                k: [] for k in ("hv", "rmse", "p_end", "v_end", "alg1_p_end", "alg1_v_end")
-            }
-            for seed in SEEDS:
-                x, y = job(variant, s, dof, seed, args.jobs, args.out)
-                ax, ay = bench.run_job(("alg1", dof, seed, 200), s, args.jobs.parent)
-                key = f"{dof}-{seed}"
-                if key not in alg1_rmse:
-                    alg1_rmse[key] = bench.rmse_of(bench.scalarized_best(ax, ay, 200, s.weights), dof, s)
-                    alg1_rmse_path.write_text(json.dumps(alg1_rmse))
-                best = bench.scalarized_best(x, y, BUDGET, s.weights)
-                rec["hv"].append(normalized_hypervolume(y, ref) / normalized_hypervolume(ay, ref))
-                rec["rmse"].append(bench.rmse_of(best, dof, s) / alg1_rmse[key])
-                for name, rows in (("", y), ("alg1_", ay)):
-                    ok = rows[np.isfinite(rows).all(axis=1)]
-                    rec[f"{name}p_end"].append(float(ok[:, 0].min() / ref[0]))
-                    rec[f"{name}v_end"].append(float(ok[:, 1].min() / ref[1]))
-            summary = {k: [round(float(v), 4) for v in values] for k, values in rec.items()}
-            summary.update(
-                {f"{k}_median": round(float(np.median(rec[k])), 4) for k in ("hv", "rmse", "p_end", "v_end")}
-            )
-            result["per_dof"][f"DoF{dof + 1}"] = summary
-        result["wall_s"] = round(time.perf_counter() - wall, 1)
-        result["cpu_s"] = round(time.process_time() - cpu, 1)
-        (args.out / f"{variant}.json").write_text(json.dumps(result))
-        print(
-            variant, {d: (v["hv_median"], v["rmse_median"]) for d, v in result["per_dof"].items()}, flush=True
-        )
+        screen(variant, s, args.jobs, args.out)
 
 
 if __name__ == "__main__":

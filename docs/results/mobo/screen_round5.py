@@ -1,0 +1,452 @@
+"""Round 5 of issue 36's levers: model levers of the shipped qLogNEHVI search (docs/results/mobo/).
+
+The harness of ``screen_round4.py`` (its ``setting``, ``job`` and ``screen``: per (DoF, seed),
+seeds 0-9, one 60-rollout run, the trials before the first changed one told from the shipped
+run's cached jobs, judged against the cached Algorithm 1 jobs of the same seeds), with variants
+that change the search's **models** from trial 14 on (the 14-trial design is told as cached):
+
+* ``logloss``: the objectives' models on ``z = log(min(y, y_min + 3 delta))`` (shipped: ``log(min(y
+  - y_min, 3 delta) + delta)``, ``delta`` the median gap ``y - y_min`` either way): the log of the
+  loss itself (positive RMSEs), so the resolution near the front is that of ``y``'s decades, with
+  the shipped cap; the acquisition's map back to losses ``g(z) = exp(z) / r``.
+  ``logloss-all``: the exploitation's model (the weighted sum) too.
+* ``lognocap``: the objectives' models on ``z = log(y)``: BoTorch's ``Log`` then ``Standardize``
+  outcome chain, no cap.
+* ``boxcox``: the objectives' models on the Box-Cox transform ``z = (y^lambda - 1) / lambda`` of the
+  losses (``log y`` at ``lambda = 0``), ``lambda`` its maximum-likelihood value on the trials
+  (``scipy.stats.boxcox_llf`` maximized, within :data:`BOX_COX_RANGE`), refitted at every ask; the
+  acquisition's losses ``g(z) = (1 + lambda z)^(1/lambda) / r``.
+* ``logkpC``: the gain ``kp`` seen on a log axis, ``w(u) = log(1 + C u) / log(1 + C)`` of its unit
+  coordinate ``u`` (its lower bound is 0, so a pure log is not defined), by every model of the
+  search (the optimizer works in warped coordinates; ask and tell map through ``w``).
+* ``matern32``, ``rbf``: every model's kernel Matérn-3/2 ``(1 + sqrt(3) r) exp(-sqrt(3) r)`` or
+  the squared exponential ``exp(-r^2 / 2)`` instead of Matérn-5/2 (same priors and floors).
+* ``icm``: the objectives' joint posterior samples coupled by the output correlation of an
+  intrinsic coregionalization model, ``rho = e_1 . e_2 / (|e_1| |e_2|)`` of the models' whitened
+  residuals ``e_m = L_m^-1 (z_m - c_m)`` (the ICM's MLE of ``B``'s correlation, ``E^T K^-1 E / n``,
+  where the kernels are shared): every base sample pair ``(w_1, w_2)`` becomes ``(w_1, rho w_1 +
+  sqrt(1 - rho^2) w_2)``. With every objective observed at every trial (isotopic data) an ICM's
+  posterior means are the independent models' (autokrigeability), so its one lever is the
+  samples' correlation.
+* ``localK``: the last ``K`` of the 24 exploitation trials on the front's ends (``L_pos``,
+  ``L_vel`` in turn, round 4's ``lastK``), each by LogEI on a **local** model: a GP fitted only on
+  the trials inside a box of side :data:`LOCAL_SIDE` (unit cube) around that objective's best
+  trial, the box its unit cube (TuRBO's local model, fixed side), asked inside it.
+* ``trend``: the objectives' models with a linear mean ``m(u) = b_0 + b . (u - 1/2)``: ``b`` the
+  ridge estimate on the standardized warped targets (penalty :data:`TREND_RIDGE` on the slopes,
+  intercept free), the GP fitted on the residuals, the trend added back to the posterior mean
+  (and ``b`` to its gradient): a plug-in of universal kriging's mean.
+
+    python docs/results/mobo/screen_round5.py --jobs JOBS --out OUT VARIANT [VARIANT ...]
+
+One kernel variant per process (it replaces ``pamarm.learning.gp``'s compiled kernel functions).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import sys
+import types
+from pathlib import Path
+
+import numpy as np
+import scipy.optimize
+import scipy.stats
+import torch
+from numba import njit
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import screen_round4 as r4
+
+import pamarm.learning.acquisition as acq_module
+import pamarm.learning.gp as gp_module
+from pamarm.learning.acquisition import LossUnits
+from pamarm.learning.bo import BayesianOptimizer
+from pamarm.learning.gp import ExactPosterior, log_warp_scale, to_unit
+from pamarm.learning.imputation import impute_failed
+
+bench = r4.bench
+TREND_RIDGE = 1.0
+"""Ridge penalty of the trend's slopes (unit-cube inputs, standardized targets)."""
+BOX_COX_RANGE = (-1.0, 1.0)
+"""The range searched for the Box-Cox ``lambda`` (-1: reciprocal, 0: log, 1: linear)."""
+LOCAL_SIDE = 0.5
+"""Side of ``localK``'s box, a fraction of each parameter's range."""
+LOCAL_MIN_TRIALS = 4
+"""Fewer trials inside the box: ``localK`` asks the objective's global model."""
+
+
+# ----------------------------------------------------------------------------- output transforms
+
+
+def log_loss(y: np.ndarray, cap: bool) -> np.ndarray:
+    """``log(min(y, y_min + 3 delta))`` (``cap``) or ``log(y)`` of positive losses ``y`` (n,)."""
+    y = np.asarray(y, dtype=np.float64)
+    if cap:
+        y_min, delta = log_warp_scale(y)
+        y = np.minimum(y, y_min + 3.0 * delta)
+    return np.log(y)
+
+
+def use_log_loss(opt, cap: bool, exploitation: bool) -> None:  # type: ignore[no-untyped-def]
+    """The objectives' models (and with ``exploitation`` the weighted sum's) on :func:`log_loss`;
+    the acquisition's losses ``g(z) = exp(z) / r``."""
+
+    def training_data(model, n: int):  # type: ignore[no-untyped-def]
+        y = impute_failed(np.array(model._y[:n]))
+        u = to_unit(np.array(model._x[:n]), model.bounds)
+        return torch.from_numpy(u), torch.from_numpy(log_loss(y, cap)).unsqueeze(-1)
+
+    for model in opt.models + ([opt.scalarized] if exploitation else []):
+        model._training_data = types.MethodType(training_data, model)
+    m = opt.n_objectives
+    opt.loss_units = lambda n=None, reference=None: LossUnits(
+        np.zeros(m), opt.reference if reference is None else reference, np.ones(m, dtype=bool)
+    )
+
+
+def box_cox_lambda(y: np.ndarray) -> float:
+    """The maximum-likelihood Box-Cox ``lambda`` of positive losses ``y`` (n,), in :data:`BOX_COX_RANGE`."""
+    y = np.asarray(y, dtype=np.float64)
+    found = scipy.optimize.minimize_scalar(
+        lambda lam: -scipy.stats.boxcox_llf(lam, y), bounds=BOX_COX_RANGE, method="bounded"
+    )
+    return float(found.x)
+
+
+def box_cox(y: np.ndarray, lam: float) -> np.ndarray:
+    """``(y^lambda - 1) / lambda`` (``log y`` at ``lambda = 0``)."""
+    return np.log(y) if lam == 0.0 else np.expm1(lam * np.log(y)) / lam
+
+
+def box_cox_inverse(z: np.ndarray, lam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(y, dy/dz)`` of :func:`box_cox`'s inverse ``y = (1 + lambda z)^(1/lambda)`` (elementwise,
+    ``lambda`` broadcast; ``1 + lambda z`` floored at 1e-12 beyond the transform's range)."""
+    lam = np.broadcast_to(lam, z.shape)
+    base = np.maximum(1.0 + lam * z, 1e-12)
+    safe = np.where(lam == 0.0, 1.0, lam)
+    y = np.where(lam == 0.0, np.exp(z), np.exp(np.log(base) / safe))
+    return y, np.where(lam == 0.0, y, y / base)
+
+
+@dataclasses.dataclass(frozen=True)
+class BoxCoxUnits(LossUnits):
+    """:class:`~pamarm.learning.acquisition.LossUnits` of Box-Cox models: ``g(z) = box_cox^-1(z) / r``."""
+
+    lam: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(2))
+
+    def value(self, z: np.ndarray) -> np.ndarray:
+        return box_cox_inverse(z, self.lam)[0] / self.reference
+
+    def slope(self, z: np.ndarray) -> np.ndarray:
+        return box_cox_inverse(z, self.lam)[1] / self.reference
+
+
+def use_box_cox(opt) -> None:  # type: ignore[no-untyped-def]
+    """The objectives' models on :func:`box_cox` with :func:`box_cox_lambda` of their trials."""
+
+    def training_data(model, n: int):  # type: ignore[no-untyped-def]
+        y = impute_failed(np.array(model._y[:n]))
+        u = to_unit(np.array(model._x[:n]), model.bounds)
+        z = box_cox(y, box_cox_lambda(y))
+        return torch.from_numpy(u), torch.from_numpy(z).unsqueeze(-1)
+
+    for model in opt.models:
+        model._training_data = types.MethodType(training_data, model)
+    m = opt.n_objectives
+
+    def loss_units(n=None, reference=None):  # type: ignore[no-untyped-def]
+        lam = np.array([box_cox_lambda(impute_failed(model.y[:n])) for model in opt.models])
+        ref = opt.reference if reference is None else reference
+        return BoxCoxUnits(np.zeros(m), ref, np.ones(m, dtype=bool), lam)
+
+    opt.loss_units = loss_units
+
+
+# ----------------------------------------------------------------------------- input warp
+
+
+class WarpedGain:
+    """An optimizer on the unit cube with ``kp`` (coordinate 0) warped by ``w(u) = log(1 + C u) /
+    log(1 + C)``, asked and told in the box ``bounds`` (D, 2)."""
+
+    def __init__(self, opt, bounds: np.ndarray, c: float) -> None:  # type: ignore[no-untyped-def]
+        self.opt, self.lo, self.span, self.c = opt, bounds[:, 0], bounds[:, 1] - bounds[:, 0], c
+
+    def warp(self, x: np.ndarray) -> np.ndarray:
+        t = np.clip((np.asarray(x, dtype=np.float64) - self.lo) / self.span, 0.0, 1.0)
+        t[0] = math.log1p(self.c * t[0]) / math.log1p(self.c)
+        return t
+
+    def unwarp(self, t: np.ndarray) -> np.ndarray:
+        u = np.array(t, dtype=np.float64)
+        u[0] = math.expm1(u[0] * math.log1p(self.c)) / self.c
+        return np.clip(self.lo + u * self.span, self.lo, self.lo + self.span)
+
+    def ask(self) -> np.ndarray:
+        return self.unwarp(self.opt.ask())
+
+    def tell(self, x: np.ndarray, y, failed: bool = False) -> None:  # type: ignore[no-untyped-def]
+        self.opt.tell(self.warp(x), y, failed=failed)
+
+
+def warped_gain_optimizer(s: bench.Setting, dof: int, seed: int, c: float) -> WarpedGain:
+    """The shipped search (``make_method``) on the warped unit cube of :class:`WarpedGain`."""
+    bounds = s.bounds(dof)
+    unit = dataclasses.replace(s, lower=np.zeros_like(s.lower), upper=np.ones_like(s.upper))
+    shell = WarpedGain(None, bounds, c)
+    manual = s.theta_manual.copy()
+    manual[dof] = shell.warp(manual[dof])
+    unit = dataclasses.replace(unit, theta_manual=manual)
+    shell.opt = bench.make_method("qlognehvi", unit, dof, seed, r4.BUDGET)
+    return shell
+
+
+# ----------------------------------------------------------------------------- kernels
+
+
+def patch_kernel(name: str) -> None:
+    """Every model's kernel ``name`` (``matern32``, ``rbf``): ``pamarm.learning.gp``'s compiled
+    kernel matrix and cross-kernel replaced by the same loops on ``(corr, slope)`` of that kernel,
+    ``slope = -(d corr / d r) / r`` (Matérn-3/2: ``3 exp(-sqrt(3) r)``; RBF: ``exp(-r^2 / 2)``)."""
+    sqrt3 = math.sqrt(3.0)
+    if name == "matern32":
+
+        @njit(error_model="numpy")
+        def at(r2: float) -> tuple[float, float]:
+            s3r = sqrt3 * math.sqrt(max(r2, 1e-30))
+            decay = math.exp(-s3r)
+            return (1.0 + s3r) * decay, 3.0 * decay
+
+    elif name == "rbf":
+
+        @njit(error_model="numpy")
+        def at(r2: float) -> tuple[float, float]:
+            e = math.exp(-0.5 * max(r2, 0.0))
+            return e, e
+
+    else:
+        raise ValueError(name)
+
+    @njit(error_model="numpy")
+    def matrices(u, lengthscale, with_slope):  # type: ignore[no-untyped-def]
+        n, dim = u.shape
+        inv_l2 = 1.0 / np.square(lengthscale)
+        corr = np.zeros((n, n))
+        slope = np.zeros((n, n) if with_slope else (0, 0))
+        for i in range(n):
+            for j in range(i, n):
+                r2 = 0.0
+                for d in range(dim):
+                    diff = u[i, d] - u[j, d]
+                    r2 += inv_l2[d] * diff * diff
+                c, g = at(r2)
+                corr[i, j] = c
+                if with_slope:
+                    slope[i, j] = g
+        return corr, slope
+
+    @njit(error_model="numpy")
+    def cross(u, center, lengthscale, scaled_t, scaled_sq, outputscale, with_slope):  # type: ignore[no-untyped-def]
+        b, dim = u.shape
+        n = scaled_t.shape[1]
+        k = np.empty((b, n))
+        g = np.empty((b, n) if with_slope else (0, 0))
+        for p in range(b):
+            a_sq = 0.0
+            dot = np.zeros(n)
+            for d in range(dim):
+                a_pd = (u[p, d] - center[d]) / lengthscale[d]
+                a_sq += a_pd * a_pd
+                for j in range(n):
+                    dot[j] += a_pd * scaled_t[d, j]
+            for j in range(n):
+                c, s = at(a_sq + scaled_sq[j] - 2.0 * dot[j])
+                k[p, j] = outputscale * c
+                if with_slope:
+                    g[p, j] = outputscale * s
+        return k, g
+
+    gp_module.matern52_matrices = matrices
+    gp_module.matern52_cross = cross
+
+
+# ----------------------------------------------------------------------------- trend
+
+
+class TrendPosterior(ExactPosterior):
+    """:class:`~pamarm.learning.gp.ExactPosterior` of the residuals ``z - H b`` plus the linear
+    mean ``H(u) b``, ``H(u) = [1, u - 1/2]``: the mean and its gradient move by the trend, the
+    covariances are the residual GP's. ``train_z`` is the full warped targets (the front's picks)."""
+
+    def __init__(self, train_u, train_z, residual, hyperparameters, beta) -> None:  # type: ignore[no-untyped-def]
+        super().__init__(train_u, residual, hyperparameters)
+        self.train_z, self.beta = train_z, beta
+
+    def _cross(self, u, with_slope):  # type: ignore[no-untyped-def]
+        mean, variance, g, v, k = super()._cross(u, with_slope)
+        return mean + self.beta[0] + (u - 0.5) @ self.beta[1:], variance, g, v, k
+
+    def moments_and_cross(self, u, with_gradient):  # type: ignore[no-untyped-def]
+        mean, variance, d_mean, d_variance, k, g = super().moments_and_cross(u, with_gradient)
+        if d_mean is not None:
+            d_mean = d_mean + self.beta[1:]
+        return mean, variance, d_mean, d_variance, k, g
+
+
+def trend_of(u: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """``b`` (D + 1,) of the warped targets ``z`` (n,) on ``[1, u - 1/2]`` (n, D + 1): ridge on the
+    standardized ``z`` (:data:`TREND_RIDGE` on the slopes, the intercept free), in ``z``'s units."""
+    mean, std = z.mean(), z.std() if z.std() > 0 else 1.0
+    h = np.concatenate([np.ones((u.shape[0], 1)), u - 0.5], axis=1)
+    penalty = TREND_RIDGE * np.eye(h.shape[1])
+    penalty[0, 0] = 0.0
+    beta = np.linalg.solve(h.T @ h + penalty, h.T @ ((z - mean) / std)) * std
+    beta[0] += mean
+    return beta
+
+
+def use_trend(opt) -> None:  # type: ignore[no-untyped-def]
+    """The objectives' models with :class:`TrendPosterior`'s linear mean (fits on the residuals)."""
+    for model in opt.models:
+        plain = model._training_data
+
+        def residual_data(n: int, plain=plain):  # type: ignore[no-untyped-def]
+            u, z = plain(n)
+            beta = trend_of(u.numpy(), z.numpy()[:, 0])
+            h = np.concatenate([np.ones((n, 1)), u.numpy() - 0.5], axis=1)
+            return u, z - torch.from_numpy(h @ beta).unsqueeze(-1)
+
+        def posterior(n=None, model=model, plain=plain):  # type: ignore[no-untyped-def]
+            n = len(model._y) if n is None else n
+            u, z = plain(n)
+            beta = trend_of(u.numpy(), z.numpy()[:, 0])
+            _, residual = model._training_data(n)
+            return TrendPosterior(u, z, residual, model._hyperparameters(n, u, residual), beta)
+
+        model._training_data = residual_data
+        model.posterior = posterior
+
+
+# ----------------------------------------------------------------------------- ICM's samples
+
+COUPLING = {"rho": 0.0}
+"""The correlation :func:`coupled_sobol_normal` mixes the base samples with (set per ask)."""
+
+
+def coupled_sobol_normal(plain):  # type: ignore[no-untyped-def]
+    """``acquisition.sobol_normal`` with its two objectives' samples correlated by ``COUPLING``."""
+
+    def draw(n_samples: int, shape: tuple[int, ...], seed: int) -> np.ndarray:
+        w = plain(n_samples, shape, seed)
+        rho = COUPLING["rho"]
+        if shape[-1] != 2 or rho == 0.0:
+            return w
+        w = w.copy()
+        w[..., 1] = rho * w[..., 0] + math.sqrt(1.0 - rho * rho) * w[..., 1]
+        return w
+
+    return draw
+
+
+def output_correlation(posteriors: list[ExactPosterior]) -> float:
+    """``rho`` of the two models' whitened residuals ``e_m = L_m^T alpha_m`` (module docstring)."""
+    e = [p._chol_np.T @ p._alpha_np for p in posteriors]
+    return float(e[0] @ e[1] / math.sqrt((e[0] @ e[0]) * (e[1] @ e[1])))
+
+
+def use_icm(opt) -> None:  # type: ignore[no-untyped-def]
+    """qLogNEHVI's samples coupled by :func:`output_correlation` (``acq_module.sobol_normal``
+    patched once, by :func:`main`)."""
+    plain = opt._model_point
+
+    def model_point(n: int) -> np.ndarray:
+        COUPLING["rho"] = output_correlation(opt.posteriors(n))
+        try:
+            return plain(n)
+        finally:
+            COUPLING["rho"] = 0.0
+
+    opt._model_point = model_point
+
+
+# ----------------------------------------------------------------------------- local ends
+
+
+def use_local_ends(opt, k: int) -> None:  # type: ignore[no-untyped-def]
+    """The last ``k`` trials on the ends by LogEI on local models (module docstring)."""
+    plain = opt.ask
+    budget = r4.BUDGET
+
+    def ask() -> np.ndarray:
+        n = len(opt.models[0].y)
+        if n < budget - k:
+            return plain()
+        objective = opt.models[(n - (budget - k)) % 2]
+        y, x = objective.y, objective.X
+        best = x[int(np.nanargmin(y))]
+        lo, hi = opt.bounds[:, 0], opt.bounds[:, 1]
+        half = 0.5 * LOCAL_SIDE * (hi - lo)
+        box = np.stack([np.maximum(best - half, lo), np.minimum(best + half, hi)], 1)
+        inside = ((x >= box[:, 0]) & (x <= box[:, 1])).all(axis=1)
+        if inside.sum() < LOCAL_MIN_TRIALS:
+            return objective.ask()
+        settings = dataclasses.replace(objective.settings, n_initial=int(inside.sum()))
+        local = BayesianOptimizer(box, objective.seed, settings=settings)
+        for xi, yi in zip(x[inside], y[inside], strict=True):
+            local.tell(xi, None if np.isnan(yi) else float(yi), failed=bool(np.isnan(yi)))
+        return local.ask()
+
+    opt.ask = ask
+
+
+# ----------------------------------------------------------------------------- variants
+
+
+def make(variant: str, s: bench.Setting, dof: int, seed: int):  # type: ignore[no-untyped-def]
+    """``(optimizer, first changed trial)`` of ``variant`` (module docstring); ``A+B`` composes
+    variants (``logkpC`` first: the others act on the optimizer inside its warped coordinates)."""
+    parts = variant.split("+")
+    gain = [p for p in parts if p.startswith("logkp")]
+    if gain:
+        shell = warped_gain_optimizer(s, dof, seed, float(gain[0][5:]))
+        outer, opt = shell, shell.opt
+    else:
+        outer = opt = bench.make_method("qlognehvi", s, dof, seed, r4.BUDGET)
+    start = opt.settings.n_initial
+    for part in parts:
+        if part.startswith("local"):
+            use_local_ends(opt, int(part[5:]))
+            start = start if len(parts) > 1 else r4.BUDGET - int(part[5:])
+        elif part in ("logloss", "logloss-all", "lognocap"):
+            use_log_loss(opt, cap=part != "lognocap", exploitation=part == "logloss-all")
+        elif part == "trend":
+            use_trend(opt)
+        elif part == "boxcox":
+            use_box_cox(opt)
+        elif part == "icm":
+            use_icm(opt)
+        elif not part.startswith("logkp") and part not in ("matern32", "rbf"):
+            raise ValueError(f"unknown variant {part!r}")
+    return outer, start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--jobs", type=Path, required=True, help="the shipped run's OUT/jobs")
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("variants", nargs="+")
+    args = parser.parse_args()
+    s = r4.setting()
+    args.out.mkdir(parents=True, exist_ok=True)
+    acq_module.sobol_normal = coupled_sobol_normal(acq_module.sobol_normal)
+    for variant in args.variants:
+        for kernel in {"matern32", "rbf"} & set(variant.split("+")):
+            patch_kernel(kernel)
+        r4.screen(variant, s, args.jobs, args.out, make)
+
+
+if __name__ == "__main__":
+    main()

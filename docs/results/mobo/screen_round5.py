@@ -38,6 +38,15 @@ that change the search's **models** from trial 14 on (the 14-trial design is tol
   (and ``b`` to its gradient): a plug-in of universal kriging's mean.
 
     python docs/results/mobo/screen_round5.py --jobs JOBS --out OUT VARIANT [VARIANT ...]
+    python docs/results/mobo/screen_round5.py --jobs JOBS --out OUT --collect levers_round5.json
+
+    python docs/results/mobo/screen_round5.py --jobs JOBS --out OUT --check matern32   # or rbf
+
+``shipped`` (round 4's: the shipped search's last 24 trials rerun) is the paired baseline;
+``--collect`` writes every ``OUT/VARIANT.json`` of :data:`DESCRIPTIONS` with the per-seed
+differences from ``shipped``'s ratios and the objectives' correlation in the shipped jobs;
+``--check`` compares a patched kernel's posterior with GPyTorch's kernel of the same name in
+BoTorch's model, and its gradients with central differences.
 
 One kernel variant per process (it replaces ``pamarm.learning.gp``'s compiled kernel functions).
 """
@@ -46,6 +55,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import math
 import sys
 import types
@@ -62,6 +72,7 @@ import screen_round4 as r4
 
 import pamarm.learning.acquisition as acq_module
 import pamarm.learning.gp as gp_module
+from pamarm.control.params import load_control_config
 from pamarm.learning.acquisition import LossUnits
 from pamarm.learning.bo import BayesianOptimizer
 from pamarm.learning.gp import ExactPosterior, log_warp_scale, to_unit
@@ -433,19 +444,189 @@ def make(variant: str, s: bench.Setting, dof: int, seed: int):  # type: ignore[n
     return outer, start
 
 
+DESCRIPTIONS = {
+    "shipped": (
+        "the shipped search (v0.6.0) rerun from its cached first 36 trials (bit-identical jobs): "
+        "the paired baseline"
+    ),
+    "logloss": (
+        "objectives' models on log(min(y, y_min + 3 delta)) (the log of the loss, the shipped cap), "
+        "trials 14-59"
+    ),
+    "logloss-all": "logloss for the exploitation's weighted-sum model too",
+    "lognocap": "objectives' models on log(y): BoTorch's Log then Standardize outcome chain, no cap",
+    "boxcox": (
+        "objectives' models on the Box-Cox transform of y, lambda by maximum likelihood in [-1, 1] "
+        "at every ask"
+    ),
+    "logkp3": "every model sees kp on the axis log(1 + 3 u) / log(4) (u its unit coordinate)",
+    "logkp10": "every model sees kp on the axis log(1 + 10 u) / log(11)",
+    "logkp30": "every model sees kp on the axis log(1 + 30 u) / log(31)",
+    "lognocap+logkp10": "lognocap and logkp10 together",
+    "lognocap+logkp30": "lognocap and logkp30 together",
+    "matern32": "every model's kernel Matern-3/2 (shipped 5/2; same priors and floors)",
+    "rbf": "every model's kernel the squared exponential",
+    "trend": (
+        "objectives' models with a linear mean (ridge plug-in, penalty 1 on the slopes), the GP on "
+        "the residuals"
+    ),
+    "icm": (
+        "qLogNEHVI's joint samples coupled by an ICM's output correlation (of the models' whitened residuals)"
+    ),
+    "local4": (
+        "the last 4 exploitation trials on the ends (L_pos, L_vel in turn) by LogEI on local models "
+        "(box of side 0.5 around the objective's best trial)"
+    ),
+    "local8": "the last 8 the same way",
+}
+"""The round's variants, as ``--collect`` describes them."""
+
+
+def end_gains(points: np.ndarray, rows: np.ndarray, bounds: np.ndarray) -> tuple[float, float]:
+    """``kp`` (fraction of its range) of the trials at the front's ends (least ``L_pos``, ``L_vel``)
+    of ``points`` (n, 7), ``rows`` (n, 2)."""
+    kp = (points[:, 0] - bounds[0, 0]) / (bounds[0, 1] - bounds[0, 0])
+    masked = np.where(np.isfinite(rows).all(axis=1)[:, None], rows, np.inf)
+    return float(kp[np.argmin(masked[:, 0])]), float(kp[np.argmin(masked[:, 1])])
+
+
+def check_kernel(name: str) -> dict[str, float]:
+    """Largest differences of :func:`patch_kernel`'s posterior (20 random points in 3 dimensions,
+    fixed hyperparameters) from BoTorch's model with GPyTorch's kernel ``name``, and of the posterior
+    mean's and the MAP loss's gradients from central differences (step 1e-6)."""
+    from gpytorch.kernels import MaternKernel, RBFKernel
+
+    patch_kernel(name)
+    rng = np.random.default_rng(0)
+    u, z, x = rng.random((20, 3)), rng.standard_normal(20), rng.random((4, 3))
+    hp = gp_module.Hyperparameters(0.1, 0.01, 1.3, np.array([0.3, 0.5, 0.8]))
+    post = ExactPosterior(torch.from_numpy(u), torch.from_numpy(z)[:, None], hp)
+    mean, variance, d_mean, _ = post.mean_and_variance_with_gradient(x)
+    step, eye = 1e-6, np.eye(3)
+    fd_mean = np.stack(
+        [
+            (post.mean_and_variance(x + step * eye[d])[0] - post.mean_and_variance(x - step * eye[d])[0])
+            / (2 * step)
+            for d in range(3)
+        ],
+        axis=1,
+    )
+    theta, zs = hp.vector(), gp_module.standardize(z)[0]
+    loss_grad = gp_module.map_loss(theta, u, zs)[1]
+    steps = step * np.eye(theta.size)
+    fd_loss = [
+        (gp_module.map_loss(theta + e, u, zs)[0] - gp_module.map_loss(theta - e, u, zs)[0]) / (2 * step)
+        for e in steps
+    ]
+    model = post.model()
+    kernel = MaternKernel(nu=1.5, ard_num_dims=3) if name == "matern32" else RBFKernel(ard_num_dims=3)
+    kernel.lengthscale = torch.tensor(hp.lengthscale)
+    model.covar_module.base_kernel = kernel.double()
+    with torch.no_grad():
+        reference = model.posterior(torch.from_numpy(x))
+    return {
+        "mean_vs_botorch": float(np.abs(reference.mean.numpy()[:, 0] - mean).max()),
+        "variance_vs_botorch": float(np.abs(reference.variance.numpy()[:, 0] - variance).max()),
+        "mean_gradient_vs_differences": float(np.abs(fd_mean - d_mean).max()),
+        "map_loss_gradient_vs_differences": float(np.abs(np.array(fd_loss) - loss_grad).max()),
+    }
+
+
+def objective_correlation(jobs: Path, n: int = 36) -> dict[str, dict[str, float]]:
+    """Per DoF, the correlation of the two objectives' warped targets over the shipped jobs' first
+    ``n`` trials (the qLogNEHVI phase's data), median / min / max over the seeds."""
+    result = {}
+    for dof in range(4):
+        values = []
+        for seed in r4.SEEDS:
+            with np.load(jobs / f"qlognehvi-dof{dof + 1}-seed{seed}-n{r4.BUDGET}.npz") as cached:
+                y = cached["y"][:n]
+            z = [gp_module.warp_targets(impute_failed(y[:, m])) for m in range(2)]
+            values.append(float(np.corrcoef(z[0], z[1])[0, 1]))
+        result[f"DoF{dof + 1}"] = {
+            "median": round(float(np.median(values)), 3),
+            "min": round(min(values), 3),
+            "max": round(max(values), 3),
+        }
+    return result
+
+
+def collect(out: Path, path: Path, jobs: Path) -> None:
+    """``levers_round5.json``: every variant of :data:`DESCRIPTIONS` run into ``out``, with the
+    per-seed differences of its ratios from ``shipped``'s (``d_hv``, ``d_rmse``) and the ``kp`` of
+    its ends' trials (``p_end_kp``, ``v_end_kp``; Algorithm 1's 200 from ``jobs``)."""
+    base = json.loads((out / "shipped.json").read_text())["per_dof"]
+    lower, upper = load_control_config().bounds.arrays()
+    ends = {}
+    for name, folder, suffix in [("alg1", jobs, "-n200")] + [(v, out / "jobs", "") for v in DESCRIPTIONS]:
+        for dof in range(4):
+            for seed in r4.SEEDS:
+                prefix = "alg1" if name == "alg1" else name
+                file = folder / f"{prefix}-dof{dof + 1}-seed{seed}{suffix}.npz"
+                if file.exists():
+                    with np.load(file) as cached:
+                        bounds = np.stack([lower[dof], upper[dof]], 1)
+                        ends[name, dof, seed] = end_gains(cached["x"], cached["y"], bounds)
+    rows = []
+    for variant, description in DESCRIPTIONS.items():
+        if not (out / f"{variant}.json").exists():
+            continue
+        result = json.loads((out / f"{variant}.json").read_text())
+        for dof, rec in result["per_dof"].items():
+            for key in ("hv", "rmse"):
+                diff = np.array(rec[key]) - np.array(base[dof][key])
+                rec[f"d_{key}_per_seed"] = [round(float(v), 4) for v in diff]
+                rec[f"d_{key}_median"] = round(float(np.median(diff)), 4)
+                rec[f"{key}_better_seeds"] = int((diff > 0).sum() if key == "hv" else (diff < 0).sum())
+            d = int(dof[3:]) - 1
+            for k, end in enumerate(("p_end_kp", "v_end_kp")):
+                for who, prefix in ((variant, ""), ("alg1", "alg1_")):
+                    values = [ends[who, d, seed][k] for seed in r4.SEEDS]
+                    rec[f"{prefix}{end}"] = [round(v, 3) for v in values]
+                    rec[f"{prefix}{end}_median"] = round(float(np.median(values)), 3)
+        rows.append({"variant": variant, "description": description, **result})
+    note = (
+        "round 5 (issue 36): model levers; medians of per-seed ratios against the cached Algorithm 1 "
+        "jobs (200 rollouts) of the same seeds; per (DoF, seed) one 60-rollout qLogNEHVI run from "
+        "the shipped run's cached first 14 trials (36 for local*); hv: HV 60 / Alg. 1 200, rmse: "
+        "theta_opt's RMSE 60 / Alg. 1 200, p_end, v_end: least L_pos / r_pos, L_vel / r_vel; d_*: "
+        "paired per-seed differences from shipped; p_end_kp, v_end_kp: kp (fraction of its range) "
+        "of the trials at those ends; docs/results/mobo/screen_round5.py"
+    )
+    record = {
+        "note": note,
+        "objective_correlation_first36": objective_correlation(jobs),
+        "kernel_checks": json.loads((out / "kernel_checks.json").read_text()),
+        "variants": rows,
+    }
+    path.write_text(json.dumps(record, indent=1) + "\n")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--jobs", type=Path, required=True, help="the shipped run's OUT/jobs")
     parser.add_argument("--out", type=Path, required=True)
-    parser.add_argument("variants", nargs="+")
+    parser.add_argument("--collect", type=Path, help="write the round's JSON from OUT and stop")
+    parser.add_argument("--check", choices=("matern32", "rbf"), help="check a patched kernel and stop")
+    parser.add_argument("variants", nargs="*")
     args = parser.parse_args()
+    if args.check is not None:
+        path = args.out / "kernel_checks.json"
+        checks = json.loads(path.read_text()) if path.exists() else {}
+        checks[args.check] = check_kernel(args.check)
+        path.write_text(json.dumps(checks))
+        print(args.check, checks[args.check])
+        return
+    if args.collect is not None:
+        collect(args.out, args.collect, args.jobs)
+        return
     s = r4.setting()
     args.out.mkdir(parents=True, exist_ok=True)
     acq_module.sobol_normal = coupled_sobol_normal(acq_module.sobol_normal)
     for variant in args.variants:
         for kernel in {"matern32", "rbf"} & set(variant.split("+")):
             patch_kernel(kernel)
-        r4.screen(variant, s, args.jobs, args.out, make)
+        r4.screen(variant, s, args.jobs, args.out, None if variant in r4.PATTERNS else make)
 
 
 if __name__ == "__main__":

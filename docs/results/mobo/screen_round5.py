@@ -19,6 +19,11 @@ that change the search's **models** from trial 14 on (the 14-trial design is tol
 * ``logkpC``: the gain ``kp`` seen on a log axis, ``w(u) = log(1 + C u) / log(1 + C)`` of its unit
   coordinate ``u`` (its lower bound is 0, so a pure log is not defined), by every model of the
   search (the optimizer works in warped coordinates; ask and tell map through ``w``).
+* ``kwarp``: the objectives' models see ``kp`` through a learned Kumaraswamy CDF ``w(u) = 1 - (1 -
+  u^a)^b`` (BoTorch's ``Warp`` input transform), ``(a, b)`` shared by both models (the
+  acquisition needs one input space) and fitted with their hyperparameters by MAP (the models'
+  priors, and BoTorch's ``LogNormal(0, 0.75^0.5)`` on ``a`` and ``b``), warm-started from the
+  previous ask; the acquisition is maximized in warped coordinates and its point mapped back.
 * ``matern32``, ``rbf``: every model's kernel Matérn-3/2 ``(1 + sqrt(3) r) exp(-sqrt(3) r)`` or
   the squared exponential ``exp(-r^2 / 2)`` instead of Matérn-5/2 (same priors and floors).
 * ``icm``: the objectives' joint posterior samples coupled by the output correlation of an
@@ -40,7 +45,8 @@ that change the search's **models** from trial 14 on (the 14-trial design is tol
     python docs/results/mobo/screen_round5.py --jobs JOBS --out OUT VARIANT [VARIANT ...]
     python docs/results/mobo/screen_round5.py --jobs JOBS --out OUT --collect levers_round5.json
 
-    python docs/results/mobo/screen_round5.py --jobs JOBS --out OUT --check matern32   # or rbf
+    python docs/results/mobo/screen_round5.py --jobs JOBS --out OUT --check matern32   # or rbf, kwarp
+    python docs/results/mobo/screen_round5.py --jobs JOBS --out OUT --warp-fit   # after kwarp
 
 ``shipped`` (round 4's: the shipped search's last 24 trials rerun) is the paired baseline;
 ``--collect`` writes every ``OUT/VARIANT.json`` of :data:`DESCRIPTIONS` with the per-seed
@@ -66,6 +72,7 @@ import scipy.optimize
 import scipy.stats
 import torch
 from numba import njit
+from scipy.linalg.lapack import dpotri, dpotrs
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import screen_round4 as r4
@@ -77,6 +84,7 @@ from pamarm.learning.acquisition import LossUnits
 from pamarm.learning.bo import BayesianOptimizer
 from pamarm.learning.gp import ExactPosterior, log_warp_scale, to_unit
 from pamarm.learning.imputation import impute_failed
+from pamarm.learning.lbfgsb import minimize_box
 
 bench = r4.bench
 TREND_RIDGE = 1.0
@@ -213,6 +221,161 @@ def warped_gain_optimizer(s: bench.Setting, dof: int, seed: int, c: float) -> Wa
     unit = dataclasses.replace(unit, theta_manual=manual)
     shell.opt = bench.make_method("qlognehvi", unit, dof, seed, r4.BUDGET)
     return shell
+
+
+KUMARASWAMY_PRIOR = (0.0, math.sqrt(0.75))
+"""``(loc, scale)`` of BoTorch's ``Warp`` log-normal priors on the concentrations ``a``, ``b``."""
+KUMARASWAMY_EPS = 1e-7
+"""Inputs are clipped to ``[eps, 1 - eps]`` before the warp (BoTorch's ``Warp`` eps)."""
+KUMARASWAMY_RANGE = (math.log(0.05), math.log(20.0))
+"""Bounds of ``log a``, ``log b`` in the fit."""
+KUMARASWAMY_MAXITER = 60
+"""L-BFGS-B iterations of each ask's joint fit (warm-started)."""
+
+
+def kumaraswamy(u: np.ndarray, a: float, b: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(w, dw/da, dw/db)`` of ``w(u) = 1 - (1 - v^a)^b``, ``v = eps + (1 - 2 eps) u``, at ``u`` (n,)
+    (BoTorch's ``Warp`` with bounds ``[0, 1]``, ``concentration1 = a``, ``concentration0 = b``)."""
+    v = KUMARASWAMY_EPS + (1.0 - 2.0 * KUMARASWAMY_EPS) * np.asarray(u, dtype=np.float64)
+    va = v**a
+    rest = 1.0 - va
+    return 1.0 - rest**b, b * rest ** (b - 1.0) * va * np.log(v), -(rest**b) * np.log(rest)
+
+
+def kumaraswamy_inverse(w: np.ndarray, a: float, b: float) -> np.ndarray:
+    """The inverse of :func:`kumaraswamy`: ``v = (1 - (1 - w)^(1/b))^(1/a)``,
+    ``u = (v - eps) / (1 - 2 eps)``."""
+    v = (1.0 - (1.0 - np.clip(w, 0.0, 1.0)) ** (1.0 / b)) ** (1.0 / a)
+    return np.clip((v - KUMARASWAMY_EPS) / (1.0 - 2.0 * KUMARASWAMY_EPS), 0.0, 1.0)
+
+
+def check_kumaraswamy() -> dict[str, float]:
+    """Largest differences of :func:`kumaraswamy` from BoTorch's ``Warp`` (bounds [0, 1], eval mode)
+    at 20 random points, and of its and :func:`input_gradient`'s derivatives from central differences."""
+    from botorch.models.transforms.input import Warp
+
+    rng, step = np.random.default_rng(1), 1e-6
+    x, (a, b) = rng.random(20), (1.7, 0.6)
+    warp = Warp(d=1, indices=[0], eps=KUMARASWAMY_EPS, bounds=torch.tensor([[0.0], [1.0]])).double().eval()
+    with torch.no_grad():
+        warp.concentration1.fill_(a)
+        warp.concentration0.fill_(b)
+        reference = warp(torch.from_numpy(x[:, None]))[:, 0].numpy()
+    w, d_a, d_b = kumaraswamy(x, a, b)
+    fd_a = (kumaraswamy(x, a + step, b)[0] - kumaraswamy(x, a - step, b)[0]) / (2 * step)
+    fd_b = (kumaraswamy(x, a, b + step)[0] - kumaraswamy(x, a, b - step)[0]) / (2 * step)
+    u, zs = rng.random((15, 3)), gp_module.standardize(rng.standard_normal(15))[0]
+    theta = np.array([0.1, 0.02, 1.2, 0.3, 0.6, 0.9])
+    g = input_gradient(theta, u, zs, 0)
+    fd_u = []
+    for i in range(u.shape[0]):
+        up, down = u.copy(), u.copy()
+        up[i, 0] += step
+        down[i, 0] -= step
+        fd_u.append(
+            (gp_module.map_loss(theta, up, zs)[0] - gp_module.map_loss(theta, down, zs)[0]) / (2 * step)
+        )
+    return {
+        "warp_vs_botorch": float(np.abs(reference - w).max()),
+        "inverse_round_trip": float(np.abs(kumaraswamy_inverse(w, a, b) - x).max()),
+        "concentration_gradients_vs_differences": float(
+            max(np.abs(fd_a - d_a).max(), np.abs(fd_b - d_b).max())
+        ),
+        "input_gradient_vs_differences": float(np.abs(np.array(fd_u) - g).max()),
+    }
+
+
+def input_gradient(theta: np.ndarray, t: np.ndarray, zs: np.ndarray, d: int) -> np.ndarray:
+    """``d map_loss / d t_id`` (n,) of ``map_loss(theta, t, zs)`` in input coordinate ``d``:
+    ``-(1/n) sum_j W_ij dK_ij/dt_id`` with ``W = alpha alpha^T - K^-1`` and ``dK_ij/dt_id = -s_f
+    slope_ij (t_id - t_jd) / l_d^2`` (both triangles of ``K`` hold ``t_i``, ``1/2`` cancels)."""
+    n = t.shape[0]
+    c, noise, outputscale, lengthscale = theta[0], theta[1], theta[2], theta[3:]
+    factor = gp_module.KernelFactor.of(t, noise, outputscale, lengthscale)
+    alpha = dpotrs(factor.chol, zs - c, lower=1)[0]
+    k_inv = dpotri(factor.chol, lower=1)[0]
+    k_inv = np.tril(k_inv) + np.tril(k_inv, -1).T
+    slope = np.triu(factor.slope) + np.triu(factor.slope, 1).T
+    w = np.outer(alpha, alpha) - k_inv
+    diff = t[:, d][:, None] - t[:, d][None, :]
+    return outputscale / lengthscale[d] ** 2 * (w * slope * diff).sum(1) / n
+
+
+def use_kumaraswamy(opt) -> None:  # type: ignore[no-untyped-def]
+    """The objectives' models on ``kp`` warped by a learned, shared Kumaraswamy CDF (module docstring)."""
+    dim, state = opt.models[0].dim, {}
+    floors = gp_module._floors(dim)
+    plain_point = opt._model_point
+    mu, sigma = KUMARASWAMY_PRIOR
+
+    def fit(n: int) -> tuple[list[np.ndarray], float, float]:
+        data = [m._training_data(n) for m in opt.models]
+        u = data[0][0].numpy()
+        zs = [gp_module.standardize(z.numpy())[0] for _, z in data]
+        if not state:
+            start = [m._hyperparameters(n, *d_).vector() for m, d_ in zip(opt.models, data, strict=True)]
+            state.update(
+                phi=np.concatenate([np.concatenate([v[:1], np.log(v[1:])]) for v in start] + [[0.0, 0.0]])
+            )
+        k = dim + 3
+
+        def loss(phi: np.ndarray) -> tuple[float, np.ndarray]:
+            la, lb = phi[-2], phi[-1]
+            t = u.copy()
+            t[:, 0], dt_da, dt_db = kumaraswamy(u[:, 0], math.exp(la), math.exp(lb))
+            total, grad = 0.0, np.zeros_like(phi)
+            for m in range(2):
+                part = phi[m * k : (m + 1) * k]
+                theta = np.maximum(np.concatenate([part[:1], np.exp(part[1:])]), floors)
+                try:
+                    value, g = gp_module.map_loss(theta, t, zs[m])
+                    g_t = input_gradient(theta, t, zs[m], 0)
+                except np.linalg.LinAlgError:
+                    return math.inf, np.zeros_like(phi)
+                g[1:] *= theta[1:]
+                total += value
+                grad[m * k : (m + 1) * k] = g
+                grad[-2] += float(g_t @ dt_da) * math.exp(la)
+                grad[-1] += float(g_t @ dt_db) * math.exp(lb)
+            for i, lx in ((-2, la), (-1, lb)):  # -log LogNormal(x; mu, sigma) / n in log x
+                total += (lx + 0.5 * ((lx - mu) / sigma) ** 2) / n
+                grad[i] += (1.0 + (lx - mu) / sigma**2) / n
+            return total, grad
+
+        lower = np.concatenate(
+            [np.concatenate([[-math.inf], np.log(floors[1:])])] * 2 + [[KUMARASWAMY_RANGE[0]] * 2]
+        )
+        upper = np.concatenate([np.full(2 * k, math.inf), [KUMARASWAMY_RANGE[1]] * 2])
+        found = minimize_box(loss, state["phi"], lower, upper, maxiter=KUMARASWAMY_MAXITER)
+        if np.isfinite(found.fun):
+            state["phi"] = found.x
+        phi = state["phi"]
+        thetas = [
+            np.maximum(np.concatenate([phi[m * k : m * k + 1], np.exp(phi[m * k + 1 : (m + 1) * k])]), floors)
+            for m in range(2)
+        ]
+        return thetas, math.exp(phi[-2]), math.exp(phi[-1])
+
+    def posteriors(n=None):  # type: ignore[no-untyped-def]
+        n = len(opt.models[0].y) if n is None else n
+        thetas, a, b = fit(n)
+        state["ab"] = (a, b)
+        out = []
+        for m, theta in zip(opt.models, thetas, strict=True):
+            u, z = m._training_data(n)
+            t = u.numpy().copy()
+            t[:, 0] = kumaraswamy(t[:, 0], a, b)[0]
+            out.append(ExactPosterior(torch.from_numpy(t), z, gp_module.Hyperparameters.from_vector(theta)))
+        return out
+
+    def model_point(n: int) -> np.ndarray:
+        t = plain_point(n)
+        u = t.copy()
+        u[0] = kumaraswamy_inverse(np.array([t[0]]), *state["ab"])[0]
+        return u
+
+    opt.posteriors = posteriors
+    opt._model_point = model_point
 
 
 # ----------------------------------------------------------------------------- kernels
@@ -439,6 +602,8 @@ def make(variant: str, s: bench.Setting, dof: int, seed: int):  # type: ignore[n
             use_box_cox(opt)
         elif part == "icm":
             use_icm(opt)
+        elif part == "kwarp":
+            use_kumaraswamy(opt)
         elif not part.startswith("logkp") and part not in ("matern32", "rbf"):
             raise ValueError(f"unknown variant {part!r}")
     return outer, start
@@ -464,6 +629,10 @@ DESCRIPTIONS = {
     "logkp30": "every model sees kp on the axis log(1 + 30 u) / log(31)",
     "lognocap+logkp10": "lognocap and logkp10 together",
     "lognocap+logkp30": "lognocap and logkp30 together",
+    "kwarp": (
+        "objectives' models see kp through a learned Kumaraswamy CDF (BoTorch's Warp), shared by both, "
+        "fitted with their hyperparameters by MAP at every ask"
+    ),
     "matern32": "every model's kernel Matern-3/2 (shipped 5/2; same priors and floors)",
     "rbf": "every model's kernel the squared exponential",
     "trend": (
@@ -532,6 +701,36 @@ def check_kernel(name: str) -> dict[str, float]:
     }
 
 
+def warp_fit(s: bench.Setting, out: Path, dofs: tuple[int, ...] = (3, 0), n: int = 36) -> dict:  # type: ignore[type-arg]
+    """Where ``kwarp``'s fitted warp puts ``kp`` = 0.1, 0.2, 0.5 of its range after ``n`` trials: its
+    jobs' first ``n`` trials told again, the fits chained from trial 14 as the run did (medians,
+    min, max over the seeds, per DoF of ``dofs``)."""
+    result = {}
+    for dof in dofs:
+        rows = []
+        for seed in r4.SEEDS:
+            opt, _ = make("kwarp", s, dof, seed)
+            with np.load(out / "jobs" / f"kwarp-dof{dof + 1}-seed{seed}.npz") as cached:
+                x, y = cached["x"], cached["y"]
+            for k in range(n):
+                ok = bool(np.isfinite(y[k]).all())
+                opt.tell(x[k], y[k] if ok else None, failed=not ok)
+                if k + 1 >= opt.settings.n_initial and k + 1 < n:
+                    opt.posteriors(k + 1)
+            warped = opt.posteriors(n)[0].train_u.numpy()[:, 0]
+            u = to_unit(x[:n], s.bounds(dof))[:, 0]
+            order = np.argsort(u)
+            rows.append(np.interp([0.1, 0.2, 0.5], u[order], warped[order]))
+        values = np.array(rows)
+        result[f"DoF{dof + 1}"] = {
+            "kp": [0.1, 0.2, 0.5],
+            "warped_median": np.round(np.median(values, 0), 3).tolist(),
+            "warped_min": np.round(values.min(0), 3).tolist(),
+            "warped_max": np.round(values.max(0), 3).tolist(),
+        }
+    return result
+
+
 def objective_correlation(jobs: Path, n: int = 36) -> dict[str, dict[str, float]]:
     """Per DoF, the correlation of the two objectives' warped targets over the shipped jobs' first
     ``n`` trials (the qLogNEHVI phase's data), median / min / max over the seeds."""
@@ -596,7 +795,8 @@ def collect(out: Path, path: Path, jobs: Path) -> None:
     record = {
         "note": note,
         "objective_correlation_first36": objective_correlation(jobs),
-        "kernel_checks": json.loads((out / "kernel_checks.json").read_text()),
+        "checks": json.loads((out / "kernel_checks.json").read_text()),
+        "kwarp_fit_after_36": json.loads((out / "kwarp_fit.json").read_text()),
         "variants": rows,
     }
     path.write_text(json.dumps(record, indent=1) + "\n")
@@ -607,13 +807,16 @@ def main() -> None:
     parser.add_argument("--jobs", type=Path, required=True, help="the shipped run's OUT/jobs")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--collect", type=Path, help="write the round's JSON from OUT and stop")
-    parser.add_argument("--check", choices=("matern32", "rbf"), help="check a patched kernel and stop")
+    parser.add_argument(
+        "--check", choices=("matern32", "rbf", "kwarp"), help="check a patched kernel or the warp and stop"
+    )
+    parser.add_argument("--warp-fit", action="store_true", help="where kwarp's fits put kp, then stop")
     parser.add_argument("variants", nargs="*")
     args = parser.parse_args()
     if args.check is not None:
         path = args.out / "kernel_checks.json"
         checks = json.loads(path.read_text()) if path.exists() else {}
-        checks[args.check] = check_kernel(args.check)
+        checks[args.check] = check_kumaraswamy() if args.check == "kwarp" else check_kernel(args.check)
         path.write_text(json.dumps(checks))
         print(args.check, checks[args.check])
         return
@@ -622,6 +825,11 @@ def main() -> None:
         return
     s = r4.setting()
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.warp_fit:
+        fitted = warp_fit(s, args.out)
+        (args.out / "kwarp_fit.json").write_text(json.dumps(fitted))
+        print(fitted)
+        return
     acq_module.sobol_normal = coupled_sobol_normal(acq_module.sobol_normal)
     for variant in args.variants:
         for kernel in {"matern32", "rbf"} & set(variant.split("+")):

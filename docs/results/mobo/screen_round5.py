@@ -3,7 +3,8 @@
 The harness of ``screen_round4.py`` (its ``setting``, ``job`` and ``screen``: per (DoF, seed),
 seeds 0-9, one 60-rollout run, the trials before the first changed one told from the shipped
 run's cached jobs, judged against the cached Algorithm 1 jobs of the same seeds), with variants
-that change the search's **models** from trial 14 on (the 14-trial design is told as cached):
+that change the search's **models** from trial 14 on (the 14-trial design is told as cached;
+``localK`` from trial ``60 - K``, ``A+B`` composes two):
 
 * ``logloss``: the objectives' models on ``z = log(min(y, y_min + 3 delta))`` (shipped: ``log(min(y
   - y_min, 3 delta) + delta)``, ``delta`` the median gap ``y - y_min`` either way): the log of the
@@ -19,20 +20,21 @@ that change the search's **models** from trial 14 on (the 14-trial design is tol
 * ``logkpC``: the gain ``kp`` seen on a log axis, ``w(u) = log(1 + C u) / log(1 + C)`` of its unit
   coordinate ``u`` (its lower bound is 0, so a pure log is not defined), by every model of the
   search (the optimizer works in warped coordinates; ask and tell map through ``w``).
-* ``kwarp``: the objectives' models see ``kp`` through a learned Kumaraswamy CDF ``w(u) = 1 - (1 -
-  u^a)^b`` (BoTorch's ``Warp`` input transform), ``(a, b)`` shared by both models (the
-  acquisition needs one input space) and fitted with their hyperparameters by MAP (the models'
-  priors, and BoTorch's ``LogNormal(0, 0.75^0.5)`` on ``a`` and ``b``), warm-started from the
-  previous ask; the acquisition is maximized in warped coordinates and its point mapped back.
+* ``kwarp``: the objectives' models see ``kp`` through a learned Kumaraswamy CDF
+  ``w(u) = 1 - (1 - v^a)^b``, ``v = eps + (1 - 2 eps) u`` (BoTorch's ``Warp`` input transform),
+  ``(a, b)`` shared by both models (the acquisition needs one input space) and fitted with their
+  hyperparameters by MAP (the models' priors, and BoTorch's ``LogNormal(0, 0.75^0.5)`` on ``a``
+  and ``b``), warm-started from the previous ask; the acquisition is maximized in warped
+  coordinates and its point mapped back.
 * ``matern32``, ``rbf``: every model's kernel Matérn-3/2 ``(1 + sqrt(3) r) exp(-sqrt(3) r)`` or
   the squared exponential ``exp(-r^2 / 2)`` instead of Matérn-5/2 (same priors and floors).
 * ``icm``: the objectives' joint posterior samples coupled by the output correlation of an
   intrinsic coregionalization model, ``rho = e_1 . e_2 / (|e_1| |e_2|)`` of the models' whitened
   residuals ``e_m = L_m^-1 (z_m - c_m)`` (the ICM's MLE of ``B``'s correlation, ``E^T K^-1 E / n``,
   where the kernels are shared): every base sample pair ``(w_1, w_2)`` becomes ``(w_1, rho w_1 +
-  sqrt(1 - rho^2) w_2)``. With every objective observed at every trial (isotopic data) an ICM's
-  posterior means are the independent models' (autokrigeability), so its one lever is the
-  samples' correlation.
+  sqrt(1 - rho^2) w_2)``. With every objective observed at every trial (isotopic data) and no
+  observation noise an ICM's posterior means are those of independent models with its shared
+  kernel (autokrigeability), so its lever is the samples' correlation.
 * ``localK``: the last ``K`` of the 24 exploitation trials on the front's ends (``L_pos``,
   ``L_vel`` in turn, round 4's ``lastK``), each by LogEI on a **local** model: a GP fitted only on
   the trials inside a box of side :data:`LOCAL_SIDE` (unit cube) around that objective's best
@@ -44,7 +46,6 @@ that change the search's **models** from trial 14 on (the 14-trial design is tol
 
     python docs/results/mobo/screen_round5.py --jobs JOBS --out OUT VARIANT [VARIANT ...]
     python docs/results/mobo/screen_round5.py --jobs JOBS --out OUT --collect levers_round5.json
-
     python docs/results/mobo/screen_round5.py --jobs JOBS --out OUT --check matern32   # or rbf, kwarp
     python docs/results/mobo/screen_round5.py --jobs JOBS --out OUT --warp-fit   # after kwarp
 
@@ -52,7 +53,8 @@ that change the search's **models** from trial 14 on (the 14-trial design is tol
 ``--collect`` writes every ``OUT/VARIANT.json`` of :data:`DESCRIPTIONS` with the per-seed
 differences from ``shipped``'s ratios and the objectives' correlation in the shipped jobs;
 ``--check`` compares a patched kernel's posterior with GPyTorch's kernel of the same name in
-BoTorch's model, and its gradients with central differences.
+BoTorch's model (``kwarp``: the warp with BoTorch's ``Warp``), and the gradients with central
+differences; ``--warp-fit`` tells ``kwarp``'s jobs again to see where its fits put ``kp``.
 
 One kernel variant per process (it replaces ``pamarm.learning.gp``'s compiled kernel functions).
 """

@@ -38,7 +38,10 @@ learning: the zero action, or the deterministic action of a policy a run saved
 exploration (gSDE, Raffin et al., CoRL 2021: the noise a linear function of the policy's features,
 its weights redrawn every ``K`` steps, so that it is smooth in time; all recorded in the run's
 ``ppo`` settings). ``--start-posture`` (scratch) starts the arm facing the balls, the action the
-change from the pressures holding it (:mod:`pamarm.envs.muscle_start`).
+change from the pressures holding it (:mod:`pamarm.envs.muscle_start`). ``--abort-penalty`` trains on
+the group's reward minus ``[training] abort_penalty`` of ``return_env.toml`` for a ball the safety
+monitor aborted (:class:`pamarm.envs.sb3.AbortPenalty`; the run's ``abort_penalty``); the rewards
+logged and reported stay the group's.
 
 ``--curriculum`` (recorded flights only) draws the balls from a growing share of ``--launches``' flights
 (:class:`Curriculum`): one flight at first, twice as many whenever the hit rate of the stage's last
@@ -309,6 +312,9 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import VecNormalize
 
+    from pamarm.envs.muscle_start import load_return_env_config
+    from pamarm.envs.sb3 import AbortPenalty
+
     torch.set_num_threads(1)
     args.out.mkdir(parents=True, exist_ok=True)
     venv = _venv(args)
@@ -323,13 +329,15 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         args.sde_sample_freq is not None
     ):  # gSDE: noise a function of the policy's features, redrawn every K steps
         settings |= {"use_sde": True, "sde_sample_freq": args.sde_sample_freq}
+    penalty = load_return_env_config().training.abort_penalty if args.abort_penalty else None
     policy: Any = None
     if args.evaluate not in (None, "zero"):
         policy = PPO.load(args.evaluate, device="cpu")
         norm = VecNormalize.load(str(_normalization_of(args.evaluate)), venv)
         norm.training, norm.norm_reward = False, False
     else:
-        norm = VecNormalize(venv, gamma=PPO_SETTINGS["gamma"], norm_reward=False, clip_obs=10.0)
+        learned = venv if penalty is None else AbortPenalty(venv, penalty)
+        norm = VecNormalize(learned, gamma=PPO_SETTINGS["gamma"], norm_reward=False, clip_obs=10.0)
     model = None if playing else PPO("MlpPolicy", norm, seed=args.seed, device="cpu", verbose=0, **settings)
     curriculum = Curriculum(env.setup.balls, args.seed) if args.curriculum else None
     result_file = _result_file(args)
@@ -350,6 +358,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             "ppo": None if model is None else settings,
             "curriculum": None if curriculum is None else curriculum.stages,
             "start_posture": args.start_posture,
+            "abort_penalty": penalty,
             "evaluate": args.evaluate,
             "strokes": None if args.strokes is None else str(args.strokes),
             "steps": played_steps[0] if model is None else int(model.num_timesteps),
@@ -466,6 +475,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         action="store_true",
         help="scratch: start facing the balls (return_env.toml), the action about the holding pressures",
     )
+    p.add_argument(
+        "--abort-penalty",
+        action="store_true",
+        help="train on the group's reward minus return_env.toml's abort_penalty for an aborted ball",
+    )
     p.add_argument("--out", type=Path, default=Path("docs/results/returns/ppo"))
     p.add_argument("--report", action="store_true", help="gather the variants of --out (module docstring)")
     p.add_argument("--json", action="store_true")
@@ -485,6 +499,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         p.error(f"--evaluate {args.evaluate}: no saved policy with its normalization beside it")
     if args.curriculum and (args.launches is None or args.zero or args.evaluate is not None):
         p.error("--curriculum needs --launches DIR and learning (not --zero or --evaluate)")
+    if args.abort_penalty and (args.zero or args.evaluate is not None):
+        p.error("--abort-penalty is an option of learning (not --zero or --evaluate)")
     if args.zero and args.evaluate is not None:
         p.error("--zero and --evaluate exclude each other")
     if args.start_posture and args.variant != "scratch":

@@ -140,3 +140,54 @@ def test_every_balls_abort_reason_is_kept_and_counted_by_rule_and_dof() -> None:
     assert summary["aborts"] == 3 and summary["abort_reasons"] == {"DoF2 margin": 2, "DoF1 oscillation": 1}
     del balls["reason"]  # runs written before the column: no reasons, none counted
     assert [b["reason"] for b in bench.rows(balls)] == [""] * 4 and np.sum(curve.aborted) == 3
+
+
+def test_the_abort_penalty_charges_only_the_steps_that_end_an_aborted_ball(tmp_path: Path) -> None:
+    import gymnasium as gym
+    import numpy as np
+    from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+    from pamarm.config import ConfigError
+    from pamarm.envs.muscle_start import load_return_env_config
+    from pamarm.envs.sb3 import AbortPenalty
+
+    class Scripted(VecEnv):  # three arms: arm 1 aborted, arm 2's ball landed (no reason), arm 0 going on
+        def __init__(self) -> None:
+            box = gym.spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+            super().__init__(3, box, box)
+
+        def reset(self) -> np.ndarray:
+            return np.zeros((3, 2), dtype=np.float32)
+
+        def step_async(self, actions: np.ndarray) -> None:
+            pass
+
+        def step_wait(self):  # type: ignore[no-untyped-def]
+            infos = [{}, {"reason": "t=1.0 s: DoF3 at 80.2 deg, beyond the safety margin"}, {"reason": ""}]
+            rewards = np.array([0.0, -0.25, 0.5], dtype=np.float32)
+            return self.reset(), rewards, np.array([False, True, True]), infos
+
+        def get_attr(self, attr_name, indices=None):  # type: ignore[no-untyped-def]
+            return [None] * 3  # no render mode
+
+        close = set_attr = env_method = env_is_wrapped = None  # type: ignore[assignment]
+
+    penalty = load_return_env_config().training.abort_penalty
+    assert penalty > 0.0
+    env = AbortPenalty(Scripted(), penalty)
+    env.reset()
+    env.step_async(np.zeros((3, 2)))
+    _, rewards, dones, infos = env.step_wait()
+    assert rewards.dtype == np.float32 and dones.tolist() == [False, True, True] and infos[1]["reason"]
+    np.testing.assert_array_equal(rewards, np.array([0.0, -0.25 - penalty, 0.5], dtype=np.float32))
+    env = AbortPenalty(Scripted(), 0.0)
+    env.step_async(np.zeros((3, 2)))
+    np.testing.assert_array_equal(env.step_wait()[1], [0.0, -0.25, 0.5])  # no penalty: the group's reward
+    for bad in (-0.1, float("nan"), "1"):
+        with pytest.raises(ValueError, match="penalty"):
+            AbortPenalty(Scripted(), bad)  # type: ignore[arg-type]
+    toml = tmp_path / "return_env.toml"
+    toml.write_text("[training]\nabort_penalty = -1.0\n")
+    with pytest.raises(ConfigError, match="abort_penalty"):
+        load_return_env_config(toml)
+    refused("--abort-penalty", "--zero", "--out", str(tmp_path))  # nothing learns from it

@@ -72,10 +72,28 @@ class MuscleStart:
 
 
 @dataclasses.dataclass(frozen=True)
+class TrainingReward:
+    """What a learner's training reward charges beyond the group's (:class:`pamarm.envs.sb3.
+    AbortPenalty`): the env's reward, the one reported and logged, stays the group's."""
+
+    abort_penalty: float = param(
+        1.0,
+        unit="1 (reward)",
+        lo=0.0,
+        hi=10.0,
+        source="choice: about the span of the group's reward of a touched ball (1 down to -0.2), so "
+        "that an aborted ball pays less than any ball that lands; the group's reward pays an aborted "
+        "ball as any other (docs/results/returns/ppo/README.md, the aborts)",
+    )
+
+
+@dataclasses.dataclass(frozen=True)
 class ReturnEnvConfig:
-    """``pamarm/configs/return_env.toml``: the muscle-space return env's setup."""
+    """``pamarm/configs/return_env.toml``: the muscle-space return env's setup, and its learners'
+    training reward."""
 
     start: MuscleStart = dataclasses.field(default_factory=MuscleStart)
+    training: TrainingReward = dataclasses.field(default_factory=TrainingReward)
 
 
 def load_return_env_config(path: str | Path | None = None) -> ReturnEnvConfig:

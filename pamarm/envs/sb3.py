@@ -13,10 +13,15 @@ time-limit end; that is Gymnasium's ``SAME_STEP`` autoreset, which :class:`SB3Ve
 :class:`BaseActions` trains a correction of a fixed policy: the learner's action ``a`` is sent as
 ``clip(a_base(obs) + a, -1, 1)`` (:func:`pamarm.envs.policy.on_base`), so that a correction starting
 at zero starts where the base policy is.
+
+:class:`AbortPenalty` is a learner's training reward: the env's minus a penalty on the step that ends
+an episode the safety monitor aborted (``infos[i]["reason"]`` not empty); the env's own reward and
+log (``played``) are unchanged.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -115,3 +120,24 @@ class BaseActions(VecEnvWrapper):
         obs, rewards, dones, infos = self.venv.step_wait()
         self._obs = obs
         return obs, rewards, dones, infos
+
+
+class AbortPenalty(VecEnvWrapper):
+    """``venv``'s rewards ``r`` (N,) as a learner trains on them: ``r_i - penalty`` on the step that
+    ends arm ``i``'s episode where the safety monitor aborted it (:class:`SB3VecEnv`'s
+    ``infos[i]["reason"]`` not empty), ``r_i`` otherwise; ``penalty`` >= 0 (reward units,
+    ``[training] abort_penalty`` of ``return_env.toml``)."""
+
+    def __init__(self, venv: VecEnv, penalty: float) -> None:
+        if not (isinstance(penalty, int | float) and math.isfinite(penalty) and penalty >= 0.0):
+            raise ValueError(f"penalty must be a finite number >= 0, got {penalty!r}")
+        super().__init__(venv)
+        self.penalty = float(penalty)
+
+    def reset(self) -> np.ndarray:
+        return self.venv.reset()
+
+    def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        aborted = np.array([bool(info.get("reason")) for info in infos])
+        return obs, (rewards - self.penalty * aborted).astype(rewards.dtype), dones, infos

@@ -78,12 +78,15 @@ class BallPrediction:
     Attributes:
         t: (N,) time, s, increasing.
         position: (N, 3) m; velocity: (N, 3) m/s; spin: (N, 3) rad/s.
+        bounced: the ball had bounced on the table before the first sample (a prediction from a
+            state observed after the bounce): every sample is after it.
     """
 
     t: np.ndarray
     position: np.ndarray
     velocity: np.ndarray
     spin: np.ndarray
+    bounced: bool = False
 
     def __post_init__(self) -> None:
         n = self.t.shape[0]
@@ -92,7 +95,10 @@ class BallPrediction:
                 raise ValueError(f"{name} must have shape ({n}, 3), got {getattr(self, name).shape}")
 
     def after_bounce(self) -> np.ndarray:
-        """(N,) bool: samples after the first table bounce (the vertical velocity turning upward)."""
+        """(N,) bool: samples after the first table bounce (the vertical velocity turning upward; all
+        when :attr:`bounced`)."""
+        if self.bounced:
+            return np.ones(self.t.shape[0], dtype=bool)
         up = np.flatnonzero((self.velocity[1:, 2] > 0.0) & (self.velocity[:-1, 2] <= 0.0))
         mask = np.zeros(self.t.shape[0], dtype=bool)
         if up.size:
@@ -468,8 +474,9 @@ class Correction:
 def corrected(hit: Hit, correction: Correction, geometry: RacketGeometry) -> Hit | None:
     """``hit`` moved by ``correction``: the stroke's racket state, not the ball's (which stays as
     predicted). DoF4 keeps its angle, DoF1-3 follow from IK of the moved centre (same elbow) and
-    ``J_c(q) dq = v_r + dv`` (``J_c`` the contact point's Jacobian). None when the moved centre is
-    out of reach."""
+    ``J_c(q) dq = v_r + dv`` (``J_c`` the contact point's Jacobian). Feasible when ``hit`` was (its
+    landing within the plan's tolerance, the net cleared) and the moved state asks at most 1 inside
+    the limits. None when the moved centre is out of reach."""
     elbow = 1.0 if hit.q[2] >= 0.0 else -1.0
     centre = hit.racket_position + np.asarray(correction.dp)
     q123 = kinematics.inverse(centre, geometry.length, elbow)
@@ -490,5 +497,5 @@ def corrected(hit: Hit, correction: Correction, geometry: RacketGeometry) -> Hit
         dq=dq,
         speed_ratio=ratio,
         demand=need,
-        feasible=bool(hit.landing_error <= 0.02 and need <= 1.0 and np.all(np.abs(q) <= geometry.q_limit)),
+        feasible=bool(hit.feasible and need <= 1.0 and np.all(np.abs(q) <= geometry.q_limit)),
     )

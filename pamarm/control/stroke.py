@@ -20,7 +20,10 @@ acceleration inside the arm's); a faster hit gets a shorter, harder swing;
 A re-plan at ``t`` (:func:`stroke`'s ``after``) keeps the stroke being played up to ``t`` and replaces
 1 by a brake from its angles and speeds there to rest, over ``T_b = max(min_swing_s,
 max_j 1.5 |dq_j| / ddq_limit_j)`` (``dq T_b / 2`` of travel, the peak deceleration inside the arm's),
-then goes on with 2–5 from where it stopped.
+then goes on with 2–5 from where it stopped. Without the brake (``brake=False``, a late correction
+of the stroke's end) it replaces 1–3 by one quintic from its angles and speeds at ``t`` straight to
+``(q_h, dq_h)`` at ``t_h`` (at least ``min_swing_s`` later), whose accelerations must keep inside
+``accel_limit_degps2``, then 4–5.
 
 Every angle the reference reaches must lie inside ``±limit_deg`` (which sits inside the safety
 monitor's margin) and every joint speed inside ``speed_limit_degps`` (the move from the ready pose
@@ -113,19 +116,27 @@ def stroke(
     dt: float,
     *,
     after: Reference | None = None,
+    brake: bool = True,
 ) -> Reference:
     """The reference of the module docstring through ``hit``, on the grid ``k dt`` up to ``duration`` s.
 
     The knots sit at their exact times (the hit between two ticks too); ``duration`` is rounded to
     the grid. ``after``: a stroke already being played, re-planned at ``t_plan`` (on the grid): the
     result is ``after`` up to ``t_plan`` and, from its angles and speeds there (instead of the ready
-    pose at rest), steps 2–5 (a mid-stroke re-plan, ``docs/table-tennis.md``). Raises ``ValueError``
-    when the hit comes too early for a swing after ``t_plan`` or the stroke leaves the limits.
+    pose at rest), steps 2–5 (a mid-stroke re-plan, ``docs/table-tennis.md``), or with ``brake``
+    False straight on into the hit (a late correction). Raises ``ValueError`` when the hit comes too
+    early for a swing after ``t_plan`` or the stroke leaves the limits.
     """
     t_hit = hit.t
     t_swing, t_follow = swing_times(hit.q, hit.dq, config)
     t_back = t_hit - t_swing
-    if t_back < t_plan - 1e-9:
+    direct = after is not None and not brake
+    if direct and t_hit - t_plan < config.min_swing_s - 1e-9:
+        raise ValueError(
+            f"hit at {hit.t:.3f} s leaves less than min_swing_s = {config.min_swing_s} after the "
+            f"correction at {t_plan:.3f} s"
+        )
+    if not direct and t_back < t_plan - 1e-9:
         raise ValueError(
             f"hit at {hit.t:.3f} s leaves less than the swing's {t_swing:.3f} s "
             f"after the plan at {t_plan:.3f} s"
@@ -143,6 +154,8 @@ def stroke(
         knots: list[tuple[float, np.ndarray, np.ndarray]] = [(0.0, q_r, zero)]
         if t_plan > 1e-9:
             knots.append((t_plan, q_r, zero))
+    elif direct:
+        knots = [(t0, after.q[k0], after.dq[k0])]
     else:  # brake to rest first, at the arm's accelerations: 1.5 |dq| / T peak, v T / 2 of travel
         q0, dq0 = after.q[k0], after.dq[k0]
         t_brake = max(config.min_swing_s, float(np.max(1.5 * np.abs(dq0) / config.ddq_limit)))
@@ -153,7 +166,7 @@ def stroke(
                 f"stroke being played to rest by {t_rest:.3f} s"
             )
         knots = [(t0, q0, dq0), (t_rest, q0 + 0.5 * t_brake * dq0, zero)]
-    if t_back - t_rest >= config.min_move_s - 1e-9:
+    if not direct and t_back - t_rest >= config.min_move_s - 1e-9:
         knots.append((t_back, q_b, zero))
     knots += [(t_hit, q_h, dq_h), (t_end, q_e, zero), (duration, q_e, zero)]
     times = np.array([t for t, _, _ in knots]) - t0
@@ -173,6 +186,15 @@ def stroke(
             f"the stroke moves DoF{i + 1} at {fastest[i] * config.speed_limit_degps[i]:.0f} deg/s, beyond "
             f"speed_limit_degps = {config.speed_limit_degps[i]}"
         )
+    if direct:
+        k_hit = min(round((t_hit - t0) / dt) + 1, reference.t.size)
+        hardest = np.abs(reference.ddq[:k_hit]).max(axis=0) / config.ddq_limit
+        if np.any(hardest > 1.0 + 1e-9):
+            i = int(np.argmax(hardest))
+            raise ValueError(
+                f"the correction accelerates DoF{i + 1} at {hardest[i] * config.accel_limit_degps2[i]:.0f} "
+                f"deg/s^2, beyond accel_limit_degps2 = {config.accel_limit_degps2[i]}"
+            )
     if after is None:
         return reference
     return Reference(

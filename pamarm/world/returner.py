@@ -146,6 +146,19 @@ class ReturnConfig:
         "predicted ball at the planned hit moved more than this (two thirds of the blade's radius, "
         "0.076 m; the prediction's error at t_plan_s has p90 0.035 m over the 203 recorded flights)",
     )
+    replan_brake: bool = param(
+        True,
+        source=_CHOICE + "; a re-plan brakes the stroke being played to rest and swings again (the "
+        "sixth pass); false: a late correction, one quintic from the arm's reference at replan_s "
+        "straight into the new hit, inside the arm's accelerations (pamarm.control.stroke)",
+    )
+    replan_check: bool = param(
+        False,
+        source=_CHOICE + "; true: the stroke being played is first judged on the arm's model against "
+        "the ball predicted at replan_s, re-planned only when it does not keep it (Rehearsal.kept), and "
+        "kept when no re-plan scores better (docs/results/returns/README.md, eleventh pass); false: "
+        "re-planned wherever the prediction moved more than replan_tolerance_m",
+    )
     horizon_s: float = param(
         1.6, unit="s", lo=0.2, hi=5.0, source=_CHOICE + "; a recorded flight lasts ~1.3 s"
     )
@@ -175,6 +188,22 @@ class ReturnConfig:
         source=_CHOICE + "; the off-centre contact points are planned when the best hit at the blade's "
         "centre asks more of the arm than this (intercept.demand) or none is feasible; chosen on DIR "
         "(docs/results/returns/README.md, fifth pass: its returned balls asked at most 0.56)",
+    )
+    landing_tolerance_m: float = param(
+        0.02,
+        unit="m",
+        lo=0.0,
+        hi=3.0,
+        source=_CHOICE + "; the landing error a feasible hit may keep (intercept.plan_at)",
+    )
+    fallback_tolerance_m: float = param(
+        0.0,
+        unit="m",
+        lo=0.0,
+        hi=3.0,
+        source=_CHOICE + "; a ball with no feasible hit within landing_tolerance_m is planned again "
+        "with this tolerance (the opponent's half reaches 0.68 m along and 0.76 m across from the "
+        "target; docs/results/returns/README.md, eleventh pass); 0: none",
     )
     ilc_iterations: int = param(
         10,
@@ -372,6 +401,7 @@ class ShotModels:
         self, config: TableTennisConfig, dt: float = 1e-3, shift: PredictionShift | None = None
     ) -> None:
         self.config, self.dt, self.shift = config, dt, shift
+        self.bounced = False
         self.p = ball.physics_params(config)
         self.rotation = placement_rotation(config.placement)
         self.base = np.array(config.placement.base, dtype=float)
@@ -385,6 +415,23 @@ class ShotModels:
         other = copy.copy(self)
         other.shift = shift
         return other
+
+    def after_bounce(self) -> ShotModels:
+        """These models for a ball observed after its bounce: every predicted sample is after the
+        bounce (:attr:`BallPrediction.bounced`, the hits may be planned at any), and no shift is
+        applied (it is learned for the path through the bounce)."""
+        other = self.shifted(None)
+        other = copy.copy(other) if other is self else other
+        other.bounced = True
+        return other
+
+    def bounce_time(self, state: np.ndarray, t0: float, horizon: float) -> float:
+        """s: when the ball predicted from the recordings'-frame ``state`` (9,) at ``t0`` s first
+        bounces on the table, within ``horizon`` s (``inf``: not within it)."""
+        t = np.arange(0.0, horizon + 1e-12, self.dt)
+        states = ball.simulate(np.asarray(state, float), self.p, t, self.dt)
+        up = np.flatnonzero((states[1:, 5] > 0.0) & (states[:-1, 5] <= 0.0))
+        return t0 + float(t[up[0] + 1]) if up.size else math.inf
 
     def to_arm(self, x: np.ndarray, *, point: bool = True) -> np.ndarray:
         """Points (``point``) or vectors (..., 3) of the recordings' frame in the arm's."""
@@ -447,7 +494,7 @@ class ShotModels:
         """The flight from the recordings'-frame ``state`` (9,) at ``t0`` s, sampled every ``step`` s for
         ``horizon`` s (table and net included), in the arm's frame; with a :attr:`shift`, every
         position after the first bounce (:meth:`BallPrediction.after_bounce`) moved by
-        ``shift(state)``."""
+        ``shift(state)``; after :meth:`after_bounce`, every sample counts as after the bounce."""
         t = np.arange(0.0, horizon + 1e-12, step)
         states = ball.simulate(np.asarray(state, float), self.p, t, self.dt)
         prediction = BallPrediction(
@@ -455,6 +502,7 @@ class ShotModels:
             position=self.to_arm(states[:, 0:3]),
             velocity=self.to_arm(states[:, 3:6], point=False),
             spin=self.to_arm(states[:, 6:9], point=False),
+            bounced=self.bounced,
         )
         if self.shift is None:
             return prediction
@@ -547,7 +595,29 @@ def candidate_hits(
         regularization=task.effort_weight,
         clearance=models.clearance,
         net_margin=task.net_margin_m,
+        tolerance=task.landing_tolerance_m,
     )
+
+
+def hits_or_fallback(
+    state: np.ndarray,
+    models: ShotModels,
+    task: ReturnConfig,
+    config: StrokeConfig,
+    *,
+    smash: bool = False,
+    hits: list[Hit] | None = None,
+) -> tuple[list[Hit], ReturnConfig]:
+    """The :func:`candidate_hits` at ``task.t_plan_s`` (``hits`` when given) and the task they were
+    planned under: when none is feasible and ``task.fallback_tolerance_m`` is larger than
+    ``task.landing_tolerance_m``, the hits planned again with the fallback's tolerance, and the task
+    with it (its rehearsals' re-plans keep it)."""
+    if hits is None:
+        hits = candidate_hits(state, task.t_plan_s, models, task, config, smash=smash)
+    if task.fallback_tolerance_m > task.landing_tolerance_m and not any(h.feasible for h in hits):
+        task = dataclasses.replace(task, landing_tolerance_m=task.fallback_tolerance_m)
+        hits = candidate_hits(state, task.t_plan_s, models, task, config, smash=smash)
+    return hits, task
 
 
 def strokes_for(
@@ -589,7 +659,13 @@ def strokes_for(
             continue
         try:
             swing = stroke(
-                dataclasses.replace(hit, t=hit.t + lag), config, t_state, task.duration_s, dt, after=after
+                dataclasses.replace(hit, t=hit.t + lag),
+                config,
+                t_state,
+                task.duration_s,
+                dt,
+                after=after,
+                brake=task.replan_brake,
             )
         except ValueError as err:
             reason = str(err)
@@ -884,6 +960,62 @@ def best_rehearsal(rehearsals: list[Rehearsal], task: ReturnConfig) -> Rehearsal
     return max(rehearsals, key=lambda r: r.score(task.rehearsal_edge_margin_m))
 
 
+@dataclass(frozen=True, eq=False)  # holds a robot
+class OnModel:
+    """What a stroke is tried with on the arm's model: the ``model`` robot, the controller, the
+    ball's models and world, the stroke's configuration, the safety monitor and the report
+    ``delay`` (control periods)."""
+
+    model: Robot
+    controller: PIDFF
+    models: ShotModels
+    world: World
+    config: StrokeConfig
+    monitor: SafetyMonitor
+    delay: int
+
+    def tried(
+        self,
+        plan: ReturnPlan,
+        feedforward: np.ndarray,
+        state: np.ndarray,
+        task: ReturnConfig,
+        seed: int,
+        aim: np.ndarray,
+        fix: np.ndarray,
+    ) -> Rehearsal:
+        """``plan``'s stroke with ``feedforward`` (N, 4) rolled out once on the model (noise ``seed``)
+        and judged against the ball predicted from the filter's ``state`` (9,) at ``task.t_plan_s``
+        (:meth:`ShotModels.rehearsal_ball`, :func:`judge`); ``aim`` and ``fix`` are recorded."""
+        dt = self.model.dt
+        k_ball, ball_state = self.models.rehearsal_ball(
+            state, task.t_plan_s, dt, task.horizon_s - task.t_plan_s
+        )
+        target = self.models.to_world(self.models.target(task))
+        trace = rollout(
+            self.model,
+            self.controller,
+            plan.reference,
+            monitor=self.monitor,
+            seed=seed,
+            feedforward=feedforward,
+        )
+        outcome = judge(
+            self.world,
+            self.models,
+            ball_state,
+            k_ball,
+            trace.q,
+            trace.dq,
+            target,
+            delay=self.delay,
+            aborted=trace.aborted,
+        )
+        k = min(round(plan.hit.t / dt) + self.delay, trace.q.shape[0] - 1)
+        reached = contact_state(trace.q[k], trace.dq[k], self.models.geometry(self.config), plan.hit.contact)
+        return Rehearsal(plan, feedforward, outcome, aim, fix, reached)
+
+
 def rehearse(
     plan: ReturnPlan,
     state: np.ndarray,
@@ -925,9 +1057,8 @@ def rehearse(
     """
     dt = learning.model.dt
     k_plan = round(task.t_plan_s / dt)
-    k_ball, ball_state = models.rehearsal_ball(state, task.t_plan_s, dt, task.horizon_s - task.t_plan_s)
-    target = models.to_world(models.target(task))
     geometry = models.geometry(config)
+    target = models.to_world(models.target(task))
 
     def attempt(plan: ReturnPlan, previous: Rehearsal | None, j: int, aim: np.ndarray, fix: np.ndarray):
         f0 = played if previous is None else previous.feedforward
@@ -943,20 +1074,8 @@ def rehearse(
             return None
         if played is not None:
             f = np.concatenate([played[:k_plan], f[k_plan:]])
-        trace = rollout(
-            learning.model,
-            controller,
-            plan.reference,
-            monitor=monitor,
-            seed=derived_seed(seed, REHEARSAL_STREAM, j),
-            feedforward=f,
-        )
-        outcome = judge(
-            world, models, ball_state, k_ball, trace.q, trace.dq, target, delay=delay, aborted=trace.aborted
-        )
-        k = min(round(plan.hit.t / dt) + delay, trace.q.shape[0] - 1)
-        reached = contact_state(trace.q[k], trace.dq[k], geometry, plan.hit.contact)
-        return Rehearsal(plan, f, outcome, aim, fix, reached)
+        on_model = OnModel(learning.model, controller, models, world, config, monitor, delay)
+        return on_model.tried(plan, f, state, task, derived_seed(seed, REHEARSAL_STREAM, j), aim, fix)
 
     fix0 = np.zeros(7) if correction is None else correction.vector()
     current = start or attempt(plan, None, 0, np.array(task.target, dtype=float), fix0)
@@ -1033,6 +1152,23 @@ class Rehearsing:
             start=start,
             after=self.after,
             played=self.played,
+        )
+
+    def rejudged(self, rehearsal: Rehearsal, task: ReturnConfig) -> Rehearsal:
+        """``rehearsal``'s stroke and feedforward tried once more on the model against the ball
+        predicted from :attr:`state` at ``task.t_plan_s`` (:meth:`OnModel.tried`)."""
+        on_model = OnModel(
+            self.learning.model,
+            self.controller,
+            self.models,
+            self.world,
+            self.config,
+            self.monitor,
+            self.delay,
+        )
+        seed = derived_seed(0 if self.seed is None else self.seed, REHEARSAL_STREAM, 0)
+        return on_model.tried(
+            rehearsal.plan, rehearsal.feedforward, self.state, task, seed, rehearsal.aim, rehearsal.correction
         )
 
 
@@ -1126,6 +1262,41 @@ def for_balls(task: ReturnConfig, recorded: bool) -> ReturnConfig:
     return dataclasses.replace(task, prediction_shift_m=(0.0,) * 3, prediction_shift_gain=(0.0,) * 27)
 
 
+def look_again(looked: Rehearsing, played: Rehearsal, task: ReturnConfig) -> list[Rehearsal]:
+    """The second look at ``task.t_plan_s`` (the task's ``replan_s``) for the stroke ``played`` being
+    played: ``looked`` holds the filter's state then, the stroke and its feedforward. The hits planned
+    again from that state, their strokes going on from the one being played (braked to rest, or
+    straight into the new hit without ``task.replan_brake``) and rehearsed as the first ones
+    (:func:`rehearse_plans`), every rehearsal returned. With ``task.replan_check`` the stroke being
+    played is first judged on the model against the new prediction (:meth:`Rehearsing.rejudged`):
+    kept, it is all that is returned; else it is returned with the re-plans' rehearsals, and the
+    caller plays the best by :meth:`Rehearsal.score`. Empty without a feasible or rehearsed re-plan
+    (and no check)."""
+    current = []
+    if task.replan_check:
+        current = [looked.rejudged(played, task)]
+        if current[0].kept(task.rehearsal_edge_margin_m):
+            return current
+    r = looked
+    dt = r.learning.model.dt
+    hits, task = hits_or_fallback(r.state, r.models, task, r.config, smash=r.smash)
+    again = strokes_for(
+        hits,
+        task.t_plan_s,
+        r.models,
+        task,
+        r.config,
+        dt,
+        r.correction,
+        lag=r.delay * dt,
+        limit=task.rehearsal_candidates,
+        after=r.after,
+    )
+    if again[0].reference is None:
+        return current
+    return current + rehearse_plans(r, again, task)
+
+
 Estimate = Callable[[Ball, float], np.ndarray]
 """``estimate(ball, t)``: the filter's state (9,) at ``t`` s from the positions available by then."""
 
@@ -1169,7 +1340,8 @@ def play_ball(
     The plan aims at ``task.target`` moved by the learned ``task.aim_offset`` (:func:`aimed`), the
     ball is judged against ``task.target``; the predicted ball is shifted after the bounce by the
     learned :func:`prediction_shift` (:meth:`ShotModels.shifted`; :func:`for_balls` drops it for
-    the parametric launcher's balls). ``hits``: the ball's
+    the parametric launcher's balls). A ball with no feasible hit within ``task.landing_tolerance_m``
+    is planned (and rehearsed) with ``task.fallback_tolerance_m`` where that is larger. ``hits``: the ball's
     :func:`candidate_hits` for that aim and shift when known (a learner replays the same ball with
     other corrections; the plan depends on the ball and the model only). Without a stroke (no
     reachable or feasible hit) the arm holds its ready pose and the ball is judged all the same (a
@@ -1188,8 +1360,7 @@ def play_ball(
     models = models.shifted(prediction_shift(task))
     state = estimate(item, task.t_plan_s)
     judged, task = task, aimed(task)
-    if hits is None:
-        hits = candidate_hits(state, task.t_plan_s, models, task, config, smash=smash)
+    hits, task = hits_or_fallback(state, models, task, config, smash=smash, hits=hits)
     plans = strokes_for(
         hits,
         task.t_plan_s,
@@ -1215,36 +1386,29 @@ def play_ball(
         else:
             best = best_rehearsal(rehearsals, task)
             plan, f = best.plan, best.feedforward
-    t_re = round(task.replan_s / dt) * dt
-    if learning is not None and plan.reference is not None and t_re > task.t_plan_s + 1e-9:
-        later = estimate(item, t_re)
-        t_hit = plan.hit.t
-        moved = float(
-            np.linalg.norm(
-                predicted_at(models, later, t_re, t_hit) - predicted_at(models, state, task.t_plan_s, t_hit)
-            )
-        )
-        if moved > task.replan_tolerance_m:
-            second = dataclasses.replace(task, t_plan_s=t_re)
-            again = strokes_for(
-                candidate_hits(later, t_re, models, second, config, smash=smash),
-                t_re,
-                models,
-                second,
-                config,
-                dt,
-                correction,
-                lag=delay * dt,
-                limit=task.rehearsal_candidates,
-                after=plan.reference,
-            )
-            if again[0].reference is not None:
-                looked = dataclasses.replace(rehearsing, state=later, after=plan.reference, played=f)
-                more = rehearse_plans(looked, again, second)
-                if more:
-                    best = best_rehearsal(more, second)
-                    plan, f, replanned = best.plan, best.feedforward, True
-                    rehearsals += more
+            t_re = round(task.replan_s / dt) * dt
+            if t_re > task.t_plan_s + 1e-9:
+                later = estimate(item, t_re)
+                t_hit = plan.hit.t
+                moved = float(
+                    np.linalg.norm(
+                        predicted_at(models, later, t_re, t_hit)
+                        - predicted_at(models, state, task.t_plan_s, t_hit)
+                    )
+                )
+                if moved > task.replan_tolerance_m:
+                    seen = models
+                    if t_re > models.bounce_time(state, task.t_plan_s, task.horizon_s - task.t_plan_s):
+                        seen = models.after_bounce()
+                    looked = dataclasses.replace(
+                        rehearsing, state=later, models=seen, after=plan.reference, played=f
+                    )
+                    more = look_again(looked, best, dataclasses.replace(task, t_plan_s=t_re))
+                    if more:
+                        chosen = best_rehearsal(more, task)
+                        if chosen.plan is not best.plan:
+                            plan, f, replanned = chosen.plan, chosen.feedforward, True
+                        rehearsals += [r for r in more if r.plan is not best.plan]
     reference = plan.reference
     if reference is None:
         ready = np.array([config.ready, config.ready])

@@ -128,32 +128,34 @@ class ReturnConfig:
         0.3, unit="s", lo=0.02, hi=2.0, source=_CHOICE + "; the crude check of issue 33 observed 0.2 s"
     )
     replan_s: float = param(
-        0.0,
+        0.7,
         unit="s",
         lo=0.0,
         hi=2.0,
         source=_CHOICE + "; the second look: the prediction at the planned hit from what was tracked by "
-        "then; at or before t_plan_s none (the default: at 0.5 s, where the prediction's error at the "
-        "hit is at most 0.041 m over the 203 recorded flights against 1.9 m at 0.3 s, it returned 195 "
-        "of them against 196 without; docs/results/returns/README.md, sixth pass)",
+        "then; at or before t_plan_s none. 0.7 s: after every recorded flight's bounce, the prediction's "
+        "error at the hit 0.014-0.016 m median against 0.043 at 0.3 s (docs/results/returns/README.md, "
+        "seventh pass); with the late correction (replan_brake false, replan_check) chosen on DIR in "
+        "the eleventh pass (braked re-plans at 0.5 s returned 195 of 203 against 196 without, sixth pass)",
     )
     replan_tolerance_m: float = param(
-        0.05,
+        0.0,
         unit="m",
         lo=0.0,
         hi=3.0,
         source=_CHOICE + "; the stroke is re-planned from the arm's reference at replan_s when the "
-        "predicted ball at the planned hit moved more than this (two thirds of the blade's radius, "
-        "0.076 m; the prediction's error at t_plan_s has p90 0.035 m over the 203 recorded flights)",
+        "predicted ball at the planned hit moved more than this (0: every stroke is looked at again; "
+        "with replan_check the model's judgement decides, eleventh pass; the sixth pass's 0.05 m, two "
+        "thirds of the blade's radius, for braked re-plans)",
     )
     replan_brake: bool = param(
-        True,
+        False,
         source=_CHOICE + "; a re-plan brakes the stroke being played to rest and swings again (the "
         "sixth pass); false: a late correction, one quintic from the arm's reference at replan_s "
         "straight into the new hit, inside the arm's accelerations (pamarm.control.stroke)",
     )
     replan_check: bool = param(
-        False,
+        True,
         source=_CHOICE + "; true: the stroke being played is first judged on the arm's model against "
         "the ball predicted at replan_s, re-planned only when it does not keep it (Rehearsal.kept), and "
         "kept when no re-plan scores better (docs/results/returns/README.md, eleventh pass); false: "

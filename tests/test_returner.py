@@ -391,10 +391,11 @@ def test_after_the_handover_the_tracker_sees_the_worlds_ball():
 
 
 def test_a_ball_whose_prediction_moves_is_replanned_from_the_stroke_being_played(setting):
-    """``play_ball``'s second look: the filter's state at ``t_plan`` misplaces the ball (its velocity
-    off), the state at ``replan_s`` is the true one; the predicted hit moves more than the tolerance,
-    so the stroke is re-planned, and the played reference is the first one up to ``replan_s``. With
-    the tolerance above the move, or no second look (``replan_s`` 0), the first stroke plays on."""
+    """``play_ball``'s second look without the model's check, braked (the sixth pass): the filter's
+    state at ``t_plan`` misplaces the ball (its velocity off), the state at ``replan_s`` is the true
+    one; the predicted hit moves more than the tolerance, so the stroke is re-planned, and the played
+    reference is the first one up to ``replan_s``. With the tolerance above the move, or no second
+    look (``replan_s`` 0), the first stroke plays on."""
     import dataclasses
 
     from pamarm.control.controller import PIDFF
@@ -403,7 +404,15 @@ def test_a_ball_whose_prediction_moves_is_replanned_from_the_stroke_being_played
     from pamarm.world.returner import Ball, StrokeLearning, play_ball
 
     config, models, task, stroke = setting
-    task = dataclasses.replace(task, rehearsals=0, rehearsal_candidates=1, contact_along_m=(), replan_s=0.5)
+    task = dataclasses.replace(
+        task,
+        rehearsals=0,
+        rehearsal_candidates=1,
+        contact_along_m=(),
+        replan_s=0.5,
+        replan_brake=True,
+        replan_check=False,
+    )
     control = load_control_config()
     arm = SimulatedArm(end_effector=racket_geoms(config.racket))
     controller = PIDFF(control.manual.array(), arm.dt)
@@ -495,3 +504,167 @@ def test_the_edge_margin_ranks_a_return_met_inside_the_blade_above_one_near_its_
     also_near = _rehearsal(True, 0.02, edge_m=0.02)
     assert best_rehearsal([near_edge, also_near], on) is also_near
     assert best_rehearsal([inside, _rehearsal(True, 0.1, edge_m=0.05)], on).outcome.landing_error_m == 0.1
+
+
+ILC_TRIALS = 4
+"""ILC trials of a stroke on the model in the late look's tests (one leaves the controller alone: the
+stroke passes the ball)."""
+
+
+def _played_with_a_late_look(setting, off_mps: float, true_from: float, **changes):
+    """``play_ball`` of the simulated ``LAUNCH`` on a simulated arm (one ILC trial, one candidate, no
+    re-plans on the model, no prediction shift: the model flies the ball), the filter's state
+    ``off_mps`` m/s off across the table until ``true_from`` s (after the bounce) and true from
+    there; ``changes`` to the packaged task."""
+    import dataclasses
+
+    from pamarm.control.controller import PIDFF
+    from pamarm.robot.sim import SimulatedArm
+    from pamarm.world.racket import racket_geoms
+    from pamarm.world.returner import Ball, StrokeLearning, for_balls, play_ball
+
+    config, models, task, stroke = setting
+    task = dataclasses.replace(
+        for_balls(task, recorded=False), rehearsals=0, rehearsal_candidates=1, contact_along_m=(), **changes
+    )
+    control = load_control_config()
+    arm = SimulatedArm(end_effector=racket_geoms(config.racket))
+    controller = PIDFF(control.manual.array(), arm.dt)
+    learning = StrokeLearning(
+        SimulatedArm(end_effector=racket_geoms(config.racket)),
+        control.ilc.law(controller.theta, arm.dt),
+        ILC_TRIALS,
+    )
+    t = np.arange(0.0, task.duration_s + 1e-9, 1e-3)
+    states = ball.simulate(LAUNCH, models.p, t, 1e-3)
+    item = Ball(
+        "launch", t, states, int(np.searchsorted(t, 0.42)), np.zeros(0), np.zeros(0), np.zeros((0, 3))
+    )
+    off = np.zeros(9)
+    off[3] = off_mps
+
+    def estimate(b, at):
+        s = ball.simulate(LAUNCH, models.p, np.array([at]), 1e-3)[0]
+        return s + off if at < true_from - 1e-9 else s
+
+    return task, play_ball(
+        arm, controller, item, models, World(config), task, stroke, estimate, SafetyMonitor(),
+        delay=1, seed=0, learning=learning,
+    )  # fmt: skip
+
+
+def test_a_late_correction_goes_straight_from_the_stroke_being_played_into_the_new_hit(setting):
+    """``brake=False``: the stroke being played up to the correction, then one segment through the new
+    hit (no rest between), inside the arm's accelerations; a hit too soon after it is refused."""
+    import dataclasses
+
+    from pamarm.control.stroke import stroke as make_stroke
+    from pamarm.world.returner import candidate_hits
+
+    _, models, task, stroke = setting
+    dt = 0.01
+    s_plan = ball.simulate(LAUNCH, models.p, np.array([task.t_plan_s]), 1e-3)[0]
+    first = plan_return(s_plan, task.t_plan_s, models, task, stroke, dt)
+    t_c = round((first.hit.t - 0.15) / dt) * dt
+    later = ball.simulate(LAUNCH, models.p, np.array([t_c]), 1e-3)[0]
+    seen = models.after_bounce()
+    moved = dataclasses.replace(task, t_plan_s=t_c, target=(task.target[0] + 0.1, task.target[1]))
+    hits = [h for h in candidate_hits(later, t_c, seen, moved, stroke) if h.feasible]
+    hit = min(hits, key=lambda h: abs(h.t - first.hit.t))
+    ref = make_stroke(hit, stroke, t_c, task.duration_s, dt, after=first.reference, brake=False)
+    k, h = round(t_c / dt), round(hit.t / dt)
+    np.testing.assert_array_equal(ref.q[: k + 1], first.reference.q[: k + 1])
+    np.testing.assert_array_equal(ref.dq[: k + 1], first.reference.dq[: k + 1])
+    assert np.all(np.linalg.norm(ref.dq[k:h], axis=1) > 0.1)  # never at rest before the hit
+    if abs(hit.t / dt - h) < 1e-9:
+        np.testing.assert_allclose(ref.q[h], hit.q, atol=1e-9)
+    assert np.all(np.abs(ref.ddq[k:h]).max(axis=0) <= stroke.ddq_limit + 1e-9)
+    braked = (
+        make_stroke(hit, stroke, t_c, task.duration_s, dt, after=first.reference, brake=True)
+        if (hit.t - t_c > 0.3)
+        else None
+    )
+    assert braked is None or not np.allclose(braked.q[k:h], ref.q[k:h])
+    from pamarm.control.trajectories import via_points
+
+    resting = via_points(np.array([0.0, task.duration_s]), np.array([stroke.ready, stroke.ready]), dt)
+    fast = np.zeros(4)
+    fast[0] = np.deg2rad(400.0)  # inside DoF1's 525 deg/s, reached from rest in 0.05 s: 12 000 deg/s^2
+    sudden = dataclasses.replace(hit, t=t_c + 0.05, q=stroke.ready + 0.025 * fast, dq=fast)
+    with pytest.raises(ValueError, match=r"DoF1.*accel_limit_degps2"):
+        make_stroke(sudden, stroke, t_c, task.duration_s, dt, after=resting, brake=False)
+    gentle = dataclasses.replace(sudden, t=t_c + 0.2, q=stroke.ready + 0.1 * fast)
+    make_stroke(gentle, stroke, t_c, task.duration_s, dt, after=resting, brake=False)  # 3 000 deg/s^2
+    with pytest.raises(ValueError, match="min_swing_s"):
+        make_stroke(
+            dataclasses.replace(hit, t=t_c + 0.02), stroke, t_c, task.duration_s, dt, after=ref, brake=False
+        )
+
+
+def test_a_prediction_from_a_state_after_the_bounce_is_after_the_bounce_unshifted(setting):
+    """After :meth:`ShotModels.after_bounce` every sample counts as after the bounce (so hits are
+    planned from a state the tracker saw after it, none were before) and the learned shift, learned
+    for the path through the bounce, is not applied."""
+    from pamarm.world.prediction_shift import PredictionShift
+    from pamarm.world.returner import candidate_hits
+
+    _, models, task, stroke = setting
+    shifted = models.shifted(PredictionShift.of((0.0, 0.05, 0.0), (0.0,) * 27))
+    t_b = shifted.bounce_time(LAUNCH, 0.0, 1.5)
+    assert 0.3 < t_b < 1.0
+    t_c = t_b + 0.05
+    later = ball.simulate(LAUNCH, models.p, np.array([t_c]), 1e-3)[0]
+    assert not shifted.predict(later, t_c, 0.3, 0.01).after_bounce().any()
+    assert candidate_hits(later, t_c, shifted, task, stroke) == []
+    seen = shifted.after_bounce()
+    assert seen.shift is None and shifted.shift is not None and not shifted.bounced
+    p = seen.predict(later, t_c, 0.3, 0.01)
+    assert p.bounced and p.after_bounce().all()
+    np.testing.assert_array_equal(p.position, models.predict(later, t_c, 0.3, 0.01).position)
+    assert any(h.feasible for h in candidate_hits(later, t_c, seen, task, stroke))
+
+
+OFF_MPS = 0.15
+"""m/s across the table: the filter's velocity error before the late look in the test below."""
+
+
+def test_the_late_look_corrects_only_a_stroke_that_misses_the_later_ball(setting):
+    """The packaged second look (after the bounce, no brake, the model's check): a ball seen true all
+    along is judged again on the model, kept, and played as without the look; a ball misplaced ~0.1 m
+    across until the look (the first stroke passes the true ball) is re-planned there onto the true
+    one and hit."""
+    _, models, task, _ = setting
+    t_b = models.bounce_time(LAUNCH, 0.0, 1.5)
+    replan_s = round((t_b + 0.06) / 0.01) * 0.01
+    assert not task.replan_brake and task.replan_check
+    _, plain = _played_with_a_late_look(setting, 0.0, replan_s, replan_s=0.0)
+    _, looked = _played_with_a_late_look(setting, 0.0, replan_s, replan_s=replan_s)
+    assert not looked.replanned and looked.prediction_moved_m < 0.01
+    np.testing.assert_array_equal(looked.trace.q, plain.trace.q)
+    _, blind = _played_with_a_late_look(setting, OFF_MPS, replan_s, replan_s=0.0)
+    assert not blind.outcome.hit
+    _, corrected = _played_with_a_late_look(setting, OFF_MPS, replan_s, replan_s=replan_s)
+    assert corrected.replanned and corrected.prediction_moved_m > 0.05
+    assert corrected.outcome.returned and not corrected.outcome.aborted
+    k = round(replan_s / (corrected.trace.t[1] - corrected.trace.t[0]))
+    np.testing.assert_array_equal(corrected.trace.q[:k], blind.trace.q[:k])  # the same arm until the look
+
+
+def test_a_ball_without_a_feasible_hit_is_planned_again_with_the_fallback_tolerance(setting):
+    """``hits_or_fallback``: no hit lands within a tolerance of 0 m, so with a fallback of 0.05 m the
+    hits are planned again and feasible within it, and the task carries the fallback's tolerance; with
+    the fallback off (0) they stay infeasible."""
+    import dataclasses
+
+    from pamarm.world.returner import hits_or_fallback
+
+    _, models, task, stroke = setting
+    task = dataclasses.replace(task, candidates=2, contact_along_m=(), landing_tolerance_m=0.0)
+    s_plan = ball.simulate(LAUNCH, models.p, np.array([task.t_plan_s]), 1e-3)[0]
+    off = dataclasses.replace(task, fallback_tolerance_m=0.0)
+    hits, kept = hits_or_fallback(s_plan, models, off, stroke)
+    assert hits and not any(h.feasible for h in hits) and kept is off
+    wider = dataclasses.replace(task, fallback_tolerance_m=0.05)
+    hits, planned = hits_or_fallback(s_plan, models, wider, stroke)
+    assert planned.landing_tolerance_m == 0.05
+    assert any(h.feasible for h in hits) and all(h.landing_error <= 0.05 for h in hits if h.feasible)

@@ -134,7 +134,6 @@ def learn_strokes(setup: Any, arm_config: Any = None, *, seed: int = 0, progress
     from pamarm.robot.arm_config import ArmConfig, load_arm_config
     from pamarm.robot.sim import SimulatedArm
     from pamarm.world.racket import racket_geoms
-    from pamarm.world.returner import best_rehearsal
 
     balls = setup.balls.recorded
     if not balls:
@@ -160,8 +159,8 @@ def learn_strokes(setup: Any, arm_config: Any = None, *, seed: int = 0, progress
             return
         planned[b] = True
         q[b], dq[b], ddq[b] = reference.q, reference.dq, reference.ddq
-        if played.rehearsals:  # play_ball plays the best rehearsal's feedforward
-            ff[b] = best_rehearsal(list(played.rehearsals), setup.task).feedforward
+        if played.feedforward is not None:  # the best rehearsal's, or the late correction's
+            ff[b] = played.feedforward
 
     delay = arm.report_delay_cycles
     start = time.process_time()

@@ -1308,7 +1308,8 @@ class Played:
     """One ball played: the plan, the arm's trace and the outcome; ``rehearsals``: the strokes tried
     on the arm's model first (:func:`rehearse`; empty without ``learning``), the played one the best;
     ``prediction_moved_m``: how far the predicted ball at the planned hit moved from ``t_plan_s`` to
-    ``replan_s`` (NaN: not looked again), ``replanned``: the stroke was re-planned there."""
+    ``replan_s`` (NaN: not looked again), ``replanned``: the stroke was re-planned there;
+    ``feedforward``: the (N, 4) feedforward the stroke was played with (None: the controller alone)."""
 
     plan: ReturnPlan
     trace: Trace
@@ -1317,6 +1318,7 @@ class Played:
     rehearsals: tuple[Rehearsal, ...] = ()
     prediction_moved_m: float = math.nan
     replanned: bool = False
+    feedforward: np.ndarray | None = None
 
 
 def play_ball(
@@ -1439,7 +1441,7 @@ def play_ball(
         reached = float(
             np.linalg.norm(contact_state(trace.q[k], trace.dq[k], geometry, plan.hit.contact)[3:])
         )
-    return Played(plan, trace, outcome, reached, tuple(rehearsals), moved, replanned)
+    return Played(plan, trace, outcome, reached, tuple(rehearsals), moved, replanned, f)
 
 
 numba_cache.refresh(__name__)

@@ -128,15 +128,15 @@ class ReturnConfig:
         0.3, unit="s", lo=0.02, hi=2.0, source=_CHOICE + "; the crude check of issue 33 observed 0.2 s"
     )
     replan_s: float = param(
-        0.7,
+        0.75,
         unit="s",
         lo=0.0,
         hi=2.0,
         source=_CHOICE + "; the second look: the prediction at the planned hit from what was tracked by "
-        "then; at or before t_plan_s none. 0.7 s: after every recorded flight's bounce, the prediction's "
-        "error at the hit 0.014-0.016 m median against 0.043 at 0.3 s (docs/results/returns/README.md, "
-        "seventh pass); with the late correction (replan_brake false, replan_check) chosen on DIR in "
-        "the eleventh pass (braked re-plans at 0.5 s returned 195 of 203 against 196 without, sixth pass)",
+        "then; at or before t_plan_s none. 0.75 s, chosen on DIR (probes/look_time.py): after every "
+        "bounce, the prediction's error at the hit 0.007 m median, 0.023 at most, against 0.018 and "
+        "0.075 at 0.7 s, with 0.10 s or more left before the hit (docs/results/returns/README.md, "
+        "eleventh pass; braked re-plans at 0.5 s returned 195 of 203 against 196 without, sixth pass)",
     )
     replan_tolerance_m: float = param(
         0.0,

@@ -161,6 +161,15 @@ class ReturnConfig:
         "kept when no re-plan scores better (docs/results/returns/README.md, eleventh pass); false: "
         "re-planned wherever the prediction moved more than replan_tolerance_m",
     )
+    replan_landing_m: float = param(
+        10.0,
+        unit="m",
+        lo=0.0,
+        hi=10.0,
+        source=_CHOICE + "; with replan_check, the stroke being played is re-planned too where the model "
+        "lands the later prediction more than this from the target (the opponent's half reaches 0.685 m "
+        "along and 0.76 m across from it; docs/results/returns/README.md, eleventh pass)",
+    )
     horizon_s: float = param(
         1.6, unit="s", lo=0.2, hi=5.0, source=_CHOICE + "; a recorded flight lasts ~1.3 s"
     )
@@ -1271,13 +1280,14 @@ def look_again(looked: Rehearsing, played: Rehearsal, task: ReturnConfig) -> lis
     straight into the new hit without ``task.replan_brake``) and rehearsed as the first ones
     (:func:`rehearse_plans`), every rehearsal returned. With ``task.replan_check`` the stroke being
     played is first judged on the model against the new prediction (:meth:`Rehearsing.rejudged`):
-    kept, it is all that is returned; else it is returned with the re-plans' rehearsals, and the
-    caller plays the best by :meth:`Rehearsal.score`. Empty without a feasible or rehearsed re-plan
-    (and no check)."""
+    kept (:meth:`Rehearsal.kept`) and landing within ``task.replan_landing_m`` of the target, it is
+    all that is returned; else it is returned with the re-plans' rehearsals, and the caller plays the
+    best by :meth:`Rehearsal.score`. Empty without a feasible or rehearsed re-plan (and no check)."""
     current = []
     if task.replan_check:
         current = [looked.rejudged(played, task)]
-        if current[0].kept(task.rehearsal_edge_margin_m):
+        o = current[0].outcome
+        if current[0].kept(task.rehearsal_edge_margin_m) and o.landing_error_m <= task.replan_landing_m:
             return current
     r = looked
     dt = r.learning.model.dt

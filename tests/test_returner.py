@@ -630,7 +630,8 @@ OFF_MPS = 0.15
 
 def test_the_late_look_corrects_only_a_stroke_that_misses_the_later_ball(setting):
     """The packaged second look (after the bounce, no brake, the model's check): a ball seen true all
-    along is judged again on the model, kept, and played as without the look; a ball misplaced ~0.1 m
+    along is judged again on the model, kept, and played as without the look (one seen 0.01 m/s off,
+    with ``replan_landing_m`` 0, is re-planned all the same, and still returned); a ball misplaced ~0.1 m
     across until the look (the first stroke passes the true ball) is re-planned there onto the true
     one and hit."""
     _, models, task, _ = setting
@@ -641,6 +642,11 @@ def test_the_late_look_corrects_only_a_stroke_that_misses_the_later_ball(setting
     _, looked = _played_with_a_late_look(setting, 0.0, replan_s, replan_s=replan_s)
     assert not looked.replanned and looked.prediction_moved_m < 0.01
     np.testing.assert_array_equal(looked.trace.q, plain.trace.q)
+    _, near = _played_with_a_late_look(setting, 0.01, replan_s, replan_s=replan_s)
+    _, eager = _played_with_a_late_look(setting, 0.01, replan_s, replan_s=replan_s, replan_landing_m=0.0)
+    assert not near.replanned and eager.prediction_moved_m > 0.0
+    assert len(eager.rehearsals) > len(near.rehearsals)  # no landing is that near: re-planned too
+    assert eager.outcome.returned and not eager.outcome.aborted
     _, blind = _played_with_a_late_look(setting, OFF_MPS, replan_s, replan_s=0.0)
     assert not blind.outcome.hit
     _, corrected = _played_with_a_late_look(setting, OFF_MPS, replan_s, replan_s=replan_s)

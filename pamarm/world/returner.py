@@ -162,13 +162,14 @@ class ReturnConfig:
         "re-planned wherever the prediction moved more than replan_tolerance_m",
     )
     replan_landing_m: float = param(
-        10.0,
+        0.5,
         unit="m",
         lo=0.0,
         hi=10.0,
         source=_CHOICE + "; with replan_check, the stroke being played is re-planned too where the model "
         "lands the later prediction more than this from the target (the opponent's half reaches 0.685 m "
-        "along and 0.76 m across from it; docs/results/returns/README.md, eleventh pass)",
+        "along and 0.76 m across from it; no DIR ball is re-planned by it, on all 203 it returns 199 "
+        "against 198 without, docs/results/returns/README.md, eleventh pass)",
     )
     horizon_s: float = param(
         1.6, unit="s", lo=0.2, hi=5.0, source=_CHOICE + "; a recorded flight lasts ~1.3 s"

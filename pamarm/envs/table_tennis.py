@@ -46,8 +46,8 @@ the env's ``played`` (``env.unwrapped.played``: outcome, ball name, arm, reward,
 
 ``start_posture=True`` (muscle-space env only; :mod:`pamarm.envs.muscle_start`, ``[start]`` of
 ``return_env.toml``): the arm starts at rest in a posture facing the balls, the monitor checks that
-posture held, and the action's zero is the pressures holding it (``-1`` still ``p_min``, ``+1``
-``p_max``, piecewise linear about it).
+posture held, and the action is the change of each normalized pressure from those holding it
+(``clip(c + a, -1, 1)``, :func:`~pamarm.envs.muscle_start.centred`).
 """
 
 from __future__ import annotations

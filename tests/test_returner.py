@@ -654,23 +654,3 @@ def test_the_late_look_corrects_only_a_stroke_that_misses_the_later_ball(setting
     assert corrected.outcome.returned and not corrected.outcome.aborted
     k = round(replan_s / (corrected.trace.t[1] - corrected.trace.t[0]))
     np.testing.assert_array_equal(corrected.trace.q[:k], blind.trace.q[:k])  # the same arm until the look
-
-
-def test_a_ball_without_a_feasible_hit_is_planned_again_with_the_fallback_tolerance(setting):
-    """``hits_or_fallback``: no hit lands within a tolerance of 0 m, so with a fallback of 0.05 m the
-    hits are planned again and feasible within it, and the task carries the fallback's tolerance; with
-    the fallback off (0) they stay infeasible."""
-    import dataclasses
-
-    from pamarm.world.returner import hits_or_fallback
-
-    _, models, task, stroke = setting
-    task = dataclasses.replace(task, candidates=2, contact_along_m=(), landing_tolerance_m=0.0)
-    s_plan = ball.simulate(LAUNCH, models.p, np.array([task.t_plan_s]), 1e-3)[0]
-    off = dataclasses.replace(task, fallback_tolerance_m=0.0)
-    hits, kept = hits_or_fallback(s_plan, models, off, stroke)
-    assert hits and not any(h.feasible for h in hits) and kept is off
-    wider = dataclasses.replace(task, fallback_tolerance_m=0.05)
-    hits, planned = hits_or_fallback(s_plan, models, wider, stroke)
-    assert planned.landing_tolerance_m == 0.05
-    assert any(h.feasible for h in hits) and all(h.landing_error <= 0.05 for h in hits if h.feasible)

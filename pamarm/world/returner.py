@@ -208,15 +208,6 @@ class ReturnConfig:
         hi=3.0,
         source=_CHOICE + "; the landing error a feasible hit may keep (intercept.plan_at)",
     )
-    fallback_tolerance_m: float = param(
-        0.0,
-        unit="m",
-        lo=0.0,
-        hi=3.0,
-        source=_CHOICE + "; a ball with no feasible hit within landing_tolerance_m is planned again "
-        "with this tolerance (the opponent's half reaches 0.68 m along and 0.76 m across from the "
-        "target; docs/results/returns/README.md, eleventh pass); 0: none",
-    )
     ilc_iterations: int = param(
         10,
         unit="1",
@@ -609,27 +600,6 @@ def candidate_hits(
         net_margin=task.net_margin_m,
         tolerance=task.landing_tolerance_m,
     )
-
-
-def hits_or_fallback(
-    state: np.ndarray,
-    models: ShotModels,
-    task: ReturnConfig,
-    config: StrokeConfig,
-    *,
-    smash: bool = False,
-    hits: list[Hit] | None = None,
-) -> tuple[list[Hit], ReturnConfig]:
-    """The :func:`candidate_hits` at ``task.t_plan_s`` (``hits`` when given) and the task they were
-    planned under: when none is feasible and ``task.fallback_tolerance_m`` is larger than
-    ``task.landing_tolerance_m``, the hits planned again with the fallback's tolerance, and the task
-    with it (its rehearsals' re-plans keep it)."""
-    if hits is None:
-        hits = candidate_hits(state, task.t_plan_s, models, task, config, smash=smash)
-    if task.fallback_tolerance_m > task.landing_tolerance_m and not any(h.feasible for h in hits):
-        task = dataclasses.replace(task, landing_tolerance_m=task.fallback_tolerance_m)
-        hits = candidate_hits(state, task.t_plan_s, models, task, config, smash=smash)
-    return hits, task
 
 
 def strokes_for(
@@ -1292,9 +1262,8 @@ def look_again(looked: Rehearsing, played: Rehearsal, task: ReturnConfig) -> lis
             return current
     r = looked
     dt = r.learning.model.dt
-    hits, task = hits_or_fallback(r.state, r.models, task, r.config, smash=r.smash)
     again = strokes_for(
-        hits,
+        candidate_hits(r.state, task.t_plan_s, r.models, task, r.config, smash=r.smash),
         task.t_plan_s,
         r.models,
         task,
@@ -1355,8 +1324,7 @@ def play_ball(
     The plan aims at ``task.target`` moved by the learned ``task.aim_offset`` (:func:`aimed`), the
     ball is judged against ``task.target``; the predicted ball is shifted after the bounce by the
     learned :func:`prediction_shift` (:meth:`ShotModels.shifted`; :func:`for_balls` drops it for
-    the parametric launcher's balls). A ball with no feasible hit within ``task.landing_tolerance_m``
-    is planned (and rehearsed) with ``task.fallback_tolerance_m`` where that is larger. ``hits``: the ball's
+    the parametric launcher's balls). ``hits``: the ball's
     :func:`candidate_hits` for that aim and shift when known (a learner replays the same ball with
     other corrections; the plan depends on the ball and the model only). Without a stroke (no
     reachable or feasible hit) the arm holds its ready pose and the ball is judged all the same (a
@@ -1375,7 +1343,8 @@ def play_ball(
     models = models.shifted(prediction_shift(task))
     state = estimate(item, task.t_plan_s)
     judged, task = task, aimed(task)
-    hits, task = hits_or_fallback(state, models, task, config, smash=smash, hits=hits)
+    if hits is None:
+        hits = candidate_hits(state, task.t_plan_s, models, task, config, smash=smash)
     plans = strokes_for(
         hits,
         task.t_plan_s,

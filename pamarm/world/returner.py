@@ -1136,6 +1136,24 @@ class Rehearsing:
             played=self.played,
         )
 
+    def strokes(self, hits: list[Hit], task: ReturnConfig) -> list[ReturnPlan]:
+        """:func:`strokes_for` of ``hits`` from ``task.t_plan_s`` with these rehearsals' models,
+        correction and report delay, going on from :attr:`after` (at most
+        ``task.rehearsal_candidates``)."""
+        dt = self.learning.model.dt
+        return strokes_for(
+            hits,
+            task.t_plan_s,
+            self.models,
+            task,
+            self.config,
+            dt,
+            self.correction,
+            lag=self.delay * dt,
+            limit=task.rehearsal_candidates,
+            after=self.after,
+        )
+
     def rejudged(self, rehearsal: Rehearsal, task: ReturnConfig) -> Rehearsal:
         """``rehearsal``'s stroke and feedforward tried once more on the model against the ball
         predicted from :attr:`state` at ``task.t_plan_s`` (:meth:`OnModel.tried`)."""
@@ -1172,19 +1190,7 @@ def rehearse_off_centre(
         for h in candidate_hits(r.state, task.t_plan_s, r.models, wider, r.config, smash=r.smash)
         if any(h.contact)
     ]
-    dt = r.learning.model.dt
-    plans = strokes_for(
-        hits,
-        task.t_plan_s,
-        r.models,
-        task,
-        r.config,
-        dt,
-        r.correction,
-        lag=r.delay * dt,
-        limit=task.rehearsal_candidates,
-        after=r.after,
-    )
+    plans = r.strokes(hits, task)
     seen = {(x.plan.hit.t, x.plan.hit.contact) for x in tried}
     once = dataclasses.replace(task, rehearsals=0)
     new = []
@@ -1260,23 +1266,13 @@ def look_again(looked: Rehearsing, played: Rehearsal, task: ReturnConfig) -> lis
         o = current[0].outcome
         if current[0].kept(task.rehearsal_edge_margin_m) and o.landing_error_m <= task.replan_landing_m:
             return current
-    r = looked
-    dt = r.learning.model.dt
-    again = strokes_for(
-        candidate_hits(r.state, task.t_plan_s, r.models, task, r.config, smash=r.smash),
-        task.t_plan_s,
-        r.models,
+    again = looked.strokes(
+        candidate_hits(looked.state, task.t_plan_s, looked.models, task, looked.config, smash=looked.smash),
         task,
-        r.config,
-        dt,
-        r.correction,
-        lag=r.delay * dt,
-        limit=task.rehearsal_candidates,
-        after=r.after,
     )
     if again[0].reference is None:
         return current
-    return current + rehearse_plans(r, again, task)
+    return current + rehearse_plans(looked, again, task)
 
 
 Estimate = Callable[[Ball, float], np.ndarray]

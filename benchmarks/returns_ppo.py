@@ -254,9 +254,10 @@ def report(out: Path) -> dict[str, Any]:
                 continue
             result = json.loads(path.read_text())
             balls = result["balls"] if isinstance(result["balls"], dict) else columns(result["balls"])
-            curve = curve_of(rows(balls))
+            played = rows(balls)
+            curve = curve_of(played)
             hits = np.array(balls["hit"], dtype=float)
-            entry = summary(curve, [r["reason"] for r in rows(balls)]) | {
+            entry = summary(curve, [r["reason"] for r in played]) | {
                 "hit_rate_final": float(hits[-WINDOW:].mean()) if hits.size else None
             }
             runs.append(entry | {k: result[k] for k in ("seed", "cpu_s", "wall_s", "steps", "finished")})
@@ -325,9 +326,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         settings["policy_kwargs"] = settings["policy_kwargs"] | {"log_std_init": args.log_std_init}
     if args.learning_rate is not None:
         settings["learning_rate"] = args.learning_rate
-    if (
-        args.sde_sample_freq is not None
-    ):  # gSDE: noise a function of the policy's features, redrawn every K steps
+    if args.sde_sample_freq is not None:  # gSDE: noise a function of the policy's features
         settings |= {"use_sde": True, "sde_sample_freq": args.sde_sample_freq}
     penalty = load_return_env_config().training.abort_penalty if args.abort_penalty else None
     policy: Any = None

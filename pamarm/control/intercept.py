@@ -95,15 +95,20 @@ class BallPrediction:
                 raise ValueError(f"{name} must have shape ({n}, 3), got {getattr(self, name).shape}")
 
     def after_bounce(self) -> np.ndarray:
-        """(N,) bool: samples after the first table bounce (the vertical velocity turning upward; all
-        when :attr:`bounced`)."""
-        if self.bounced:
-            return np.ones(self.t.shape[0], dtype=bool)
-        up = np.flatnonzero((self.velocity[1:, 2] > 0.0) & (self.velocity[:-1, 2] <= 0.0))
+        """(N,) bool: samples after the first table bounce (:func:`first_after_bounce`; all when
+        :attr:`bounced`)."""
         mask = np.zeros(self.t.shape[0], dtype=bool)
-        if up.size:
-            mask[up[0] + 1 :] = True
+        k = 0 if self.bounced else first_after_bounce(self.velocity[:, 2])
+        if k is not None:
+            mask[k:] = True
         return mask
+
+
+def first_after_bounce(vz: np.ndarray) -> int | None:
+    """The index of the first sample after the first table bounce of a flight's vertical velocities
+    ``vz`` (N,) m/s: where it turned from falling (≤ 0) to rising; None without a bounce."""
+    up = np.flatnonzero((vz[1:] > 0.0) & (vz[:-1] <= 0.0))
+    return int(up[0]) + 1 if up.size else None
 
 
 @dataclass(frozen=True)

@@ -415,23 +415,36 @@ class ReturnReadout:
         }
 
 
-def _start(start_posture: bool | MuscleStart | str | Path, residual: bool) -> MuscleStart | None:
-    """The muscle-space env's start posture (:func:`~pamarm.envs.muscle_start.start_of`); the residual
-    env's arm waits in the stroke's ready pose."""
+def _env_loops(
+    n_arms: int,
+    setup: ReturnSetup,
+    arm_config: ArmConfig | str | Path | None,
+    residual: bool,
+    residual_scale: float,
+    parallel: bool,
+    start_posture: bool | MuscleStart | str | Path,
+) -> tuple[ClosedLoops, np.ndarray | None]:
+    """An env's :func:`return_loops` and, with a start posture (:func:`~pamarm.envs.muscle_start.
+    start_of`; the muscle-space env's only, the residual env's arm waits in the stroke's ready pose),
+    the action's zero: the (8,) normalized pressures ``θ_man`` holds it with on the env's arm and
+    racket (:func:`~pamarm.envs.muscle_start.holding_pressures`, on a fresh arm, so that the env's arms
+    keep their noise streams); None without one."""
     start = start_of(start_posture)
     if start is not None and residual:
         raise ValueError("start_posture is an option of the muscle-space env (TableTennisReturn-v0)")
-    return start
-
-
-def _centre(loops: ClosedLoops, setup: ReturnSetup, start: MuscleStart | None) -> np.ndarray | None:
-    """(8,) the action's zero with a start posture: the normalized pressures ``θ_man`` holds it with on
-    the env's arm and racket (:func:`~pamarm.envs.muscle_start.holding_pressures`, on a fresh arm, so
-    that the env's arms keep their noise streams); None without one."""
+    loops = return_loops(
+        n_arms,
+        setup,
+        arm_config,
+        residual=residual,
+        residual_scale=residual_scale,
+        parallel=parallel,
+        start=start,
+    )
     if start is None:
-        return None
+        return loops, None
     arm = SimulatedArm(loops.arms[0].config, end_effector=racket_geoms(setup.model.config.racket))
-    return holding_pressures(arm, setup.control.manual.array(), start)
+    return loops, holding_pressures(arm, setup.control.manual.array(), start)
 
 
 def _setup(options: dict[str, Any]) -> ReturnSetup:
@@ -478,17 +491,9 @@ class TableTennisReturnEnv(HitTrackingEnv):
         if options:
             raise TypeError(f"unknown options {sorted(options)}")
         self.setup = setup
-        start = _start(start_posture, self.residual)
-        self.loops = return_loops(
-            1,
-            setup,
-            arm_config,
-            residual=self.residual,
-            residual_scale=residual_scale,
-            parallel=False,
-            start=start,
+        self.loops, self.centre = _env_loops(
+            1, setup, arm_config, self.residual, residual_scale, False, start_posture
         )
-        self.centre = _centre(self.loops, setup, start)
         self._resets = BallResets(self.loops, setup, self.residual)
         self._readout = ReturnReadout(self.loops, setup)
         self._settle(render_mode, (width, height), type(self).metadata["render_modes"])
@@ -551,17 +556,9 @@ class TableTennisReturnVectorEnv(HitTrackingVectorEnv):
         if options:
             raise TypeError(f"unknown options {sorted(options)}")
         self.setup = setup
-        start = _start(start_posture, self.residual)
-        self.loops = return_loops(
-            num_envs,
-            setup,
-            arm_config,
-            residual=self.residual,
-            residual_scale=residual_scale,
-            parallel=parallel,
-            start=start,
+        self.loops, self.centre = _env_loops(
+            num_envs, setup, arm_config, self.residual, residual_scale, parallel, start_posture
         )
-        self.centre = _centre(self.loops, setup, start)
         self._resets = BallResets(self.loops, setup, self.residual, parallel)  # type: ignore[assignment]
         self._readout = ReturnReadout(self.loops, setup)  # type: ignore[assignment]
         self._settle(num_envs, mode, render_mode, render_arm, (width, height))

@@ -54,6 +54,7 @@ from pamarm.control.intercept import (
     RacketGeometry,
     contact_state,
     corrected,
+    first_after_bounce,
     plan_hits,
 )
 from pamarm.control.rollout import rollout
@@ -423,18 +424,16 @@ class ShotModels:
         """These models for a ball observed after its bounce: every predicted sample is after the
         bounce (:attr:`BallPrediction.bounced`, the hits may be planned at any), and no shift is
         applied (it is learned for the path through the bounce)."""
-        other = self.shifted(None)
-        other = copy.copy(other) if other is self else other
-        other.bounced = True
+        other = copy.copy(self)
+        other.shift, other.bounced = None, True
         return other
 
     def bounce_time(self, state: np.ndarray, t0: float, horizon: float) -> float:
         """s: when the ball predicted from the recordings'-frame ``state`` (9,) at ``t0`` s first
         bounces on the table, within ``horizon`` s (``inf``: not within it)."""
         t = np.arange(0.0, horizon + 1e-12, self.dt)
-        states = ball.simulate(np.asarray(state, float), self.p, t, self.dt)
-        up = np.flatnonzero((states[1:, 5] > 0.0) & (states[:-1, 5] <= 0.0))
-        return t0 + float(t[up[0] + 1]) if up.size else math.inf
+        k = first_after_bounce(ball.simulate(np.asarray(state, float), self.p, t, self.dt)[:, 5])
+        return math.inf if k is None else t0 + float(t[k])
 
     def to_arm(self, x: np.ndarray, *, point: bool = True) -> np.ndarray:
         """Points (``point``) or vectors (..., 3) of the recordings' frame in the arm's."""
@@ -526,12 +525,12 @@ class ShotModels:
             return k0, state
         t = np.arange(0.0, horizon + 1e-12, dt)
         states = ball.simulate(np.asarray(state, float), self.p, t, self.dt)
-        up = np.flatnonzero((states[1:, 5] > 0.0) & (states[:-1, 5] <= 0.0))
-        if not up.size:
+        k = first_after_bounce(states[:, 5])
+        if k is None:
             return k0, state
-        moved = states[up[0] + 1].copy()
+        moved = states[k].copy()
         moved[:3] += self.shift(state)
-        return k0 + int(up[0]) + 1, moved
+        return k0 + k, moved
 
     def geometry(self, stroke: StrokeConfig) -> RacketGeometry:
         """The racket as the planner sees it: its centre ``D4 + blade_offset`` beyond DoF3, the
@@ -1041,6 +1040,7 @@ def rehearse(
     k_plan = round(task.t_plan_s / dt)
     geometry = models.geometry(config)
     target = models.to_world(models.target(task))
+    on_model = OnModel(learning.model, controller, models, world, config, monitor, delay)
 
     def attempt(plan: ReturnPlan, previous: Rehearsal | None, j: int, aim: np.ndarray, fix: np.ndarray):
         f0 = played if previous is None else previous.feedforward
@@ -1056,7 +1056,6 @@ def rehearse(
             return None
         if played is not None:
             f = np.concatenate([played[:k_plan], f[k_plan:]])
-        on_model = OnModel(learning.model, controller, models, world, config, monitor, delay)
         return on_model.tried(plan, f, state, task, derived_seed(seed, REHEARSAL_STREAM, j), aim, fix)
 
     fix0 = np.zeros(7) if correction is None else correction.vector()
@@ -1279,6 +1278,35 @@ Estimate = Callable[[Ball, float], np.ndarray]
 """``estimate(ball, t)``: the filter's state (9,) at ``t`` s from the positions available by then."""
 
 
+def second_look(
+    item: Ball, estimate: Estimate, first: Rehearsing, best: Rehearsal, task: ReturnConfig, dt: float
+) -> tuple[float, list[Rehearsal]]:
+    """The look at ``item`` at ``task.replan_s`` (on the grid of the arm's period ``dt`` s) for the
+    stroke of ``best`` being played, planned with ``first`` (the rehearsals at ``task.t_plan_s``):
+    how far the predicted ball at the planned hit moved (NaN: no look, ``replan_s`` not after
+    ``t_plan_s``) and, where it moved more than ``task.replan_tolerance_m``, :func:`look_again`'s
+    rehearsals from the filter's state then, with the models of a ball seen after its bounce where
+    the look comes after the predicted bounce (:meth:`ShotModels.after_bounce`)."""
+    t_re = round(task.replan_s / dt) * dt
+    if t_re <= task.t_plan_s + 1e-9:
+        return math.nan, []
+    models, state, t_hit = first.models, first.state, best.plan.hit.t
+    later = estimate(item, t_re)
+    moved = float(
+        np.linalg.norm(
+            predicted_at(models, later, t_re, t_hit) - predicted_at(models, state, task.t_plan_s, t_hit)
+        )
+    )
+    if moved <= task.replan_tolerance_m:
+        return moved, []
+    if t_re > models.bounce_time(state, task.t_plan_s, task.horizon_s - task.t_plan_s):
+        models = models.after_bounce()
+    looked = dataclasses.replace(
+        first, state=later, models=models, after=best.plan.reference, played=best.feedforward
+    )
+    return moved, look_again(looked, best, dataclasses.replace(task, t_plan_s=t_re))
+
+
 @dataclass(frozen=True)
 class Played:
     """One ball played: the plan, the arm's trace and the outcome; ``rehearsals``: the strokes tried
@@ -1366,29 +1394,10 @@ def play_ball(
         else:
             best = best_rehearsal(rehearsals, task)
             plan, f = best.plan, best.feedforward
-            t_re = round(task.replan_s / dt) * dt
-            if t_re > task.t_plan_s + 1e-9:
-                later = estimate(item, t_re)
-                t_hit = plan.hit.t
-                moved = float(
-                    np.linalg.norm(
-                        predicted_at(models, later, t_re, t_hit)
-                        - predicted_at(models, state, task.t_plan_s, t_hit)
-                    )
-                )
-                if moved > task.replan_tolerance_m:
-                    seen = models
-                    if t_re > models.bounce_time(state, task.t_plan_s, task.horizon_s - task.t_plan_s):
-                        seen = models.after_bounce()
-                    looked = dataclasses.replace(
-                        rehearsing, state=later, models=seen, after=plan.reference, played=f
-                    )
-                    more = look_again(looked, best, dataclasses.replace(task, t_plan_s=t_re))
-                    if more:
-                        chosen = best_rehearsal(more, task)
-                        if chosen.plan is not best.plan:
-                            plan, f, replanned = chosen.plan, chosen.feedforward, True
-                        rehearsals += [r for r in more if r.plan is not best.plan]
+            moved, more = second_look(item, estimate, rehearsing, best, task, dt)
+            if more and (chosen := best_rehearsal(more, task)).plan is not best.plan:
+                plan, f, replanned = chosen.plan, chosen.feedforward, True
+            rehearsals += [r for r in more if r.plan is not best.plan]
     reference = plan.reference
     if reference is None:
         ready = np.array([config.ready, config.ready])

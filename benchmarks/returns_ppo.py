@@ -41,7 +41,10 @@ its weights redrawn every ``K`` steps, so that it is smooth in time; all recorde
 change from the pressures holding it (:mod:`pamarm.envs.muscle_start`). ``--abort-penalty`` trains on
 the group's reward minus ``[training] abort_penalty`` of ``return_env.toml`` for a ball the safety
 monitor aborted (:class:`pamarm.envs.sb3.AbortPenalty`; the run's ``abort_penalty``); the rewards
-logged and reported stay the group's.
+logged and reported stay the group's. ``--ball-estimate`` (scratch) adds the ball world's estimate from
+the tracker's rows to the observation (the filter's position and velocity, the predicted crossing of the
+hitting plane: :mod:`pamarm.envs.ball_estimate`; the run's ``ball_estimate``); a policy learned with it
+is evaluated with it.
 
 ``--curriculum`` (recorded flights only) draws the balls from a growing share of ``--launches``' flights
 (:class:`Curriculum`): one flight at first, twice as many whenever the hit rate of the stage's last
@@ -288,6 +291,8 @@ def _venv(args: argparse.Namespace) -> Any:
     options: dict[str, Any] = {"smash": args.smash}
     if args.start_posture:
         options["start_posture"] = True
+    if args.ball_estimate:
+        options["ball_estimate"] = True
     if args.launches is not None:
         options["launches"] = str(args.launches)
     if args.variant == "residual_ilc":
@@ -357,6 +362,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             "ppo": None if model is None else settings,
             "curriculum": None if curriculum is None else curriculum.stages,
             "start_posture": args.start_posture,
+            "ball_estimate": args.ball_estimate,
             "abort_penalty": penalty,
             "evaluate": args.evaluate,
             "strokes": None if args.strokes is None else str(args.strokes),
@@ -475,6 +481,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         help="scratch: start facing the balls (return_env.toml), the action about the holding pressures",
     )
     p.add_argument(
+        "--ball-estimate",
+        action="store_true",
+        help="scratch: observe the filter's estimate of the ball and its predicted crossing",
+    )
+    p.add_argument(
         "--abort-penalty",
         action="store_true",
         help="train on the group's reward minus return_env.toml's abort_penalty for an aborted ball",
@@ -502,8 +513,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         p.error("--abort-penalty is an option of learning (not --zero or --evaluate)")
     if args.zero and args.evaluate is not None:
         p.error("--zero and --evaluate exclude each other")
-    if args.start_posture and args.variant != "scratch":
-        p.error(f"--start-posture is an option of --variant scratch, got --variant {args.variant}")
+    for flag in ("start_posture", "ball_estimate"):
+        if getattr(args, flag) and args.variant != "scratch":
+            p.error(
+                f"--{flag.replace('_', '-')} is an option of --variant scratch, got --variant {args.variant}"
+            )
     if args.variant == "residual_ilc" and (args.strokes is None or args.launches is None):
         p.error("--variant residual_ilc needs --strokes FILE and --launches DIR")
     result = train(args)

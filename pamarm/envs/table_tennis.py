@@ -44,6 +44,11 @@ that times the ball's top speed. ``info`` at the episode's end: ``hit``, ``retur
 ``landing_error_m``, ``ball_speed_out_mps``, ``aborted``; every ball played is logged in order in
 the env's ``played`` (``env.unwrapped.played``: outcome, ball name, arm, reward, the abort's reason).
 
+``ball_estimate=True`` (:mod:`pamarm.envs.ball_estimate`, ``[estimate]`` of ``return_env.toml``; off
+by default): the features go on with the ball world's own estimate from the tracker's rows, never the
+true ball: the filter's position and velocity at ``t`` and the predicted crossing of the hitting
+plane (where and when), 11 more floats.
+
 ``start_posture=True`` (muscle-space env only; :mod:`pamarm.envs.muscle_start`, ``[start]`` of
 ``return_env.toml``): the arm starts at rest in a posture facing the balls, the monitor checks that
 posture held, and the action is the change of each normalized pressure from those holding it
@@ -66,6 +71,7 @@ from pamarm.control.intercept import Correction
 from pamarm.control.params import ControlConfig, load_control_config
 from pamarm.control.tasks import TaskContext, table_tennis_return
 from pamarm.control.trajectories import Reference, via_points
+from pamarm.envs.ball_estimate import BallEstimate, estimate_of, row_estimates
 from pamarm.envs.hit_tracking import HitTrackingEnv, check_actions, check_options, spaces_of
 from pamarm.envs.muscle_start import MuscleStart, centred, holding_pressures, start_of
 from pamarm.envs.return_strokes import StrokeBook
@@ -223,16 +229,18 @@ def return_loops(
     residual_scale: float,
     parallel: bool,
     start: MuscleStart | None = None,
+    ball_estimate: bool = False,
 ) -> ClosedLoops:
     """``n_arms`` closed loops of the task, each arm with the world's racket on its hand, along the
-    ready pose (or ``start``'s posture) held for ``duration_s``."""
+    ready pose (or ``start``'s posture) held for ``duration_s``; ``ball_estimate``: the task's features
+    go on with the ball's estimate."""
     base = arm_config if isinstance(arm_config, ArmConfig) else load_arm_config(arm_config)
     geoms = racket_geoms(setup.model.config.racket)
     arms = [SimulatedArm(base, end_effector=geoms) for _ in range(n_arms)]
     dt = arms[0].dt
     ready = np.array([setup.control.stroke.ready if start is None else start.posture] * 2)
     reference = via_points(np.array([0.0, round(setup.task.duration_s / dt) * dt]), ready, dt)
-    task = table_tennis_return(TaskContext(n_arms, reference, setup.control), setup.model)
+    task = table_tennis_return(TaskContext(n_arms, reference, setup.control), setup.model, ball_estimate)
     if not (isinstance(residual_scale, int | float) and 0.0 < residual_scale <= 1.0):
         raise ValueError(
             f"residual_scale must lie in (0, 1] (fraction of p_max - p_min), got {residual_scale!r}"
@@ -250,12 +258,20 @@ def return_loops(
 
 class BallResets:
     """Resets of the arms of the task's :class:`ClosedLoops`: each arm's ball stream, its next ball
-    written into the task, the stroke planned for it (residual), the start checked."""
+    written into the task (with ``estimate``, the filter's estimate after each of its tracker rows),
+    the stroke planned for it (residual), the start checked."""
 
     def __init__(
-        self, loops: ClosedLoops, setup: ReturnSetup, residual: bool, parallel: bool = False
+        self,
+        loops: ClosedLoops,
+        setup: ReturnSetup,
+        residual: bool,
+        parallel: bool = False,
+        estimate: BallEstimate | None = None,
     ) -> None:
         self.loops, self.setup, self.residual, self.parallel = loops, setup, residual, parallel
+        self.estimate = estimate
+        self._estimates: dict[str, np.ndarray] = {}  # a recorded flight's: its rows are always the same
         if setup.strokes is not None and not residual:
             raise ValueError("strokes is an option of the residual env (TableTennisReturnResidual-v0)")
         if setup.strokes is not None and setup.strokes.q.shape[1] != loops.n:
@@ -288,11 +304,31 @@ class BallResets:
         item = self._next(i)
         self.current[i] = item
         task = self.loops.task
-        task.load(i, item.states, float(item.t[item.handover]), item.seen_t, item.seen_available, item.seen)
+        task.load(
+            i,
+            item.states,
+            float(item.t[item.handover]),
+            item.seen_t,
+            item.seen_available,
+            item.seen,
+            None if self.estimate is None else self._estimate(item),
+        )
         if self.residual:
             self._plan(i, item)
         if self.loops.reset(i, seed) != SAFE:
             raise RuntimeError(f"the safety monitor refuses the start state: {self.loops.reason(i)}")
+
+    def _estimate(self, item: Ball) -> np.ndarray:
+        """The filter's estimate after each of ``item``'s tracker rows (:func:`~pamarm.envs.ball_estimate.
+        row_estimates`), kept for a recorded flight."""
+        balls = self.setup.balls
+        rows = self._estimates.get(item.name)
+        if rows is None:
+            assert self.estimate is not None
+            rows = row_estimates(item, balls.model, balls.launcher_of[item.name], self.estimate)
+            if balls.recorded:
+                self._estimates[item.name] = rows
+        return rows
 
     def _next(self, i: int) -> Ball:
         """Arm ``i``'s next ball of its stream. Launcher balls are drawn ahead: where arm ``i`` has none,
@@ -423,6 +459,7 @@ def _env_loops(
     residual_scale: float,
     parallel: bool,
     start_posture: bool | MuscleStart | str | Path,
+    ball_estimate: bool = False,
 ) -> tuple[ClosedLoops, np.ndarray | None]:
     """An env's :func:`return_loops` and, with a start posture (:func:`~pamarm.envs.muscle_start.
     start_of`; the muscle-space env's only, the residual env's arm waits in the stroke's ready pose),
@@ -440,6 +477,7 @@ def _env_loops(
         residual_scale=residual_scale,
         parallel=parallel,
         start=start,
+        ball_estimate=ball_estimate,
     )
     if start is None:
         return loops, None
@@ -468,6 +506,8 @@ class TableTennisReturnEnv(HitTrackingEnv):
         return_config: :class:`ReturnConfig`, ``returns.toml`` path or None (target, ``duration_s`` ...).
         target: (x, y) m from the table's centre, overriding ``return_config``'s.
         smash: the smash variant of the reward (and the stroke's short flight time, residual).
+        ball_estimate: the ball's estimate as more features (module docstring; True, a
+            :class:`~pamarm.envs.ball_estimate.BallEstimate` or a ``return_env.toml`` path).
         arm_config, control_config: as :class:`~pamarm.envs.hit_tracking.HitTrackingEnv`.
         render_mode, width, height: as :class:`~pamarm.envs.hit_tracking.HitTrackingEnv` (the arm only).
     """
@@ -484,6 +524,7 @@ class TableTennisReturnEnv(HitTrackingEnv):
         height: int = 480,
         residual_scale: float = 0.1,
         start_posture: bool | MuscleStart | str | Path = False,
+        ball_estimate: bool | BallEstimate | str | Path = False,
         **options: Any,
     ) -> None:
         check_options(0, 1, render_mode, width, height)
@@ -491,10 +532,11 @@ class TableTennisReturnEnv(HitTrackingEnv):
         if options:
             raise TypeError(f"unknown options {sorted(options)}")
         self.setup = setup
+        estimate = estimate_of(ball_estimate)
         self.loops, self.centre = _env_loops(
-            1, setup, arm_config, self.residual, residual_scale, False, start_posture
+            1, setup, arm_config, self.residual, residual_scale, False, start_posture, estimate is not None
         )
-        self._resets = BallResets(self.loops, setup, self.residual)
+        self._resets = BallResets(self.loops, setup, self.residual, estimate=estimate)
         self._readout = ReturnReadout(self.loops, setup)
         self._settle(render_mode, (width, height), type(self).metadata["render_modes"])
 
@@ -542,6 +584,7 @@ class TableTennisReturnVectorEnv(HitTrackingVectorEnv):
         residual_scale: float = 0.1,
         parallel: bool = True,
         start_posture: bool | MuscleStart | str | Path = False,
+        ball_estimate: bool | BallEstimate | str | Path = False,
         **options: Any,
     ) -> None:
         from gymnasium.vector.utils import batch_space
@@ -556,10 +599,18 @@ class TableTennisReturnVectorEnv(HitTrackingVectorEnv):
         if options:
             raise TypeError(f"unknown options {sorted(options)}")
         self.setup = setup
+        estimate = estimate_of(ball_estimate)
         self.loops, self.centre = _env_loops(
-            num_envs, setup, arm_config, self.residual, residual_scale, parallel, start_posture
+            num_envs,
+            setup,
+            arm_config,
+            self.residual,
+            residual_scale,
+            parallel,
+            start_posture,
+            estimate is not None,
         )
-        self._resets = BallResets(self.loops, setup, self.residual, parallel)  # type: ignore[assignment]
+        self._resets = BallResets(self.loops, setup, self.residual, parallel, estimate)  # type: ignore[assignment]
         self._readout = ReturnReadout(self.loops, setup)  # type: ignore[assignment]
         self._settle(num_envs, mode, render_mode, render_arm, (width, height))
         self.single_action_space, self.single_observation_space = spaces_of(self._readout)  # type: ignore[arg-type]

@@ -63,10 +63,13 @@ def hold_pose(context: TaskContext) -> HoldPose:
     )
 
 
-def table_tennis_return(context: TaskContext, model: Any = None) -> TableTennisReturn:
+def table_tennis_return(
+    context: TaskContext, model: Any = None, ball_estimate: bool = False
+) -> TableTennisReturn:
     """Return a ball (:mod:`pamarm.control.tasks.table_tennis_return`) in the world of ``model`` (a
     :class:`~pamarm.world.fit.BallModel`; None: the packaged fit), episodes as long as the reference;
-    each arm's ball is written by the environment (:meth:`TableTennisReturn.load`) before its reset."""
+    each arm's ball is written by the environment (:meth:`TableTennisReturn.load`) before its reset;
+    ``ball_estimate``: the features go on with the ball's estimate."""
     from pamarm.world.fit import DT, load_model
     from pamarm.world.world import World
 
@@ -81,7 +84,7 @@ def table_tennis_return(context: TaskContext, model: Any = None) -> TableTennisR
         DT,
         rows,
         context.n_arms,
-        ReturnTaskSettings(),
+        ReturnTaskSettings(ball_estimate=ball_estimate),
     )
 
 

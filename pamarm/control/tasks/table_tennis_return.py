@@ -23,6 +23,15 @@ frame, m; newest first), each with its age ``t - t_capture`` (s) and a 1/0 flag 
 position yet: zeros), then ``t`` (s). The controller never reads the true ball: the tracker's rows
 are noisy, late and with gaps (:mod:`pamarm.world.tracker`). After a racket touch the tracker's
 rows of the incoming ball stop (the features age); the outcome no longer depends on the arm.
+
+With ``ball_estimate`` (:attr:`ReturnTaskSettings.ball_estimate`, off by default) the features go on
+with the ball world's own estimate from those rows (:mod:`pamarm.envs.ball_estimate`, written per
+row by :meth:`TableTennisReturn.load`): for the newest row ``r`` available by ``t``, the filter's
+state ``x_r`` (at the row's capture time ``t_r``) propagated to ``min(t, t_hit)`` by the ball's model
+(:func:`pamarm.world.filter.propagate`, as ``BallFilter.state_at``): position (3, m), velocity (3,
+m/s), a 1/0 flag (the filter has a state); then the predicted crossing of the hitting plane: ``x``,
+``z`` (m), ``t_cross - t`` (s) and a 1/0 flag (zeros where the filter has no state or the ball no
+crossing ahead of ``x_r``).
 """
 
 from __future__ import annotations
@@ -40,6 +49,7 @@ from pamarm.control.tasks.base import compiled_task
 from pamarm.robot import kernel
 from pamarm.robot.interface import N_DOF
 from pamarm.world import ball
+from pamarm.world.filter import propagate
 from pamarm.world.world import DQ1, NET, Q1, RACKET, TABLE, advance, racket_face
 
 RETURN_STATE = np.dtype(
@@ -62,6 +72,12 @@ SEEN_T, SEEN_AVAILABLE, SEEN_X = 0, 1, 2
 """Columns of a ``seen`` row: capture time s, arrival time s, position (3,) m."""
 # Rows of ``constants``.
 C_PERIOD, C_STEPS, C_PATH_DT, C_LEAVE = 0, 1, 2, 3
+E_STATE, E_T, E_READY, E_CROSS, E_CROSSES = 0, 9, 10, 11, 14
+"""Columns of an ``estimate`` row (:mod:`pamarm.envs.ball_estimate`): the filter's state (9,), its time
+s, its flag, the crossing's ``x``, ``z`` (m) and time since launch (s), its flag."""
+ESTIMATE_COLUMNS = 15
+ESTIMATE_FEATURES = 11
+"""Features the estimate adds: position (3), velocity (3), flag, crossing ``x``, ``z``, time to it, flag."""
 
 
 @dataclass(frozen=True)
@@ -76,6 +92,11 @@ class ReturnTaskSettings:
     )
     max_seen: int = param(
         512, unit="1", lo=8, source="choice: tracker rows per ball; 2.5 s at 10.8 ms is 232"
+    )
+    ball_estimate: bool = param(
+        False,
+        source="choice: off keeps the tracker's rows alone (every committed result); on adds the "
+        "filter's estimate and the predicted crossing (module docstring)",
     )
 
     def __post_init__(self) -> None:
@@ -179,6 +200,34 @@ def _observe(task, i, arm, loop, out) -> None:  # type: ignore[no-untyped-def]
             for a in range(5):
                 out[base + a] = 0.0
     out[5 * slots] = t
+    if task.estimated:
+        _observe_estimate(task, i, last, t, out[5 * slots + 1 :])
+
+
+@njit(cache=True, error_model="numpy")
+def _observe_estimate(task, i, last, t, out) -> None:  # type: ignore[no-untyped-def]
+    """The estimate's features (module docstring) of arm ``i`` from its row ``last`` (-1: none) at ``t``."""
+    for a in range(ESTIMATE_FEATURES):
+        out[a] = 0.0
+    if last < 0:
+        return
+    row = task.estimate[i, last]
+    if row[E_READY] == 0.0:
+        return
+    s = np.empty((1, ball.STATE_SIZE))
+    for a in range(ball.STATE_SIZE):
+        s[0, a] = row[E_STATE + a]
+    h = min(t, task.state[i].t_hit) - row[E_T]
+    if h > 0.0:
+        propagate(s, task.p, h, task.constants[C_PATH_DT])
+    for a in range(6):
+        out[a] = s[0, a]
+    out[6] = 1.0
+    if row[E_CROSSES] != 0.0:
+        out[7] = row[E_CROSS]
+        out[8] = row[E_CROSS + 1]
+        out[9] = row[E_CROSS + 2] - t
+        out[10] = 1.0
 
 
 @compiled_task(reset=_reset, advance=_advance, reward=_reward, terminate=_terminate, observe=_observe)
@@ -194,6 +243,8 @@ class TableTennisReturn(NamedTuple):
         k0: (N,) the tick from which the world steps the ball.
         seen: (N, m, 5) the tracker's rows (:data:`SEEN_T`, ...), in arrival order; n_seen: (N,) rows used.
         state: (N,) :data:`RETURN_STATE`.
+        estimated: 1 where the features hold the ball's estimate (``ball_estimate``), else 0.
+        estimate: (N, m, :data:`ESTIMATE_COLUMNS`) the estimate after each row of ``seen`` (its order).
     """
 
     p: np.ndarray
@@ -205,6 +256,8 @@ class TableTennisReturn(NamedTuple):
     seen: np.ndarray
     n_seen: np.ndarray
     state: np.ndarray
+    estimated: int
+    estimate: np.ndarray
 
     @classmethod
     def of(
@@ -229,11 +282,14 @@ class TableTennisReturn(NamedTuple):
             np.zeros((n_arms, settings.max_seen, 5)),
             np.zeros(n_arms, dtype=np.int64),
             np.zeros(n_arms, RETURN_STATE),
+            int(settings.ball_estimate),
+            np.zeros((n_arms, settings.max_seen if settings.ball_estimate else 1, ESTIMATE_COLUMNS)),
         )
 
     def n_features(self) -> int:
-        """Features per observation row: ``tracked`` x (position, age, flag), then the time."""
-        return 5 * self.tracked + 1
+        """Features per observation row: ``tracked`` x (position, age, flag), the time, then the
+        estimate's :data:`ESTIMATE_FEATURES` where ``estimated``."""
+        return 5 * self.tracked + 1 + (ESTIMATE_FEATURES if self.estimated else 0)
 
     def load(
         self,
@@ -243,10 +299,15 @@ class TableTennisReturn(NamedTuple):
         seen_t: np.ndarray,
         seen_available: np.ndarray,
         seen: np.ndarray,
+        estimates: np.ndarray | None = None,
     ) -> None:
         """Write arm ``i``'s next ball: its true ``states`` (n, 9) on the path's grid (the last row
         repeats past n), the time ``handover_t`` s from which the world steps it, and the tracker's
-        rows (capture times (m,), arrival times (m,), positions (m, 3)), kept in arrival order."""
+        rows (capture times (m,), arrival times (m,), positions (m, 3)), kept in arrival order; where
+        ``estimated``, the estimate after each row (m, :data:`ESTIMATE_COLUMNS`, the rows' order,
+        :func:`pamarm.envs.ball_estimate.row_estimates`)."""
+        if self.estimated and (estimates is None or estimates.shape != (seen_t.size, ESTIMATE_COLUMNS)):
+            raise ValueError(f"estimates: the task observes the ball's estimate, ({seen_t.size}, 15) rows")
         rows = self.path.shape[1]
         n = min(rows, states.shape[0])
         self.path[i, :n] = states[:n]
@@ -259,6 +320,8 @@ class TableTennisReturn(NamedTuple):
         self.seen[i, :m, SEEN_AVAILABLE] = seen_available[order]
         self.seen[i, :m, SEEN_X:] = seen[order]
         self.n_seen[i] = m
+        if self.estimated:
+            self.estimate[i, :m] = estimates[order]  # type: ignore[index]
 
     def record(self, i: int, target: np.ndarray, *, aborted: bool = False, reason: str = "") -> Any:
         """Arm ``i``'s ball as :func:`pamarm.world.returner.judge` records it: the landing point the

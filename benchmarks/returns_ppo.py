@@ -148,8 +148,20 @@ def curve_of(played: list[dict[str, Any]]) -> LearningCurve:
 
 def columns(played: list[dict[str, Any]]) -> dict[str, list[Any]]:
     """The balls ``played`` column by column (floats to 4 decimals, NaN as None; ``ball`` an index into
-    ``names``, the balls' names; ``reason`` the abort's, "" where none)."""
-    keys = ("arm", "hit", "returned", "aborted", "reward", "landing_error_m", "ball_speed_out_mps", "reason")
+    ``names``, the balls' names; ``reason`` the abort's, "" where none, ``abort_rule`` and ``abort_dof``
+    the monitor's verdict, :meth:`pamarm.envs.table_tennis.ReturnReadout.finish`)."""
+    keys = (
+        "arm",
+        "hit",
+        "returned",
+        "aborted",
+        "reward",
+        "landing_error_m",
+        "ball_speed_out_mps",
+        "reason",
+        "abort_rule",
+        "abort_dof",
+    )
     names = sorted({str(p["ball"]) for p in played})
     index = {name: i for i, name in enumerate(names)}
     out: dict[str, list[Any]] = {"names": names, "ball": [index[str(p["ball"])] for p in played]}
@@ -157,17 +169,28 @@ def columns(played: list[dict[str, Any]]) -> dict[str, list[Any]]:
         values = [p[key] for p in played]
         if key in ("hit", "returned", "aborted"):
             values = [int(bool(v)) for v in values]
-        elif key == "reason":  # the safety monitor's words where it aborted the arm, "" otherwise
+        elif key in ("reason", "abort_rule"):  # the safety monitor's words and rule where it aborted
             values = [str(v) for v in values]
-        elif key != "arm":
+        elif key not in ("arm", "abort_dof"):
             values = [None if v is None or math.isnan(v) else round(float(v), 4) for v in values]
         out[key] = values
     return out
 
 
-def abort_kind(reason: str) -> str:
-    """The safety monitor's rule and DoF of an abort's ``reason`` (:func:`pamarm.control.compiled_loop.
-    verdict_reason`'s words): ``"DoF2 margin"``, ``"DoF1 oscillation"``, ``"non-finite q"`` ..."""
+def abort_kind(ball: dict[str, Any]) -> str:
+    """The safety monitor's rule and DoF of an aborted ``ball`` (a row of the played log): ``"DoF2
+    margin"``, ``"DoF1 oscillation"``, ``"DoF3 non-finite"``, ``"fault"``, from the verdict the env logs
+    (``abort_rule``, ``abort_dof``); for runs written before those columns, from the monitor's words
+    (:func:`reason_kind`). "" where the ball was not aborted."""
+    if "abort_rule" not in ball:
+        return reason_kind(ball["reason"]) if ball["reason"] else ""
+    rule, dof = ball["abort_rule"], int(ball["abort_dof"])
+    return f"DoF{dof} {rule}" if rule and dof else rule
+
+
+def reason_kind(reason: str) -> str:
+    """The rule and DoF of an abort's ``reason`` (:func:`pamarm.control.compiled_loop.verdict_reason`'s
+    words; the runs' JSONs before ``abort_rule``): ``"DoF2 margin"``, ``"non-finite q"`` ..."""
     words = reason.split(": ", 1)[-1]
     dof = words.split(" ", 1)[0]
     if "beyond the safety margin" in words:
@@ -180,9 +203,11 @@ def abort_kind(reason: str) -> str:
 def rows(balls: dict[str, list[Any]]) -> list[dict[str, Any]]:
     """:func:`columns` back to one dict per ball (NaN for None)."""
     n, names = len(balls["hit"]), balls.get("names")
-    keys = [k for k in balls if k not in ("names", "ball")]
+    keys = [k for k in balls if k not in ("names", "ball", "reason", "abort_rule")]
+    texts = [k for k in ("abort_rule",) if k in balls]
     return [
-        {k: (math.nan if balls[k][i] is None else balls[k][i]) for k in keys if k != "reason"}
+        {k: (math.nan if balls[k][i] is None else balls[k][i]) for k in keys}
+        | {k: balls[k][i] for k in texts}
         | {"reason": balls["reason"][i] if "reason" in balls else ""}
         | {"returned": bool(balls["returned"][i])}
         | {"ball": balls["ball"][i] if names is None else names[balls["ball"][i]]}
@@ -190,9 +215,9 @@ def rows(balls: dict[str, list[Any]]) -> list[dict[str, Any]]:
     ]
 
 
-def summary(curve: LearningCurve, reasons: list[str]) -> dict[str, Any]:
+def summary(curve: LearningCurve, kinds: list[str]) -> dict[str, Any]:
     """``returns.json``'s learner entry, the return rate after 100/1 000/10 000 balls, and the aborts
-    counted by the monitor's rule and DoF (:func:`abort_kind` of every ball's ``reasons``, "": none)."""
+    counted by the monitor's rule and DoF (every ball's :func:`abort_kind`, "": none)."""
     n = int(curve.returned.size)
     rate = curve.rate(WINDOW) if n else np.zeros(0)
     out: dict[str, Any] = {
@@ -200,7 +225,7 @@ def summary(curve: LearningCurve, reasons: list[str]) -> dict[str, Any]:
     }
     out["return_rate_final"] = float(rate[-1]) if n else None
     out["aborts"] = int(curve.aborted.sum())
-    out["abort_reasons"] = dict(Counter(abort_kind(r) for r in reasons if r))
+    out["abort_reasons"] = dict(Counter(k for k in kinds if k))
     out["balls"] = n
     for balls in (100, 1000, 10000):
         out[f"return_rate_after_{balls}"] = float(rate[balls - 1]) if n >= balls else None
@@ -260,7 +285,7 @@ def report(out: Path) -> dict[str, Any]:
             played = rows(balls)
             curve = curve_of(played)
             hits = np.array(balls["hit"], dtype=float)
-            entry = summary(curve, [r["reason"] for r in played]) | {
+            entry = summary(curve, [abort_kind(r) for r in played]) | {
                 "hit_rate_final": float(hits[-WINDOW:].mean()) if hits.size else None
             }
             runs.append(entry | {k: result[k] for k in ("seed", "cpu_s", "wall_s", "steps", "finished")})
@@ -370,7 +395,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             "wall_s": time.perf_counter() - start,
             "cpu_s": time.process_time() - cpu_start,
             "finished": final,
-            "summary": summary(curve, [p["reason"] for p in env.played]),
+            "summary": summary(curve, [abort_kind(p) for p in env.played]),
             "balls": columns(env.played),
         }
         hits = [p["hit"] for p in env.played]

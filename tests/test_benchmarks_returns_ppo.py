@@ -124,22 +124,56 @@ def test_every_balls_abort_reason_is_kept_and_counted_by_rule_and_dof() -> None:
     bench = _benchmark()
     margin = "t=1.030 s: DoF2 at 80.1 deg, beyond the safety margin [-80.0, 80.0] deg"
     growing = "t=2.000 s: DoF1 oscillation growing over 3 windows of 0.5 s (RMS 1, 2, 4 deg), heading past"
-    assert bench.abort_kind(margin) == "DoF2 margin" and bench.abort_kind(growing) == "DoF1 oscillation"
-    assert bench.abort_kind("t=0.5 s: non-finite q at DoF3") == "non-finite q"
+    assert bench.reason_kind(margin) == "DoF2 margin" and bench.reason_kind(growing) == "DoF1 oscillation"
+    assert bench.reason_kind("t=0.5 s: non-finite q at DoF3") == "non-finite q"
+    verdicts = {margin: ("margin", 2), growing: ("oscillation", 1), "": ("", 0)}
     played = [
         {"ball": "a", "arm": 0, "hit": False, "returned": False, "aborted": a, "reward": -0.3,
-         "landing_error_m": math.nan, "ball_speed_out_mps": math.nan, "reason": r}
+         "landing_error_m": math.nan, "ball_speed_out_mps": math.nan, "reason": r,
+         "abort_rule": verdicts[r][0], "abort_dof": verdicts[r][1]}
         for a, r in ((True, margin), (False, ""), (True, margin), (True, growing))
     ]  # fmt: skip
     balls = json.loads(json.dumps(bench.columns(played)))
     assert balls["reason"] == [margin, "", margin, growing]
+    assert balls["abort_rule"] == ["margin", "", "margin", "oscillation"] and balls["abort_dof"] == [
+        2,
+        0,
+        2,
+        1,
+    ]
     back = bench.rows(balls)
     assert [b["reason"] for b in back] == balls["reason"]
     curve = bench.curve_of(back)
-    summary = bench.summary(curve, [b["reason"] for b in back])
+    kinds = [bench.abort_kind(b) for b in back]
+    assert kinds == ["DoF2 margin", "", "DoF2 margin", "DoF1 oscillation"]
+    summary = bench.summary(curve, kinds)
     assert summary["aborts"] == 3 and summary["abort_reasons"] == {"DoF2 margin": 2, "DoF1 oscillation": 1}
-    del balls["reason"]  # runs written before the column: no reasons, none counted
+    # the verdict, not the words, decides: a run's words could change, its verdict columns not
+    assert bench.abort_kind(back[0] | {"reason": "words"}) == "DoF2 margin"
+    assert bench.abort_kind(back[0] | {"abort_rule": "fault", "abort_dof": 0}) == "fault"
+    del balls["abort_rule"], balls["abort_dof"]  # runs written before the verdict's columns: the words
+    assert [bench.abort_kind(b) for b in bench.rows(balls)] == kinds
+    del balls["reason"]  # runs written before the reason column: no reasons, none counted
     assert [b["reason"] for b in bench.rows(balls)] == [""] * 4 and np.sum(curve.aborted) == 3
+
+
+def test_the_env_logs_the_monitors_verdict_of_an_abort() -> None:
+    import gymnasium as gym
+    import numpy as np
+
+    import pamarm.envs
+
+    launches = Path(__file__).parent / "data" / "ball-trajectories"
+    env = gym.make(pamarm.envs.RETURN_ENV_IDS[0], launches=launches).unwrapped
+    env.reset(seed=0)
+    slam = np.tile([-1.0, 1.0], 4)  # every antagonist full, every agonist empty: into DoF2's margin
+    while True:
+        *_, terminated, truncated, info = env.step(slam)
+        if terminated or truncated:
+            break
+    ball = env.played[-1]
+    assert info["aborted"] and (ball["abort_rule"], ball["abort_dof"]) == ("margin", 2)
+    assert _benchmark().abort_kind(ball) == _benchmark().reason_kind(ball["reason"]) == "DoF2 margin"
 
 
 def test_the_abort_penalty_charges_only_the_steps_that_end_an_aborted_ball(tmp_path: Path) -> None:

@@ -70,6 +70,7 @@ from pamarm.control.compiled_loop import SAFE, ClosedLoops
 from pamarm.control.intercept import Correction
 from pamarm.control.params import ControlConfig, load_control_config
 from pamarm.control.tasks import TaskContext, table_tennis_return
+from pamarm.control.tick import FAULT, GROWING, MARGIN, NON_FINITE
 from pamarm.control.trajectories import Reference, via_points
 from pamarm.envs.ball_estimate import BallEstimate, estimate_of, row_estimates
 from pamarm.envs.hit_tracking import HitTrackingEnv, check_actions, check_options, spaces_of
@@ -99,6 +100,8 @@ from pamarm.world.returner import (
 
 BALL_STREAM = 2
 """First word of the seed of an arm's ball stream (randomization uses 1, the noise the bare seed)."""
+ABORT_RULES = {NON_FINITE: "non-finite", MARGIN: "margin", GROWING: "oscillation", FAULT: "fault"}
+"""The safety monitor's verdicts (:mod:`pamarm.control.tick`) by the rule's name in the played log."""
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
@@ -405,8 +408,11 @@ class ReturnReadout:
     def finish(self, i: int, ball: Ball | None) -> dict[str, Any]:
         """Arm ``i``'s ball at its episode's end: its outcome (for ``info``), logged in :attr:`played`
         (every ball in the order its episode ended, with its name, arm, reward and, where the safety
-        monitor aborted the arm, its reason; "" otherwise)."""
+        monitor aborted the arm, its reason, the verdict's rule (:data:`ABORT_RULES`) and the DoF it
+        names (1-4; 0 for the arm's fault); "", "" and 0 otherwise)."""
         row, record = self.outcome(i), self.record(i)
+        loop = self.loops.loops[i]
+        verdict = int(loop["verdict"]) if record.aborted else SAFE
         self.played.append(
             row
             | {
@@ -414,6 +420,8 @@ class ReturnReadout:
                 "arm": i,
                 "reward": reward(record, self.setup.smash),
                 "reason": record.reason,
+                "abort_rule": ABORT_RULES.get(verdict, ""),
+                "abort_dof": int(loop["verdict_dof"]) + 1 if verdict not in (SAFE, FAULT) else 0,
             }
         )
         return row

@@ -46,6 +46,18 @@ the tracker's rows to the observation (the filter's position and velocity, the p
 hitting plane: :mod:`pamarm.envs.ball_estimate`; the run's ``ball_estimate``); a policy learned with it
 is evaluated with it.
 
+Every ``--save-every`` balls a learning run saves its policy and observation normalization
+(``..._checkpoint<n>_policy.zip``, ``..._checkpoint<n>_normalization.pkl``, ``n`` the balls played) and
+then its JSON naming them (``checkpoint``; written whole, by a rename). ``--resume`` (the same command
+otherwise) continues an unfinished run of ``OUT`` from that save: the policy, its optimizer and
+normalization, and the balls played, which stay the run's first balls; PPO's generators and the arms'
+ball streams are seeded anew from the seed and the save's ball count (:func:`resume_seed`), so a resumed
+run is reproducible from its seed and save points, not the ball-for-ball continuation of the run it
+resumes (the balls in flight at the save, and the rollout collected since the last update, are
+dropped). The JSON lists the resumes (``resumed``) and sums the CPU and wall time. Ctrl-C (SIGINT or
+SIGTERM) stops at the next step (:mod:`pamarm.interrupt`; exit 130), a kill anywhere: either leaves the
+last save whole.
+
 ``--curriculum`` (recorded flights only) draws the balls from a growing share of ``--launches``' flights
 (:class:`Curriculum`): one flight at first, twice as many whenever the hit rate of the stage's last
 :data:`STAGE_BALLS` balls reaches :data:`STAGE_HIT_RATE`; every ball of every stage counts.
@@ -64,6 +76,7 @@ from typing import Any
 
 import numpy as np
 
+from pamarm import interrupt
 from pamarm.learning.returns import THRESHOLDS, LearningCurve
 
 VARIANTS = {
@@ -348,8 +361,6 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
 
     torch.set_num_threads(1)
     args.out.mkdir(parents=True, exist_ok=True)
-    venv = _venv(args)
-    env = venv.env
     playing = args.zero or args.evaluate is not None
     settings = PPO_SETTINGS | ({"n_steps": 32, "batch_size": 64, "n_epochs": 2} if args.quick else {})
     if args.log_std_init is not None:
@@ -360,19 +371,36 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         settings |= {"use_sde": True, "sde_sample_freq": args.sde_sample_freq}
     penalty = load_return_env_config().training.abort_penalty if args.abort_penalty else None
     policy: Any = None
+    model: Any = None
+    result_file = _result_file(args)
+    last = resumable(args, result_file, settings, penalty) if args.resume else None
+    venv = _venv(args)
+    env = venv.env
+    learned = venv if penalty is None else AbortPenalty(venv, penalty)
     if args.evaluate not in (None, "zero"):
         policy = PPO.load(args.evaluate, device="cpu")
         norm = VecNormalize.load(str(_normalization_of(args.evaluate)), venv)
         norm.training, norm.norm_reward = False, False
+    elif last is not None:  # the run's last save: its policy, normalization and balls (module docstring)
+        norm = VecNormalize.load(str(args.out / last["checkpoint"]["normalization"]), learned)
+        model = PPO.load(args.out / last["checkpoint"]["policy"], env=norm, device="cpu")
+        model.set_random_seed(resume_seed(args.seed, len(last["balls"]["hit"])))  # torch, numpy, the arms
+        env.played.extend(rows(last["balls"]))
     else:
-        learned = venv if penalty is None else AbortPenalty(venv, penalty)
         norm = VecNormalize(learned, gamma=PPO_SETTINGS["gamma"], norm_reward=False, clip_obs=10.0)
-    model = None if playing else PPO("MlpPolicy", norm, seed=args.seed, device="cpu", verbose=0, **settings)
+        if not playing:
+            model = PPO("MlpPolicy", norm, seed=args.seed, device="cpu", verbose=0, **settings)
     curriculum = Curriculum(env.setup.balls, args.seed) if args.curriculum else None
-    result_file = _result_file(args)
     start, cpu_start = time.perf_counter(), time.process_time()
-    saved = [0]
+    before = {"wall_s": 0.0, "cpu_s": 0.0} if last is None else {k: last[k] for k in ("wall_s", "cpu_s")}
+    resumed = (
+        []
+        if last is None
+        else [*last.get("resumed", []), {"at_ball": len(env.played), "steps": model.num_timesteps}]
+    )
+    saved = [len(env.played)]
     played_steps = [0]
+    checkpoint: dict[str, Any] = {}
 
     def write(final: bool) -> dict[str, Any]:
         curve = curve_of(env.played)
@@ -392,15 +420,19 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             "evaluate": args.evaluate,
             "strokes": None if args.strokes is None else str(args.strokes),
             "steps": played_steps[0] if model is None else int(model.num_timesteps),
-            "wall_s": time.perf_counter() - start,
-            "cpu_s": time.process_time() - cpu_start,
+            "wall_s": before["wall_s"] + time.perf_counter() - start,
+            "cpu_s": before["cpu_s"] + time.process_time() - cpu_start,
             "finished": final,
+            "checkpoint": None if final or not checkpoint else dict(checkpoint),
+            "resumed": resumed,
             "summary": summary(curve, [abort_kind(p) for p in env.played]),
             "balls": columns(env.played),
         }
         hits = [p["hit"] for p in env.played]
         result["summary"]["hit_rate_final"] = float(np.mean(hits[-WINDOW:])) if hits else None
-        result_file.write_text(json.dumps(result, indent=1, default=float))
+        partial = result_file.with_name(result_file.name + ".partial")
+        partial.write_text(json.dumps(result, indent=1, default=float))
+        partial.replace(result_file)  # the run's JSON is whole at every moment (a resume reads it)
         if model is not None:
             plot(curve, args.variant, args.out, result_file.stem)
         return result
@@ -412,6 +444,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         obs = norm.reset()
         zeros = np.zeros((args.envs, 8), dtype=np.float32)
         while going():
+            interrupt.check()
             actions = zeros if policy is None else policy.predict(obs, deterministic=True)[0]
             obs = norm.step(actions)[0]
             played_steps[0] += args.envs
@@ -423,9 +456,15 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             n = len(env.played)
             if curriculum is not None:
                 curriculum.update([p["hit"] for p in env.played])
+            interrupt.check()  # a safe point: the run resumes from its last save
             if n - saved[0] >= args.save_every:
                 saved[0] = n
+                save_checkpoint(n)
                 s = write(False)["summary"]
+                interrupt.hook("checkpoint")
+                for old in args.out.glob(f"{result_file.stem}_checkpoint*"):
+                    if old.name not in checkpoint.values():
+                        old.unlink()
                 print(
                     f"ppo {args.variant}: {n} balls, {model.num_timesteps} steps, return rate "
                     f"{s['return_rate_final']:.3f}, aborts {s['aborts']}",
@@ -434,13 +473,69 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
                 )
             return going()
 
+    def save_checkpoint(n: int) -> None:
+        """The policy and normalization after ``n`` balls, named by ``n`` (the run's JSON, written after
+        them, names the last whole pair)."""
+        assert model is not None
+        stem = f"{result_file.stem}_checkpoint{n}"
+        model.save(args.out / f"{stem}_policy.zip")
+        norm.save(str(args.out / f"{stem}_normalization.pkl"))
+        checkpoint.update(policy=f"{stem}_policy.zip", normalization=f"{stem}_normalization.pkl")
+
     assert model is not None
-    model.learn(total_timesteps=10**9, callback=Balls())
+    model.learn(total_timesteps=10**9, callback=Balls(), reset_num_timesteps=last is None)
     result = write(True)
     stem = result_file.stem
     model.save(args.out / f"{stem}_policy.zip")
     norm.save(str(args.out / f"{stem}_normalization.pkl"))
+    for old in args.out.glob(f"{stem}_checkpoint*"):
+        old.unlink()
     return result["summary"] | {"cpu_s": result["cpu_s"], "steps": result["steps"]}
+
+
+class ResumeError(ValueError):
+    """``--resume`` of a run made with other settings (a usage error)."""
+
+
+RESUMED_SETTINGS = (
+    "variant",
+    "seed",
+    "envs",
+    "smash",
+    "launches",
+    "start_posture",
+    "ball_estimate",
+    "abort_penalty",
+)
+"""A run's settings a resume must repeat (and ``ppo``, PPO's own)."""
+
+
+def resumable(
+    args: argparse.Namespace, result_file: Path, settings: dict[str, Any], penalty: float | None
+) -> dict[str, Any] | None:
+    """``--resume``: the run's JSON at its last save, or None where ``result_file`` holds no unfinished
+    run with a checkpoint (the run starts); ``ValueError`` naming the first setting the command
+    changed (:class:`ResumeError`)."""
+    if not result_file.is_file():
+        return None
+    last = json.loads(result_file.read_text())
+    if last["finished"] or not last.get("checkpoint"):
+        return None
+    now = {k: getattr(args, k) for k in RESUMED_SETTINGS} | {
+        "launches": None if args.launches is None else Path(args.launches).name,
+        "abort_penalty": penalty,
+        "ppo": json.loads(json.dumps(settings)),
+    }
+    for key, value in now.items():
+        if last.get(key) != value:
+            raise ResumeError(f"--resume: {result_file} was run with {key} {last.get(key)!r}, not {value!r}")
+    return last
+
+
+def resume_seed(seed: int, balls: int) -> int:
+    """The seed of a run resumed after ``balls`` balls (PPO's generators and the arms' ball streams):
+    reproducible from the run's seed and the save, a stream none of the run's earlier ones is."""
+    return int(np.random.SeedSequence([seed, balls]).generate_state(1)[0] >> 1)
 
 
 def _normalization_of(policy: str | Path) -> Path:
@@ -516,6 +611,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         help="train on the group's reward minus return_env.toml's abort_penalty for an aborted ball",
     )
     p.add_argument("--out", type=Path, default=Path("docs/results/returns/ppo"))
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in --out from its last save (policy, normalization, balls)",
+    )
     p.add_argument("--report", action="store_true", help="gather the variants of --out (module docstring)")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
@@ -536,6 +636,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         p.error("--curriculum needs --launches DIR and learning (not --zero or --evaluate)")
     if args.abort_penalty and (args.zero or args.evaluate is not None):
         p.error("--abort-penalty is an option of learning (not --zero or --evaluate)")
+    if args.resume and (args.zero or args.evaluate is not None or args.curriculum):
+        p.error("--resume continues a learning run (not --zero, --evaluate or --curriculum)")
     if args.zero and args.evaluate is not None:
         p.error("--zero and --evaluate exclude each other")
     for flag in ("start_posture", "ball_estimate"):
@@ -545,7 +647,14 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             )
     if args.variant == "residual_ilc" and (args.strokes is None or args.launches is None):
         p.error("--variant residual_ilc needs --strokes FILE and --launches DIR")
-    result = train(args)
+    try:
+        with interrupt.install("returns_ppo"):
+            result = train(args)
+    except ResumeError as err:
+        p.error(str(err))
+    except interrupt.Interrupted:
+        interrupt.announce("returns_ppo")
+        raise SystemExit(interrupt.EXIT_INTERRUPTED) from None
     if args.json:
         print(json.dumps(result))
     return result

@@ -55,10 +55,21 @@ EXIT_INTERRUPTED = 130
 """Exit status of an interrupted command (128 + SIGINT)."""
 HOOK_ENV = "PAMARM_INTERRUPT_AT"
 """Environment variable of the test hook (module docstring)."""
-HOOK_POINTS = ("compile", "rollout", "trial", "iteration", "job", "pool-task", "child-start", "stage")
+HOOK_POINTS = (
+    "compile",
+    "rollout",
+    "trial",
+    "iteration",
+    "job",
+    "pool-task",
+    "child-start",
+    "stage",
+    "checkpoint",
+)
 """Where the test hook can fire: inside a numba compile, at the start of a rollout, after a tuning
 trial is stored, after an ILC iteration is stored, before an in-process job of a worker pool, in a
-pool worker's job, in a child process's start-up, after a stage of ``pamarm adapt`` is kept."""
+pool worker's job, in a child process's start-up, after a stage of ``pamarm adapt`` is kept, after a
+checkpoint of a learning run is written (``benchmarks/returns_ppo.py``)."""
 JOIN_S = 0.5
 """Seconds a forced exit waits for each terminated child."""
 

@@ -225,3 +225,46 @@ def test_the_abort_penalty_charges_only_the_steps_that_end_an_aborted_ball(tmp_p
     with pytest.raises(ConfigError, match="abort_penalty"):
         load_return_env_config(toml)
     refused("--abort-penalty", "--zero", "--out", str(tmp_path))  # nothing learns from it
+
+
+def test_an_interrupted_run_resumes_from_its_last_save(tmp_path: Path) -> None:
+    import os
+    import subprocess
+    import sys
+
+    from pamarm import interrupt
+
+    flag, out = tmp_path / "fired", tmp_path / "run"
+    script = Path(__file__).resolve().parent.parent / "benchmarks" / "returns_ppo.py"
+    args = ["--quick", "--json", "--balls", "14", "--envs", "2", "--save-every", "5", "--out", str(out)]
+    env = {**os.environ, interrupt.HOOK_ENV: f"checkpoint:{flag}"}
+    first = subprocess.run(
+        [sys.executable, str(script), *args],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        start_new_session=True,  # the hook's SIGINT goes to the run's process group only
+    )
+    assert first.returncode == interrupt.EXIT_INTERRUPTED and flag.is_file(), first.stderr[-2000:]
+    assert "returns_ppo: interrupted" in first.stderr
+    saved = json.loads((out / "ppo_scratch.json").read_text())
+    n = len(saved["balls"]["hit"])
+    assert not saved["finished"] and 5 <= n < 14 and saved["resumed"] == []
+    stem = f"ppo_scratch_checkpoint{n}"
+    assert saved["checkpoint"] == {
+        "policy": f"{stem}_policy.zip",
+        "normalization": f"{stem}_normalization.pkl",
+    }
+    assert (out / saved["checkpoint"]["policy"]).is_file() and not (out / "ppo_scratch_policy.zip").exists()
+    refused("--resume", "--log-std-init", "-2", *args[2:])  # another run's settings: a usage error
+    result, _ = quick("returns_ppo.py", "--resume", *args[2:])
+    run = json.loads((out / "ppo_scratch.json").read_text())
+    assert run["finished"] and result["balls"] >= 14 and run["checkpoint"] is None
+    assert run["resumed"] == [{"at_ball": n, "steps": saved["steps"]}] and run["steps"] > saved["steps"]
+    for key in ("hit", "returned", "reward", "arm", "abort_rule"):  # the saved balls stay the run's first
+        assert run["balls"][key][:n] == saved["balls"][key]
+    names, before = run["balls"]["names"], saved["balls"]["names"]
+    assert [names[b] for b in run["balls"]["ball"][:n]] == [before[b] for b in saved["balls"]["ball"]]
+    assert run["cpu_s"] > saved["cpu_s"]
+    assert (out / "ppo_scratch_policy.zip").is_file() and not list(out.glob("*checkpoint*"))

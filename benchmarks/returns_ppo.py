@@ -44,7 +44,9 @@ monitor aborted (:class:`pamarm.envs.sb3.AbortPenalty`; the run's ``abort_penalt
 logged and reported stay the group's. ``--ball-estimate`` (scratch) adds the ball world's estimate from
 the tracker's rows to the observation (the filter's position and velocity, the predicted crossing of the
 hitting plane: :mod:`pamarm.envs.ball_estimate`; the run's ``ball_estimate``); a policy learned with it
-is evaluated with it.
+is evaluated with it. ``--limit-shield`` (scratch) ends the action map in the limit shield, which brakes
+a DoF heading into the safety monitor's margin (:mod:`pamarm.envs.limit_shield`; the run's
+``limit_shield``, each ball's ``shield_ticks``).
 
 Every ``--save-every`` balls a learning run saves its policy and observation normalization
 (``..._checkpoint<n>_policy.zip``, ``..._checkpoint<n>_normalization.pkl``, ``n`` the balls played) and
@@ -162,7 +164,8 @@ def curve_of(played: list[dict[str, Any]]) -> LearningCurve:
 def columns(played: list[dict[str, Any]]) -> dict[str, list[Any]]:
     """The balls ``played`` column by column (floats to 4 decimals, NaN as None; ``ball`` an index into
     ``names``, the balls' names; ``reason`` the abort's, "" where none, ``abort_rule`` and ``abort_dof``
-    the monitor's verdict, :meth:`pamarm.envs.table_tennis.ReturnReadout.finish`)."""
+    the monitor's verdict, ``shield_ticks`` the ticks the limit shield braked,
+    :meth:`pamarm.envs.table_tennis.ReturnReadout.finish`; a column the log lacks is left out)."""
     keys = (
         "arm",
         "hit",
@@ -174,17 +177,18 @@ def columns(played: list[dict[str, Any]]) -> dict[str, list[Any]]:
         "reason",
         "abort_rule",
         "abort_dof",
+        "shield_ticks",
     )
     names = sorted({str(p["ball"]) for p in played})
     index = {name: i for i, name in enumerate(names)}
     out: dict[str, list[Any]] = {"names": names, "ball": [index[str(p["ball"])] for p in played]}
-    for key in keys:
+    for key in [k for k in keys if not played or k in played[0]]:
         values = [p[key] for p in played]
         if key in ("hit", "returned", "aborted"):
             values = [int(bool(v)) for v in values]
         elif key in ("reason", "abort_rule"):  # the safety monitor's words and rule where it aborted
             values = [str(v) for v in values]
-        elif key not in ("arm", "abort_dof"):
+        elif key not in ("arm", "abort_dof", "shield_ticks"):
             values = [None if v is None or math.isnan(v) else round(float(v), 4) for v in values]
         out[key] = values
     return out
@@ -331,6 +335,8 @@ def _venv(args: argparse.Namespace) -> Any:
         options["start_posture"] = True
     if args.ball_estimate:
         options["ball_estimate"] = True
+    if args.limit_shield:
+        options["limit_shield"] = True
     if args.launches is not None:
         options["launches"] = str(args.launches)
     if args.variant == "residual_ilc":
@@ -416,6 +422,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             "curriculum": None if curriculum is None else curriculum.stages,
             "start_posture": args.start_posture,
             "ball_estimate": args.ball_estimate,
+            "limit_shield": args.limit_shield,
             "abort_penalty": penalty,
             "evaluate": args.evaluate,
             "strokes": None if args.strokes is None else str(args.strokes),
@@ -505,6 +512,7 @@ RESUMED_SETTINGS = (
     "launches",
     "start_posture",
     "ball_estimate",
+    "limit_shield",
     "abort_penalty",
 )
 """A run's settings a resume must repeat (and ``ppo``, PPO's own)."""
@@ -606,6 +614,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         help="scratch: observe the filter's estimate of the ball and its predicted crossing",
     )
     p.add_argument(
+        "--limit-shield",
+        action="store_true",
+        help="scratch: brake a DoF heading into the safety monitor's margin (return_env.toml [shield])",
+    )
+    p.add_argument(
         "--abort-penalty",
         action="store_true",
         help="train on the group's reward minus return_env.toml's abort_penalty for an aborted ball",
@@ -640,7 +653,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         p.error("--resume continues a learning run (not --zero, --evaluate or --curriculum)")
     if args.zero and args.evaluate is not None:
         p.error("--zero and --evaluate exclude each other")
-    for flag in ("start_posture", "ball_estimate"):
+    for flag in ("start_posture", "ball_estimate", "limit_shield"):
         if getattr(args, flag) and args.variant != "scratch":
             p.error(
                 f"--{flag.replace('_', '-')} is an option of --variant scratch, got --variant {args.variant}"

@@ -33,6 +33,7 @@ from pamarm.control.controller import PIDFF
 from pamarm.control.rollout import rollout
 from pamarm.control.trajectories import via_points
 from pamarm.envs.ball_estimate import BallEstimate
+from pamarm.envs.limit_shield import LimitShield
 from pamarm.robot.interface import N_DOF
 from pamarm.robot.sim import SimulatedArm
 
@@ -91,11 +92,12 @@ class TrainingReward:
 @dataclasses.dataclass(frozen=True)
 class ReturnEnvConfig:
     """``pamarm/configs/return_env.toml``: the muscle-space return env's setup (its start, the ball's
-    estimate as features), and its learners' training reward."""
+    estimate as features, the limit shield), and its learners' training reward."""
 
     start: MuscleStart = dataclasses.field(default_factory=MuscleStart)
     training: TrainingReward = dataclasses.field(default_factory=TrainingReward)
     estimate: BallEstimate = dataclasses.field(default_factory=BallEstimate)
+    shield: LimitShield = dataclasses.field(default_factory=LimitShield)
 
 
 def load_return_env_config(path: str | Path | None = None) -> ReturnEnvConfig:

@@ -49,6 +49,12 @@ by default): the features go on with the ball world's own estimate from the trac
 true ball: the filter's position and velocity at ``t`` and the predicted crossing of the hitting
 plane (where and when), 11 more floats.
 
+``limit_shield=True`` (muscle-space env only; :mod:`pamarm.envs.limit_shield`, ``[shield]`` of
+``return_env.toml``; off by default): the action map ends in a shield that brakes a DoF whose angle,
+``lookahead_s`` ahead at its measured velocity, lies within ``guard_deg`` of the safety monitor's
+margin (its pair commanded the strongest torque away from it); each ball's log counts the ticks it
+braked (``shield_ticks``). The monitor is unchanged.
+
 ``start_posture=True`` (muscle-space env only; :mod:`pamarm.envs.muscle_start`, ``[start]`` of
 ``return_env.toml``): the arm starts at rest in a posture facing the balls, the monitor checks that
 posture held, and the action is the change of each normalized pressure from those holding it
@@ -74,6 +80,7 @@ from pamarm.control.tick import FAULT, GROWING, MARGIN, NON_FINITE
 from pamarm.control.trajectories import Reference, via_points
 from pamarm.envs.ball_estimate import BallEstimate, estimate_of, row_estimates
 from pamarm.envs.hit_tracking import HitTrackingEnv, check_actions, check_options, spaces_of
+from pamarm.envs.limit_shield import LimitShield, shield_of, shielded
 from pamarm.envs.muscle_start import MuscleStart, centred, holding_pressures, start_of
 from pamarm.envs.return_strokes import StrokeBook
 from pamarm.envs.vector import HitTrackingVectorEnv, vector_mode
@@ -404,6 +411,8 @@ class ReturnReadout:
         self.loops, self.setup = loops, setup
         self.size = loops.observations.shape[1]
         self.played: list[dict[str, Any]] = []
+        self.shield_ticks = np.zeros(loops.observations.shape[0], dtype=np.int64)
+        """(N,) ticks of each arm's ball so far that the limit shield braked (:class:`MuscleCommand`)."""
 
     def finish(self, i: int, ball: Ball | None) -> dict[str, Any]:
         """Arm ``i``'s ball at its episode's end: its outcome (for ``info``), logged in :attr:`played`
@@ -422,8 +431,10 @@ class ReturnReadout:
                 "reason": record.reason,
                 "abort_rule": ABORT_RULES.get(verdict, ""),
                 "abort_dof": int(loop["verdict_dof"]) + 1 if verdict not in (SAFE, FAULT) else 0,
+                "shield_ticks": int(self.shield_ticks[i]),
             }
         )
+        self.shield_ticks[i] = 0
         return row
 
     def observations(self) -> np.ndarray:
@@ -493,6 +504,45 @@ def _env_loops(
     return loops, holding_pressures(arm, setup.control.manual.array(), start)
 
 
+class MuscleCommand:
+    """The muscle-space env's map from the actions (N, 8) to the normalized pressures: about the start
+    posture's holding pressures where it has one (:func:`~pamarm.envs.muscle_start.centred`; the
+    actions themselves otherwise), then the limit shield where on (:func:`~pamarm.envs.limit_shield.
+    shielded`, at the loops' latest measured ``q``, ``dq``), its braked ticks counted in ``readout``."""
+
+    def __init__(
+        self,
+        loops: ClosedLoops,
+        readout: ReturnReadout,
+        centre: np.ndarray | None,
+        shield: LimitShield | None,
+    ) -> None:
+        self.loops, self.readout, self.centre, self.shield = loops, readout, centre, shield
+        arm, margin = loops.arms[0], loops.monitor.margin
+        self.lo, self.hi = arm.q_min + margin, arm.q_max - margin
+
+    def __call__(self, actions: np.ndarray) -> np.ndarray:
+        """(N, 8) the pressures the checked ``actions`` (N, 8) command."""
+        if self.centre is None and self.shield is None:
+            return actions
+        u = np.clip(actions, -1.0, 1.0) if self.centre is None else centred(actions, self.centre)
+        if self.shield is None:
+            return u
+        obs = self.loops.observations
+        u, braked = shielded(u, obs[:, :4], obs[:, 4:8], self.lo, self.hi, self.shield)
+        self.readout.shield_ticks += braked.any(axis=1)
+        return u
+
+
+def _shield(value: bool | LimitShield | str | Path, residual: bool) -> LimitShield | None:
+    """The env option ``limit_shield`` (:func:`~pamarm.envs.limit_shield.shield_of`), the muscle-space
+    env's only."""
+    shield = shield_of(value)
+    if shield is not None and residual:
+        raise ValueError("limit_shield is an option of the muscle-space env (TableTennisReturn-v0)")
+    return shield
+
+
 def _setup(options: dict[str, Any]) -> ReturnSetup:
     return ReturnSetup.of(
         launches=options.pop("launches", None),
@@ -533,6 +583,7 @@ class TableTennisReturnEnv(HitTrackingEnv):
         residual_scale: float = 0.1,
         start_posture: bool | MuscleStart | str | Path = False,
         ball_estimate: bool | BallEstimate | str | Path = False,
+        limit_shield: bool | LimitShield | str | Path = False,
         **options: Any,
     ) -> None:
         check_options(0, 1, render_mode, width, height)
@@ -546,6 +597,9 @@ class TableTennisReturnEnv(HitTrackingEnv):
         )
         self._resets = BallResets(self.loops, setup, self.residual, estimate=estimate)
         self._readout = ReturnReadout(self.loops, setup)
+        self._command = MuscleCommand(
+            self.loops, self._readout, self.centre, _shield(limit_shield, self.residual)
+        )
         self._settle(render_mode, (width, height), type(self).metadata["render_modes"])
 
     @property
@@ -555,8 +609,8 @@ class TableTennisReturnEnv(HitTrackingEnv):
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """One control period; at the episode's end the ball's reward and ``info``'s outcome."""
-        if self.centre is not None:  # the action about the start posture's holding pressures
-            action = centred(check_actions(action, (N_MUSCLES,))[None], self.centre)[0]
+        if self._command.centre is not None or self._command.shield is not None:  # MuscleCommand
+            action = self._command(check_actions(action, (N_MUSCLES,))[None])[0]
         obs, r, terminated, truncated, info = super().step(action)
         if terminated or truncated:
             info |= self._readout.finish(0, self._resets.current[0])
@@ -593,6 +647,7 @@ class TableTennisReturnVectorEnv(HitTrackingVectorEnv):
         parallel: bool = True,
         start_posture: bool | MuscleStart | str | Path = False,
         ball_estimate: bool | BallEstimate | str | Path = False,
+        limit_shield: bool | LimitShield | str | Path = False,
         **options: Any,
     ) -> None:
         from gymnasium.vector.utils import batch_space
@@ -620,6 +675,12 @@ class TableTennisReturnVectorEnv(HitTrackingVectorEnv):
         )
         self._resets = BallResets(self.loops, setup, self.residual, parallel, estimate)  # type: ignore[assignment]
         self._readout = ReturnReadout(self.loops, setup)  # type: ignore[assignment]
+        self._command = MuscleCommand(
+            self.loops,
+            self._readout,  # type: ignore[arg-type]
+            self.centre,
+            _shield(limit_shield, self.residual),
+        )
         self._settle(num_envs, mode, render_mode, render_arm, (width, height))
         self.single_action_space, self.single_observation_space = spaces_of(self._readout)  # type: ignore[arg-type]
         self.action_space = batch_space(self.single_action_space, num_envs)
@@ -637,8 +698,8 @@ class TableTennisReturnVectorEnv(HitTrackingVectorEnv):
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """One control period of every arm (:class:`HitTrackingVectorEnv`), the actions about the start
         posture's holding pressures where it has one."""
-        if self.centre is not None:
-            actions = centred(check_actions(actions, (self.num_envs, N_MUSCLES)), self.centre)
+        if self._command.centre is not None or self._command.shield is not None:  # MuscleCommand
+            actions = self._command(check_actions(actions, (self.num_envs, N_MUSCLES)))
         return super().step(actions)
 
     def _info(self, terminated: np.ndarray) -> dict[str, Any]:

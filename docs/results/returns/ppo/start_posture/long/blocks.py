@@ -63,8 +63,9 @@ def blocks_of(run: dict[str, Any], block: int, bench: Any) -> dict[str, Any]:
     curve = bench.curve_of(bench.rows(balls))
     rate = curve.rate(bench.WINDOW)[bench.WINDOW - 1 :]
     best = int(np.argmax(rate))
+    kinds = [bench.abort_kind(row) for row in bench.rows(balls)]
     aborts = [
-        {"ball": i + 1, "reason": x, "kind": bench.abort_kind(x), "after_touch": bool(hit[i])}
+        {"ball": i + 1, "reason": x, "kind": kinds[i], "after_touch": bool(hit[i])}
         for i, x in enumerate(reasons)
         if x
     ]

@@ -70,7 +70,7 @@ class BallEstimate:
         unit="s",
         lo=0.0,
         hi=5.0,
-        source="choice: the recorded balls cross the plane 0.8-1.1 s after their launch",
+        source="choice: 40 training flights cross the plane 0.92-1.26 s after their launch (last prediction)",
     )
 
     def __post_init__(self) -> None:

@@ -46,7 +46,9 @@ the tracker's rows to the observation (the filter's position and velocity, the p
 hitting plane: :mod:`pamarm.envs.ball_estimate`; the run's ``ball_estimate``); a policy learned with it
 is evaluated with it. ``--limit-shield`` (scratch) ends the action map in the limit shield, which brakes
 a DoF heading into the safety monitor's margin (:mod:`pamarm.envs.limit_shield`; the run's
-``limit_shield``, each ball's ``shield_ticks``).
+``limit_shield``, each ball's ``shield_ticks``). ``--aim-reward`` trains on a steeper landing term than
+the group's (``[training] landing_scale_m``, ``landing_floor``: :class:`pamarm.envs.sb3.LandingReward`;
+the run's ``aim_reward``); the rewards logged and reported stay the group's.
 
 Every ``--save-every`` balls a learning run saves its policy and observation normalization
 (``..._checkpoint<n>_policy.zip``, ``..._checkpoint<n>_normalization.pkl``, ``n`` the balls played) and
@@ -363,7 +365,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     from stable_baselines3.common.vec_env import VecNormalize
 
     from pamarm.envs.muscle_start import load_return_env_config
-    from pamarm.envs.sb3 import AbortPenalty
+    from pamarm.envs.sb3 import AbortPenalty, LandingReward
 
     torch.set_num_threads(1)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -375,14 +377,21 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         settings["learning_rate"] = args.learning_rate
     if args.sde_sample_freq is not None:  # gSDE: noise a function of the policy's features
         settings |= {"use_sde": True, "sde_sample_freq": args.sde_sample_freq}
-    penalty = load_return_env_config().training.abort_penalty if args.abort_penalty else None
+    training = load_return_env_config().training
+    penalty = training.abort_penalty if args.abort_penalty else None
+    aim = (
+        {"landing_scale_m": training.landing_scale_m, "landing_floor": training.landing_floor}
+        if args.aim_reward
+        else None
+    )
     policy: Any = None
     model: Any = None
     result_file = _result_file(args)
-    last = resumable(args, result_file, settings, penalty) if args.resume else None
+    last = resumable(args, result_file, settings, penalty, aim) if args.resume else None
     venv = _venv(args)
     env = venv.env
-    learned = venv if penalty is None else AbortPenalty(venv, penalty)
+    learned = venv if aim is None else LandingReward(venv, aim["landing_scale_m"], aim["landing_floor"])
+    learned = learned if penalty is None else AbortPenalty(learned, penalty)
     if args.evaluate not in (None, "zero"):
         policy = PPO.load(args.evaluate, device="cpu")
         norm = VecNormalize.load(str(_normalization_of(args.evaluate)), venv)
@@ -424,6 +433,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             "ball_estimate": args.ball_estimate,
             "limit_shield": args.limit_shield,
             "abort_penalty": penalty,
+            "aim_reward": aim,
             "evaluate": args.evaluate,
             "strokes": None if args.strokes is None else str(args.strokes),
             "steps": played_steps[0] if model is None else int(model.num_timesteps),
@@ -514,12 +524,17 @@ RESUMED_SETTINGS = (
     "ball_estimate",
     "limit_shield",
     "abort_penalty",
+    "aim_reward",
 )
 """A run's settings a resume must repeat (and ``ppo``, PPO's own)."""
 
 
 def resumable(
-    args: argparse.Namespace, result_file: Path, settings: dict[str, Any], penalty: float | None
+    args: argparse.Namespace,
+    result_file: Path,
+    settings: dict[str, Any],
+    penalty: float | None,
+    aim: dict[str, float] | None,
 ) -> dict[str, Any] | None:
     """``--resume``: the run's JSON at its last save, or None where ``result_file`` holds no unfinished
     run with a checkpoint (the run starts); ``ValueError`` naming the first setting the command
@@ -532,6 +547,7 @@ def resumable(
     now = {k: getattr(args, k) for k in RESUMED_SETTINGS} | {
         "launches": None if args.launches is None else Path(args.launches).name,
         "abort_penalty": penalty,
+        "aim_reward": aim,
         "ppo": json.loads(json.dumps(settings)),
     }
     for key, value in now.items():
@@ -619,6 +635,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         help="scratch: brake a DoF heading into the safety monitor's margin (return_env.toml [shield])",
     )
     p.add_argument(
+        "--aim-reward",
+        action="store_true",
+        help="train on return_env.toml's steeper landing term (the reported reward stays the group's)",
+    )
+    p.add_argument(
         "--abort-penalty",
         action="store_true",
         help="train on the group's reward minus return_env.toml's abort_penalty for an aborted ball",
@@ -649,6 +670,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         p.error("--curriculum needs --launches DIR and learning (not --zero or --evaluate)")
     if args.abort_penalty and (args.zero or args.evaluate is not None):
         p.error("--abort-penalty is an option of learning (not --zero or --evaluate)")
+    if args.aim_reward and (args.zero or args.evaluate is not None or args.smash):
+        p.error("--aim-reward is an option of learning the return (not --zero, --evaluate or --smash)")
     if args.resume and (args.zero or args.evaluate is not None or args.curriculum):
         p.error("--resume continues a learning run (not --zero, --evaluate or --curriculum)")
     if args.zero and args.evaluate is not None:

@@ -75,8 +75,9 @@ class MuscleStart:
 
 @dataclasses.dataclass(frozen=True)
 class TrainingReward:
-    """What a learner's training reward charges beyond the group's (:class:`pamarm.envs.sb3.
-    AbortPenalty`): the env's reward, the one reported and logged, stays the group's."""
+    """What a learner's training reward changes from the group's (:class:`pamarm.envs.sb3.
+    AbortPenalty`, :class:`pamarm.envs.sb3.LandingReward`): the env's reward, the one reported and
+    logged, stays the group's."""
 
     abort_penalty: float = param(
         1.0,
@@ -86,6 +87,22 @@ class TrainingReward:
         source="choice: about the span of the group's reward of a touched ball (1 down to -0.2), so "
         "that an aborted ball pays less than any ball that lands; the group's reward pays an aborted "
         "ball as any other (docs/results/returns/ppo/README.md, the aborts)",
+    )
+    landing_scale_m: float = param(
+        1.5,
+        unit="m",
+        lo=0.1,
+        hi=10.0,
+        source="choice: half the group's 3 m, so that a return landing 0.5 m from the target pays 0.56 "
+        "against 0.26 for a miss 1 m off (the group's: 0.74 against 0.56; pamarm.envs.sb3.LandingReward)",
+    )
+    landing_floor: float = param(
+        0.0,
+        unit="1 (reward)",
+        lo=-1.0,
+        hi=1.0,
+        source="choice: a touched ball pays at least what the closest miss without a touch does (0), so "
+        "that the steeper term never makes touching worse than not (the group's floor: -0.2)",
     )
 
 

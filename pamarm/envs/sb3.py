@@ -15,8 +15,11 @@ time-limit end; that is Gymnasium's ``SAME_STEP`` autoreset, which :class:`SB3Ve
 at zero starts where the base policy is.
 
 :class:`AbortPenalty` is a learner's training reward: the env's minus a penalty on the step that ends
-an episode the safety monitor aborted (``infos[i]["reason"]`` not empty); the env's own reward and
-log (``played``) are unchanged.
+an episode the safety monitor aborted (``infos[i]["reason"]`` not empty); :class:`LandingReward`
+one whose landing term is steeper than the group's. The env's own reward and log (``played``) are
+unchanged. :class:`SB3VecEnv` hands a ball's outcome (``hit``, ``returned``, ``landing_error_m``,
+``ball_speed_out_mps``, ``aborted``, where the native env reports it) over in ``infos[i]`` of the
+step that ends it.
 """
 
 from __future__ import annotations
@@ -32,6 +35,10 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 
 from pamarm.envs.policy import Act, on_base
 from pamarm.envs.vector import HitTrackingVectorEnv
+
+OUTCOME_KEYS = ("hit", "returned", "landing_error_m", "ball_speed_out_mps", "aborted")
+"""A ball's outcome in the return env's ``info`` (:class:`~pamarm.envs.table_tennis.
+TableTennisReturnVectorEnv`), handed over per arm."""
 
 
 class SB3VecEnv(VecEnv):
@@ -74,6 +81,9 @@ class SB3VecEnv(VecEnv):
             infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
             if terminated[i]:
                 infos[i]["reason"] = info["reason"][i]
+            for key in OUTCOME_KEYS:
+                if info.get(f"_{key}") is not None and info[f"_{key}"][i]:
+                    infos[i][key] = info[key].tolist()[i]
         return obs, rewards.astype(np.float32), dones, infos
 
     def close(self) -> None:
@@ -141,3 +151,39 @@ class AbortPenalty(VecEnvWrapper):
         obs, rewards, dones, infos = self.venv.step_wait()
         aborted = np.array([bool(info.get("reason")) for info in infos])
         return obs, (rewards - self.penalty * aborted).astype(rewards.dtype), dones, infos
+
+
+class LandingReward(VecEnvWrapper):
+    """``venv``'s rewards as a learner trains on them: on the step that ends a touched ball
+    (:class:`SB3VecEnv`'s ``infos[i]["hit"]``), the group's reward of it, ``max(1 - (d / 3 m)^0.75,
+    -0.2)`` (:func:`pamarm.learning.returns.reward`, not smash), replaced by
+
+        max(1 - (d / scale_m)^0.75, floor),
+
+    ``d`` the landing point's distance to the target (m; a ball that never landed: ``floor``); the
+    rewards of every other step (a ball not touched: minus its closest distance) unchanged.
+    ``scale_m`` > 0 and ``floor`` (``[training] landing_scale_m``, ``landing_floor`` of
+    ``return_env.toml``)."""
+
+    def __init__(self, venv: VecEnv, scale_m: float, floor: float) -> None:
+        for name, value in (("scale_m", scale_m), ("floor", floor)):
+            if not (isinstance(value, int | float) and math.isfinite(value)):
+                raise ValueError(f"{name} must be a finite number, got {value!r}")
+        if scale_m <= 0.0:
+            raise ValueError(f"scale_m must be > 0 m, got {scale_m!r}")
+        super().__init__(venv)
+        self.scale_m, self.floor = float(scale_m), float(floor)
+
+    def reset(self) -> np.ndarray:
+        return self.venv.reset()
+
+    def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        out = rewards.copy()
+        for i, info in enumerate(infos):
+            if dones[i] and info.get("hit"):
+                d = float(info["landing_error_m"])
+                out[i] = (
+                    self.floor if not math.isfinite(d) else max(1.0 - (d / self.scale_m) ** 0.75, self.floor)
+                )
+        return obs, out, dones, infos

@@ -4,6 +4,8 @@ for the hits and the rehearsals' ball alike; learned from balls it recovers a sh
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -103,7 +105,8 @@ def test_a_shift_learned_from_balls_is_the_one_their_true_paths_carry(models):
         balls.append(Ball(name, t, path, len(t) - 1, np.zeros(0), np.zeros(0), np.zeros((0, 3))))
         records[name] = {"plan": {"t_hit_s": float(t[up] + 0.15)}}
         states[name] = s
-    names, x, d = hit_errors(balls, records, models, lambda b, _t: states[b.name], T_PLAN)
+    task = dataclasses.replace(load_return_config(), t_plan_s=T_PLAN)
+    names, x, d = hit_errors(balls, records, models, lambda b, _t: states[b.name], task)
     assert len(names) == 12
     np.testing.assert_allclose(d, np.array([truth(s) for s in x]), atol=3e-3)
     learned, _ = fit_shift(x, d, penalties=(1e-6,))

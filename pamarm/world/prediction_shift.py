@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:
-    from pamarm.world.returner import Ball, ShotModels
+    from pamarm.world.returner import Ball, ReturnConfig, ShotModels
 
 STATE = 9
 """The filter's state: position (3), velocity (3), spin (3)."""
@@ -103,10 +103,10 @@ def hit_errors(
     records: dict[str, dict[str, Any]],
     models: ShotModels,
     estimate: Callable[[Ball, float], np.ndarray],
-    t_plan: float,
+    task: ReturnConfig,
 ) -> tuple[list[str], np.ndarray, np.ndarray]:
     """Per planned ball of a run (``records``: its ``balls.json`` by name): the filter's state (9,) at
-    ``t_plan`` s and the error ``d = x_true - x_pred`` (3,) m, recordings' frame, of the ball
+    ``task.t_plan_s`` and the error ``d = x_true - x_pred`` (3,) m, recordings' frame, of the ball
     ``models`` predict from it at the record's hit time against the ball's true path there;
     ``(names, states (n, 9), errors (n, 3))``; to learn a shift, ``models`` without one and the
     records of a run without one."""
@@ -116,11 +116,10 @@ def hit_errors(
         if not plan:
             continue
         t_hit = plan["t_hit_s"]
-        state = estimate(b, t_plan)
-        pred = models.predict(state, t_plan, t_hit - t_plan + 0.004, 0.002)
-        k = int(np.argmin(np.abs(pred.t - t_hit)))
+        state = estimate(b, task.t_plan_s)
+        predicted = models.position_at(state, task.t_plan_s, t_hit, task.prediction_step_s)
         j = int(np.argmin(np.abs(b.t - t_hit)))
         names.append(b.name)
         states.append(state)
-        errors.append(b.states[j, :3] - models.to_world(pred.position[k]))
+        errors.append(b.states[j, :3] - models.to_world(predicted))
     return names, np.array(states).reshape(-1, STATE), np.array(errors).reshape(-1, 3)

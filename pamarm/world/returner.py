@@ -175,6 +175,14 @@ class ReturnConfig:
     horizon_s: float = param(
         1.6, unit="s", lo=0.2, hi=5.0, source=_CHOICE + "; a recorded flight lasts ~1.3 s"
     )
+    prediction_step_s: float = param(
+        0.002,
+        unit="s",
+        lo=1e-4,
+        hi=0.02,
+        source=_CHOICE + "; numerical: the spacing of the predicted samples the planner picks its hits "
+        "from and reads the predicted ball at (the flight itself is integrated at the plant's 1 ms)",
+    )
     duration_s: float = param(2.5, unit="s", lo=0.5, hi=10.0, source=_CHOICE + "; launch to landing")
     candidates: int = param(6, unit="1", lo=1, hi=100, source=_CHOICE)
     contact_along_m: tuple[float, ...] = param(
@@ -512,6 +520,12 @@ class ShotModels:
         position = prediction.position + prediction.after_bounce()[:, None] * moved
         return dataclasses.replace(prediction, position=position)
 
+    def position_at(self, state: np.ndarray, t0: float, t: float, step: float) -> np.ndarray:
+        """(3,) m, arm's frame: the ball at ``t`` s predicted from the recordings'-frame ``state`` (9,)
+        at ``t0`` s, the sample of :meth:`predict` (every ``step`` s) nearest ``t``."""
+        prediction = self.predict(state, t0, t - t0 + 2 * step, step)
+        return prediction.position[int(np.argmin(np.abs(prediction.t - t)))]
+
     def rehearsal_ball(
         self, state: np.ndarray, t0: float, dt: float, horizon: float
     ) -> tuple[int, np.ndarray]:
@@ -573,11 +587,10 @@ def candidate_hits(
     config: StrokeConfig,
     *,
     smash: bool = False,
-    step: float = 0.002,
 ) -> list[Hit]:
     """The hits of :func:`~pamarm.control.intercept.plan_hits`, best first, for a ball whose filtered
     state (recordings' frame) at ``t_state`` s is ``state``."""
-    prediction = models.predict(state, t_state, task.horizon_s - t_state, step)
+    prediction = models.predict(state, t_state, task.horizon_s - t_state, task.prediction_step_s)
     aim = Aim(
         models.target(task),
         task.smash_flight_time_s if smash else task.flight_time_s,
@@ -1215,13 +1228,6 @@ def rehearse_plans(rehearsing: Rehearsing, plans: list[ReturnPlan], task: Return
     return rehearsals
 
 
-def predicted_at(models: ShotModels, state: np.ndarray, t_state: float, t: float) -> np.ndarray:
-    """(3,) m, arm's frame: the ball at ``t`` s predicted from the filter's state (9,) at ``t_state`` s."""
-    step = 0.002
-    prediction = models.predict(state, t_state, t - t_state + 2 * step, step)
-    return prediction.position[int(np.argmin(np.abs(prediction.t - t)))]
-
-
 def aimed(task: ReturnConfig) -> ReturnConfig:
     """The task the plan and its rehearsals aim at: the target moved by the learned ``aim_offset``
     (the real ball lands ``-aim_offset`` from where the model predicts, on average); the ball is
@@ -1294,7 +1300,8 @@ def second_look(
     later = estimate(item, t_re)
     moved = float(
         np.linalg.norm(
-            predicted_at(models, later, t_re, t_hit) - predicted_at(models, state, task.t_plan_s, t_hit)
+            models.position_at(later, t_re, t_hit, task.prediction_step_s)
+            - models.position_at(state, task.t_plan_s, t_hit, task.prediction_step_s)
         )
     )
     if moved <= task.replan_tolerance_m:

@@ -27,7 +27,7 @@ folder, records = Path(sys.argv[1]), {r["ball"]: r for r in json.loads(Path(sys.
 model, task = load_model(None), load_return_config()
 balls, _ = recorded_balls(folder, model, handover_reach(model.config), task.duration_s, seen_world=True)
 estimate = filter_estimate(model, {b.name: b.name.split("/")[0] for b in balls})
-names, states, errors = hit_errors(balls, records, ShotModels(model.config), estimate, task.t_plan_s)
+names, states, errors = hit_errors(balls, records, ShotModels(model.config), estimate, task)
 shift, penalty = fit_shift(states, errors)
 mean = mean_shift(errors)
 

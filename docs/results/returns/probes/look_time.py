@@ -16,7 +16,7 @@ import numpy as np
 from pamarm.world.fit import load_model
 from pamarm.world.launcher import handover_reach
 from pamarm.world.launches import filter_estimate, recorded_balls
-from pamarm.world.returner import ShotModels, load_return_config, predicted_at
+from pamarm.world.returner import ShotModels, load_return_config
 
 folder = Path(sys.argv[1])
 recs = {r["ball"]: r for r in json.loads(Path(sys.argv[2]).read_text())}
@@ -40,7 +40,7 @@ for b in balls:
     per[b.name] = {}
     for t in TIMES:
         m = seen if t > tb else models.shifted(None)
-        e = float(np.linalg.norm(predicted_at(m, est(b, t), t, t_hit) - true))
+        e = float(np.linalg.norm(m.position_at(est(b, t), t, t_hit, task.prediction_step_s) - true))
         err[t].append(e)
         left[t].append(t_hit - t)
         per[b.name][t] = e

@@ -21,7 +21,7 @@ from pamarm.control.params import load_control_config
 from pamarm.world.fit import load_model
 from pamarm.world.launcher import handover_reach
 from pamarm.world.launches import filter_estimate, recorded_balls
-from pamarm.world.returner import ShotModels, load_return_config, predicted_at
+from pamarm.world.returner import ShotModels, load_return_config
 
 LOOK = 0.5  # s: the second look measured in the sixth pass (replan_s)
 folder, records = Path(sys.argv[1]), {r["ball"]: r for r in json.loads(Path(sys.argv[2]).read_text())}
@@ -44,9 +44,10 @@ for b in balls:
         continue
     t_hit = plan["t_hit_s"]
     j = int(np.argmin(np.abs(b.t - t_hit)))
-    first = predicted_at(models, estimate(b, task.t_plan_s), task.t_plan_s, t_hit)
+    first = models.position_at(estimate(b, task.t_plan_s), task.t_plan_s, t_hit, task.prediction_step_s)
     err = float(np.linalg.norm(models.to_world(first) - b.states[j, :3]))
-    moved = float(np.linalg.norm(predicted_at(models, estimate(b, LOOK), LOOK, t_hit) - first))
+    later = models.position_at(estimate(b, LOOK), LOOK, t_hit, task.prediction_step_s)
+    moved = float(np.linalg.norm(later - first))
     q, dq = np.abs(plan["q_deg"]), np.abs(plan["dq_degps"])
     room = stroke.limit_deg - q
     speed = dq / np.array(stroke.speed_limit_degps)

@@ -35,8 +35,10 @@ class LimitShield:
         unit="s",
         lo=0.0,
         hi=1.0,
-        source="the smallest intervention of those tried with no abort under bang-bang swings from the "
-        "start posture (docs/results/returns/ppo/ball_estimate/probes/shield_stress.json)",
+        source="choice, with guard_deg: under bang-bang swings from the start posture 3 aborts in 1 345 "
+        "balls against 45 without the shield, braking in 2.4 % of the balls of a smooth wander (0.05 s: "
+        "none, 9.5 %); no abort in PPO's 40 000 balls with it (docs/results/returns/ppo/ball_estimate/"
+        "probes/shield_stress.json, README.md)",
     )
     guard_deg: float = param(
         2.0,

@@ -23,6 +23,7 @@ HERE = Path(__file__).resolve().parent
 PPO = HERE.parent
 RUNS = {
     "kept (start_posture/)": PPO / "start_posture",
+    "kept (kept_seed2/)": HERE / "kept_seed2",
     "ball_estimate": HERE,
     "limit_shield 0.05 s / 10 deg": HERE / "shield_50ms_10deg",
     "limit_shield": HERE / "limit_shield",
@@ -61,7 +62,7 @@ def main() -> None:
     bench = blocks.benchmark()
     out: dict[str, Any] = {}
     for label, folder in RUNS.items():
-        for path in [folder / "ppo_scratch.json", *sorted(folder.glob("ppo_scratch_seed*.json"))]:
+        for path in sorted(folder.glob("ppo_scratch*.json")):
             run = json.loads(path.read_text())
             b = blocks.blocks_of(run, 1000, bench)
             rows = bench.rows(run["balls"])

@@ -53,7 +53,8 @@ the run's ``aim_reward``); the rewards logged and reported stay the group's.
 Every ``--save-every`` balls a learning run saves its policy and observation normalization
 (``..._checkpoint<n>_policy.zip``, ``..._checkpoint<n>_normalization.pkl``, ``n`` the balls played) and
 then its JSON naming them (``checkpoint``; written whole, by a rename). ``--resume`` (the same command
-otherwise) continues an unfinished run of ``OUT`` from that save: the policy, its optimizer and
+otherwise) continues an unfinished run of ``OUT`` from that save, or a finished one to a larger
+``--balls`` from its final policy and normalization: the policy, its optimizer and
 normalization, and the balls played, which stay the run's first balls; PPO's generators and the arms'
 ball streams are seeded anew from the seed and the save's ball count (:func:`resume_seed`), so a resumed
 run is reproducible from its seed and save points, not the ball-for-ball continuation of the run it
@@ -536,13 +537,27 @@ def resumable(
     penalty: float | None,
     aim: dict[str, float] | None,
 ) -> dict[str, Any] | None:
-    """``--resume``: the run's JSON at its last save, or None where ``result_file`` holds no unfinished
-    run with a checkpoint (the run starts); ``ValueError`` naming the first setting the command
-    changed (:class:`ResumeError`)."""
+    """``--resume``: the run's JSON at its last save (a finished run's: at its end, its final policy and
+    normalization as the save, where ``--balls`` asks for more balls than it played), or None where
+    ``result_file`` holds no run with a save (the run starts); ``ValueError`` naming the first setting
+    the command changed, or a finished run's balls not below ``--balls`` (:class:`ResumeError`)."""
     if not result_file.is_file():
         return None
     last = json.loads(result_file.read_text())
-    if last["finished"] or not last.get("checkpoint"):
+    if last["finished"]:
+        played = len(last["balls"]["hit"])
+        if played >= args.balls:
+            raise ResumeError(
+                f"--resume: {result_file} finished its {played} balls; --balls must exceed them, "
+                f"got {args.balls}"
+            )
+        policy = f"{result_file.stem}_policy.zip"
+        last["checkpoint"] = {"policy": policy, "normalization": _normalization_of(policy).name}
+        if not all((result_file.parent / name).is_file() for name in last["checkpoint"].values()):
+            raise ResumeError(
+                f"--resume: {result_file} finished, but its final policy or normalization is missing"
+            )
+    elif not last.get("checkpoint"):
         return None
     now = {k: getattr(args, k) for k in RESUMED_SETTINGS} | {
         "launches": None if args.launches is None else Path(args.launches).name,

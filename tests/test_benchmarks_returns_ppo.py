@@ -268,3 +268,14 @@ def test_an_interrupted_run_resumes_from_its_last_save(tmp_path: Path) -> None:
     assert [names[b] for b in run["balls"]["ball"][:n]] == [before[b] for b in saved["balls"]["ball"]]
     assert run["cpu_s"] > saved["cpu_s"]
     assert (out / "ppo_scratch_policy.zip").is_file() and not list(out.glob("*checkpoint*"))
+
+    # a finished run goes on to a larger --balls from its final policy; not past its own balls
+    refused("--resume", *args[2:])
+    m, more = len(run["balls"]["hit"]), ["--balls", "20", *args[4:]]
+    result, _ = quick("returns_ppo.py", "--resume", *more)
+    longer = json.loads((out / "ppo_scratch.json").read_text())
+    assert longer["finished"] and result["balls"] >= 20 and longer["checkpoint"] is None
+    assert longer["resumed"] == [*run["resumed"], {"at_ball": m, "steps": run["steps"]}]
+    assert longer["steps"] > run["steps"] and longer["cpu_s"] > run["cpu_s"]
+    for key in ("hit", "returned", "reward", "arm", "abort_rule"):
+        assert longer["balls"][key][:m] == run["balls"][key]

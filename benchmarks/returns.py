@@ -302,6 +302,7 @@ def _play_run(
     return {
         "settings": settings,
         "code": code_version(),
+        "command": "python benchmarks/returns.py " + " ".join(args.argv),
         "learning": {
             "returned": curve.returned.tolist(),
             "reward": curve.reward.tolist(),
@@ -603,6 +604,7 @@ def _write(
         "setup_cpu_s": setup_cpu,
         "runs_played": played,
         "commits": commits,
+        "run_commands": sorted({r.get("command", "?") for rs in records.values() for r in rs}),
         "command": "python benchmarks/returns.py " + " ".join(args.argv),
     }
     if args.out is not None:

@@ -31,8 +31,8 @@ largest seed's), aborts while learning (``aborts``, all seeds) and on the test b
 folds the runs of ``benchmarks/returns_ppo.py`` found in ``DIR`` (read only) in as ``ppo_<variant>``
 with the same fields (:func:`ppo_learner`). ``--out`` gets ``returns.json`` (``{"learners": {NAME:
 {"balls_to_80", "balls_to_90", "balls_to_95", "return_rate_final", "aborts", ...}}}``; rewritten
-after each run), ``returns_curves.png`` and ``policy_NAME.json`` (each learner's median correction,
-for ``pamarm return-balls --policy``).
+after each run), ``returns_curves.png`` (at the end) and ``policy_NAME.json`` (each learner's median
+correction, for ``pamarm return-balls --policy``).
 
     python benchmarks/returns.py [--quick] [--json] [--out DIR] [--cache DIR] [--held DIR]
         [--budget N] [--batch N] [--seeds 0 1 2 3 4] [--learners none aim cmaes bo random]
@@ -572,9 +572,8 @@ def run(args: argparse.Namespace, court: Court | None = None, on_run: OnRun | No
                 file=sys.stderr,
             )
         records.setdefault(name, []).append(record)
-        _write(
-            args, court, records, (ppo, ppo_curves), setup_cpu, played
-        )  # after each run: a long run keeps its figures
+        # after each run: a long run keeps its figures (the plot at the end, or from --cached-only)
+        _write(args, court, records, (ppo, ppo_curves), setup_cpu, played, figure=False)
         if on_run is not None:
             on_run(name, seed)
         interrupt.check()
@@ -588,8 +587,9 @@ def _write(
     ppo: tuple[dict[str, dict[str, Any]], dict[str, list[LearningCurve]]],
     setup_cpu: float,
     played: int,
+    figure: bool = True,
 ) -> dict[str, Any]:
-    """The benchmark's JSON object; with ``--out``, written there with the policies and the figure."""
+    """The benchmark's JSON object; with ``--out``, written there with the policies (and the figure)."""
     learners = {name: learner_entry(rs, court.target) for name, rs in records.items()}
     commits = sorted({s["commit"] or "?" for e in learners.values() for s in e["per_seed"]})
     out = {
@@ -612,7 +612,8 @@ def _write(
         (args.out / "returns.json").write_text(json.dumps(out, indent=2))
         for name, entry in learners.items():  # each learner's median correction, for return-balls --policy
             (args.out / f"policy_{name}.json").write_text(json.dumps(entry["policy_median"], indent=1))
-        out["figure"] = str(plot(records, args.out, ppo[1]))
+        if figure:
+            out["figure"] = str(plot(records, args.out, ppo[1]))
     return out
 
 

@@ -267,10 +267,12 @@ def _play_run(
     args: argparse.Namespace,
     settings: dict[str, Any],
     tests: dict[bytes, tuple[list[BallRecord], float]],
+    code: dict[str, Any],
 ) -> dict[str, Any]:
     """One learner's run on ``court``'s training balls (``aim-launcher``: ``aim`` per launcher), its
     policy played on every test ball; the stored record. ``tests``: the test balls' records and CPU s
-    per correction already played (the same correction plays them the same)."""
+    per correction already played (the same correction plays them the same); ``code``: the code's
+    version when the benchmark started (:func:`pamarm.provenance.code_version`)."""
     t0 = time.process_time()
     contextual = name == "aim-launcher"
     played = [0]
@@ -301,7 +303,7 @@ def _play_run(
     test, test_cpu = tests[key]
     return {
         "settings": settings,
-        "code": code_version(),
+        "code": code,
         "command": "python benchmarks/returns.py " + " ".join(args.argv),
         "learning": {
             "returned": curve.returned.tolist(),
@@ -550,6 +552,7 @@ def run(args: argparse.Namespace, court: Court | None = None, on_run: OnRun | No
     cache = args.cache if args.cache is not None else (None if args.out is None else args.out / "runs")
     records: dict[str, list[dict[str, Any]]] = {}
     tests: dict[bytes, tuple[list[BallRecord], float]] = {}
+    code = code_version()  # what plays the runs, whatever is committed while they play
     ppo, ppo_curves = ppo_learners(args.ppo_runs, Path.cwd()) if args.ppo_runs else ({}, {})
     played = 0
     for name, seed, budget in _plan(args):
@@ -560,7 +563,7 @@ def run(args: argparse.Namespace, court: Court | None = None, on_run: OnRun | No
         if record is None:
             if args.cached_only:
                 continue
-            record = _play_run(court, name, seed, budget, args, settings, tests)
+            record = _play_run(court, name, seed, budget, args, settings, tests, code)
             played += 1
             if path is not None:
                 _store(path, record)

@@ -41,7 +41,26 @@ its weights redrawn every ``K`` steps, so that it is smooth in time; all recorde
 change from the pressures holding it (:mod:`pamarm.envs.muscle_start`). ``--abort-penalty`` trains on
 the group's reward minus ``[training] abort_penalty`` of ``return_env.toml`` for a ball the safety
 monitor aborted (:class:`pamarm.envs.sb3.AbortPenalty`; the run's ``abort_penalty``); the rewards
-logged and reported stay the group's.
+logged and reported stay the group's. ``--ball-estimate`` (scratch) adds the ball world's estimate from
+the tracker's rows to the observation (the filter's position and velocity, the predicted crossing of the
+hitting plane: :mod:`pamarm.envs.ball_estimate`; the run's ``ball_estimate``); a policy learned with it
+is evaluated with it. ``--limit-shield`` (scratch) ends the action map in the limit shield, which brakes
+a DoF heading into the safety monitor's margin (:mod:`pamarm.envs.limit_shield`; the run's
+``limit_shield``, each ball's ``shield_ticks``). ``--aim-reward`` trains on a steeper landing term than
+the group's (``[training] landing_scale_m``, ``landing_floor``: :class:`pamarm.envs.sb3.LandingReward`;
+the run's ``aim_reward``); the rewards logged and reported stay the group's.
+
+Every ``--save-every`` balls a learning run saves its policy and observation normalization
+(``..._checkpoint<n>_policy.zip``, ``..._checkpoint<n>_normalization.pkl``, ``n`` the balls played) and
+then its JSON naming them (``checkpoint``; written whole, by a rename). ``--resume`` (the same command
+otherwise) continues an unfinished run of ``OUT`` from that save: the policy, its optimizer and
+normalization, and the balls played, which stay the run's first balls; PPO's generators and the arms'
+ball streams are seeded anew from the seed and the save's ball count (:func:`resume_seed`), so a resumed
+run is reproducible from its seed and save points, not the ball-for-ball continuation of the run it
+resumes (the balls in flight at the save, and the rollout collected since the last update, are
+dropped). The JSON lists the resumes (``resumed``) and sums the CPU and wall time. Ctrl-C (SIGINT or
+SIGTERM) stops at the next step (:mod:`pamarm.interrupt`; exit 130), a kill anywhere: either leaves the
+last save whole.
 
 ``--curriculum`` (recorded flights only) draws the balls from a growing share of ``--launches``' flights
 (:class:`Curriculum`): one flight at first, twice as many whenever the hit rate of the stage's last
@@ -61,6 +80,7 @@ from typing import Any
 
 import numpy as np
 
+from pamarm import interrupt
 from pamarm.learning.returns import THRESHOLDS, LearningCurve
 
 VARIANTS = {
@@ -145,26 +165,51 @@ def curve_of(played: list[dict[str, Any]]) -> LearningCurve:
 
 def columns(played: list[dict[str, Any]]) -> dict[str, list[Any]]:
     """The balls ``played`` column by column (floats to 4 decimals, NaN as None; ``ball`` an index into
-    ``names``, the balls' names; ``reason`` the abort's, "" where none)."""
-    keys = ("arm", "hit", "returned", "aborted", "reward", "landing_error_m", "ball_speed_out_mps", "reason")
+    ``names``, the balls' names; ``reason`` the abort's, "" where none, ``abort_rule`` and ``abort_dof``
+    the monitor's verdict, ``shield_ticks`` the ticks the limit shield braked,
+    :meth:`pamarm.envs.table_tennis.ReturnReadout.finish`; a column the log lacks is left out)."""
+    keys = (
+        "arm",
+        "hit",
+        "returned",
+        "aborted",
+        "reward",
+        "landing_error_m",
+        "ball_speed_out_mps",
+        "reason",
+        "abort_rule",
+        "abort_dof",
+        "shield_ticks",
+    )
     names = sorted({str(p["ball"]) for p in played})
     index = {name: i for i, name in enumerate(names)}
     out: dict[str, list[Any]] = {"names": names, "ball": [index[str(p["ball"])] for p in played]}
-    for key in keys:
+    for key in [k for k in keys if not played or k in played[0]]:
         values = [p[key] for p in played]
         if key in ("hit", "returned", "aborted"):
             values = [int(bool(v)) for v in values]
-        elif key == "reason":  # the safety monitor's words where it aborted the arm, "" otherwise
+        elif key in ("reason", "abort_rule"):  # the safety monitor's words and rule where it aborted
             values = [str(v) for v in values]
-        elif key != "arm":
+        elif key not in ("arm", "abort_dof", "shield_ticks"):
             values = [None if v is None or math.isnan(v) else round(float(v), 4) for v in values]
         out[key] = values
     return out
 
 
-def abort_kind(reason: str) -> str:
-    """The safety monitor's rule and DoF of an abort's ``reason`` (:func:`pamarm.control.compiled_loop.
-    verdict_reason`'s words): ``"DoF2 margin"``, ``"DoF1 oscillation"``, ``"non-finite q"`` ..."""
+def abort_kind(ball: dict[str, Any]) -> str:
+    """The safety monitor's rule and DoF of an aborted ``ball`` (a row of the played log): ``"DoF2
+    margin"``, ``"DoF1 oscillation"``, ``"DoF3 non-finite"``, ``"fault"``, from the verdict the env logs
+    (``abort_rule``, ``abort_dof``); for runs written before those columns, from the monitor's words
+    (:func:`reason_kind`). "" where the ball was not aborted."""
+    if "abort_rule" not in ball:
+        return reason_kind(ball["reason"]) if ball["reason"] else ""
+    rule, dof = ball["abort_rule"], int(ball["abort_dof"])
+    return f"DoF{dof} {rule}" if rule and dof else rule
+
+
+def reason_kind(reason: str) -> str:
+    """The rule and DoF of an abort's ``reason`` (:func:`pamarm.control.compiled_loop.verdict_reason`'s
+    words; the runs' JSONs before ``abort_rule``): ``"DoF2 margin"``, ``"non-finite q"`` ..."""
     words = reason.split(": ", 1)[-1]
     dof = words.split(" ", 1)[0]
     if "beyond the safety margin" in words:
@@ -177,9 +222,11 @@ def abort_kind(reason: str) -> str:
 def rows(balls: dict[str, list[Any]]) -> list[dict[str, Any]]:
     """:func:`columns` back to one dict per ball (NaN for None)."""
     n, names = len(balls["hit"]), balls.get("names")
-    keys = [k for k in balls if k not in ("names", "ball")]
+    keys = [k for k in balls if k not in ("names", "ball", "reason", "abort_rule")]
+    texts = [k for k in ("abort_rule",) if k in balls]
     return [
-        {k: (math.nan if balls[k][i] is None else balls[k][i]) for k in keys if k != "reason"}
+        {k: (math.nan if balls[k][i] is None else balls[k][i]) for k in keys}
+        | {k: balls[k][i] for k in texts}
         | {"reason": balls["reason"][i] if "reason" in balls else ""}
         | {"returned": bool(balls["returned"][i])}
         | {"ball": balls["ball"][i] if names is None else names[balls["ball"][i]]}
@@ -187,9 +234,9 @@ def rows(balls: dict[str, list[Any]]) -> list[dict[str, Any]]:
     ]
 
 
-def summary(curve: LearningCurve, reasons: list[str]) -> dict[str, Any]:
+def summary(curve: LearningCurve, kinds: list[str]) -> dict[str, Any]:
     """``returns.json``'s learner entry, the return rate after 100/1 000/10 000 balls, and the aborts
-    counted by the monitor's rule and DoF (:func:`abort_kind` of every ball's ``reasons``, "": none)."""
+    counted by the monitor's rule and DoF (every ball's :func:`abort_kind`, "": none)."""
     n = int(curve.returned.size)
     rate = curve.rate(WINDOW) if n else np.zeros(0)
     out: dict[str, Any] = {
@@ -197,7 +244,7 @@ def summary(curve: LearningCurve, reasons: list[str]) -> dict[str, Any]:
     }
     out["return_rate_final"] = float(rate[-1]) if n else None
     out["aborts"] = int(curve.aborted.sum())
-    out["abort_reasons"] = dict(Counter(abort_kind(r) for r in reasons if r))
+    out["abort_reasons"] = dict(Counter(k for k in kinds if k))
     out["balls"] = n
     for balls in (100, 1000, 10000):
         out[f"return_rate_after_{balls}"] = float(rate[balls - 1]) if n >= balls else None
@@ -257,7 +304,7 @@ def report(out: Path) -> dict[str, Any]:
             played = rows(balls)
             curve = curve_of(played)
             hits = np.array(balls["hit"], dtype=float)
-            entry = summary(curve, [r["reason"] for r in played]) | {
+            entry = summary(curve, [abort_kind(r) for r in played]) | {
                 "hit_rate_final": float(hits[-WINDOW:].mean()) if hits.size else None
             }
             runs.append(entry | {k: result[k] for k in ("seed", "cpu_s", "wall_s", "steps", "finished")})
@@ -288,6 +335,10 @@ def _venv(args: argparse.Namespace) -> Any:
     options: dict[str, Any] = {"smash": args.smash}
     if args.start_posture:
         options["start_posture"] = True
+    if args.ball_estimate:
+        options["ball_estimate"] = True
+    if args.limit_shield:
+        options["limit_shield"] = True
     if args.launches is not None:
         options["launches"] = str(args.launches)
     if args.variant == "residual_ilc":
@@ -314,12 +365,10 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     from stable_baselines3.common.vec_env import VecNormalize
 
     from pamarm.envs.muscle_start import load_return_env_config
-    from pamarm.envs.sb3 import AbortPenalty
+    from pamarm.envs.sb3 import AbortPenalty, LandingReward
 
     torch.set_num_threads(1)
     args.out.mkdir(parents=True, exist_ok=True)
-    venv = _venv(args)
-    env = venv.env
     playing = args.zero or args.evaluate is not None
     settings = PPO_SETTINGS | ({"n_steps": 32, "batch_size": 64, "n_epochs": 2} if args.quick else {})
     if args.log_std_init is not None:
@@ -328,21 +377,45 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         settings["learning_rate"] = args.learning_rate
     if args.sde_sample_freq is not None:  # gSDE: noise a function of the policy's features
         settings |= {"use_sde": True, "sde_sample_freq": args.sde_sample_freq}
-    penalty = load_return_env_config().training.abort_penalty if args.abort_penalty else None
+    training = load_return_env_config().training
+    penalty = training.abort_penalty if args.abort_penalty else None
+    aim = (
+        {"landing_scale_m": training.landing_scale_m, "landing_floor": training.landing_floor}
+        if args.aim_reward
+        else None
+    )
     policy: Any = None
+    model: Any = None
+    result_file = _result_file(args)
+    last = resumable(args, result_file, settings, penalty, aim) if args.resume else None
+    venv = _venv(args)
+    env = venv.env
+    learned = venv if aim is None else LandingReward(venv, aim["landing_scale_m"], aim["landing_floor"])
+    learned = learned if penalty is None else AbortPenalty(learned, penalty)
     if args.evaluate not in (None, "zero"):
         policy = PPO.load(args.evaluate, device="cpu")
         norm = VecNormalize.load(str(_normalization_of(args.evaluate)), venv)
         norm.training, norm.norm_reward = False, False
+    elif last is not None:  # the run's last save: its policy, normalization and balls (module docstring)
+        norm = VecNormalize.load(str(args.out / last["checkpoint"]["normalization"]), learned)
+        model = PPO.load(args.out / last["checkpoint"]["policy"], env=norm, device="cpu")
+        model.set_random_seed(resume_seed(args.seed, len(last["balls"]["hit"])))  # torch, numpy, the arms
+        env.played.extend(rows(last["balls"]))
     else:
-        learned = venv if penalty is None else AbortPenalty(venv, penalty)
         norm = VecNormalize(learned, gamma=PPO_SETTINGS["gamma"], norm_reward=False, clip_obs=10.0)
-    model = None if playing else PPO("MlpPolicy", norm, seed=args.seed, device="cpu", verbose=0, **settings)
+        if not playing:
+            model = PPO("MlpPolicy", norm, seed=args.seed, device="cpu", verbose=0, **settings)
     curriculum = Curriculum(env.setup.balls, args.seed) if args.curriculum else None
-    result_file = _result_file(args)
     start, cpu_start = time.perf_counter(), time.process_time()
-    saved = [0]
+    before = {"wall_s": 0.0, "cpu_s": 0.0} if last is None else {k: last[k] for k in ("wall_s", "cpu_s")}
+    resumed = (
+        []
+        if last is None
+        else [*last.get("resumed", []), {"at_ball": len(env.played), "steps": model.num_timesteps}]
+    )
+    saved = [len(env.played)]
     played_steps = [0]
+    checkpoint: dict[str, Any] = {}
 
     def write(final: bool) -> dict[str, Any]:
         curve = curve_of(env.played)
@@ -357,19 +430,26 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             "ppo": None if model is None else settings,
             "curriculum": None if curriculum is None else curriculum.stages,
             "start_posture": args.start_posture,
+            "ball_estimate": args.ball_estimate,
+            "limit_shield": args.limit_shield,
             "abort_penalty": penalty,
+            "aim_reward": aim,
             "evaluate": args.evaluate,
             "strokes": None if args.strokes is None else str(args.strokes),
             "steps": played_steps[0] if model is None else int(model.num_timesteps),
-            "wall_s": time.perf_counter() - start,
-            "cpu_s": time.process_time() - cpu_start,
+            "wall_s": before["wall_s"] + time.perf_counter() - start,
+            "cpu_s": before["cpu_s"] + time.process_time() - cpu_start,
             "finished": final,
-            "summary": summary(curve, [p["reason"] for p in env.played]),
+            "checkpoint": None if final or not checkpoint else dict(checkpoint),
+            "resumed": resumed,
+            "summary": summary(curve, [abort_kind(p) for p in env.played]),
             "balls": columns(env.played),
         }
         hits = [p["hit"] for p in env.played]
         result["summary"]["hit_rate_final"] = float(np.mean(hits[-WINDOW:])) if hits else None
-        result_file.write_text(json.dumps(result, indent=1, default=float))
+        partial = result_file.with_name(result_file.name + ".partial")
+        partial.write_text(json.dumps(result, indent=1, default=float))
+        partial.replace(result_file)  # the run's JSON is whole at every moment (a resume reads it)
         if model is not None:
             plot(curve, args.variant, args.out, result_file.stem)
         return result
@@ -381,6 +461,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         obs = norm.reset()
         zeros = np.zeros((args.envs, 8), dtype=np.float32)
         while going():
+            interrupt.check()
             actions = zeros if policy is None else policy.predict(obs, deterministic=True)[0]
             obs = norm.step(actions)[0]
             played_steps[0] += args.envs
@@ -392,9 +473,15 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             n = len(env.played)
             if curriculum is not None:
                 curriculum.update([p["hit"] for p in env.played])
+            interrupt.check()  # a safe point: the run resumes from its last save
             if n - saved[0] >= args.save_every:
                 saved[0] = n
+                save_checkpoint(n)
                 s = write(False)["summary"]
+                interrupt.hook("checkpoint")
+                for old in args.out.glob(f"{result_file.stem}_checkpoint*"):
+                    if old.name not in checkpoint.values():
+                        old.unlink()
                 print(
                     f"ppo {args.variant}: {n} balls, {model.num_timesteps} steps, return rate "
                     f"{s['return_rate_final']:.3f}, aborts {s['aborts']}",
@@ -403,13 +490,76 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
                 )
             return going()
 
+    def save_checkpoint(n: int) -> None:
+        """The policy and normalization after ``n`` balls, named by ``n`` (the run's JSON, written after
+        them, names the last whole pair)."""
+        assert model is not None
+        stem = f"{result_file.stem}_checkpoint{n}"
+        model.save(args.out / f"{stem}_policy.zip")
+        norm.save(str(args.out / f"{stem}_normalization.pkl"))
+        checkpoint.update(policy=f"{stem}_policy.zip", normalization=f"{stem}_normalization.pkl")
+
     assert model is not None
-    model.learn(total_timesteps=10**9, callback=Balls())
+    model.learn(total_timesteps=10**9, callback=Balls(), reset_num_timesteps=last is None)
     result = write(True)
     stem = result_file.stem
     model.save(args.out / f"{stem}_policy.zip")
     norm.save(str(args.out / f"{stem}_normalization.pkl"))
+    for old in args.out.glob(f"{stem}_checkpoint*"):
+        old.unlink()
     return result["summary"] | {"cpu_s": result["cpu_s"], "steps": result["steps"]}
+
+
+class ResumeError(ValueError):
+    """``--resume`` of a run made with other settings (a usage error)."""
+
+
+RESUMED_SETTINGS = (
+    "variant",
+    "seed",
+    "envs",
+    "smash",
+    "launches",
+    "start_posture",
+    "ball_estimate",
+    "limit_shield",
+    "abort_penalty",
+    "aim_reward",
+)
+"""A run's settings a resume must repeat (and ``ppo``, PPO's own)."""
+
+
+def resumable(
+    args: argparse.Namespace,
+    result_file: Path,
+    settings: dict[str, Any],
+    penalty: float | None,
+    aim: dict[str, float] | None,
+) -> dict[str, Any] | None:
+    """``--resume``: the run's JSON at its last save, or None where ``result_file`` holds no unfinished
+    run with a checkpoint (the run starts); ``ValueError`` naming the first setting the command
+    changed (:class:`ResumeError`)."""
+    if not result_file.is_file():
+        return None
+    last = json.loads(result_file.read_text())
+    if last["finished"] or not last.get("checkpoint"):
+        return None
+    now = {k: getattr(args, k) for k in RESUMED_SETTINGS} | {
+        "launches": None if args.launches is None else Path(args.launches).name,
+        "abort_penalty": penalty,
+        "aim_reward": aim,
+        "ppo": json.loads(json.dumps(settings)),
+    }
+    for key, value in now.items():
+        if last.get(key) != value:
+            raise ResumeError(f"--resume: {result_file} was run with {key} {last.get(key)!r}, not {value!r}")
+    return last
+
+
+def resume_seed(seed: int, balls: int) -> int:
+    """The seed of a run resumed after ``balls`` balls (PPO's generators and the arms' ball streams):
+    reproducible from the run's seed and the save, a stream none of the run's earlier ones is."""
+    return int(np.random.SeedSequence([seed, balls]).generate_state(1)[0] >> 1)
 
 
 def _normalization_of(policy: str | Path) -> Path:
@@ -475,11 +625,31 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         help="scratch: start facing the balls (return_env.toml), the action about the holding pressures",
     )
     p.add_argument(
+        "--ball-estimate",
+        action="store_true",
+        help="scratch: observe the filter's estimate of the ball and its predicted crossing",
+    )
+    p.add_argument(
+        "--limit-shield",
+        action="store_true",
+        help="scratch: brake a DoF heading into the safety monitor's margin (return_env.toml [shield])",
+    )
+    p.add_argument(
+        "--aim-reward",
+        action="store_true",
+        help="train on return_env.toml's steeper landing term (the reported reward stays the group's)",
+    )
+    p.add_argument(
         "--abort-penalty",
         action="store_true",
         help="train on the group's reward minus return_env.toml's abort_penalty for an aborted ball",
     )
     p.add_argument("--out", type=Path, default=Path("docs/results/returns/ppo"))
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in --out from its last save (policy, normalization, balls)",
+    )
     p.add_argument("--report", action="store_true", help="gather the variants of --out (module docstring)")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
@@ -500,13 +670,27 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         p.error("--curriculum needs --launches DIR and learning (not --zero or --evaluate)")
     if args.abort_penalty and (args.zero or args.evaluate is not None):
         p.error("--abort-penalty is an option of learning (not --zero or --evaluate)")
+    if args.aim_reward and (args.zero or args.evaluate is not None or args.smash):
+        p.error("--aim-reward is an option of learning the return (not --zero, --evaluate or --smash)")
+    if args.resume and (args.zero or args.evaluate is not None or args.curriculum):
+        p.error("--resume continues a learning run (not --zero, --evaluate or --curriculum)")
     if args.zero and args.evaluate is not None:
         p.error("--zero and --evaluate exclude each other")
-    if args.start_posture and args.variant != "scratch":
-        p.error(f"--start-posture is an option of --variant scratch, got --variant {args.variant}")
+    for flag in ("start_posture", "ball_estimate", "limit_shield"):
+        if getattr(args, flag) and args.variant != "scratch":
+            p.error(
+                f"--{flag.replace('_', '-')} is an option of --variant scratch, got --variant {args.variant}"
+            )
     if args.variant == "residual_ilc" and (args.strokes is None or args.launches is None):
         p.error("--variant residual_ilc needs --strokes FILE and --launches DIR")
-    result = train(args)
+    try:
+        with interrupt.install("returns_ppo"):
+            result = train(args)
+    except ResumeError as err:
+        p.error(str(err))
+    except interrupt.Interrupted:
+        interrupt.announce("returns_ppo")
+        raise SystemExit(interrupt.EXIT_INTERRUPTED) from None
     if args.json:
         print(json.dumps(result))
     return result

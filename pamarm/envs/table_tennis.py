@@ -44,6 +44,17 @@ that times the ball's top speed. ``info`` at the episode's end: ``hit``, ``retur
 ``landing_error_m``, ``ball_speed_out_mps``, ``aborted``; every ball played is logged in order in
 the env's ``played`` (``env.unwrapped.played``: outcome, ball name, arm, reward, the abort's reason).
 
+``ball_estimate=True`` (:mod:`pamarm.envs.ball_estimate`, ``[estimate]`` of ``return_env.toml``; off
+by default): the features go on with the ball world's own estimate from the tracker's rows, never the
+true ball: the filter's position and velocity at ``t`` and the predicted crossing of the hitting
+plane (where and when), 11 more floats.
+
+``limit_shield=True`` (muscle-space env only; :mod:`pamarm.envs.limit_shield`, ``[shield]`` of
+``return_env.toml``; off by default): the action map ends in a shield that brakes a DoF whose angle,
+``lookahead_s`` ahead at its measured velocity, lies within ``guard_deg`` of the safety monitor's
+margin (its pair commanded the strongest torque away from it); each ball's log counts the ticks it
+braked (``shield_ticks``). The monitor is unchanged.
+
 ``start_posture=True`` (muscle-space env only; :mod:`pamarm.envs.muscle_start`, ``[start]`` of
 ``return_env.toml``): the arm starts at rest in a posture facing the balls, the monitor checks that
 posture held, and the action is the change of each normalized pressure from those holding it
@@ -65,8 +76,11 @@ from pamarm.control.compiled_loop import SAFE, ClosedLoops
 from pamarm.control.intercept import Correction
 from pamarm.control.params import ControlConfig, load_control_config
 from pamarm.control.tasks import TaskContext, table_tennis_return
+from pamarm.control.tick import FAULT, GROWING, MARGIN, NON_FINITE
 from pamarm.control.trajectories import Reference, via_points
+from pamarm.envs.ball_estimate import BallEstimate, estimate_of, row_estimates
 from pamarm.envs.hit_tracking import HitTrackingEnv, check_actions, check_options, spaces_of
+from pamarm.envs.limit_shield import LimitShield, shield_of, shielded
 from pamarm.envs.muscle_start import MuscleStart, centred, holding_pressures, start_of
 from pamarm.envs.return_strokes import StrokeBook
 from pamarm.envs.vector import HitTrackingVectorEnv, vector_mode
@@ -93,6 +107,8 @@ from pamarm.world.returner import (
 
 BALL_STREAM = 2
 """First word of the seed of an arm's ball stream (randomization uses 1, the noise the bare seed)."""
+ABORT_RULES = {NON_FINITE: "non-finite", MARGIN: "margin", GROWING: "oscillation", FAULT: "fault"}
+"""The safety monitor's verdicts (:mod:`pamarm.control.tick`) by the rule's name in the played log."""
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
@@ -223,16 +239,18 @@ def return_loops(
     residual_scale: float,
     parallel: bool,
     start: MuscleStart | None = None,
+    ball_estimate: bool = False,
 ) -> ClosedLoops:
     """``n_arms`` closed loops of the task, each arm with the world's racket on its hand, along the
-    ready pose (or ``start``'s posture) held for ``duration_s``."""
+    ready pose (or ``start``'s posture) held for ``duration_s``; ``ball_estimate``: the task's features
+    go on with the ball's estimate."""
     base = arm_config if isinstance(arm_config, ArmConfig) else load_arm_config(arm_config)
     geoms = racket_geoms(setup.model.config.racket)
     arms = [SimulatedArm(base, end_effector=geoms) for _ in range(n_arms)]
     dt = arms[0].dt
     ready = np.array([setup.control.stroke.ready if start is None else start.posture] * 2)
     reference = via_points(np.array([0.0, round(setup.task.duration_s / dt) * dt]), ready, dt)
-    task = table_tennis_return(TaskContext(n_arms, reference, setup.control), setup.model)
+    task = table_tennis_return(TaskContext(n_arms, reference, setup.control), setup.model, ball_estimate)
     if not (isinstance(residual_scale, int | float) and 0.0 < residual_scale <= 1.0):
         raise ValueError(
             f"residual_scale must lie in (0, 1] (fraction of p_max - p_min), got {residual_scale!r}"
@@ -250,12 +268,20 @@ def return_loops(
 
 class BallResets:
     """Resets of the arms of the task's :class:`ClosedLoops`: each arm's ball stream, its next ball
-    written into the task, the stroke planned for it (residual), the start checked."""
+    written into the task (with ``estimate``, the filter's estimate after each of its tracker rows),
+    the stroke planned for it (residual), the start checked."""
 
     def __init__(
-        self, loops: ClosedLoops, setup: ReturnSetup, residual: bool, parallel: bool = False
+        self,
+        loops: ClosedLoops,
+        setup: ReturnSetup,
+        residual: bool,
+        parallel: bool = False,
+        estimate: BallEstimate | None = None,
     ) -> None:
         self.loops, self.setup, self.residual, self.parallel = loops, setup, residual, parallel
+        self.estimate = estimate
+        self._estimates: dict[str, np.ndarray] = {}  # a recorded flight's: its rows are always the same
         if setup.strokes is not None and not residual:
             raise ValueError("strokes is an option of the residual env (TableTennisReturnResidual-v0)")
         if setup.strokes is not None and setup.strokes.q.shape[1] != loops.n:
@@ -288,11 +314,31 @@ class BallResets:
         item = self._next(i)
         self.current[i] = item
         task = self.loops.task
-        task.load(i, item.states, float(item.t[item.handover]), item.seen_t, item.seen_available, item.seen)
+        task.load(
+            i,
+            item.states,
+            float(item.t[item.handover]),
+            item.seen_t,
+            item.seen_available,
+            item.seen,
+            None if self.estimate is None else self._estimate(item),
+        )
         if self.residual:
             self._plan(i, item)
         if self.loops.reset(i, seed) != SAFE:
             raise RuntimeError(f"the safety monitor refuses the start state: {self.loops.reason(i)}")
+
+    def _estimate(self, item: Ball) -> np.ndarray:
+        """The filter's estimate after each of ``item``'s tracker rows (:func:`~pamarm.envs.ball_estimate.
+        row_estimates`), kept for a recorded flight."""
+        balls = self.setup.balls
+        rows = self._estimates.get(item.name)
+        if rows is None:
+            assert self.estimate is not None
+            rows = row_estimates(item, balls.model, balls.launcher_of[item.name], self.estimate)
+            if balls.recorded:
+                self._estimates[item.name] = rows
+        return rows
 
     def _next(self, i: int) -> Ball:
         """Arm ``i``'s next ball of its stream. Launcher balls are drawn ahead: where arm ``i`` has none,
@@ -365,12 +411,17 @@ class ReturnReadout:
         self.loops, self.setup = loops, setup
         self.size = loops.observations.shape[1]
         self.played: list[dict[str, Any]] = []
+        self.shield_ticks = np.zeros(loops.observations.shape[0], dtype=np.int64)
+        """(N,) ticks of each arm's ball so far that the limit shield braked (:class:`MuscleCommand`)."""
 
     def finish(self, i: int, ball: Ball | None) -> dict[str, Any]:
         """Arm ``i``'s ball at its episode's end: its outcome (for ``info``), logged in :attr:`played`
         (every ball in the order its episode ended, with its name, arm, reward and, where the safety
-        monitor aborted the arm, its reason; "" otherwise)."""
+        monitor aborted the arm, its reason, the verdict's rule (:data:`ABORT_RULES`) and the DoF it
+        names (1-4; 0 for the arm's fault); "", "" and 0 otherwise)."""
         row, record = self.outcome(i), self.record(i)
+        loop = self.loops.loops[i]
+        verdict = int(loop["verdict"]) if record.aborted else SAFE
         self.played.append(
             row
             | {
@@ -378,8 +429,12 @@ class ReturnReadout:
                 "arm": i,
                 "reward": reward(record, self.setup.smash),
                 "reason": record.reason,
+                "abort_rule": ABORT_RULES.get(verdict, ""),
+                "abort_dof": int(loop["verdict_dof"]) + 1 if verdict not in (SAFE, FAULT) else 0,
+                "shield_ticks": int(self.shield_ticks[i]),
             }
         )
+        self.shield_ticks[i] = 0
         return row
 
     def observations(self) -> np.ndarray:
@@ -423,6 +478,7 @@ def _env_loops(
     residual_scale: float,
     parallel: bool,
     start_posture: bool | MuscleStart | str | Path,
+    ball_estimate: bool = False,
 ) -> tuple[ClosedLoops, np.ndarray | None]:
     """An env's :func:`return_loops` and, with a start posture (:func:`~pamarm.envs.muscle_start.
     start_of`; the muscle-space env's only, the residual env's arm waits in the stroke's ready pose),
@@ -440,11 +496,51 @@ def _env_loops(
         residual_scale=residual_scale,
         parallel=parallel,
         start=start,
+        ball_estimate=ball_estimate,
     )
     if start is None:
         return loops, None
     arm = SimulatedArm(loops.arms[0].config, end_effector=racket_geoms(setup.model.config.racket))
     return loops, holding_pressures(arm, setup.control.manual.array(), start)
+
+
+class MuscleCommand:
+    """The muscle-space env's map from the actions (N, 8) to the normalized pressures: about the start
+    posture's holding pressures where it has one (:func:`~pamarm.envs.muscle_start.centred`; the
+    actions themselves otherwise), then the limit shield where on (:func:`~pamarm.envs.limit_shield.
+    shielded`, at the loops' latest measured ``q``, ``dq``), its braked ticks counted in ``readout``."""
+
+    def __init__(
+        self,
+        loops: ClosedLoops,
+        readout: ReturnReadout,
+        centre: np.ndarray | None,
+        shield: LimitShield | None,
+    ) -> None:
+        self.loops, self.readout, self.centre, self.shield = loops, readout, centre, shield
+        arm, margin = loops.arms[0], loops.monitor.margin
+        self.lo, self.hi = arm.q_min + margin, arm.q_max - margin
+
+    def __call__(self, actions: np.ndarray) -> np.ndarray:
+        """(N, 8) the pressures the checked ``actions`` (N, 8) command."""
+        if self.centre is None and self.shield is None:
+            return actions
+        u = np.clip(actions, -1.0, 1.0) if self.centre is None else centred(actions, self.centre)
+        if self.shield is None:
+            return u
+        obs = self.loops.observations
+        u, braked = shielded(u, obs[:, :4], obs[:, 4:8], self.lo, self.hi, self.shield)
+        self.readout.shield_ticks += braked.any(axis=1)
+        return u
+
+
+def _shield(value: bool | LimitShield | str | Path, residual: bool) -> LimitShield | None:
+    """The env option ``limit_shield`` (:func:`~pamarm.envs.limit_shield.shield_of`), the muscle-space
+    env's only."""
+    shield = shield_of(value)
+    if shield is not None and residual:
+        raise ValueError("limit_shield is an option of the muscle-space env (TableTennisReturn-v0)")
+    return shield
 
 
 def _setup(options: dict[str, Any]) -> ReturnSetup:
@@ -468,6 +564,8 @@ class TableTennisReturnEnv(HitTrackingEnv):
         return_config: :class:`ReturnConfig`, ``returns.toml`` path or None (target, ``duration_s`` ...).
         target: (x, y) m from the table's centre, overriding ``return_config``'s.
         smash: the smash variant of the reward (and the stroke's short flight time, residual).
+        ball_estimate: the ball's estimate as more features (module docstring; True, a
+            :class:`~pamarm.envs.ball_estimate.BallEstimate` or a ``return_env.toml`` path).
         arm_config, control_config: as :class:`~pamarm.envs.hit_tracking.HitTrackingEnv`.
         render_mode, width, height: as :class:`~pamarm.envs.hit_tracking.HitTrackingEnv` (the arm only).
     """
@@ -484,6 +582,8 @@ class TableTennisReturnEnv(HitTrackingEnv):
         height: int = 480,
         residual_scale: float = 0.1,
         start_posture: bool | MuscleStart | str | Path = False,
+        ball_estimate: bool | BallEstimate | str | Path = False,
+        limit_shield: bool | LimitShield | str | Path = False,
         **options: Any,
     ) -> None:
         check_options(0, 1, render_mode, width, height)
@@ -491,11 +591,15 @@ class TableTennisReturnEnv(HitTrackingEnv):
         if options:
             raise TypeError(f"unknown options {sorted(options)}")
         self.setup = setup
+        estimate = estimate_of(ball_estimate)
         self.loops, self.centre = _env_loops(
-            1, setup, arm_config, self.residual, residual_scale, False, start_posture
+            1, setup, arm_config, self.residual, residual_scale, False, start_posture, estimate is not None
         )
-        self._resets = BallResets(self.loops, setup, self.residual)
+        self._resets = BallResets(self.loops, setup, self.residual, estimate=estimate)
         self._readout = ReturnReadout(self.loops, setup)
+        self._command = MuscleCommand(
+            self.loops, self._readout, self.centre, _shield(limit_shield, self.residual)
+        )
         self._settle(render_mode, (width, height), type(self).metadata["render_modes"])
 
     @property
@@ -505,8 +609,8 @@ class TableTennisReturnEnv(HitTrackingEnv):
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """One control period; at the episode's end the ball's reward and ``info``'s outcome."""
-        if self.centre is not None:  # the action about the start posture's holding pressures
-            action = centred(check_actions(action, (N_MUSCLES,))[None], self.centre)[0]
+        if self._command.centre is not None or self._command.shield is not None:  # MuscleCommand
+            action = self._command(check_actions(action, (N_MUSCLES,))[None])[0]
         obs, r, terminated, truncated, info = super().step(action)
         if terminated or truncated:
             info |= self._readout.finish(0, self._resets.current[0])
@@ -542,6 +646,8 @@ class TableTennisReturnVectorEnv(HitTrackingVectorEnv):
         residual_scale: float = 0.1,
         parallel: bool = True,
         start_posture: bool | MuscleStart | str | Path = False,
+        ball_estimate: bool | BallEstimate | str | Path = False,
+        limit_shield: bool | LimitShield | str | Path = False,
         **options: Any,
     ) -> None:
         from gymnasium.vector.utils import batch_space
@@ -556,11 +662,25 @@ class TableTennisReturnVectorEnv(HitTrackingVectorEnv):
         if options:
             raise TypeError(f"unknown options {sorted(options)}")
         self.setup = setup
+        estimate = estimate_of(ball_estimate)
         self.loops, self.centre = _env_loops(
-            num_envs, setup, arm_config, self.residual, residual_scale, parallel, start_posture
+            num_envs,
+            setup,
+            arm_config,
+            self.residual,
+            residual_scale,
+            parallel,
+            start_posture,
+            estimate is not None,
         )
-        self._resets = BallResets(self.loops, setup, self.residual, parallel)  # type: ignore[assignment]
+        self._resets = BallResets(self.loops, setup, self.residual, parallel, estimate)  # type: ignore[assignment]
         self._readout = ReturnReadout(self.loops, setup)  # type: ignore[assignment]
+        self._command = MuscleCommand(
+            self.loops,
+            self._readout,  # type: ignore[arg-type]
+            self.centre,
+            _shield(limit_shield, self.residual),
+        )
         self._settle(num_envs, mode, render_mode, render_arm, (width, height))
         self.single_action_space, self.single_observation_space = spaces_of(self._readout)  # type: ignore[arg-type]
         self.action_space = batch_space(self.single_action_space, num_envs)
@@ -578,8 +698,8 @@ class TableTennisReturnVectorEnv(HitTrackingVectorEnv):
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """One control period of every arm (:class:`HitTrackingVectorEnv`), the actions about the start
         posture's holding pressures where it has one."""
-        if self.centre is not None:
-            actions = centred(check_actions(actions, (self.num_envs, N_MUSCLES)), self.centre)
+        if self._command.centre is not None or self._command.shield is not None:  # MuscleCommand
+            actions = self._command(check_actions(actions, (self.num_envs, N_MUSCLES)))
         return super().step(actions)
 
     def _info(self, terminated: np.ndarray) -> dict[str, Any]:

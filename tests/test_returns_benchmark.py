@@ -69,8 +69,9 @@ class ToyCourt:
 
 def _args(bench, out: Path, *extra: str):
     return bench.parse_args(
-        ["--out", str(out), "--learners", "none", "aim", "random", "--seeds", "0", "1"]
-        + ["--budget", "8", "--batch", "4", *extra]
+        ["--out", str(out), "--learners", "none", "aim", "random", "--seeds", "0", "1", "--budget", "8"]
+        + ["--batch", "4"]
+        + list(extra)
     )
 
 

@@ -67,12 +67,12 @@ class ToyCourt:
         return out
 
 
+SMALL = ("--learners", "none", "aim", "random", "--seeds", "0", "1", "--budget", "8", "--batch", "4")
+"""Three learners on two seeds, two trials of four balls each."""
+
+
 def _args(bench, out: Path, *extra: str):
-    return bench.parse_args(
-        ["--out", str(out), "--learners", "none", "aim", "random", "--seeds", "0", "1", "--budget", "8"]
-        + ["--batch", "4"]
-        + list(extra)
-    )
+    return bench.parse_args(["--out", str(out), *SMALL, *extra])
 
 
 def _figures(result):

@@ -27,7 +27,7 @@ above the level, fewer balls where the budget is shorter; the median over the se
 infinitely many, so ``null`` unless more than half of the seeds reached it; each seed's in
 ``per_seed``), the test return rate, hit rate and landing error (median; ``*_range``: the least and
 largest seed's), aborts while learning (``aborts``, all seeds) and on the test balls
-(``aborts_test``), every ball played, CPU seconds per run (median). ``--ppo-runs DIR[:VARIANT,...]``
+(``aborts_test``), every ball played, CPU seconds per run (median). ``--ppo-runs [NAME=]DIR[:VARIANT,...]``
 folds the runs of ``benchmarks/returns_ppo.py`` found in ``DIR`` (read only) in as ``ppo_<variant>``
 with the same fields (:func:`ppo_learner`). ``--out`` gets ``returns.json`` (``{"learners": {NAME:
 {"balls_to_80", "balls_to_90", "balls_to_95", "return_rate_final", "aborts", ...}}}``; rewritten
@@ -37,7 +37,7 @@ correction, for ``pamarm return-balls --policy``).
     python benchmarks/returns.py [--quick] [--json] [--out DIR] [--cache DIR] [--held DIR]
         [--budget N] [--batch N] [--seeds 0 1 2 3 4] [--learners none aim cmaes bo random]
         [--bo-budget N] [--bo-seeds K] [--train N] [--test N] [--rerun NAME ...] [--cached-only]
-        [--ppo-runs DIR[:VARIANT,...] ...]
+        [--ppo-runs [NAME=]DIR[:VARIANT,...] ...]
 """
 
 from __future__ import annotations
@@ -516,18 +516,21 @@ def ppo_learner(
 def ppo_learners(
     specs: list[str], root: Path | None
 ) -> tuple[dict[str, dict[str, Any]], dict[str, list[LearningCurve]]]:
-    """``--ppo-runs``' entries (``DIR[:VARIANT,...]`` each, ``ppo_<variant>`` per variant found) and
-    their seeds' learning curves."""
+    """``--ppo-runs``' entries (``[NAME=]DIR[:VARIANT,...]`` each: ``ppo_<variant>`` per variant
+    found, or ``NAME`` where one variant is) and their seeds' learning curves."""
     module = _ppo_module()
     out: dict[str, dict[str, Any]] = {}
     curves: dict[str, list[LearningCurve]] = {}
     for spec in specs:
-        folder, _, wanted = spec.partition(":")
+        given, _, rest = spec.rpartition("=")
+        folder, _, wanted = rest.partition(":")
         found = ppo_runs(Path(folder), wanted.split(",") if wanted else None)
+        if given and len(found) != 1:
+            raise ValueError(f"--ppo-runs: {given}= names one variant, {rest} has {len(found)}")
         for variant, runs in found.items():
-            name = f"ppo_{variant}"
+            name = given or f"ppo_{variant}"
             if name in out:
-                raise ValueError(f"--ppo-runs: {name} found twice (name the variant: DIR:{variant})")
+                raise ValueError(f"--ppo-runs: {name} found twice (name it: NAME=DIR:{variant})")
             out[name], curves[name] = ppo_learner(runs, root, module)
     return out, curves
 
@@ -672,9 +675,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--ppo-runs",
         nargs="+",
         default=[],
-        metavar="DIR[:VARIANT,...]",
+        metavar="[NAME=]DIR[:VARIANT,...]",
         help="fold in benchmarks/returns_ppo.py's runs in DIR (ppo_<variant>[_seed<s>].json and their "
-        "eval_ppo_* on held-out flights) as ppo_<variant>; only the variants named after ':'",
+        "eval_ppo_* on held-out flights) as ppo_<variant> (or NAME); only the variants named after ':'",
     )
     args = p.parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)
@@ -684,8 +687,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     if args.batch < 1 or args.budget < args.batch:
         p.error(f"--budget must be at least --batch >= 1, got --budget {args.budget} --batch {args.batch}")
     for spec in args.ppo_runs:
-        if not Path(spec.partition(":")[0]).is_dir():
-            p.error(f"--ppo-runs: not a folder: {spec.partition(':')[0]}")
+        folder = spec.rpartition("=")[2].partition(":")[0]
+        if not Path(folder).is_dir():
+            p.error(f"--ppo-runs: not a folder: {folder}")
     return args
 
 

@@ -190,3 +190,7 @@ def test_ppo_runs_fold_in_on_the_same_window(bench, tmp_path):
     )
     with pytest.raises(ValueError, match="found twice"):
         bench.ppo_learners([str(ppo), f"{ppo}:scratch"], tmp_path)
+    named, _ = bench.ppo_learners([f"{ppo}:scratch", f"ppo_again={ppo}:scratch"], tmp_path)
+    assert named["ppo_again"]["per_seed"] == named["ppo_scratch"]["per_seed"]
+    with pytest.raises(ValueError, match="names one variant"):
+        bench.ppo_learners([f"x={ppo}"], tmp_path)

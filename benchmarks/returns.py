@@ -29,7 +29,7 @@ infinitely many, so ``null`` unless more than half of the seeds reached it; each
 largest seed's), aborts while learning (``aborts``, all seeds) and on the test balls
 (``aborts_test``), every ball played, CPU seconds per run (median). ``--ppo-runs [NAME=]DIR[:VARIANT,...]``
 folds the runs of ``benchmarks/returns_ppo.py`` found in ``DIR`` (read only) in as ``ppo_<variant>``
-with the same fields (:func:`ppo_learner`). ``--out`` gets ``returns.json`` (``{"learners": {NAME:
+with the same fields (:func:`ppo_learner`; a ``NAME`` given again gathers the seeds of its folders). ``--out`` gets ``returns.json`` (``{"learners": {NAME:
 {"balls_to_80", "balls_to_90", "balls_to_95", "return_rate_final", "aborts", ...}}}``; rewritten
 after each run), ``returns_curves.png`` (at the end) and ``policy_NAME.json`` (each learner's median
 correction, for ``pamarm return-balls --policy``).
@@ -517,10 +517,11 @@ def ppo_learners(
     specs: list[str], root: Path | None
 ) -> tuple[dict[str, dict[str, Any]], dict[str, list[LearningCurve]]]:
     """``--ppo-runs``' entries (``[NAME=]DIR[:VARIANT,...]`` each: ``ppo_<variant>`` per variant
-    found, or ``NAME`` where one variant is) and their seeds' learning curves."""
+    found, or ``NAME`` where one variant is; a ``NAME`` given again gathers the seeds of each of its
+    folders, a run per seed) and their seeds' learning curves."""
     module = _ppo_module()
-    out: dict[str, dict[str, Any]] = {}
-    curves: dict[str, list[LearningCurve]] = {}
+    gathered: dict[str, dict[int, dict[str, Path]]] = {}
+    named: set[str] = set()
     for spec in specs:
         given, _, rest = spec.rpartition("=")
         folder, _, wanted = rest.partition(":")
@@ -529,9 +530,18 @@ def ppo_learners(
             raise ValueError(f"--ppo-runs: {given}= names one variant, {rest} has {len(found)}")
         for variant, runs in found.items():
             name = given or f"ppo_{variant}"
-            if name in out:
+            if name in gathered and name not in named:
                 raise ValueError(f"--ppo-runs: {name} found twice (name it: NAME=DIR:{variant})")
-            out[name], curves[name] = ppo_learner(runs, root, module)
+            seeds = gathered.setdefault(name, {})
+            if set(seeds) & set(runs):
+                raise ValueError(f"--ppo-runs: {name} has seed {min(set(seeds) & set(runs))} twice")
+            seeds.update(runs)
+            if given:
+                named.add(name)
+    out: dict[str, dict[str, Any]] = {}
+    curves: dict[str, list[LearningCurve]] = {}
+    for name, runs in gathered.items():
+        out[name], curves[name] = ppo_learner(runs, root, module)
     return out, curves
 
 
@@ -677,7 +687,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default=[],
         metavar="[NAME=]DIR[:VARIANT,...]",
         help="fold in benchmarks/returns_ppo.py's runs in DIR (ppo_<variant>[_seed<s>].json and their "
-        "eval_ppo_* on held-out flights) as ppo_<variant> (or NAME); only the variants named after ':'",
+        "eval_ppo_* on held-out flights) as ppo_<variant> (or NAME); only the variants named after ':'; "
+        "a NAME given again gathers the seeds of each of its folders",
     )
     args = p.parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)

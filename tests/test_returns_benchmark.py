@@ -194,3 +194,15 @@ def test_ppo_runs_fold_in_on_the_same_window(bench, tmp_path):
     assert named["ppo_again"]["per_seed"] == named["ppo_scratch"]["per_seed"]
     with pytest.raises(ValueError, match="names one variant"):
         bench.ppo_learners([f"x={ppo}"], tmp_path)
+
+
+def test_a_ppo_name_given_again_gathers_the_seeds_of_its_folders(bench, tmp_path):
+    first, second = tmp_path / "first", tmp_path / "second"
+    first.mkdir(), second.mkdir()
+    _ppo_record(first / "ppo_scratch.json", [1] * 120)
+    _ppo_record(second / "ppo_scratch_seed2.json", [0] * 120)
+    entries, curves = bench.ppo_learners([f"g={first}:scratch", f"g={second}:scratch"], tmp_path)
+    assert set(entries) == {"g"} and entries["g"]["seeds"] == [0, 2] and len(curves["g"]) == 2
+    assert [s["return_rate_learning"] for s in entries["g"]["per_seed"]] == [1.0, 0.0]
+    with pytest.raises(ValueError, match="seed 0 twice"):
+        bench.ppo_learners([f"g={first}:scratch", f"g={first}:scratch"], tmp_path)

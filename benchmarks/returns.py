@@ -29,7 +29,8 @@ infinitely many, so ``null`` unless more than half of the seeds reached it; each
 largest seed's), aborts while learning (``aborts``, all seeds) and on the test balls
 (``aborts_test``), every ball played, CPU seconds per run (median). ``--ppo-runs [NAME=]DIR[:VARIANT,...]``
 folds the runs of ``benchmarks/returns_ppo.py`` found in ``DIR`` (read only) in as ``ppo_<variant>``
-with the same fields (:func:`ppo_learner`; a ``NAME`` given again gathers the seeds of its folders). ``--out`` gets ``returns.json`` (``{"learners": {NAME:
+with the same fields (:func:`ppo_learner`; a ``NAME`` given again gathers the seeds of its folders).
+``--out`` gets ``returns.json`` (``{"learners": {NAME:
 {"balls_to_80", "balls_to_90", "balls_to_95", "return_rate_final", "aborts", ...}}}``; rewritten
 after each run), ``returns_curves.png`` (at the end) and ``policy_NAME.json`` (each learner's median
 correction, for ``pamarm return-balls --policy``).

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
+from vector_replay import assert_single_envs_replay, vector_steps
 
 import pamarm.envs
 from pamarm.learning.returns import reward
@@ -379,26 +380,8 @@ def test_the_vector_env_with_the_start_posture_is_the_single_env_arm_for_arm() -
     venv = gym.make_vec(
         DIRECT, num_envs=n, vectorization_mode="vector_entry_point", launches=LAUNCHES, start_posture=True
     )
-    obs_v, _ = venv.reset(seed=seed)
-    rows, infos = [obs_v], []
-    for k in range(ticks):
-        obs_v, r, te, tr, _ = venv.step(actions[k])
-        rows.append(obs_v)
-        infos.append((r, te | tr))
-    assert any(done.any() for _, done in infos), "an arm finished a ball"
-    for i in range(n):
-        env = gym.make(DIRECT, launches=LAUNCHES, start_posture=True)
-        obs, _ = env.reset(seed=seed + i)
-        assert np.array_equal(obs, rows[0][i])
-        pending = False
-        for k in range(ticks):
-            if pending:
-                obs, _ = env.reset()
-                r, done = 0.0, False
-            else:
-                obs, r, te, tr, _ = env.step(actions[k, i])
-                done = te or tr
-            assert np.array_equal(obs, rows[k + 1][i]), (i, k)
-            assert r == infos[k][0][i] and done == infos[k][1][i], (i, k)
-            pending = done
+    rows, steps = vector_steps(venv, actions, seed)
+    assert_single_envs_replay(
+        lambda: gym.make(DIRECT, launches=LAUNCHES, start_posture=True), actions, seed, rows, steps
+    )
     venv.close()

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
+from vector_replay import assert_single_envs_replay, vector_steps
 
 import pamarm.envs
 from pamarm.control.tasks.table_tennis_return import ESTIMATE_FEATURES
@@ -94,28 +95,8 @@ def test_the_vector_env_with_the_estimate_is_the_single_env_arm_for_arm() -> Non
     actions = np.random.default_rng(1).uniform(-0.3, 0.3, (ticks, n, 8))
     options = {"launches": LAUNCHES, "start_posture": True, "ball_estimate": True}
     venv = gym.make_vec(DIRECT, num_envs=n, vectorization_mode="vector_entry_point", **options)
-    obs_v, _ = venv.reset(seed=seed)
-    rows = [obs_v]
-    dones = []
-    for k in range(ticks):
-        obs_v, _, te, tr, _ = venv.step(actions[k])
-        rows.append(obs_v)
-        dones.append(te | tr)
-    assert any(d.any() for d in dones), "an arm finished a ball"
-    for i in range(n):
-        env = gym.make(DIRECT, **options)
-        obs, _ = env.reset(seed=seed + i)
-        assert np.array_equal(obs, rows[0][i])
-        pending = False
-        for k in range(ticks):
-            if pending:
-                obs, _ = env.reset()
-                done = False
-            else:
-                obs, _, te, tr, _ = env.step(actions[k, i])
-                done = te or tr
-            assert np.array_equal(obs, rows[k + 1][i]), (i, k)
-            pending = done
+    rows, steps = vector_steps(venv, actions, seed)
+    assert_single_envs_replay(lambda: gym.make(DIRECT, **options), actions, seed, rows, steps)
     venv.close()
 
 

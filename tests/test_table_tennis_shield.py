@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
+from vector_replay import assert_single_envs_replay, vector_steps
 
 import pamarm.envs
 from pamarm.envs.limit_shield import LimitShield, shielded
@@ -89,24 +90,8 @@ def test_the_vector_env_with_the_shield_is_the_single_env_arm_for_arm() -> None:
     actions = np.repeat(np.random.default_rng(2).choice([-1.0, 1.0], (ticks // 20, n, 8)), 20, axis=0)
     options = {"launches": LAUNCHES, "start_posture": True, "limit_shield": True}
     venv = gym.make_vec(DIRECT, num_envs=n, vectorization_mode="vector_entry_point", **options)
-    obs_v, _ = venv.reset(seed=seed)
-    rows = [obs_v]
-    for k in range(ticks):
-        rows.append(venv.step(actions[k])[0])
+    rows, steps = vector_steps(venv, actions, seed)
     ticks_v = [b["shield_ticks"] for b in venv.unwrapped.played]
-    for i in range(n):
-        env = gym.make(DIRECT, **options)
-        obs, _ = env.reset(seed=seed + i)
-        assert np.array_equal(obs, rows[0][i])
-        pending = False
-        for k in range(ticks):
-            if pending:
-                obs, _ = env.reset()
-                done = False
-            else:
-                obs, _, te, tr, _ = env.step(actions[k, i])
-                done = te or tr
-            assert np.array_equal(obs, rows[k + 1][i]), (i, k)
-            pending = done
+    assert_single_envs_replay(lambda: gym.make(DIRECT, **options), actions, seed, rows, steps)
     assert sum(ticks_v) + venv.unwrapped._readout.shield_ticks.sum() > 0  # it braked
     venv.close()

@@ -31,7 +31,6 @@ table_tennis_return` ``_observe``).
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 
 import numpy as np
 from numba import njit
@@ -125,24 +124,6 @@ def row_estimates(item: Ball, model: BallModel, launcher: str, settings: BallEst
             row[E_CROSS + 2] = filt.t + cross[2]
             row[E_CROSSES] = 1.0
     return out
-
-
-def estimate_of(value: bool | BallEstimate | str | Path | None) -> BallEstimate | None:
-    """The env option ``ball_estimate``: False or None (off), True (the packaged ``[estimate]``), a
-    :class:`BallEstimate` or a ``return_env.toml`` path."""
-    from pamarm.envs.muscle_start import load_return_env_config
-
-    if value is None or value is False:
-        return None
-    if value is True:
-        return load_return_env_config().estimate
-    if isinstance(value, BallEstimate):
-        return value
-    if isinstance(value, str | Path):
-        return load_return_env_config(value).estimate
-    raise ValueError(
-        f"ball_estimate must be True, False, a BallEstimate or a return_env.toml path, got {value!r}"
-    )
 
 
 numba_cache.refresh(__name__)

@@ -19,7 +19,6 @@ command. The monitor is unchanged: a shielded arm that still reaches its margin 
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 
 import numpy as np
 
@@ -67,21 +66,3 @@ def shielded(
     agonist[up], antagonist[up] = -1.0, 1.0
     agonist[down], antagonist[down] = 1.0, -1.0
     return out, up | down
-
-
-def shield_of(value: bool | LimitShield | str | Path | None) -> LimitShield | None:
-    """The env option ``limit_shield``: False or None (off), True (the packaged ``[shield]``), a
-    :class:`LimitShield` or a ``return_env.toml`` path."""
-    from pamarm.envs.muscle_start import load_return_env_config
-
-    if value is None or value is False:
-        return None
-    if value is True:
-        return load_return_env_config().shield
-    if isinstance(value, LimitShield):
-        return value
-    if isinstance(value, str | Path):
-        return load_return_env_config(value).shield
-    raise ValueError(
-        f"limit_shield must be True, False, a LimitShield or a return_env.toml path, got {value!r}"
-    )

@@ -24,7 +24,9 @@ other (``|c|`` at most 0.82 at the packaged posture, DoF3).
 from __future__ import annotations
 
 import dataclasses
+import typing
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -144,17 +146,23 @@ def centred(actions: np.ndarray, centre: np.ndarray) -> np.ndarray:
     return np.clip(centre + np.clip(actions, -1.0, 1.0), -1.0, 1.0)
 
 
-def start_of(value: bool | MuscleStart | str | Path | None) -> MuscleStart | None:
-    """The env option ``start_posture``: False or None (the ready pose, mid pressures), True (the
-    packaged ``[start]``), a :class:`MuscleStart` or a ``return_env.toml`` path."""
+def env_option(option: str, value: Any, section: str) -> Any:
+    """The return env's option ``option`` (``start_posture``, ``ball_estimate``, ``limit_shield``) as
+    the record of ``[section]`` of ``return_env.toml`` it names: False or None (off: None), True (the
+    packaged section), the section's record itself, or a ``return_env.toml`` path (its section).
+
+    Raises:
+        ValueError: any other value.
+    """
+    kind = typing.get_type_hints(ReturnEnvConfig)[section]
     if value is None or value is False:
         return None
     if value is True:
-        return load_return_env_config().start
-    if isinstance(value, MuscleStart):
+        return getattr(load_return_env_config(), section)
+    if isinstance(value, kind):
         return value
     if isinstance(value, str | Path):
-        return load_return_env_config(value).start
+        return getattr(load_return_env_config(value), section)
     raise ValueError(
-        f"start_posture must be True, False, a MuscleStart or a return_env.toml path, got {value!r}"
+        f"{option} must be True, False, a {kind.__name__} or a return_env.toml path, got {value!r}"
     )

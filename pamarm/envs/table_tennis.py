@@ -78,10 +78,10 @@ from pamarm.control.params import ControlConfig, load_control_config
 from pamarm.control.tasks import TaskContext, table_tennis_return
 from pamarm.control.tick import FAULT, GROWING, MARGIN, NON_FINITE
 from pamarm.control.trajectories import Reference, via_points
-from pamarm.envs.ball_estimate import BallEstimate, estimate_of, row_estimates
+from pamarm.envs.ball_estimate import BallEstimate, row_estimates
 from pamarm.envs.hit_tracking import HitTrackingEnv, check_actions, check_options, spaces_of
-from pamarm.envs.limit_shield import LimitShield, shield_of, shielded
-from pamarm.envs.muscle_start import MuscleStart, centred, holding_pressures, start_of
+from pamarm.envs.limit_shield import LimitShield, shielded
+from pamarm.envs.muscle_start import MuscleStart, centred, env_option, holding_pressures
 from pamarm.envs.return_strokes import StrokeBook
 from pamarm.envs.vector import HitTrackingVectorEnv, vector_mode
 from pamarm.learning.returns import reward
@@ -481,11 +481,11 @@ def _env_loops(
     ball_estimate: bool = False,
 ) -> tuple[ClosedLoops, np.ndarray | None]:
     """An env's :func:`return_loops` and, with a start posture (:func:`~pamarm.envs.muscle_start.
-    start_of`; the muscle-space env's only, the residual env's arm waits in the stroke's ready pose),
+    env_option`; the muscle-space env's only, the residual env's arm waits in the stroke's ready pose),
     the action's zero: the (8,) normalized pressures ``θ_man`` holds it with on the env's arm and
     racket (:func:`~pamarm.envs.muscle_start.holding_pressures`, on a fresh arm, so that the env's arms
     keep their noise streams); None without one."""
-    start = start_of(start_posture)
+    start = env_option("start_posture", start_posture, "start")
     if start is not None and residual:
         raise ValueError("start_posture is an option of the muscle-space env (TableTennisReturn-v0)")
     loops = return_loops(
@@ -535,9 +535,9 @@ class MuscleCommand:
 
 
 def _shield(value: bool | LimitShield | str | Path, residual: bool) -> LimitShield | None:
-    """The env option ``limit_shield`` (:func:`~pamarm.envs.limit_shield.shield_of`), the muscle-space
+    """The env option ``limit_shield`` (:func:`~pamarm.envs.muscle_start.env_option`), the muscle-space
     env's only."""
-    shield = shield_of(value)
+    shield = env_option("limit_shield", value, "shield")
     if shield is not None and residual:
         raise ValueError("limit_shield is an option of the muscle-space env (TableTennisReturn-v0)")
     return shield
@@ -591,7 +591,7 @@ class TableTennisReturnEnv(HitTrackingEnv):
         if options:
             raise TypeError(f"unknown options {sorted(options)}")
         self.setup = setup
-        estimate = estimate_of(ball_estimate)
+        estimate = env_option("ball_estimate", ball_estimate, "estimate")
         self.loops, self.centre = _env_loops(
             1, setup, arm_config, self.residual, residual_scale, False, start_posture, estimate is not None
         )
@@ -662,7 +662,7 @@ class TableTennisReturnVectorEnv(HitTrackingVectorEnv):
         if options:
             raise TypeError(f"unknown options {sorted(options)}")
         self.setup = setup
-        estimate = estimate_of(ball_estimate)
+        estimate = env_option("ball_estimate", ball_estimate, "estimate")
         self.loops, self.centre = _env_loops(
             num_envs,
             setup,

@@ -108,8 +108,11 @@ def _replay(arm: SimulatedArm, pressures: np.ndarray) -> None:
 
 def _envs() -> None:
     """The envs' compiled ticks for one and two arms, with pressures and with residual actions: the
-    hit-tracking and toy hold-pose tasks and the table-tennis return (and its batch of flights)."""
+    hit-tracking and toy hold-pose tasks and the table-tennis return (and its batch of flights, and
+    the ball's estimate of ``ball_estimate=True``)."""
+    from pamarm.envs.ball_estimate import row_estimates
     from pamarm.envs.hit_tracking import hit_tracking_loops
+    from pamarm.envs.muscle_start import load_return_env_config
     from pamarm.envs.table_tennis import ReturnSetup, return_loops
     from pamarm.robot.interface import N_MUSCLES
 
@@ -131,7 +134,9 @@ def _envs() -> None:
             loops.task.load(i, item.states, 0.0, item.seen_t, item.seen_available, item.seen)
             loops.reset(i, seed=i)
         loops.step(np.zeros((n_arms, N_MUSCLES)))
-    setup.balls.launch([setup.balls.pick(np.random.default_rng(0))], parallel=True)
+    (item,) = setup.balls.launch([setup.balls.pick(np.random.default_rng(0))], parallel=True)
+    estimate = load_return_env_config().estimate
+    row_estimates(item, setup.balls.model, setup.balls.launcher_of[item.name], estimate)
 
 
 def _learners() -> None:

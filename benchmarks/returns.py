@@ -191,15 +191,20 @@ def median_balls(values: list[int | None]) -> float | None:
     return None if math.isinf(m) else m
 
 
+def _known(values: list[Any]) -> list[Any]:
+    """The values that are not None/NaN."""
+    return [x for x in values if x is not None and not (isinstance(x, float) and math.isnan(x))]
+
+
 def _median(values: list[Any]) -> float | None:
     """The median of the values that are not None/NaN (None if none is)."""
-    v = [x for x in values if x is not None and not (isinstance(x, float) and math.isnan(x))]
+    v = _known(values)
     return float(np.median(v)) if v else None
 
 
 def _range(values: list[Any]) -> list[float] | None:
     """``[least, largest]`` of the values that are not None/NaN."""
-    v = [x for x in values if x is not None and not (isinstance(x, float) and math.isnan(x))]
+    v = _known(values)
     return [float(min(v)), float(max(v))] if v else None
 
 

@@ -521,9 +521,14 @@ class MuscleCommand:
         arm, margin = loops.arms[0], loops.monitor.margin
         self.lo, self.hi = arm.q_min + margin, arm.q_max - margin
 
+    @property
+    def active(self) -> bool:
+        """Whether the map changes the actions (a start posture's centre or a shield)."""
+        return self.centre is not None or self.shield is not None
+
     def __call__(self, actions: np.ndarray) -> np.ndarray:
         """(N, 8) the pressures the checked ``actions`` (N, 8) command."""
-        if self.centre is None and self.shield is None:
+        if not self.active:
             return actions
         u = np.clip(actions, -1.0, 1.0) if self.centre is None else centred(actions, self.centre)
         if self.shield is None:
@@ -609,7 +614,7 @@ class TableTennisReturnEnv(HitTrackingEnv):
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """One control period; at the episode's end the ball's reward and ``info``'s outcome."""
-        if self._command.centre is not None or self._command.shield is not None:  # MuscleCommand
+        if self._command.active:
             action = self._command(check_actions(action, (N_MUSCLES,))[None])[0]
         obs, r, terminated, truncated, info = super().step(action)
         if terminated or truncated:
@@ -698,7 +703,7 @@ class TableTennisReturnVectorEnv(HitTrackingVectorEnv):
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """One control period of every arm (:class:`HitTrackingVectorEnv`), the actions about the start
         posture's holding pressures where it has one."""
-        if self._command.centre is not None or self._command.shield is not None:  # MuscleCommand
+        if self._command.active:
             actions = self._command(check_actions(actions, (self.num_envs, N_MUSCLES)))
         return super().step(actions)
 
